@@ -1,0 +1,168 @@
+//! The nonlinear equations of motion of the wheeled pendulum: eq. 13 and 16 of the report,
+//! solved for the accelerations as in eq. 19, with the friction torque of section 3.2.1.
+//!
+//! Sign conventions (those of the report): φ is the body's tilt from the upward vertical,
+//! positive when the body leans toward +x; a positive current drives the wheel toward +x and
+//! pushes the body back (toward negative φ); a positive external force acts at the centre of
+//! mass along the body's normal `i`, which points toward +x when the body is upright.
+
+use crate::params::KrangParams;
+
+/// The plant state `[φ, φ̇, x, ẋ]` (the report's `x1..x4`): rad, rad/s, m, m/s.
+pub type State = [f64; 4];
+
+/// Below this wheel speed (m/s) the wheel counts as stuck for Coulomb friction.
+///
+/// A fixed-step integrator never lands on ẋ = 0 exactly, so eq. 23's case `x4 = 0` is read
+/// as `|ẋ| ≤ STICK_SPEED` (Karnopp's stick band). Only used when `μ_k` or `μ_s` is non-zero.
+pub const STICK_SPEED: f64 = 1e-4;
+
+/// The time derivative of `state` under the motor current `current` (A, already saturated)
+/// and the external force `force` (N, at the centre of mass along the body's normal).
+///
+/// Eq. 13 (divided by nothing: it is in torque units, N·m) and eq. 16 form the linear system
+/// `[[D, C], [C / r, A]] · [ẍ, φ̈] = [f₁, f₂]` with `C = m r l cos φ − η² I_m`,
+/// `f₁ = K_f u − τ_f + F r cos φ + m r l φ̇² sin φ`, `f₂ = −K_f u + τ_f + F l + m g l sin φ`,
+/// solved by Cramer's rule; `Δ = D A − C² / r` is the report's `del` (the listing's `m*I^2`
+/// is a typo for `m l²`). `Δ > 0` for any positive masses and inertias because it is `r` times
+/// the determinant of the (positive definite) mass matrix.
+pub fn derivative(params: &KrangParams, state: &State, current: f64, force: f64) -> State {
+    let [phi, phi_rate, _, x_rate] = *state;
+    let (sin_phi, cos_phi) = phi.sin_cos();
+    let r = params.wheel_radius;
+    let a = params.pitch_inertia();
+    let d = params.wheel_coefficient();
+    let c = params.coupling(cos_phi);
+    let drive = params.torque_per_amp * current;
+    let wheel_rhs_free = drive + force * r * cos_phi + centrifugal_torque(params, phi_rate, sin_phi);
+    let body_rhs_free = -drive + force * params.com_height + gravity_torque(params, sin_phi);
+    let friction = friction_torque(params, a, c, x_rate, wheel_rhs_free, body_rhs_free);
+    let wheel_rhs = wheel_rhs_free - friction;
+    let body_rhs = body_rhs_free + friction;
+    let det = d * a - c * c / r;
+    let phi_acc = (d * body_rhs - c / r * wheel_rhs) / det;
+    let x_acc = (a * wheel_rhs - c * body_rhs) / det;
+    [phi_rate, phi_acc, x_rate, x_acc]
+}
+
+/// `m r l φ̇² sin φ`: the centrifugal term of eq. 13, N·m.
+fn centrifugal_torque(params: &KrangParams, phi_rate: f64, sin_phi: f64) -> f64 {
+    params.body_mass * params.wheel_radius * params.com_height * phi_rate * phi_rate * sin_phi
+}
+
+/// `m g l sin φ`: the gravity torque of eq. 16, N·m.
+fn gravity_torque(params: &KrangParams, sin_phi: f64) -> f64 {
+    params.body_mass * params.gravity * params.com_height * sin_phi
+}
+
+/// `τ_f = η_f + b ẋ` (section 3.2.1), N·m, given the other terms of eq. 13 (`wheel_rhs_free`
+/// = f₁ + τ_f) and eq. 16 (`body_rhs_free` = f₂ − τ_f).
+///
+/// The Coulomb part `η_f` follows eq. 23, with its normal-force scale `(m + M) g r` used for
+/// both the kinetic torque and the static threshold (the report drops the `r` in the
+/// threshold). Moving (`|ẋ| > STICK_SPEED`): `μ_k (m + M) g r sign(ẋ)`. Stuck: the torque
+/// `Γ` that holds ẍ = 0, as long as `|Γ| ≤ μ_s (m + M) g r`, else `μ_s (m + M) g r sign(Γ)`
+/// (break-away, as eq. 23 states). `Γ` solves eq. 13 and 16 with ẍ = 0:
+/// `Γ = (A f₁' − C f₂') / (A + C)` with `f₁' = wheel_rhs_free`, `f₂' = body_rhs_free`; the
+/// report's eq. 22 prints this with two sign slips (`+C` and `A − C`). Inside the stick band
+/// the viscous part is folded into `Γ`.
+fn friction_torque(
+    params: &KrangParams,
+    a: f64,
+    c: f64,
+    x_rate: f64,
+    wheel_rhs_free: f64,
+    body_rhs_free: f64,
+) -> f64 {
+    let viscous = params.viscous_friction * x_rate;
+    if params.coulomb_kinetic == 0.0 && params.coulomb_static == 0.0 {
+        return viscous;
+    }
+    let normal_torque =
+        (params.body_mass + params.wheel_mass) * params.gravity * params.wheel_radius;
+    if x_rate.abs() > STICK_SPEED {
+        return viscous + params.coulomb_kinetic * normal_torque * x_rate.signum();
+    }
+    let holding = (a * wheel_rhs_free - c * body_rhs_free) / (a + c);
+    let static_limit = params.coulomb_static * normal_torque;
+    if holding.abs() <= static_limit {
+        holding
+    } else {
+        static_limit * holding.signum()
+    }
+}
+
+/// Total mechanical energy, J: `½(M+m)ẋ² + m l ẋ φ̇ cos φ + ½(m l² + I)φ̇² + ½ I_w (ẋ/r)²
+/// + ½ η² I_m (ẋ/r − φ̇)² + m g l cos φ`. Conserved by [`derivative`] when `b`, `μ_k`, `μ_s`,
+/// the current and the force are all zero: a check of the whole derivation at once.
+pub fn energy(params: &KrangParams, state: &State) -> f64 {
+    let [phi, phi_rate, _, x_rate] = *state;
+    let p = params;
+    let wheel_rate = x_rate / p.wheel_radius;
+    let rotor_rate = wheel_rate - phi_rate;
+    0.5 * (p.wheel_mass + p.body_mass) * x_rate * x_rate
+        + p.body_mass * p.com_height * x_rate * phi_rate * phi.cos()
+        + 0.5 * (p.body_mass * p.com_height * p.com_height + p.body_inertia) * phi_rate * phi_rate
+        + 0.5 * p.wheel_inertia * wheel_rate * wheel_rate
+        + 0.5 * p.reflected_rotor_inertia() * rotor_rate * rotor_rate
+        + p.body_mass * p.gravity * p.com_height * phi.cos()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Eq. 19 must satisfy eq. 13 and 16 to rounding: residuals relative to the largest term.
+    const EQUATION_TOL: f64 = 1e-12;
+
+    fn residuals(p: &KrangParams, s: &State, u: f64, f: f64) -> (f64, f64) {
+        let [_, phi_acc, _, x_acc] = derivative(p, s, u, f);
+        let (sin, cos) = s[0].sin_cos();
+        let tau = p.viscous_friction * s[3];
+        let eq13 = p.wheel_coefficient() * x_acc + p.coupling(cos) * phi_acc
+            - (p.torque_per_amp * u - tau
+                + f * p.wheel_radius * cos
+                + p.body_mass * p.wheel_radius * p.com_height * s[1] * s[1] * sin);
+        let eq16 = p.coupling(cos) / p.wheel_radius * x_acc + p.pitch_inertia() * phi_acc
+            - (-p.torque_per_amp * u + tau + f * p.com_height + p.body_mass * p.gravity * p.com_height * sin);
+        (eq13, eq16)
+    }
+
+    #[test]
+    fn accelerations_satisfy_eq_13_and_16() {
+        let p = KrangParams::default();
+        for (s, u, f) in [
+            ([0.3, -1.2, 0.5, 0.7], 12.0, 300.0),
+            ([-2.0, 4.0, -3.0, -1.0], -50.0, 0.0),
+            ([3.0, 0.1, 0.0, 2.0], 0.0, -9000.0),
+        ] {
+            let (r13, r16) = residuals(&p, &s, u, f);
+            assert!(r13.abs() < EQUATION_TOL * 1e4, "eq13 residual {r13}");
+            assert!(r16.abs() < EQUATION_TOL * 1e4, "eq16 residual {r16}");
+        }
+    }
+
+    #[test]
+    fn upright_rest_is_an_equilibrium_and_tilt_falls_forward() {
+        let p = KrangParams::default();
+        assert_eq!(derivative(&p, &[0.0; 4], 0.0, 0.0), [0.0; 4]);
+        let d = derivative(&p, &[0.1, 0.0, 0.0, 0.0], 0.0, 0.0);
+        assert!(d[1] > 0.0, "gravity tips a forward-leaning body further forward");
+        let d = derivative(&p, &[0.0; 4], 10.0, 0.0);
+        assert!(d[3] > 0.0 && d[1] < 0.0, "positive current: wheel forward, body back");
+    }
+
+    #[test]
+    fn static_friction_holds_the_wheel_and_breaks_away() {
+        let mut p = KrangParams::default();
+        p.coulomb_static = 0.5;
+        p.coulomb_kinetic = 0.3;
+        let small = derivative(&p, &[0.0; 4], 1.0, 0.0);
+        assert!(small[3].abs() < 1e-12, "a small current cannot overcome static friction");
+        let large = derivative(&p, &[0.0; 4], 5000.0, 0.0);
+        assert!(large[3] > 0.0, "a large current breaks the wheel loose");
+        let moving = derivative(&p, &[0.0, 0.0, 0.0, 1.0], 0.0, 0.0);
+        let free = derivative(&KrangParams::default(), &[0.0, 0.0, 0.0, 1.0], 0.0, 0.0);
+        assert!(moving[3] < free[3], "kinetic friction decelerates a moving wheel");
+    }
+}

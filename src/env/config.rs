@@ -1,0 +1,237 @@
+//! The task an environment poses: plant, control period, limits, disturbances, noise, model
+//! randomisation and reward. One config is shared by every env of a batch.
+
+use crate::error::{KrangError, Result};
+use crate::integrate::{Stepper, DEFAULT_MAX_CURRENT};
+use crate::params::KrangParams;
+
+/// Default termination tilt, rad (0.5 rad ≈ 28.6°): past the report's largest recoverable
+/// tilt (21.8°, section 4.7), so an episode ends only once the body is beyond saving.
+pub const DEFAULT_PHI_LIMIT: f64 = 0.5;
+
+/// Default half-width of the uniform starting tilt, rad (≈ 2.9°).
+pub const DEFAULT_INITIAL_TILT: f64 = 0.05;
+
+/// A random kick per episode: a force at the centre of mass along the body's normal
+/// (section 4.2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KickDistribution {
+    /// Probability that an episode has a kick at all, in [0, 1].
+    pub probability: f64,
+    /// Uniform range of the force magnitude, N.
+    pub magnitude: (f64, f64),
+    /// Uniform range of the start time, s.
+    pub start: (f64, f64),
+    /// Duration, s (0.1 s in the report).
+    pub duration: f64,
+    /// Whether the sign is drawn at random (else the force is positive).
+    pub random_sign: bool,
+}
+
+impl Default for KickDistribution {
+    /// One kick per episode of up to 2000 N (the force of the report's sections 4.4–4.5),
+    /// either sign, for 0.1 s, starting between 1 s and 8 s.
+    fn default() -> Self {
+        KickDistribution {
+            probability: 1.0,
+            magnitude: (0.0, 2000.0),
+            start: (1.0, 8.0),
+            duration: 0.1,
+            random_sign: true,
+        }
+    }
+}
+
+/// A per-episode factor on one physical parameter: the true value is the nominal one times
+/// a factor drawn uniformly from `[low, high]` (the modelling errors of section 4.8).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParamRange {
+    /// A [`KrangParams`] field name, e.g. `"body_mass"`.
+    pub field: String,
+    /// Lowest factor, > 0.
+    pub low: f64,
+    /// Highest factor, ≥ `low`.
+    pub high: f64,
+}
+
+/// The per-step reward `r = 1 − min(c / cost_scale, 1)` with `c = sᵀQs + R u²`.
+///
+/// `r ∈ [0, 1]`: the constant 1 is the survival term, so falling (which ends the episode) is
+/// never better than staying up; in the linear, unsaturated regime the clip is inactive and
+/// maximising the return minimises the quadratic cost that LQR minimises (Q = I, R = 1,
+/// section 4.2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RewardWeights {
+    /// Diagonal of `Q`, per component of `[φ, φ̇, x, ẋ]` in SI units.
+    pub state: [f64; 4],
+    /// `R`, per A².
+    pub current: f64,
+    /// Cost at which the reward reaches 0. Default `R · (50 A)²`: full saturation.
+    pub cost_scale: f64,
+}
+
+impl Default for RewardWeights {
+    fn default() -> Self {
+        RewardWeights { state: [1.0; 4], current: 1.0, cost_scale: DEFAULT_MAX_CURRENT * DEFAULT_MAX_CURRENT }
+    }
+}
+
+impl RewardWeights {
+    /// The reward for the state reached and the current applied.
+    pub fn reward(&self, state: &[f64; 4], current: f64) -> f64 {
+        let mut cost = self.current * current * current;
+        for i in 0..4 {
+            cost += self.state[i] * state[i] * state[i];
+        }
+        1.0 - (cost / self.cost_scale).min(1.0)
+    }
+}
+
+/// Everything that defines the task, shared by all envs of a batch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvConfig {
+    /// Nominal plant; the true plant of an episode is this times the `randomization` factors.
+    pub params: KrangParams,
+    /// Control period and integration substep.
+    pub stepper: Stepper,
+    /// Current limit, A; `None` disables saturation.
+    pub max_current: Option<f64>,
+    /// Termination when `|φ| > phi_limit`, rad.
+    pub phi_limit: f64,
+    /// Termination when `|x| > x_limit`, m; `None`: never.
+    pub x_limit: Option<f64>,
+    /// Truncation after this many steps; `None`: never (a wrapper may truncate instead).
+    pub max_episode_steps: Option<u64>,
+    /// Half-widths of the uniform starting state around 0, in SI units per component.
+    pub initial_state_range: [f64; 4],
+    /// Standard deviation of the Gaussian measurement noise per component (section 4.9).
+    pub noise_std: [f64; 4],
+    /// Constant error added to the measured φ, rad: the COM-estimation error of section 4.8.4.
+    pub phi_bias: f64,
+    /// Random kicks; `None`: no kicks.
+    pub kick: Option<KickDistribution>,
+    /// Per-episode randomisation of the true parameters.
+    pub randomization: Vec<ParamRange>,
+    /// Reward weights.
+    pub reward: RewardWeights,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig {
+            params: KrangParams::default(),
+            stepper: Stepper::default(),
+            max_current: Some(DEFAULT_MAX_CURRENT),
+            phi_limit: DEFAULT_PHI_LIMIT,
+            x_limit: None,
+            max_episode_steps: None,
+            initial_state_range: [DEFAULT_INITIAL_TILT, 0.0, 0.0, 0.0],
+            noise_std: [0.0; 4],
+            phi_bias: 0.0,
+            kick: Some(KickDistribution::default()),
+            randomization: Vec::new(),
+            reward: RewardWeights::default(),
+        }
+    }
+}
+
+fn check(ok: bool, name: &str, range: &str, got: impl std::fmt::Display) -> Result<()> {
+    if ok {
+        Ok(())
+    } else {
+        Err(KrangError::invalid(name, format!("must be {range}, got {got}")))
+    }
+}
+
+fn finite_non_negative(name: &str, values: &[f64]) -> Result<()> {
+    for v in values {
+        check(v.is_finite() && *v >= 0.0, name, "finite and >= 0", v)?;
+    }
+    Ok(())
+}
+
+impl EnvConfig {
+    /// Checks every field; errors name the field and its valid range.
+    pub fn validate(&self) -> Result<()> {
+        self.params.validate()?;
+        Stepper::new(self.stepper.control_period, self.stepper.max_substep)?;
+        if let Some(limit) = self.max_current {
+            check(limit.is_finite() && limit > 0.0, "max_current", "a finite current > 0 A or None", limit)?;
+        }
+        check(self.phi_limit.is_finite() && self.phi_limit > 0.0, "phi_limit", "a finite angle > 0 rad", self.phi_limit)?;
+        if let Some(limit) = self.x_limit {
+            check(limit.is_finite() && limit > 0.0, "x_limit", "a finite distance > 0 m or None", limit)?;
+        }
+        if let Some(steps) = self.max_episode_steps {
+            check(steps >= 1, "max_episode_steps", "an integer >= 1 or None", steps)?;
+        }
+        finite_non_negative("initial_state_range", &self.initial_state_range)?;
+        finite_non_negative("noise_std", &self.noise_std)?;
+        check(self.phi_bias.is_finite(), "phi_bias", "a finite angle in rad", self.phi_bias)?;
+        if let Some(kick) = &self.kick {
+            kick.validate()?;
+        }
+        for range in &self.randomization {
+            self.params.get(&range.field)?;
+            let ok = range.low.is_finite() && range.high.is_finite() && range.low > 0.0 && range.high >= range.low;
+            check(ok, "randomization", "factor ranges with 0 < low <= high", format!("{}: ({}, {})", range.field, range.low, range.high))?;
+        }
+        finite_non_negative("reward weights", &self.reward.state)?;
+        finite_non_negative("reward weights", &[self.reward.current])?;
+        check(self.reward.cost_scale.is_finite() && self.reward.cost_scale > 0.0, "cost_scale", "finite and > 0", self.reward.cost_scale)
+    }
+}
+
+impl KickDistribution {
+    /// Checks the ranges: probability in [0, 1], magnitudes non-negative, ranges ordered,
+    /// duration non-negative, all finite.
+    pub fn validate(&self) -> Result<()> {
+        check((0.0..=1.0).contains(&self.probability), "kick_probability", "in [0, 1]", self.probability)?;
+        let (m0, m1) = self.magnitude;
+        check(m0.is_finite() && m1.is_finite() && 0.0 <= m0 && m0 <= m1, "kick_magnitude", "a range 0 <= low <= high in N", format!("({m0}, {m1})"))?;
+        let (s0, s1) = self.start;
+        check(s0.is_finite() && s1.is_finite() && 0.0 <= s0 && s0 <= s1, "kick_start", "a range 0 <= low <= high in s", format!("({s0}, {s1})"))?;
+        check(self.duration.is_finite() && self.duration >= 0.0, "kick_duration", "finite and >= 0 s", self.duration)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_config_is_valid() {
+        assert!(EnvConfig::default().validate().is_ok());
+    }
+
+    #[test]
+    fn invalid_fields_are_named() {
+        let cases: Vec<(&str, Box<dyn Fn(&mut EnvConfig)>)> = vec![
+            ("max_current", Box::new(|c| c.max_current = Some(-1.0))),
+            ("phi_limit", Box::new(|c| c.phi_limit = f64::NAN)),
+            ("noise_std", Box::new(|c| c.noise_std[0] = -0.1)),
+            ("control_period", Box::new(|c| c.stepper.control_period = 0.0)),
+            ("kick_probability", Box::new(|c| c.kick = Some(KickDistribution { probability: 2.0, ..Default::default() }))),
+            ("randomization", Box::new(|c| c.randomization = vec![ParamRange { field: "body_mass".into(), low: 1.2, high: 0.8 }])),
+            ("params", Box::new(|c| c.randomization = vec![ParamRange { field: "mass".into(), low: 0.8, high: 1.2 }])),
+        ];
+        for (name, mutate) in cases {
+            let mut config = EnvConfig::default();
+            mutate(&mut config);
+            match config.validate() {
+                Err(KrangError::InvalidArgument { name: got, .. }) => assert_eq!(got, name),
+                other => panic!("{name}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn reward_is_bounded_and_survival_positive() {
+        let w = RewardWeights::default();
+        assert_eq!(w.reward(&[0.0; 4], 0.0), 1.0);
+        assert_eq!(w.reward(&[0.0; 4], 50.0), 0.0);
+        assert_eq!(w.reward(&[10.0; 4], 500.0), 0.0);
+        let r = w.reward(&[0.1, 0.0, 0.0, 0.0], 10.0);
+        assert!((r - (1.0 - (0.01 + 100.0) / 2500.0)).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,7 @@
+//! The reinforcement-learning environment core: a task config, one env ([`slot`]) and a batch
+//! of envs stepped together ([`batch`]). The Python single env, vector env and SB3 VecEnv are
+//! all views of a [`batch::Batch`].
+
+pub mod batch;
+pub mod config;
+pub mod slot;

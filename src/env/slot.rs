@@ -1,0 +1,224 @@
+//! One environment: its random generator, its episode and its plant state. The batch holds a
+//! vector of these; the single env is a batch of one.
+
+use rand::SeedableRng;
+use rand::distr::{Distribution, StandardUniform};
+use rand_distr::StandardNormal;
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+use super::config::EnvConfig;
+use crate::dynamics::State;
+use crate::integrate::{control_step, Impulse};
+use crate::params::KrangParams;
+
+/// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ResetOverrides {
+    /// Exact starting state.
+    pub initial_state: Option<State>,
+    /// Exact kick: `Some(None)` for no kick at all, `Some(Some(k))` for the kick `k`.
+    pub impulse: Option<Option<Impulse>>,
+    /// Exact true parameters of the plant.
+    pub params: Option<KrangParams>,
+}
+
+/// What an env reports besides its observation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepInfo {
+    /// The true plant state `[φ, φ̇, x, ẋ]`.
+    pub state: State,
+    /// The applied current over the last period, A (0 after a reset).
+    pub current: f64,
+    /// The mean external force over the last period, N (0 after a reset).
+    pub force: f64,
+    /// Time since the episode started, s.
+    pub time: f64,
+}
+
+/// One env's transition.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EnvStep {
+    /// The measured state (noise and bias included), float64; the env casts it to float32.
+    pub observation: State,
+    /// The reward of the transition.
+    pub reward: f64,
+    /// The body fell, left the track or the state stopped being finite.
+    pub terminated: bool,
+    /// The step limit was reached.
+    pub truncated: bool,
+    /// True state, applied current and force, time.
+    pub info: StepInfo,
+    /// Under same-step autoreset: the last observation of the episode that just ended (then
+    /// `observation` and `info` belong to the new episode).
+    pub final_observation: Option<State>,
+    /// Under same-step autoreset: the last info of the episode that just ended.
+    pub final_info: Option<StepInfo>,
+}
+
+/// One environment.
+#[derive(Debug, Clone)]
+pub struct EnvSlot {
+    rng: Xoshiro256PlusPlus,
+    params: KrangParams,
+    state: State,
+    impulse: Option<Impulse>,
+    steps: u64,
+    /// The episode ended on the last step; under next-step autoreset the next step resets.
+    done: bool,
+    /// The last observation and info handed out, for batch resets that leave this env alone.
+    last: (State, StepInfo),
+}
+
+impl EnvSlot {
+    /// A fresh env whose generator is seeded with `seed`; call [`EnvSlot::reset`] before use.
+    pub fn new(seed: u64) -> Self {
+        EnvSlot {
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            params: KrangParams::default(),
+            state: [0.0; 4],
+            impulse: None,
+            steps: 0,
+            done: true,
+            last: ([0.0; 4], StepInfo::default()),
+        }
+    }
+
+    /// Reseeds the generator; the next reset draws from the new stream.
+    pub fn seed(&mut self, seed: u64) {
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+    }
+
+    /// The true parameters of the current episode.
+    pub fn params(&self) -> &KrangParams {
+        &self.params
+    }
+
+    /// The current episode's kick, if any.
+    pub fn impulse(&self) -> Option<&Impulse> {
+        self.impulse.as_ref()
+    }
+
+    /// The true plant state.
+    pub fn state(&self) -> &State {
+        &self.state
+    }
+
+    /// The last observation and info this env handed out.
+    pub fn last(&self) -> &(State, StepInfo) {
+        &self.last
+    }
+
+    /// Whether the episode ended on the last step.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// Time since the episode started, s.
+    pub fn time(&self, config: &EnvConfig) -> f64 {
+        // A multiple of the period, not a running sum, so that the time never drifts.
+        self.steps as f64 * config.stepper.control_period
+    }
+
+    /// Starts a new episode and returns its first observation and info.
+    ///
+    /// The draws always happen in the same order and number (parameters, starting state,
+    /// kick), whatever the overrides fix, so that an override never shifts the random stream
+    /// of later episodes.
+    pub fn reset(&mut self, config: &EnvConfig, overrides: &ResetOverrides) -> (State, StepInfo) {
+        let mut params = config.params;
+        for range in &config.randomization {
+            let factor = uniform(&mut self.rng, range.low, range.high);
+            if let Ok(nominal) = params.get(&range.field) {
+                // The field name was checked when the config was validated.
+                let _ = params.set(&range.field, nominal * factor);
+            }
+        }
+        let mut state = [0.0; 4];
+        for (s, half_width) in state.iter_mut().zip(config.initial_state_range) {
+            *s = uniform(&mut self.rng, -half_width, half_width);
+        }
+        let drawn_kick = self.draw_kick(config);
+        self.params = overrides.params.unwrap_or(params);
+        self.state = overrides.initial_state.unwrap_or(state);
+        self.impulse = overrides.impulse.unwrap_or(drawn_kick);
+        self.steps = 0;
+        self.done = false;
+        let info = StepInfo { state: self.state, current: 0.0, force: 0.0, time: 0.0 };
+        self.last = (self.measure(config), info);
+        self.last
+    }
+
+    fn draw_kick(&mut self, config: &EnvConfig) -> Option<Impulse> {
+        let kick = config.kick?;
+        let happens = uniform(&mut self.rng, 0.0, 1.0) < kick.probability;
+        let magnitude = uniform(&mut self.rng, kick.magnitude.0, kick.magnitude.1);
+        let negative = kick.random_sign && uniform(&mut self.rng, 0.0, 1.0) < 0.5;
+        let start = uniform(&mut self.rng, kick.start.0, kick.start.1);
+        happens.then_some(Impulse {
+            force: if negative { -magnitude } else { magnitude },
+            start,
+            duration: kick.duration,
+        })
+    }
+
+    /// Advances one control period under the commanded current (A, saturated here).
+    ///
+    /// A state that stops being finite (only possible without saturation and with an absurd
+    /// command) is not stored: the env keeps its last finite state and terminates, so that no
+    /// NaN reaches a user.
+    pub fn step(&mut self, config: &EnvConfig, command: f64) -> EnvStep {
+        let t0 = self.time(config);
+        let transition = control_step(
+            &self.params,
+            &config.stepper,
+            config.max_current,
+            &self.state,
+            command,
+            t0,
+            self.impulse.as_ref(),
+        );
+        let finite = transition.state.iter().all(|v| v.is_finite());
+        if finite {
+            self.state = transition.state;
+        }
+        self.steps += 1;
+        let [phi, _, x, _] = self.state;
+        let terminated = !finite
+            || phi.abs() > config.phi_limit
+            || config.x_limit.is_some_and(|limit| x.abs() > limit);
+        let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
+        self.done = terminated || truncated;
+        let info = StepInfo { state: self.state, current: transition.current, force: transition.force, time: self.time(config) };
+        self.last = (self.measure(config), info);
+        EnvStep {
+            observation: self.last.0,
+            reward: config.reward.reward(&self.state, transition.current),
+            terminated,
+            truncated,
+            info,
+            final_observation: None,
+            final_info: None,
+        }
+    }
+
+    /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in
+    /// index order) plus the bias on φ.
+    fn measure(&mut self, config: &EnvConfig) -> State {
+        let mut measured = self.state;
+        for (m, std) in measured.iter_mut().zip(config.noise_std) {
+            if std > 0.0 {
+                let z: f64 = StandardNormal.sample(&mut self.rng);
+                *m += std * z;
+            }
+        }
+        measured[0] += config.phi_bias;
+        measured
+    }
+}
+
+/// A uniform draw on `[low, high]`; a degenerate range still consumes one draw so that the
+/// stream stays aligned whatever the config.
+fn uniform(rng: &mut Xoshiro256PlusPlus, low: f64, high: f64) -> f64 {
+    let unit: f64 = StandardUniform.sample(rng);
+    low + (high - low) * unit
+}

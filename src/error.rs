@@ -1,0 +1,39 @@
+//! The one error type of the core. The binding layer maps it to Python exceptions.
+
+use thiserror::Error;
+
+/// Everything that can go wrong in the pure-Rust core.
+///
+/// Each variant names the offending argument so that the message reaching Python tells the
+/// user what to fix and what the valid range is.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum KrangError {
+    /// An argument is outside its valid range (non-finite, negative, wrong size, ...).
+    #[error("invalid {name}: {reason}")]
+    InvalidArgument { name: String, reason: String },
+    /// Matrix arguments whose shapes do not fit together.
+    #[error("shape mismatch for {name}: expected {expected}, got {got}")]
+    Shape { name: String, expected: String, got: String },
+    /// A numerical procedure (Riccati solver, matrix inverse, ...) did not succeed.
+    #[error("{0}")]
+    Numerical(String),
+}
+
+impl KrangError {
+    /// Shorthand for [`KrangError::InvalidArgument`].
+    pub fn invalid(name: impl Into<String>, reason: impl Into<String>) -> Self {
+        KrangError::InvalidArgument { name: name.into(), reason: reason.into() }
+    }
+
+    /// Shorthand for [`KrangError::Shape`].
+    pub fn shape(
+        name: impl Into<String>,
+        expected: impl Into<String>,
+        got: impl Into<String>,
+    ) -> Self {
+        KrangError::Shape { name: name.into(), expected: expected.into(), got: got.into() }
+    }
+}
+
+/// Result alias of the core.
+pub type Result<T> = std::result::Result<T, KrangError>;

@@ -1,0 +1,29 @@
+//! krang-env: a simulator of Krang, a two-wheeled balancing robot, as the wheeled inverted
+//! pendulum of the report "Towards Stable Balancing" (sections 3 and 4).
+//!
+//! Every module is pure Rust; the Python bindings live in `python` alone (feature `python`,
+//! turned on by maturin), which only converts arguments and results.
+//!
+//! * [`params`] — the physical parameters and their defaults.
+//! * [`dynamics`] — eq. 13/16/19: the state derivative, friction, energy.
+//! * [`linearize`] — the analytic linearisation about upright.
+//! * [`integrate`] — RK4 over a zero-order-hold control period, impulses, saturation.
+//! * [`simulate`] — the report's one-shot closed-loop simulation.
+//! * [`control`] — LQR, DLQR, zero-order-hold discretisation.
+//! * [`kalman`] — the two-state Kalman filter of section 4.9.1.
+//! * [`env`] — the reinforcement-learning environment core, single and batched.
+//! * [`rollout`] — batched closed-loop rollouts of linear feedback.
+
+pub mod control;
+pub mod dynamics;
+pub mod env;
+pub mod error;
+pub mod integrate;
+pub mod kalman;
+pub mod linearize;
+pub mod params;
+pub mod rollout;
+pub mod simulate;
+
+#[cfg(feature = "python")]
+mod python;

@@ -1,0 +1,92 @@
+//! Array arguments: anything NumPy can turn into float64, checked for shape and finiteness,
+//! and results handed back as NumPy arrays without copies where the buffer can be moved.
+
+use nalgebra::DMatrix;
+use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayLikeDyn};
+pub use numpy::PyUntypedArrayMethods;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+/// An array-like argument converted to float64 by NumPy.
+pub type ArrayArg<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
+
+fn shape_of(array: &ArrayArg<'_>) -> Vec<usize> {
+    array.shape().to_vec()
+}
+
+fn all_finite(name: &str, values: &[f64]) -> PyResult<()> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(PyValueError::new_err(format!("{name} must be finite (no NaN or inf)")))
+    }
+}
+
+fn flat(array: &ArrayArg<'_>) -> Vec<f64> {
+    array.as_array().iter().copied().collect()
+}
+
+/// A vector of exactly `N` finite numbers, given as shape `(N,)` or `(1, N)`.
+pub fn vector<const N: usize>(name: &str, array: &ArrayArg<'_>) -> PyResult<[f64; N]> {
+    let shape = shape_of(array);
+    let ok = shape == [N] || shape == [1, N];
+    if !ok {
+        return Err(PyValueError::new_err(format!("{name} must have shape ({N},), got {shape:?}")));
+    }
+    let values = flat(array);
+    all_finite(name, &values)?;
+    let mut out = [0.0; N];
+    out.copy_from_slice(&values);
+    Ok(out)
+}
+
+/// Rows of 4 finite numbers: shape `(4,)` (one row) or `(n, 4)`.
+pub fn rows4(name: &str, array: &ArrayArg<'_>) -> PyResult<Vec<[f64; 4]>> {
+    let shape = shape_of(array);
+    let rows = match shape.as_slice() {
+        [4] => 1,
+        [n, 4] if *n >= 1 => *n,
+        _ => return Err(PyValueError::new_err(format!("{name} must have shape (4,) or (n, 4) with n >= 1, got {shape:?}"))),
+    };
+    let values = flat(array);
+    all_finite(name, &values)?;
+    Ok((0..rows).map(|i| [values[4 * i], values[4 * i + 1], values[4 * i + 2], values[4 * i + 3]]).collect())
+}
+
+/// A finite 2-D matrix, python-control style: a scalar is 1×1 and a vector a single row.
+pub fn matrix(name: &str, array: &ArrayArg<'_>) -> PyResult<DMatrix<f64>> {
+    let shape = shape_of(array);
+    let (rows, cols) = match shape.as_slice() {
+        [] => (1, 1),
+        [n] => (1, *n),
+        [r, c] => (*r, *c),
+        _ => return Err(PyValueError::new_err(format!("{name} must be 2-D, got shape {shape:?}"))),
+    };
+    let values = flat(array);
+    all_finite(name, &values)?;
+    Ok(DMatrix::from_row_slice(rows, cols, &values))
+}
+
+/// A matrix as a C-ordered NumPy array.
+pub fn matrix_out<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+/// A vector as a NumPy array.
+pub fn vector_out<'py>(py: Python<'py>, values: Vec<f64>) -> Bound<'py, PyArray1<f64>> {
+    Array1::from_vec(values).into_pyarray(py)
+}
+
+/// A flat buffer as an `(n, 4)` array (moved, not copied).
+pub fn rows4_out<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>) -> PyResult<Bound<'py, PyArray2<T>>> {
+    let n = values.len() / 4;
+    let array = Array2::from_shape_vec((n, 4), values).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(array.into_pyarray(py))
+}
+
+/// A flat env-major buffer as an `(n, records, width)` array (moved, not copied).
+pub fn cube_out<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, n: usize, records: usize, width: usize) -> PyResult<Bound<'py, PyArray3<T>>> {
+    let array = Array3::from_shape_vec((n, records, width), values).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(array.into_pyarray(py))
+}

@@ -1,0 +1,142 @@
+//! Bindings of the LQR tools and the Kalman filter.
+
+use nalgebra::{DMatrix, Matrix2, Vector2};
+use numpy::ndarray::Array1;
+use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+
+use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg};
+use super::to_py_err;
+use crate::control::LqrSolution;
+use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
+
+type LqrOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<Complex64>>);
+
+fn lqr_out<'py>(py: Python<'py>, solution: LqrSolution) -> LqrOut<'py> {
+    let eigenvalues: Array1<Complex64> =
+        solution.closed_loop_eigenvalues.iter().map(|z| Complex64::new(z.re, z.im)).collect();
+    (matrix_out(py, &solution.gain), matrix_out(py, &solution.riccati), eigenvalues.into_pyarray(py))
+}
+
+fn lq_args(a: &ArrayArg<'_>, b: &ArrayArg<'_>, q: &ArrayArg<'_>, r: &ArrayArg<'_>) -> PyResult<[DMatrix<f64>; 4]> {
+    Ok([matrix("A", a)?, matrix("B", b)?, matrix("Q", q)?, matrix("R", r)?])
+}
+
+#[pyfunction]
+#[pyo3(name = "lqr", signature = (A, B, Q, R))]
+#[allow(non_snake_case)]
+fn lqr_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, Q: ArrayArg<'py>, R: ArrayArg<'py>) -> PyResult<LqrOut<'py>> {
+    let [a, b, q, r] = lq_args(&A, &B, &Q, &R)?;
+    let solution = py.detach(|| crate::control::lqr(&a, &b, &q, &r)).map_err(to_py_err)?;
+    Ok(lqr_out(py, solution))
+}
+
+#[pyfunction]
+#[pyo3(name = "dlqr", signature = (A, B, Q, R))]
+#[allow(non_snake_case)]
+fn dlqr_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, Q: ArrayArg<'py>, R: ArrayArg<'py>) -> PyResult<LqrOut<'py>> {
+    let [a, b, q, r] = lq_args(&A, &B, &Q, &R)?;
+    let solution = py.detach(|| crate::control::dlqr(&a, &b, &q, &r)).map_err(to_py_err)?;
+    Ok(lqr_out(py, solution))
+}
+
+#[pyfunction]
+#[pyo3(name = "discretize", signature = (A, B, dt))]
+#[allow(non_snake_case)]
+fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: f64) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    let (a, b) = (matrix("A", &A)?, matrix("B", &B)?);
+    let (ad, bd) = crate::control::discretize(&a, &b, dt).map_err(to_py_err)?;
+    Ok((matrix_out(py, &ad), matrix_out(py, &bd)))
+}
+
+fn matrix2(name: &str, value: Option<ArrayArg<'_>>, default_diagonal: f64) -> PyResult<Matrix2<f64>> {
+    match value {
+        None => Ok(Matrix2::identity() * default_diagonal),
+        Some(array) => {
+            let m = matrix(name, &array)?;
+            if m.shape() != (2, 2) {
+                return Err(to_py_err(crate::error::KrangError::shape(name, "2×2", format!("{}×{}", m.nrows(), m.ncols()))));
+            }
+            Ok(Matrix2::new(m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]))
+        }
+    }
+}
+
+fn matrix2_out<'py>(py: Python<'py>, m: &Matrix2<f64>) -> Bound<'py, PyArray2<f64>> {
+    matrix_out(py, &DMatrix::from_fn(2, 2, |i, j| m[(i, j)]))
+}
+
+/// The two-state Kalman filter of section 4.9.1 (see the `.pyi` stub).
+#[pyclass(name = "KalmanFilter", module = "krang_env._core")]
+pub struct PyKalmanFilter {
+    inner: KalmanFilter,
+}
+
+#[pymethods]
+impl PyKalmanFilter {
+    #[new]
+    #[pyo3(signature = (sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
+    fn new(sample_time: f64, process_noise: Option<ArrayArg<'_>>, measurement_noise: Option<ArrayArg<'_>>) -> PyResult<Self> {
+        let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
+        let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
+        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time, q, r).map_err(to_py_err)? })
+    }
+
+    /// Restarts from the estimate `x0` (default zeros) with the initial covariance.
+    #[pyo3(signature = (x0=None))]
+    fn reset(&mut self, x0: Option<ArrayArg<'_>>) -> PyResult<()> {
+        let x0 = x0.map(|x| vector::<2>("x0", &x)).transpose()?.unwrap_or([0.0; 2]);
+        self.inner.reset(Vector2::new(x0[0], x0[1]));
+        Ok(())
+    }
+
+    /// Propagates the estimate one sample ahead.
+    fn predict(&mut self) {
+        self.inner.predict();
+    }
+
+    /// Corrects the estimate with the measurement `z = [phi, phidot]`.
+    fn update(&mut self, z: ArrayArg<'_>) -> PyResult<()> {
+        let z = vector::<2>("z", &z)?;
+        self.inner.update(Vector2::new(z[0], z[1]));
+        Ok(())
+    }
+
+    /// `predict()` then `update(z)`; returns the new estimate.
+    fn step<'py>(&mut self, py: Python<'py>, z: ArrayArg<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let z = vector::<2>("z", &z)?;
+        let x = self.inner.step(Vector2::new(z[0], z[1]));
+        Ok(vector_out(py, vec![x[0], x[1]]))
+    }
+
+    /// The estimate `[phi, phidot]`.
+    #[getter]
+    fn estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        let x = self.inner.estimate();
+        vector_out(py, vec![x[0], x[1]])
+    }
+
+    /// The error covariance `P`.
+    #[getter]
+    fn covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        matrix2_out(py, &self.inner.covariance())
+    }
+
+    /// The sample time `T_s`, s.
+    #[getter]
+    fn sample_time(&self) -> f64 {
+        self.inner.sample_time()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("KalmanFilter(sample_time={})", self.inner.sample_time())
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyKalmanFilter>()?;
+    m.add_function(wrap_pyfunction!(lqr_py, m)?)?;
+    m.add_function(wrap_pyfunction!(dlqr_py, m)?)?;
+    m.add_function(wrap_pyfunction!(discretize_py, m)?)?;
+    Ok(())
+}

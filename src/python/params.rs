@@ -1,0 +1,94 @@
+//! `KrangParams` for Python: an immutable wrapper of [`crate::params::KrangParams`].
+
+use pyo3::exceptions::{PyAttributeError, PyTypeError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+use super::to_py_err;
+use crate::params::KrangParams;
+
+/// Physical parameters of Krang, SI units; see the `.pyi` stub for each field.
+#[pyclass(name = "KrangParams", module = "krang_env._core", frozen, eq, from_py_object)]
+#[derive(Clone, PartialEq)]
+pub struct PyKrangParams {
+    pub inner: KrangParams,
+}
+
+/// Applies keyword overrides from a dict onto `params`, validating names and types.
+pub fn apply_overrides(mut params: KrangParams, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<KrangParams> {
+    if let Some(overrides) = overrides {
+        for (key, value) in overrides.iter() {
+            let name: String = key.extract().map_err(|_| PyTypeError::new_err("KrangParams field names must be strings"))?;
+            params.get(&name).map_err(to_py_err)?;
+            let number: f64 = value.extract().map_err(|_| {
+                PyTypeError::new_err(format!("{name} must be a real number, got {}", type_name(&value)))
+            })?;
+            params.set(&name, number).map_err(to_py_err)?;
+        }
+    }
+    params.validate().map_err(to_py_err)?;
+    Ok(params)
+}
+
+fn type_name(value: &Bound<'_, PyAny>) -> String {
+    value.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+#[pymethods]
+impl PyKrangParams {
+    #[new]
+    #[pyo3(signature = (**overrides))]
+    fn new(overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        Ok(PyKrangParams { inner: apply_overrides(KrangParams::default(), overrides)? })
+    }
+
+    /// A copy with some fields changed.
+    #[pyo3(signature = (**changes))]
+    fn replace(&self, changes: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        Ok(PyKrangParams { inner: apply_overrides(self.inner, changes)? })
+    }
+
+    /// All fields as a dict, in declaration order.
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let dict = PyDict::new(py);
+        for name in KrangParams::field_names() {
+            dict.set_item(name, self.inner.get(name).map_err(to_py_err)?)?;
+        }
+        Ok(dict)
+    }
+
+    /// Field names, in declaration order.
+    #[classattr]
+    fn fields<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        PyTuple::new(py, KrangParams::field_names().collect::<Vec<_>>())
+    }
+
+    fn __getattr__(&self, name: &str) -> PyResult<f64> {
+        self.inner
+            .get(name)
+            .map_err(|_| PyAttributeError::new_err(format!("'KrangParams' object has no attribute {name:?}")))
+    }
+
+    fn __dir__(&self) -> Vec<&'static str> {
+        let mut names: Vec<&'static str> = KrangParams::field_names().collect();
+        names.extend(["replace", "to_dict", "fields"]);
+        names
+    }
+
+    fn __repr__(&self) -> String {
+        let fields: Vec<String> = KrangParams::field_names()
+            .map(|name| format!("{name}={:?}", self.inner.get(name).unwrap_or(f64::NAN)))
+            .collect();
+        format!("KrangParams({})", fields.join(", "))
+    }
+
+    /// Pickling: `KrangParams(**self.to_dict())`.
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        Ok((PyTuple::empty(py), self.to_dict(py)?))
+    }
+}
+
+/// The parameters an optional `params` argument stands for: the defaults when `None`.
+pub fn params_or_default(params: Option<&PyKrangParams>) -> KrangParams {
+    params.map_or_else(KrangParams::default, |p| p.inner)
+}

@@ -1,0 +1,132 @@
+//! Binding of the batch rollout engine.
+
+use nalgebra::Matrix2;
+use numpy::ndarray::Array1;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyAny;
+
+use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
+use super::env::PyTaskConfig;
+use super::params::PyKrangParams;
+use super::physics::impulse_from_tuple;
+use super::to_py_err;
+use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
+use crate::rollout::{rollout as rollout_core, KalmanSettings, RolloutSpec};
+
+/// Results of `rollout` (see the `.pyi` stub).
+#[pyclass(name = "RolloutResult", module = "krang_env._core", frozen)]
+pub struct PyRolloutResult {
+    /// True states, (N, R + 1, 4).
+    #[pyo3(get)]
+    states: Py<PyArray3<f64>>,
+    /// Measured states the controller saw, (N, R, 4).
+    #[pyo3(get)]
+    measured: Py<PyArray3<f64>>,
+    /// The controller's input (Kalman estimate where enabled), (N, R, 4).
+    #[pyo3(get)]
+    estimated: Py<PyArray3<f64>>,
+    /// Applied currents, (N, R).
+    #[pyo3(get)]
+    currents: Py<PyArray2<f64>>,
+    /// Whether each env fell, (N,).
+    #[pyo3(get)]
+    fell: Py<PyArray1<bool>>,
+    /// Step of the fall or -1, (N,).
+    #[pyo3(get)]
+    fall_step: Py<PyArray1<i64>>,
+    /// Quadratic cost integral per env, (N,).
+    #[pyo3(get)]
+    cost: Py<PyArray1<f64>>,
+    /// Seconds between records.
+    #[pyo3(get)]
+    record_period: f64,
+}
+
+#[pymethods]
+impl PyRolloutResult {
+    /// Times of the state records, s, (R + 1,).
+    #[getter]
+    fn t<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let records = self.states.bind(py).shape()[1];
+        Ok(vector_out(py, (0..records).map(|r| r as f64 * self.record_period).collect()))
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let shape = self.states.bind(py).shape().to_vec();
+        format!("RolloutResult(num_envs={}, records={})", shape[0], shape[1] - 1)
+    }
+}
+
+/// One `KrangParams` for all envs or a sequence of one per env.
+fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::params::KrangParams>> {
+    let Some(params) = params else { return Ok(Vec::new()) };
+    if let Ok(one) = params.cast::<PyKrangParams>() {
+        return Ok(vec![one.get().inner]);
+    }
+    let many: Vec<PyKrangParams> = params.extract()?;
+    Ok(many.into_iter().map(|p| p.inner).collect())
+}
+
+/// One `(force, start, duration)` for all envs, or a sequence of one (or None) per env.
+fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::integrate::Impulse>>> {
+    let Some(impulse) = impulse else { return Ok(Vec::new()) };
+    if let Ok(one) = impulse.extract::<(f64, f64, f64)>() {
+        return Ok(vec![impulse_from_tuple(Some(one))?]);
+    }
+    let many: Vec<Option<(f64, f64, f64)>> = impulse.extract()?;
+    many.into_iter().map(impulse_from_tuple).collect()
+}
+
+#[pyfunction]
+#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=0, record_every=1, num_threads=1))]
+#[allow(clippy::too_many_arguments)]
+fn rollout<'py>(
+    py: Python<'py>,
+    gains: ArrayArg<'py>,
+    initial_states: ArrayArg<'py>,
+    steps: usize,
+    config: PyRef<'py, PyTaskConfig>,
+    params: Option<&Bound<'py, PyAny>>,
+    impulse: Option<&Bound<'py, PyAny>>,
+    kalman: bool,
+    seed: u64,
+    record_every: usize,
+    num_threads: usize,
+) -> PyResult<PyRolloutResult> {
+    let spec = RolloutSpec {
+        config: config.inner.clone(),
+        gains: rows4("gains", &gains)?,
+        initial_states: rows4("initial_states", &initial_states)?,
+        plant_params: params_list(params)?,
+        impulses: impulse_list(impulse)?,
+        steps,
+        kalman: kalman.then(|| KalmanSettings {
+            process_noise: Matrix2::identity() * DEFAULT_PROCESS_NOISE,
+            measurement_noise: Matrix2::identity() * DEFAULT_MEASUREMENT_NOISE,
+        }),
+        seed,
+        record_every,
+    };
+    let result = py.detach(|| rollout_core(&spec, num_threads)).map_err(to_py_err)?;
+    let (n, r) = (result.num_envs, result.records);
+    Ok(PyRolloutResult {
+        states: cube_out(py, result.states, n, r + 1, 4)?.unbind(),
+        measured: cube_out(py, result.measured, n, r, 4)?.unbind(),
+        estimated: cube_out(py, result.estimated, n, r, 4)?.unbind(),
+        currents: numpy::ndarray::Array2::from_shape_vec((n, r), result.currents)
+            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))?
+            .into_pyarray(py)
+            .unbind(),
+        fell: Array1::from_vec(result.fell).into_pyarray(py).unbind(),
+        fall_step: Array1::from_vec(result.fall_step).into_pyarray(py).unbind(),
+        cost: Array1::from_vec(result.cost).into_pyarray(py).unbind(),
+        record_period: spec.config.stepper.control_period * record_every as f64,
+    })
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyRolloutResult>()?;
+    m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    Ok(())
+}

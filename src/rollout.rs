@@ -1,0 +1,246 @@
+//! Closed-loop rollouts of a linear state-feedback policy `u = −K ŝ` for N envs × T steps,
+//! entirely in Rust: the engine of gain, period and region-of-attraction sweeps.
+//!
+//! Each env is an [`EnvSlot`] stepped exactly as the environments step it, so a rollout and
+//! an env driven by the same gains produce the same trajectory.
+
+use nalgebra::{Matrix2, Vector2};
+use rayon::prelude::*;
+
+use crate::dynamics::State;
+use crate::env::config::EnvConfig;
+use crate::env::slot::{EnvSlot, ResetOverrides};
+use crate::error::{KrangError, Result};
+use crate::integrate::Impulse;
+use crate::kalman::KalmanFilter;
+use crate::params::KrangParams;
+use crate::simulate::dot;
+
+/// Noise covariances of the Kalman filter on `[φ, φ̇]` (section 4.9.1, eq. 28).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KalmanSettings {
+    /// Process noise covariance `Q`.
+    pub process_noise: Matrix2<f64>,
+    /// Measurement noise covariance `R`.
+    pub measurement_noise: Matrix2<f64>,
+}
+
+/// A batch of rollouts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RolloutSpec {
+    /// Task: control period, current limit, noise, bias, fall limit, reward weights (for the
+    /// cost). Its kick distribution and randomisation apply where `impulses` and
+    /// `plant_params` leave them free.
+    pub config: EnvConfig,
+    /// `K` per env (or one for all), `u = −K ŝ`.
+    pub gains: Vec<[f64; 4]>,
+    /// Starting state per env; its length is N.
+    pub initial_states: Vec<State>,
+    /// True plant per env (or one for all); empty: drawn from `config`.
+    pub plant_params: Vec<KrangParams>,
+    /// Kick per env (or one for all); empty: drawn from `config`.
+    pub impulses: Vec<Option<Impulse>>,
+    /// Number of control periods T.
+    pub steps: usize,
+    /// Optional Kalman filter on the measured `[φ, φ̇]`.
+    pub kalman: Option<KalmanSettings>,
+    /// Env `i`'s generator is seeded with `seed + i`.
+    pub seed: u64,
+    /// Keep every `record_every`-th step; must divide `steps`.
+    pub record_every: usize,
+}
+
+/// Rollout results, env-major (`[env][record][component]` flattened).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RolloutResult {
+    /// Number of envs N.
+    pub num_envs: usize,
+    /// Records per env R = T / record_every.
+    pub records: usize,
+    /// True states at steps 0, every, 2·every, …, T: N × (R + 1) × 4.
+    pub states: Vec<f64>,
+    /// Measured states seen at the recorded steps: N × R × 4.
+    pub measured: Vec<f64>,
+    /// The controller's input ŝ (the Kalman estimate where enabled): N × R × 4.
+    pub estimated: Vec<f64>,
+    /// Applied current at the recorded steps: N × R.
+    pub currents: Vec<f64>,
+    /// Whether each env fell (|φ| passed the limit or the state stopped being finite).
+    pub fell: Vec<bool>,
+    /// The step at which it fell, or −1. A fallen env is held where it fell.
+    pub fall_step: Vec<i64>,
+    /// `∫ (sᵀQs + R u²) dt` per env until the end or the fall, with the config's weights.
+    pub cost: Vec<f64>,
+}
+
+/// Longest rollout accepted, in recorded values per batch: bounds memory at about 8 GB.
+pub const MAX_RECORDED_VALUES: usize = 1 << 30;
+
+/// A per-env argument holds one entry for all envs or one per env (or none, where allowed).
+fn check_per_env<T>(name: &str, values: &[T], n: usize) -> Result<()> {
+    if values.len() > 1 && values.len() != n {
+        return Err(KrangError::shape(name, format!("1 or {n} entries (one per env)"), values.len().to_string()));
+    }
+    Ok(())
+}
+
+impl RolloutSpec {
+    fn validate(&self) -> Result<()> {
+        self.config.validate()?;
+        let n = self.initial_states.len();
+        if n == 0 {
+            return Err(KrangError::invalid("initial_states", "must hold at least one state"));
+        }
+        if self.gains.is_empty() {
+            return Err(KrangError::invalid("gains", "must hold one gain vector, or one per env"));
+        }
+        check_per_env("gains", &self.gains, n)?;
+        check_per_env("params", &self.plant_params, n)?;
+        check_per_env("impulse", &self.impulses, n)?;
+        if self.gains.iter().flatten().any(|k| !k.is_finite()) {
+            return Err(KrangError::invalid("gains", "must be finite"));
+        }
+        if self.initial_states.iter().flatten().any(|s| !s.is_finite()) {
+            return Err(KrangError::invalid("initial_states", "must be finite"));
+        }
+        for p in &self.plant_params {
+            p.validate()?;
+        }
+        for k in self.impulses.iter().flatten() {
+            k.validate()?;
+        }
+        if self.steps == 0 {
+            return Err(KrangError::invalid("steps", "must be an integer >= 1, got 0"));
+        }
+        if self.record_every == 0 || self.steps % self.record_every != 0 {
+            return Err(KrangError::invalid("record_every", format!("must be >= 1 and divide steps = {}, got {}", self.steps, self.record_every)));
+        }
+        let records = self.steps / self.record_every;
+        if n.saturating_mul(records + 1).saturating_mul(13) > MAX_RECORDED_VALUES {
+            return Err(KrangError::invalid("steps", "N × steps / record_every is too large to record; raise record_every"));
+        }
+        if let Some(k) = &self.kalman {
+            KalmanFilter::new(self.config.stepper.control_period, k.process_noise, k.measurement_noise)?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the rollouts on `num_threads` threads (≥ 1); results do not depend on the count.
+pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> {
+    spec.validate()?;
+    if num_threads == 0 {
+        return Err(KrangError::invalid("num_threads", "must be an integer >= 1, got 0"));
+    }
+    let n = spec.initial_states.len();
+    let records = spec.steps / spec.record_every;
+    let mut result = RolloutResult {
+        num_envs: n,
+        records,
+        states: vec![0.0; n * (records + 1) * 4],
+        measured: vec![0.0; n * records * 4],
+        estimated: vec![0.0; n * records * 4],
+        currents: vec![0.0; n * records],
+        fell: vec![false; n],
+        fall_step: vec![-1; n],
+        cost: vec![0.0; n],
+    };
+    let chunks: Vec<(usize, EnvRecord)> = result
+        .states
+        .chunks_mut((records + 1) * 4)
+        .zip(result.measured.chunks_mut(records * 4))
+        .zip(result.estimated.chunks_mut(records * 4))
+        .zip(result.currents.chunks_mut(records))
+        .zip(result.fell.iter_mut().zip(result.fall_step.iter_mut()).zip(result.cost.iter_mut()))
+        .map(|((((states, measured), estimated), currents), ((fell, fall_step), cost))| EnvRecord {
+            states,
+            measured,
+            estimated,
+            currents,
+            fell,
+            fall_step,
+            cost,
+        })
+        .enumerate()
+        .collect();
+    let run = |(i, record): (usize, EnvRecord)| run_env(spec, i, record);
+    if num_threads == 1 {
+        chunks.into_iter().for_each(run);
+    } else {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(num_threads)
+            .build()
+            .map_err(|e| KrangError::Numerical(format!("could not start {num_threads} threads: {e}")))?;
+        pool.install(|| chunks.into_par_iter().with_min_len(16).for_each(run));
+    }
+    Ok(result)
+}
+
+/// One env's slices of the result arrays.
+struct EnvRecord<'a> {
+    states: &'a mut [f64],
+    measured: &'a mut [f64],
+    estimated: &'a mut [f64],
+    currents: &'a mut [f64],
+    fell: &'a mut bool,
+    fall_step: &'a mut i64,
+    cost: &'a mut f64,
+}
+
+fn run_env(spec: &RolloutSpec, i: usize, out: EnvRecord) {
+    // One entry serves every env; otherwise env i takes entry i (lengths were validated).
+    let at = |len: usize| i.min(len.saturating_sub(1));
+    let config = &spec.config;
+    let gains = spec.gains[at(spec.gains.len())];
+    let overrides = ResetOverrides {
+        initial_state: Some(spec.initial_states[i]),
+        impulse: (!spec.impulses.is_empty()).then(|| spec.impulses[at(spec.impulses.len())]),
+        params: (!spec.plant_params.is_empty()).then(|| spec.plant_params[at(spec.plant_params.len())]),
+    };
+    let mut slot = EnvSlot::new(spec.seed.wrapping_add(i as u64));
+    let (mut measured, _) = slot.reset(config, &overrides);
+    let mut filter = spec.kalman.as_ref().and_then(|k| {
+        KalmanFilter::new(config.stepper.control_period, k.process_noise, k.measurement_noise).ok()
+    });
+    if let Some(f) = filter.as_mut() {
+        f.reset(Vector2::new(measured[0], measured[1]));
+    }
+    let dt = config.stepper.control_period;
+    let every = spec.record_every;
+    out.states[..4].copy_from_slice(slot.state());
+    for k in 0..spec.steps {
+        let seen = measured;
+        let mut estimate = seen;
+        // The first measurement initialised the filter; each later one is filtered.
+        if let (Some(f), true) = (filter.as_mut(), k > 0) {
+            let x = f.step(Vector2::new(measured[0], measured[1]));
+            estimate[0] = x[0];
+            estimate[1] = x[1];
+        }
+        let mut applied = 0.0;
+        if !*out.fell {
+            let step = slot.step(config, -dot(&gains, &estimate));
+            measured = step.observation;
+            applied = step.info.current;
+            *out.cost += dt * (quadratic_state_cost(config, &step.info.state) + config.reward.current * applied * applied);
+            if step.terminated {
+                *out.fell = true;
+                *out.fall_step = k as i64 + 1;
+            }
+        }
+        if k % every == 0 {
+            let r = k / every;
+            out.measured[4 * r..4 * r + 4].copy_from_slice(&seen);
+            out.estimated[4 * r..4 * r + 4].copy_from_slice(&estimate);
+            out.currents[r] = applied;
+        }
+        if (k + 1) % every == 0 {
+            let r = (k + 1) / every;
+            out.states[4 * r..4 * r + 4].copy_from_slice(slot.state());
+        }
+    }
+}
+
+fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
+    (0..4).map(|j| config.reward.state[j] * s[j] * s[j]).sum()
+}
