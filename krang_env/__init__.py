@@ -19,12 +19,18 @@ from krang_env._core import (
     simulate,
 )
 
+from krang_env.envs import KrangBalanceEnv
+from krang_env.registration import register_envs
+
 __version__ = "0.1.0"
+
+register_envs()
 
 __all__ = [
     "DEFAULT_CONTROL_PERIOD",
     "DEFAULT_MAX_CURRENT",
     "KalmanFilter",
+    "KrangBalanceEnv",
     "KrangParams",
     "Simulation",
     "discretize",
@@ -33,5 +39,6 @@ __all__ = [
     "energy",
     "linearize",
     "lqr",
+    "register_envs",
     "simulate",
 ]

@@ -58,8 +58,8 @@ impl KalmanFilter {
     /// not propagate.
     ///
     /// # Errors
-    /// [`KrangError::InvalidArgument`] naming the argument if `sample_time` is not finite and
-    /// > 0, `process_noise` is not a finite symmetric positive semidefinite matrix, or
+    /// [`KrangError::InvalidArgument`] naming the argument if `sample_time` is not a finite
+    /// number > 0, `process_noise` is not a finite symmetric positive semidefinite matrix, or
     /// `measurement_noise` is not a finite symmetric positive definite matrix.
     pub fn new(
         sample_time: f64,
@@ -199,11 +199,17 @@ fn symmetric_part(m: Matrix2<f64>) -> Matrix2<f64> {
 /// PD ⇔ the first diagonal entry and the determinant are > 0.
 fn checked_covariance(name: &str, m: Matrix2<f64>, definite: bool) -> Result<Matrix2<f64>> {
     if !m.iter().all(|v| v.is_finite()) {
-        return Err(KrangError::invalid(name, "all entries must be finite (no NaN or infinity)"));
+        return Err(KrangError::invalid(
+            name,
+            "all entries must be finite (no NaN or infinity)",
+        ));
     }
     let scale = m.amax();
     if (m[(0, 1)] - m[(1, 0)]).abs() > SYMMETRY_RTOL * scale {
-        return Err(KrangError::invalid(name, format!("{name} must be symmetric")));
+        return Err(KrangError::invalid(
+            name,
+            format!("{name} must be symmetric"),
+        ));
     }
     let s = symmetric_part(m);
     let det = s[(0, 0)] * s[(1, 1)] - s[(0, 1)] * s[(0, 1)];
@@ -215,8 +221,15 @@ fn checked_covariance(name: &str, m: Matrix2<f64>, definite: bool) -> Result<Mat
     if ok {
         Ok(s)
     } else {
-        let kind = if definite { "positive definite" } else { "positive semidefinite" };
-        Err(KrangError::invalid(name, format!("{name} must be symmetric {kind}")))
+        let kind = if definite {
+            "positive definite"
+        } else {
+            "positive semidefinite"
+        };
+        Err(KrangError::invalid(
+            name,
+            format!("{name} must be symmetric {kind}"),
+        ))
     }
 }
 
@@ -263,7 +276,10 @@ mod tests {
 
     impl Lcg {
         fn uniform(&mut self) -> f64 {
-            self.0 = self.0.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            self.0 = self
+                .0
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
             (self.0 >> 11) as f64 / (1u64 << 53) as f64
         }
 
@@ -274,7 +290,10 @@ mod tests {
     }
 
     fn assert_spd(p: &Matrix2<f64>) {
-        assert!((p[(0, 1)] - p[(1, 0)]).abs() <= SYMMETRY_TOL, "P not symmetric: {p}");
+        assert!(
+            (p[(0, 1)] - p[(1, 0)]).abs() <= SYMMETRY_TOL,
+            "P not symmetric: {p}"
+        );
         let det = p[(0, 0)] * p[(1, 1)] - p[(0, 1)] * p[(1, 0)];
         assert!(p[(0, 0)] > 0.0 && det > 0.0, "P not positive definite: {p}");
     }
@@ -329,10 +348,16 @@ mod tests {
         let posterior = &prior - correction;
         let p = to_dynamic(filter.covariance());
         let error = (&p - &posterior).norm() / posterior.norm();
-        assert!(error < STEADY_STATE_TOL, "P = {p}, DARE posterior = {posterior}, error {error:e}");
+        assert!(
+            error < STEADY_STATE_TOL,
+            "P = {p}, DARE posterior = {posterior}, error {error:e}"
+        );
         filter.predict();
         let prior_error = (to_dynamic(filter.covariance()) - &prior).norm() / prior.norm();
-        assert!(prior_error < STEADY_STATE_TOL, "prior error {prior_error:e}");
+        assert!(
+            prior_error < STEADY_STATE_TOL,
+            "prior error {prior_error:e}"
+        );
     }
 
     #[test]
@@ -357,7 +382,10 @@ mod tests {
         let gain = prior * (prior + Matrix2::identity()).try_inverse().unwrap();
         let estimate = filter.step(z);
         let expected = gain * z;
-        assert!((estimate - expected).amax() < 1e-15, "{estimate} vs {expected}");
+        assert!(
+            (estimate - expected).amax() < 1e-15,
+            "{estimate} vs {expected}"
+        );
         assert!((filter.covariance() - (Matrix2::identity() - gain) * prior).amax() < 1e-15);
     }
 
@@ -382,7 +410,10 @@ mod tests {
         // Singular: acceptable process noise, not acceptable measurement noise.
         let singular = Matrix2::new(1.0, 0.0, 0.0, 0.0);
         assert!(KalmanFilter::new(TS, singular, r).is_ok());
-        assert_eq!(name_of(KalmanFilter::new(TS, q, singular)), "measurement_noise");
+        assert_eq!(
+            name_of(KalmanFilter::new(TS, q, singular)),
+            "measurement_noise"
+        );
     }
 
     #[test]

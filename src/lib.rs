@@ -11,6 +11,7 @@
 //! * [`simulate`] — the report's one-shot closed-loop simulation.
 //! * [`control`] — LQR, DLQR, zero-order-hold discretisation.
 //! * [`kalman`] — the two-state Kalman filter of section 4.9.1.
+//! * [`kalman_bank`] — one filter per env, for batched estimation.
 //! * [`env`] — the reinforcement-learning environment core, single and batched.
 //! * [`rollout`] — batched closed-loop rollouts of linear feedback.
 
@@ -20,6 +21,7 @@ pub mod env;
 pub mod error;
 pub mod integrate;
 pub mod kalman;
+pub mod kalman_bank;
 pub mod linearize;
 pub mod params;
 pub mod rollout;

@@ -4,7 +4,7 @@
 //! Each env is an [`EnvSlot`] stepped exactly as the environments step it, so a rollout and
 //! an env driven by the same gains produce the same trajectory.
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::Matrix2;
 use rayon::prelude::*;
 
 use crate::dynamics::State;
@@ -13,6 +13,7 @@ use crate::env::slot::{EnvSlot, ResetOverrides};
 use crate::error::{KrangError, Result};
 use crate::integrate::Impulse;
 use crate::kalman::KalmanFilter;
+use crate::kalman_bank::track;
 use crate::params::KrangParams;
 use crate::simulate::dot;
 
@@ -202,20 +203,16 @@ fn run_env(spec: &RolloutSpec, i: usize, out: EnvRecord) {
     let mut filter = spec.kalman.as_ref().and_then(|k| {
         KalmanFilter::new(config.stepper.control_period, k.process_noise, k.measurement_noise).ok()
     });
-    if let Some(f) = filter.as_mut() {
-        f.reset(Vector2::new(measured[0], measured[1]));
-    }
     let dt = config.stepper.control_period;
     let every = spec.record_every;
     out.states[..4].copy_from_slice(slot.state());
     for k in 0..spec.steps {
         let seen = measured;
         let mut estimate = seen;
-        // The first measurement initialised the filter; each later one is filtered.
-        if let (Some(f), true) = (filter.as_mut(), k > 0) {
-            let x = f.step(Vector2::new(measured[0], measured[1]));
-            estimate[0] = x[0];
-            estimate[1] = x[1];
+        if let Some(f) = filter.as_mut() {
+            let [phi, phi_rate] = track(f, [seen[0], seen[1]], k == 0);
+            estimate[0] = phi;
+            estimate[1] = phi_rate;
         }
         let mut applied = 0.0;
         if !*out.fell {

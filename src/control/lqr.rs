@@ -84,7 +84,11 @@ fn solution(
     riccati: DMatrix<f64>,
 ) -> Result<LqrSolution> {
     let closed_loop_eigenvalues = sorted_eigenvalues(&(a - b * &gain))?;
-    Ok(LqrSolution { gain, riccati, closed_loop_eigenvalues })
+    Ok(LqrSolution {
+        gain,
+        riccati,
+        closed_loop_eigenvalues,
+    })
 }
 
 #[cfg(test)]
@@ -121,13 +125,29 @@ mod tests {
             4,
             4,
             &[
-                0.0, 1.0, 0.0, 0.0, //
-                d_ * m * g * l / e_, 0.0, 0.0, (b_ + d_) * b / e_, //
-                0.0, 0.0, 0.0, 1.0, //
-                -c_ * m * g * l / e_, 0.0, 0.0, -(a_ + c_) * b / e_,
+                0.0,
+                1.0,
+                0.0,
+                0.0, //
+                d_ * m * g * l / e_,
+                0.0,
+                0.0,
+                (b_ + d_) * b / e_, //
+                0.0,
+                0.0,
+                0.0,
+                1.0, //
+                -c_ * m * g * l / e_,
+                0.0,
+                0.0,
+                -(a_ + c_) * b / e_,
             ],
         );
-        let input = mat(4, 1, &[0.0, -(b_ + d_) * k_f / e_, 0.0, (a_ + c_) * k_f / e_]);
+        let input = mat(
+            4,
+            1,
+            &[0.0, -(b_ + d_) * k_f / e_, 0.0, (a_ + c_) * k_f / e_],
+        );
         (a, input)
     }
 
@@ -135,7 +155,7 @@ mod tests {
     fn krang_gain_matches_report() {
         let (a, b) = krang();
         let sol = lqr(&a, &b, &DMatrix::identity(4, 4), &mat(1, 1, &[1.0])).unwrap();
-        println!("Krang K = {:.6}", sol.gain);
+        println!("Krang K = {:.6?}", sol.gain.as_slice());
         println!("Krang E = {:?}", sol.closed_loop_eigenvalues);
         let expected = [-225.8715, -70.5301, -1.0000, -7.8310];
         for (got, want) in sol.gain.iter().zip(expected) {
@@ -157,7 +177,11 @@ mod tests {
         let a = mat(2, 2, &[0.0, 1.0, 0.0, 0.0]);
         let b = mat(2, 1, &[0.0, 1.0]);
         let sol = lqr(&a, &b, &DMatrix::identity(2, 2), &mat(1, 1, &[1.0])).unwrap();
-        assert_matrix_close(&sol.gain, &mat(1, 2, &[1.0, 3.0_f64.sqrt()]), CLOSED_FORM_TOL);
+        assert_matrix_close(
+            &sol.gain,
+            &mat(1, 2, &[1.0, 3.0_f64.sqrt()]),
+            CLOSED_FORM_TOL,
+        );
         // Closed loop s² + √3 s + 1: eigenvalues (−√3 ± i)/2, sorted by imaginary part.
         let (re, im) = (-3.0_f64.sqrt() / 2.0, 0.5);
         let e = &sol.closed_loop_eigenvalues;
@@ -173,7 +197,11 @@ mod tests {
         let sol = dlqr(&one, &one, &one, &one).unwrap();
         let s = (1.0 + 5.0_f64.sqrt()) / 2.0;
         assert_relative_eq!(sol.gain[(0, 0)], s / (1.0 + s), epsilon = CLOSED_FORM_TOL);
-        assert_relative_eq!(sol.closed_loop_eigenvalues[0].re, 1.0 / (1.0 + s), epsilon = CLOSED_FORM_TOL);
+        assert_relative_eq!(
+            sol.closed_loop_eigenvalues[0].re,
+            1.0 / (1.0 + s),
+            epsilon = CLOSED_FORM_TOL
+        );
     }
 
     fn valid() -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
@@ -206,9 +234,7 @@ mod tests {
     }
 
     fn is_invalid(name: &'static str, phrase: &'static str) -> impl Fn(&KrangError) -> bool {
-        move |e| {
-            matches!(e, KrangError::InvalidArgument { name: n, reason } if n == name && reason.contains(phrase))
-        }
+        move |e| matches!(e, KrangError::InvalidArgument { name: n, reason } if n == name && reason.contains(phrase))
     }
 
     #[test]
@@ -231,31 +257,71 @@ mod tests {
         assert_both(&with_nan(&a), &b, &q, &r, is_invalid("A", "finite"));
         assert_both(&a, &with_nan(&b), &q, &r, is_invalid("B", "finite"));
         assert_both(&a, &b, &with_nan(&q), &r, is_invalid("Q", "finite"));
-        assert_both(&a, &b, &q, &mat(1, 1, &[f64::INFINITY]), is_invalid("R", "finite"));
+        assert_both(
+            &a,
+            &b,
+            &q,
+            &mat(1, 1, &[f64::INFINITY]),
+            is_invalid("R", "finite"),
+        );
     }
 
     #[test]
     fn bad_weights_are_invalid_arguments() {
         let (a, b, q, r) = valid();
         let asymmetric = mat(2, 2, &[1.0, 0.1, 0.0, 1.0]);
-        assert_both(&a, &b, &asymmetric, &r, is_invalid("Q", "Q must be symmetric"));
+        assert_both(
+            &a,
+            &b,
+            &asymmetric,
+            &r,
+            is_invalid("Q", "Q must be symmetric"),
+        );
         let indefinite = mat(2, 2, &[1.0, 0.0, 0.0, -0.5]);
-        assert_both(&a, &b, &indefinite, &r, is_invalid("Q", "positive semidefinite"));
-        assert_both(&a, &b, &q, &mat(1, 1, &[0.0]), is_invalid("R", "positive definite"));
+        assert_both(
+            &a,
+            &b,
+            &indefinite,
+            &r,
+            is_invalid("Q", "positive semidefinite"),
+        );
+        assert_both(
+            &a,
+            &b,
+            &q,
+            &mat(1, 1, &[0.0]),
+            is_invalid("R", "positive definite"),
+        );
         let two_inputs = mat(2, 2, &[0.0, 1.0, 1.0, 0.0]);
         let r_indefinite = mat(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert_both(&a, &two_inputs, &q, &r_indefinite, is_invalid("R", "positive definite"));
+        assert_both(
+            &a,
+            &two_inputs,
+            &q,
+            &r_indefinite,
+            is_invalid("R", "positive definite"),
+        );
         let r_asymmetric = mat(2, 2, &[1.0, 0.0, 0.5, 1.0]);
-        assert_both(&a, &two_inputs, &q, &r_asymmetric, is_invalid("R", "R must be symmetric"));
+        assert_both(
+            &a,
+            &two_inputs,
+            &q,
+            &r_asymmetric,
+            is_invalid("R", "R must be symmetric"),
+        );
     }
 
     #[test]
     fn unstabilisable_pair_is_a_numerical_error() {
         let a = mat(2, 2, &[1.0, 0.0, 0.0, 2.0]);
         let b = mat(2, 1, &[1.0, 0.0]);
-        assert_both(&a, &b, &DMatrix::identity(2, 2), &mat(1, 1, &[1.0]), |e| {
-            matches!(e, KrangError::Numerical(msg) if msg.contains("(A, B) may not be stabilisable"))
-        });
+        assert_both(
+            &a,
+            &b,
+            &DMatrix::identity(2, 2),
+            &mat(1, 1, &[1.0]),
+            |e| matches!(e, KrangError::Numerical(msg) if msg.contains("(A, B) may not be stabilisable")),
+        );
     }
 
     proptest! {
@@ -265,13 +331,15 @@ mod tests {
         ) {
             let a = mat(n, n, &av);
             let b = mat(n, 1, &bv);
-            if let Ok(sol) = lqr(&a, &b, &DMatrix::identity(n, n), &mat(1, 1, &[1.0])) {
-                let e = &sol.closed_loop_eigenvalues;
-                prop_assert_eq!(e.len(), n);
-                prop_assert!(e.iter().all(|z| z.re < 0.0));
-                prop_assert!(e.windows(2).all(|w| (w[0].re, w[0].im) <= (w[1].re, w[1].im)));
-                prop_assert_eq!(sol.gain.shape(), (1, n));
-            }
+            let result = lqr(&a, &b, &DMatrix::identity(n, n), &mat(1, 1, &[1.0]));
+            // A random single-input pair is stabilisable with probability one; skip the rest.
+            prop_assume!(result.is_ok());
+            let sol = result.unwrap();
+            let e = &sol.closed_loop_eigenvalues;
+            prop_assert_eq!(e.len(), n);
+            prop_assert!(e.iter().all(|z| z.re < 0.0));
+            prop_assert!(e.windows(2).all(|w| (w[0].re, w[0].im) <= (w[1].re, w[1].im)));
+            prop_assert_eq!(sol.gain.shape(), (1, n));
         }
     }
 }

@@ -87,11 +87,14 @@ impl Batch {
         &self.slots
     }
 
-    /// Reseeds env `i` with `seeds[i]`; `seeds` must hold one seed per env.
-    pub fn seed(&mut self, seeds: &[u64]) -> Result<()> {
-        self.check_len("seed", seeds.len())?;
-        for (slot, seed) in self.slots.iter_mut().zip(seeds) {
-            slot.seed(*seed);
+    /// Reseeds env `index` with `seed` for each pair; indices are checked before any change.
+    pub fn seed(&mut self, seeds: &[(usize, u64)]) -> Result<()> {
+        let n = self.slots.len();
+        if let Some((bad, _)) = seeds.iter().find(|(i, _)| *i >= n) {
+            return Err(KrangError::invalid("seed", format!("env index must be in 0..{n}, got {bad}")));
+        }
+        for (index, seed) in seeds {
+            self.slots[*index].seed(*seed);
         }
         Ok(())
     }
@@ -195,7 +198,7 @@ mod tests {
     #[test]
     fn env_i_of_a_batch_equals_a_batch_of_one_and_threads_do_not_matter() {
         let n = 600;
-        let seeds: Vec<u64> = (0..n as u64).map(|i| 1000 + i).collect();
+        let seeds: Vec<(usize, u64)> = (0..n).map(|i| (i, 1000 + i as u64)).collect();
         let mut one_thread = Batch::new(noisy_config(), n, AutoresetMode::NextStep, 1).unwrap();
         let mut two_threads = Batch::new(noisy_config(), n, AutoresetMode::NextStep, 2).unwrap();
         for b in [&mut one_thread, &mut two_threads] {
@@ -207,7 +210,7 @@ mod tests {
         assert_eq!(a, b);
         let i = 37;
         let mut single = Batch::new(noisy_config(), 1, AutoresetMode::NextStep, 1).unwrap();
-        single.seed(&[seeds[i]]).unwrap();
+        single.seed(&[(0, seeds[i].1)]).unwrap();
         single.reset(None, &[ResetOverrides::default()]).unwrap();
         let mut out = Vec::new();
         let command = (i as f64 * 0.7).sin() * 20.0;

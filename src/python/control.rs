@@ -5,10 +5,11 @@ use numpy::ndarray::Array1;
 use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 
-use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg};
+use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::to_py_err;
 use crate::control::LqrSolution;
 use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
+use crate::kalman_bank::KalmanBank;
 
 type LqrOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<Complex64>>);
 
@@ -133,8 +134,48 @@ impl PyKalmanFilter {
     }
 }
 
+/// One Kalman filter per env (see the `.pyi` stub).
+#[pyclass(name = "KalmanBank", module = "krang_env._core")]
+pub struct PyKalmanBank {
+    inner: KalmanBank,
+}
+
+#[pymethods]
+impl PyKalmanBank {
+    #[new]
+    #[pyo3(signature = (num_filters, sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
+    fn new(num_filters: usize, sample_time: f64, process_noise: Option<ArrayArg<'_>>, measurement_noise: Option<ArrayArg<'_>>) -> PyResult<Self> {
+        let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
+        let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
+        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r).map_err(to_py_err)? })
+    }
+
+    /// Filters `z` (N, 2) = measured `[phi, phidot]` per env; filters where `episode_start`
+    /// is true restart from their measurement. Returns the estimates, (N, 2).
+    fn track<'py>(&mut self, py: Python<'py>, z: ArrayArg<'py>, episode_start: Vec<bool>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let n = self.inner.len();
+        let shape = z.shape().to_vec();
+        if shape != [n, 2] {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!("z must have shape ({n}, 2), got {shape:?}")));
+        }
+        let values: Vec<f64> = z.as_array().iter().copied().collect();
+        let measurements: Vec<[f64; 2]> = values.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
+        let estimates = self.inner.track(&measurements, &episode_start).map_err(to_py_err)?;
+        let flat: Vec<f64> = estimates.into_iter().flatten().collect();
+        numpy::ndarray::Array2::from_shape_vec((n, 2), flat)
+            .map(|a| a.into_pyarray(py))
+            .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
+    }
+
+    /// Number of filters.
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyKalmanFilter>()?;
+    m.add_class::<PyKalmanBank>()?;
     m.add_function(wrap_pyfunction!(lqr_py, m)?)?;
     m.add_function(wrap_pyfunction!(dlqr_py, m)?)?;
     m.add_function(wrap_pyfunction!(discretize_py, m)?)?;

@@ -128,10 +128,10 @@ impl PyTaskConfig {
 
 fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
     match name {
-        "next_step" => Ok(AutoresetMode::NextStep),
-        "same_step" => Ok(AutoresetMode::SameStep),
-        "disabled" => Ok(AutoresetMode::Disabled),
-        _ => Err(PyValueError::new_err(format!("autoreset must be 'next_step', 'same_step' or 'disabled', got {name:?}"))),
+        "NextStep" => Ok(AutoresetMode::NextStep),
+        "SameStep" => Ok(AutoresetMode::SameStep),
+        "Disabled" => Ok(AutoresetMode::Disabled),
+        _ => Err(PyValueError::new_err(format!("autoreset must be 'NextStep', 'SameStep' or 'Disabled' (Gymnasium's AutoresetMode values), got {name:?}"))),
     }
 }
 
@@ -174,7 +174,7 @@ fn bool_out<'py>(py: Python<'py>, values: Vec<bool>) -> Bound<'py, PyArray1<bool
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (config, num_envs, autoreset="next_step", num_threads=1))]
+    #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=1))]
     fn new(config: PyRef<'_, PyTaskConfig>, num_envs: usize, autoreset: &str, num_threads: usize) -> PyResult<Self> {
         let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads).map_err(to_py_err)?;
         Ok(PyBatch { inner: batch, out: Vec::new() })
@@ -198,8 +198,8 @@ impl PyBatch {
         PyTaskConfig { inner: self.inner.config().clone() }
     }
 
-    /// Reseeds env i's generator with `seeds[i]`.
-    fn seed(&mut self, seeds: Vec<u64>) -> PyResult<()> {
+    /// Reseeds the generator of each env index in `seeds` (a list of `(index, seed)`).
+    fn seed(&mut self, seeds: Vec<(usize, u64)>) -> PyResult<()> {
         self.inner.seed(&seeds).map_err(to_py_err)
     }
 
@@ -265,8 +265,11 @@ impl PyBatch {
         if self.inner.num_envs() != 1 {
             return Err(PyValueError::new_err("step_single needs a batch of one env"));
         }
-        let command = vector::<1>("action", &action)
-            .map_err(|_| PyValueError::new_err(format!("action must be one finite current in A, shape (1,), got shape {:?}", action.shape())))?;
+        let shape = action.shape().to_vec();
+        if shape.iter().product::<usize>() != 1 || shape.len() > 2 {
+            return Err(PyValueError::new_err(format!("action must be one current in A, shape (1,), got shape {shape:?}")));
+        }
+        let command: Vec<f64> = action.as_array().iter().copied().collect();
         self.inner.step(&command, &mut self.out).map_err(to_py_err)?;
         let step = &self.out[0];
         let observation = Array1::from_vec(step.observation.map(|v| v as f32).to_vec()).into_pyarray(py);

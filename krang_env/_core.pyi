@@ -1,0 +1,682 @@
+"""Typed stub of ``krang_env._core``, the Rust core of krang-env (hand-written; keep in step
+with ``src/python/*.rs``).
+
+Krang is modelled as a wheeled inverted pendulum (report sections 3 and 4). Conventions used
+throughout:
+
+* State ``s = [phi, phidot, x, xdot]``: body tilt from the upward vertical (rad, positive when
+  the body leans toward +x), its rate (rad/s), wheel position (m) and wheel speed (m/s).
+* Input ``u``: motor current, A. A positive current drives the wheel toward +x and pushes the
+  body back (toward negative ``phi``).
+* External force ``F``: N, at the body's centre of mass along the body's normal (toward +x
+  when upright).
+* Linear state feedback is ``u = -K s`` (python-control convention), ``K`` of shape (1, 4).
+* SI units everywhere: rad, m, s, kg, A, N.
+
+Every argument error is raised as ``ValueError`` (or ``TypeError`` for an argument of the wrong
+Python type) whose message names the offending argument.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, Final, Literal, Sequence, TypedDict
+
+from typing_extensions import TypeAlias
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+# ----------------------------------------------------------------------------------------------
+# Constants
+# ----------------------------------------------------------------------------------------------
+
+DEFAULT_CONTROL_PERIOD: Final[float]
+"""Control period ``T_s``, s: 0.002 (report section 4.4, "currently 2 ms")."""
+
+DEFAULT_MAX_SUBSTEP: Final[float]
+"""Longest RK4 substep inside one control period, s: 0.001."""
+
+DEFAULT_MAX_CURRENT: Final[float]
+"""Motor-current limit, A: 50.0 (report section 4.3)."""
+
+DEFAULT_PHI_LIMIT: Final[float]
+"""Default termination tilt ``|phi|`` of the environments, rad: 0.5 (about 28.6 deg, past the
+report's largest recoverable tilt of 21.8 deg, section 4.7)."""
+
+DEFAULT_INITIAL_TILT: Final[float]
+"""Default half-width of the uniform starting tilt of the environments, rad: 0.05."""
+
+# ----------------------------------------------------------------------------------------------
+# Parameters
+# ----------------------------------------------------------------------------------------------
+
+class KrangParams:
+    """Physical parameters of Krang, SI units; immutable.
+
+    Defaults are the values of the report's MATLAB listing (section 4). Construct with keyword
+    overrides, e.g. ``KrangParams(body_mass=120.0)``. Every field must be finite; masses,
+    inertias, lengths, ``torque_per_amp`` and ``gear_ratio`` must be > 0; ``viscous_friction``,
+    ``gravity``, ``coulomb_kinetic`` and ``coulomb_static`` must be >= 0.
+
+    Raises:
+        ValueError: an unknown field name (the message names it and lists the valid ones), or
+            an invalid value (the message names the field and its valid range).
+        TypeError: a value that is not a real number.
+
+    Instances compare equal field by field, pickle, and are not hashable. Setting an attribute
+    raises ``AttributeError``.
+    """
+
+    fields: ClassVar[tuple[str, ...]]
+    """The 13 field names, in declaration order (the order of ``to_dict`` and ``repr``)."""
+
+    __hash__: ClassVar[None]  # type: ignore[assignment]
+
+    def __init__(
+        self,
+        *,
+        wheel_mass: float = ...,
+        body_mass: float = ...,
+        viscous_friction: float = ...,
+        body_inertia: float = ...,
+        gravity: float = ...,
+        com_height: float = ...,
+        torque_per_amp: float = ...,
+        wheel_radius: float = ...,
+        wheel_inertia: float = ...,
+        rotor_inertia: float = ...,
+        gear_ratio: float = ...,
+        coulomb_kinetic: float = ...,
+        coulomb_static: float = ...,
+    ) -> None: ...
+    @property
+    def wheel_mass(self) -> float:
+        """``M``, kg: mass of the two wheels; 9.32 (section 4 listing)."""
+    @property
+    def body_mass(self) -> float:
+        """``m``, kg: mass of the body (the rest of the robot); 135.18 (section 4 listing)."""
+    @property
+    def viscous_friction(self) -> float:
+        """``b``, N*s (N*m per m/s of wheel speed): viscous friction, torque ``b xdot``; 0.8
+        (section 4 listing, section 3.2.1)."""
+    @property
+    def body_inertia(self) -> float:
+        """``I``, kg*m^2: moment of inertia of the body about its centre of mass; 30 (section 4
+        listing)."""
+    @property
+    def gravity(self) -> float:
+        """``g``, m/s^2: gravitational acceleration; 9.8 (section 4 listing)."""
+    @property
+    def com_height(self) -> float:
+        """``l``, m: distance from the wheel axle to the body's centre of mass; 0.25 (section 4
+        listing)."""
+    @property
+    def torque_per_amp(self) -> float:
+        """``K_f`` (``TorquePerAmp``), N*m/A: wheel torque per ampere, both wheels together;
+        2 * 0.85 = 1.7 (section 4 listing)."""
+    @property
+    def wheel_radius(self) -> float:
+        """``r``, m: wheel radius; 10 in = 0.254 (section 4 listing)."""
+    @property
+    def wheel_inertia(self) -> float:
+        """``I_w``, kg*m^2: moment of inertia of the wheels about the axle; 4.66 * (0.8 r)^2
+        = 0.19241... (section 4 listing)."""
+    @property
+    def rotor_inertia(self) -> float:
+        """``I_m``, kg*m^2: moment of inertia of the motor rotor; 1.6e-4 (section 4 listing)."""
+    @property
+    def gear_ratio(self) -> float:
+        """``eta``, dimensionless: gear ratio between motor and wheel; 15 (section 4 listing)."""
+    @property
+    def coulomb_kinetic(self) -> float:
+        """``mu_k``, dimensionless: kinetic Coulomb friction coefficient of the gearbox; 0 (eq. 23;
+        the report's simulations use ``b`` only)."""
+    @property
+    def coulomb_static(self) -> float:
+        """``mu_s``, dimensionless: static Coulomb friction coefficient of the gearbox; 0 (eq. 23;
+        the report's simulations use ``b`` only)."""
+    def replace(
+        self,
+        *,
+        wheel_mass: float = ...,
+        body_mass: float = ...,
+        viscous_friction: float = ...,
+        body_inertia: float = ...,
+        gravity: float = ...,
+        com_height: float = ...,
+        torque_per_amp: float = ...,
+        wheel_radius: float = ...,
+        wheel_inertia: float = ...,
+        rotor_inertia: float = ...,
+        gear_ratio: float = ...,
+        coulomb_kinetic: float = ...,
+        coulomb_static: float = ...,
+    ) -> KrangParams:
+        """A copy with the given fields changed (validated as in the constructor); ``self`` is
+        unchanged."""
+    def to_dict(self) -> dict[str, float]:
+        """All 13 fields as ``{name: value}``, in declaration order;
+        ``KrangParams(**p.to_dict()) == p``."""
+    def __eq__(self, other: object) -> bool: ...
+    def __ne__(self, other: object) -> bool: ...
+    def __repr__(self) -> str:
+        """``KrangParams(wheel_mass=9.32, body_mass=135.18, ...)`` with every field."""
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, float]]:
+        """Pickling support: ``((), self.to_dict())``."""
+
+# ----------------------------------------------------------------------------------------------
+# Plant
+# ----------------------------------------------------------------------------------------------
+
+def dynamics(
+    state: ArrayLike,
+    current: float,
+    force: float = 0.0,
+    params: KrangParams | None = None,
+) -> NDArray[np.float64]:
+    """Time derivative of the state (eq. 19 with the friction torque of section 3.2.1).
+
+    Args:
+        state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), finite.
+        current: motor current ``u``, A, finite; applied as given (no saturation here).
+        force: external force ``F``, N, at the centre of mass along the body's normal, finite.
+        params: the plant; ``None`` for the defaults.
+
+    Returns:
+        ``[phidot, phiddot, xdot, xddot]`` (rad/s, rad/s^2, m/s, m/s^2), shape (4,).
+
+    The listing's ``m*I^2`` in ``del`` is read as ``m*l^2``. The friction torque is
+    ``tau_f = b xdot`` plus, when ``coulomb_kinetic`` or ``coulomb_static`` is non-zero, the
+    Coulomb term of eq. 23 (the wheel counts as stuck for ``|xdot| <= 1e-4`` m/s).
+
+    Raises:
+        ValueError: ``state`` of the wrong shape or non-finite, non-finite ``current`` or
+            ``force``.
+    """
+
+def energy(state: ArrayLike, params: KrangParams | None = None) -> float:
+    """Total mechanical energy, J, of ``state = [phi, phidot, x, xdot]`` (shape (4,) or (1, 4)):
+
+    ``1/2 (M + m) xdot^2 + m l xdot phidot cos(phi) + 1/2 (m l^2 + I) phidot^2
+    + 1/2 I_w (xdot / r)^2 + 1/2 eta^2 I_m (xdot / r - phidot)^2 + m g l cos(phi)``.
+
+    Conserved by ``dynamics`` when ``b``, ``mu_k``, ``mu_s``, the current and the force are all 0.
+
+    Raises:
+        ValueError: ``state`` of the wrong shape or non-finite.
+    """
+
+def linearize(params: KrangParams | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The linearisation ``sdot = A s + B u`` of ``dynamics`` about the upright rest state
+    ``s = 0, u = 0, F = 0`` (section 3.3), ``u`` the motor current in A.
+
+    Returns:
+        ``(A, B)``: ``A`` of shape (4, 4) (entries in 1/s and 1/s^2), ``B`` of shape (4, 1)
+        (per A). With the report's ``A_ = m l^2 + I + eta^2 I_m``, ``B_ = m l - eta^2 I_m / r``,
+        ``C_ = m r l - eta^2 I_m``, ``D_ = (m + M) r + I_w / r + eta^2 I_m / r`` and
+        ``E = A_ D_ - B_ C_``::
+
+            A = [[0,               1, 0, 0],
+                 [D_ m g l / E,    0, 0,  (B_ + D_) b / E],
+                 [0,               0, 0, 1],
+                 [-C_ m g l / E,   0, 0, -(A_ + C_) b / E]]
+            B = [[0], [-(B_ + D_) K_f / E], [0], [(A_ + C_) K_f / E]]
+
+        i.e. the section-3.3 matrix divided by ``E`` once (the report prints a second
+        ``1/(AD - BC)``). Coulomb friction is left out. ``lqr(*linearize(), np.eye(4), 1)``
+        gives the report's gain ``K = [-225.8715, -70.5301, -1.0000, -7.8310]``.
+    """
+
+class Simulation:
+    """A closed-loop trajectory over ``n`` control periods, returned by :func:`simulate` (not
+    constructible from Python)."""
+
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Times of the states, s: ``0, T_s, ..., n T_s``; shape (n + 1,)."""
+    @property
+    def states(self) -> NDArray[np.float64]:
+        """States ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s) at those times; shape
+        (n + 1, 4)."""
+    @property
+    def currents(self) -> NDArray[np.float64]:
+        """Applied (saturated) motor current held over each period, A; shape (n,)."""
+    @property
+    def forces(self) -> NDArray[np.float64]:
+        """Mean external force over each period, N; shape (n,). A period the impulse window
+        covers only partly shows the covered fraction of the force."""
+    @property
+    def diverged(self) -> bool:
+        """Whether the state stopped being finite (possible only without saturation); the
+        arrays then end at the last finite state."""
+    def __repr__(self) -> str:
+        """``Simulation(steps=n, diverged=False)``."""
+
+def simulate(
+    initial_state: ArrayLike,
+    duration: float,
+    *,
+    gains: ArrayLike | None = None,
+    control_period: float = 0.002,
+    max_current: float | None = 50.0,
+    impulse: tuple[float, float, float] | None = None,
+    params: KrangParams | None = None,
+    max_substep: float = 0.001,
+) -> Simulation:
+    """Simulates the report's closed loop (section 4): ``u = -K s`` on the true state,
+    computed at the start of each control period and held over it (zero-order hold), clipped
+    to ``[-max_current, max_current]``, integrated by fixed-step RK4.
+
+    Args:
+        initial_state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4),
+            finite.
+        duration: simulated time, s, finite and >= 0; rounded up to whole control periods
+            (``n = ceil(duration / control_period)``).
+        gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:
+            ``u = 0`` (the uncontrolled body of section 4.1).
+        control_period: ``T_s``, s, finite and > 0.
+        max_current: current limit, A, finite and > 0; ``None``: no saturation.
+        impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
+            ``[start, start + duration)``, all finite, duration >= 0. Periods are split at the
+            window's edges, so a window off the control grid is applied exactly.
+        params: the plant; ``None`` for the defaults.
+        max_substep: longest RK4 substep, s, finite and > 0. Each period (or piece of one) is
+            split into equal substeps no longer than this.
+
+    Returns:
+        The trajectory. The simulation never stops on a fall: the uncontrolled body swings
+        through full turns. It ends early only if the state stops being finite
+        (``diverged``).
+
+    Raises:
+        ValueError: an argument out of range or of the wrong shape (the message names it).
+        TypeError: ``impulse`` not a 3-tuple of numbers, or an argument of the wrong type.
+    """
+
+# ----------------------------------------------------------------------------------------------
+# LQR tools
+# ----------------------------------------------------------------------------------------------
+
+def lqr(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128]]:
+    """Continuous-time linear-quadratic regulator, python-control conventions.
+
+    For ``xdot = A x + B u`` and the control law ``u = -K x``, minimises
+    ``J = integral_0^inf (x^T Q x + u^T R u) dt``. ``K = R^-1 B^T S`` with ``S`` the stabilising
+    solution of ``A^T S + S A - S B R^-1 B^T S + Q = 0``.
+
+    Args:
+        A: (n, n). B: (n, m). Q: (n, n) symmetric positive semidefinite. R: (m, m) symmetric
+            positive definite. All finite. A scalar counts as 1x1 and a 1-D array as a single
+            row (so ``R=1`` works for one input).
+
+    Returns:
+        ``(K, S, E)``: ``K`` (m, n) float64, ``S`` (n, n) float64 symmetric PSD (the optimal cost
+        from ``x0`` is ``x0^T S x0``), ``E`` (n,) complex128, the eigenvalues of ``A - B K``
+        (all with negative real part), sorted by real part, then imaginary part.
+
+    Raises:
+        ValueError: a wrong shape, a non-finite entry, an asymmetric or indefinite ``Q``, an ``R``
+            that is not positive definite (the message names the argument); or no stabilising
+            solution (``(A, B)`` not stabilisable or ``(A, Q)`` not detectable).
+    """
+
+def dlqr(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.complex128]]:
+    """Discrete-time linear-quadratic regulator, python-control conventions.
+
+    For ``x[k+1] = A x[k] + B u[k]`` and ``u[k] = -K x[k]``, minimises
+    ``J = sum_k (x[k]^T Q x[k] + u[k]^T R u[k])``. ``K = (R + B^T S B)^-1 B^T S A`` with ``S``
+    the stabilising solution of ``A^T S A - S - A^T S B (R + B^T S B)^-1 B^T S A + Q = 0``.
+
+    Arguments, shapes and errors as for :func:`lqr`; ``E`` (the eigenvalues of ``A - B K``) lie
+    strictly inside the unit circle. Pass a sampled model, e.g. from :func:`discretize`.
+    """
+
+def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Exact zero-order-hold discretisation of ``xdot = A x + B u`` with sample time ``dt`` (s).
+
+    Returns:
+        ``(Ad, Bd)`` with ``Ad = e^(A dt)`` and ``Bd = integral_0^dt e^(A tau) dtau B``, of the
+        shapes of ``A`` (n, n) and ``B`` (n, m); as ``scipy.signal.cont2discrete(...,
+        method="zoh")``. Valid for singular ``A``.
+
+    Raises:
+        ValueError: ``A`` not square, ``B`` without n rows, a non-finite entry, ``dt`` not finite
+            and > 0 (the message names the argument), or overflow of the exponential.
+    """
+
+# ----------------------------------------------------------------------------------------------
+# Kalman filter
+# ----------------------------------------------------------------------------------------------
+
+class KalmanFilter:
+    """The discrete Kalman filter of section 4.9.1 (eq. 28) on ``x = [phi, phidot]`` (rad,
+    rad/s), both measured:
+
+    ``x[k+1] = A x[k] + w``, ``A = [[1, T_s], [0, 1]]``, ``w ~ N(0, Q)``;
+    ``z[k] = x[k] + v``, ``v ~ N(0, R)``.
+
+    Starts from ``x = 0``, ``P = P0 = I``.
+
+    Args:
+        sample_time: ``T_s``, s, finite and > 0.
+        process_noise: ``Q``, (2, 2), symmetric positive semidefinite; default ``1e-3 I``.
+        measurement_noise: ``R``, (2, 2), symmetric positive definite; default ``I``.
+
+    Raises:
+        ValueError: an invalid argument (the message names it).
+    """
+
+    def __init__(
+        self,
+        sample_time: float = 0.002,
+        process_noise: ArrayLike | None = None,
+        measurement_noise: ArrayLike | None = None,
+    ) -> None: ...
+    def reset(self, x0: ArrayLike | None = None) -> None:
+        """Restarts from the estimate ``x0 = [phi, phidot]`` (shape (2,) or (1, 2); default zeros)
+        with ``P = I``. Raises ``ValueError`` naming ``x0`` for a wrong shape or non-finite
+        entry."""
+    def predict(self) -> None:
+        """Time update over one sample: ``x <- A x``, ``P <- A P A^T + Q`` (afterwards
+        ``estimate``/``covariance`` are the prior)."""
+    def update(self, z: ArrayLike) -> None:
+        """Measurement update with ``z = [phi, phidot]`` (rad, rad/s; shape (2,) or (1, 2),
+        finite), Joseph form; afterwards ``estimate``/``covariance`` are the posterior. Raises
+        ``ValueError`` naming ``z``."""
+    def step(self, z: ArrayLike) -> NDArray[np.float64]:
+        """``predict()`` then ``update(z)``; returns the posterior estimate ``[phi, phidot]``,
+        shape (2,). After it, ``covariance`` is the posterior covariance."""
+    @property
+    def estimate(self) -> NDArray[np.float64]:
+        """The current estimate ``[phi, phidot]`` (rad, rad/s), shape (2,): the posterior after
+        ``update``/``step``, the prior after ``predict``."""
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """The error covariance ``P`` of the current estimate, (2, 2) (posterior after
+        ``update``/``step``, prior after ``predict``)."""
+    @property
+    def sample_time(self) -> float:
+        """``T_s``, s."""
+    def __repr__(self) -> str: ...
+
+# ----------------------------------------------------------------------------------------------
+# Environment core
+# ----------------------------------------------------------------------------------------------
+
+class _KickSpec(TypedDict, total=False):
+    """The ``kick`` argument of :class:`TaskConfig` (a dict; only these keys; missing keys take
+    the defaults shown)."""
+
+    probability: float
+    """Probability that an episode has a kick, in [0, 1]; default 1.0."""
+    magnitude: tuple[float, float]
+    """Uniform range ``(low, high)`` of the force magnitude, N, ``0 <= low <= high``; default
+    ``(0.0, 2000.0)``."""
+    start: tuple[float, float]
+    """Uniform range ``(low, high)`` of the start time, s, ``0 <= low <= high``; default
+    ``(1.0, 8.0)``."""
+    duration: float
+    """Duration, s, >= 0; default 0.1."""
+    random_sign: bool
+    """Whether the sign is drawn at random (else positive); default True."""
+
+_InfoArrays: TypeAlias = tuple[
+    NDArray[np.float64],  # true states [phi, phidot, x, xdot], (N, 4)
+    NDArray[np.float64],  # applied current over the last period, A, (N,) (0 after a reset)
+    NDArray[np.float64],  # mean external force over the last period, N, (N,) (0 after a reset)
+    NDArray[np.float64],  # time since the episode started, s, (N,)
+]
+
+class TaskConfig:
+    """The task shared by every env of a :class:`Batch` (immutable; keyword-only arguments).
+
+    Args:
+        params: nominal plant; ``None`` for the defaults.
+        control_period: ``T_s``, s, > 0.
+        max_substep: longest RK4 substep, s, > 0.
+        max_current: current limit, A, > 0; ``None``: no saturation.
+        phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0.
+        x_limit: an episode terminates when ``|x| > x_limit``, m, > 0; ``None``: never.
+        max_episode_steps: truncation after this many steps (>= 1); ``None``: never.
+        initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
+            rad/s, m, m/s), >= 0; default ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
+        noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
+            >= 0; default zeros (section 4.9).
+        phi_bias: constant error added to the measured ``phi``, rad (section 4.8.4).
+        kick: a random kick per episode (see ``_KickSpec``); ``None``: no kicks.
+        randomization: ``{field: (low, high)}``: the true value of a :class:`KrangParams` field
+            is the nominal one times a factor drawn uniformly from ``[low, high]`` each episode,
+            ``0 < low <= high`` (section 4.8).
+        reward_state_weights: diagonal of ``Q`` (4,), >= 0; default ones.
+        reward_current_weight: ``R``, per A^2, >= 0.
+        reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * 50^2``.
+
+    The per-step reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
+
+    Raises:
+        ValueError: an invalid argument (the message names it).
+    """
+
+    def __init__(
+        self,
+        *,
+        params: KrangParams | None = None,
+        control_period: float = 0.002,
+        max_substep: float = 0.001,
+        max_current: float | None = 50.0,
+        phi_limit: float = 0.5,
+        x_limit: float | None = None,
+        max_episode_steps: int | None = None,
+        initial_state_range: ArrayLike | None = None,
+        noise_std: ArrayLike | None = None,
+        phi_bias: float = 0.0,
+        kick: _KickSpec | None = None,
+        randomization: dict[str, tuple[float, float]] | None = None,
+        reward_state_weights: ArrayLike | None = None,
+        reward_current_weight: float = 1.0,
+        reward_cost_scale: float | None = None,
+    ) -> None: ...
+    @property
+    def params(self) -> KrangParams:
+        """The nominal plant."""
+    @property
+    def control_period(self) -> float:
+        """Control period ``T_s``, s."""
+    @property
+    def max_current(self) -> float | None:
+        """Current limit, A, or ``None``."""
+    @property
+    def phi_limit(self) -> float:
+        """Termination tilt, rad."""
+    @property
+    def max_episode_steps(self) -> int | None:
+        """Truncation step count, or ``None``."""
+
+class Batch:
+    """``num_envs`` environments under one :class:`TaskConfig`, stepped by one call.
+
+    Env ``i``'s generator starts seeded with ``i`` (reseed with :meth:`seed`); results do not
+    depend on ``num_threads``. Call :meth:`reset` before the first :meth:`step`.
+
+    Args:
+        config: the shared task.
+        num_envs: number of envs, >= 1.
+        autoreset: what happens to an env whose episode ended (Gymnasium's modes):
+            ``"next_step"`` (the following step resets it and returns its first observation,
+            reward 0), ``"same_step"`` (the ending step also resets it; the ending observation
+            and info come back in ``final``), ``"disabled"`` (reset it yourself with a mask).
+        num_threads: threads a step may use, >= 1.
+
+    Raises:
+        ValueError: an invalid argument (the message names it).
+    """
+
+    def __init__(
+        self,
+        config: TaskConfig,
+        num_envs: int,
+        autoreset: Literal["next_step", "same_step", "disabled"] = "next_step",
+        num_threads: int = 1,
+    ) -> None: ...
+    @property
+    def num_envs(self) -> int:
+        """Number of envs ``N``."""
+    @property
+    def num_threads(self) -> int:
+        """Threads a step may use."""
+    @property
+    def config(self) -> TaskConfig:
+        """The shared task."""
+    def seed(self, seeds: Sequence[int]) -> None:
+        """Reseeds env ``i``'s generator with ``seeds[i]`` (one seed per env, each >= 0)."""
+    def reset(
+        self,
+        mask: Sequence[bool] | None = None,
+        initial_state: ArrayLike | None = None,
+        impulse: tuple[float, float, float] | None = None,
+        fix_impulse: bool = False,
+        params: KrangParams | None = None,
+    ) -> tuple[NDArray[np.float32], _InfoArrays]:
+        """Resets the envs where ``mask`` is true (all when ``None``; one entry per env).
+
+        Args:
+            mask: which envs to reset.
+            initial_state: exact starting state(s): shape (4,) for all envs, or (N, 4), one per
+                env; ``None``: drawn from ``initial_state_range``.
+            impulse: ``(force_N, start_s, duration_s)`` kick, used only with
+                ``fix_impulse=True``.
+            fix_impulse: fix the kick to ``impulse`` (``None``: no kick) instead of drawing it.
+            params: exact true plant for the reset envs; ``None``: nominal times the drawn
+                randomisation factors.
+
+        Returns:
+            ``(obs, info)`` for every env (the new ones where reset, the last ones elsewhere):
+            ``obs`` the measured states (N, 4) float32, ``info`` the ``_InfoArrays``.
+        """
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        _InfoArrays,
+        tuple[NDArray[np.bool_], NDArray[np.float32], _InfoArrays] | None,
+    ]:
+        """Steps every env one control period under its commanded current.
+
+        Args:
+            actions: commanded currents, A, shape (N,) or (N, 1), finite (saturated to
+                ``max_current`` inside).
+
+        Returns:
+            ``(obs, rewards, terminated, truncated, info, final)``: ``obs`` (N, 4) float32,
+            ``rewards`` (N,), ``terminated`` and ``truncated`` (N,) bool, ``info`` the
+            ``_InfoArrays``, and ``final``: ``None`` unless an env was reset in this step
+            under ``"same_step"`` autoreset, then ``(mask (N,), final_obs (N, 4) float32,
+            final_info)`` with the ending observation and info of those envs (zeros elsewhere).
+
+        Raises:
+            ValueError: ``actions`` of the wrong shape or non-finite; no env moves then.
+        """
+    def step_single(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one current, A,
+        shape (1,). Returns ``(obs (4,) float32, reward, terminated, truncated, info)`` with
+        ``info = {"state": (4,) array, "current": A, "force": N, "time": s}``.
+
+        Raises:
+            ValueError: the batch holds more than one env, or ``action`` is not one finite
+                number.
+        """
+    def state(self, index: int) -> NDArray[np.float64]:
+        """True state ``[phi, phidot, x, xdot]`` of env ``index``, (4,). ``IndexError`` out of
+        range."""
+    def params(self, index: int) -> KrangParams:
+        """True plant of env ``index``'s current episode. ``IndexError`` out of range."""
+    def impulse(self, index: int) -> tuple[float, float, float] | None:
+        """Env ``index``'s kick ``(force_N, start_s, duration_s)``, or ``None``. ``IndexError``
+        out of range."""
+    def last_info(self, index: int) -> dict[str, Any]:
+        """Env ``index``'s last info ``{"state", "current", "force", "time"}``. ``IndexError``
+        out of range."""
+
+# ----------------------------------------------------------------------------------------------
+# Rollouts
+# ----------------------------------------------------------------------------------------------
+
+class RolloutResult:
+    """Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
+    constructible from Python)."""
+
+    @property
+    def states(self) -> NDArray[np.float64]:
+        """True states at steps ``0, every, ..., steps``, (N, R + 1, 4)."""
+    @property
+    def measured(self) -> NDArray[np.float64]:
+        """Measured states the controller saw at steps ``0, every, ...``, (N, R, 4)."""
+    @property
+    def estimated(self) -> NDArray[np.float64]:
+        """The controller's input (the Kalman estimate of ``[phi, phidot]`` where enabled, the
+        measurement otherwise), (N, R, 4)."""
+    @property
+    def currents(self) -> NDArray[np.float64]:
+        """Applied currents at the recorded steps, A, (N, R) (0 once an env has fallen)."""
+    @property
+    def fell(self) -> NDArray[np.bool_]:
+        """Whether each env fell (``|phi| > phi_limit``, ``|x| > x_limit`` or a non-finite
+        state), (N,). A fallen env is held where it fell."""
+    @property
+    def fall_step(self) -> NDArray[np.int64]:
+        """The step at which each env fell, or -1, (N,)."""
+    @property
+    def cost(self) -> NDArray[np.float64]:
+        """``integral (s^T Q s + R u^2) dt`` per env until the end or the fall, with the config's
+        reward weights, (N,)."""
+    @property
+    def record_period(self) -> float:
+        """Seconds between records: ``control_period * record_every``."""
+    @property
+    def t(self) -> NDArray[np.float64]:
+        """Times of the state records, s, (R + 1,)."""
+    def __repr__(self) -> str: ...
+
+def rollout(
+    gains: ArrayLike,
+    initial_states: ArrayLike,
+    steps: int,
+    config: TaskConfig,
+    *,
+    params: KrangParams | Sequence[KrangParams] | None = None,
+    impulse: tuple[float, float, float] | Sequence[tuple[float, float, float] | None] | None = None,
+    kalman: bool = False,
+    seed: int = 0,
+    record_every: int = 1,
+    num_threads: int = 1,
+) -> RolloutResult:
+    """Closed-loop rollouts of ``u = -K s_hat`` for N envs x ``steps`` control periods, in Rust.
+
+    Each env is stepped exactly as a :class:`Batch` env (saturation, noise, bias, kicks, falls
+    from ``config``), so a rollout and an env driven by the same gains agree.
+
+    Args:
+        gains: ``K``, shape (4,) for all envs or (N, 4), one per env.
+        initial_states: starting states, (4,) (N = 1) or (N, 4); this fixes N.
+        steps: control periods, >= 1.
+        config: the task.
+        params: true plant, one for all envs or one per env; ``None``: drawn from ``config``.
+        impulse: kick ``(force_N, start_s, duration_s)`` for all envs, or one (or ``None``) per
+            env; ``None``: drawn from ``config`` (no kick unless it has a ``kick``).
+        kalman: filter the measured ``[phi, phidot]`` with a :class:`KalmanFilter`
+            (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
+            measurement.
+        seed: env ``i``'s generator is seeded with ``seed + i``.
+        record_every: keep every ``record_every``-th step; must divide ``steps``.
+        num_threads: threads, >= 1; results do not depend on it.
+
+    Raises:
+        ValueError: an invalid argument (the message names it).
+    """

@@ -1,0 +1,192 @@
+"""KrangBalance: keep Krang, a two-wheeled balancing robot, upright."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+from krang_env._core import Batch
+from krang_env.envs.task import check_options, make_task_config, native_seed, single_spaces
+from krang_env.rendering import HumanViewer, render_frame
+
+
+class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
+    """
+    ## Description
+
+    Krang is a two-wheeled balancing robot, modelled as in the report "Towards Stable
+    Balancing" (sections 3 and 4) as a wheeled inverted pendulum: a wheel of radius r rolling
+    on flat ground and a body pivoting on its axle, with its centre of mass a distance l above
+    the axle. A motor between the two drives the wheel. The goal is to keep the body upright
+    by commanding the motor current, despite kicks, measurement noise and an imperfectly
+    known model. The nonlinear equations (eq. 13, 16, 19) are integrated in Rust with RK4,
+    the current held constant over each 2 ms control period, as on the real robot.
+
+    ## Action Space
+
+    A `Box(-max_current, max_current, (1,), float32)`: the commanded motor current in A. The
+    applied current is the command clipped to ±`max_current` (50 A by default, section 4.3);
+    with `max_current=None` there is no saturation and the Box is ±200 A. A positive current
+    drives the wheel toward +x and tips the body back.
+
+    ## Observation Space
+
+    A `Box(-inf, inf, (4,), float32)`: the *measured* state, i.e. the true state plus
+    Gaussian noise of std `noise_std` per component, plus `phi_bias` on phi.
+
+    | Num | Observation                 | Unit  | Min  | Max |
+    |-----|-----------------------------|-------|------|-----|
+    | 0   | phi: body tilt from upright | rad   | -inf | inf |
+    | 1   | phidot: tilt rate           | rad/s | -inf | inf |
+    | 2   | x: wheel position           | m     | -inf | inf |
+    | 3   | xdot: wheel speed           | m/s   | -inf | inf |
+
+    phi is positive when the body leans toward +x. The episode ends (see below) once |phi|
+    passes `phi_limit`, so in practice phi stays within about ±0.5 rad.
+
+    ## Rewards
+
+    `r = 1 - min((sᵀQs + R u²) / 2500, 1)` per step, with the true state s, the applied
+    current u, Q = I and R = 1 (the LQR weights of section 4.2) and 2500 = R·(50 A)². So r is
+    in [0, 1]: the 1 is a survival term (falling, which ends the episode, is never better than
+    staying up), and while the clip is inactive maximising the return minimises the quadratic
+    cost that LQR minimises.
+
+    ## Starting State
+
+    phi uniform in ±`initial_state_range[0]` (±0.05 rad by default), the other components
+    uniform in their (by default zero) ranges. By default each episode holds one kick: a force
+    at the centre of mass, along the body's normal, of magnitude uniform in
+    `kick_magnitude` (0–2000 N), random sign, starting uniformly in `kick_start` (1–8 s),
+    lasting `kick_duration` (0.1 s), as in section 4.2. `reset(options=...)` fixes any of
+    these: `{"initial_state": [phi, phidot, x, xdot], "impulse": (force_N, start_s,
+    duration_s) or None, "params": KrangParams(...)}`.
+
+    ## Episode End
+
+    1. Termination: |phi| > `phi_limit` (0.5 rad ≈ 28.6° by default: past the report's
+       largest recoverable tilt, 21.8°, section 4.7) — the body has fallen.
+    2. Termination: |x| > `x_limit`, when one is set (none by default).
+    3. Termination: the state is no longer finite (possible only without saturation); the
+       env then keeps its last finite state.
+    4. Truncation: after 5000 steps (10 s at 2 ms), by `max_episode_steps` of the
+       registration.
+
+    ## Arguments
+
+    | Argument              | Type               | Default          | Meaning |
+    |-----------------------|--------------------|------------------|---------|
+    | `render_mode`         | str or None        | None             | "rgb_array" or "human" |
+    | `params`              | KrangParams        | report's values  | nominal plant |
+    | `control_period`      | float (s)          | 0.002            | current held this long (section 4.4) |
+    | `max_current`         | float (A) or None  | 50.0             | saturation (section 4.3) |
+    | `phi_limit`           | float (rad)        | 0.5              | termination tilt |
+    | `x_limit`             | float (m) or None  | None             | termination distance |
+    | `initial_state_range` | 4 floats           | (0.05, 0, 0, 0)  | uniform half-widths of the start state |
+    | `noise_std`           | 4 floats           | (0, 0, 0, 0)     | measurement noise std per component (section 4.9) |
+    | `phi_bias`            | float (rad)        | 0.0              | COM-estimation error on phi (section 4.8.4) |
+    | `kick_probability`    | float              | 1.0              | chance of a kick per episode; 0 disables kicks |
+    | `kick_magnitude`      | (float, float) (N) | (0, 2000)        | kick force range |
+    | `kick_start`          | (float, float) (s) | (1, 8)           | kick start range |
+    | `kick_duration`       | float (s)          | 0.1              | kick length |
+    | `param_ranges`        | dict               | None             | field -> (low, high) factor on the true plant per episode (section 4.8) |
+    | `max_substep`         | float (s)          | 0.001            | longest RK4 substep |
+
+    `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
+    the step (N) and the `time` since the episode began (s).
+
+    ## Vectorized environment
+
+    `gymnasium.make_vec("KrangBalance-v0", num_envs=N)` returns a native
+    :class:`krang_env.envs.KrangBalanceVectorEnv`, which steps all N envs in one Rust call;
+    env i reset with seed s + i is bit-identical to this env reset with that seed.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(self, render_mode: Optional[str] = None, **task: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self._config = make_task_config(**task)
+        self._batch = Batch(self._config, 1, autoreset="Disabled")
+        self.observation_space, self.action_space = single_spaces(self._config)
+        self._native_seeded = False
+        self._info: dict[str, Any] = {}
+        self._viewer: Optional[HumanViewer] = None
+
+    @property
+    def task_config(self):
+        """The native task config (plant, period, limits, disturbances)."""
+        return self._config
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true plant state `[phi, phidot, x, xdot]` (float64, SI units)."""
+        return self._batch.state(0)
+
+    @property
+    def params(self):
+        """The true plant parameters of the current episode."""
+        return self._batch.params(0)
+
+    @property
+    def impulse(self) -> Optional[tuple[float, float, float]]:
+        """The current episode's kick `(force_N, start_s, duration_s)`, or None."""
+        return self._batch.impulse(0)
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
+        native = check_options(options, num_envs=1)
+        native.pop("reset_mask", None)
+        super().reset(seed=seed)
+        if seed is not None or not self._native_seeded:
+            # The native generator's stream is drawn from np_random, so one seed fixes both.
+            self._batch.seed([(0, native_seed(self.np_random))])
+            self._native_seeded = True
+        obs, (state, current, force, time) = self._batch.reset(**native)
+        self._info = {"state": state[0], "current": float(current[0]), "force": float(force[0]), "time": float(time[0])}
+        if self.render_mode == "human":
+            self.render()
+        return obs[0], dict(self._info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self._batch.step_single(action)
+        self._info = info
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'Pass render_mode="rgb_array" or "human" to the constructor.'
+            )
+            return None
+        params = self._batch.params(0)
+        frame = render_frame(
+            self._batch.state(0),
+            wheel_radius=params.wheel_radius,
+            com_height=params.com_height,
+            force=self._info.get("force", 0.0),
+            time=self._info.get("time", 0.0),
+        )
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            self._viewer = HumanViewer()
+        self._viewer.show(frame, self.metadata["render_fps"])
+        return None
+
+    def close(self):
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None

@@ -1,0 +1,49 @@
+"""The registered environment ids: the default task and variants for the report's studies."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium
+
+#: 10 s episodes at the default 2 ms control period.
+MAX_EPISODE_STEPS = 5000
+
+#: id -> (keyword arguments, what the variant studies). The README's variants table lists these.
+VARIANTS: dict[str, tuple[dict, str]] = {
+    "KrangBalance-v0": ({}, "the nominal task: ±50 A saturation, one kick of up to 2000 N, exact sensors"),
+    "KrangBalanceNoisy-v0": (
+        {"noise_std": (math.radians(2.0), 0.0, 0.0, 0.0)},
+        "2° Gaussian noise on the measured phi (section 4.9)",
+    ),
+    "KrangBalanceBiased-v0": (
+        {"phi_bias": math.radians(2.0)},
+        "a 2° error in the estimated COM, i.e. a constant bias on phi (section 4.8.4)",
+    ),
+    "KrangBalanceRandomized-v0": (
+        {"param_ranges": {"body_mass": (0.8, 1.2), "body_inertia": (0.8, 1.2), "com_height": (0.8, 1.2)}},
+        "true m, I and l drawn per episode within ±20 % of nominal (section 4.8)",
+    ),
+    "KrangBalanceUnsaturated-v0": (
+        {"max_current": None},
+        "no current limit, actions in ±200 A (section 4.2 before 4.3)",
+    ),
+    "KrangBalanceHardKicks-v0": (
+        {"kick_magnitude": (2000.0, 9000.0)},
+        "kicks of 2000–9000 N against the 50 A limit (section 4.3)",
+    ),
+}
+
+
+def register_envs() -> None:
+    """Register every id (idempotent: re-registering an existing id is skipped)."""
+    for env_id, (kwargs, _) in VARIANTS.items():
+        if env_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=env_id,
+            entry_point="krang_env.envs:KrangBalanceEnv",
+            vector_entry_point="krang_env.envs:KrangBalanceVectorEnv",
+            max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs=kwargs,
+        )
