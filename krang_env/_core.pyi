@@ -13,18 +13,43 @@ throughout:
 * Linear state feedback is ``u = -K s`` (python-control convention), ``K`` of shape (1, 4).
 * SI units everywhere: rad, m, s, kg, A, N.
 
-Every argument error is raised as ``ValueError`` (or ``TypeError`` for an argument of the wrong
-Python type) whose message names the offending argument.
+Every invalid argument raises ``ValueError`` whose message names the argument. An argument
+that cannot be converted at all (a string for a number, a list for a tuple) raises PyO3's
+``TypeError`` (or ``ValueError`` for a tuple of the wrong length), naming the argument in the
+exception's notes (``while processing 'impulse'``).
 """
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Final, Literal, Sequence, TypedDict
+from typing import Any, ClassVar, Final, Literal, Sequence, TypedDict, final
 
-from typing_extensions import TypeAlias
+from typing_extensions import Self, TypeAlias
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "KrangParams",
+    "Simulation",
+    "dynamics",
+    "energy",
+    "linearize",
+    "simulate",
+    "KalmanFilter",
+    "KalmanBank",
+    "lqr",
+    "dlqr",
+    "discretize",
+    "TaskConfig",
+    "Batch",
+    "RolloutResult",
+    "rollout",
+    "DEFAULT_CONTROL_PERIOD",
+    "DEFAULT_MAX_SUBSTEP",
+    "DEFAULT_MAX_CURRENT",
+    "DEFAULT_PHI_LIMIT",
+    "DEFAULT_INITIAL_TILT",
+]
 
 # ----------------------------------------------------------------------------------------------
 # Constants
@@ -50,6 +75,7 @@ DEFAULT_INITIAL_TILT: Final[float]
 # Parameters
 # ----------------------------------------------------------------------------------------------
 
+@final
 class KrangParams:
     """Physical parameters of Krang, SI units; immutable.
 
@@ -72,8 +98,8 @@ class KrangParams:
 
     __hash__: ClassVar[None]  # type: ignore[assignment]
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
         wheel_mass: float = ...,
         body_mass: float = ...,
@@ -88,53 +114,46 @@ class KrangParams:
         gear_ratio: float = ...,
         coulomb_kinetic: float = ...,
         coulomb_static: float = ...,
-    ) -> None: ...
+    ) -> Self: ...
     @property
     def wheel_mass(self) -> float:
-        """``M``, kg: mass of the two wheels; 9.32 (section 4 listing)."""
+        """M, kg: mass of the two wheels; 9.32 (section 4 listing)."""
     @property
     def body_mass(self) -> float:
-        """``m``, kg: mass of the body (the rest of the robot); 135.18 (section 4 listing)."""
+        """m, kg: mass of the body (rest of the robot); 135.18 (section 4 listing)."""
     @property
     def viscous_friction(self) -> float:
-        """``b``, N*s (N*m per m/s of wheel speed): viscous friction, torque ``b xdot``; 0.8
-        (section 4 listing, section 3.2.1)."""
+        """b, N*s: viscous friction, torque b*xdot; 0.8 (section 4 listing, section 3.2.1)."""
     @property
     def body_inertia(self) -> float:
-        """``I``, kg*m^2: moment of inertia of the body about its centre of mass; 30 (section 4
-        listing)."""
+        """I, kg*m^2: body inertia about its centre of mass; 30 (section 4 listing)."""
     @property
     def gravity(self) -> float:
-        """``g``, m/s^2: gravitational acceleration; 9.8 (section 4 listing)."""
+        """g, m/s^2: gravitational acceleration; 9.8 (section 4 listing)."""
     @property
     def com_height(self) -> float:
-        """``l``, m: distance from the wheel axle to the body's centre of mass; 0.25 (section 4
-        listing)."""
+        """l, m: wheel axle to body centre of mass; 0.25 (section 4 listing)."""
     @property
     def torque_per_amp(self) -> float:
-        """``K_f`` (``TorquePerAmp``), N*m/A: wheel torque per ampere, both wheels together;
-        2 * 0.85 = 1.7 (section 4 listing)."""
+        """K_f (TorquePerAmp), N*m/A, both wheels; 2 * 0.85 = 1.7 (section 4 listing)."""
     @property
     def wheel_radius(self) -> float:
-        """``r``, m: wheel radius; 10 in = 0.254 (section 4 listing)."""
+        """r, m: wheel radius; 10 in = 0.254 (section 4 listing)."""
     @property
     def wheel_inertia(self) -> float:
-        """``I_w``, kg*m^2: moment of inertia of the wheels about the axle; 4.66 * (0.8 r)^2
-        = 0.19241... (section 4 listing)."""
+        """I_w, kg*m^2: wheel inertia about the axle; 4.66 * (0.8 r)^2 (section 4 listing)."""
     @property
     def rotor_inertia(self) -> float:
-        """``I_m``, kg*m^2: moment of inertia of the motor rotor; 1.6e-4 (section 4 listing)."""
+        """I_m, kg*m^2: motor rotor inertia; 1.6e-4 (section 4 listing)."""
     @property
     def gear_ratio(self) -> float:
-        """``eta``, dimensionless: gear ratio between motor and wheel; 15 (section 4 listing)."""
+        """eta, dimensionless: motor-to-wheel gear ratio; 15 (section 4 listing)."""
     @property
     def coulomb_kinetic(self) -> float:
-        """``mu_k``, dimensionless: kinetic Coulomb friction coefficient of the gearbox; 0 (eq. 23;
-        the report's simulations use ``b`` only)."""
+        """mu_k, dimensionless: kinetic Coulomb friction of the gearbox; 0 (eq. 23, unused)."""
     @property
     def coulomb_static(self) -> float:
-        """``mu_s``, dimensionless: static Coulomb friction coefficient of the gearbox; 0 (eq. 23;
-        the report's simulations use ``b`` only)."""
+        """mu_s, dimensionless: static Coulomb friction of the gearbox; 0 (eq. 23, unused)."""
     def replace(
         self,
         *,
@@ -157,8 +176,8 @@ class KrangParams:
     def to_dict(self) -> dict[str, float]:
         """All 13 fields as ``{name: value}``, in declaration order;
         ``KrangParams(**p.to_dict()) == p``."""
-    def __eq__(self, other: object) -> bool: ...
-    def __ne__(self, other: object) -> bool: ...
+    def __eq__(self, other: object, /) -> bool: ...
+    def __ne__(self, other: object, /) -> bool: ...
     def __repr__(self) -> str:
         """``KrangParams(wheel_mass=9.32, body_mass=135.18, ...)`` with every field."""
     def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, float]]:
@@ -227,6 +246,7 @@ def linearize(params: KrangParams | None = None) -> tuple[NDArray[np.float64], N
         gives the report's gain ``K = [-225.8715, -70.5301, -1.0000, -7.8310]``.
     """
 
+@final
 class Simulation:
     """A closed-loop trajectory over ``n`` control periods, returned by :func:`simulate` (not
     constructible from Python)."""
@@ -247,7 +267,7 @@ class Simulation:
         covers only partly shows the covered fraction of the force."""
     @property
     def diverged(self) -> bool:
-        """Whether the state stopped being finite (possible only without saturation); the
+        """Whether the state stopped being finite (in practice only without saturation); the
         arrays then end at the last finite state."""
     def __repr__(self) -> str:
         """``Simulation(steps=n, diverged=False)``."""
@@ -289,8 +309,10 @@ def simulate(
         (``diverged``).
 
     Raises:
-        ValueError: an argument out of range or of the wrong shape (the message names it).
-        TypeError: ``impulse`` not a 3-tuple of numbers, or an argument of the wrong type.
+        ValueError: an argument out of range or of the wrong shape (the message names it), or
+            ``impulse`` a tuple of the wrong length.
+        TypeError: an argument of the wrong type (e.g. ``impulse`` not a tuple of numbers,
+            ``params`` not a :class:`KrangParams`).
     """
 
 # ----------------------------------------------------------------------------------------------
@@ -352,6 +374,7 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray[np.float6
 # Kalman filter
 # ----------------------------------------------------------------------------------------------
 
+@final
 class KalmanFilter:
     """The discrete Kalman filter of section 4.9.1 (eq. 28) on ``x = [phi, phidot]`` (rad,
     rad/s), both measured:
@@ -370,12 +393,12 @@ class KalmanFilter:
         ValueError: an invalid argument (the message names it).
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         sample_time: float = 0.002,
         process_noise: ArrayLike | None = None,
         measurement_noise: ArrayLike | None = None,
-    ) -> None: ...
+    ) -> Self: ...
     def reset(self, x0: ArrayLike | None = None) -> None:
         """Restarts from the estimate ``x0 = [phi, phidot]`` (shape (2,) or (1, 2); default zeros)
         with ``P = I``. Raises ``ValueError`` naming ``x0`` for a wrong shape or non-finite
@@ -402,6 +425,46 @@ class KalmanFilter:
     def sample_time(self) -> float:
         """``T_s``, s."""
     def __repr__(self) -> str: ...
+
+@final
+class KalmanBank:
+    """``num_filters`` independent :class:`KalmanFilter` s (same ``T_s``, ``Q``, ``R``), one per
+    env, for policies that estimate ``[phi, phidot]`` across a batch.
+
+    Args:
+        num_filters: N, >= 1.
+        sample_time: ``T_s``, s, finite and > 0.
+        process_noise: ``Q``, (2, 2), symmetric positive semidefinite; default ``1e-3 I``.
+        measurement_noise: ``R``, (2, 2), symmetric positive definite; default ``I``.
+
+    Raises:
+        ValueError: an invalid argument (the message names it).
+    """
+
+    def __new__(
+        cls,
+        num_filters: int,
+        sample_time: float = 0.002,
+        process_noise: ArrayLike | None = None,
+        measurement_noise: ArrayLike | None = None,
+    ) -> Self: ...
+    def track(self, z: ArrayLike, episode_start: Sequence[bool]) -> NDArray[np.float64]:
+        """Filters one measurement ``[phi, phidot]`` (rad, rad/s) per env.
+
+        Args:
+            z: measurements, shape (N, 2). Not checked for finiteness: a NaN propagates into
+                that filter's estimate.
+            episode_start: N flags; filter ``i`` restarts from ``z[i]`` (``P = I``) and returns
+                it unchanged where true, else it runs ``predict`` then ``update(z[i])``.
+
+        Returns:
+            The estimates, (N, 2).
+
+        Raises:
+            ValueError: ``z`` not of shape (N, 2) or ``episode_start`` not of length N.
+        """
+    def __len__(self) -> int:
+        """N, the number of filters."""
 
 # ----------------------------------------------------------------------------------------------
 # Environment core
@@ -431,6 +494,7 @@ _InfoArrays: TypeAlias = tuple[
     NDArray[np.float64],  # time since the episode started, s, (N,)
 ]
 
+@final
 class TaskConfig:
     """The task shared by every env of a :class:`Batch` (immutable; keyword-only arguments).
 
@@ -461,8 +525,8 @@ class TaskConfig:
         ValueError: an invalid argument (the message names it).
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         *,
         params: KrangParams | None = None,
         control_period: float = 0.002,
@@ -479,7 +543,7 @@ class TaskConfig:
         reward_state_weights: ArrayLike | None = None,
         reward_current_weight: float = 1.0,
         reward_cost_scale: float | None = None,
-    ) -> None: ...
+    ) -> Self: ...
     @property
     def params(self) -> KrangParams:
         """The nominal plant."""
@@ -496,6 +560,7 @@ class TaskConfig:
     def max_episode_steps(self) -> int | None:
         """Truncation step count, or ``None``."""
 
+@final
 class Batch:
     """``num_envs`` environments under one :class:`TaskConfig`, stepped by one call.
 
@@ -505,23 +570,24 @@ class Batch:
     Args:
         config: the shared task.
         num_envs: number of envs, >= 1.
-        autoreset: what happens to an env whose episode ended (Gymnasium's modes):
-            ``"next_step"`` (the following step resets it and returns its first observation,
-            reward 0), ``"same_step"`` (the ending step also resets it; the ending observation
-            and info come back in ``final``), ``"disabled"`` (reset it yourself with a mask).
+        autoreset: what happens to an env whose episode ended, by the names of Gymnasium's
+            ``AutoresetMode`` values: ``"NextStep"`` (the following step resets it and returns
+            its first observation, reward 0), ``"SameStep"`` (the ending step also resets it;
+            the ending observation and info come back in ``final``), ``"Disabled"`` (reset it
+            yourself with a mask).
         num_threads: threads a step may use, >= 1.
 
     Raises:
         ValueError: an invalid argument (the message names it).
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         config: TaskConfig,
         num_envs: int,
-        autoreset: Literal["next_step", "same_step", "disabled"] = "next_step",
+        autoreset: Literal["NextStep", "SameStep", "Disabled"] = "NextStep",
         num_threads: int = 1,
-    ) -> None: ...
+    ) -> Self: ...
     @property
     def num_envs(self) -> int:
         """Number of envs ``N``."""
@@ -531,8 +597,10 @@ class Batch:
     @property
     def config(self) -> TaskConfig:
         """The shared task."""
-    def seed(self, seeds: Sequence[int]) -> None:
-        """Reseeds env ``i``'s generator with ``seeds[i]`` (one seed per env, each >= 0)."""
+    def seed(self, seeds: Sequence[tuple[int, int]]) -> None:
+        """Reseeds env ``index``'s generator with ``seed`` for each ``(index, seed)`` pair (both
+        >= 0); the next reset of that env draws from the new stream. Indices are checked
+        before any env changes: ``ValueError`` naming ``seed`` for one out of range."""
     def reset(
         self,
         mask: Sequence[bool] | None = None,
@@ -577,15 +645,15 @@ class Batch:
             ``(obs, rewards, terminated, truncated, info, final)``: ``obs`` (N, 4) float32,
             ``rewards`` (N,), ``terminated`` and ``truncated`` (N,) bool, ``info`` the
             ``_InfoArrays``, and ``final``: ``None`` unless an env was reset in this step
-            under ``"same_step"`` autoreset, then ``(mask (N,), final_obs (N, 4) float32,
+            under ``"SameStep"`` autoreset, then ``(mask (N,), final_obs (N, 4) float32,
             final_info)`` with the ending observation and info of those envs (zeros elsewhere).
 
         Raises:
             ValueError: ``actions`` of the wrong shape or non-finite; no env moves then.
         """
     def step_single(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        """Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one current, A,
-        shape (1,). Returns ``(obs (4,) float32, reward, terminated, truncated, info)`` with
+        """Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one finite current, A,
+        shape (1,) (any array of one element, at most 2-D). Returns ``(obs (4,) float32, reward, terminated, truncated, info)`` with
         ``info = {"state": (4,) array, "current": A, "force": N, "time": s}``.
 
         Raises:
@@ -608,6 +676,7 @@ class Batch:
 # Rollouts
 # ----------------------------------------------------------------------------------------------
 
+@final
 class RolloutResult:
     """Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
     constructible from Python)."""

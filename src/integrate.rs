@@ -110,7 +110,9 @@ impl Stepper {
             s = self.integrate(params, &s, current, force, b - a);
             impulse_sum += force * (b - a);
         }
-        (s, impulse_sum / self.control_period)
+        // Divided by the span actually integrated, so that a period wholly inside the window
+        // reports exactly the kick's force.
+        (s, impulse_sum / (t1 - t0))
     }
 
     /// RK4 over `span` seconds in equal substeps no longer than `max_substep`.

@@ -267,6 +267,10 @@ mod tests {
     /// is an order of magnitude; 0.3 is a loose bound that any working filter clears.
     const VARIANCE_REDUCTION: f64 = 0.3;
 
+    /// One step from P = I computed two ways (Joseph form vs. (I − K)P⁻, explicit inverse vs.
+    /// adjugate) differs only by rounding of O(1) quantities.
+    const HAND_TOL: f64 = 1e-15;
+
     /// Symmetry of P must hold exactly: every update ends in a symmetrisation.
     const SYMMETRY_TOL: f64 = 0.0;
 
@@ -383,10 +387,10 @@ mod tests {
         let estimate = filter.step(z);
         let expected = gain * z;
         assert!(
-            (estimate - expected).amax() < 1e-15,
+            (estimate - expected).amax() < HAND_TOL,
             "{estimate} vs {expected}"
         );
-        assert!((filter.covariance() - (Matrix2::identity() - gain) * prior).amax() < 1e-15);
+        assert!((filter.covariance() - (Matrix2::identity() - gain) * prior).amax() < HAND_TOL);
     }
 
     #[test]

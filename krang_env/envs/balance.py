@@ -144,8 +144,11 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._batch.impulse(0)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
+        if options and "reset_mask" in options:
+            # A vector-env option (the vector envs strip it before resetting a sub-env): a
+            # single env would otherwise reset regardless of the mask.
+            raise ValueError("options['reset_mask'] is for vector envs; a single env always resets")
         native = check_options(options, num_envs=1)
-        native.pop("reset_mask", None)
         super().reset(seed=seed)
         if seed is not None or not self._native_seeded:
             # The native generator's stream is drawn from np_random, so one seed fixes both.

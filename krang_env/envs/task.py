@@ -7,6 +7,7 @@ The single env, the vector env and the SB3 VecEnv take the same keyword argument
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any, Optional
@@ -32,6 +33,17 @@ def _pair(name: str, value: Any) -> Range:
     except (TypeError, ValueError):
         raise TypeError(f"{name} must be a (low, high) pair of numbers, got {value!r}") from None
     return low, high
+
+
+def _real(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    return float(value)
+
+
+def task_arguments() -> frozenset[str]:
+    """Names of the task keyword arguments every Krang env accepts."""
+    return frozenset(inspect.signature(make_task_config).parameters) - {"max_episode_steps"}
 
 
 def _four(name: str, value: Any) -> list[float]:
@@ -67,27 +79,42 @@ def make_task_config(
         raise TypeError(f"params must be a KrangParams or None, got {type(params).__name__}")
     if param_ranges is not None and not isinstance(param_ranges, Mapping):
         raise TypeError("param_ranges must map KrangParams field names to (low, high) factors")
-    kick = None
-    if kick_probability != 0.0:
-        kick = {
-            "probability": float(kick_probability),
-            "magnitude": _pair("kick_magnitude", kick_magnitude),
-            "start": _pair("kick_start", kick_start),
-            "duration": float(kick_duration),
-            "random_sign": True,
-        }
+    # The kick is always handed over, even at probability 0, so that its arguments are
+    # validated whatever the probability.
+    kick = {
+        "probability": _real("kick_probability", kick_probability),
+        "magnitude": _pair("kick_magnitude", kick_magnitude),
+        "start": _pair("kick_start", kick_start),
+        "duration": _real("kick_duration", kick_duration),
+        "random_sign": True,
+    }
     ranges = {str(k): _pair(f"param_ranges[{k!r}]", v) for k, v in (param_ranges or {}).items()}
+    for field, (low, high) in ranges.items():
+        # Checked here so that the message names this argument (the native config calls it
+        # "randomization").
+        if field not in KrangParams.fields:
+            raise ValueError(
+                f"param_ranges: unknown KrangParams field {field!r}; valid fields: {', '.join(KrangParams.fields)}"
+            )
+        if not (math.isfinite(low) and math.isfinite(high) and 0.0 < low <= high):
+            raise ValueError(
+                f"param_ranges[{field!r}] must be a factor range 0 < low <= high, got ({low}, {high})"
+            )
+    if max_episode_steps is not None and (
+        not isinstance(max_episode_steps, (int, np.integer)) or isinstance(max_episode_steps, bool)
+    ):
+        raise TypeError(f"max_episode_steps must be an int >= 1 or None, got {max_episode_steps!r}")
     return TaskConfig(
         params=params,
-        control_period=control_period,
-        max_substep=max_substep,
-        max_current=max_current,
-        phi_limit=phi_limit,
-        x_limit=x_limit,
+        control_period=_real("control_period", control_period),
+        max_substep=_real("max_substep", max_substep),
+        max_current=None if max_current is None else _real("max_current", max_current),
+        phi_limit=_real("phi_limit", phi_limit),
+        x_limit=None if x_limit is None else _real("x_limit", x_limit),
         max_episode_steps=max_episode_steps,
         initial_state_range=_four("initial_state_range", initial_state_range),
         noise_std=_four("noise_std", noise_std),
-        phi_bias=phi_bias,
+        phi_bias=_real("phi_bias", phi_bias),
         kick=kick,
         randomization=ranges,
     )

@@ -148,6 +148,10 @@ mod tests {
     /// squarings; 1e-13 leaves two orders of margin above f64 rounding.
     const EXPM_TOL: f64 = 1e-13;
 
+    /// The Padé coefficients are products of up to 13 correctly rounded ratios, so they agree
+    /// with Higham's exact integers to ≈ 13 ulps.
+    const PADE_TOL: f64 = 1e-14;
+
     /// The rotation test uses ‖M‖ = 10 (two squarings); rounding grows with each, hence a
     /// slightly looser bound than [`EXPM_TOL`].
     const ROTATION_TOL: f64 = 1e-12;
@@ -159,12 +163,16 @@ mod tests {
         assert_relative_eq!(
             PADE_13[1] * b0,
             32_382_376_266_240_000.0,
-            max_relative = 1e-15
+            max_relative = PADE_TOL
         );
-        assert_relative_eq!(PADE_13[5] * b0, 10_559_470_521_600.0, max_relative = 1e-15);
-        assert_relative_eq!(PADE_13[6] * b0, 670_442_572_800.0, max_relative = 1e-15);
-        assert_relative_eq!(PADE_13[12] * b0, 182.0, max_relative = 1e-14);
-        assert_relative_eq!(PADE_13[13] * b0, 1.0, max_relative = 1e-14);
+        assert_relative_eq!(
+            PADE_13[5] * b0,
+            10_559_470_521_600.0,
+            max_relative = PADE_TOL
+        );
+        assert_relative_eq!(PADE_13[6] * b0, 670_442_572_800.0, max_relative = PADE_TOL);
+        assert_relative_eq!(PADE_13[12] * b0, 182.0, max_relative = PADE_TOL);
+        assert_relative_eq!(PADE_13[13] * b0, 1.0, max_relative = PADE_TOL);
     }
 
     #[test]

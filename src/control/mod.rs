@@ -1,12 +1,13 @@
 //! Linear-quadratic control tools for the linearised Krang model, in pure Rust on nalgebra.
 //!
-//! * [`discretize`] — exact zero-order-hold discretisation `(A, B, dt) → (Ad, Bd)` and the
-//!   matrix exponential [`expm`] it is built on.
-//! * [`riccati`] — stabilising solutions of the continuous ([`solve_care`]) and discrete
-//!   ([`solve_dare`]) algebraic Riccati equations.
-//! * [`lqr`] — continuous ([`lqr()`]) and discrete ([`dlqr`]) linear-quadratic regulators with
-//!   the python-control conventions: the control law is `u = −K x`, and the solution carries
-//!   the gain `K`, the Riccati solution `S` and the closed-loop eigenvalues `E` of `A − B K`.
+//! * [`discretize`](mod@discretize) — exact zero-order-hold discretisation
+//!   `(A, B, dt) → (Ad, Bd)` and the matrix exponential [`expm`] it is built on.
+//! * [`riccati`](mod@riccati) — stabilising solutions of the continuous ([`solve_care`]) and
+//!   discrete ([`solve_dare`]) algebraic Riccati equations.
+//! * [`lqr`](mod@lqr) — continuous ([`lqr()`]) and discrete ([`dlqr`]) linear-quadratic
+//!   regulators with the python-control conventions: the control law is `u = −K x`, and the
+//!   solution carries the gain `K`, the Riccati solution `S` and the closed-loop eigenvalues `E`
+//!   of `A − B K`.
 //!
 //! All functions validate their arguments and report problems as [`KrangError`]; none of them
 //! panics on any input.
@@ -195,9 +196,12 @@ fn validate_lq_problem(
 /// Eigenvalues of a general real square matrix from its real Schur form, sorted by real part,
 /// then imaginary part, so that results are reproducible.
 ///
-/// The 2×2 diagonal blocks are solved here rather than by nalgebra's `complex_eigenvalues`,
-/// which takes the square root of a discriminant it assumes negative and would return NaN for a
-/// block with two close real eigenvalues.
+/// nalgebra's `Matrix::complex_eigenvalues` is not used: it runs the QR iteration without an
+/// iteration cap and unwraps the result, so a pathological input could hang or panic. The
+/// capped `try_schur` turns that into an error instead. The 2×2 diagonal blocks are then solved
+/// here because `Schur::complex_eigenvalues` assumes every such block holds a complex pair and
+/// takes the square root of the negated discriminant, which would be NaN for a block left with
+/// two real eigenvalues.
 fn sorted_eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>> {
     let n = m.nrows();
     let schur = m

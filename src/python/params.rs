@@ -20,7 +20,9 @@ pub fn apply_overrides(mut params: KrangParams, overrides: Option<&Bound<'_, PyD
         for (key, value) in overrides.iter() {
             let name: String = key.extract().map_err(|_| PyTypeError::new_err("KrangParams field names must be strings"))?;
             params.get(&name).map_err(to_py_err)?;
-            let number: f64 = value.extract().map_err(|_| {
+            // bool is an int subclass in Python; a flag is never a physical quantity.
+            let is_bool = value.is_instance_of::<pyo3::types::PyBool>();
+            let number: f64 = value.extract().ok().filter(|_| !is_bool).ok_or_else(|| {
                 PyTypeError::new_err(format!("{name} must be a real number, got {}", type_name(&value)))
             })?;
             params.set(&name, number).map_err(to_py_err)?;
@@ -67,6 +69,15 @@ impl PyKrangParams {
         self.inner
             .get(name)
             .map_err(|_| PyAttributeError::new_err(format!("'KrangParams' object has no attribute {name:?}")))
+    }
+
+    fn __hash__(&self) -> u64 {
+        // Immutable, so hashable: FNV-1a over the bit patterns of the fields, with -0.0
+        // folded into 0.0 so that equal values hash alike.
+        KrangParams::field_names()
+            .map(|name| self.inner.get(name).unwrap_or(0.0))
+            .map(|v| if v == 0.0 { 0.0_f64 } else { v }.to_bits())
+            .fold(0xcbf2_9ce4_8422_2325_u64, |h, bits| (h ^ bits).wrapping_mul(0x0100_0000_01b3))
     }
 
     fn __dir__(&self) -> Vec<&'static str> {

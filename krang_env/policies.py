@@ -1,0 +1,351 @@
+"""Reference controllers with Stable-Baselines3's ``predict()`` interface: LQR and LQR + Kalman.
+
+Both are linear state feedback ``u = -K s`` (report section 4.2), clipped to the current limit
+(section 4.3). :class:`LQGPolicy` feeds the gains a Kalman estimate of ``[phi, phidot]``
+(section 4.9.1, eq. 28) instead of the raw measurement.
+
+Either policy drops in wherever an SB3 model is expected (``evaluate_policy``,
+:func:`krang_env.evaluation.evaluate`, a hand-written loop)::
+
+    import gymnasium as gym
+    from krang_env.policies import LQRPolicy
+
+    env = gym.make("KrangBalance-v0")
+    policy = LQRPolicy()
+    obs, _ = env.reset(seed=0)
+    action, _ = policy.predict(obs)          # (1,) float32, A
+
+Conventions: observations are ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), one of shape
+(4,) or a batch of shape (N, 4); actions are motor currents in A, shape (1,) or (N, 1),
+float32.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Optional
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from krang_env._core import KalmanBank, KrangParams, discretize, dlqr, linearize, lqr
+
+__all__ = ["LQGPolicy", "LQRPolicy"]
+
+
+def _positive(name: str, value: Any) -> float:
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(number) or number <= 0.0:
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return number
+
+
+def _weights(name: str, value: Optional[ArrayLike], size: int) -> NDArray[np.float64]:
+    if value is None:
+        return np.eye(size)
+    matrix = np.atleast_2d(np.asarray(value, dtype=np.float64))
+    if matrix.shape != (size, size):
+        raise ValueError(f"{name} must have shape ({size}, {size}), got {np.shape(value)}")
+    if not np.all(np.isfinite(matrix)):
+        raise ValueError(f"{name} must be finite")
+    return matrix
+
+
+def _params(name: str, value: Any) -> Optional[KrangParams]:
+    if value is not None and not isinstance(value, KrangParams):
+        raise TypeError(f"{name} must be a KrangParams or None, got {type(value).__name__}")
+    return value
+
+
+class LQRPolicy:
+    """Linear-quadratic regulator on the measured state: ``u = -K obs``, clipped to
+    ``±max_current``.
+
+    Args:
+        params: the plant the policy is meant for (``None``: the report's values). The gains
+            are computed from it unless ``model_params`` is given.
+        Q: state weight, (4, 4); default the identity (section 4.2).
+        R: current weight, a number or (1, 1); default 1.
+        control_period: the period, s, the discrete design assumes (zero-order hold); 2 ms by
+            default, the robot's (section 4.4). Ignored when ``discrete=False``.
+        discrete: ``True``: ``K = dlqr(*discretize(*linearize(model), control_period), Q, R)``,
+            the optimum for a current held over each period; ``False``:
+            ``K = lqr(*linearize(model), Q, R)``, the continuous design the report uses
+            (``K = [-225.8715, -70.5301, -1.0000, -7.8310]``). At 2 ms they differ by < 0.5 %.
+        position_control: ``False`` zeroes the gain on ``x`` (section 4.2: "we are not
+            interested in controlling the position"), so the robot balances and stops but does
+            not return to ``x = 0``.
+        model_params: the (possibly wrong) model the gains are computed from, for the
+            modelling-error studies of section 4.8: the policy is still meant for ``params``
+            but was designed with ``model_params`` (e.g.
+            ``KrangParams(body_mass=0.2 * 135.18)``: the mass modelled at 20 % of the truth).
+            ``None``: the model is ``params``.
+        max_current: the clip on the returned current, A (section 4.3); ``None``: unclipped.
+
+    Attributes:
+        K: the gain matrix, (1, 4) (python-control convention, ``u = -K s``).
+        gains: the same gains as a vector, (4,).
+        model: the parameters the gains were computed from.
+    """
+
+    #: Whether the policy filters its observations itself (the evaluation harness then
+    #: leaves a scenario's Kalman filter off).
+    filters_observations = False
+
+    def __init__(
+        self,
+        params: Optional[KrangParams] = None,
+        Q: Optional[ArrayLike] = None,
+        R: Optional[ArrayLike] = None,
+        control_period: float = 0.002,
+        discrete: bool = True,
+        position_control: bool = True,
+        model_params: Optional[KrangParams] = None,
+        max_current: Optional[float] = 50.0,
+    ):
+        self.params = _params("params", params)
+        self.model_params = _params("model_params", model_params)
+        self.Q = _weights("Q", Q, 4)
+        self.R = _weights("R", R, 1)
+        self.control_period = _positive("control_period", control_period)
+        self.discrete = bool(discrete)
+        self.position_control = bool(position_control)
+        self.max_current = None if max_current is None else _positive("max_current", max_current)
+        self._init_kwargs: dict[str, Any] = {
+            "params": params,
+            "Q": Q,
+            "R": R,
+            "control_period": control_period,
+            "discrete": discrete,
+            "position_control": position_control,
+            "model_params": model_params,
+            "max_current": max_current,
+        }
+        model = self.model
+        A, B = linearize(model)
+        if self.discrete:
+            K = dlqr(*discretize(A, B, self.control_period), self.Q, self.R)[0]
+        else:
+            K = lqr(A, B, self.Q, self.R)[0]
+        K = np.array(K, dtype=np.float64).reshape(1, 4)
+        if not self.position_control:
+            K[0, 2] = 0.0
+        K.flags.writeable = False
+        self.K: NDArray[np.float64] = K
+        self.gains: NDArray[np.float64] = K[0]
+
+    @property
+    def model(self) -> KrangParams:
+        """The parameters the gains come from: ``model_params``, else ``params``, else the
+        defaults."""
+        if self.model_params is not None:
+            return self.model_params
+        return self.params if self.params is not None else KrangParams()
+
+    def with_overrides(self, **overrides: Any) -> "LQRPolicy":
+        """A new policy of the same class with some constructor arguments changed (e.g.
+        ``position_control=False`` or ``model_params=...``); ``self`` is unchanged. The
+        evaluation harness applies a scenario's ``policy_overrides`` through this.
+
+        Raises:
+            TypeError: an argument the constructor does not take.
+        """
+        unknown = set(overrides) - set(self._init_kwargs)
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__}.with_overrides got unknown arguments {sorted(unknown)}; "
+                f"valid: {sorted(self._init_kwargs)}"
+            )
+        return type(self)(**{**self._init_kwargs, **overrides})
+
+    # -- SB3 interface ---------------------------------------------------------------------
+
+    def _observations(self, observation: Any) -> tuple[NDArray[np.float64], bool]:
+        try:
+            obs = np.asarray(observation, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"observation must be numeric [phi, phidot, x, xdot], got {observation!r}") from None
+        single = obs.ndim == 1
+        if obs.shape != (4,) and not (obs.ndim == 2 and obs.shape[1] == 4 and obs.shape[0] >= 1):
+            raise ValueError(
+                f"observation must have shape (4,) or (N, 4) ([phi, phidot, x, xdot] per env), "
+                f"got {obs.shape}"
+            )
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation must be finite")
+        return obs.reshape(-1, 4), single
+
+    def _currents(self, states: NDArray[np.float64], single: bool) -> NDArray[np.float32]:
+        u = 0.0 - states @ self.gains  # 0.0 - ...: no -0.0 for a zero state
+        if self.max_current is not None:
+            u = np.clip(u, -self.max_current, self.max_current)
+        actions = u.astype(np.float32).reshape(-1, 1)
+        return actions[0] if single else actions
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """SB3's ``predict``: the currents for one observation (4,) -> (1,) or a batch
+        (N, 4) -> (N, 1), float32, A. ``state`` is returned unchanged (the policy has no
+        memory); ``episode_start`` and ``deterministic`` are accepted and ignored.
+
+        Raises:
+            ValueError: ``observation`` of the wrong shape or not finite.
+        """
+        obs, single = self._observations(observation)
+        return self._currents(obs, single), state
+
+    def __call__(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """``predict(observation)[0]``."""
+        return self.predict(observation)[0]
+
+    def _describe(self) -> list[str]:
+        parts = [f"gains={np.array2string(self.gains, precision=4, separator=', ')}"]
+        if not self.discrete:
+            parts.append("discrete=False")
+        else:
+            parts.append(f"control_period={self.control_period:g}")
+        if not self.position_control:
+            parts.append("position_control=False")
+        if self.model_params is not None:
+            parts.append(f"model_params={self.model_params!r}")
+        parts.append(f"max_current={self.max_current}")
+        return parts
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(self._describe())})"
+
+
+class LQGPolicy(LQRPolicy):
+    """LQR on a Kalman estimate: ``u = -K [phi_hat, phidot_hat, x, xdot]`` (section 4.9.1).
+
+    Takes the arguments of :class:`LQRPolicy` (the gains are the same) plus the filter's:
+
+    Args:
+        sample_time: the filter's ``T_s``, s; ``None``: ``control_period`` (it should be the
+            env's control period: the filter takes one step per observation).
+        process_noise: ``Q`` of the filter, (2, 2); ``None``: ``1e-3 I`` (eq. 28).
+        measurement_noise: ``R`` of the filter, (2, 2); ``None``: ``I`` (eq. 28).
+
+    ``phi`` and ``phidot`` are filtered by a native :class:`krang_env._core.KalmanBank` with
+    one filter per env (model ``A = [[1, T_s], [0, 1]]``, both measured); ``x`` and ``xdot``
+    are used as measured.
+
+    The policy has memory, kept inside it across ``predict`` calls (not in SB3's ``state``):
+
+    * each call is one control period: the filters predict one ``T_s`` and take the new
+      measurement;
+    * a filter restarts from its measurement (estimate = measurement, ``P = I``) where
+      ``episode_start`` is true. ``episode_start`` is a bool or one bool per env (SB3
+      convention: true on the first observation of an episode); ``None`` means "no new
+      episode", except on the first call, when every filter starts;
+    * the first call, and any call whose batch size differs from the previous one, creates a
+      new bank of the new size, all filters starting from their measurements;
+    * :meth:`reset` drops the bank (the next call starts afresh).
+
+    A single observation (4,) uses a bank of one. Use one policy object per vector env.
+
+    Attributes:
+        estimates: the last filtered ``[phi_hat, phidot_hat]`` per env, (N, 2), or ``None``
+            before the first call.
+    """
+
+    filters_observations = True
+
+    def __init__(
+        self,
+        params: Optional[KrangParams] = None,
+        Q: Optional[ArrayLike] = None,
+        R: Optional[ArrayLike] = None,
+        control_period: float = 0.002,
+        discrete: bool = True,
+        position_control: bool = True,
+        model_params: Optional[KrangParams] = None,
+        max_current: Optional[float] = 50.0,
+        sample_time: Optional[float] = None,
+        process_noise: Optional[ArrayLike] = None,
+        measurement_noise: Optional[ArrayLike] = None,
+    ):
+        super().__init__(
+            params=params,
+            Q=Q,
+            R=R,
+            control_period=control_period,
+            discrete=discrete,
+            position_control=position_control,
+            model_params=model_params,
+            max_current=max_current,
+        )
+        self._init_kwargs.update(
+            sample_time=sample_time, process_noise=process_noise, measurement_noise=measurement_noise
+        )
+        self.sample_time = self.control_period if sample_time is None else _positive("sample_time", sample_time)
+        self.process_noise = None if process_noise is None else _weights("process_noise", process_noise, 2)
+        self.measurement_noise = None if measurement_noise is None else _weights("measurement_noise", measurement_noise, 2)
+        # Fail now, not at the first predict, on covariances the filter rejects.
+        KalmanBank(1, self.sample_time, self.process_noise, self.measurement_noise)
+        self._bank: Optional[KalmanBank] = None
+        self.estimates: Optional[NDArray[np.float64]] = None
+
+    def reset(self) -> None:
+        """Forget the filters: the next ``predict`` starts every filter from its measurement."""
+        self._bank = None
+        self.estimates = None
+
+    def _starts(self, episode_start: Any, n: int, new_bank: bool) -> list[bool]:
+        if new_bank:
+            return [True] * n
+        if episode_start is None:
+            return [False] * n
+        starts = np.asarray(episode_start)
+        if starts.ndim == 0:
+            starts = np.full(n, bool(starts))
+        starts = starts.reshape(-1)
+        if starts.shape != (n,):
+            raise ValueError(
+                f"episode_start must be a bool or hold one bool per env ({n}), got shape {np.shape(episode_start)}"
+            )
+        return [bool(s) for s in starts]
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """SB3's ``predict`` (see :meth:`LQRPolicy.predict`), filtering ``phi``/``phidot``
+        first; see the class docstring for when filters restart.
+
+        Raises:
+            ValueError: ``observation`` of the wrong shape or not finite, or ``episode_start``
+                of the wrong length.
+        """
+        obs, single = self._observations(observation)
+        n = obs.shape[0]
+        new_bank = self._bank is None or len(self._bank) != n
+        starts = self._starts(episode_start, n, new_bank)
+        if new_bank:
+            self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
+        estimates = self._bank.track(np.ascontiguousarray(obs[:, :2]), starts)
+        self.estimates = estimates
+        filtered = obs.copy()
+        filtered[:, :2] = estimates
+        return self._currents(filtered, single), state
+
+    def _describe(self) -> list[str]:
+        parts = super()._describe()
+        if self.sample_time != self.control_period:
+            parts.append(f"sample_time={self.sample_time:g}")
+        if self.process_noise is not None:
+            parts.append(f"process_noise={self.process_noise.tolist()}")
+        if self.measurement_noise is not None:
+            parts.append(f"measurement_noise={self.measurement_noise.tolist()}")
+        return parts

@@ -1,0 +1,402 @@
+"""Shared pieces of ``krang-env reproduce``: the run context, the report sections, the response
+metrics, the boundary search and the figure helpers.
+
+Conventions: states are ``[phi, phidot, x, xdot]`` in SI units; angles are turned into degrees
+only in figures and prose, as in the seed report.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+from typing import Any, Callable, Optional, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import krang_env as ke  # noqa: E402
+from krang_env._core import rollout  # noqa: E402
+from krang_env.envs.task import make_task_config  # noqa: E402
+
+DEG = 180.0 / math.pi
+RAD = math.pi / 180.0
+
+#: The LQR gain the seed prints in section 4.2 (Q = I, R = 1), and its x-gain-free version.
+SEED_LQR_GAIN = np.array([-225.8715, -70.5301, -1.0000, -7.8310])
+SEED_GAIN_NO_X = np.array([-225.8715, -70.5301, 0.0, -7.8310])
+
+#: Figure resolution; with the figure sizes below each PNG stays around 100 kB.
+DPI = 96
+
+#: Kick used throughout section 4: the force lasts 0.1 s from t = 0.
+KICK_DURATION = 0.1
+
+
+def fmt(value: float, digits: int = 3) -> str:
+    """A number with ``digits`` significant figures, without a trailing exponent for ordinary
+    magnitudes."""
+    if value is None or not np.isfinite(value):
+        return str(value)
+    if value == 0:
+        return "0"
+    magnitude = math.floor(math.log10(abs(value)))
+    decimals = max(digits - 1 - magnitude, 0)
+    return f"{value:.{decimals}f}"
+
+
+# --------------------------------------------------------------------------------------------
+# Report structure
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Section:
+    """One study's part of report.md."""
+
+    key: str
+    title: str
+    setup: str = ""
+    seed: list[str] = dataclasses.field(default_factory=list)
+    ours: list[str] = dataclasses.field(default_factory=list)
+    notes: list[str] = dataclasses.field(default_factory=list)
+    figures: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+    tables: list[str] = dataclasses.field(default_factory=list)
+    subsections: list["Section"] = dataclasses.field(default_factory=list)
+    seconds: float = 0.0
+
+    def markdown(self, level: int = 2) -> str:
+        hashes = "#" * level
+        out = [f"{hashes} {self.key} {self.title}", ""]
+        if self.setup:
+            out += [f"**Setup.** {self.setup}", ""]
+        for name, caption in self.figures:
+            out += [f"![{caption}]({name})", "", f"*{caption}*", ""]
+        if self.seed:
+            out += ["**Seed report says:**", ""] + [f"- {s}" for s in self.seed] + [""]
+        if self.ours:
+            out += ["**We measure:**", ""] + [f"- {s}" for s in self.ours] + [""]
+        for table in self.tables:
+            out += [table, ""]
+        if self.notes:
+            out += ["**Where and why we differ / notes:**", ""] + [f"- {s}" for s in self.notes] + [""]
+        for sub in self.subsections:
+            out.append(sub.markdown(level + 1))
+        return "\n".join(out)
+
+
+def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub-flavoured markdown table; floats are formatted with :func:`fmt`."""
+
+    def cell(v: Any) -> str:
+        if isinstance(v, (float, np.floating)):
+            return fmt(float(v), 4)
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" ---: " for _ in header) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------
+# Run context
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Context:
+    """What every study needs: where to write, how thorough to be, the nominal plant and its
+    LQR gains."""
+
+    out: str
+    quick: bool = False
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        self.params = ke.KrangParams()
+        self.A, self.B = ke.linearize(self.params)
+        K, _, self.lqr_poles = ke.lqr(self.A, self.B, np.eye(4), 1.0)
+        #: Q = I, R = 1 LQR gain (with position feedback).
+        self.K = np.asarray(K, dtype=float).ravel()
+        #: The same with the x gain set to 0 (section 4.2: no position control).
+        self.K0 = self.K.copy()
+        self.K0[2] = 0.0
+        os.makedirs(self.out, exist_ok=True)
+
+    def path(self, name: str) -> str:
+        return os.path.join(self.out, name)
+
+    def config(self, *, max_current: Optional[float] = 50.0, control_period: float = 0.002,
+               noise_deg: float = 0.0, phi_bias: float = 0.0, phi_limit: float = 1.5):
+        """A rollout config without random kicks; ``phi_limit`` 1.5 rad so that blow-ups show."""
+        return make_task_config(
+            kick_probability=0.0,
+            control_period=control_period,
+            max_current=max_current,
+            noise_std=(noise_deg * RAD, 0.0, 0.0, 0.0),
+            phi_bias=phi_bias,
+            phi_limit=phi_limit,
+            initial_state_range=(0.0, 0.0, 0.0, 0.0),
+        )
+
+    def rollout(self, gains, initial_states, duration: float, config, *, record_every: int = 1,
+                **kw):
+        """:func:`krang_env._core.rollout` over ``duration`` seconds (rounded to whole records)."""
+        steps = int(round(duration / config.control_period))
+        steps = max(record_every, steps - steps % record_every)
+        return rollout(np.asarray(gains, dtype=float), np.asarray(initial_states, dtype=float),
+                       steps, config, record_every=record_every, num_threads=self.threads, **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# Metrics
+# --------------------------------------------------------------------------------------------
+
+
+def settling_time(t: np.ndarray, states: np.ndarray, frac: float = 0.02,
+                  components: Sequence[int] = (0, 1, 3)) -> float:
+    """The time after which each of the given state components stays within ``frac`` of its own
+    peak magnitude (2 % band by default, on phi, phidot and xdot, the regulated states).
+
+    Returns ``t[-1]`` (i.e. "not settled within the horizon") when a component is still outside
+    its band at the end, and ``nan`` for a non-finite trajectory.
+    """
+    states = np.asarray(states)
+    if not np.all(np.isfinite(states)):
+        return float("nan")
+    ts = 0.0
+    for i in components:
+        v = np.abs(states[:, i])
+        peak = v.max()
+        if peak == 0.0:
+            continue
+        outside = np.nonzero(v > frac * peak)[0]
+        if len(outside):
+            ts = max(ts, float(t[min(outside[-1] + 1, len(t) - 1)]))
+    return ts
+
+
+def settled(ts: float, t_end: float) -> str:
+    """A settling time as prose: '12.3 s' or '> 30 s (not settled)'."""
+    if not np.isfinite(ts):
+        return "diverged"
+    if ts >= t_end - 1e-9:
+        return f"> {fmt(t_end, 3)} s (not settled)"
+    return f"{fmt(ts, 3)} s"
+
+
+def peak(v: np.ndarray) -> float:
+    """The signed value of largest magnitude."""
+    v = np.asarray(v)
+    return float(v[np.argmax(np.abs(v))])
+
+
+def multisection(ok: Callable[[np.ndarray], np.ndarray], lo, hi, points: int = 15,
+                 rounds: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised bisection for the boundaries of C monotone predicates at once.
+
+    ``ok(candidates)`` gets a (C, points) array (row c lies in the bracket of problem c) and
+    returns a (C, points) bool array, true where the candidate still counts as "inside" (e.g.
+    the robot recovers). Each problem is assumed inside below its boundary and outside above
+    it; ``lo[c]`` should be inside and ``hi[c]`` outside. Every round evaluates ``points``
+    evenly spaced interior candidates per problem in one call and shrinks each bracket by a
+    factor ``points + 1``. Returns the final brackets ``(lo, hi)``.
+    """
+    lo = np.array(lo, dtype=float, ndmin=1)
+    hi = np.array(hi, dtype=float, ndmin=1)
+    fractions = np.arange(1, points + 1) / (points + 1)
+    for _ in range(rounds):
+        cand = lo[:, None] + (hi - lo)[:, None] * fractions[None, :]
+        inside = np.asarray(ok(cand), dtype=bool).reshape(cand.shape)
+        for c in range(len(lo)):
+            bad = np.nonzero(~inside[c])[0]
+            first_bad = bad[0] if len(bad) else points
+            new_lo = cand[c, first_bad - 1] if first_bad > 0 else lo[c]
+            new_hi = cand[c, first_bad] if first_bad < points else hi[c]
+            lo[c], hi[c] = new_lo, new_hi
+    return lo, hi
+
+
+def fit_slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Least-squares slope of ``y = a x`` through the origin and the R^2 of that fit."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    a = float(np.dot(x, y) / np.dot(x, x))
+    ss = float(np.sum((y - y.mean()) ** 2))
+    r2 = 1.0 - float(np.sum((y - a * x) ** 2)) / ss if ss > 0 else 1.0
+    return a, r2
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Trace:
+    """One run in a state figure: times of the states, states (R+1, 4), the currents (held from
+    ``t[:len(u)]``) and how to draw it."""
+
+    t: np.ndarray
+    states: np.ndarray
+    u: np.ndarray
+    label: Optional[str] = None
+    color: Any = None
+    lw: float = 1.3
+    alpha: float = 1.0
+    measured_phi: Optional[np.ndarray] = None  # noisy phi the controller saw (rad), drawn faint
+    ls: str = "-"
+
+
+def sweep_colors(n: int, cmap: str = "viridis"):
+    return [plt.get_cmap(cmap)(v) for v in np.linspace(0.0, 0.92, max(n, 1))]
+
+
+def traces_from_simulation(sim, **kw) -> Trace:
+    return Trace(np.asarray(sim.t), np.asarray(sim.states), np.asarray(sim.currents), **kw)
+
+
+def traces_from_rollout(res, labels=None, colors=None, measured: bool = False, **kw) -> list[Trace]:
+    t = np.asarray(res.t)
+    states = np.asarray(res.states)
+    currents = np.asarray(res.currents)
+    meas = np.asarray(res.measured) if measured else None
+    n = states.shape[0]
+    colors = colors or sweep_colors(n)
+    out = []
+    for i in range(n):
+        out.append(Trace(t, states[i], currents[i], label=None if labels is None else labels[i],
+                         color=colors[i], measured_phi=None if meas is None else meas[i, :, 0],
+                         **kw))
+    return out
+
+
+def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title: str = "",
+                 ylims: Optional[dict] = None, note: str = "", xlim: Optional[float] = None,
+                 legend_cols: int = 1) -> str:
+    """The report's figure layout: phi, phidot, x, xdot in a 2 x 2 grid (angles in degrees)
+    and the motor current below, spanning both columns. Returns the file name."""
+    fig = plt.figure(figsize=(10.5, 7.6))
+    gs = fig.add_gridspec(3, 2, height_ratios=[1, 1, 1], hspace=0.45, wspace=0.22,
+                          left=0.07, right=0.8 if any(tr.label for tr in traces) else 0.97,
+                          top=0.91, bottom=0.07)
+    axes = [fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 0]),
+            fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[2, :])]
+    names = [("phi", "phi (deg)", DEG), ("phidot", "phidot (deg/s)", DEG), ("x", "x (m)", 1.0),
+             ("xdot", "xdot (m/s)", 1.0)]
+    for tr in traces:
+        if tr.measured_phi is not None:
+            n = len(tr.measured_phi)
+            axes[0].plot(tr.t[:n], tr.measured_phi * DEG, color="0.75", lw=0.5, zorder=0)
+    for k, (name, ylabel, scale) in enumerate(names):
+        ax = axes[k]
+        for tr in traces:
+            ax.plot(tr.t, tr.states[:, k] * scale, color=tr.color, lw=tr.lw, alpha=tr.alpha,
+                    ls=tr.ls)
+        ax.set_title(name)
+        ax.set_ylabel(ylabel)
+        ax.set_xlabel("time (s)")
+        ax.grid(True, alpha=0.4)
+        if ylims and name in ylims:
+            ax.set_ylim(*ylims[name])
+        if xlim:
+            ax.set_xlim(0, xlim)
+    ax = axes[4]
+    for tr in traces:
+        n = len(tr.u)
+        ax.step(tr.t[:n], tr.u, where="post", color=tr.color, lw=tr.lw, alpha=tr.alpha,
+                label=tr.label, ls=tr.ls)
+    ax.set_title("motor current u")
+    ax.set_ylabel("u (A)")
+    ax.set_xlabel("time (s)")
+    ax.grid(True, alpha=0.4)
+    if ylims and "u" in ylims:
+        ax.set_ylim(*ylims["u"])
+    if xlim:
+        ax.set_xlim(0, xlim)
+    if any(tr.label for tr in traces):
+        handles, labels = ax.get_legend_handles_labels()
+        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.81, 0.5),
+                   title=legend_title or None, fontsize=8.5, title_fontsize=9, ncol=legend_cols,
+                   frameon=False)
+    fig.suptitle(title, fontsize=12)
+    if note:
+        fig.text(0.07, 0.005, note, fontsize=8, color="0.3", va="bottom")
+    name = os.path.basename(path)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return name
+
+
+def draw_robot(ax, state, params, *, color="k", lw=3.0, body_scale=3.0, wheel=True, alpha=1.0):
+    """A stick drawing like the report's animation: the wheel (radius r, axle at height r) and
+    the body as a line of ``body_scale * l`` from the axle (3 l as in the MATLAB listing)."""
+    phi, x = float(state[0]), float(state[2])
+    r = params.wheel_radius
+    length = body_scale * params.com_height
+    axle = (x, r)
+    tip = (x + length * math.sin(phi), r + length * math.cos(phi))
+    ax.plot([axle[0], tip[0]], [axle[1], tip[1]], "-", color=color, lw=lw, alpha=alpha,
+            solid_capstyle="round")
+    ax.plot([tip[0]], [tip[1]], "o", color=color, ms=lw * 1.6, alpha=alpha)
+    if wheel:
+        ax.add_patch(plt.Circle(axle, r, fill=False, color=color, lw=max(lw * 0.5, 0.8),
+                                alpha=alpha))
+        spoke = -x / r
+        ax.plot([x, x + 0.9 * r * math.sin(spoke)], [r, r + 0.9 * r * math.cos(spoke)], "-",
+                color=color, lw=0.8, alpha=alpha)
+
+
+def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[float],
+                   title: str, path: str, *, trail_seconds: float = 0.4, trail: int = 12,
+                   forces: Optional[Callable[[float], float]] = None, cols: int = 4) -> str:
+    """Snapshots at the given times (Figure 4/6 of the seed): the darkest drawing is the state
+    at that time, grey ones are the previous ``trail_seconds``. Camera centred on the wheel,
+    3 m wide, as in the listing."""
+    rows = int(math.ceil(len(times) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(2.9 * cols, 2.35 * rows + 0.5), squeeze=False)
+    length = 3.0 * params.com_height
+    r = params.wheel_radius
+    for ax, tk in zip(axes.ravel(), times):
+        k = int(np.argmin(np.abs(t - tk)))
+        for j in range(trail, 0, -1):
+            tj = tk - trail_seconds * j / trail
+            if tj < t[0]:
+                continue
+            kj = int(np.argmin(np.abs(t - tj)))
+            shade = 0.55 + 0.4 * (j / trail)
+            draw_robot(ax, states[kj], params, color=(shade,) * 3, lw=1.2, wheel=False)
+        draw_robot(ax, states[k], params, color="k", lw=3.0)
+        xc = states[k, 2]
+        ax.axhline(0.0, color="0.4", lw=1.0)
+        ticks = np.arange(math.floor(xc - 1.5), math.ceil(xc + 1.5) + 0.01, 0.5)
+        ax.plot(ticks, np.zeros_like(ticks), "|", color="0.4", ms=6)
+        ax.set_xlim(xc - 1.5, xc + 1.5)
+        ax.set_ylim(-length + r - 0.1, length + r + 0.15)
+        ax.set_aspect("equal")
+        label = f"t = {t[k]:.2f} s\nphi = {states[k, 0] * DEG:.1f} deg\nx = {xc:.2f} m"
+        if forces is not None and forces(t[k]) != 0:
+            label += f"\nF = {forces(t[k]):.0f} N"
+        ax.text(0.03, 0.97, label, transform=ax.transAxes, va="top", fontsize=7.5)
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("x (m)", fontsize=7.5)
+    for ax in axes.ravel()[len(times):]:
+        ax.axis("off")
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    name = os.path.basename(path)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return name
+
+
+class Timer:
+    def __init__(self) -> None:
+        self.start = time.perf_counter()
+
+    def __call__(self) -> float:
+        return time.perf_counter() - self.start

@@ -1,0 +1,207 @@
+"""Section 4.8 of the seed: gains designed from wrong m, I or l, and a biased phi measurement
+(COM estimation error) with and without position control."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import (DEG, KICK_DURATION, RAD, Context, Section, fmt, fit_slope, md_table, peak,
+                     settled, settling_time, state_figure, sweep_colors, traces_from_rollout)
+from .gains import lqr_gain
+
+FACTORS = np.linspace(0.2, 1.8, 10)
+FIELDS = [("4.8.1", "body_mass", "m", "mass of the rod m"),
+          ("4.8.2", "body_inertia", "I", "inertia of the rod I"),
+          ("4.8.3", "com_height", "l", "COM distance l")]
+SEED_TEXT = {
+    "body_mass": ["Little change except when m is modelled much too small: smaller m_model gives higher "
+                  "peaks, more overshoot, larger displacement and longer settling; larger m_model the "
+                  "opposite for the states, but for u higher peaks, overshoots and settling. The "
+                  "differences are small."],
+    "body_inertia": ["Little change except when I_model is very small, which gives oscillations in the "
+                     "states and the control input."],
+    "com_height": ["Little change except when l_model is very small: smaller peaks and overshoots in "
+                   "the states, but very high motor currents."],
+}
+BIASES_DEG = np.linspace(0.5, 5.0, 15)
+
+
+def _model_error(ctx: Context, key, field, sym, desc, duration) -> tuple[Section, list]:
+    true = getattr(ctx.params, field)
+    gains = []
+    for f in FACTORS:
+        k = lqr_gain(ctx.params.replace(**{field: true * f}))
+        k[2] = 0.0
+        gains.append(k)
+    gains = np.array(gains)
+    cfg = ctx.config(max_current=None)
+    res = ctx.rollout(gains, np.zeros((len(FACTORS), 4)), duration, cfg, record_every=5,
+                      impulse=(2000.0, 0.0, KICK_DURATION))
+    t, S, U = np.asarray(res.t), np.asarray(res.states), np.asarray(res.currents)
+    labels = [f"{100 * f:.0f} %" for f in FACTORS]
+    fig = state_figure(traces_from_rollout(res, labels, colors=sweep_colors(len(FACTORS), "coolwarm")),
+                       f"{key} Gains from {sym}_model = 20-180 % of the true {sym}, nominal plant, 2000 N, no limit",
+                       ctx.path(f"fig_{key.replace('.', '_')}_{sym}_error.png"),
+                       legend_title=f"{sym}_model / {sym}")
+    rows, metrics = [], []
+    for f, g, s, u, fell in zip(FACTORS, gains, S, U, res.fell):
+        poles = np.linalg.eigvals(ctx.A - ctx.B @ g.reshape(1, 4))
+        poles = poles[np.abs(poles) > 1e-9]
+        m = dict(f=f, K=g, phi=peak(s[:, 0]) * DEG, x=s[-1, 2], u=peak(u), u_min=float(np.min(u)),
+                 ts=settling_time(t, s), t_end=t[-1], re=float(np.max(poles.real)), fell=bool(fell),
+                 damp=float(np.min(-poles.real / np.abs(poles))))
+        metrics.append(m)
+        rows.append([f"{100 * f:.0f} %", fmt(g[0], 4), fmt(g[1], 4), fmt(g[3], 4), m["phi"], m["x"],
+                     m["u"], m["u_min"], settled(m["ts"], m["t_end"]), fmt(m["damp"], 3)])
+    sec = Section(key, f"Effect of modelling error in {desc.split()[-1]}")
+    sec.figures = [(fig, f"Responses with gains designed for {sym}_model = 20 %...180 % of {sym}.")]
+    sec.seed = SEED_TEXT[field]
+    lo, nom, hi = metrics[0], metrics[int(np.argmin(np.abs(FACTORS - 1.0)))], metrics[-1]
+    phis = np.array([abs(m["phi"]) for m in metrics])
+    us = np.array([abs(m["u"]) for m in metrics])
+    xs = np.array([m["x"] for m in metrics])
+    sec.ours = [
+        f"All {len(FACTORS)} designs stabilise the true plant ({'none fall' if not any(m['fell'] for m in metrics) else 'some fall'}; "
+        f"max Re(pole) {fmt(max(m['re'] for m in metrics), 3)} 1/s).",
+        f"{sym}_model = 20 %: peak phi {fmt(lo['phi'], 3)} deg, peak u {fmt(lo['u'], 3)} A, x final "
+        f"{fmt(lo['x'], 3)} m, settling {settled(lo['ts'], lo['t_end'])}, least damping ratio "
+        f"{fmt(lo['damp'], 3)}. 180 %: {fmt(hi['phi'], 3)} deg, {fmt(hi['u'], 3)} A, {fmt(hi['x'], 3)} m, "
+        f"{settled(hi['ts'], hi['t_end'])}, damping {fmt(hi['damp'], 3)}. Near 100 % "
+        f"({100 * nom['f']:.0f} %): {fmt(nom['phi'], 3)} deg, {fmt(nom['u'], 3)} A, {fmt(nom['x'], 3)} m.",
+        f"Across the sweep: |peak phi| {fmt(phis.min(), 3)}-{fmt(phis.max(), 3)} deg, |peak u| "
+        f"{fmt(us.min(), 3)}-{fmt(us.max(), 3)} A, x final {fmt(xs.min(), 3)}-{fmt(xs.max(), 3)} m.",
+    ]
+    sec.tables = [md_table(["model / true", "K_phi", "K_phidot", "K_xdot", "peak phi (deg)",
+                            "x final (m)", "peak u (A)", "min u (A)", "settling (2 %)",
+                            "min damping ratio"], rows)]
+    return sec, metrics
+
+
+def _bias_runs(ctx: Context, gain_sets, duration):
+    """Runs every gain set at each bias; returns t, states (B, G, R+1, 4), currents (B, G, R)."""
+    S, U = [], []
+    for bias in BIASES_DEG:
+        cfg = ctx.config(max_current=50.0, phi_bias=float(bias * RAD))
+        res = ctx.rollout(np.array(gain_sets), np.zeros((len(gain_sets), 4)), duration, cfg,
+                          record_every=50)
+        S.append(np.asarray(res.states))
+        U.append(np.asarray(res.currents))
+        t = np.asarray(res.t)
+    return t, np.array(S), np.array(U)
+
+
+def _bias_study(ctx: Context, duration) -> Section:
+    kp400 = np.array([-400.0, -134.0, -1.0, ctx.K[3]])
+    sets = [ctx.K0, ctx.K, kp400 * np.array([1, 1, 0, 1]), kp400]
+    names = ["LQR, no position control", "LQR, position control",
+             "K_P 400 / K_D 134, no position control", "K_P 400 / K_D 134, position control"]
+    t, S, U = _bias_runs(ctx, sets, duration)
+    colors = sweep_colors(len(BIASES_DEG), "plasma")
+    labels = [f"{b:.2f} deg" for b in BIASES_DEG]
+    figs = []
+    for g, tag, fignum in [(0, "without", 16), (1, "with", 17)]:
+        traces = []
+        from .common import Trace
+        for i, b in enumerate(BIASES_DEG):
+            traces.append(Trace(t, S[i, g], U[i, g], label=labels[i], color=colors[i], lw=1.1))
+        figs.append(state_figure(
+            traces, f"4.8.4 phi bias 0.5-5 deg {tag} position control (Figure {fignum})",
+            ctx.path(f"fig_4_8_4_bias_{tag}_position.png"), legend_title="phi bias (phi_hat - phi)"))
+    b_over_kf = ctx.params.viscous_friction / ctx.params.torque_per_amp
+    checkpoints = [10.0, 20.0, 30.0, t[-1]]
+
+    def slopes(g, idx):
+        out = {}
+        for name, comp, scale in [("phi", 0, DEG), ("xdot", 3, 1.0), ("x", 2, 1.0)]:
+            out[name] = fit_slope(BIASES_DEG, S[:, g, idx, comp] * scale)
+        iu = min(idx, U.shape[2] - 1)
+        out["u"] = fit_slope(BIASES_DEG, U[:, g, iu])
+        return out
+
+    table_rows = []
+    final = {}
+    for g, name in enumerate(names):
+        for tc in checkpoints:
+            idx = int(np.argmin(np.abs(t - tc)))
+            sl = slopes(g, idx)
+            if tc == t[-1]:
+                final[g] = sl
+            table_rows.append([name, fmt(t[idx], 3), fmt(sl["phi"][0], 3), fmt(sl["xdot"][0], 3),
+                               fmt(sl["u"][0], 3), fmt(sl["x"][0], 3)])
+    # Closed-form steady states.
+    pred = {}
+    for g, k in enumerate(sets):
+        if k[2] == 0.0:
+            v = -k[0] * RAD / (b_over_kf + k[3])  # m/s per deg of bias
+            pred[g] = dict(xdot=v, u=b_over_kf * v, phi=0.0, x=None)
+        else:
+            pred[g] = dict(xdot=0.0, u=0.0, phi=0.0, x=-k[0] / k[2] * RAD)
+    sec = Section("4.8.4", "Modelling error in the centre of mass (error in phi)")
+    sec.setup = (
+        f"Zero initial state, no kick, |u| <= 50 A, {fmt(t[-1])} s; the controller sees "
+        f"phi_hat = phi + phi_tilde with phi_tilde = {fmt(BIASES_DEG[0])}-{fmt(BIASES_DEG[-1])} deg "
+        f"({len(BIASES_DEG)} values; `phi_bias` of the task config). Without position control K = "
+        f"[{', '.join(fmt(k, 5) for k in ctx.K0)}]; with it the full LQR K (x gain "
+        f"{fmt(ctx.K[2], 3)}). Slopes are least-squares fits through the origin over the "
+        f"{len(BIASES_DEG)} biases, per degree of bias, with phi in degrees and x, xdot, u in SI "
+        "(m, m/s, A); this is our reading of the seed's 'phi_tilde in degrees'. We also run the seed's "
+        "4.5 'optimum' K_P = 400, K_D = 134 (same xdot gain, x gain -1 with position control), "
+        "because the seed's x slope points to it.")
+    sec.figures = [(figs[0], "Bias without position control (seed Figure 16)."),
+                   (figs[1], "Bias with position control (seed Figure 17).")]
+    sec.seed = [
+        "Without position control: the robot first tilts to phi = -phi_tilde, then returns to phi = 0 "
+        "while a steady xdot absorbs the bias; xdot_inf = -0.8 phi_tilde and u_inf = -1.01 phi_tilde "
+        "(phi_tilde in degrees).",
+        "With position control: a steady x absorbs the bias, u_inf is ten times smaller; "
+        "phi_inf = -0.0076 phi_tilde, u_inf = -0.02 phi_tilde, x_inf = -7 phi_tilde.",
+    ]
+    f0, f1, f2, f3 = final[0], final[1], final[2], final[3]
+    min_phi = float(np.min(S[-1, 0, :, 0])) * DEG
+    sec.ours = [
+        f"Without position control (LQR): xdot_inf = {fmt(f0['xdot'][0], 4)} phi_tilde m/s "
+        f"(R^2 {fmt(f0['xdot'][1], 4)}), u_inf = {fmt(f0['u'][0], 4)} phi_tilde A, phi_inf = "
+        f"{fmt(f0['phi'][0], 3)} phi_tilde. Closed form (steady state of eqs. 24-25: K_f u = b xdot, phi "
+        f"= 0, u = -K s_hat): xdot_inf = {fmt(pred[0]['xdot'], 4)}, u_inf = {fmt(pred[0]['u'], 4)} per deg. "
+        f"The 5 deg run first tilts to {fmt(min_phi, 3)} deg (the seed's 'phi = -phi_tilde').",
+        f"With position control (LQR): x_inf = {fmt(f1['x'][0], 4)} phi_tilde m (closed form "
+        f"-K_phi/K_x = {fmt(pred[1]['x'], 4)} m per deg), phi_inf = {fmt(f1['phi'][0], 3)} phi_tilde, "
+        f"u_inf = {fmt(f1['u'][0], 3)} phi_tilde A, xdot_inf = {fmt(f1['xdot'][0], 3)}.",
+        f"K_P = 400, K_D = 134: without position control xdot_inf = {fmt(f2['xdot'][0], 4)}, u_inf = "
+        f"{fmt(f2['u'][0], 4)} per deg; with it x_inf = {fmt(f3['x'][0], 4)} m per deg (closed form "
+        f"{fmt(pred[3]['x'], 4)}).",
+    ]
+    sec.tables = ["Slopes per degree of bias at several times (phi in deg/deg, xdot m/s, u A, x m per "
+                  "deg of bias):",
+                  md_table(["gains", "t (s)", "phi", "xdot", "u", "x"], table_rows)]
+    sec.notes = [
+        f"x slope with position control: the seed's -7 m/deg is -K_phi/K_x for K_phi = -400, K_x = -1 "
+        f"({fmt(pred[3]['x'], 3)} m/deg), not for the Q = I gain of 4.2 ({fmt(pred[1]['x'], 3)} m/deg). "
+        "This is independent evidence that the seed's later sections used K_P = 400 with a unit x gain.",
+        f"At a true steady state K_f u = b xdot, so u_inf / xdot_inf = b / K_f = {fmt(b_over_kf, 3)} A "
+        f"per m/s whatever the gains. The seed's pair (-0.8, -1.01) has ratio {fmt(1.01 / 0.8, 3)}, "
+        "which no steady state of this model has; the seed's values were probably read before the slow "
+        "mode had settled (compare the slopes at 10-30 s in the table) or with another b / K_f.",
+        "With position control the exact steady state has phi = 0 and u = 0 (a steady x absorbs the "
+        "whole bias); the seed's small non-zero phi_inf and u_inf are consistent with a run that had "
+        "not fully settled (our slopes at 10-30 s show the same kind of residue).",
+    ]
+    return sec
+
+
+def study_4_8(ctx: Context) -> Section:
+    duration = 20.0 if ctx.quick else 40.0
+    sec = Section("4.8", "Effect of modelling errors")
+    sec.setup = (f"Gains from LQR (Q = I, R = 1, x gain zeroed) on a model whose m, I or l is "
+                 f"{', '.join(f'{100 * f:.0f}' for f in FACTORS)} % of the truth; the true plant is "
+                 f"nominal. 2000 N kick, no current limit (so that the current the design asks for "
+                 f"shows), {fmt(duration)} s.")
+    sec.seed = ["The modelling errors change the response little except for very small model "
+                "values; the phi estimation error (4.8.4) matters most."]
+    subs = []
+    for key, field, sym, desc in FIELDS:
+        s, _ = _model_error(ctx, key, field, sym, desc, duration)
+        subs.append(s)
+    subs.append(_bias_study(ctx, 40.0 if ctx.quick else 120.0))
+    sec.subsections = subs
+    return sec

@@ -1,0 +1,455 @@
+"""KrangBalance as a Stable-Baselines3 ``VecEnv``: N envs held and stepped in one native batch.
+
+SB3 does not take Gymnasium vector envs, and wrapping N single envs in a ``DummyVecEnv`` steps
+them one Python call at a time. :class:`KrangVecEnv` instead steps all N envs in one Rust call
+while following ``DummyVecEnv``'s semantics exactly (same-step autoreset, ``terminal_observation``,
+``TimeLimit.truncated``, ``reset_infos``, seeding), so that it is a drop-in replacement::
+
+    from krang_env.sb3 import KrangVecEnv
+    from stable_baselines3 import PPO
+
+    env = KrangVecEnv(16, "KrangBalance-v0", seed=0)
+    model = PPO("MlpPolicy", env).learn(100_000)
+
+This module imports Stable-Baselines3 (and so torch); ``import krang_env`` never imports it.
+Install it with ``pip install "krang-env[sb3]"``.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable, Sequence
+from typing import Any, Optional
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import (
+        VecEnv,
+        VecEnvIndices,
+        VecEnvObs,
+        VecEnvStepReturn,
+    )
+except ImportError as error:  # pragma: no cover - exercised in a subprocess by the tests
+    raise ImportError(
+        "krang_env.sb3 needs Stable-Baselines3, which is not installed; install it with "
+        '`pip install "krang-env[sb3]"` (or `pip install stable-baselines3`).'
+    ) from error
+
+from krang_env._core import Batch
+from krang_env.envs.task import check_options, make_task_config, native_seed, single_spaces
+from krang_env.envs.vector import default_num_threads
+from krang_env.registration import MAX_EPISODE_STEPS
+from krang_env.rendering import render_frame
+
+__all__ = ["KrangVecEnv"]
+
+#: The entry point every Krang id is registered with; other ids are refused.
+_ENTRY_POINT = "krang_env.envs:KrangBalanceEnv"
+
+#: What one env reports besides its observation (the native info arrays, in this order).
+_INFO_KEYS = ("state", "current", "force", "time")
+
+#: Metadata of one env as seen through ``get_attr("metadata")`` (e.g. by ``VecVideoRecorder``).
+_ENV_METADATA = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+
+class KrangVecEnv(VecEnv):
+    """N KrangBalance envs as one SB3 ``VecEnv``, stepped by one native call.
+
+    Args:
+        n_envs: number of envs N, >= 1.
+        env_id: a registered Krang id (e.g. ``"KrangBalanceNoisy-v0"``, see
+            ``krang_env.registration.VARIANTS``) whose keyword arguments set the task; the
+            ``task_kwargs`` given here override them. ``None``: the nominal task.
+        max_episode_steps: truncation after this many steps (5000 = 10 s at the 2 ms control
+            period, as the registered ids); ``None``: never truncate.
+        num_threads: threads a step may use; ``None``: one per 4096 envs, up to the core
+            count. Results never depend on it.
+        render_mode: ``"rgb_array"`` or ``None``.
+        seed: if given, the seeds of the first reset (env i gets ``seed + i``), as
+            :meth:`seed` would set them.
+        **task_kwargs: the task arguments of :class:`krang_env.envs.KrangBalanceEnv`
+            (``max_current`` in A, ``phi_limit`` in rad, ``noise_std``, ``kick_magnitude`` in
+            N, ``kick_start`` in s, ``param_ranges``, ...).
+
+    Spaces (per env, as SB3 expects): observation ``Box(-inf, inf, (4,), float32)``, the
+    *measured* state ``[phi (rad), phidot (rad/s), x (m), xdot (m/s)]``; action
+    ``Box(-50, 50, (1,), float32)``, the commanded motor current in A (clipped to
+    ``max_current`` inside; ±200 A without a limit).
+
+    Semantics (those of ``DummyVecEnv`` over ``gymnasium.make(env_id)`` envs):
+
+    * :meth:`reset` returns the observations, float32 (N, 4), and fills :attr:`reset_infos`
+      (one dict per env); seeds set by :meth:`seed` and options set by :meth:`set_options`
+      are used once, at that reset. Env i seeded with ``s + i`` is bit-identical to
+      ``gymnasium.make("KrangBalance-v0")`` reset with seed ``s + i``.
+    * :meth:`step` returns ``(obs (N, 4) float32, rewards (N,) float32, dones (N,) bool,
+      infos)`` with ``dones = terminated | truncated``. An env whose episode ends is reset in
+      the same step: ``obs[i]`` is the new episode's first observation,
+      ``infos[i]["terminal_observation"]`` (float32 (4,)) the last one of the episode that
+      ended, and :attr:`reset_infos` ``[i]`` the new episode's info.
+    * ``infos[i]`` holds ``state`` (the true state of the step, float64 (4,), SI units),
+      ``current`` (the applied current, A), ``force`` (the mean external force over the step,
+      N), ``time`` (time since the episode began, s) -- for an env that was just reset, those
+      of the step that ended its episode, as ``DummyVecEnv`` reports them -- and
+      ``TimeLimit.truncated`` (truncated and not terminated).
+    * Actions must have shape (N,) or (N, 1) and be finite; otherwise :meth:`step_async`
+      raises ``ValueError`` and no env moves.
+
+    Attributes (:meth:`get_attr`, one value per env): ``render_mode``, ``params`` (the true
+    plant of the current episode, a ``KrangParams``), ``state`` (true state, float64 (4,)),
+    ``impulse`` (the episode's kick ``(force_N, start_s, duration_s)`` or ``None``),
+    ``last_info``, ``task_config`` (shared), ``max_episode_steps``, ``observation_space`` and
+    ``action_space`` (of one env), ``metadata``, ``spec``. Other names raise
+    ``AttributeError``.
+
+    :meth:`set_attr` accepts only ``render_mode`` (``None`` or ``"rgb_array"``, for all envs
+    at once): the task is one config shared by the whole batch, fixed at construction, so
+    every other attribute raises ``AttributeError`` (build a new ``KrangVecEnv`` to change the
+    task, or fix a plant, start or kick for the next reset with
+    ``set_options({"params": ..., "initial_state": ..., "impulse": ...})``).
+
+    :meth:`env_method` supports ``render``, ``reset`` (``seed``, ``options``: resets only the
+    targeted envs, each with that exact seed as ``Env.reset`` would, and returns their
+    ``(obs, info)``), ``get_wrapper_attr``, ``has_wrapper_attr`` and ``set_wrapper_attr``;
+    other names raise ``AttributeError``. :meth:`env_is_wrapped` is all ``False`` (no
+    Gymnasium wrappers are involved).
+    """
+
+    def __init__(
+        self,
+        n_envs: int = 1,
+        env_id: Optional[str] = None,
+        *,
+        max_episode_steps: Optional[int] = MAX_EPISODE_STEPS,
+        num_threads: Optional[int] = None,
+        render_mode: Optional[str] = None,
+        seed: Optional[int] = None,
+        **task_kwargs: Any,
+    ):
+        if not isinstance(n_envs, (int, np.integer)) or isinstance(n_envs, bool) or n_envs < 1:
+            raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+        if render_mode is not None and render_mode not in _ENV_METADATA["render_modes"]:
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        n = int(n_envs)
+        self.spec: Optional[gymnasium.envs.registration.EnvSpec] = None
+        task: dict[str, Any] = {}
+        if env_id is not None:
+            self.spec = _krang_spec(env_id)
+            task = {k: copy.deepcopy(v) for k, v in self.spec.kwargs.items() if k != "render_mode"}
+        task.update(task_kwargs)
+        threads = default_num_threads(n) if num_threads is None else num_threads
+        self._config = make_task_config(max_episode_steps=max_episode_steps, **task)
+        self._batch = Batch(self._config, n, autoreset="SameStep", num_threads=threads)
+        self._render_mode = render_mode
+        self._native_seeded = np.zeros(n, dtype=bool)
+        self._was_reset = False
+        self._actions: Optional[np.ndarray] = None
+        self._closed = False
+        single_obs, single_act = single_spaces(self._config)
+        super().__init__(n, single_obs, single_act)
+        self.metadata = {**self.metadata, "render_fps": _ENV_METADATA["render_fps"]}
+        if seed is not None:
+            self.seed(seed)
+
+    # ------------------------------------------------------------------------------------
+    # Properties
+    # ------------------------------------------------------------------------------------
+
+    @property
+    def task_config(self):
+        """The native task config shared by all envs."""
+        return self._config
+
+    @property
+    def batch(self) -> Batch:
+        """The native batch (for evaluation tools)."""
+        return self._batch
+
+    @property
+    def num_threads(self) -> int:
+        """Threads a step uses."""
+        return self._batch.num_threads
+
+    # ------------------------------------------------------------------------------------
+    # Reset and step
+    # ------------------------------------------------------------------------------------
+
+    def reset(self) -> VecEnvObs:
+        """Resets every env (with the pending seeds and options, then forgets them).
+
+        Returns:
+            the observations, float32 (N, 4); :attr:`reset_infos` holds each env's info.
+        """
+        obs, infos = self._reset_envs(list(range(self.num_envs)), list(self._seeds), list(self._options))
+        self.reset_infos = infos
+        self._reset_seeds()
+        self._reset_options()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Checks and stores the commanded currents (A), shape (N,) or (N, 1), finite.
+
+        Raises:
+            ValueError: wrong shape, not numbers, or not finite; nothing changes then.
+        """
+        self._actions = None
+        n = self.num_envs
+        try:
+            commands = np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numbers (currents in A) of shape ({n},) or ({n}, 1), got {actions!r}") from None
+        if commands.shape not in ((n,), (n, 1)):
+            raise ValueError(f"actions must have shape ({n},) or ({n}, 1), got {commands.shape}")
+        if not np.all(np.isfinite(commands)):
+            bad = int(np.flatnonzero(~np.isfinite(commands.reshape(n)))[0])
+            raise ValueError(f"actions must be finite currents in A; env {bad} got {commands.reshape(n)[bad]}")
+        self._actions = np.ascontiguousarray(commands.reshape(n))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Steps every env one control period with the actions of :meth:`step_async`."""
+        if self._actions is None:
+            raise RuntimeError("step_wait() needs a successful step_async(actions) first")
+        if not self._was_reset:
+            raise RuntimeError("call reset() before step()")
+        actions, self._actions = self._actions, None
+        obs, rewards, terminated, truncated, info, final = self._batch.step(actions)
+        dones = terminated | truncated
+        state, current, force, time = info
+        current, force, time = current.tolist(), force.tolist(), time.tolist()
+        time_limit = (truncated & ~terminated).tolist()
+        infos: list[dict[str, Any]] = [
+            {
+                "state": state[i].copy(),
+                "current": current[i],
+                "force": force[i],
+                "time": time[i],
+                "TimeLimit.truncated": time_limit[i],
+            }
+            for i in range(self.num_envs)
+        ]
+        if final is not None:
+            mask, final_obs, (f_state, f_current, f_force, f_time) = final
+            for i in np.flatnonzero(mask).tolist():
+                # As DummyVecEnv: infos[i] is the ending step's, reset_infos[i] the new one's.
+                self.reset_infos[i] = {key: infos[i][key] for key in _INFO_KEYS}
+                infos[i].update(
+                    state=f_state[i].copy(),
+                    current=float(f_current[i]),
+                    force=float(f_force[i]),
+                    time=float(f_time[i]),
+                    terminal_observation=final_obs[i].copy(),
+                )
+        return obs, rewards.astype(np.float32), dones, infos
+
+    def _reset_envs(
+        self, indices: list[int], seeds: Sequence[Optional[int]], options: Sequence[Optional[dict]]
+    ) -> tuple[np.ndarray, list[dict[str, Any]]]:
+        """Resets the envs ``indices`` (seed and options per index); everything is checked
+        before anything changes. Returns all envs' observations and the reset envs' infos."""
+        native_options = []
+        for i, opts in zip(indices, options):
+            if opts and "reset_mask" in opts:
+                raise ValueError("options['reset_mask'] is not supported by KrangVecEnv: reset() resets every env")
+            native_options.append(check_options(opts, num_envs=1))
+        reseed = []
+        for i, seed in zip(indices, seeds):
+            if seed is not None or not self._native_seeded[i]:
+                # As KrangBalanceEnv: the native stream is drawn from a np_random of that seed.
+                reseed.append((i, native_seed(seeding.np_random(None if seed is None else int(seed))[0])))
+        if reseed:
+            self._batch.seed(reseed)
+            self._native_seeded[[i for i, _ in reseed]] = True
+        n = self.num_envs
+        if all(not o for o in native_options):
+            mask = None if len(indices) == n else _mask(n, indices)
+            obs, info = self._batch.reset(mask=mask)
+            rows = {i: (obs, info) for i in indices}
+        else:
+            # Options may differ per env: one masked native reset per env (the generators are
+            # per env, so the order does not matter).
+            rows = {}
+            for i, kwargs in zip(indices, native_options):
+                rows[i] = self._batch.reset(mask=_mask(n, [i]), **kwargs)
+            obs = rows[indices[-1]][0]
+        infos = []
+        for i in indices:
+            state, current, force, time = rows[i][1]
+            infos.append({"state": state[i].copy(), "current": float(current[i]), "force": float(force[i]), "time": float(time[i])})
+        self._was_reset = self._was_reset or len(indices) == n
+        return obs, infos
+
+    # ------------------------------------------------------------------------------------
+    # Seeding, rendering, closing
+    # ------------------------------------------------------------------------------------
+
+    def seed(self, seed: Optional[int] = None) -> Sequence[Optional[int]]:
+        """Sets the seeds of the next :meth:`reset`: env i gets ``seed + i`` (a random base
+        seed when ``None``, as SB3 does). Returns the seeds."""
+        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
+            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        return super().seed(None if seed is None else int(seed))
+
+    def get_images(self) -> Sequence[Optional[np.ndarray]]:
+        """One RGB frame (H, W, 3) uint8 per env, or ``None`` per env without ``rgb_array``."""
+        if self.render_mode != "rgb_array":
+            import warnings
+
+            warnings.warn(
+                f"The render mode is {self.render_mode}, but this method assumes it is `rgb_array` to obtain images."
+            )
+            return [None for _ in range(self.num_envs)]
+        return [self._frame(i) for i in range(self.num_envs)]
+
+    def render(self, mode: Optional[str] = None) -> Optional[np.ndarray]:
+        """The envs' frames tiled into one RGB image (``VecEnv.render``); ``"human"`` shows it
+        with OpenCV, as SB3 does."""
+        return super().render(mode=mode)
+
+    def _frame(self, index: int) -> np.ndarray:
+        params, info = self._batch.params(index), self._batch.last_info(index)
+        return render_frame(
+            info["state"],
+            wheel_radius=params.wheel_radius,
+            com_height=params.com_height,
+            force=info["force"],
+            time=info["time"],
+        )
+
+    def close(self) -> None:
+        """Nothing to release: the envs live in one native struct freed with this object."""
+        self._closed = True
+
+    # ------------------------------------------------------------------------------------
+    # Attributes and methods of the "sub-envs"
+    # ------------------------------------------------------------------------------------
+
+    def _getters(self) -> dict[str, Callable[[int], Any]]:
+        batch = self._batch
+        return {
+            "render_mode": lambda i: self._render_mode,
+            "params": batch.params,
+            "state": batch.state,
+            "impulse": batch.impulse,
+            "last_info": batch.last_info,
+            "task_config": lambda i: self._config,
+            "max_episode_steps": lambda i: self._config.max_episode_steps,
+            "observation_space": lambda i: self.observation_space,
+            "action_space": lambda i: self.action_space,
+            "metadata": lambda i: copy.deepcopy(_ENV_METADATA),
+            "spec": lambda i: self.spec,
+        }
+
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        out = [int(i) for i in self._get_indices(indices)]
+        bad = [i for i in out if not 0 <= i < self.num_envs]
+        if bad:
+            raise IndexError(f"env indices must be in 0..{self.num_envs}, got {bad}")
+        return out
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """One value of ``attr_name`` per targeted env (the names are listed in the class
+        docstring).
+
+        Raises:
+            AttributeError: an attribute the envs do not have.
+        """
+        getter = self._getters().get(attr_name)
+        if getter is None:
+            raise AttributeError(
+                f"KrangVecEnv envs have no attribute {attr_name!r}; available: {sorted(self._getters())}"
+            )
+        return [getter(i) for i in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Sets ``render_mode`` (``None`` or ``"rgb_array"``) for all envs; nothing else.
+
+        Raises:
+            AttributeError: any other attribute (the batch's task is fixed at construction).
+            ValueError: ``render_mode`` for only some envs, or an unsupported mode.
+        """
+        targets = self._indices(indices)
+        if attr_name == "render_mode":
+            if sorted(set(targets)) != list(range(self.num_envs)):
+                raise ValueError("render_mode is shared by the batch: set it for all envs (indices=None)")
+            if value is not None and value not in _ENV_METADATA["render_modes"]:
+                raise ValueError(f"render_mode must be 'rgb_array' or None, got {value!r}")
+            self._render_mode = value
+            self.render_mode = value
+            self.metadata = {
+                **self.metadata,
+                "render_modes": [] if value is None else ["human", "rgb_array"],
+            }
+            return
+        if attr_name in self._getters():
+            raise AttributeError(
+                f"{attr_name!r} is read-only in KrangVecEnv: the task is one config shared by the "
+                "batch and fixed at construction. Build a new KrangVecEnv with other task "
+                "arguments, or fix the next reset with set_options({'params': ..., "
+                "'initial_state': ..., 'impulse': ...})."
+            )
+        raise AttributeError(
+            f"KrangVecEnv envs have no attribute {attr_name!r} to set; only 'render_mode' can be set"
+        )
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        """Calls ``render``, ``reset``, ``get_wrapper_attr``, ``has_wrapper_attr`` or
+        ``set_wrapper_attr`` as if on each targeted env; returns one result per env.
+
+        Raises:
+            AttributeError: any other method name.
+        """
+        targets = self._indices(indices)
+        if method_name == "render":
+            if method_args or method_kwargs:
+                raise TypeError("render() takes no arguments")
+            return [self._frame(i) if self.render_mode == "rgb_array" else None for i in targets]
+        if method_name == "reset":
+            return self._env_reset(targets, *method_args, **method_kwargs)
+        if method_name == "get_wrapper_attr":
+            return [value for value in self.get_attr(*method_args, indices=targets, **method_kwargs)]
+        if method_name == "has_wrapper_attr":
+            (name,) = method_args
+            return [name in self._getters() for _ in targets]
+        if method_name == "set_wrapper_attr":
+            name, value = method_args
+            self.set_attr(name, value, indices=targets)
+            return [None for _ in targets]
+        raise AttributeError(
+            f"KrangVecEnv envs have no method {method_name!r}; available: render, reset, "
+            "get_wrapper_attr, has_wrapper_attr, set_wrapper_attr"
+        )
+
+    def _env_reset(self, targets: list[int], *, seed: Optional[int] = None, options: Optional[dict] = None) -> list[Any]:
+        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool)):
+            raise ValueError(f"seed must be None or an int, got {seed!r}")
+        obs, infos = self._reset_envs(targets, [seed] * len(targets), [options] * len(targets))
+        for i, info in zip(targets, infos):
+            self.reset_infos[i] = info
+        return [(obs[i].copy(), info) for i, info in zip(targets, infos)]
+
+    def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        """All ``False``: the envs are native, not Gymnasium envs with wrappers."""
+        return [False for _ in self._indices(indices)]
+
+
+def _mask(n: int, indices: Sequence[int]) -> list[bool]:
+    mask = [False] * n
+    for i in indices:
+        mask[i] = True
+    return mask
+
+
+def _krang_spec(env_id: str) -> gymnasium.envs.registration.EnvSpec:
+    try:
+        spec = gymnasium.spec(env_id)
+    except gymnasium.error.Error as error:
+        from krang_env.registration import VARIANTS
+
+        raise ValueError(f"unknown env_id {env_id!r}; Krang ids: {sorted(VARIANTS)}") from error
+    if spec.entry_point != _ENTRY_POINT:
+        raise ValueError(f"env_id {env_id!r} is not a Krang environment (entry point {spec.entry_point!r})")
+    return spec

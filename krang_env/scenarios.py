@@ -1,0 +1,375 @@
+"""Named, seeded test scenarios: one per study of the report's section 4.
+
+A :class:`Scenario` fixes everything about an evaluation episode except the policy: the task
+(keyword arguments of :class:`krang_env.envs.KrangBalanceEnv`), the reset options (a fixed
+initial state, a fixed impulse, a fixed true plant), the duration, an optional observation
+filter run by the harness, and optional changes to LQR-type policies that reproduce the
+report's controller for that study. :func:`krang_env.evaluation.evaluate` runs them::
+
+    from krang_env import scenarios
+    scenarios.names("4.3")              # ['impulse_500N_saturated', ...]
+    s = scenarios.get("impulse_9000N_saturated")
+    env = s.make_env(num_envs=8)        # native vector env, autoreset disabled
+    obs, info = env.reset(seed=0, options=s.reset_options)
+
+Conventions:
+
+* Angles are in rad (the names and descriptions use degrees).
+* The report zeroes the gain on ``x`` from section 4.2 on ("we are not interested in
+  controlling the position"), so every study scenario sets ``position_control=False`` in
+  ``policy_overrides`` except the 4.8.4 ``*_position_control`` variants, which set it back to
+  ``True`` (the report's Figure 17). ``nominal`` asks for no override: it tests the policy as
+  given.
+* The 4.2 (unsaturated) scenarios lift the limit in both places: the env (``max_current=None``)
+  and the policy (``max_current=None`` override; :class:`krang_env.policies.LQRPolicy` clips at
+  50 A by default).
+* The 4.4 scenarios change the env's control period only: the policy keeps the gains it was
+  designed with (2 ms by default), as in the report, which holds the gains and slows the loop.
+* The 4.8.1–4.8.3 scenarios keep the nominal plant and hand LQR-type policies a wrong model
+  (``model_params``). A policy without ``with_overrides`` (e.g. a learned one) has no model to
+  get wrong: for it they are the nominal 2000 N test, and the result says the override was not
+  applicable. The matching test for such a policy moves the error to the plant instead:
+  :func:`as_plant_error` turns "the model's ``m`` is ``r`` times the truth" into "the true ``m``
+  is ``1/r`` times the nominal one the policy was designed (or trained) for".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import inspect
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Optional
+
+from gymnasium.vector import AutoresetMode
+
+from krang_env._core import KrangParams
+from krang_env.envs.task import make_task_config
+from krang_env.envs.vector import KrangBalanceVectorEnv
+
+__all__ = [
+    "OBSERVATION_FILTERS",
+    "SCENARIOS",
+    "STUDIES",
+    "Scenario",
+    "as_plant_error",
+    "get",
+    "markdown_table",
+    "names",
+]
+
+#: Observation filters the harness knows: ``"kalman"`` runs a
+#: :class:`krang_env._core.KalmanBank` (eq. 28: ``T_s`` = the scenario's control period,
+#: ``Q = 1e-3 I``, ``R = I``) on the measured ``[phi, phidot]`` before ``predict``.
+OBSERVATION_FILTERS = ("kalman",)
+
+#: Section -> the study's title in the report.
+STUDIES: dict[str, str] = {
+    "4": "The registered task",
+    "4.2": "Response to impulsive forces (no current limit)",
+    "4.3": "Saturation of the current at 50 A",
+    "4.4": "Discretisation: the control period",
+    "4.7": "Region of attraction: the initial tilt",
+    "4.8.1": "Modelling error in m",
+    "4.8.2": "Modelling error in I",
+    "4.8.3": "Modelling error in l",
+    "4.8.4": "Modelling error in the COM (bias on phi)",
+    "4.9": "Noise in the measured phi",
+    "4.9.1": "Kalman filtering of the noisy phi",
+}
+
+_TASK_KWARGS = frozenset(inspect.signature(make_task_config).parameters) - {"max_episode_steps"}
+_RESET_KEYS = frozenset({"initial_state", "impulse", "params"})
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One evaluation condition (immutable; derive variants with ``dataclasses.replace``).
+
+    Attributes:
+        name: registry key, e.g. ``"impulse_2000N_saturated"``.
+        section: the report's section, e.g. ``"4.3"``.
+        description: what it tests, one sentence.
+        env_kwargs: task keyword arguments of :class:`krang_env.envs.KrangBalanceEnv`
+            (``control_period``, ``max_current``, ``noise_std``, ``phi_bias``, ...).
+        reset_options: ``reset(options=...)`` of every episode: ``initial_state``
+            ``[phi, phidot, x, xdot]``, ``impulse`` ``(force_N, start_s, duration_s)`` or
+            ``None`` (no kick), ``params`` (the true plant). Left out, they are drawn from the
+            task, seeded.
+        duration: episode length, s; ``max_episode_steps = round(duration / control_period)``.
+        observation_filter: ``None`` or ``"kalman"`` (see :data:`OBSERVATION_FILTERS`): the
+            harness filters the observation before ``predict``, which turns LQR into LQG and
+            works for any policy. Policies that filter themselves
+            (``filters_observations = True``, e.g. :class:`krang_env.policies.LQGPolicy`) are
+            not filtered twice.
+        policy_overrides: constructor arguments the harness passes to
+            ``policy.with_overrides(**policy_overrides)`` for policies that have that method
+            (LQR-type); other policies run unchanged and the result records it.
+        seed: offset added to the evaluation seed: episode ``i`` is seeded with
+            ``seed + scenario.seed + i``.
+    """
+
+    name: str
+    section: str
+    description: str
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    reset_options: Mapping[str, Any] = field(default_factory=dict)
+    duration: float = 10.0
+    observation_filter: Optional[str] = None
+    policy_overrides: Mapping[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+        unknown = set(self.env_kwargs) - _TASK_KWARGS
+        if unknown:
+            raise ValueError(f"env_kwargs: unknown task arguments {sorted(unknown)}; valid: {sorted(_TASK_KWARGS)}")
+        unknown = set(self.reset_options) - _RESET_KEYS
+        if unknown:
+            raise ValueError(f"reset_options: unknown keys {sorted(unknown)}; valid: {sorted(_RESET_KEYS)}")
+        if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be finite and > 0 s, got {self.duration!r}")
+        if self.observation_filter is not None and self.observation_filter not in OBSERVATION_FILTERS:
+            raise ValueError(
+                f"observation_filter must be None or one of {OBSERVATION_FILTERS}, got {self.observation_filter!r}"
+            )
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        # Own copies, so that changing the caller's dicts later changes nothing here.
+        for name in ("env_kwargs", "reset_options", "policy_overrides"):
+            object.__setattr__(self, name, dict(getattr(self, name)))
+        if self.max_episode_steps < 1:
+            raise ValueError(f"duration {self.duration} s is shorter than one control period")
+
+    def __hash__(self) -> int:
+        return hash(self.name)
+
+    @property
+    def control_period(self) -> float:
+        """The env's control period, s."""
+        return float(self.env_kwargs.get("control_period", 0.002))
+
+    @property
+    def max_current(self) -> Optional[float]:
+        """The env's current limit, A, or ``None``."""
+        return self.env_kwargs.get("max_current", 50.0)
+
+    @property
+    def max_episode_steps(self) -> int:
+        """``round(duration / control_period)``."""
+        return int(round(self.duration / self.control_period))
+
+    def make_env(self, num_envs: int = 1, *, num_threads: Optional[int] = None, **kwargs: Any) -> KrangBalanceVectorEnv:
+        """The native vector env of this scenario: ``num_envs`` envs, autoreset disabled,
+        truncated after :attr:`max_episode_steps`. Reset it with
+        ``reset(seed=..., options=scenario.reset_options)``. ``kwargs`` go to the env (e.g.
+        ``render_mode``)."""
+        return KrangBalanceVectorEnv(
+            num_envs,
+            max_episode_steps=self.max_episode_steps,
+            autoreset_mode=AutoresetMode.DISABLED,
+            num_threads=num_threads,
+            **{**self.env_kwargs, **kwargs},
+        )
+
+
+def _deg(value: float) -> str:
+    return f"{value:g}deg"
+
+
+def _build() -> dict[str, Scenario]:
+    nominal = KrangParams()
+    zero = (0.0, 0.0, 0.0, 0.0)
+    still = {"kick_probability": 0.0}
+    no_x = {"position_control": False}
+    out: list[Scenario] = [
+        Scenario(
+            "nominal",
+            "4",
+            "KrangBalance-v0 as registered: start tilt uniform in ±0.05 rad, one kick of up to "
+            "2000 N at 1–8 s, 50 A limit, exact sensors; the policy as given.",
+        )
+    ]
+    # 4.2 / 4.3: a kick of F over the first 0.1 s from rest, without and with the 50 A limit.
+    for saturated in (False, True):
+        for force in (500, 2000, 3000, 9000):
+            env = dict(still) if saturated else {**still, "max_current": None}
+            overrides = dict(no_x) if saturated else {**no_x, "max_current": None}
+            limit = "the 50 A limit" if saturated else "no current limit"
+            out.append(
+                Scenario(
+                    f"impulse_{force}N" + ("_saturated" if saturated else ""),
+                    "4.3" if saturated else "4.2",
+                    f"{force} N on the COM over 0.1 s from rest at t = 0, {limit}, no position control.",
+                    env_kwargs=env,
+                    reset_options={"initial_state": zero, "impulse": (float(force), 0.0, 0.1)},
+                    policy_overrides=overrides,
+                )
+            )
+    # 4.4: the 2000 N kick with the loop run at T_s (gains unchanged).
+    for ms in (2, 10, 50, 100, 200, 300, 500):
+        out.append(
+            Scenario(
+                f"period_{ms}ms",
+                "4.4",
+                f"The 2000 N, 0.1 s kick from rest with the current held {ms} ms (gains as designed), "
+                "50 A limit, no position control.",
+                env_kwargs={**still, "control_period": ms / 1000.0},
+                reset_options={"initial_state": zero, "impulse": (2000.0, 0.0, 0.1)},
+                policy_overrides=dict(no_x),
+            )
+        )
+    # 4.7: the initial tilt.
+    for deg in (5, 10, 15, 20, 25):
+        out.append(
+            Scenario(
+                f"tilt_{_deg(deg)}",
+                "4.7",
+                f"Start from rest tilted {deg}° (no kick), 50 A limit, no position control.",
+                env_kwargs=dict(still),
+                reset_options={"initial_state": (math.radians(deg), 0.0, 0.0, 0.0), "impulse": None},
+                policy_overrides=dict(no_x),
+            )
+        )
+    # 4.8.1-4.8.3: gains from a model with m, I or l at a fraction of the truth.
+    for section, fieldname, label in (
+        ("4.8.1", "body_mass", "m"),
+        ("4.8.2", "body_inertia", "I"),
+        ("4.8.3", "com_height", "l"),
+    ):
+        truth = getattr(nominal, fieldname)
+        for pct in (20, 60, 100, 140, 180):
+            model = nominal.replace(**{fieldname: truth * pct / 100.0})
+            out.append(
+                Scenario(
+                    f"model_{fieldname}_{pct}pct",
+                    section,
+                    f"Gains computed with {label} at {pct} % of the truth ({truth * pct / 100.0:g} vs {truth:g}); "
+                    "nominal plant, the 2000 N, 0.1 s kick from rest, no position control.",
+                    env_kwargs=dict(still),
+                    reset_options={"initial_state": zero, "impulse": (2000.0, 0.0, 0.1), "params": nominal},
+                    policy_overrides={**no_x, "model_params": model},
+                )
+            )
+    # 4.8.4: a constant bias on the measured phi, from rest, with and without the x gain.
+    for deg in (0.5, 1, 2, 5):
+        for position in (False, True):
+            out.append(
+                Scenario(
+                    f"com_bias_{_deg(deg)}" + ("_position_control" if position else ""),
+                    "4.8.4",
+                    f"The measured phi is {deg}° off (COM misestimated), from rest, no kick, "
+                    + ("with position control (Fig. 17): x settles." if position else "no position control (Fig. 16): x drifts."),
+                    env_kwargs={**still, "phi_bias": math.radians(deg)},
+                    reset_options={"initial_state": zero, "impulse": None},
+                    duration=20.0,
+                    policy_overrides={"position_control": position},
+                )
+            )
+    # 4.9 / 4.9.1: Gaussian noise on the measured phi, raw and Kalman-filtered.
+    for kalman in (False, True):
+        for deg in (2, 5, 20):
+            out.append(
+                Scenario(
+                    f"noise_{_deg(deg)}" + ("_kalman" if kalman else ""),
+                    "4.9.1" if kalman else "4.9",
+                    f"Gaussian noise of std {deg}° on the measured phi, a 500 N, 0.1 s kick from rest, "
+                    "no position control" + ("; phi/phidot Kalman-filtered (eq. 28)." if kalman else "; raw measurements."),
+                    env_kwargs={**still, "noise_std": (math.radians(deg), 0.0, 0.0, 0.0)},
+                    reset_options={"initial_state": zero, "impulse": (500.0, 0.0, 0.1)},
+                    duration=20.0,
+                    observation_filter="kalman" if kalman else None,
+                    policy_overrides=dict(no_x),
+                )
+            )
+    registry = {s.name: s for s in out}
+    assert len(registry) == len(out), "duplicate scenario names"
+    return registry
+
+
+#: Every scenario, by name, in the report's order.
+SCENARIOS: dict[str, Scenario] = _build()
+
+
+def get(name: str) -> Scenario:
+    """The scenario called ``name``.
+
+    Raises:
+        KeyError: no such scenario (the message suggests close names).
+    """
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        close = difflib.get_close_matches(str(name), SCENARIOS, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else "; see krang_env.scenarios.names()"
+        raise KeyError(f"unknown scenario {name!r}{hint}") from None
+
+
+def names(group: Optional[str] = None) -> list[str]:
+    """Scenario names in registry order; with ``group`` (a section, e.g. ``"4.8"``), those of
+    that section and its subsections (``"4.8"`` gives 4.8.1–4.8.4; ``"4"`` gives all).
+
+    Raises:
+        KeyError: a group that matches no scenario.
+    """
+    if group is None:
+        return list(SCENARIOS)
+    group = str(group).rstrip(".")
+    found = [n for n, s in SCENARIOS.items() if s.section == group or s.section.startswith(group + ".")]
+    if not found:
+        raise KeyError(f"no scenario in section {group!r}; sections: {sorted({s.section for s in SCENARIOS.values()})}")
+    return found
+
+
+def as_plant_error(scenario: Scenario) -> Scenario:
+    """The plant-side twin of a modelling-error scenario, for policies without a model.
+
+    In a ``model_*`` scenario the controller's model differs from the true plant by a factor
+    ``r`` in one parameter (model = ``r`` x truth). A learned policy's "model" is the nominal
+    plant it was trained on, so the same relative error arises when the truth is ``1/r`` times
+    nominal: the twin drops ``model_params`` from the overrides and sets the true plant's field
+    to ``nominal**2 / model``. (For an LQR policy the twin is not identical to the original:
+    the relative error is the same, the absolute plant differs.)
+
+    Raises:
+        ValueError: ``scenario`` has no ``model_params`` override.
+    """
+    model = scenario.policy_overrides.get("model_params")
+    if model is None:
+        raise ValueError(f"scenario {scenario.name!r} has no model_params override")
+    nominal = scenario.reset_options.get("params") or KrangParams()
+    changes = {
+        f: getattr(nominal, f) ** 2 / getattr(model, f)
+        for f in KrangParams.fields
+        if getattr(model, f) != getattr(nominal, f)
+    }
+    plant = nominal.replace(**changes)
+    described = ", ".join(f"{f} = {v:g}" for f, v in changes.items())
+    overrides = {k: v for k, v in scenario.policy_overrides.items() if k != "model_params"}
+    return dataclasses.replace(
+        scenario,
+        name=f"{scenario.name}_as_plant",
+        description=f"The plant-side twin of {scenario.name}: nominal policy, true {described or 'plant nominal'}.",
+        reset_options={**scenario.reset_options, "params": plant},
+        policy_overrides=overrides,
+    )
+
+
+def markdown_table(scenarios: Optional[Mapping[str, Scenario]] = None) -> str:
+    """A markdown table of the scenarios: name, section, duration, filter, what it tests."""
+    scenarios = SCENARIOS if scenarios is None else scenarios
+    lines = [
+        "| Scenario | Section | Duration | Filter | Policy overrides | What it tests |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in scenarios.values():
+        overrides = ", ".join(
+            f"{k}=" + ("(model)" if k == "model_params" else repr(v)) for k, v in s.policy_overrides.items()
+        )
+        lines.append(
+            f"| `{s.name}` | {s.section} | {s.duration:g} s | {s.observation_filter or '—'} | "
+            f"{overrides or '—'} | {s.description} |"
+        )
+    return "\n".join(lines)

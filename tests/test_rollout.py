@@ -1,0 +1,118 @@
+"""The batch rollout engine: one physics with the envs, determinism, falls, Kalman, errors."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import krang_env
+from krang_env._core import rollout
+from krang_env.envs.task import make_task_config
+
+#: The report's gains (section 4.2), x gain zeroed.
+K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
+
+
+def feedback(gains, state):
+    """-K·s summed left to right, as the Rust core sums it, so commands agree to the bit."""
+    return -(((gains[0] * state[0] + gains[1] * state[1]) + gains[2] * state[2]) + gains[3] * state[3])
+
+
+def test_rollout_matches_the_single_env_bit_for_bit():
+    """rollout and KrangBalanceEnv step the same Rust code: identical states and currents."""
+    s0 = np.array([0.05, 0.0, 0.0, 0.0])
+    impulse = (1500.0, 0.3, 0.1)
+    config = make_task_config(kick_probability=0.0)
+    result = rollout(K, s0, 600, config, impulse=impulse)
+    env = gym.make("KrangBalance-v0", kick_probability=0.0).unwrapped
+    obs, info = env.reset(seed=0, options={"initial_state": s0, "impulse": impulse})
+    state = info["state"]
+    for k in range(600):
+        assert np.array_equal(result.states[0, k], state)
+        obs, _, terminated, _, info = env.step(np.array([feedback(K, state)]))
+        assert info["current"] == result.currents[0, k]
+        state = info["state"]
+        assert not terminated
+    assert np.array_equal(result.states[0, 600], state)
+
+
+def test_rollout_matches_simulate():
+    """Without noise, a rollout is the report's one-shot simulation."""
+    s0 = [0.0, 0.0, 0.0, 0.0]
+    impulse = (9000.0, 0.0, 0.1)
+    sim = krang_env.simulate(s0, 4.0, gains=K, impulse=impulse)
+    result = rollout(K, s0, 2000, make_task_config(kick_probability=0.0, phi_limit=math.pi), impulse=impulse)
+    assert np.array_equal(sim.states, result.states[0])
+    assert np.array_equal(sim.currents, result.currents[0])
+
+
+def test_threads_do_not_change_results_and_envs_are_independent():
+    rng = np.random.default_rng(0)
+    n = 64
+    s0 = np.zeros((n, 4))
+    s0[:, 0] = rng.uniform(-0.3, 0.3, n)
+    config = make_task_config(kick_probability=0.0, noise_std=(0.01, 0.0, 0.0, 0.0))
+    one = rollout(K, s0, 300, config, seed=7, num_threads=1)
+    two = rollout(K, s0, 300, config, seed=7, num_threads=2)
+    for name in ("states", "measured", "currents", "fell", "fall_step", "cost"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    alone = rollout(K, s0[5], 300, config, seed=7 + 5)
+    assert np.array_equal(alone.states[0], one.states[5]), "env i is seeded with seed + i"
+
+
+def test_falls_are_detected_and_held():
+    s0 = np.array([[0.02, 0, 0, 0], [0.02, 0, 0, 0]])
+    gains = np.stack([K, np.zeros(4)])
+    result = rollout(gains, s0, 2000, make_task_config(kick_probability=0.0, phi_limit=0.5))
+    assert result.fell.tolist() == [False, True]
+    step = result.fall_step[1]
+    assert 0 < step < 2000
+    assert abs(result.states[1, step, 0]) > 0.5
+    assert np.array_equal(result.states[1, step], result.states[1, -1]), "a fallen env is held"
+    assert result.fall_step[0] == -1
+    assert np.all(np.isfinite(result.states))
+
+
+def test_record_every_subsamples_and_per_env_arguments():
+    params = [krang_env.KrangParams(), krang_env.KrangParams(body_mass=100.0)]
+    gains = np.stack([K, 0.9 * K])
+    full = rollout(gains, np.zeros((2, 4)), 100, make_task_config(kick_probability=0.0), impulse=[(500.0, 0, 0.1), None], params=params)
+    sub = rollout(gains, np.zeros((2, 4)), 100, make_task_config(kick_probability=0.0), impulse=[(500.0, 0, 0.1), None], params=params, record_every=10)
+    assert sub.states.shape == (2, 11, 4) and sub.currents.shape == (2, 10)
+    assert np.array_equal(sub.states, full.states[:, ::10])
+    assert np.array_equal(sub.currents, full.currents[:, ::10])
+    assert np.all(full.states[1] == 0.0), "no kick and rest: env 1 never moves"
+    assert np.isclose(sub.t[-1], 0.2)
+
+
+def test_kalman_filter_reduces_the_cost_of_noise():
+    """Section 4.9.1: filtering a 20° noise on phi keeps the robot calmer."""
+    config = make_task_config(kick_probability=0.0, noise_std=(math.radians(20.0), 0, 0, 0), phi_limit=math.pi)
+    s0 = np.zeros((8, 4))
+    raw = rollout(K, s0, 2500, config, seed=1)
+    filtered = rollout(K, s0, 2500, config, seed=1, kalman=True)
+    noise = lambda r: r.measured - r.states[:, :-1]
+    assert np.allclose(noise(raw), noise(filtered), rtol=0, atol=1e-12), "the same noise stream"
+    assert not np.array_equal(filtered.estimated, filtered.measured)
+    assert np.median(filtered.cost) < 0.5 * np.median(raw.cost)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"gains": np.ones(3)}, "gains"),
+        ({"gains": np.full(4, np.nan)}, "gains"),
+        ({"initial_states": np.zeros((2, 5))}, "initial_states"),
+        ({"steps": 0}, "steps"),
+        ({"record_every": 7}, "record_every"),
+        ({"impulse": (1.0, 0.0, -1.0)}, "impulse"),
+        ({"impulse": [(1.0, 0.0, 0.1)] * 3}, "impulse"),
+        ({"num_threads": 0}, "num_threads"),
+    ],
+)
+def test_invalid_arguments_name_themselves(kwargs, name):
+    args = {"gains": K, "initial_states": np.zeros((2, 4)), "steps": 10, "config": make_task_config()}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=name):
+        rollout(**args)
