@@ -13,12 +13,23 @@ call), wrapped as::
 
 ``NormalizeActions`` lets the policy act in [-1, 1] (SB3 recommends normalised actions) and
 scales to the ±50 A current Box. ``VecNormalize`` normalises the observations (and, for PPO,
-the rewards). ``--out`` receives ``model.zip``, ``vecnormalize.pkl`` (the observation
-statistics; load it with ``VecNormalize.load(path, NormalizeActions(KrangVecEnv(...)))``) and
-``eval.txt`` (the table printed at the end).
+the rewards).
 
-At the end, the trained policy (deterministic) and the LQR gains of the report (``Q = I``,
-``R = 1``: ``u = -K obs`` clipped to ±50 A) run the same ``--eval-episodes`` episodes (same
+The policy acts every ``--action-repeat`` control periods (default 10, i.e. every 20 ms, 50 Hz)
+and holds its current in between; training uses the task with a ``control_period`` that many
+times longer (the native env holds the current over the period, so this is exact). At the
+task's own 2 ms decisions (``--action-repeat 1``) a survival signal spread over ~500 decisions
+per fall is too weak for PPO to learn from in a few hundred thousand steps; at 20 ms PPO
+learns to balance within ~100k-300k steps. ``--timesteps`` counts policy decisions (SB3
+timesteps).
+
+``--out`` receives ``model.zip``, ``vecnormalize.pkl`` (the observation statistics; load with
+``VecNormalize.load(path, NormalizeActions(KrangVecEnv(...)))``) and ``eval.txt`` (the
+summary and table printed at the end).
+
+At the end, the trained policy (deterministic, on the task itself at 2 ms, holding each action
+for ``--action-repeat`` periods) and the report's LQR gains (``Q = I``, ``R = 1``:
+``u = -K obs`` every 2 ms, clipped to ±50 A) run the same ``--eval-episodes`` episodes (same
 seeds, so the same starts and kicks), and a table of mean episode return and fall rate is
 printed.
 """
@@ -107,10 +118,15 @@ class ProgressBar(BaseCallback):
             self.bar.close()
 
 
-def make_env(args: argparse.Namespace, n_envs: int, seed: Optional[int], max_episode_steps: int) -> VecEnv:
-    return NormalizeActions(
-        KrangVecEnv(n_envs, args.env_id, max_episode_steps=max_episode_steps, seed=seed)
-    )
+def make_env(args: argparse.Namespace, n_envs: int, seed: Optional[int], repeat: int = 1) -> VecEnv:
+    """The task of ``--env-id``; with ``repeat`` > 1, each step holds the current for ``repeat``
+    control periods (a ``repeat`` times longer control period, as many fewer steps)."""
+    kwargs: dict[str, Any] = {}
+    max_steps = args.max_episode_steps
+    if repeat > 1:
+        kwargs["control_period"] = args.control_period * repeat
+        max_steps = -(-max_steps // repeat)
+    return NormalizeActions(KrangVecEnv(n_envs, args.env_id, max_episode_steps=max_steps, seed=seed, **kwargs))
 
 
 def make_model(args: argparse.Namespace, env: VecEnv):
@@ -148,15 +164,18 @@ def make_model(args: argparse.Namespace, env: VecEnv):
     return sb3.TD3("MlpPolicy", env, action_noise=noise, **off_policy, **common)
 
 
-def rollout(env: VecEnv, act, n: int, max_steps: int) -> dict[str, np.ndarray]:
-    """Runs env i's first episode for each of the n envs; returns returns, lengths, falls."""
+def rollout(env: VecEnv, act, n: int, max_steps: int, hold: int = 1) -> dict[str, np.ndarray]:
+    """Runs env i's first episode for each of the n envs, computing a new action every
+    ``hold`` steps (held in between); returns returns, lengths, falls."""
     obs = env.reset()
     returns = np.zeros(n)
     lengths = np.zeros(n, dtype=np.int64)
     fell = np.zeros(n, dtype=bool)
     running = np.ones(n, dtype=bool)
-    for _ in range(max_steps):
-        obs, rewards, dones, infos = env.step(act(obs))
+    for k in range(max_steps):
+        if k % hold == 0:
+            action = act(obs)
+        obs, rewards, dones, infos = env.step(action)
         returns += np.where(running, rewards, 0.0)
         lengths += running
         for i in np.flatnonzero(dones & running):
@@ -170,13 +189,16 @@ def rollout(env: VecEnv, act, n: int, max_steps: int) -> dict[str, np.ndarray]:
 def evaluate(args: argparse.Namespace, model, vecnormalize_path: str) -> str:
     n = args.eval_episodes
     max_steps = args.max_episode_steps
-    control_period = KrangVecEnv(1, args.env_id).task_config.control_period
+    control_period = args.control_period
 
-    # The trained policy sees the observations normalised with the training statistics.
-    policy_env = VecNormalize.load(vecnormalize_path, make_env(args, n, args.eval_seed, max_steps))
+    # The trained policy runs on the task itself (every control period a step), seeing the
+    # observations normalised with the training statistics and holding its action for
+    # --action-repeat periods, as in training.
+    policy_env = VecNormalize.load(vecnormalize_path, make_env(args, n, args.eval_seed))
     policy_env.training = False
     policy_env.norm_reward = False
-    results = {"policy": rollout(policy_env, lambda o: model.predict(o, deterministic=True)[0], n, max_steps)}
+    policy = lambda o: model.predict(o, deterministic=True)[0]  # noqa: E731
+    results = {"policy": rollout(policy_env, policy, n, max_steps, hold=args.action_repeat)}
 
     K = krang_env.lqr(*krang_env.linearize(), np.eye(4), 1.0)[0]  # (1, 4), u = -K x
     lqr_env = KrangVecEnv(n, args.env_id, max_episode_steps=max_steps, seed=args.eval_seed)
@@ -187,13 +209,19 @@ def evaluate(args: argparse.Namespace, model, vecnormalize_path: str) -> str:
         f"Evaluation on {args.env_id}: {n} episodes, seeds {args.eval_seed}..{args.eval_seed + n - 1}, "
         f"at most {max_steps} steps ({max_steps * control_period:g} s); return = sum of rewards in [0, 1] per step",
         "",
-        f"| {'controller':<16} | {'mean return':>12} | {'std':>8} | {'fall rate':>9} | {'mean length (s)':>15} |",
-        f"|{'-' * 18}|{'-' * 14}|{'-' * 10}|{'-' * 11}|{'-' * 17}|",
+        f"| {'controller':<16} | {'acts every':>10} | {'mean return':>11} | {'std':>7} | {'fall rate':>9} | {'mean length':>11} |",
+        f"|{'-' * 18}|{'-' * 12}|{'-' * 13}|{'-' * 9}|{'-' * 11}|{'-' * 13}|",
     ]
-    for name, r in ((f"{args.algo.upper()} (trained)", results["policy"]), ("LQR (Q=I, R=1)", results["LQR"])):
+    rows = (
+        (f"{args.algo.upper()} (trained)", args.action_repeat, results["policy"]),
+        ("LQR (Q=I, R=1)", 1, results["LQR"]),
+    )
+    for name, every, r in rows:
+        period = f"{every * control_period * 1e3:g} ms"
+        length = f"{r['length'].mean() * control_period:.2f} s"
         lines.append(
-            f"| {name:<16} | {r['return'].mean():>12.1f} | {r['return'].std():>8.1f} | "
-            f"{int(r['fell'].sum()):>4d}/{n:<4d} | {r['length'].mean() * control_period:>15.2f} |"
+            f"| {name:<16} | {period:>10} | {r['return'].mean():>11.1f} | {r['return'].std():>7.1f} | "
+            f"{int(r['fell'].sum()):>4d}/{n:<4d} | {length:>11} |"
         )
     return "\n".join(lines)
 
@@ -202,7 +230,7 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--algo", choices=["ppo", "sac", "td3"], default="ppo")
     p.add_argument("--env-id", default="KrangBalance-v0", help="a registered Krang id")
-    p.add_argument("--timesteps", type=int, default=200_000, help="total env steps (2 ms each)")
+    p.add_argument("--timesteps", type=int, default=300_000, help="total policy decisions (SB3 timesteps)")
     p.add_argument("--n-envs", type=int, default=None, help="envs in the batch (default: 16 for PPO, 4 for SAC/TD3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="output folder (default: runs/<algo>_<env-id>_s<seed>)")
@@ -218,6 +246,12 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         help="PPO: generalized state-dependent exploration (smooth exploration noise)",
     )
     p.add_argument("--sde-sample-freq", type=int, default=-1, help="PPO: resample the gSDE noise every N steps (-1: per rollout)")
+    p.add_argument(
+        "--action-repeat",
+        type=int,
+        default=10,
+        help="the policy acts every K control periods (2 ms each), holding the current in between",
+    )
     p.add_argument("--max-episode-steps", type=int, default=None, help="default: the id's registration (5000)")
     p.add_argument("--eval-episodes", type=int, default=10)
     p.add_argument("--eval-seed", type=int, default=10_000, help="env i of the evaluation is seeded eval_seed + i")
@@ -231,8 +265,15 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
+    for name in ("timesteps", "n_envs", "action_repeat", "eval_episodes", "torch_threads", "max_episode_steps"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    if args.env_id not in krang_env.registration.VARIANTS:
+        p.error(f"--env-id must be a Krang id, one of {sorted(krang_env.registration.VARIANTS)}")
     if args.n_envs is None:
         args.n_envs = DEFAULT_N_ENVS[args.algo]
+    args.control_period = KrangVecEnv(1, args.env_id).task_config.control_period
     if args.max_episode_steps is None:
         args.max_episode_steps = gymnasium.spec(args.env_id).max_episode_steps or 5000
     if args.out is None:
@@ -246,7 +287,7 @@ def main(argv: Optional[list[str]] = None) -> None:
 
     torch.set_num_threads(args.torch_threads)
     os.makedirs(args.out, exist_ok=True)
-    env = VecMonitor(make_env(args, args.n_envs, args.seed, args.max_episode_steps))
+    env = VecMonitor(make_env(args, args.n_envs, args.seed, args.action_repeat))
     env = VecNormalize(env, norm_obs=True, norm_reward=(args.algo == "ppo"), gamma=args.gamma)
     model = make_model(args, env)
     print(

@@ -7,6 +7,7 @@ Gymnasium environments, the LQR reference policies and the evaluation tools.
 from krang_env._core import (
     DEFAULT_CONTROL_PERIOD,
     DEFAULT_MAX_CURRENT,
+    KalmanBank,
     KalmanFilter,
     KrangParams,
     Simulation,
@@ -19,8 +20,11 @@ from krang_env._core import (
     simulate,
 )
 
-from krang_env.envs import KrangBalanceEnv
+from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
+from krang_env.evaluation import evaluate
+from krang_env.policies import LQGPolicy, LQRPolicy
 from krang_env.registration import register_envs
+from krang_env.rollouts import rollout
 
 __version__ = "0.1.0"
 
@@ -29,16 +33,22 @@ register_envs()
 __all__ = [
     "DEFAULT_CONTROL_PERIOD",
     "DEFAULT_MAX_CURRENT",
+    "KalmanBank",
     "KalmanFilter",
     "KrangBalanceEnv",
+    "KrangBalanceVectorEnv",
     "KrangParams",
+    "LQGPolicy",
+    "LQRPolicy",
     "Simulation",
     "discretize",
     "dlqr",
     "dynamics",
     "energy",
+    "evaluate",
     "linearize",
     "lqr",
     "register_envs",
+    "rollout",
     "simulate",
 ]

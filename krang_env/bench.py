@@ -61,6 +61,10 @@ MEMORY_N = 65536
 #: examples/ceiling.rs), used by the rollout rows.
 LQR_GAIN = (-225.87148002, -70.53013683, -1.0, -7.8310029)
 
+#: A row whose best round got less than this share of the cores it asked for (CPU/wall over
+#: threads) ran on a busy machine: the checks that use it say so.
+CONTENDED_SHARE = 0.85
+
 #: Control periods per sweep of the ceiling binary (each sweep restarts from tilted states).
 CEILING_STEPS = 16
 
@@ -769,23 +773,49 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
 
     n = TARGET_N
     two = 2 if ("rollout", n, 2) in by_key else None
+    def busy(*keys) -> str:
+        """A warning when a row behind a check ran with fewer cores than it asked for."""
+        worst = None
+        for key in keys:
+            if key[0] == "ceiling":
+                line = ceiling.get(key[1:])
+                cpu = None if line is None else line.get("cpu_per_wall")
+            else:
+                case = by_key.get(key)
+                cpu = None if case is None else case.cpu_per_wall
+            if cpu is None or not math.isfinite(cpu):
+                continue
+            share = cpu / key[2]
+            if share < CONTENDED_SHARE and (worst is None or share < worst[0]):
+                worst = (share, cpu, key[2])
+        if worst is None:
+            return ""
+        return (f"(unreliable: CPU/wall {worst[1]:.2f} with {worst[2]} thread(s) — other processes "
+                "held the cores; rerun when the machine is idle)")
+
+    sb3_missing = "" if "krang_vecenv" in sb3_keys else "(KrangVecEnv unavailable)"
     report.checks = [
         Check(f"vector env N={n}, 1 thread / Rust ceiling (1 thread, N={n})",
-              ratio(rate(("vector", n, 1)), ceiling_rate(n, 1)), 0.8, True),
+              ratio(rate(("vector", n, 1)), ceiling_rate(n, 1)), 0.8, True,
+              busy(("vector", n, 1), ("ceiling", n, 1))),
         Check(f"vector env N={n}, 1 thread / NumPy RK4 (N={n})",
-              ratio(rate(("vector", n, 1)), rate(("numpy", n, 1))), 3.0, True),
+              ratio(rate(("vector", n, 1)), rate(("numpy", n, 1))), 3.0, True,
+              busy(("vector", n, 1), ("numpy", n, 1))),
         Check("vector env N=1 per call / CartPoleVectorEnv N=1 per call",
-              ratio(per_call(("vector", 1, 1)), per_call(("cartpole_vector", 1, 1))), 0.2, False),
+              ratio(per_call(("vector", 1, 1)), per_call(("cartpole_vector", 1, 1))), 0.2, False,
+              busy(("vector", 1, 1), ("cartpole_vector", 1, 1))),
         Check("KrangBalance-v0 step / CartPole-v1 step (gymnasium.make)",
-              ratio(per_call(("single", 1, 1)), per_call(("cartpole_single", 1, 1))), 0.7, False),
+              ratio(per_call(("single", 1, 1)), per_call(("cartpole_single", 1, 1))), 0.7, False,
+              busy(("single", 1, 1), ("cartpole_single", 1, 1))),
         Check(f"rollout N={n}, 1 thread / Rust ceiling (1 thread, N={n})",
-              ratio(rate(("rollout", n, 1)), ceiling_rate(n, 1)), 0.9, True),
+              ratio(rate(("rollout", n, 1)), ceiling_rate(n, 1)), 0.9, True,
+              busy(("rollout", n, 1), ("ceiling", n, 1))),
         Check(f"rollout N={n}, 2 threads / rollout 1 thread",
               None if two is None else ratio(rate(("rollout", n, 2)), rate(("rollout", n, 1))), 1.7, True,
-              "" if two is not None else "(fewer than 2 cores)"),
+              busy(("rollout", n, 2), ("rollout", n, 1)) if two is not None else "(fewer than 2 cores)"),
         Check(f"KrangVecEnv / DummyVecEnv cost per env-step ({SB3_N} envs)",
               ratio(per_call(("krang_vecenv", SB3_N, 1)), per_call(("dummy_vecenv", SB3_N, 1))), 0.2, False,
-              "" if "krang_vecenv" in sb3_keys else "(KrangVecEnv unavailable)"),
+              sb3_missing or busy(("krang_vecenv", SB3_N, 1), ("dummy_vecenv", SB3_N, 1))),
         Check(f"memory added by {MEMORY_N:,} envs, MB",
               None if memory is None else (memory["after"] - memory["before"]) / 1e6, 64.0, False),
     ]

@@ -16,9 +16,12 @@ returning ``(N, 1)`` currents (A): :class:`krang_env.policies.LQRPolicy`,
 ``VecNormalize`` sees normalised observations; wrap it so that it sees what it was trained on:
 
 * ``load_sb3_policy("run/model.zip")`` loads the model and, when a ``vecnormalize.pkl`` lies
-  beside it (or is named with ``vecnormalize=``), wraps it in :class:`NormalizedPolicy`;
-* or by hand: ``NormalizedPolicy.from_vecnormalize(model, "run/vecnormalize.pkl")``, or
-  ``NormalizedPolicy(model, obs_mean, obs_var, clip_obs=10.0)`` with the running statistics.
+  beside it (or is named with ``vecnormalize=``), wraps it in :class:`NormalizedPolicy`; a
+  model acting in ``[-1, 1]`` (``baselines/train_sb3.py``'s ``NormalizeActions``) gets its
+  actions scaled to ±50 A (``action_bound=``);
+* or by hand: ``NormalizedPolicy.from_vecnormalize(model, "run/vecnormalize.pkl",
+  action_low=-50, action_high=50)``, or ``NormalizedPolicy(model, obs_mean, obs_var,
+  clip_obs=10.0)`` with the running statistics.
 
 How a scenario runs (:func:`evaluate`): the scenario's native vector env holds
 ``num_envs = episodes`` envs with autoreset disabled, reset with seeds
@@ -320,50 +323,96 @@ class EvaluationResults:
 
 
 class NormalizedPolicy:
-    """A model trained under ``VecNormalize``, fed raw observations: ``predict`` normalises
-    them as ``VecNormalize.normalize_obs`` does,
-    ``clip((obs - obs_mean) / sqrt(obs_var + epsilon), -clip_obs, clip_obs)`` (float32), and
-    passes them on to ``model.predict``.
+    """A model trained on transformed observations and/or actions, fed raw observations and
+    returning currents in A.
+
+    * Observations (with ``obs_mean``/``obs_var``, as ``VecNormalize.normalize_obs``):
+      ``clip((obs - obs_mean) / sqrt(obs_var + epsilon), -clip_obs, clip_obs)``, float32.
+    * Actions (with ``action_low``/``action_high``, as Gymnasium's ``RescaleAction`` and the
+      ``NormalizeActions`` wrapper of ``baselines/train_sb3.py``): the model acts in
+      ``[-1, 1]``; ``a`` is clipped to it and mapped to ``low + (a + 1) / 2 * (high - low)``.
 
     Args:
         model: anything with SB3's ``predict``.
-        obs_mean, obs_var: the running statistics, (4,) (``vecnormalize.obs_rms.mean`` and
-            ``.var``).
+        obs_mean, obs_var: the running observation statistics, (4,)
+            (``vecnormalize.obs_rms.mean`` and ``.var``); ``None``: observations pass as they
+            are.
         clip_obs: the clip on normalised observations (``VecNormalize``'s default 10).
         epsilon: as ``VecNormalize``'s (default 1e-8).
+        action_low, action_high: the env's action bounds, A (e.g. -50, 50); ``None``: actions
+            pass as they are.
     """
 
-    def __init__(self, model: Any, obs_mean: ArrayLike, obs_var: ArrayLike, clip_obs: float = 10.0, epsilon: float = 1e-8):
+    def __init__(
+        self,
+        model: Any,
+        obs_mean: Optional[ArrayLike] = None,
+        obs_var: Optional[ArrayLike] = None,
+        clip_obs: float = 10.0,
+        epsilon: float = 1e-8,
+        action_low: Optional[float] = None,
+        action_high: Optional[float] = None,
+    ):
         self.model = model
-        self.obs_mean = np.asarray(obs_mean, dtype=np.float64)
-        self.obs_var = np.asarray(obs_var, dtype=np.float64)
-        if self.obs_mean.shape != (4,) or self.obs_var.shape != (4,):
+        if (obs_mean is None) != (obs_var is None):
+            raise ValueError("obs_mean and obs_var go together")
+        self.obs_mean = None if obs_mean is None else np.asarray(obs_mean, dtype=np.float64)
+        self.obs_var = None if obs_var is None else np.asarray(obs_var, dtype=np.float64)
+        if self.obs_mean is not None and (self.obs_mean.shape != (4,) or self.obs_var.shape != (4,)):
             raise ValueError(f"obs_mean and obs_var must have shape (4,), got {self.obs_mean.shape} and {self.obs_var.shape}")
+        if (action_low is None) != (action_high is None):
+            raise ValueError("action_low and action_high go together")
+        if action_low is not None and not float(action_low) < float(action_high):
+            raise ValueError(f"action_low must be < action_high, got {action_low} and {action_high}")
+        self.action_low = None if action_low is None else float(action_low)
+        self.action_high = None if action_high is None else float(action_high)
         self.clip_obs = float(clip_obs)
         self.epsilon = float(epsilon)
 
     @classmethod
-    def from_vecnormalize(cls, model: Any, vecnormalize: Any) -> Any:
-        """Wrap ``model`` with the statistics of a ``VecNormalize`` (the object, or the path of
-        its pickle). Returns ``model`` itself if the VecNormalize does not normalise
-        observations."""
+    def from_vecnormalize(cls, model: Any, vecnormalize: Any, action_low: Optional[float] = None, action_high: Optional[float] = None) -> "NormalizedPolicy":
+        """Wrap ``model`` with the observation statistics of a ``VecNormalize`` (the object,
+        or the path of its pickle; none if it does not normalise observations) and optional
+        action bounds."""
         if isinstance(vecnormalize, (str, os.PathLike)):
             with open(vecnormalize, "rb") as f:
                 vecnormalize = pickle.load(f)
         if not getattr(vecnormalize, "norm_obs", True):
-            return model
+            return cls(model, action_low=action_low, action_high=action_high)
         rms = vecnormalize.obs_rms
-        return cls(model, rms.mean, rms.var, clip_obs=vecnormalize.clip_obs, epsilon=vecnormalize.epsilon)
+        return cls(
+            model,
+            rms.mean,
+            rms.var,
+            clip_obs=vecnormalize.clip_obs,
+            epsilon=vecnormalize.epsilon,
+            action_low=action_low,
+            action_high=action_high,
+        )
 
     def normalize(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """The observation as the model sees it."""
         obs = np.asarray(observation, dtype=np.float64)
+        if self.obs_mean is None:
+            return obs.astype(np.float32)
         return np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon), -self.clip_obs, self.clip_obs).astype(np.float32)
 
     def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True):
-        return self.model.predict(self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic)
+        actions, state = self.model.predict(
+            self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        if self.action_low is not None:
+            a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+            actions = (self.action_low + (a + 1.0) * 0.5 * (self.action_high - self.action_low)).astype(np.float32)
+        return actions, state
 
     def __repr__(self) -> str:
-        return f"NormalizedPolicy({type(self.model).__name__})"
+        parts = [type(self.model).__name__]
+        if self.obs_mean is not None:
+            parts.append("normalized observations")
+        if self.action_low is not None:
+            parts.append(f"actions scaled to [{self.action_low:g}, {self.action_high:g}]")
+        return f"NormalizedPolicy({', '.join(parts)})"
 
 
 def _sb3_algorithm(path: Path, algo: Union[str, type, None]) -> type:
@@ -388,10 +437,16 @@ def _sb3_algorithm(path: Path, algo: Union[str, type, None]) -> type:
     return sb3.PPO if "clip_range" in data else sb3.A2C
 
 
+def _unit_box(space: Any) -> bool:
+    low, high = getattr(space, "low", None), getattr(space, "high", None)
+    return low is not None and high is not None and np.all(low == -1.0) and np.all(high == 1.0)
+
+
 def load_sb3_policy(
     path: Union[str, os.PathLike],
     vecnormalize: Union[str, os.PathLike, bool, None] = None,
     algo: Union[str, type, None] = None,
+    action_bound: Union[float, str, None] = "auto",
     device: str = "cpu",
 ) -> Any:
     """Load a Stable-Baselines3 model for :func:`evaluate`.
@@ -402,35 +457,54 @@ def load_sb3_policy(
             ``vecnormalize.pkl`` beside the model if it exists; ``False``: none.
         algo: the algorithm (``"PPO"``, ``"SAC"``, a class, ...); ``None``: inferred from the
             saved policy class (SAC, TD3, DDPG, DQN; PPO vs A2C by the saved clip range).
+        action_bound: the current, A, that an action of 1 stands for, for a model that acts in
+            ``[-1, 1]`` (as ``baselines/train_sb3.py`` trains them): actions are scaled to
+            ``±action_bound``. ``"auto"``: 50 A (the default task's Box) when the model's
+            action space is ``Box(-1, 1)``, else no scaling; ``None``: no scaling.
         device: torch device.
 
     Returns:
-        The model, or a :class:`NormalizedPolicy` around it when a VecNormalize is used.
+        The model, or a :class:`NormalizedPolicy` around it when observations are normalised
+        or actions scaled.
     """
+    from krang_env._core import DEFAULT_MAX_CURRENT
+
     path = Path(path)
     if not path.exists() and path.suffix != ".zip" and path.with_suffix(".zip").exists():
         path = path.with_suffix(".zip")
     if not path.exists():
         raise FileNotFoundError(f"no SB3 model at {path}")
     model = _sb3_algorithm(path, algo).load(path, device=device)
+    if action_bound == "auto":
+        action_bound = DEFAULT_MAX_CURRENT if _unit_box(model.action_space) else None
+    elif action_bound is not None:
+        action_bound = float(action_bound)
+        if not (math.isfinite(action_bound) and action_bound > 0):
+            raise ValueError(f"action_bound must be > 0 A, 'auto' or None, got {action_bound!r}")
+    bounds = {} if action_bound is None else {"action_low": -action_bound, "action_high": action_bound}
     if vecnormalize is None:
         beside = path.parent / "vecnormalize.pkl"
         vecnormalize = beside if beside.exists() else False
-    if vecnormalize is False:
-        return model
-    return NormalizedPolicy.from_vecnormalize(model, vecnormalize)
+    if vecnormalize is not False:
+        return NormalizedPolicy.from_vecnormalize(model, vecnormalize, **bounds)
+    return NormalizedPolicy(model, **bounds) if bounds else model
 
 
-def make_policy(spec: Union[str, os.PathLike], vecnormalize: Union[str, os.PathLike, bool, None] = None) -> Any:
+def make_policy(
+    spec: Union[str, os.PathLike],
+    vecnormalize: Union[str, os.PathLike, bool, None] = None,
+    action_bound: Union[float, str, None] = "auto",
+) -> Any:
     """``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
-    :class:`~krang_env.policies.LQGPolicy` (defaults), anything else -> :func:`load_sb3_policy`."""
+    :class:`~krang_env.policies.LQGPolicy` (defaults), anything else -> :func:`load_sb3_policy`
+    (with ``vecnormalize`` and ``action_bound``)."""
     from krang_env.policies import LQGPolicy, LQRPolicy
 
     if str(spec).lower() == "lqr":
         return LQRPolicy()
     if str(spec).lower() == "lqg":
         return LQGPolicy()
-    return load_sb3_policy(spec, vecnormalize=vecnormalize)
+    return load_sb3_policy(spec, vecnormalize=vecnormalize, action_bound=action_bound)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -716,6 +790,14 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="VecNormalize pickle of an SB3 model (default: vecnormalize.pkl beside the .zip, if any)",
     )
+    parser.add_argument(
+        "--action-bound",
+        type=float,
+        default=None,
+        metavar="A",
+        help="current an action of 1 stands for, for SB3 models acting in [-1, 1] "
+        "(default: 50 A when the model's action space is Box(-1, 1))",
+    )
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--scenarios", nargs="+", metavar="NAME", help="scenario names (default: all)")
     which.add_argument("--group", metavar="SECTION", help="the scenarios of a section, e.g. 4.2 or 4.8")
@@ -745,8 +827,8 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
         return 0
     try:
         selected = names(args.group) if args.group else (args.scenarios or None)
-        vecnormalize = args.vecnormalize
-        policy = make_policy(args.policy, vecnormalize=vecnormalize)
+        bound = "auto" if args.action_bound is None else args.action_bound
+        policy = make_policy(args.policy, vecnormalize=args.vecnormalize, action_bound=bound)
         results = evaluate(policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=args.progress)
     except (KeyError, ValueError, TypeError, FileNotFoundError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err

@@ -410,7 +410,8 @@ class KrangVecEnv(VecEnv):
         if method_name == "reset":
             return self._env_reset(targets, *method_args, **method_kwargs)
         if method_name == "get_wrapper_attr":
-            return [value for value in self.get_attr(*method_args, indices=targets, **method_kwargs)]
+            (name,) = method_args
+            return self.get_attr(name, indices=targets)
         if method_name == "has_wrapper_attr":
             (name,) = method_args
             return [name in self._getters() for _ in targets]

@@ -253,5 +253,19 @@ def test_sb3_model_with_vecnormalize(tmp_path):
     np.testing.assert_array_equal(policy.normalize(obs), venv.normalize_obs(obs))
     raw = load_sb3_policy(tmp_path / "model", vecnormalize=False)
     assert isinstance(raw, sb3.PPO)
+    assert policy.action_low is None  # the model acts in A already: no scaling
     results = evaluate(policy, ["period_500ms"], episodes=2)
     assert results[0].policy_overrides == "not applicable" and len(results[0].episodes) == 2
+
+    # A model acting in [-1, 1] (baselines/train_sb3.py's NormalizeActions) is scaled to ±50 A.
+    one = np.ones(1, dtype=np.float32)
+    unit = gym.wrappers.RescaleAction(gym.make("KrangBalance-v0"), -one, one)
+    (tmp_path / "unit").mkdir()
+    sb3.SAC("MlpPolicy", unit, seed=0, device="cpu", learning_starts=0).save(tmp_path / "unit" / "model.zip")
+    scaled = load_sb3_policy(tmp_path / "unit" / "model.zip")
+    assert isinstance(scaled, NormalizedPolicy) and (scaled.action_low, scaled.action_high) == (-50.0, 50.0)
+    assert scaled.obs_mean is None
+    raw_actions, _ = scaled.model.predict(obs, deterministic=True)
+    actions, _ = scaled.predict(obs)
+    np.testing.assert_allclose(actions, 50.0 * raw_actions, rtol=1e-6)
+    assert not isinstance(load_sb3_policy(tmp_path / "unit" / "model.zip", action_bound=None), NormalizedPolicy)

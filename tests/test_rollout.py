@@ -116,3 +116,15 @@ def test_invalid_arguments_name_themselves(kwargs, name):
     args.update(kwargs)
     with pytest.raises(ValueError, match=name):
         rollout(**args)
+
+
+def test_public_rollout_takes_scenario_keywords():
+    """krang_env.rollout builds the task from the env's keywords; kicks are off by default."""
+    s0 = np.zeros((3, 4))
+    quiet = krang_env.rollout(K, s0, 200)
+    assert np.all(quiet.states == 0.0), "no kick by default: rest stays rest"
+    biased = krang_env.rollout(K, s0, 200, phi_bias=math.radians(1.0), control_period=0.01)
+    assert np.isclose(biased.t[-1], 2.0)
+    assert np.all(biased.states[:, -1, 0] < 0), "the bias pushes phi to minus the error (4.8.4)"
+    with pytest.raises(ValueError, match="control_period"):
+        krang_env.rollout(K, s0, 10, control_period=-1.0)

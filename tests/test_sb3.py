@@ -231,7 +231,18 @@ def test_vec_monitor_and_vec_normalize_wrap_it(tmp_path):
     np.testing.assert_array_equal(loaded.obs_rms.mean, env.obs_rms.mean)
 
 
-def test_ppo_learns_without_error():
+@pytest.fixture
+def one_torch_thread():
+    # A tiny MLP gains nothing from more threads and, on small machines, loses a lot.
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def test_ppo_learns_without_error(one_torch_thread):
     env = VecNormalize(VecMonitor(KrangVecEnv(8, ENV_ID, max_episode_steps=300)))
     model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, device="cpu")
     model.learn(3000)

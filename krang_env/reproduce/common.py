@@ -44,6 +44,8 @@ def fmt(value: float, digits: int = 3) -> str:
         return str(value)
     if value == 0:
         return "0"
+    if abs(value) < 1e-3:
+        return f"{value:.1e}"
     magnitude = math.floor(math.log10(abs(value)))
     decimals = max(digits - 1 - magnitude, 0)
     return f"{value:.{decimals}f}"
@@ -95,7 +97,7 @@ def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
     def cell(v: Any) -> str:
         if isinstance(v, (float, np.floating)):
             return fmt(float(v), 4)
-        return str(v)
+        return str(v).replace("|", "\\|")
 
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" ---: " for _ in header) + "|"]
     lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
@@ -126,6 +128,11 @@ class Context:
         self.K0 = self.K.copy()
         self.K0[2] = 0.0
         os.makedirs(self.out, exist_ok=True)
+        #: One-line key results, collected by the studies for the top of report.md.
+        self.key_numbers: list[str] = []
+
+    def key(self, line: str) -> None:
+        self.key_numbers.append(line)
 
     def path(self, name: str) -> str:
         return os.path.join(self.out, name)
@@ -256,6 +263,10 @@ def sweep_colors(n: int, cmap: str = "viridis"):
     return [plt.get_cmap(cmap)(v) for v in np.linspace(0.0, 0.92, max(n, 1))]
 
 
+#: Tilt past which a fallen rollout env is no longer drawn, rad (the studies' phi_limit is 1.5).
+FALL_DRAW_LIMIT = 1.49
+
+
 def traces_from_simulation(sim, **kw) -> Trace:
     return Trace(np.asarray(sim.t), np.asarray(sim.states), np.asarray(sim.currents), **kw)
 
@@ -267,12 +278,38 @@ def traces_from_rollout(res, labels=None, colors=None, measured: bool = False, *
     meas = np.asarray(res.measured) if measured else None
     n = states.shape[0]
     colors = colors or sweep_colors(n)
+    fell = np.asarray(res.fell)
     out = []
     for i in range(n):
-        out.append(Trace(t, states[i], currents[i], label=None if labels is None else labels[i],
-                         color=colors[i], measured_phi=None if meas is None else meas[i, :, 0],
-                         **kw))
+        s_i, u_i = states[i], currents[i]
+        m_i = None if meas is None else meas[i, :, 0]
+        if fell[i]:
+            # A fallen env is held where it fell: draw it only up to the fall.
+            over = np.nonzero(np.abs(s_i[:, 0]) > FALL_DRAW_LIMIT)[0]
+            k = int(over[0]) + 1 if len(over) else len(t)
+            s_i = s_i.copy()
+            s_i[k:] = np.nan
+            u_i = u_i.copy()
+            u_i[max(k - 1, 0):] = np.nan
+            if m_i is not None:
+                m_i = m_i.copy()
+                m_i[max(k - 1, 0):] = np.nan
+        out.append(Trace(t, s_i, u_i, label=None if labels is None else labels[i],
+                         color=colors[i], measured_phi=m_i, **kw))
     return out
+
+
+def _fit_y(ax, series, xlim: float) -> None:
+    """Y limits that fit the data shown for ``0 <= t <= xlim`` (matplotlib scales to all data)."""
+    lo, hi = np.inf, -np.inf
+    for t, v in series:
+        shown = np.asarray(v)[np.asarray(t) <= xlim]
+        shown = shown[np.isfinite(shown)]
+        if len(shown):
+            lo, hi = min(lo, shown.min()), max(hi, shown.max())
+    if np.isfinite(lo) and np.isfinite(hi):
+        pad = 0.06 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.1
+        ax.set_ylim(lo - pad, hi + pad)
 
 
 def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title: str = "",
@@ -282,8 +319,8 @@ def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title
     and the motor current below, spanning both columns. Returns the file name."""
     fig = plt.figure(figsize=(10.5, 7.6))
     gs = fig.add_gridspec(3, 2, height_ratios=[1, 1, 1], hspace=0.45, wspace=0.22,
-                          left=0.07, right=0.8 if any(tr.label for tr in traces) else 0.97,
-                          top=0.91, bottom=0.07)
+                          left=0.085, right=0.78 if any(tr.label for tr in traces) else 0.97,
+                          top=0.885, bottom=0.07)
     axes = [fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 0]),
             fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[2, :])]
     names = [("phi", "phi (deg)", DEG), ("phidot", "phidot (deg/s)", DEG), ("x", "x (m)", 1.0),
@@ -303,6 +340,8 @@ def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title
         ax.grid(True, alpha=0.4)
         if ylims and name in ylims:
             ax.set_ylim(*ylims[name])
+        elif xlim:
+            _fit_y(ax, [(tr.t, tr.states[:, k] * scale) for tr in traces], xlim)
         if xlim:
             ax.set_xlim(0, xlim)
     ax = axes[4]
@@ -316,16 +355,18 @@ def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title
     ax.grid(True, alpha=0.4)
     if ylims and "u" in ylims:
         ax.set_ylim(*ylims["u"])
+    elif xlim:
+        _fit_y(ax, [(tr.t[:len(tr.u)], tr.u) for tr in traces], xlim)
     if xlim:
         ax.set_xlim(0, xlim)
     if any(tr.label for tr in traces):
         handles, labels = ax.get_legend_handles_labels()
-        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.81, 0.5),
+        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.79, 0.5),
                    title=legend_title or None, fontsize=8.5, title_fontsize=9, ncol=legend_cols,
                    frameon=False)
-    fig.suptitle(title, fontsize=12)
+    fig.suptitle(title, fontsize=12, y=0.99)
     if note:
-        fig.text(0.07, 0.005, note, fontsize=8, color="0.3", va="bottom")
+        fig.text(0.5, 0.945, note, fontsize=8.5, color="0.3", va="top", ha="center")
     name = os.path.basename(path)
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -358,9 +399,14 @@ def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[fl
     at that time, grey ones are the previous ``trail_seconds``. Camera centred on the wheel,
     3 m wide, as in the listing."""
     rows = int(math.ceil(len(times) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(2.9 * cols, 2.35 * rows + 0.5), squeeze=False)
     length = 3.0 * params.com_height
     r = params.wheel_radius
+    shown = [int(np.argmin(np.abs(t - tk))) for tk in times]
+    lowest = min(0.0, min(r + length * math.cos(states[k, 0]) for k in shown))
+    y_lo, y_hi = lowest - 0.1, length + r + 0.12
+    height = 3.0 * (y_hi - y_lo) / 3.0 * 2.9 / 3.0  # axes are 3 m wide and 2.9 in wide
+    fig, axes = plt.subplots(rows, cols, figsize=(2.9 * cols, (height + 0.55) * rows + 0.45),
+                             squeeze=False)
     for ax, tk in zip(axes.ravel(), times):
         k = int(np.argmin(np.abs(t - tk)))
         for j in range(trail, 0, -1):
@@ -376,12 +422,13 @@ def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[fl
         ticks = np.arange(math.floor(xc - 1.5), math.ceil(xc + 1.5) + 0.01, 0.5)
         ax.plot(ticks, np.zeros_like(ticks), "|", color="0.4", ms=6)
         ax.set_xlim(xc - 1.5, xc + 1.5)
-        ax.set_ylim(-length + r - 0.1, length + r + 0.15)
+        ax.set_ylim(y_lo, y_hi)
         ax.set_aspect("equal")
         label = f"t = {t[k]:.2f} s\nphi = {states[k, 0] * DEG:.1f} deg\nx = {xc:.2f} m"
         if forces is not None and forces(t[k]) != 0:
             label += f"\nF = {forces(t[k]):.0f} N"
-        ax.text(0.03, 0.97, label, transform=ax.transAxes, va="top", fontsize=7.5)
+        ax.text(0.02, 0.97, label, transform=ax.transAxes, va="top", fontsize=7.5,
+                bbox=dict(facecolor="white", edgecolor="none", alpha=0.8, pad=1.0))
         ax.tick_params(labelsize=7)
         ax.set_xlabel("x (m)", fontsize=7.5)
     for ax in axes.ravel()[len(times):]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (DEG, KICK_DURATION, RAD, Context, Section, fmt, fit_slope, md_table, peak,
-                     settled, settling_time, state_figure, sweep_colors, traces_from_rollout)
+from .common import (DEG, KICK_DURATION, RAD, Context, Section, Trace, fmt, fit_slope, md_table,
+                     peak, settled, settling_time, state_figure, sweep_colors, traces_from_rollout)
 from .gains import lqr_gain
 
 FACTORS = np.linspace(0.2, 1.8, 10)
@@ -51,29 +51,58 @@ def _model_error(ctx: Context, key, field, sym, desc, duration) -> tuple[Section
                  ts=settling_time(t, s), t_end=t[-1], re=float(np.max(poles.real)), fell=bool(fell),
                  damp=float(np.min(-poles.real / np.abs(poles))))
         metrics.append(m)
-        rows.append([f"{100 * f:.0f} %", fmt(g[0], 4), fmt(g[1], 4), fmt(g[3], 4), m["phi"], m["x"],
-                     m["u"], m["u_min"], settled(m["ts"], m["t_end"]), fmt(m["damp"], 3)])
+        unst = m["re"] > 0 or m["fell"]
+        rows.append([f"{100 * f:.0f} %", fmt(g[0], 4), fmt(g[1], 4), fmt(g[3], 4),
+                     "falls" if unst else fmt(m["phi"], 4), "" if unst else fmt(m["x"], 4),
+                     m["u"], m["u_min"], "falls" if unst else settled(m["ts"], m["t_end"]),
+                     fmt(m["damp"], 3)])
     sec = Section(key, f"Effect of modelling error in {desc.split()[-1]}")
     sec.figures = [(fig, f"Responses with gains designed for {sym}_model = 20 %...180 % of {sym}.")]
     sec.seed = SEED_TEXT[field]
-    lo, nom, hi = metrics[0], metrics[int(np.argmin(np.abs(FACTORS - 1.0)))], metrics[-1]
-    phis = np.array([abs(m["phi"]) for m in metrics])
-    us = np.array([abs(m["u"]) for m in metrics])
-    xs = np.array([m["x"] for m in metrics])
+    nom, hi = metrics[int(np.argmin(np.abs(FACTORS - 1.0)))], metrics[-1]
+    unstable = [f"{100 * m['f']:.0f} %" for m in metrics if m["re"] > 0 or m["fell"]]
+    stable = [m for m in metrics if not (m["re"] > 0 or m["fell"])]
+    phis = np.array([abs(m["phi"]) for m in stable])
+    us = np.array([abs(m["u"]) for m in stable])
+    xs = np.array([m["x"] for m in stable])
     sec.ours = [
-        f"All {len(FACTORS)} designs stabilise the true plant ({'none fall' if not any(m['fell'] for m in metrics) else 'some fall'}; "
-        f"max Re(pole) {fmt(max(m['re'] for m in metrics), 3)} 1/s).",
-        f"{sym}_model = 20 %: peak phi {fmt(lo['phi'], 3)} deg, peak u {fmt(lo['u'], 3)} A, x final "
-        f"{fmt(lo['x'], 3)} m, settling {settled(lo['ts'], lo['t_end'])}, least damping ratio "
-        f"{fmt(lo['damp'], 3)}. 180 %: {fmt(hi['phi'], 3)} deg, {fmt(hi['u'], 3)} A, {fmt(hi['x'], 3)} m, "
+        (f"{len(stable)} of {len(FACTORS)} designs stabilise the true plant; "
+         + (f"{sym}_model = {', '.join(unstable)} gives an unstable closed loop (the robot falls)."
+            if unstable else "none falls.")
+         + f" Least damping ratio over the stable designs: {fmt(min(m['damp'] for m in stable), 3)}."),
+        f"Smallest stable design ({100 * stable[0]['f']:.0f} %): peak phi {fmt(stable[0]['phi'], 3)} deg, "
+        f"peak u {fmt(stable[0]['u'], 3)} A, x final {fmt(stable[0]['x'], 3)} m, settling "
+        f"{settled(stable[0]['ts'], stable[0]['t_end'])}, damping {fmt(stable[0]['damp'], 3)}. 180 %: "
+        f"{fmt(hi['phi'], 3)} deg, {fmt(hi['u'], 3)} A, {fmt(hi['x'], 3)} m, "
         f"{settled(hi['ts'], hi['t_end'])}, damping {fmt(hi['damp'], 3)}. Near 100 % "
         f"({100 * nom['f']:.0f} %): {fmt(nom['phi'], 3)} deg, {fmt(nom['u'], 3)} A, {fmt(nom['x'], 3)} m.",
-        f"Across the sweep: |peak phi| {fmt(phis.min(), 3)}-{fmt(phis.max(), 3)} deg, |peak u| "
-        f"{fmt(us.min(), 3)}-{fmt(us.max(), 3)} A, x final {fmt(xs.min(), 3)}-{fmt(xs.max(), 3)} m.",
+        f"Across the stable designs: |peak phi| {fmt(phis.min(), 3)}-{fmt(phis.max(), 3)} deg, "
+        f"|peak u| {fmt(us.min(), 3)}-{fmt(us.max(), 3)} A, x final {fmt(xs.min(), 3)}-"
+        f"{fmt(xs.max(), 3)} m.",
     ]
+    first = stable[0]
+
+    def change(key, absval=False):
+        a, b = first[key], hi[key]
+        if absval:
+            a, b = abs(a), abs(b)
+        return f"{fmt(a, 3)} -> {fmt(b, 3)}"
+
+    sec.notes = [
+        (f"Seed: large effects only for very small model values. Here {sym}_model = "
+         f"{', '.join(unstable)} does not just degrade the response: the closed loop is unstable."
+         if unstable else
+         "Seed: large effects only for very small model values. Here every design is stable; the "
+         f"smallest ({100 * first['f']:.0f} %) is the least damped."),
+        f"From the smallest stable design ({100 * first['f']:.0f} %) to 180 %: |peak phi| "
+        f"{change('phi', True)} deg, x final {change('x')} m, |peak u| {change('u', True)} A, "
+        f"least damping ratio {change('damp')}.",
+    ]
+    ctx.model_error = getattr(ctx, "model_error", {})
+    ctx.model_error[sym] = dict(unstable=unstable, metrics=metrics)
     sec.tables = [md_table(["model / true", "K_phi", "K_phidot", "K_xdot", "peak phi (deg)",
                             "x final (m)", "peak u (A)", "min u (A)", "settling (2 %)",
-                            "min damping ratio"], rows)]
+                            "least damping ratio of the poles"], rows)]
     return sec, metrics
 
 
@@ -101,12 +130,13 @@ def _bias_study(ctx: Context, duration) -> Section:
     figs = []
     for g, tag, fignum in [(0, "without", 16), (1, "with", 17)]:
         traces = []
-        from .common import Trace
         for i, b in enumerate(BIASES_DEG):
             traces.append(Trace(t, S[i, g], U[i, g], label=labels[i], color=colors[i], lw=1.1))
         figs.append(state_figure(
             traces, f"4.8.4 phi bias 0.5-5 deg {tag} position control (Figure {fignum})",
-            ctx.path(f"fig_4_8_4_bias_{tag}_position.png"), legend_title="phi bias (phi_hat - phi)"))
+            ctx.path(f"fig_4_8_4_bias_{tag}_position.png"), legend_title="phi bias (phi_hat - phi)",
+            xlim=min(60.0, float(t[-1])),
+            note=f"first 60 s of {fmt(float(t[-1]))} s shown" if t[-1] > 60.0 else ""))
     b_over_kf = ctx.params.viscous_friction / ctx.params.torque_per_amp
     checkpoints = [10.0, 20.0, 30.0, t[-1]]
 
@@ -136,6 +166,20 @@ def _bias_study(ctx: Context, duration) -> Section:
             pred[g] = dict(xdot=v, u=b_over_kf * v, phi=0.0, x=None)
         else:
             pred[g] = dict(xdot=0.0, u=0.0, phi=0.0, x=-k[0] / k[2] * RAD)
+    # When do the transient slopes stand in the seed's ratio u/xdot = 1.01/0.8?
+    seed_ratio = 1.01 / 0.8
+    at_ratio = {}
+    for g in (0, 2):
+        for idx in range(1, U.shape[2]):
+            xs_ = fit_slope(BIASES_DEG, S[:, g, idx, 3])[0]
+            us_ = fit_slope(BIASES_DEG, U[:, g, idx])[0]
+            if t[idx] > 1.0 and xs_ != 0 and us_ / xs_ <= seed_ratio:
+                at_ratio[g] = (t[idx], xs_, us_)
+                break
+    closest = (min(at_ratio, key=lambda g: np.hypot(at_ratio[g][1] + 0.8, at_ratio[g][2] + 1.01))
+               if at_ratio else None)
+    i30 = int(np.argmin(np.abs(t - 30.0)))
+    res30 = slopes(1, i30)
     sec = Section("4.8.4", "Modelling error in the centre of mass (error in phi)")
     sec.setup = (
         f"Zero initial state, no kick, |u| <= 50 A, {fmt(t[-1])} s; the controller sees "
@@ -157,13 +201,18 @@ def _bias_study(ctx: Context, duration) -> Section:
         "phi_inf = -0.0076 phi_tilde, u_inf = -0.02 phi_tilde, x_inf = -7 phi_tilde.",
     ]
     f0, f1, f2, f3 = final[0], final[1], final[2], final[3]
+    ctx.key(f"4.8.4: per degree of phi bias, no position control: xdot_inf {fmt(f0['xdot'][0], 4)} m/s, "
+            f"u_inf {fmt(f0['u'][0], 4)} A (seed -0.8, -1.01); with position control x_inf "
+            f"{fmt(f1['x'][0], 4)} m (seed -7; K_P = 400 with K_x = -1 gives {fmt(f3['x'][0], 4)}), phi_inf "
+            f"{fmt(f1['phi'][0], 2)}, u_inf {fmt(f1['u'][0], 2)} (seed -0.0076, -0.02).")
     min_phi = float(np.min(S[-1, 0, :, 0])) * DEG
     sec.ours = [
         f"Without position control (LQR): xdot_inf = {fmt(f0['xdot'][0], 4)} phi_tilde m/s "
         f"(R^2 {fmt(f0['xdot'][1], 4)}), u_inf = {fmt(f0['u'][0], 4)} phi_tilde A, phi_inf = "
         f"{fmt(f0['phi'][0], 3)} phi_tilde. Closed form (steady state of eqs. 24-25: K_f u = b xdot, phi "
         f"= 0, u = -K s_hat): xdot_inf = {fmt(pred[0]['xdot'], 4)}, u_inf = {fmt(pred[0]['u'], 4)} per deg. "
-        f"The 5 deg run first tilts to {fmt(min_phi, 3)} deg (the seed's 'phi = -phi_tilde').",
+        f"The {fmt(BIASES_DEG[-1], 2)} deg run first tilts to {fmt(min_phi, 3)} deg (the seed: the system "
+        f"first makes phi equal to -phi_tilde, i.e. {fmt(-BIASES_DEG[-1], 2)} deg), then returns to phi = 0.",
         f"With position control (LQR): x_inf = {fmt(f1['x'][0], 4)} phi_tilde m (closed form "
         f"-K_phi/K_x = {fmt(pred[1]['x'], 4)} m per deg), phi_inf = {fmt(f1['phi'][0], 3)} phi_tilde, "
         f"u_inf = {fmt(f1['u'][0], 3)} phi_tilde A, xdot_inf = {fmt(f1['xdot'][0], 3)}.",
@@ -180,11 +229,17 @@ def _bias_study(ctx: Context, duration) -> Section:
         "This is independent evidence that the seed's later sections used K_P = 400 with a unit x gain.",
         f"At a true steady state K_f u = b xdot, so u_inf / xdot_inf = b / K_f = {fmt(b_over_kf, 3)} A "
         f"per m/s whatever the gains. The seed's pair (-0.8, -1.01) has ratio {fmt(1.01 / 0.8, 3)}, "
-        "which no steady state of this model has; the seed's values were probably read before the slow "
-        "mode had settled (compare the slopes at 10-30 s in the table) or with another b / K_f.",
+        "which no steady state of this model has. During the transient the ratio falls from large "
+        "values to b / K_f; it passes the seed's ratio at "
+        + "; ".join(f"t = {fmt(v[0], 3)} s for {names[g]} (slopes xdot {fmt(v[1], 3)}, u {fmt(v[2], 3)})"
+                    for g, v in at_ratio.items())
+        + f". So the seed's pair is consistent with reading an unsettled run (closest: "
+        f"{names[closest] if closest is not None else 'none'}), "
+        "but we cannot tell which time or gains it used.",
         "With position control the exact steady state has phi = 0 and u = 0 (a steady x absorbs the "
         "whole bias); the seed's small non-zero phi_inf and u_inf are consistent with a run that had "
-        "not fully settled (our slopes at 10-30 s show the same kind of residue).",
+        f"not fully settled: at t = {fmt(t[i30], 3)} s our LQR run with position control still shows "
+        f"phi {fmt(res30['phi'][0], 3)} and u {fmt(res30['u'][0], 3)} per deg (seed: -0.0076 and -0.02).",
     ]
     return sec
 
@@ -202,6 +257,9 @@ def study_4_8(ctx: Context) -> Section:
     for key, field, sym, desc in FIELDS:
         s, _ = _model_error(ctx, key, field, sym, desc, duration)
         subs.append(s)
+    ctx.key("4.8.1-4.8.3: gains designed for 20-180 % of the true value; unstable designs: "
+            + "; ".join(f"{sym}: {', '.join(v['unstable']) or 'none'}" for sym, v in ctx.model_error.items())
+            + ".")
     subs.append(_bias_study(ctx, 40.0 if ctx.quick else 120.0))
     sec.subsections = subs
     return sec

@@ -8,8 +8,8 @@ from scipy.optimize import brentq, least_squares
 
 import krang_env as ke
 
-from .common import (DEG, KICK_DURATION, Context, Section, fmt, md_table, peak, plt, settled,
-                     settling_time, state_figure, sweep_colors, traces_from_rollout, DPI)
+from .common import (DEG, DPI, KICK_DURATION, Context, Section, fmt, md_table, plt, settled,
+                     settling_time, state_figure, traces_from_rollout)
 
 KP_VALUES = np.arange(250.0, 651.0, 50.0)
 KD_VALUES = np.arange(14.0, 375.0, 30.0)
@@ -93,9 +93,10 @@ def _find_400_134(ctx: Context) -> tuple[str, list[str]]:
     add(f"Q = I, R = 1, I = {fmt(I_fit, 4)} kg m^2, l = {fmt(l_fit, 4)} m", Kil)
     table = md_table(["LQR setup", "K_phi", "K_phidot", "K_x", "K_xdot", "K_D/K_P"], rows)
     findings = [
-        f"No single weight reproduces K_D = 134 at K_P = 400: weighting x, xdot or phi (or lowering R) "
-        f"until K_P = 400 gives K_D = {fmt(-Kx[1], 4)}, {fmt(-Kv[1], 4)}, {fmt(-Kp[1], 4)} and "
-        f"{fmt(-Kr[1], 4)} respectively. Halving K_f (a single wheel's 0.85 N m/A) gives "
+        f"Raising one weight (x, xdot or phi) or lowering R until K_P = 400 gives K_D = "
+        f"{fmt(-Kx[1], 4)}, {fmt(-Kv[1], 4)}, {fmt(-Kp[1], 4)} and {fmt(-Kr[1], 4)} respectively, so a "
+        f"heavy x or xdot weight comes within {fmt(100 * abs(-Kv[1] - SEED_KD) / SEED_KD, 2)} % of the "
+        f"seed's 134 but none gives it exactly. Halving K_f (a single wheel's 0.85 N m/A) gives "
         f"[{fmt(Kf[0], 4)}, {fmt(Kf[1], 4)}]. Exactly [-400, -134] with Q = I needs I = {fmt(I_fit, 4)} "
         f"kg m^2 and l = {fmt(l_fit, 4)} m, far from the listing's 30 and 0.25.",
         f"The K_D/K_P ratio 134/400 = {fmt(SEED_KD / SEED_KP, 3)} is close to what a heavy weight on "
@@ -129,8 +130,8 @@ def study_4_5(ctx: Context) -> Section:
     fig_a = state_figure(traces_from_rollout(res_a, [f"K_D = {v:.0f}" for v in KD_VALUES]),
                          f"4.5.2 (alternative) K_D sweep with k_xdot = {fmt(kv_alt, 4)} (heavy xdot weight), 2000 N, |u| <= 50 A",
                          ctx.path("fig_4_5_2_kd_sweep_alt.png"),
-                         legend_title="K = [-400, -K_D, 0, k_xdot]",
-                         ylims={"phi": (-40, 15), "phidot": (-200, 200), "x": (-1, 4), "xdot": (-3, 4)})
+                         legend_title="K = [-400, -K_D, 0, k_xdot]", xlim=min(duration, 20.0),
+                         note="runs that fall (|phi| > 1.5 rad) are drawn up to the fall.")
 
     def settle_span(ms):
         v = [m["ts"] for m in ms if not m["fell"] and m["ts"] < m["t_end"] - 1e-9]
@@ -153,16 +154,9 @@ def study_4_5(ctx: Context) -> Section:
         "the sweeps with the xdot gain that setup implies.")
     sec.figures = [(fig_p, "K_P sweep (seed Figure 9)."), (fig_d, "K_D sweep (seed Figure 10)."),
                    (fig_a, "K_D sweep with the heavier xdot gain of the Q = diag(1,1,1,q) setup "
-                           "that gives K_P = 400 (axes clipped; unstable runs leave the plot).")]
+                           "that gives K_P = 400 (first 20 s; unstable runs are drawn up to their fall).")]
     sec.tables = ["Which LQR setup gives the seed's K_P = 400, K_D = 134 (all with the nominal plant "
                   "unless stated):", table_alt]
-    sec.notes = findings + [
-        "Our choice of k_xdot (the 4.2 value) keeps the sweep comparable with 4.2-4.4, but it makes the "
-        "slow xdot pole very slow at K_P = 400, so displacements and settling times are much larger "
-        "than the seed's 0.8-1 m and 6 s. The heavy-xdot-weight alternative reproduces the seed's "
-        "qualitative K_D findings (instability at small K_D, about 1 m displacement), which suggests "
-        "the seed's 4.5 runs used a different, larger xdot gain; we cannot confirm which."]
-
     p1 = Section("4.5.1", "Changing K_P")
     p1.seed = [
         "K_P = 250: settling about 15 s, one and a half cycles of phi oscillation, about 1 m "
@@ -180,10 +174,10 @@ def study_4_5(ctx: Context) -> Section:
         f"{fmt(b['x'], 3)} m, u {fmt(b['u_min'], 3)} to {fmt(b['u_max'], 3)} A. K_P = 650: settling "
         f"{settled(c['ts'], c['t_end'])}, x final {fmt(c['x'], 3)} m, u {fmt(c['u_min'], 3)} to "
         f"{fmt(c['u_max'], 3)} A.",
-        f"Raising K_P lowers the phi peak ({fmt(a['phi_min'], 3)} to {fmt(c['phi_min'], 3)} deg) but "
-        f"increases the displacement and the settling time: with x and xdot gains fixed the slow pole "
-        f"moves toward 0 (max Re {fmt(a['re'], 3)} to {fmt(c['re'], 3)} 1/s). This is the opposite of "
-        "the seed's trend for settling time and displacement.",
+        f"From K_P = 250 to 650 the phi dip goes from {fmt(a['phi_min'], 3)} to {fmt(c['phi_min'], 3)} deg "
+        f"and x final from {fmt(a['x'], 3)} to {fmt(c['x'], 3)} m: with the xdot gain fixed the slow pole "
+        f"moves (max Re {fmt(a['re'], 3)} to {fmt(c['re'], 3)} 1/s). The seed instead reports settling "
+        "time falling to 2 s and the displacement decreasing slightly as K_P grows.",
         f"With the heavier k_xdot = {fmt(kv_alt, 4)}: K_P = 250 / 400 / 650 settle in "
         f"{settled(m_ap[i250]['ts'], m_ap[i250]['t_end'])} / {settled(m_ap[i400]['ts'], m_ap[i400]['t_end'])} / "
         f"{settled(m_ap[i650]['ts'], m_ap[i650]['t_end'])}, x final {fmt(m_ap[i250]['x'], 3)} / "
@@ -216,6 +210,23 @@ def study_4_5(ctx: Context) -> Section:
     ]
     p2.tables = [f"K_D sweep, k_xdot = {fmt(kv, 4)}:", _rows(KD_VALUES, m_d),
                  f"K_D sweep, k_xdot = {fmt(kv_alt, 4)} (alternative):", _rows(KD_VALUES, m_a)]
+    x134 = m_d[i134]["x"]
+    alt = ctx.gain_alternatives
+    ctx.key(f"4.5: K_P 400 / K_D 134 is not the Q = I gain; Q = diag(1, 1, 1, {fmt(alt['qv'], 4)}) gives "
+            f"[{', '.join(fmt(k, 4) for k in alt['Kv'])}]; with that xdot gain K_D <= "
+            f"{unstable_a[-1] if unstable_a else 'none'} is unstable (seed: unstable for small K_D).")
+    sec.notes = findings + [
+        f"With our choice of k_xdot (the 4.2 value {fmt(kv, 4)}) the sweep stays comparable with 4.2-4.4, "
+        f"but at K_P = 400 the slow pole sits at {fmt(m_p[i400]['re'], 3)} 1/s, so the 2000 N kick ends "
+        f"{fmt(b['x'], 3)} m away and settles in {settled(b['ts'], b['t_end'])}, against the seed's "
+        "0.8-1 m and 6 s.",
+        f"With the heavier k_xdot = {fmt(kv_alt, 4)}: K_D = "
+        f"{', '.join(unstable_a) or 'none'} {'is' if len(unstable_a) == 1 else 'are'} unstable "
+        f"(seed: 'unstable when K_D is small'; with k_xdot = {fmt(kv, 4)}: "
+        f"{', '.join(unstable_d) or 'none'}), and K_D = 134 ends {fmt(a1['x'], 3)} m away after "
+        f"{settled(a1['ts'], a1['t_end'])} (k_xdot {fmt(kv, 3)}: {fmt(x134, 3)} m). This suggests the "
+        "seed's 4.5 runs used a larger xdot gain than 4.2's, but the seed does not print it.",
+    ]
     sec.subsections = [p1, p2]
     return sec
 
@@ -241,8 +252,8 @@ def study_4_6(ctx: Context) -> Section:
     for j, (Z, name) in enumerate([(KP, "K_P = -K_phi"), (KD, "K_D = -K_phidot")]):
         ax = fig.add_subplot(2, 2, j + 1, projection="3d")
         ax.plot_surface(Ig, lg, Z, cmap="viridis", edgecolor="k", linewidth=0.2, alpha=0.9)
-        ax.set_xlabel("I (kg m^2)")
-        ax.set_ylabel("l (m)")
+        ax.set_xlabel("inertia I (kg m^2)")
+        ax.set_ylabel("COM distance l (m)")
         ax.set_zlabel(name)
         ax.set_title(f"{name} (LQR, Q = I, R = 1)")
         ax2 = fig.add_subplot(2, 2, j + 3)
@@ -252,8 +263,8 @@ def study_4_6(ctx: Context) -> Section:
         fig.colorbar(cs, ax=ax2, label=name)
         ax2.plot([ctx.params.body_inertia], [ctx.params.com_height], "r*", ms=12,
                  label="nominal (I = 30, l = 0.25)")
-        ax2.set_xlabel("I (kg m^2)")
-        ax2.set_ylabel("l (m)")
+        ax2.set_xlabel("inertia I (kg m^2)")
+        ax2.set_ylabel("COM distance l (m)")
         ax2.legend(loc="upper left", fontsize=8)
     fig.suptitle("4.6 LQR gains as functions of body inertia I and COM distance l (Figure 11)")
     fig.tight_layout()
@@ -269,6 +280,8 @@ def study_4_6(ctx: Context) -> Section:
     dD_dI = np.mean(np.diff(KD, axis=0))
     dP_dl = np.mean(np.diff(KP, axis=1))
     dD_dl = np.mean(np.diff(KD, axis=1))
+    ctx.key(f"4.6: over I 10-50, l 0.1-0.5: K_P {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)}, K_D "
+            f"{fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} (seed: 360-460 and 50-380).")
     sec = Section("4.6", "Effect of changing I and l on the control gains")
     sec.setup = (f"LQR (Q = I, R = 1) on the linearisation for I in {fmt(I_vals[0])}-{fmt(I_vals[-1])} "
                  f"kg m^2 and l in {fmt(l_vals[0])}-{fmt(l_vals[-1])} m ({n} x {n} grid), other "
@@ -290,15 +303,24 @@ def study_4_6(ctx: Context) -> Section:
         f"With K_f halved (one wheel, 0.85 N m/A): K_P {fmt(KPf.min(), 4)}-{fmt(KPf.max(), 4)}, K_D "
         f"{fmt(KDf.min(), 4)}-{fmt(KDf.max(), 4)}.",
     ]
+    def trend(d):
+        return "increases" if d > 0 else "decreases"
+
+    seed_p = (360.0, 460.0)
+    seed_d = (50.0, 380.0)
+    overlap_p = max(0.0, min(KP.max(), seed_p[1]) - max(KP.min(), seed_p[0]))
     sec.notes = [
-        "Both gains grow with l, as in the seed. Against the seed, K_D increases with I here "
-        f"({'both gains increase' if dP_dI > 0 and dD_dI > 0 else 'see the mean steps above'}), and "
-        "its extreme corners are swapped relative to the seed's (50 at high I / low l, 380 at low I "
-        "/ high l).",
-        f"Our K_P spans a wider range ({fmt(KP.min(), 3)}-{fmt(KP.max(), 3)}) that does not contain the "
-        f"seed's 360-460, and our K_D span ({fmt(KD.min(), 3)}-{fmt(KD.max(), 3)}) is far narrower than "
-        "its 50-380. Neither the nominal nor the halved-K_f plant reproduces the seed's mesh; the seed's "
-        "Figure 11 was evidently computed with a different model or weighting that the text does not "
-        "state (consistent with its 400/134 'optimum', which is not the Q = I gain either).",
+        f"Trends: here K_P {trend(dP_dl)} with l and {trend(dP_dI)} with I; K_D "
+        f"{trend(dD_dI)} with I and, on average, {trend(dD_dl)} with l. The seed has both gains "
+        "decreasing with I and increasing with l, and K_D smallest at high I / low l and largest at "
+        f"low I / high l; ours has K_D smallest at {where(KD, np.argmin)} and largest at "
+        f"{where(KD, np.argmax)}.",
+        f"Ranges: our K_P spans {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)} "
+        + ("(no overlap with the seed's 360-460)" if overlap_p == 0 else
+           f"(overlapping the seed's 360-460 over {fmt(overlap_p, 3)})")
+        + f"; our K_D spans {fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} against the seed's 50-380. "
+        f"Halving K_f gives K_P {fmt(KPf.min(), 3)}-{fmt(KPf.max(), 3)} and K_D {fmt(KDf.min(), 3)}-"
+        f"{fmt(KDf.max(), 3)}. Neither reproduces the seed's mesh, whose model, weights and ranges "
+        "the seed does not state; its 400/134 'optimum' is not the Q = I gain either (4.5).",
     ]
     return sec

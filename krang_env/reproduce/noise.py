@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (DEG, KICK_DURATION, Context, Section, Trace, fmt, md_table, state_figure)
+from .common import (DEG, FALL_DRAW_LIMIT, KICK_DURATION, Context, Section, Trace, fmt, md_table,
+                     state_figure)
 
 
 def _batch(ctx: Context, noise_deg, force, duration, seeds, *, max_current=50.0, kalman=False,
-           seed=0):
+           seed=0, record_every=5):
     cfg = ctx.config(max_current=max_current, noise_deg=noise_deg)
-    res = ctx.rollout(ctx.K0, np.zeros((seeds, 4)), duration, cfg, record_every=5,
+    res = ctx.rollout(ctx.K0, np.zeros((seeds, 4)), duration, cfg, record_every=record_every,
                       impulse=(force, 0.0, KICK_DURATION), kalman=kalman, seed=seed)
     return res
 
@@ -40,8 +41,17 @@ def _stats(res, ref_x=None, control_period: float = 0.002) -> dict:
 
 def _traces(res, ref=None, i=0, label=None, color="C0", with_measured=True):
     t = np.asarray(res.t)
-    out = [Trace(t, np.asarray(res.states)[i], np.asarray(res.currents)[i], label=label, color=color,
-                 lw=1.0, measured_phi=np.asarray(res.measured)[i, :, 0] if with_measured else None)]
+    s_i = np.asarray(res.states)[i].copy()
+    u_i = np.asarray(res.currents)[i].copy()
+    m_i = np.asarray(res.measured)[i, :, 0].copy() if with_measured else None
+    over = np.nonzero(np.abs(s_i[:, 0]) > FALL_DRAW_LIMIT)[0]
+    if len(over):  # a fallen env is held where it fell: draw it only up to the fall
+        k = int(over[0]) + 1
+        s_i[k:] = np.nan
+        u_i[k - 1:] = np.nan
+        if m_i is not None:
+            m_i[k - 1:] = np.nan
+    out = [Trace(t, s_i, u_i, label=label, color=color, lw=1.0, measured_phi=m_i)]
     if ref is not None:
         out.append(Trace(np.asarray(ref.t), np.asarray(ref.states)[0], np.asarray(ref.currents)[0],
                          label="no noise", color="k", lw=1.2, ls="--"))
@@ -49,7 +59,7 @@ def _traces(res, ref=None, i=0, label=None, color="C0", with_measured=True):
 
 
 def study_4_9(ctx: Context) -> Section:
-    seeds = 8 if ctx.quick else 32
+    seeds = 8 if ctx.quick else 64
     t30, t60 = (15.0, 30.0) if ctx.quick else (30.0, 60.0)
     ref500 = _batch(ctx, 0.0, 500.0, t60, 1)
     ref3000 = _batch(ctx, 0.0, 3000.0, t60, 1)
@@ -86,13 +96,13 @@ def study_4_9(ctx: Context) -> Section:
                                with_measured=False),
                        f"4.9 Noise of 2 deg with a 3000 N kick, {fmt(t30)} s (Figure 20)",
                        ctx.path("fig_4_9_noise_3000N.png"))
-    f21 = state_figure(_traces(cut(r20, n30), None, label="20 deg noise, |u| <= 50 A",
-                               color="C3", with_measured=False)
-                       + _traces(cut(r20free, n30), None, label="20 deg noise, no limit",
-                                 color="C2", with_measured=False),
+    f21 = state_figure(_traces(cut(r20free, n30), None, label="no current limit",
+                               color="C2", with_measured=False)
+                       + _traces(cut(r20, n30), None, label="|u| <= 50 A", color="C3",
+                                 with_measured=False),
                        f"4.9 Noise of 20 deg, 500 N kick, {fmt(t30)} s (Figure 21)",
                        ctx.path("fig_4_9_noise_20deg.png"),
-                       note="a fall (|phi| > 1.5 rad) stops the run: the fallen robot is held where it fell.")
+                       note="a run that falls (|phi| > 1.5 rad) is drawn up to the fall.")
 
     def row(name, s):
         if s.get("phi_std") is None:
@@ -105,8 +115,26 @@ def study_4_9(ctx: Context) -> Section:
                       f"spread of x at {fmt(t30)} s (m)", f"spread of x at {fmt(t60)} s (m)"],
                      [row("2 deg, 500 N", s2), row("5 deg, 500 N", s5), row("2 deg, 3000 N", s2k),
                       row("20 deg, 500 N, |u| <= 50 A", s20), row("20 deg, 500 N, no limit", s20f)])
-    ratio = s2["x_spread"][t60] / s2["x_spread"][t30]
+    # Random-walk prediction: a constant phi error e gives xdot = g e at steady state (4.8.4), so
+    # white noise of std sigma sampled every T_s makes x diffuse with variance g^2 sigma^2 T_s t.
+    # Checked on a larger batch that records only every 0.5 s.
+    p = ctx.params
+    g_dc = -ctx.K0[0] / (p.viscous_friction / p.torque_per_amp + ctx.K0[3])
+    sigma = 2.0 / DEG
+    walkers = 32 if ctx.quick else 256
+    rw = _batch(ctx, 2.0, 500.0, t60, walkers, seed=10_000, record_every=250)
+    x_rw = np.asarray(rw.states)[:, :, 2] - np.interp(np.asarray(rw.t), np.asarray(ref500.t), x500)
+    t_rw = np.asarray(rw.t)
+    spread = {tc: float(np.std(x_rw[:, int(np.argmin(np.abs(t_rw - tc)))])) for tc in (t30, t60)}
+    pred = {tc: abs(g_dc) * sigma * np.sqrt(0.002 * tc) for tc in (t30, t60)}
+    se = {tc: spread[tc] / np.sqrt(2 * (walkers - 1)) for tc in (t30, t60)}
+    consistent = all(abs(spread[tc] - pred[tc]) <= 2.5 * se[tc] for tc in (t30, t60))
     fall_times = s20["fall_t"]
+    # Fraction of the control steps (before any fall) at which the 20 deg runs saturate.
+    U20 = np.asarray(r20.currents)
+    fs = np.asarray(r20.fall_step)
+    live = np.arange(U20.shape[1])[None, :] * 5 < np.where(fs >= 0, fs, np.iinfo(np.int64).max)[:, None]
+    sat_frac = float(np.mean(np.abs(U20[live]) >= 50.0 - 1e-9))
     sec = Section("4.9", "Effect of noise in the state measurement")
     sec.setup = (
         f"K as in 4.2 (no position control), |u| <= 50 A, 2 ms control; white Gaussian noise of the "
@@ -130,9 +158,12 @@ def study_4_9(ctx: Context) -> Section:
         f"2 deg: {s2['fell']}/{s2['n']} fall; true phi has std {fmt(s2['phi_std'], 3)} deg, the current "
         f"std {fmt(s2['u_std'], 3)} A. 5 deg: {s5['fell']}/{s5['n']} fall, u std {fmt(s5['u_std'], 3)} A, "
         f"x spread at {fmt(t60)} s {fmt(s5['x_spread'][t60], 3)} m vs {fmt(s2['x_spread'][t60], 3)} m at 2 deg.",
-        f"x wanders like a random walk: with 2 deg its spread grows from {fmt(s2['x_spread'][t30], 3)} m "
-        f"at {fmt(t30)} s to {fmt(s2['x_spread'][t60], 3)} m at {fmt(t60)} s (ratio {fmt(ratio, 3)}; a "
-        f"random walk gives sqrt 2 = 1.41). Nothing pulls x back: K has no x gain.",
+        f"With 2 deg the spread of x over {walkers} further seeds grows from {fmt(spread[t30], 3)} +- "
+        f"{fmt(se[t30], 2)} m at {fmt(t30)} s to {fmt(spread[t60], 3)} +- {fmt(se[t60], 2)} m at "
+        f"{fmt(t60)} s. A random walk driven through the DC gain xdot/phi_error = {fmt(g_dc, 4)} m/s "
+        f"per rad predicts |g| sigma sqrt(T_s t) = {fmt(pred[t30], 3)} and {fmt(pred[t60], 3)} m: "
+        + ("consistent within 2.5 standard errors. " if consistent else "not within 2.5 standard errors. ")
+        + "Nothing pulls x back: K has no x gain.",
         f"3000 N with 2 deg: {s2k['fell']}/{s2k['n']} fall; mean final x {fmt(s2k['x_mean_end'], 3)} m "
         f"(noise-free {fmt(x3000[-1], 3)} m), spread {fmt(s2k['x_spread'][t60], 3)} m.",
         f"20 deg with the 50 A limit: {s20['fell']}/{s20['n']} fall"
@@ -142,14 +173,19 @@ def study_4_9(ctx: Context) -> Section:
     ]
     sec.tables = [table]
     sec.notes = [
-        f"The seed's 'x oscillates around the zero position' is one sample path; over {seeds} seeds the "
-        f"mean x stays near the noise-free value while the spread grows with time, so the wandering "
-        "is unbounded on average.",
+        f"The seed's 'x oscillates around the zero position' is one sample path. Over {seeds} seeds the "
+        f"mean final x is {fmt(s2['x_mean_end'], 3)} m (noise-free {fmt(x500[-1], 3)} m) while the "
+        + ("spread keeps growing like sqrt(t)" if consistent else "spread keeps growing")
+        + ": x has no restoring force, so it does not settle anywhere.",
         "The 20 deg blow-up needs the current limit: the linear loop without saturation only shakes "
-        "(the noise enters linearly), while with the limit the 20 deg noise saturates the current "
-        "most of the time and the robot falls.",
+        f"(the noise enters linearly), while with the limit the current sits at +-50 A in "
+        f"{fmt(100 * sat_frac, 3)} % of the control steps before the fall (sampled every 10 ms), the loop loses its "
+        "authority and the robot falls.",
     ]
-    ctx.noise_ref = (s2, t30, t60)
+    ctx.key(f"4.9: 2 deg noise: {s2['fell']}/{s2['n']} fall, u std {fmt(s2['u_std'], 3)} A, x spread "
+            f"{fmt(spread[t60], 3)} m at {fmt(t60)} s over {walkers} seeds (random walk: "
+            f"{fmt(pred[t60], 3)} m); 20 deg with the 50 A limit: "
+            f"{s20['fell']}/{s20['n']} fall (without the limit {s20f['fell']}/{s20f['n']}).")
     return sec
 
 
@@ -180,6 +216,10 @@ def study_4_9_1(ctx: Context) -> Section:
     def cmp(a, b, key):
         return f"{fmt(a[key], 3)} -> {fmt(b[key], 3)}"
 
+    ctx.key(f"4.9.1: Kalman filter (eq. 28) cuts the current std from {fmt(sr['u_std'], 3)} to "
+            f"{fmt(sk['u_std'], 3)} A at 2 deg noise; x spread {fmt(sr['x_spread'][duration], 3)} -> "
+            f"{fmt(sk['x_spread'][duration], 3)} m; at 20 deg {s20r['fell']}/{s20r['n']} -> "
+            f"{s20k['fell']}/{s20k['n']} fall.")
     sec = Section("4.9.1", "Filtering the noise in the state measurement")
     sec.setup = (
         f"As 4.9 with 2 deg noise and a 500 N kick, {fmt(duration)} s, {seeds} seeds; the controller "

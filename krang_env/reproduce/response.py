@@ -100,6 +100,7 @@ def _impulse_figure(ctx, sims, title, name):
 def study_4_2(ctx: Context) -> Section:
     duration = 15.0 if ctx.quick else 25.0
     gain_err = float(np.max(np.abs(ctx.K - SEED_LQR_GAIN)))
+    gain_err0 = float(np.max(np.abs(ctx.K0 - SEED_GAIN_NO_X)))
     sims, metrics, table = _impulse_runs(ctx, None, duration)
     fig1 = _impulse_figure(ctx, sims, "4.2 Impulse responses, K = [-225.87, -70.53, 0, -7.83], "
                            "no saturation (Figure 5)", "fig_4_2_impulse.png")
@@ -127,7 +128,8 @@ def study_4_2(ctx: Context) -> Section:
     ]
     sec.ours = [
         f"`lqr(*linearize(), I, 1)` gives K = [{', '.join(fmt(k, 7) for k in ctx.K)}]; largest "
-        f"difference from the seed's printed gain: {gain_err:.2e} (the seed prints 4 decimals). "
+        f"difference from the seed's printed gain: {gain_err:.2e} (the seed prints 4 decimals); with the "
+        f"x gain zeroed, K = [{', '.join(fmt(k, 7) for k in ctx.K0)}], {gain_err0:.2e} from the seed's. "
         f"Closed-loop poles: {', '.join(fmt(p.real, 4) + ('%+.4fj' % p.imag if abs(p.imag) > 0 else '') for p in ctx.lqr_poles)}.",
         f"Stable for every force. Settling time (all of phi, phidot, xdot inside 2 % of their peaks): "
         f"{fmt(ts.min(), 4)}-{fmt(ts.max(), 4)} s across the four forces, i.e. independent of F.",
@@ -147,6 +149,10 @@ def study_4_2(ctx: Context) -> Section:
         f"plant. The seed's figure is not available to check how it read its peak.",
     ]
     ctx.impulse_metrics = metrics
+    ctx.key(f"4.2: LQR (Q = I, R = 1) K = [{', '.join(fmt(k, 7) for k in ctx.K)}] (seed: [-225.8715, "
+            f"-70.5301, -1.0000, -7.8310]); settling {fmt(ts.min(), 3)}-{fmt(ts.max(), 3)} s for every "
+            f"force (seed: about 10 s); peak current {fmt(abs(metrics[-1]['u']), 3)} A at 9000 N "
+            "(seed: about 100 A).")
     return sec
 
 
@@ -177,6 +183,8 @@ def study_4_3(ctx: Context) -> Section:
         return ~np.asarray(res.fell)
 
     lo, hi = multisection(survives, [0.0], [60000.0], points=15, rounds=2 if ctx.quick else 3)
+    ctx.key(f"4.3: with |u| <= 50 A only the 9000 N kick saturates; largest survivable 0.1 s kick "
+            f"{fmt(lo[0], 4)}-{fmt(hi[0], 4)} N.")
     sec = Section("4.3", "Effect of saturation limits on the control input")
     sec.setup = f"As 4.2 but the current is clipped to [-50, 50] A; {fmt(duration)} s."
     sec.figures = [(fig, "States and current with the 50 A limit (seed Figure 7).")]
@@ -197,7 +205,8 @@ def study_4_3(ctx: Context) -> Section:
     sec.tables = [table]
     d_ts = m9["ts"] - r9["ts"]
     sec.notes = [
-        f"Direction agrees with the seed (higher peaks at 9000 N), but the size is small: the current "
+        f"{'Direction agrees with the seed (higher peaks at 9000 N)' if abs(m9['phi']) > abs(r9['phi']) else 'Unlike the seed, the 9000 N peaks do not rise'}, "
+        f"and the size is small: the current "
         f"is clipped only for {fmt(float(np.sum(np.abs(np.asarray(sims[-1].currents)) >= 50.0 - 1e-9) * 0.002), 3)} s "
         f"and the settling time changes by {fmt(d_ts, 2)} s. The seed's larger effect is consistent "
         f"with its larger unsaturated current (about 100 A at 9000 N versus our "
@@ -249,21 +258,34 @@ def study_4_4(ctx: Context) -> Section:
             blown.append(ms)
         rows.append([ms, fmt(_discrete_radius(ctx, ms / 1000.0), 4), peak(s[:, 0]) * DEG,
                      peak(u), s[-1, 2], "falls" if fell else settled(settling_time(t, s), t[-1])])
-    colors = sweep_colors(len(PERIODS_MS), "viridis")
-    stable = [s for ms, s in zip(PERIODS_MS, sims) if ms not in blown]
-    lim = max(np.max(np.abs(np.asarray(s.states)[:, 0])) for s in stable) * DEG * 1.6
-    traces = [traces_from_simulation(sim, label=f"{ms} ms" + (" (falls)" if ms in blown else ""),
-                                     color=c, lw=1.1)
-              for ms, sim, c in zip(PERIODS_MS, sims, colors)]
+    colors = sweep_colors(len(PERIODS_MS), "turbo")
+    traces = []
+    for ms, sim, c in zip(PERIODS_MS, sims, colors):
+        tr = traces_from_simulation(sim, label=f"{ms} ms" + (" (falls)" if ms in blown else ""),
+                                    color=c, lw=1.1)
+        if ms in blown:  # draw a fallen run only until it passes 90 deg
+            k = int(np.nonzero(np.abs(tr.states[:, 0]) > np.pi / 2)[0][0]) + 1
+            tr = Trace(tr.t[:k + 1], tr.states[:k + 1], tr.u[:k], label=tr.label, color=c, lw=1.6,
+                       ls="--")
+        traces.append(tr)
+    ok_tr = [tr for ms, tr in zip(PERIODS_MS, traces) if ms not in blown]
+    lims = {}
+    for name, k, scale in (("phi", 0, DEG), ("phidot", 1, DEG)):
+        hi_ = max(np.max(np.abs(tr.states[:, k])) for tr in ok_tr) * scale * 1.3
+        lims[name] = (-hi_, hi_)
     fig = state_figure(traces, "4.4 Discrete control, 2000 N kick, |u| <= 50 A (Figure 8)",
                        ctx.path("fig_4_4_discrete.png"), legend_title="control period T_s",
-                       ylims={"phi": (-lim, lim)},
-                       note="phi axis clipped to the stable runs; a run marked (falls) leaves the plot.")
+                       ylims=lims,
+                       note="phi and phidot axes fit the recovering runs; runs marked (falls) are drawn "
+                            "until |phi| passes 90 deg. States are sampled once per control period.")
     ok_ms = [ms for ms in PERIODS_MS if ms not in blown]
     ref = np.asarray(sims[0].states)
     dev = {ms: float(np.max(np.abs(np.asarray(s.states)[:, 0] - np.interp(
         np.asarray(s.t), np.asarray(sims[0].t), ref[:, 0]))) * DEG)
         for ms, s in zip(PERIODS_MS, sims) if ms not in blown}
+    ctx.key(f"4.4: sampled loop unstable above T_s = {fmt(ts_crit * 1000, 4)} ms ({fmt(ts_delay * 1000, 3)} ms "
+            f"with a one-period delay); simulated falls at {', '.join(f'{m} ms' for m in blown) or 'none'} "
+            "(seed: unstable beyond 200 ms).")
     sec = Section("4.4", "Effect of discretisation of the control input")
     sec.setup = (f"K as in 4.2, 2000 N kick, |u| <= 50 A, zero-order hold with T_s = "
                  f"{', '.join(str(m) for m in PERIODS_MS)} ms, {fmt(duration)} s. The instability "

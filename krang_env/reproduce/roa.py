@@ -70,7 +70,7 @@ def study_4_7(ctx: Context) -> Section:
         traces_from_rollout(res12, [f"phi0 = {p * DEG:.1f} deg" for p in pair], colors=["C0", "C3"]),
         "4.7 Just inside and just outside the region of attraction, 2000 N kick, |u| <= 50 A (Figure 12)",
         ctx.path("fig_4_7_roa_boundary.png"), legend_title="initial tilt",
-        note="a fall (|phi| > 1.5 rad) stops the run: the fallen robot is held where it fell.")
+        note="a run that falls (|phi| > 1.5 rad) is drawn up to the fall.")
     # Table 1: x at the end of a long run for phi0 = 1..21 deg.
     t_long = 30.0 if ctx.quick else 60.0
     degs = np.arange(1, 22)
@@ -124,9 +124,12 @@ def study_4_7(ctx: Context) -> Section:
     roa_rows = []
     for (label, _, _), l_, h_, top in zip(SETUPS, lo, hi, top_ok):
         if top:
-            roa_rows.append([label, f">= {fmt(PHI_MAX * DEG, 4)} (recovers at the top of the search)", ""])
+            roa_rows.append([label, f">= {fmt(PHI_MAX * DEG, 4)}", "recovers at the top of the search"])
         else:
             roa_rows.append([label, fmt(0.5 * (l_ + h_) * DEG, 5), f"{fmt(l_ * DEG, 6)}-{fmt(h_ * DEG, 6)}"])
+    ctx.key("4.7: region of attraction " + "; ".join(f"{r[0]}: {r[1]} deg" for r in roa_rows)
+            + f" (seed: 21.8 deg in the text, 11.2/11.3 deg in Figure 12); Table 1 reproduced within "
+            f"{fmt(100 * rel.min(), 2)} to {fmt(100 * rel.max(), 2)} % with the 50 A limit and the 2000 N kick.")
     sec = Section("4.7", "Region of attraction")
     sec.setup = (
         f"K as in 4.2 (x gain 0), 2 ms control. For each setup, vectorised bisection over the initial "
@@ -165,14 +168,17 @@ def study_4_7(ctx: Context) -> Section:
         "Which setup gives the seed's numbers: Table 1 starts at 5.48 m for a 1 deg tilt, which a "
         "pure tilt cannot produce (ours: " + fmt(finals[2][0], 3) + " m). Adding the 2000 N, 0.1 s kick "
         "of 4.4-4.5 at t = 0 gives the Table-1 values within the percentages above, and with the "
-        f"50 A limit the region of attraction becomes {fmt(b * DEG, 4)} deg, matching the seed's "
-        "21.8 deg text. So the seed's 4.7 runs were (by this evidence) the saturated loop with the "
-        "2000 N kick still in place.",
+        f"50 A limit the region of attraction becomes {fmt(b * DEG, 4)} deg"
+        + (", matching the seed's 21.8 deg text. So the seed's 4.7 runs were (by this evidence) the "
+           "saturated loop with the 2000 N kick still in place." if abs(b * DEG - 21.8) < 0.1 else
+           f", {fmt(b * DEG - 21.8, 2)} deg from the seed's 21.8 deg."),
         f"The 11.2/11.3 deg of Figure 12 is not reproduced by that setup. Of the setups tried, the "
         f"closest is the 9000 N kick with |u| <= 50 A ({fmt(0.5 * (lo[5] + hi[5]) * DEG, 4)} deg); "
         f"the seed does not say what produced its figure.",
-        "Without a current limit the loop recovers from every tilt we search (up to the fall "
-        "threshold), at the price of currents far beyond 50 A; the boundary is set by saturation.",
+        "Without a current limit the boundary moves out to "
+        + " / ".join(f"{r[1]} deg ({r[0]})" for r in roa_rows if r[0].startswith("no limit"))
+        + f", i.e. near the 1.5 rad fall threshold, at the price of currents far beyond 50 A "
+        f"({fmt(u_free, 3)} A at the saturated boundary): the region of attraction is set by saturation.",
         f"The seed's 32.5 m at 21.8 deg is a point on the steep edge: our displacement goes from "
         f"{fmt(x_edge[0], 3)} to {fmt(x_edge[2], 3)} m within the last 0.1 deg, so any value of that "
         "order is consistent with a boundary at 21.8 deg.",
