@@ -16,7 +16,8 @@
 //! Options (`--n` and `--threads` take comma-separated lists; every pair is measured):
 //!
 //! * `--n N[,N…]` — number of envs (default 4096).
-//! * `--steps T` — control periods per sweep (default 2000).
+//! * `--steps T` — control periods per sweep (default 2000); every sweep restarts from the
+//!   same starting tilts (spread over ±0.05 rad, the envs' default range).
 //! * `--threads K[,K…]` — threads (default 1). With K > 1 each control period is spread over a
 //!   rayon pool in chunks of at least 256 envs, as `Batch::step` does (and only from 512 envs
 //!   on, as there); `--schedule chunk` instead hands each thread its chunk of envs for all T
@@ -162,7 +163,7 @@ fn initial_states(n: usize) -> Vec<State> {
     (0..n).map(|i| [INITIAL_TILT * (2.0 * ((i as f64 + 0.5) * SPREAD).fract() - 1.0), 0.0, 0.0, 0.0]).collect()
 }
 
-/// Steps every state `steps` control periods from period `k0` on.
+/// Steps every state `steps` control periods, starting at period `k0` (which sets `t0`).
 fn sweep(plant: &Plant, states: &mut [State], steps: usize, k0: usize, pool: Option<&rayon::ThreadPool>, schedule: Schedule) {
     let dt = plant.stepper.control_period;
     let serial = |chunk: &mut [State]| {

@@ -160,7 +160,7 @@ class Case:
     calls: int = 0
     best: float = math.inf  # seconds per call
     cpu_per_wall: float = math.nan  # of the best round
-    note: str = ""
+    env: Any = None  # what `run` steps, kept alive
 
     def calibrate(self, min_time: float) -> None:
         self.run(1)  # warm-up (first-call allocations, caches, thread-pool start)
@@ -507,6 +507,12 @@ def rss():
         return int(f.read().split()[1]) * page
 
 def peak():
+    # VmHWM, not getrusage's ru_maxrss: the latter survives exec, so it would start at the
+    # (large) RSS of the benchmark process that forked this one.
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 actions = np.zeros((n, 1), dtype=np.float32)
