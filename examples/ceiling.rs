@@ -39,6 +39,7 @@ use rayon::prelude::*;
 
 use krang_env::dynamics::State;
 use krang_env::integrate::{control_step, Stepper, DEFAULT_MAX_CURRENT};
+use krang_env::dynamics::Plant;
 use krang_env::params::KrangParams;
 
 /// `K` of `u = −K s`: `lqr(linearize(), Q = I, R = 1)` for the default plant.
@@ -141,21 +142,21 @@ fn parse(args: impl Iterator<Item = String>) -> Result<Options, String> {
 }
 
 /// The physics of one env over one control period, and nothing else.
-struct Plant {
-    params: KrangParams,
+struct Loop {
+    plant: Plant,
     stepper: Stepper,
     max_current: Option<f64>,
     policy: Policy,
 }
 
-impl Plant {
+impl Loop {
     #[inline]
     fn step(&self, state: &mut State, t0: f64) {
         let command = match self.policy {
             Policy::Feedback => -(0..4).map(|i| LQR_GAIN[i] * state[i]).sum::<f64>(),
             Policy::Zero => 0.0,
         };
-        *state = control_step(&self.params, &self.stepper, self.max_current, state, command, t0, None).state;
+        *state = control_step(&self.plant, &self.stepper, self.max_current, state, command, t0, None).state;
     }
 }
 
@@ -164,7 +165,7 @@ fn initial_states(n: usize) -> Vec<State> {
 }
 
 /// Steps every state `steps` control periods, starting at period `k0` (which sets `t0`).
-fn sweep(plant: &Plant, states: &mut [State], steps: usize, k0: usize, pool: Option<&rayon::ThreadPool>, schedule: Schedule) {
+fn sweep(plant: &Loop, states: &mut [State], steps: usize, k0: usize, pool: Option<&rayon::ThreadPool>, schedule: Schedule) {
     let dt = plant.stepper.control_period;
     let serial = |chunk: &mut [State]| {
         for k in k0..k0 + steps {
@@ -219,7 +220,7 @@ fn process_cpu_seconds() -> f64 {
     f64::NAN
 }
 
-fn measure(o: &Options, plant: &Plant, n: usize, threads: usize) -> Result<String, String> {
+fn measure(o: &Options, plant: &Loop, n: usize, threads: usize) -> Result<String, String> {
     let pool = if threads > 1 {
         Some(rayon::ThreadPoolBuilder::new().num_threads(threads).build().map_err(|e| e.to_string())?)
     } else {
@@ -285,8 +286,8 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let plant = Plant {
-        params: KrangParams::default(),
+    let plant = Loop {
+        plant: Plant::new(&KrangParams::default()),
         stepper: Stepper::default(),
         max_current: Some(DEFAULT_MAX_CURRENT),
         policy: o.policy,

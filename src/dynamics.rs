@@ -17,79 +17,119 @@ pub type State = [f64; 4];
 /// as `|ẋ| ≤ STICK_SPEED` (Karnopp's stick band). Only used when `μ_k` or `μ_s` is non-zero.
 pub const STICK_SPEED: f64 = 1e-4;
 
-/// The time derivative of `state` under the motor current `current` (A, already saturated)
-/// and the external force `force` (N, at the centre of mass along the body's normal).
+/// The constants of eq. 13 and 16 for one parameter set, computed once.
 ///
-/// Eq. 13 (divided by nothing: it is in torque units, N·m) and eq. 16 form the linear system
-/// `[[D, C], [C / r, A]] · [ẍ, φ̈] = [f₁, f₂]` with `C = m r l cos φ − η² I_m`,
-/// `f₁ = K_f u − τ_f + F r cos φ + m r l φ̇² sin φ`, `f₂ = −K_f u + τ_f + F l + m g l sin φ`,
-/// solved by Cramer's rule; `Δ = D A − C² / r` is the report's `del` (the listing's `m*I^2`
-/// is a typo for `m l²`). `Δ > 0` for any positive masses and inertias because it is `r` times
-/// the determinant of the (positive definite) mass matrix.
+/// A plant is built from a [`KrangParams`] and never changed afterwards, so its constants
+/// cannot go stale; a batch holds one per env and re-derives it when the env's parameters
+/// change (at reset). Each constant is computed with the same operations, in the same order,
+/// as [`KrangParams`]' methods, so a `Plant` and the parameters give bit-identical results.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plant {
+    params: KrangParams,
+    /// `A = m l² + I + η² I_m`.
+    pitch_inertia: f64,
+    /// `D = (m + M) r + (I_w + η² I_m) / r`.
+    wheel_coefficient: f64,
+    /// `η² I_m`.
+    reflected_rotor_inertia: f64,
+    /// `m r l`.
+    body_moment: f64,
+    /// `m g l`.
+    gravity_moment: f64,
+    /// `(m + M) g r`: the normal-force torque scale of the Coulomb terms.
+    normal_torque: f64,
+}
+
+impl Plant {
+    /// The plant of `params` (assumed valid: see [`KrangParams::validate`]).
+    pub fn new(params: &KrangParams) -> Self {
+        let p = params;
+        Plant {
+            params: *p,
+            pitch_inertia: p.pitch_inertia(),
+            wheel_coefficient: p.wheel_coefficient(),
+            reflected_rotor_inertia: p.reflected_rotor_inertia(),
+            body_moment: p.body_mass * p.wheel_radius * p.com_height,
+            gravity_moment: p.body_mass * p.gravity * p.com_height,
+            normal_torque: (p.body_mass + p.wheel_mass) * p.gravity * p.wheel_radius,
+        }
+    }
+
+    /// The parameters this plant was built from.
+    pub fn params(&self) -> &KrangParams {
+        &self.params
+    }
+
+    /// The time derivative of `state` under the motor current `current` (A, already
+    /// saturated) and the external force `force` (N, at the centre of mass along the body's
+    /// normal).
+    ///
+    /// Eq. 13 (in torque units, N·m) and eq. 16 form the linear system
+    /// `[[D, C], [C / r, A]] · [ẍ, φ̈] = [f₁, f₂]` with `C = m r l cos φ − η² I_m`,
+    /// `f₁ = K_f u − τ_f + F r cos φ + m r l φ̇² sin φ`, `f₂ = −K_f u + τ_f + F l + m g l sin φ`,
+    /// solved by Cramer's rule; `Δ = D A − C² / r` is the report's `del` (the listing's
+    /// `m*I^2` is a typo for `m l²`). `Δ > 0` for any positive masses and inertias because it
+    /// is `r` times the determinant of the (positive definite) mass matrix.
+    ///
+    /// Always inlined: it runs four times per RK4 step, and inlining lets the compiler share
+    /// work between the calls.
+    #[inline(always)]
+    pub fn derivative(&self, state: &State, current: f64, force: f64) -> State {
+        let p = &self.params;
+        let [phi, phi_rate, _, x_rate] = *state;
+        let (sin_phi, cos_phi) = phi.sin_cos();
+        let r = p.wheel_radius;
+        let a = self.pitch_inertia;
+        let d = self.wheel_coefficient;
+        let c = self.body_moment * cos_phi - self.reflected_rotor_inertia;
+        let drive = p.torque_per_amp * current;
+        let centrifugal = self.body_moment * phi_rate * phi_rate * sin_phi;
+        let wheel_rhs_free = drive + force * r * cos_phi + centrifugal;
+        let body_rhs_free = -drive + force * p.com_height + self.gravity_moment * sin_phi;
+        let friction = self.friction_torque(a, c, x_rate, wheel_rhs_free, body_rhs_free);
+        let wheel_rhs = wheel_rhs_free - friction;
+        let body_rhs = body_rhs_free + friction;
+        let det = d * a - c * c / r;
+        let phi_acc = (d * body_rhs - c / r * wheel_rhs) / det;
+        let x_acc = (a * wheel_rhs - c * body_rhs) / det;
+        [phi_rate, phi_acc, x_rate, x_acc]
+    }
+
+    /// `τ_f = η_f + b ẋ` (section 3.2.1), N·m, given the other terms of eq. 13
+    /// (`wheel_rhs_free` = f₁ + τ_f) and eq. 16 (`body_rhs_free` = f₂ − τ_f).
+    ///
+    /// The Coulomb part `η_f` follows eq. 23, with its normal-force scale `(m + M) g r` used
+    /// for both the kinetic torque and the static threshold (the report drops the `r` in the
+    /// threshold). Moving (`|ẋ| > STICK_SPEED`): `μ_k (m + M) g r sign(ẋ)`. Stuck: the torque
+    /// `Γ` that holds ẍ = 0, as long as `|Γ| ≤ μ_s (m + M) g r`, else
+    /// `μ_s (m + M) g r sign(Γ)` (break-away, as eq. 23 states). `Γ` solves eq. 13 and 16
+    /// with ẍ = 0: `Γ = (A f₁' − C f₂') / (A + C)` with `f₁' = wheel_rhs_free`,
+    /// `f₂' = body_rhs_free`; the report's eq. 22 prints this with two sign slips (`+C` and
+    /// `A − C`). Inside the stick band the viscous part is folded into `Γ`.
+    #[inline(always)]
+    fn friction_torque(&self, a: f64, c: f64, x_rate: f64, wheel_rhs_free: f64, body_rhs_free: f64) -> f64 {
+        let p = &self.params;
+        let viscous = p.viscous_friction * x_rate;
+        if p.coulomb_kinetic == 0.0 && p.coulomb_static == 0.0 {
+            return viscous;
+        }
+        if x_rate.abs() > STICK_SPEED {
+            return viscous + p.coulomb_kinetic * self.normal_torque * x_rate.signum();
+        }
+        let holding = (a * wheel_rhs_free - c * body_rhs_free) / (a + c);
+        let static_limit = p.coulomb_static * self.normal_torque;
+        if holding.abs() <= static_limit {
+            holding
+        } else {
+            static_limit * holding.signum()
+        }
+    }
+}
+
+/// The time derivative of `state` for the plant `params`: [`Plant::derivative`] for a
+/// one-off evaluation.
 pub fn derivative(params: &KrangParams, state: &State, current: f64, force: f64) -> State {
-    let [phi, phi_rate, _, x_rate] = *state;
-    let (sin_phi, cos_phi) = phi.sin_cos();
-    let r = params.wheel_radius;
-    let a = params.pitch_inertia();
-    let d = params.wheel_coefficient();
-    let c = params.coupling(cos_phi);
-    let drive = params.torque_per_amp * current;
-    let wheel_rhs_free = drive + force * r * cos_phi + centrifugal_torque(params, phi_rate, sin_phi);
-    let body_rhs_free = -drive + force * params.com_height + gravity_torque(params, sin_phi);
-    let friction = friction_torque(params, a, c, x_rate, wheel_rhs_free, body_rhs_free);
-    let wheel_rhs = wheel_rhs_free - friction;
-    let body_rhs = body_rhs_free + friction;
-    let det = d * a - c * c / r;
-    let phi_acc = (d * body_rhs - c / r * wheel_rhs) / det;
-    let x_acc = (a * wheel_rhs - c * body_rhs) / det;
-    [phi_rate, phi_acc, x_rate, x_acc]
-}
-
-/// `m r l φ̇² sin φ`: the centrifugal term of eq. 13, N·m.
-fn centrifugal_torque(params: &KrangParams, phi_rate: f64, sin_phi: f64) -> f64 {
-    params.body_mass * params.wheel_radius * params.com_height * phi_rate * phi_rate * sin_phi
-}
-
-/// `m g l sin φ`: the gravity torque of eq. 16, N·m.
-fn gravity_torque(params: &KrangParams, sin_phi: f64) -> f64 {
-    params.body_mass * params.gravity * params.com_height * sin_phi
-}
-
-/// `τ_f = η_f + b ẋ` (section 3.2.1), N·m, given the other terms of eq. 13 (`wheel_rhs_free`
-/// = f₁ + τ_f) and eq. 16 (`body_rhs_free` = f₂ − τ_f).
-///
-/// The Coulomb part `η_f` follows eq. 23, with its normal-force scale `(m + M) g r` used for
-/// both the kinetic torque and the static threshold (the report drops the `r` in the
-/// threshold). Moving (`|ẋ| > STICK_SPEED`): `μ_k (m + M) g r sign(ẋ)`. Stuck: the torque
-/// `Γ` that holds ẍ = 0, as long as `|Γ| ≤ μ_s (m + M) g r`, else `μ_s (m + M) g r sign(Γ)`
-/// (break-away, as eq. 23 states). `Γ` solves eq. 13 and 16 with ẍ = 0:
-/// `Γ = (A f₁' − C f₂') / (A + C)` with `f₁' = wheel_rhs_free`, `f₂' = body_rhs_free`; the
-/// report's eq. 22 prints this with two sign slips (`+C` and `A − C`). Inside the stick band
-/// the viscous part is folded into `Γ`.
-fn friction_torque(
-    params: &KrangParams,
-    a: f64,
-    c: f64,
-    x_rate: f64,
-    wheel_rhs_free: f64,
-    body_rhs_free: f64,
-) -> f64 {
-    let viscous = params.viscous_friction * x_rate;
-    if params.coulomb_kinetic == 0.0 && params.coulomb_static == 0.0 {
-        return viscous;
-    }
-    let normal_torque =
-        (params.body_mass + params.wheel_mass) * params.gravity * params.wheel_radius;
-    if x_rate.abs() > STICK_SPEED {
-        return viscous + params.coulomb_kinetic * normal_torque * x_rate.signum();
-    }
-    let holding = (a * wheel_rhs_free - c * body_rhs_free) / (a + c);
-    let static_limit = params.coulomb_static * normal_torque;
-    if holding.abs() <= static_limit {
-        holding
-    } else {
-        static_limit * holding.signum()
-    }
+    Plant::new(params).derivative(state, current, force)
 }
 
 /// Total mechanical energy, J: `½(M+m)ẋ² + m l ẋ φ̇ cos φ + ½(m l² + I)φ̇² + ½ I_w (ẋ/r)²

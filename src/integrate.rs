@@ -1,9 +1,8 @@
 //! Time stepping: fixed-step RK4 over one control period with the current and the force held
 //! constant (zero-order hold), and the period split at the edges of an impulse window.
 
-use crate::dynamics::{derivative, State};
+use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
-use crate::params::KrangParams;
 
 /// The report's control period, s (section 4.4: "This time is currently 2 ms").
 pub const DEFAULT_CONTROL_PERIOD: f64 = 0.002;
@@ -80,7 +79,7 @@ impl Stepper {
     /// period (N).
     pub fn advance(
         &self,
-        params: &KrangParams,
+        plant: &Plant,
         state: &State,
         current: f64,
         t0: f64,
@@ -88,7 +87,7 @@ impl Stepper {
     ) -> (State, f64) {
         let t1 = t0 + self.control_period;
         let Some(kick) = impulse.filter(|k| k.force != 0.0 && k.start < t1 && k.end() > t0) else {
-            return (self.integrate(params, state, current, 0.0, self.control_period), 0.0);
+            return (self.integrate(plant, state, current, 0.0, self.control_period), 0.0);
         };
         let snap = SNAP_FRACTION * self.control_period;
         let inside = |t: f64| t > t0 + snap && t < t1 - snap;
@@ -107,7 +106,7 @@ impl Stepper {
             let (a, b) = (w[0], w[1]);
             let mid = 0.5 * (a + b);
             let force = if mid >= kick.start && mid < kick.end() { kick.force } else { 0.0 };
-            s = self.integrate(params, &s, current, force, b - a);
+            s = self.integrate(plant, &s, current, force, b - a);
             impulse_sum += force * (b - a);
         }
         // Divided by the span actually integrated, so that a period wholly inside the window
@@ -116,13 +115,13 @@ impl Stepper {
     }
 
     /// RK4 over `span` seconds in equal substeps no longer than `max_substep`.
-    fn integrate(&self, params: &KrangParams, state: &State, current: f64, force: f64, span: f64) -> State {
+    fn integrate(&self, plant: &Plant, state: &State, current: f64, force: f64, span: f64) -> State {
         // The small slack keeps 2.0000000001 substeps from becoming 3 through rounding.
         let substeps = ((span / self.max_substep) - 1e-9).ceil().max(1.0) as usize;
         let h = span / substeps as f64;
         let mut s = *state;
         for _ in 0..substeps {
-            s = rk4(params, &s, current, force, h);
+            s = rk4(plant, &s, current, force, h);
         }
         s
     }
@@ -142,7 +141,7 @@ pub struct Transition {
 /// One control period of the plant: saturate the commanded current, then hold it over the
 /// period. Every front end (simulate, the environments, rollouts) steps through this.
 pub fn control_step(
-    params: &KrangParams,
+    plant: &Plant,
     stepper: &Stepper,
     max_current: Option<f64>,
     state: &State,
@@ -151,13 +150,14 @@ pub fn control_step(
     impulse: Option<&Impulse>,
 ) -> Transition {
     let current = saturate(command, max_current);
-    let (state, force) = stepper.advance(params, state, current, t0, impulse);
+    let (state, force) = stepper.advance(plant, state, current, t0, impulse);
     Transition { state, current, force }
 }
 
 /// One classical Runge–Kutta step of length `h`.
-pub fn rk4(params: &KrangParams, s: &State, current: f64, force: f64, h: f64) -> State {
-    let f = |x: &State| derivative(params, x, current, force);
+#[inline(always)]
+pub fn rk4(plant: &Plant, s: &State, current: f64, force: f64, h: f64) -> State {
+    let f = |x: &State| plant.derivative(x, current, force);
     let k1 = f(s);
     let k2 = f(&axpy(s, 0.5 * h, &k1));
     let k3 = f(&axpy(s, 0.5 * h, &k2));
@@ -169,6 +169,7 @@ pub fn rk4(params: &KrangParams, s: &State, current: f64, force: f64, h: f64) ->
     out
 }
 
+#[inline(always)]
 fn axpy(s: &State, h: f64, k: &State) -> State {
     [s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3]]
 }
@@ -186,6 +187,7 @@ pub fn saturate(current: f64, max_current: Option<f64>) -> f64 {
 mod tests {
     use super::*;
     use crate::dynamics::energy;
+    use crate::params::KrangParams;
 
     #[test]
     fn energy_is_conserved_without_friction_or_inputs() {
@@ -198,7 +200,7 @@ mod tests {
         let e0 = energy(&p, &s);
         let mut min_cos: f64 = 1.0;
         for k in 0..10_000 {
-            s = stepper.advance(&p, &s, 0.0, k as f64 * 0.002, None).0;
+            s = stepper.advance(&Plant::new(&p), &s, 0.0, k as f64 * 0.002, None).0;
             min_cos = min_cos.min(s[0].cos());
         }
         assert!(min_cos < -0.99, "the body must swing through the bottom");
@@ -213,7 +215,7 @@ mod tests {
         let mut s = [0.0, 0.1, 0.0, 0.0];
         let e0 = energy(&p, &s);
         for k in 0..5_000 {
-            s = stepper.advance(&p, &s, 0.0, k as f64 * 0.002, None).0;
+            s = stepper.advance(&Plant::new(&p), &s, 0.0, k as f64 * 0.002, None).0;
         }
         assert!(energy(&p, &s) < e0);
     }
@@ -227,7 +229,7 @@ mod tests {
         let mut forces = Vec::new();
         let mut s = [0.0; 4];
         for k in 0..5 {
-            let (next, f) = stepper.advance(&p, &s, 0.0, k as f64 * 0.03, Some(&kick));
+            let (next, f) = stepper.advance(&Plant::new(&p), &s, 0.0, k as f64 * 0.03, Some(&kick));
             s = next;
             forces.push(f);
         }
@@ -239,14 +241,14 @@ mod tests {
         let s3 = {
             let mut s = [0.0; 4];
             for k in 0..3 {
-                s = stepper.advance(&p, &s, 0.0, k as f64 * 0.03, Some(&kick)).0;
+                s = stepper.advance(&Plant::new(&p), &s, 0.0, k as f64 * 0.03, Some(&kick)).0;
             }
             s
         };
-        let whole = stepper.advance(&p, &s3, 0.0, 0.09, Some(&kick)).0;
+        let whole = stepper.advance(&Plant::new(&p), &s3, 0.0, 0.09, Some(&kick)).0;
         let fine = Stepper::new(0.01, 0.001).unwrap();
-        let a = fine.advance(&p, &s3, 0.0, 0.09, Some(&kick)).0;
-        let b = Stepper::new(0.02, 0.001).unwrap().advance(&p, &a, 0.0, 0.10, Some(&kick)).0;
+        let a = fine.advance(&Plant::new(&p), &s3, 0.0, 0.09, Some(&kick)).0;
+        let b = Stepper::new(0.02, 0.001).unwrap().advance(&Plant::new(&p), &a, 0.0, 0.10, Some(&kick)).0;
         for i in 0..4 {
             assert!((whole[i] - b[i]).abs() < 1e-12 * b[i].abs().max(1.0), "{whole:?} vs {b:?}");
         }

@@ -1,7 +1,7 @@
 //! The one-shot closed-loop simulation of the report's MATLAB script (section 4): a state
 //! feedback `u = −K s` on the true state, a current limit and one impulse.
 
-use crate::dynamics::State;
+use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
 use crate::integrate::{control_step, Impulse, Stepper};
 use crate::params::KrangParams;
@@ -78,13 +78,14 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
         forces: Vec::with_capacity(steps),
         diverged: false,
     };
+    let plant = Plant::new(&spec.params);
     let mut state = *initial_state;
     trajectory.times.push(0.0);
     trajectory.states.push(state);
     for k in 0..steps {
         let command = spec.gains.map_or(0.0, |gains| -dot(&gains, &state));
         let t0 = k as f64 * period;
-        let next = control_step(&spec.params, &spec.stepper, spec.max_current, &state, command, t0, spec.impulse.as_ref());
+        let next = control_step(&plant, &spec.stepper, spec.max_current, &state, command, t0, spec.impulse.as_ref());
         if !next.state.iter().all(|v| v.is_finite()) {
             trajectory.diverged = true;
             break;

@@ -3,24 +3,11 @@
 //! Each env owns its random generator, so a batch's trajectories are the same whatever the
 //! thread count, and env `i` of a batch is bit-identical to a batch of one seeded the same.
 
-use rayon::prelude::*;
-
 use super::config::EnvConfig;
+pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
 use crate::dynamics::State;
 use crate::error::{KrangError, Result};
-
-/// What happens to an env whose episode ended (Gymnasium's `AutoresetMode`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum AutoresetMode {
-    /// The step after the end resets the env and returns its first observation, reward 0.
-    NextStep,
-    /// The step that ends an episode also resets the env; the ending observation and info
-    /// travel in [`EnvStep::final_observation`] and [`EnvStep::final_info`].
-    SameStep,
-    /// Never: the caller resets ended envs with [`Batch::reset`] and a mask.
-    Disabled,
-}
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -124,31 +111,25 @@ impl Batch {
             .collect())
     }
 
-    /// Steps every env under its commanded current (A) and writes the transitions to `out`.
-    /// The commands are checked (one per env, all finite) before any env moves.
-    pub fn step(&mut self, commands: &[f64], out: &mut Vec<EnvStep>) -> Result<()> {
+    /// Steps every env under its commanded current (A) and writes the transitions to `out`;
+    /// returns how many envs ended an episode under same-step autoreset (their ending
+    /// transitions are in [`EnvSlot::final_transition`]). The commands and the output sizes
+    /// are checked before any env moves.
+    pub fn step(&mut self, commands: &[f64], out: StepOutputs<'_>) -> Result<usize> {
         self.check_len("actions", commands.len())?;
+        self.check_len("outputs", out.len())?;
         if let Some((i, bad)) = commands.iter().enumerate().find(|(_, c)| !c.is_finite()) {
             return Err(KrangError::invalid("actions", format!("must be finite currents in A; env {i} got {bad}")));
         }
-        out.resize(self.slots.len(), EnvStep::default());
-        let config = &self.config;
-        let mode = self.autoreset;
-        let work = |((slot, command), result): ((&mut EnvSlot, &f64), &mut EnvStep)| {
-            *result = step_one(slot, config, mode, *command);
-        };
-        match &self.pool {
-            Some(pool) if self.slots.len() >= 2 * MIN_ENVS_PER_THREAD => pool.install(|| {
-                self.slots
-                    .par_iter_mut()
-                    .zip(commands.par_iter())
-                    .zip(out.par_iter_mut())
-                    .with_min_len(MIN_ENVS_PER_THREAD)
-                    .for_each(work)
-            }),
-            _ => self.slots.iter_mut().zip(commands).zip(out.iter_mut()).for_each(work),
-        }
-        Ok(())
+        let task = Task { config: &self.config, mode: self.autoreset };
+        // Handing work to the pool costs tens of µs: below two threads' worth of envs one
+        // thread steps them all.
+        Ok(match &self.pool {
+            Some(pool) if self.slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
+                pool.install(|| task.step_range(&mut self.slots, commands, out, true))
+            }
+            _ => task.step_range(&mut self.slots, commands, out, false),
+        })
     }
 
     fn check_len(&self, name: &str, len: usize) -> Result<()> {
@@ -160,20 +141,161 @@ impl Batch {
     }
 }
 
-fn step_one(slot: &mut EnvSlot, config: &EnvConfig, mode: AutoresetMode, command: f64) -> EnvStep {
-    if mode == AutoresetMode::NextStep && slot.is_done() {
-        let (observation, info) = slot.reset(config, &ResetOverrides::default());
-        return EnvStep { observation, info, ..EnvStep::default() };
+/// Where a batch step writes its results: one entry, or one row of 4, per env.
+pub struct StepOutputs<'a> {
+    /// Measured states as float32, N × 4.
+    pub observation: &'a mut [f32],
+    /// Rewards, N.
+    pub reward: &'a mut [f64],
+    /// Terminations, N.
+    pub terminated: &'a mut [bool],
+    /// Truncations, N.
+    pub truncated: &'a mut [bool],
+    /// True states, N × 4.
+    pub state: &'a mut [f64],
+    /// Applied currents, A, N.
+    pub current: &'a mut [f64],
+    /// Mean forces, N, N.
+    pub force: &'a mut [f64],
+    /// Episode times, s, N.
+    pub time: &'a mut [f64],
+}
+
+impl<'a> StepOutputs<'a> {
+    /// Number of envs the buffers hold, or `usize::MAX` when their sizes disagree.
+    pub fn len(&self) -> usize {
+        let n = self.reward.len();
+        let rows_ok = self.observation.len() == 4 * n && self.state.len() == 4 * n;
+        let ok = [self.terminated.len(), self.truncated.len(), self.current.len(), self.force.len(), self.time.len()]
+            .iter()
+            .all(|&len| len == n);
+        if rows_ok && ok {
+            n
+        } else {
+            usize::MAX
+        }
     }
-    let mut result = slot.step(config, command);
-    if mode == AutoresetMode::SameStep && (result.terminated || result.truncated) {
-        result.final_observation = Some(result.observation);
-        result.final_info = Some(result.info);
-        let (observation, info) = slot.reset(config, &ResetOverrides::default());
-        result.observation = observation;
-        result.info = info;
+
+    /// Whether the buffers hold no env.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
-    result
+
+    /// The buffers of envs `..mid` and `mid..`.
+    fn split_at(self, mid: usize) -> (StepOutputs<'a>, StepOutputs<'a>) {
+        let (observation, observation_r) = self.observation.split_at_mut(4 * mid);
+        let (reward, reward_r) = self.reward.split_at_mut(mid);
+        let (terminated, terminated_r) = self.terminated.split_at_mut(mid);
+        let (truncated, truncated_r) = self.truncated.split_at_mut(mid);
+        let (state, state_r) = self.state.split_at_mut(4 * mid);
+        let (current, current_r) = self.current.split_at_mut(mid);
+        let (force, force_r) = self.force.split_at_mut(mid);
+        let (time, time_r) = self.time.split_at_mut(mid);
+        (
+            StepOutputs { observation, reward, terminated, truncated, state, current, force, time },
+            StepOutputs {
+                observation: observation_r,
+                reward: reward_r,
+                terminated: terminated_r,
+                truncated: truncated_r,
+                state: state_r,
+                current: current_r,
+                force: force_r,
+                time: time_r,
+            },
+        )
+    }
+
+    fn write(&mut self, i: usize, step: &EnvStep) {
+        for (j, v) in step.observation.iter().enumerate() {
+            // The plant runs in float64; observations are float32 by the Gymnasium convention.
+            self.observation[4 * i + j] = *v as f32;
+        }
+        self.state[4 * i..4 * i + 4].copy_from_slice(&step.info.state);
+        self.reward[i] = step.reward;
+        self.terminated[i] = step.terminated;
+        self.truncated[i] = step.truncated;
+        self.current[i] = step.info.current;
+        self.force[i] = step.info.force;
+        self.time[i] = step.info.time;
+    }
+}
+
+/// Owned buffers for [`StepOutputs`], to be handed over to the caller after a step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepArrays {
+    pub observation: Vec<f32>,
+    pub reward: Vec<f64>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    pub state: Vec<f64>,
+    pub current: Vec<f64>,
+    pub force: Vec<f64>,
+    pub time: Vec<f64>,
+}
+
+impl StepArrays {
+    /// Zeroed buffers for `n` envs.
+    pub fn zeros(n: usize) -> Self {
+        StepArrays {
+            observation: vec![0.0; 4 * n],
+            reward: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            state: vec![0.0; 4 * n],
+            current: vec![0.0; n],
+            force: vec![0.0; n],
+            time: vec![0.0; n],
+        }
+    }
+
+    /// Borrowed views for [`Batch::step`].
+    pub fn outputs(&mut self) -> StepOutputs<'_> {
+        StepOutputs {
+            observation: &mut self.observation,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            state: &mut self.state,
+            current: &mut self.current,
+            force: &mut self.force,
+            time: &mut self.time,
+        }
+    }
+}
+
+/// What every env of a step shares.
+#[derive(Clone, Copy)]
+struct Task<'a> {
+    config: &'a EnvConfig,
+    mode: AutoresetMode,
+}
+
+impl Task<'_> {
+    /// Steps `slots`, writing to `out`; when `parallel`, halves are stepped on the pool's
+    /// threads down to `MIN_ENVS_PER_THREAD` envs, so results are written in place by
+    /// whichever thread steps the env and never depend on the thread count.
+    fn step_range(self, slots: &mut [EnvSlot], commands: &[f64], out: StepOutputs<'_>, parallel: bool) -> usize {
+        if parallel && slots.len() >= 2 * MIN_ENVS_PER_THREAD {
+            let mid = slots.len() / 2;
+            let (left, right) = slots.split_at_mut(mid);
+            let (commands_left, commands_right) = commands.split_at(mid);
+            let (out_left, out_right) = out.split_at(mid);
+            let (a, b) = rayon::join(
+                || self.step_range(left, commands_left, out_left, true),
+                || self.step_range(right, commands_right, out_right, true),
+            );
+            return a + b;
+        }
+        let mut out = out;
+        let mut finals = 0;
+        for (i, (slot, command)) in slots.iter_mut().zip(commands).enumerate() {
+            let step = slot.step_autoreset(self.config, self.mode, *command);
+            finals += usize::from(slot.final_transition().is_some());
+            out.write(i, &step);
+        }
+        finals
+    }
 }
 
 #[cfg(test)]
@@ -184,15 +306,15 @@ mod tests {
         EnvConfig { noise_std: [0.01, 0.02, 0.0, 0.0], max_episode_steps: Some(300), ..EnvConfig::default() }
     }
 
-    fn run(batch: &mut Batch, steps: usize) -> Vec<Vec<EnvStep>> {
-        let mut out = Vec::new();
-        let mut all = Vec::new();
+    fn run(batch: &mut Batch, steps: usize) -> Vec<StepArrays> {
         let commands: Vec<f64> = (0..batch.num_envs()).map(|i| (i as f64 * 0.7).sin() * 20.0).collect();
-        for _ in 0..steps {
-            batch.step(&commands, &mut out).unwrap();
-            all.push(out.clone());
-        }
-        all
+        (0..steps)
+            .map(|_| {
+                let mut out = StepArrays::zeros(batch.num_envs());
+                batch.step(&commands, out.outputs()).unwrap();
+                out
+            })
+            .collect()
     }
 
     #[test]
@@ -212,13 +334,16 @@ mod tests {
         let mut single = Batch::new(noisy_config(), 1, AutoresetMode::NextStep, 1).unwrap();
         single.seed(&[(0, seeds[i].1)]).unwrap();
         single.reset(None, &[ResetOverrides::default()]).unwrap();
-        let mut out = Vec::new();
         let command = (i as f64 * 0.7).sin() * 20.0;
         for (k, step) in a.iter().enumerate() {
-            single.step(&[command], &mut out).unwrap();
-            assert_eq!(out[0], step[i], "step {k}");
+            let mut out = StepArrays::zeros(1);
+            single.step(&[command], out.outputs()).unwrap();
+            assert_eq!(out.state[..], step.state[4 * i..4 * i + 4], "step {k}");
+            assert_eq!(out.observation[..], step.observation[4 * i..4 * i + 4], "step {k}");
+            assert_eq!(out.reward[0], step.reward[i], "step {k}");
+            assert_eq!((out.terminated[0], out.truncated[0]), (step.terminated[i], step.truncated[i]));
         }
-        assert!(a.iter().any(|s| s[i].truncated || s[i].terminated), "an episode must end");
+        assert!(a.iter().any(|s| s.truncated[i] || s.terminated[i]), "an episode must end");
     }
 
     #[test]
@@ -227,11 +352,14 @@ mod tests {
         let mut batch = Batch::new(config, 2, AutoresetMode::SameStep, 1).unwrap();
         batch.reset(None, &[ResetOverrides::default()]).unwrap();
         let steps = run(&mut batch, 5);
-        let last = &steps[4][0];
-        assert!(last.truncated);
-        assert!(last.final_observation.is_some());
-        assert_eq!(last.info.time, 0.0, "the returned observation belongs to the new episode");
-        assert!((last.final_info.unwrap().time - 0.01).abs() < 1e-15);
+        let last = &steps[4];
+        assert!(last.truncated[0]);
+        let (_, final_info) = batch.slot(0).and_then(|s| s.final_transition()).copied().unwrap();
+        assert_eq!(last.time[0], 0.0, "the returned observation belongs to the new episode");
+        assert!((final_info.time - 0.01).abs() < 1e-15);
+        let mut out = StepArrays::zeros(2);
+        assert_eq!(batch.step(&[0.0, 0.0], out.outputs()).unwrap(), 0);
+        assert!(batch.slot(0).unwrap().final_transition().is_none(), "cleared on the next step");
     }
 
     #[test]
@@ -239,9 +367,11 @@ mod tests {
         let mut batch = Batch::new(EnvConfig::default(), 2, AutoresetMode::Disabled, 1).unwrap();
         batch.reset(None, &[ResetOverrides::default()]).unwrap();
         let before: Vec<_> = batch.slots().iter().map(|s| *s.state()).collect();
-        let mut out = Vec::new();
-        assert!(batch.step(&[0.0, f64::NAN], &mut out).is_err());
-        assert!(batch.step(&[0.0], &mut out).is_err());
+        let mut out = StepArrays::zeros(2);
+        assert!(batch.step(&[0.0, f64::NAN], out.outputs()).is_err());
+        assert!(batch.step(&[0.0], out.outputs()).is_err());
+        let mut short = StepArrays::zeros(1);
+        assert!(batch.step(&[0.0, 0.0], short.outputs()).is_err());
         let after: Vec<_> = batch.slots().iter().map(|s| *s.state()).collect();
         assert_eq!(before, after);
     }

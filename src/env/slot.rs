@@ -7,7 +7,7 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::EnvConfig;
-use crate::dynamics::State;
+use crate::dynamics::{Plant, State};
 use crate::integrate::{control_step, Impulse};
 use crate::params::KrangParams;
 
@@ -48,18 +48,26 @@ pub struct EnvStep {
     pub truncated: bool,
     /// True state, applied current and force, time.
     pub info: StepInfo,
-    /// Under same-step autoreset: the last observation of the episode that just ended (then
-    /// `observation` and `info` belong to the new episode).
-    pub final_observation: Option<State>,
-    /// Under same-step autoreset: the last info of the episode that just ended.
-    pub final_info: Option<StepInfo>,
+}
+
+/// What happens to an env whose episode ended (Gymnasium's `AutoresetMode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AutoresetMode {
+    /// The step after the end resets the env and returns its first observation, reward 0.
+    NextStep,
+    /// The step that ends an episode also resets the env; the ending observation and info
+    /// are kept in [`EnvSlot::final_transition`].
+    SameStep,
+    /// Never: the caller resets ended envs.
+    Disabled,
 }
 
 /// One environment.
 #[derive(Debug, Clone)]
 pub struct EnvSlot {
     rng: Xoshiro256PlusPlus,
-    params: KrangParams,
+    /// The true plant of the current episode.
+    plant: Plant,
     state: State,
     impulse: Option<Impulse>,
     steps: u64,
@@ -67,6 +75,9 @@ pub struct EnvSlot {
     done: bool,
     /// The last observation and info handed out, for batch resets that leave this env alone.
     last: (State, StepInfo),
+    /// Under same-step autoreset, the last observation and info of the episode that the last
+    /// step ended (the step itself returned the new episode's first ones).
+    final_transition: Option<(State, StepInfo)>,
 }
 
 impl EnvSlot {
@@ -74,12 +85,13 @@ impl EnvSlot {
     pub fn new(seed: u64) -> Self {
         EnvSlot {
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
-            params: KrangParams::default(),
+            plant: Plant::new(&KrangParams::default()),
             state: [0.0; 4],
             impulse: None,
             steps: 0,
             done: true,
             last: ([0.0; 4], StepInfo::default()),
+            final_transition: None,
         }
     }
 
@@ -90,7 +102,7 @@ impl EnvSlot {
 
     /// The true parameters of the current episode.
     pub fn params(&self) -> &KrangParams {
-        &self.params
+        self.plant.params()
     }
 
     /// The current episode's kick, if any.
@@ -106,6 +118,12 @@ impl EnvSlot {
     /// The last observation and info this env handed out.
     pub fn last(&self) -> &(State, StepInfo) {
         &self.last
+    }
+
+    /// Under same-step autoreset: the ending observation and info, if the last step ended an
+    /// episode.
+    pub fn final_transition(&self) -> Option<&(State, StepInfo)> {
+        self.final_transition.as_ref()
     }
 
     /// Whether the episode ended on the last step.
@@ -138,7 +156,7 @@ impl EnvSlot {
             *s = uniform(&mut self.rng, -half_width, half_width);
         }
         let drawn_kick = self.draw_kick(config);
-        self.params = overrides.params.unwrap_or(params);
+        self.plant = Plant::new(&overrides.params.unwrap_or(params));
         self.state = overrides.initial_state.unwrap_or(state);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
         self.steps = 0;
@@ -169,7 +187,7 @@ impl EnvSlot {
     pub fn step(&mut self, config: &EnvConfig, command: f64) -> EnvStep {
         let t0 = self.time(config);
         let transition = control_step(
-            &self.params,
+            &self.plant,
             &config.stepper,
             config.max_current,
             &self.state,
@@ -196,9 +214,25 @@ impl EnvSlot {
             terminated,
             truncated,
             info,
-            final_observation: None,
-            final_info: None,
         }
+    }
+
+    /// One step of a batch under `mode`: an env that ended is reset on the next step
+    /// (next-step), on the same step (same-step, keeping the ending transition) or never.
+    pub fn step_autoreset(&mut self, config: &EnvConfig, mode: AutoresetMode, command: f64) -> EnvStep {
+        self.final_transition = None;
+        if mode == AutoresetMode::NextStep && self.done {
+            let (observation, info) = self.reset(config, &ResetOverrides::default());
+            return EnvStep { observation, info, ..EnvStep::default() };
+        }
+        let mut result = self.step(config, command);
+        if mode == AutoresetMode::SameStep && (result.terminated || result.truncated) {
+            self.final_transition = Some((result.observation, result.info));
+            let (observation, info) = self.reset(config, &ResetOverrides::default());
+            result.observation = observation;
+            result.info = info;
+        }
+        result
     }
 
     /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in

@@ -12,9 +12,9 @@ use super::params::{params_or_default, PyKrangParams};
 use super::physics::impulse_from_tuple;
 use super::to_py_err;
 use crate::dynamics::State;
-use crate::env::batch::{AutoresetMode, Batch};
+use crate::env::batch::{AutoresetMode, Batch, StepArrays};
 use crate::env::config::{EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_INITIAL_TILT, DEFAULT_PHI_LIMIT};
-use crate::env::slot::{EnvStep, ResetOverrides, StepInfo};
+use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_CURRENT, DEFAULT_MAX_SUBSTEP};
 
 /// The task shared by all envs of a batch (see the `.pyi` stub for every argument).
@@ -139,7 +139,6 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
 #[pyclass(name = "Batch", module = "krang_env._core")]
 pub struct PyBatch {
     inner: Batch,
-    out: Vec<EnvStep>,
 }
 
 fn observation_f32(observations: impl Iterator<Item = State>) -> Vec<f32> {
@@ -177,7 +176,7 @@ impl PyBatch {
     #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=1))]
     fn new(config: PyRef<'_, PyTaskConfig>, num_envs: usize, autoreset: &str, num_threads: usize) -> PyResult<Self> {
         let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads).map_err(to_py_err)?;
-        Ok(PyBatch { inner: batch, out: Vec::new() })
+        Ok(PyBatch { inner: batch })
     }
 
     /// Number of envs.
@@ -241,23 +240,27 @@ impl PyBatch {
             return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
         }
         let commands: Vec<f64> = actions.as_array().iter().copied().collect();
-        let (inner, out) = (&mut self.inner, &mut self.out);
-        py.detach(|| inner.step(&commands, out)).map_err(to_py_err)?;
-        let out = &self.out;
-        let observations = rows4_out(py, observation_f32(out.iter().map(|s| s.observation)))?;
-        let rewards = vector_out(py, out.iter().map(|s| s.reward).collect());
-        let terminated = bool_out(py, out.iter().map(|s| s.terminated).collect());
-        let truncated = bool_out(py, out.iter().map(|s| s.truncated).collect());
-        let infos: Vec<StepInfo> = out.iter().map(|s| s.info).collect();
-        let finals = if out.iter().any(|s| s.final_observation.is_some()) {
-            let mask = bool_out(py, out.iter().map(|s| s.final_observation.is_some()).collect());
-            let final_obs = rows4_out(py, observation_f32(out.iter().map(|s| s.final_observation.unwrap_or_default())))?;
-            let final_infos: Vec<StepInfo> = out.iter().map(|s| s.final_info.unwrap_or_default()).collect();
-            Some((mask, final_obs, info_arrays(py, &final_infos)?))
-        } else {
-            None
-        };
-        (observations, rewards, terminated, truncated, info_arrays(py, &infos)?, finals).into_pyobject(py)
+        let inner = &mut self.inner;
+        let (out, finals) = py.detach(|| {
+            let mut out = StepArrays::zeros(n);
+            inner.step(&commands, out.outputs()).map(|finals| (out, finals))
+        }).map_err(to_py_err)?;
+        let finals = if finals > 0 { Some(self.final_transitions(py)?) } else { None };
+        let infos = (
+            rows4_out(py, out.state)?,
+            vector_out(py, out.current),
+            vector_out(py, out.force),
+            vector_out(py, out.time),
+        );
+        (
+            rows4_out(py, out.observation)?,
+            vector_out(py, out.reward),
+            bool_out(py, out.terminated),
+            bool_out(py, out.truncated),
+            infos,
+            finals,
+        )
+            .into_pyobject(py)
     }
 
     /// Steps a batch of one: `(obs, reward, terminated, truncated, info)` like `Env.step`.
@@ -270,10 +273,16 @@ impl PyBatch {
             return Err(PyValueError::new_err(format!("action must be one current in A, shape (1,), got shape {shape:?}")));
         }
         let command: Vec<f64> = action.as_array().iter().copied().collect();
-        self.inner.step(&command, &mut self.out).map_err(to_py_err)?;
-        let step = &self.out[0];
-        let observation = Array1::from_vec(step.observation.map(|v| v as f32).to_vec()).into_pyarray(py);
-        (observation, step.reward, step.terminated, step.truncated, info_dict(py, &step.info)?).into_pyobject(py)
+        let mut out = StepArrays::zeros(1);
+        self.inner.step(&command, out.outputs()).map_err(to_py_err)?;
+        let info = StepInfo {
+            state: [out.state[0], out.state[1], out.state[2], out.state[3]],
+            current: out.current[0],
+            force: out.force[0],
+            time: out.time[0],
+        };
+        let observation = Array1::from_vec(out.observation).into_pyarray(py);
+        (observation, out.reward[0], out.terminated[0], out.truncated[0], info_dict(py, &info)?).into_pyobject(py)
     }
 
     /// True state of env `index`.
@@ -298,6 +307,15 @@ impl PyBatch {
 }
 
 impl PyBatch {
+    /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.
+    fn final_transitions<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f32>>, InfoArrays<'py>)> {
+        let finals: Vec<Option<&(State, StepInfo)>> = self.inner.slots().iter().map(|s| s.final_transition()).collect();
+        let mask = bool_out(py, finals.iter().map(Option::is_some).collect());
+        let observations = observation_f32(finals.iter().map(|f| f.map_or([0.0; 4], |(o, _)| *o)));
+        let infos: Vec<StepInfo> = finals.iter().map(|f| f.map_or_else(StepInfo::default, |(_, i)| *i)).collect();
+        Ok((mask, rows4_out(py, observations)?, info_arrays(py, &infos)?))
+    }
+
     fn slot(&self, index: usize) -> PyResult<&crate::env::slot::EnvSlot> {
         self.inner
             .slot(index)
