@@ -39,7 +39,7 @@ except ImportError as error:  # pragma: no cover - exercised in a subprocess by 
     ) from error
 
 from krang_env._core import Batch
-from krang_env.envs.task import check_options, make_task_config, native_seed, single_spaces
+from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
 from krang_env.envs.vector import default_num_threads
 from krang_env.registration import MAX_EPISODE_STEPS
 from krang_env.rendering import render_frame
@@ -142,7 +142,7 @@ class KrangVecEnv(VecEnv):
             task = {k: copy.deepcopy(v) for k, v in self.spec.kwargs.items() if k != "render_mode"}
         task.update(task_kwargs)
         threads = default_num_threads(n) if num_threads is None else num_threads
-        self._config = make_task_config(max_episode_steps=max_episode_steps, **task)
+        self._config = build_task_config("KrangVecEnv", task, max_episode_steps)
         self._batch = Batch(self._config, n, autoreset="SameStep", num_threads=threads)
         self._render_mode = render_mode
         self._native_seeded = np.zeros(n, dtype=bool)

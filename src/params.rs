@@ -67,6 +67,29 @@ const FIELDS: [(&str, Bound); 13] = [
     ("coulomb_static", Bound::NonNegative),
 ];
 
+/// `match name { "wheel_mass" => Ok(&self.wheel_mass), … }` for every field, borrowed with
+/// `&` or `&mut`: one list of names for both accessors.
+macro_rules! field_match {
+    ($self:ident, $name:ident, $($borrow:tt)+) => {
+        match $name {
+            "wheel_mass" => Ok($($borrow)+ $self.wheel_mass),
+            "body_mass" => Ok($($borrow)+ $self.body_mass),
+            "viscous_friction" => Ok($($borrow)+ $self.viscous_friction),
+            "body_inertia" => Ok($($borrow)+ $self.body_inertia),
+            "gravity" => Ok($($borrow)+ $self.gravity),
+            "com_height" => Ok($($borrow)+ $self.com_height),
+            "torque_per_amp" => Ok($($borrow)+ $self.torque_per_amp),
+            "wheel_radius" => Ok($($borrow)+ $self.wheel_radius),
+            "wheel_inertia" => Ok($($borrow)+ $self.wheel_inertia),
+            "rotor_inertia" => Ok($($borrow)+ $self.rotor_inertia),
+            "gear_ratio" => Ok($($borrow)+ $self.gear_ratio),
+            "coulomb_kinetic" => Ok($($borrow)+ $self.coulomb_kinetic),
+            "coulomb_static" => Ok($($borrow)+ $self.coulomb_static),
+            _ => Err(unknown_field($name)),
+        }
+    };
+}
+
 impl Default for KrangParams {
     fn default() -> Self {
         let wheel_radius = 10.0 * 0.0254;
@@ -128,41 +151,11 @@ impl KrangParams {
     }
 
     fn field_ref(&self, name: &str) -> Result<&f64> {
-        Ok(match name {
-            "wheel_mass" => &self.wheel_mass,
-            "body_mass" => &self.body_mass,
-            "viscous_friction" => &self.viscous_friction,
-            "body_inertia" => &self.body_inertia,
-            "gravity" => &self.gravity,
-            "com_height" => &self.com_height,
-            "torque_per_amp" => &self.torque_per_amp,
-            "wheel_radius" => &self.wheel_radius,
-            "wheel_inertia" => &self.wheel_inertia,
-            "rotor_inertia" => &self.rotor_inertia,
-            "gear_ratio" => &self.gear_ratio,
-            "coulomb_kinetic" => &self.coulomb_kinetic,
-            "coulomb_static" => &self.coulomb_static,
-            _ => return Err(unknown_field(name)),
-        })
+        field_match!(self, name, &)
     }
 
     fn field_mut(&mut self, name: &str) -> Result<&mut f64> {
-        Ok(match name {
-            "wheel_mass" => &mut self.wheel_mass,
-            "body_mass" => &mut self.body_mass,
-            "viscous_friction" => &mut self.viscous_friction,
-            "body_inertia" => &mut self.body_inertia,
-            "gravity" => &mut self.gravity,
-            "com_height" => &mut self.com_height,
-            "torque_per_amp" => &mut self.torque_per_amp,
-            "wheel_radius" => &mut self.wheel_radius,
-            "wheel_inertia" => &mut self.wheel_inertia,
-            "rotor_inertia" => &mut self.rotor_inertia,
-            "gear_ratio" => &mut self.gear_ratio,
-            "coulomb_kinetic" => &mut self.coulomb_kinetic,
-            "coulomb_static" => &mut self.coulomb_static,
-            _ => return Err(unknown_field(name)),
-        })
+        field_match!(self, name, &mut)
     }
 
     /// `η² I_m`: the rotor inertia reflected through the gearbox, kg·m².

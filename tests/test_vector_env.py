@@ -526,3 +526,22 @@ def test_render_without_mode_returns_none():
     venv = KrangBalanceVectorEnv(2)
     venv.reset(seed=0)
     assert venv.render() is None
+
+
+def test_masked_reset_reports_infos_only_for_the_reset_envs_and_needs_one_env():
+    env = KrangBalanceVectorEnv(3, autoreset_mode=AutoresetMode.DISABLED)
+    env.reset(seed=0)
+    env.step(np.zeros(3))
+    mask = np.array([False, True, False])
+    _, infos = env.reset(options={"reset_mask": mask})
+    assert np.array_equal(infos["_state"], mask)
+    assert infos["time"][1] == 0.0 and infos["time"][0] > 0.0
+    with pytest.raises(ValueError, match="reset_mask"):
+        env.reset(options={"reset_mask": np.zeros(3, dtype=bool)})
+
+
+def test_unknown_task_keyword_names_the_class():
+    with pytest.raises(TypeError, match="KrangBalanceVectorEnv.*'mass'"):
+        KrangBalanceVectorEnv(2, mass=3.0)
+    with pytest.raises(TypeError, match="KrangBalanceEnv.*'mass'"):
+        gym.make("KrangBalance-v0", mass=3.0)

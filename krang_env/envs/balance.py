@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from krang_env._core import Batch
-from krang_env.envs.task import check_options, make_task_config, native_seed, single_spaces
+from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
 from krang_env.rendering import HumanViewer, render_frame
 
 
@@ -116,7 +116,7 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self._config = make_task_config(**task)
+        self._config = build_task_config("KrangBalanceEnv", task)
         self._batch = Batch(self._config, 1, autoreset="Disabled")
         self.observation_space, self.action_space = single_spaces(self._config)
         self._native_seeded = False

@@ -41,9 +41,17 @@ def _real(name: str, value: Any) -> float:
     return float(value)
 
 
-def task_arguments() -> frozenset[str]:
-    """Names of the task keyword arguments every Krang env accepts."""
-    return frozenset(inspect.signature(make_task_config).parameters) - {"max_episode_steps"}
+def build_task_config(owner: str, task: Mapping[str, Any], max_episode_steps: Optional[int] = None) -> TaskConfig:
+    """:func:`make_task_config` for the env class ``owner``: an unknown keyword is a TypeError
+    that names the class and lists the valid task arguments."""
+    valid = set(inspect.signature(make_task_config).parameters) - {"max_episode_steps"}
+    unknown = sorted(set(task) - valid)
+    if unknown:
+        raise TypeError(
+            f"{owner} got unexpected keyword argument(s) {', '.join(map(repr, unknown))}; "
+            f"valid task arguments: {', '.join(sorted(valid))}"
+        )
+    return make_task_config(max_episode_steps=max_episode_steps, **task)
 
 
 def _four(name: str, value: Any) -> list[float]:

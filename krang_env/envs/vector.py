@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from krang_env._core import Batch
-from krang_env.envs.task import check_options, make_task_config, native_seed, single_spaces
+from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
 from krang_env.rendering import render_frame
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
@@ -64,7 +64,7 @@ class KrangBalanceVectorEnv(VectorEnv):
                 f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {autoreset_mode!r}"
             ) from None
         threads = default_num_threads(int(num_envs)) if num_threads is None else num_threads
-        self._config = make_task_config(max_episode_steps=max_episode_steps, **task)
+        self._config = build_task_config("KrangBalanceVectorEnv", task, max_episode_steps)
         self._batch = Batch(self._config, int(num_envs), autoreset=mode.value, num_threads=threads)
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
@@ -92,12 +92,13 @@ class KrangBalanceVectorEnv(VectorEnv):
         """The native batch (for the SB3 adapter and the evaluation tools)."""
         return self._batch
 
-    def _seed_envs(self, seed: Union[int, list, None], mask: Optional[np.ndarray]) -> None:
+    def _native_seeds(self, seed: Union[int, list, None], mask: Optional[np.ndarray]) -> list[tuple[int, int]]:
+        """`(index, native seed)` for each env that `seed` reseeds (checked before any change)."""
         indices = range(self.num_envs) if mask is None else np.flatnonzero(mask).tolist()
         if seed is None:
             if self._native_seeded:
-                return
-            seeds = [None] * self.num_envs
+                return []
+            seeds: list = [None] * self.num_envs
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(self.num_envs)]
         elif isinstance(seed, (list, tuple)) and len(seed) == self.num_envs:
@@ -105,8 +106,7 @@ class KrangBalanceVectorEnv(VectorEnv):
         else:
             raise ValueError(f"seed must be None, an int or a list of {self.num_envs} ints, got {seed!r}")
         # Each env's stream is drawn from its own np_random, as KrangBalanceEnv draws its own.
-        self._batch.seed([(i, native_seed(seeding.np_random(seeds[i])[0])) for i in indices])
-        self._native_seeded = True
+        return [(i, native_seed(seeding.np_random(seeds[i])[0])) for i in indices]
 
     def reset(self, *, seed: Union[int, list, None] = None, options: Optional[dict[str, Any]] = None):
         native = check_options(options, num_envs=self.num_envs)
@@ -115,11 +115,17 @@ class KrangBalanceVectorEnv(VectorEnv):
             mask = np.asarray(options["reset_mask"])
             if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},)")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must select at least one env")
             native["mask"] = mask.tolist()
+        seeds = self._native_seeds(seed, mask)
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
-        self._seed_envs(seed, mask)
+        if seeds:
+            self._batch.seed(seeds)
+            self._native_seeded = True
         obs, info = self._batch.reset(**native)
-        return obs, self._infos(info)
+        # As SyncVectorEnv: after a masked reset only the reset envs report an info.
+        return obs, self._infos(info, mask)
 
     def step(self, actions):
         obs, rewards, terminated, truncated, info, final = self._batch.step(actions)
