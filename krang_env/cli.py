@@ -34,7 +34,11 @@ def main(argv: Optional[list[str]] = None) -> int:
     if ns.command == "evaluate":
         from krang_env.evaluation import cli as run_evaluate
         return run_evaluate(ns.args)
-    from krang_env.reproduce import main as run_reproduce
+    try:
+        from krang_env.reproduce import main as run_reproduce
+    except ImportError as err:
+        print(f"krang-env reproduce needs matplotlib ({err}); install it with: pip install \"krang-env[plots]\"", file=sys.stderr)
+        return 1
     return run_reproduce(ns.args)
 
 
