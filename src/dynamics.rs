@@ -132,9 +132,10 @@ pub fn derivative(params: &KrangParams, state: &State, current: f64, force: f64)
     Plant::new(params).derivative(state, current, force)
 }
 
-/// Total mechanical energy, J: `½(M+m)ẋ² + m l ẋ φ̇ cos φ + ½(m l² + I)φ̇² + ½ I_w (ẋ/r)²
-/// + ½ η² I_m (ẋ/r − φ̇)² + m g l cos φ`. Conserved by [`derivative`] when `b`, `μ_k`, `μ_s`,
-/// the current and the force are all zero: a check of the whole derivation at once.
+/// Total mechanical energy, J:
+/// `½(M+m)ẋ² + m l ẋ φ̇ cos φ + ½(m l² + I)φ̇² + ½ I_w (ẋ/r)² + ½ η² I_m (ẋ/r − φ̇)² + m g l cos φ`.
+/// Conserved by [`derivative`] when `b`, `μ_k`, `μ_s`, the current and the force are all zero:
+/// a check of the whole derivation at once.
 pub fn energy(params: &KrangParams, state: &State) -> f64 {
     let [phi, phi_rate, _, x_rate] = *state;
     let p = params;
@@ -194,9 +195,7 @@ mod tests {
 
     #[test]
     fn static_friction_holds_the_wheel_and_breaks_away() {
-        let mut p = KrangParams::default();
-        p.coulomb_static = 0.5;
-        p.coulomb_kinetic = 0.3;
+        let p = KrangParams { coulomb_static: 0.5, coulomb_kinetic: 0.3, ..KrangParams::default() };
         let small = derivative(&p, &[0.0; 4], 1.0, 0.0);
         assert!(small[3].abs() < 1e-12, "a small current cannot overcome static friction");
         let large = derivative(&p, &[0.0; 4], 5000.0, 0.0);

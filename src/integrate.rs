@@ -193,8 +193,7 @@ mod tests {
     fn energy_is_conserved_without_friction_or_inputs() {
         // Full swings through the bottom over 20 s: E drifts only by RK4's truncation error.
         const RELATIVE_DRIFT_TOL: f64 = 1e-7;
-        let mut p = KrangParams::default();
-        p.viscous_friction = 0.0;
+        let p = KrangParams { viscous_friction: 0.0, ..KrangParams::default() };
         let stepper = Stepper::default();
         let mut s = [0.0, 0.1, 0.0, 0.0];
         let e0 = energy(&p, &s);

@@ -60,8 +60,8 @@ mod tests {
 
     #[test]
     fn jacobian_matches_central_differences() {
-        let mut p = KrangParams::default();
-        p.viscous_friction = 2.5; // make the friction column clearly non-zero
+        // A larger b makes the friction column clearly non-zero.
+        let p = KrangParams { viscous_friction: 2.5, ..KrangParams::default() };
         let lin = linearize(&p);
         let f = |s: &[f64; 4], u: f64, force: f64| derivative(&p, s, u, force);
         for j in 0..4 {

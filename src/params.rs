@@ -231,11 +231,7 @@ mod tests {
                 }
             }
         }
-        let mut p = KrangParams::default();
-        p.body_mass = 0.0;
-        assert!(p.validate().is_err());
-        p = KrangParams::default();
-        p.viscous_friction = 0.0;
-        assert!(p.validate().is_ok());
+        assert!(KrangParams { body_mass: 0.0, ..KrangParams::default() }.validate().is_err());
+        assert!(KrangParams { viscous_friction: 0.0, ..KrangParams::default() }.validate().is_ok());
     }
 }

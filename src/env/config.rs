@@ -80,8 +80,8 @@ impl RewardWeights {
     /// The reward for the state reached and the current applied.
     pub fn reward(&self, state: &[f64; 4], current: f64) -> f64 {
         let mut cost = self.current * current * current;
-        for i in 0..4 {
-            cost += self.state[i] * state[i] * state[i];
+        for (weight, s) in self.state.iter().zip(state) {
+            cost += weight * s * s;
         }
         1.0 - (cost / self.cost_scale).min(1.0)
     }
@@ -206,7 +206,8 @@ mod tests {
 
     #[test]
     fn invalid_fields_are_named() {
-        let cases: Vec<(&str, Box<dyn Fn(&mut EnvConfig)>)> = vec![
+        type Mutation = Box<dyn Fn(&mut EnvConfig)>;
+        let cases: Vec<(&str, Mutation)> = vec![
             ("max_current", Box::new(|c| c.max_current = Some(-1.0))),
             ("phi_limit", Box::new(|c| c.phi_limit = f64::NAN)),
             ("noise_std", Box::new(|c| c.noise_std[0] = -0.1)),

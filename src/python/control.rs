@@ -12,6 +12,7 @@ use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOI
 use crate::kalman_bank::KalmanBank;
 
 type LqrOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<Complex64>>);
+type MatrixPair<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
 
 fn lqr_out<'py>(py: Python<'py>, solution: LqrSolution) -> LqrOut<'py> {
     let eigenvalues: Array1<Complex64> =
@@ -44,7 +45,7 @@ fn dlqr_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, Q: ArrayArg
 #[pyfunction]
 #[pyo3(name = "discretize", signature = (A, B, dt))]
 #[allow(non_snake_case)]
-fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: f64) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: f64) -> PyResult<MatrixPair<'py>> {
     let (a, b) = (matrix("A", &A)?, matrix("B", &B)?);
     let (ad, bd) = crate::control::discretize(&a, &b, dt).map_err(to_py_err)?;
     Ok((matrix_out(py, &ad), matrix_out(py, &bd)))

@@ -146,6 +146,9 @@ fn observation_f32(observations: impl Iterator<Item = State>) -> Vec<f32> {
     observations.flat_map(|o| o.map(|v| v as f32)).collect()
 }
 
+/// `(mask, final_obs, final_info_arrays)` of a same-step autoreset.
+type FinalArrays<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f32>>, InfoArrays<'py>);
+
 type InfoArrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 fn info_arrays<'py>(py: Python<'py>, infos: &[StepInfo]) -> PyResult<InfoArrays<'py>> {
@@ -308,7 +311,7 @@ impl PyBatch {
 
 impl PyBatch {
     /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.
-    fn final_transitions<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f32>>, InfoArrays<'py>)> {
+    fn final_transitions<'py>(&self, py: Python<'py>) -> PyResult<FinalArrays<'py>> {
         let finals: Vec<Option<&(State, StepInfo)>> = self.inner.slots().iter().map(|s| s.final_transition()).collect();
         let mask = bool_out(py, finals.iter().map(Option::is_some).collect());
         let observations = observation_f32(finals.iter().map(|f| f.map_or([0.0; 4], |(o, _)| *o)));
