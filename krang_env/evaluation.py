@@ -805,7 +805,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
     parser.add_argument("--num-threads", type=int, default=None, help="native threads (default: automatic)")
     parser.add_argument("--csv", metavar="PATH", help="also write the results as CSV")
-    parser.add_argument("--progress", action="store_true", help="show a progress bar")
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="show a progress bar (default: on a terminal, for more than a few scenarios)",
+    )
     parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     return parser
 
@@ -829,7 +834,9 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
         selected = names(args.group) if args.group else (args.scenarios or None)
         bound = "auto" if args.action_bound is None else args.action_bound
         policy = make_policy(args.policy, vecnormalize=args.vecnormalize, action_bound=bound)
-        results = evaluate(policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=args.progress)
+        # Long runs show their progress on a terminal unless asked not to.
+        progress = args.progress if args.progress is not None else (sys.stderr.isatty() and len(selected if selected is not None else SCENARIOS) > 4)
+        results = evaluate(policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=progress)
     except (KeyError, ValueError, TypeError, FileNotFoundError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         print(f"krang-env evaluate: error: {message}", file=sys.stderr)
