@@ -7,6 +7,7 @@
 //! mass along the body's normal `i`, which points toward +x when the body is upright.
 
 use crate::params::KrangParams;
+use crate::sincos::{sin_cos, sin_cos_lanes};
 
 /// The plant state `[φ, φ̇, x, ẋ]` (the report's `x1..x4`): rad, rad/s, m, m/s.
 pub type State = [f64; 4];
@@ -38,6 +39,8 @@ pub struct Plant {
     gravity_moment: f64,
     /// `(m + M) g r`: the normal-force torque scale of the Coulomb terms.
     normal_torque: f64,
+    /// `1 / r`.
+    inverse_radius: f64,
 }
 
 impl Plant {
@@ -52,6 +55,7 @@ impl Plant {
             body_moment: p.body_mass * p.wheel_radius * p.com_height,
             gravity_moment: p.body_mass * p.gravity * p.com_height,
             normal_torque: (p.body_mass + p.wheel_mass) * p.gravity * p.wheel_radius,
+            inverse_radius: 1.0 / p.wheel_radius,
         }
     }
 
@@ -71,32 +75,97 @@ impl Plant {
     /// `m*I^2` is a typo for `m l²`). `Δ > 0` for any positive masses and inertias because it
     /// is `r` times the determinant of the (positive definite) mass matrix.
     ///
-    /// Always inlined: it runs four times per RK4 step, and inlining lets the compiler share
-    /// work between the calls.
+    /// The same operations as one lane of [`derivative_lanes`] (sin and cos from
+    /// [`crate::sincos::sin_cos`]), so a single env and a batch lane agree bit for bit.
     #[inline(always)]
     pub fn derivative(&self, state: &State, current: f64, force: f64) -> State {
-        let p = &self.params;
         let [phi, phi_rate, _, x_rate] = *state;
-        let (sin_phi, cos_phi) = phi.sin_cos();
-        let r = p.wheel_radius;
-        let a = self.pitch_inertia;
-        let d = self.wheel_coefficient;
-        let c = self.body_moment * cos_phi - self.reflected_rotor_inertia;
-        let drive = p.torque_per_amp * current;
-        let centrifugal = self.body_moment * phi_rate * phi_rate * sin_phi;
-        let wheel_rhs_free = drive + force * r * cos_phi + centrifugal;
-        let body_rhs_free = -drive + force * p.com_height + self.gravity_moment * sin_phi;
-        let friction = self.friction_torque(a, c, x_rate, wheel_rhs_free, body_rhs_free);
-        let wheel_rhs = wheel_rhs_free - friction;
-        let body_rhs = body_rhs_free + friction;
-        let det = d * a - c * c / r;
-        let phi_acc = (d * body_rhs - c / r * wheel_rhs) / det;
-        let x_acc = (a * wheel_rhs - c * body_rhs) / det;
+        let (sin_phi, cos_phi) = sin_cos(phi);
+        let k = self.coefficients();
+        let (phi_acc, x_acc) = k.accelerations(sin_phi, cos_phi, phi_rate, x_rate, current, force);
         [phi_rate, phi_acc, x_rate, x_acc]
     }
 
-    /// `τ_f = η_f + b ẋ` (section 3.2.1), N·m, given the other terms of eq. 13
-    /// (`wheel_rhs_free` = f₁ + τ_f) and eq. 16 (`body_rhs_free` = f₂ − τ_f).
+    /// The constants [`Plant::derivative`] reads.
+    #[inline(always)]
+    pub fn coefficients(&self) -> Coefficients {
+        let p = &self.params;
+        Coefficients {
+            wheel_radius: p.wheel_radius,
+            com_height: p.com_height,
+            torque_per_amp: p.torque_per_amp,
+            viscous_friction: p.viscous_friction,
+            coulomb_kinetic: p.coulomb_kinetic,
+            coulomb_static: p.coulomb_static,
+            pitch_inertia: self.pitch_inertia,
+            wheel_coefficient: self.wheel_coefficient,
+            reflected_rotor_inertia: self.reflected_rotor_inertia,
+            body_moment: self.body_moment,
+            gravity_moment: self.gravity_moment,
+            normal_torque: self.normal_torque,
+            inverse_radius: self.inverse_radius,
+        }
+    }
+}
+
+/// The per-plant constants of eq. 19, flat, for [`Plant::derivative`] and its lane form.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coefficients {
+    wheel_radius: f64,
+    com_height: f64,
+    torque_per_amp: f64,
+    viscous_friction: f64,
+    coulomb_kinetic: f64,
+    coulomb_static: f64,
+    pitch_inertia: f64,
+    wheel_coefficient: f64,
+    reflected_rotor_inertia: f64,
+    body_moment: f64,
+    gravity_moment: f64,
+    normal_torque: f64,
+    inverse_radius: f64,
+}
+
+impl Coefficients {
+    fn coulomb_free(&self) -> bool {
+        self.coulomb_kinetic == 0.0 && self.coulomb_static == 0.0
+    }
+
+    /// `(φ̈, ẍ)` of eq. 19 given `sin φ`, `cos φ`: straight-line code (the friction cases are
+    /// selects), so that a loop over lanes vectorises. With `coulomb == false` the Coulomb
+    /// cases are skipped; that is only allowed when this plant has no Coulomb friction (both
+    /// ways give the same value then).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn accelerations_with(&self, sin_phi: f64, cos_phi: f64, phi_rate: f64, x_rate: f64, current: f64, force: f64, coulomb: bool) -> (f64, f64) {
+        let r = self.wheel_radius;
+        let a = self.pitch_inertia;
+        let d = self.wheel_coefficient;
+        let c = self.body_moment * cos_phi - self.reflected_rotor_inertia;
+        let drive = self.torque_per_amp * current;
+        let centrifugal = self.body_moment * phi_rate * phi_rate * sin_phi;
+        let wheel_rhs_free = drive + force * r * cos_phi + centrifugal;
+        let body_rhs_free = -drive + force * self.com_height + self.gravity_moment * sin_phi;
+        let viscous = self.viscous_friction * x_rate;
+        let friction = if coulomb { self.friction_torque(viscous, a, c, x_rate, wheel_rhs_free, body_rhs_free) } else { viscous };
+        let wheel_rhs = wheel_rhs_free - friction;
+        let body_rhs = body_rhs_free + friction;
+        // One division per evaluation: `1/r` is a plant constant and `1/Δ` is shared.
+        let c_over_r = c * self.inverse_radius;
+        let det = d * a - c * c_over_r;
+        let inverse_det = 1.0 / det;
+        let phi_acc = (d * body_rhs - c_over_r * wheel_rhs) * inverse_det;
+        let x_acc = (a * wheel_rhs - c * body_rhs) * inverse_det;
+        (phi_acc, x_acc)
+    }
+
+    #[inline(always)]
+    fn accelerations(&self, sin_phi: f64, cos_phi: f64, phi_rate: f64, x_rate: f64, current: f64, force: f64) -> (f64, f64) {
+        self.accelerations_with(sin_phi, cos_phi, phi_rate, x_rate, current, force, !self.coulomb_free())
+    }
+
+    /// `τ_f = η_f + b ẋ` (section 3.2.1), N·m, given the viscous part `b ẋ` and the other
+    /// terms of eq. 13 (`wheel_rhs_free` = f₁ + τ_f) and eq. 16 (`body_rhs_free` = f₂ − τ_f).
     ///
     /// The Coulomb part `η_f` follows eq. 23, with its normal-force scale `(m + M) g r` used
     /// for both the kinetic torque and the static threshold (the report drops the `r` in the
@@ -105,25 +174,101 @@ impl Plant {
     /// `μ_s (m + M) g r sign(Γ)` (break-away, as eq. 23 states). `Γ` solves eq. 13 and 16
     /// with ẍ = 0: `Γ = (A f₁' − C f₂') / (A + C)` with `f₁' = wheel_rhs_free`,
     /// `f₂' = body_rhs_free`; the report's eq. 22 prints this with two sign slips (`+C` and
-    /// `A − C`). Inside the stick band the viscous part is folded into `Γ`.
+    /// `A − C`). Inside the stick band the viscous part is folded into `Γ`. All cases are
+    /// computed and one selected, so the code has no branches.
     #[inline(always)]
-    fn friction_torque(&self, a: f64, c: f64, x_rate: f64, wheel_rhs_free: f64, body_rhs_free: f64) -> f64 {
-        let p = &self.params;
-        let viscous = p.viscous_friction * x_rate;
-        if p.coulomb_kinetic == 0.0 && p.coulomb_static == 0.0 {
-            return viscous;
-        }
-        if x_rate.abs() > STICK_SPEED {
-            return viscous + p.coulomb_kinetic * self.normal_torque * x_rate.signum();
-        }
+    fn friction_torque(&self, viscous: f64, a: f64, c: f64, x_rate: f64, wheel_rhs_free: f64, body_rhs_free: f64) -> f64 {
+        let kinetic = viscous + self.coulomb_kinetic * self.normal_torque * signum(x_rate);
         let holding = (a * wheel_rhs_free - c * body_rhs_free) / (a + c);
-        let static_limit = p.coulomb_static * self.normal_torque;
-        if holding.abs() <= static_limit {
-            holding
-        } else {
-            static_limit * holding.signum()
+        let static_limit = self.coulomb_static * self.normal_torque;
+        let stuck = if holding.abs() <= static_limit { holding } else { static_limit * signum(holding) };
+        let coulomb = if x_rate.abs() > STICK_SPEED { kinetic } else { stuck };
+        if self.coulomb_free() { viscous } else { coulomb }
+    }
+}
+
+/// `f64::signum` as selects.
+#[inline(always)]
+fn signum(x: f64) -> f64 {
+    let s = 1.0f64.copysign(x);
+    if x.is_nan() { x } else { s }
+}
+
+/// Declares [`PlantLanes`] with one `[f64; L]` per field of [`Coefficients`].
+macro_rules! plant_lanes {
+    ($($field:ident),* $(,)?) => {
+        /// The constants of `L` plants, one per lane (structure of arrays, so that a lane loop
+        /// loads each constant as a vector).
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        pub struct PlantLanes<const L: usize> {
+            $($field: [f64; L],)*
+            /// Some lane has Coulomb friction.
+            coulomb: bool,
+        }
+
+        impl<const L: usize> PlantLanes<L> {
+            /// Every lane holds `plant`.
+            pub fn splat(plant: &Plant) -> Self {
+                let k = plant.coefficients();
+                PlantLanes { $($field: [k.$field; L],)* coulomb: !k.coulomb_free() }
+            }
+
+            /// Lane `lane` holds `plant`.
+            #[inline]
+            pub fn set(&mut self, lane: usize, plant: &Plant) {
+                let k = plant.coefficients();
+                $(self.$field[lane] = k.$field;)*
+                self.coulomb = (0..L).any(|l| !self.lane(l).coulomb_free());
+            }
+
+            #[inline(always)]
+            fn lane(&self, l: usize) -> Coefficients {
+                Coefficients { $($field: self.$field[l],)* }
+            }
+        }
+    };
+}
+
+plant_lanes!(
+    wheel_radius,
+    com_height,
+    torque_per_amp,
+    viscous_friction,
+    coulomb_kinetic,
+    coulomb_static,
+    pitch_inertia,
+    wheel_coefficient,
+    reflected_rotor_inertia,
+    body_moment,
+    gravity_moment,
+    normal_torque,
+    inverse_radius,
+);
+
+/// A state per lane, component-major: `s[j][l]` is component `j` of lane `l`.
+pub type LaneState<const L: usize> = [[f64; L]; 4];
+
+/// [`Plant::derivative`] for `L` plants at once: lane `l` gets exactly the value
+/// `Plant::derivative` gives its plant, state, current and force.
+#[inline(always)]
+pub fn derivative_lanes<const L: usize>(plants: &PlantLanes<L>, s: &LaneState<L>, current: &[f64; L], force: &[f64; L]) -> LaneState<L> {
+    let (sin_phi, cos_phi) = sin_cos_lanes(&s[0]);
+    let mut phi_acc = [0.0; L];
+    let mut x_acc = [0.0; L];
+    // Two loops so that the common case (no Coulomb friction in any lane) has no dead work;
+    // a lane without Coulomb friction gets the same value from either.
+    if plants.coulomb {
+        for l in 0..L {
+            (phi_acc[l], x_acc[l]) =
+                plants.lane(l).accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], true);
+        }
+    } else {
+        for l in 0..L {
+            (phi_acc[l], x_acc[l]) =
+                plants.lane(l).accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], false);
         }
     }
+    [s[1], phi_acc, s[3], x_acc]
 }
 
 /// The time derivative of `state` for the plant `params`: [`Plant::derivative`] for a

@@ -1,7 +1,7 @@
 //! Time stepping: fixed-step RK4 over one control period with the current and the force held
 //! constant (zero-order hold), and the period split at the edges of an impulse window.
 
-use crate::dynamics::{Plant, State};
+use crate::dynamics::{derivative_lanes, LaneState, Plant, PlantLanes, State};
 use crate::error::{KrangError, Result};
 
 /// The report's control period, s (section 4.4: "This time is currently 2 ms").
@@ -86,7 +86,7 @@ impl Stepper {
         impulse: Option<&Impulse>,
     ) -> (State, f64) {
         let t1 = t0 + self.control_period;
-        let Some(kick) = impulse.filter(|k| k.force != 0.0 && k.start < t1 && k.end() > t0) else {
+        let Some(kick) = self.active_kick(t0, impulse) else {
             return (self.integrate(plant, state, current, 0.0, self.control_period), 0.0);
         };
         let snap = SNAP_FRACTION * self.control_period;
@@ -114,14 +114,41 @@ impl Stepper {
         (s, impulse_sum / (t1 - t0))
     }
 
-    /// RK4 over `span` seconds in equal substeps no longer than `max_substep`.
-    fn integrate(&self, plant: &Plant, state: &State, current: f64, force: f64, span: f64) -> State {
+    /// The kick that acts during the period starting at `t0`, if any: then [`Stepper::advance`]
+    /// splits the period at the window's edges; otherwise the period is one
+    /// [`Stepper::integrate_lanes`] lane under zero force.
+    pub fn active_kick<'a>(&self, t0: f64, impulse: Option<&'a Impulse>) -> Option<&'a Impulse> {
+        let t1 = t0 + self.control_period;
+        impulse.filter(|k| k.force != 0.0 && k.start < t1 && k.end() > t0)
+    }
+
+    /// Number of RK4 substeps for `span` seconds and their length.
+    fn substeps(&self, span: f64) -> (usize, f64) {
         // The small slack keeps 2.0000000001 substeps from becoming 3 through rounding.
         let substeps = ((span / self.max_substep) - 1e-9).ceil().max(1.0) as usize;
-        let h = span / substeps as f64;
+        (substeps, span / substeps as f64)
+    }
+
+    /// RK4 over `span` seconds in equal substeps no longer than `max_substep`.
+    fn integrate(&self, plant: &Plant, state: &State, current: f64, force: f64, span: f64) -> State {
+        let (substeps, h) = self.substeps(span);
         let mut s = *state;
         for _ in 0..substeps {
             s = rk4(plant, &s, current, force, h);
+        }
+        s
+    }
+
+    /// One kick-free control period for `L` envs at once, under the held (saturated)
+    /// currents: lane `l` ends exactly where [`Stepper::advance`] takes it when
+    /// [`Stepper::active_kick`] is `None` (the same operations, lane by lane).
+    #[inline(always)]
+    pub fn advance_lanes<const L: usize>(&self, plants: &PlantLanes<L>, state: &LaneState<L>, current: &[f64; L]) -> LaneState<L> {
+        let (substeps, h) = self.substeps(self.control_period);
+        let force = [0.0; L];
+        let mut s = *state;
+        for _ in 0..substeps {
+            s = rk4_lanes(plants, &s, current, &force, h);
         }
         s
     }
@@ -154,7 +181,7 @@ pub fn control_step(
     Transition { state, current, force }
 }
 
-/// One classical Runge–Kutta step of length `h`.
+/// One classical Runge–Kutta step of length `h`: one lane of [`rk4_lanes`].
 #[inline(always)]
 pub fn rk4(plant: &Plant, s: &State, current: f64, force: f64, h: f64) -> State {
     let f = |x: &State| plant.derivative(x, current, force);
@@ -172,6 +199,35 @@ pub fn rk4(plant: &Plant, s: &State, current: f64, force: f64, h: f64) -> State 
 #[inline(always)]
 fn axpy(s: &State, h: f64, k: &State) -> State {
     [s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3]]
+}
+
+/// [`rk4`] for `L` plants at once (the same operations, lane by lane).
+#[inline(always)]
+pub fn rk4_lanes<const L: usize>(plants: &PlantLanes<L>, s: &LaneState<L>, current: &[f64; L], force: &[f64; L], h: f64) -> LaneState<L> {
+    let f = |x: &LaneState<L>| derivative_lanes(plants, x, current, force);
+    let k1 = f(s);
+    let k2 = f(&axpy_lanes(s, 0.5 * h, &k1));
+    let k3 = f(&axpy_lanes(s, 0.5 * h, &k2));
+    let k4 = f(&axpy_lanes(s, h, &k3));
+    let mut out = *s;
+    let w = h / 6.0;
+    for i in 0..4 {
+        for l in 0..L {
+            out[i][l] += w * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
+        }
+    }
+    out
+}
+
+#[inline(always)]
+fn axpy_lanes<const L: usize>(s: &LaneState<L>, h: f64, k: &LaneState<L>) -> LaneState<L> {
+    let mut out = *s;
+    for i in 0..4 {
+        for l in 0..L {
+            out[i][l] = s[i][l] + h * k[i][l];
+        }
+    }
+    out
 }
 
 /// The applied current: `clip(u, −max_current, max_current)`, or `u` when `max_current` is

@@ -9,6 +9,7 @@
 //! * [`linearize`] — the analytic linearisation about upright.
 //! * [`integrate`] — RK4 over a zero-order-hold control period, impulses, saturation.
 //! * [`simulate`] — the report's one-shot closed-loop simulation.
+//! * [`sincos`] — the branch-free, vectorisable `sin_cos` every path of the dynamics uses.
 //! * [`control`] — LQR, DLQR, zero-order-hold discretisation.
 //! * [`kalman`] — the two-state Kalman filter of section 4.9.1.
 //! * [`kalman_bank`] — one filter per env, for batched estimation.
@@ -26,6 +27,7 @@ pub mod linearize;
 pub mod params;
 pub mod rollout;
 pub mod simulate;
+pub mod sincos;
 
 #[cfg(feature = "python")]
 mod python;

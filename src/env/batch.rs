@@ -6,7 +6,8 @@
 use super::config::EnvConfig;
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
-use crate::dynamics::State;
+use crate::dynamics::{LaneState, Plant, PlantLanes, State};
+use crate::integrate::Stepper;
 use crate::error::{KrangError, Result};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
@@ -16,6 +17,8 @@ const MIN_ENVS_PER_THREAD: usize = 256;
 pub struct Batch {
     config: EnvConfig,
     slots: Vec<EnvSlot>,
+    /// The plant constants of each chunk of [`LANES`] envs, as the lane kernel reads them.
+    plant_caches: Vec<PlantCache>,
     autoreset: AutoresetMode,
     pool: Option<rayon::ThreadPool>,
 }
@@ -41,7 +44,9 @@ impl Batch {
             None
         };
         let slots = (0..num_envs as u64).map(EnvSlot::new).collect();
-        Ok(Batch { config, slots, autoreset, pool })
+        let cache = PlantCache { plants: PlantLanes::splat(&Plant::new(&config.params)), versions: [None; LANES] };
+        let plant_caches = vec![cache; num_envs.div_ceil(LANES)];
+        Ok(Batch { config, slots, plant_caches, autoreset, pool })
     }
 
     /// Number of envs.
@@ -124,11 +129,12 @@ impl Batch {
         let task = Task { config: &self.config, mode: self.autoreset };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
+        let caches = &mut self.plant_caches;
         Ok(match &self.pool {
             Some(pool) if self.slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
-                pool.install(|| task.step_range(&mut self.slots, commands, out, true))
+                pool.install(|| task.step_range(&mut self.slots, caches, commands, out, true))
             }
-            _ => task.step_range(&mut self.slots, commands, out, false),
+            _ => task.step_range(&mut self.slots, caches, commands, out, false),
         })
     }
 
@@ -206,6 +212,7 @@ impl<'a> StepOutputs<'a> {
         )
     }
 
+    #[inline(always)]
     fn write(&mut self, i: usize, step: &EnvStep) {
         for (j, v) in step.observation.iter().enumerate() {
             // The plant runs in float64; observations are float32 by the Gymnasium convention.
@@ -275,27 +282,115 @@ impl Task<'_> {
     /// Steps `slots`, writing to `out`; when `parallel`, halves are stepped on the pool's
     /// threads down to `MIN_ENVS_PER_THREAD` envs, so results are written in place by
     /// whichever thread steps the env and never depend on the thread count.
-    fn step_range(self, slots: &mut [EnvSlot], commands: &[f64], out: StepOutputs<'_>, parallel: bool) -> usize {
+    fn step_range(self, slots: &mut [EnvSlot], caches: &mut [PlantCache], commands: &[f64], out: StepOutputs<'_>, parallel: bool) -> usize {
         if parallel && slots.len() >= 2 * MIN_ENVS_PER_THREAD {
-            let mid = slots.len() / 2;
+            // Split on a chunk boundary, so that each chunk keeps its plant cache.
+            let mid = slots.len() / 2 / LANES * LANES;
             let (left, right) = slots.split_at_mut(mid);
+            let (caches_left, caches_right) = caches.split_at_mut(mid / LANES);
             let (commands_left, commands_right) = commands.split_at(mid);
             let (out_left, out_right) = out.split_at(mid);
             let (a, b) = rayon::join(
-                || self.step_range(left, commands_left, out_left, true),
-                || self.step_range(right, commands_right, out_right, true),
+                || self.step_range(left, caches_left, commands_left, out_left, true),
+                || self.step_range(right, caches_right, commands_right, out_right, true),
             );
             return a + b;
         }
         let mut out = out;
         let mut finals = 0;
-        for (i, (slot, command)) in slots.iter_mut().zip(commands).enumerate() {
-            let step = slot.step_autoreset(self.config, self.mode, *command);
-            finals += usize::from(slot.final_transition().is_some());
-            out.write(i, &step);
+        for (c, ((chunk, cache), chunk_commands)) in slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate() {
+            finals += self.step_chunk(chunk, cache, chunk_commands, &mut out, c * LANES);
         }
         finals
     }
+
+    /// Steps up to [`LANES`] envs: those on a plain kick-free period together through the
+    /// lane kernel, the others (resetting, or kicked during this period) one by one.
+    fn step_chunk(self, chunk: &mut [EnvSlot], cache: &mut PlantCache, commands: &[f64], out: &mut StepOutputs<'_>, base: usize) -> usize {
+        let config = self.config;
+        let mut ready = [false; LANES];
+        let mut any = false;
+        // A chunk of one or two envs (a single env, a batch's tail) is cheaper one by one;
+        // both ways give the same results.
+        if chunk.len() > 2 {
+            for (j, slot) in chunk.iter().enumerate() {
+                ready[j] = slot.lane_ready(config, self.mode);
+                any |= ready[j];
+            }
+        }
+        let mut finals = 0;
+        if any {
+            // Every lane of the chunk runs its own plant and state; lanes that are not ready
+            // (and those past the chunk's end, on the cache's initial plant at rest) are
+            // integrated too and their results dropped.
+            let mut states: LaneState<LANES> = [[0.0; LANES]; 4];
+            let mut currents = [0.0; LANES];
+            for (j, slot) in chunk.iter().enumerate() {
+                let (plant, version, state, current) = slot.lane_inputs(config, commands[j]);
+                if cache.versions[j] != Some(version) {
+                    cache.plants.set(j, plant);
+                    cache.versions[j] = Some(version);
+                }
+                for i in 0..4 {
+                    states[i][j] = state[i];
+                }
+                if ready[j] {
+                    currents[j] = current;
+                }
+            }
+            let plants = &cache.plants;
+            let next = advance_lanes(&config.stepper, plants, &states, &currents);
+            for (j, slot) in chunk.iter_mut().enumerate() {
+                if ready[j] {
+                    let state = [next[0][j], next[1][j], next[2][j], next[3][j]];
+                    let step = slot.step_autoreset_integrated(config, self.mode, state, currents[j]);
+                    finals += usize::from(slot.final_transition().is_some());
+                    out.write(base + j, &step);
+                }
+            }
+        }
+        for (j, slot) in chunk.iter_mut().enumerate() {
+            if !ready[j] {
+                let step = slot.step_autoreset(config, self.mode, commands[j]);
+                finals += usize::from(slot.final_transition().is_some());
+                out.write(base + j, &step);
+            }
+        }
+        finals
+    }
+}
+
+/// The constants of one chunk's plants, refreshed lane by lane when an env's plant changes.
+#[derive(Clone)]
+struct PlantCache {
+    plants: PlantLanes<LANES>,
+    /// The `plant_version` of each lane's env when its constants were copied.
+    versions: [Option<u64>; LANES],
+}
+
+/// Envs a batch integrates together: two AVX2 registers, or four SSE2 ones, per quantity.
+const LANES: usize = 8;
+
+/// [`Stepper::advance_lanes`], compiled for AVX2 when the CPU has it. Both builds perform the
+/// same IEEE operations in the same order (no FMA: Rust never contracts `a * b + c`), so the
+/// results do not depend on which one runs.
+fn advance_lanes(stepper: &Stepper, plants: &PlantLanes<LANES>, state: &LaneState<LANES>, current: &[f64; LANES]) -> LaneState<LANES> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { advance_lanes_avx2(stepper, plants, state, current) };
+        }
+    }
+    stepper.advance_lanes(plants, state, current)
+}
+
+/// # Safety
+/// Only call on a CPU with AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn advance_lanes_avx2(stepper: &Stepper, plants: &PlantLanes<LANES>, state: &LaneState<LANES>, current: &[f64; LANES]) -> LaneState<LANES> {
+    stepper.advance_lanes(plants, state, current)
 }
 
 #[cfg(test)]
@@ -344,6 +439,45 @@ mod tests {
             assert_eq!((out.terminated[0], out.truncated[0]), (step.terminated[i], step.truncated[i]));
         }
         assert!(a.iter().any(|s| s.truncated[i] || s.terminated[i]), "an episode must end");
+    }
+
+    #[test]
+    fn lane_kernel_matches_the_scalar_step_on_every_code_path() {
+        use crate::dynamics::Plant;
+        use crate::params::KrangParams;
+        let stepper = Stepper::default();
+        let mut plants = PlantLanes::<LANES>::splat(&Plant::new(&KrangParams::default()));
+        let mut singles = Vec::new();
+        let mut state: LaneState<LANES> = [[0.0; LANES]; 4];
+        let mut current = [0.0; LANES];
+        for l in 0..LANES {
+            let f = l as f64;
+            let params = KrangParams {
+                body_mass: 30.0 + f,
+                coulomb_kinetic: if l % 3 == 0 { 0.02 } else { 0.0 },
+                coulomb_static: if l % 3 == 0 { 0.03 } else { 0.0 },
+                ..KrangParams::default()
+            };
+            let plant = Plant::new(&params);
+            plants.set(l, &plant);
+            // Upright, fallen, beyond the reduction's range, and a stuck wheel.
+            let s = [[0.1 * f - 0.3, 0.5, 0.2, -0.4], [2.5 + 1.0e3 * f, -3.0, 1.0, 2.0], [3.0e6, 1.0, 0.0, 0.0], [0.05, 0.0, 0.0, 0.0]][l % 4];
+            for i in 0..4 {
+                state[i][l] = s[i];
+            }
+            current[l] = 10.0 * f - 35.0;
+            singles.push((plant, s));
+        }
+        // Dispatched (AVX2 where the CPU has it) and the baseline (SSE2) build.
+        let dispatched = advance_lanes(&stepper, &plants, &state, &current);
+        let baseline = stepper.advance_lanes(&plants, &state, &current);
+        for (l, (plant, s)) in singles.iter().enumerate() {
+            let (scalar, _) = stepper.advance(plant, s, current[l], 0.0, None);
+            for i in 0..4 {
+                assert_eq!(dispatched[i][l].to_bits(), scalar[i].to_bits(), "lane {l} component {i}");
+                assert_eq!(baseline[i][l].to_bits(), scalar[i].to_bits(), "lane {l} component {i}");
+            }
+        }
     }
 
     #[test]

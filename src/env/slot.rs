@@ -8,7 +8,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::EnvConfig;
 use crate::dynamics::{Plant, State};
-use crate::integrate::{control_step, Impulse};
+use crate::integrate::{control_step, saturate, Impulse, Transition};
 use crate::params::KrangParams;
 
 /// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
@@ -68,6 +68,8 @@ pub struct EnvSlot {
     rng: Xoshiro256PlusPlus,
     /// The true plant of the current episode.
     plant: Plant,
+    /// Bumped whenever `plant` changes, so that a batch can cache the plant's constants.
+    plant_version: u64,
     state: State,
     impulse: Option<Impulse>,
     steps: u64,
@@ -86,6 +88,7 @@ impl EnvSlot {
         EnvSlot {
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             plant: Plant::new(&KrangParams::default()),
+            plant_version: 0,
             state: [0.0; 4],
             impulse: None,
             steps: 0,
@@ -157,12 +160,13 @@ impl EnvSlot {
         }
         let drawn_kick = self.draw_kick(config);
         self.plant = Plant::new(&overrides.params.unwrap_or(params));
+        self.plant_version = self.plant_version.wrapping_add(1);
         self.state = overrides.initial_state.unwrap_or(state);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
         self.steps = 0;
         self.done = false;
         let info = StepInfo { state: self.state, current: 0.0, force: 0.0, time: 0.0 };
-        self.last = (self.measure(config), info);
+        self.last = (self.measure(config, self.state), info);
         self.last
     }
 
@@ -195,22 +199,54 @@ impl EnvSlot {
             t0,
             self.impulse.as_ref(),
         );
+        self.finish_step(config, transition)
+    }
+
+    /// Whether the next [`EnvSlot::step_autoreset`] under `mode` is one kick-free control
+    /// period of the plant (no reset, no kick active), which a batch may integrate for
+    /// several envs at once: see [`EnvSlot::lane_inputs`].
+    pub(crate) fn lane_ready(&self, config: &EnvConfig, mode: AutoresetMode) -> bool {
+        !(mode == AutoresetMode::NextStep && self.done)
+            && config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
+    }
+
+    /// The plant (and its version: see `plant_version`), state and applied current of the
+    /// next step under `command`.
+    #[inline(always)]
+    pub(crate) fn lane_inputs(&self, config: &EnvConfig, command: f64) -> (&Plant, u64, &State, f64) {
+        (&self.plant, self.plant_version, &self.state, saturate(command, config.max_current))
+    }
+
+    /// [`EnvSlot::step_autoreset`] of a [`EnvSlot::lane_ready`] env whose kick-free period was
+    /// integrated elsewhere to `state` under `current` (the very operations
+    /// [`control_step`] would perform, lane by lane).
+    #[inline(always)]
+    pub(crate) fn step_autoreset_integrated(&mut self, config: &EnvConfig, mode: AutoresetMode, state: State, current: f64) -> EnvStep {
+        self.final_transition = None;
+        let result = self.finish_step(config, Transition { state, current, force: 0.0 });
+        self.same_step_reset(config, mode, result)
+    }
+
+    /// The bookkeeping of a step once the plant has moved.
+    #[inline(always)]
+    fn finish_step(&mut self, config: &EnvConfig, transition: Transition) -> EnvStep {
         let finite = transition.state.iter().all(|v| v.is_finite());
-        if finite {
-            self.state = transition.state;
-        }
+        // Kept in a local (not re-read from `self`) to spare the hot batch loop the reloads.
+        let state = if finite { transition.state } else { self.state };
+        self.state = state;
         self.steps += 1;
-        let [phi, _, x, _] = self.state;
+        let [phi, _, x, _] = state;
         let terminated = !finite
             || phi.abs() > config.phi_limit
             || config.x_limit.is_some_and(|limit| x.abs() > limit);
         let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
         self.done = terminated || truncated;
-        let info = StepInfo { state: self.state, current: transition.current, force: transition.force, time: self.time(config) };
-        self.last = (self.measure(config), info);
+        let info = StepInfo { state, current: transition.current, force: transition.force, time: self.time(config) };
+        let observation = self.measure(config, state);
+        self.last = (observation, info);
         EnvStep {
-            observation: self.last.0,
-            reward: config.reward.reward(&self.state, transition.current),
+            observation,
+            reward: config.reward.reward(&state, transition.current),
             terminated,
             truncated,
             info,
@@ -225,7 +261,12 @@ impl EnvSlot {
             let (observation, info) = self.reset(config, &ResetOverrides::default());
             return EnvStep { observation, info, ..EnvStep::default() };
         }
-        let mut result = self.step(config, command);
+        let result = self.step(config, command);
+        self.same_step_reset(config, mode, result)
+    }
+
+    #[inline(always)]
+    fn same_step_reset(&mut self, config: &EnvConfig, mode: AutoresetMode, mut result: EnvStep) -> EnvStep {
         if mode == AutoresetMode::SameStep && (result.terminated || result.truncated) {
             self.final_transition = Some((result.observation, result.info));
             let (observation, info) = self.reset(config, &ResetOverrides::default());
@@ -237,8 +278,9 @@ impl EnvSlot {
 
     /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in
     /// index order) plus the bias on φ.
-    fn measure(&mut self, config: &EnvConfig) -> State {
-        let mut measured = self.state;
+    #[inline(always)]
+    fn measure(&mut self, config: &EnvConfig, state: State) -> State {
+        let mut measured = state;
         for (m, std) in measured.iter_mut().zip(config.noise_std) {
             if std > 0.0 {
                 let z: f64 = StandardNormal.sample(&mut self.rng);
