@@ -1,8 +1,9 @@
 //! The Rust ceiling of the benchmark (issue 4): the environments' physics with no Python.
 //!
-//! N plant states are stepped T control periods through
-//! [`krang_env::integrate::control_step`] — the very function every env steps through — under
-//! a fixed linear feedback `u = −K s` (the continuous LQR gain of the default plant, Q = I,
+//! N plant states are stepped T control periods through the lane kernel the environments use
+//! ([`krang_env::integrate::advance_lanes`], eight envs at a time; a tail of fewer than eight
+//! through [`krang_env::integrate::control_step`], which gives the same numbers) under a fixed
+//! linear feedback `u = −K s` (the continuous LQR gain of the default plant, Q = I,
 //! R = 1) or a zero command, with the default ±50 A saturation, 2 ms period and 1 ms RK4
 //! substeps. Nothing else happens: no rewards, no observations, no resets. An env step can
 //! therefore never be faster than this, and the benchmark reports every row as a fraction
@@ -23,6 +24,8 @@
 //!   on, as there); `--schedule chunk` instead hands each thread its chunk of envs for all T
 //!   periods, as `rollout` does.
 //! * `--policy feedback|zero` (default feedback: the states stay upright, like the envs').
+//! * `--kernel lanes|scalar` (default lanes): `scalar` steps one env at a time through
+//!   `control_step` alone — the plain loop without the lane kernel, for comparison.
 //! * `--repeats R` — timed repeats; the best is reported (default 3).
 //! * `--min-time S` — each repeat runs whole sweeps until at least S seconds passed (default 0).
 //!
@@ -38,8 +41,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use krang_env::dynamics::State;
-use krang_env::integrate::{control_step, Stepper, DEFAULT_MAX_CURRENT};
-use krang_env::dynamics::Plant;
+use krang_env::integrate::{advance_lanes, control_step, saturate, Stepper, DEFAULT_MAX_CURRENT, LANES};
+use krang_env::dynamics::{Plant, PlantLanes};
 use krang_env::params::KrangParams;
 
 /// `K` of `u = −K s`: `lqr(linearize(), Q = I, R = 1)` for the default plant.
@@ -76,13 +79,14 @@ struct Options {
     steps: usize,
     threads: Vec<usize>,
     policy: Policy,
+    lanes: bool,
     schedule: Schedule,
     repeats: usize,
     min_time: f64,
 }
 
 const USAGE: &str = "usage: ceiling [--n N[,N...]] [--steps T] [--threads K[,K...]] \
-[--policy feedback|zero] [--schedule step|chunk] [--repeats R] [--min-time SECONDS]";
+[--policy feedback|zero] [--kernel lanes|scalar] [--schedule step|chunk] [--repeats R] [--min-time SECONDS]";
 
 fn list(name: &str, value: &str) -> Result<Vec<usize>, String> {
     value
@@ -100,6 +104,7 @@ fn parse(args: impl Iterator<Item = String>) -> Result<Options, String> {
         steps: 2000,
         threads: vec![1],
         policy: Policy::Feedback,
+        lanes: true,
         schedule: Schedule::Step,
         repeats: 3,
         min_time: 0.0,
@@ -115,6 +120,13 @@ fn parse(args: impl Iterator<Item = String>) -> Result<Options, String> {
             "--steps" => o.steps = list("--steps", &value)?[0],
             "--threads" => o.threads = list("--threads", &value)?,
             "--repeats" => o.repeats = list("--repeats", &value)?[0],
+            "--kernel" => {
+                o.lanes = match value.as_str() {
+                    "lanes" => true,
+                    "scalar" => false,
+                    _ => return Err(format!("--kernel must be lanes or scalar, got {value:?}")),
+                };
+            }
             "--policy" => {
                 o.policy = match value.as_str() {
                     "feedback" => Policy::Feedback,
@@ -144,19 +156,44 @@ fn parse(args: impl Iterator<Item = String>) -> Result<Options, String> {
 /// The physics of one env over one control period, and nothing else.
 struct Loop {
     plant: Plant,
+    plants: PlantLanes<LANES>,
     stepper: Stepper,
     max_current: Option<f64>,
     policy: Policy,
+    lanes: bool,
 }
 
 impl Loop {
     #[inline]
-    fn step(&self, state: &mut State, t0: f64) {
-        let command = match self.policy {
+    fn command(&self, state: &State) -> f64 {
+        match self.policy {
             Policy::Feedback => -(0..4).map(|i| LQR_GAIN[i] * state[i]).sum::<f64>(),
             Policy::Zero => 0.0,
-        };
-        *state = control_step(&self.plant, &self.stepper, self.max_current, state, command, t0, None).state;
+        }
+    }
+
+    /// One control period of up to [`LANES`] states: a full group through the lane kernel.
+    #[inline]
+    fn step(&self, group: &mut [State], t0: f64) {
+        if group.len() < LANES || !self.lanes {
+            for state in group.iter_mut() {
+                let command = self.command(state);
+                *state = control_step(&self.plant, &self.stepper, self.max_current, state, command, t0, None).state;
+            }
+            return;
+        }
+        let mut lanes = [[0.0; LANES]; 4];
+        let mut current = [0.0; LANES];
+        for (j, state) in group.iter().enumerate() {
+            current[j] = saturate(self.command(state), self.max_current);
+            for i in 0..4 {
+                lanes[i][j] = state[i];
+            }
+        }
+        let next = advance_lanes(&self.stepper, &self.plants, &lanes, &current);
+        for (j, state) in group.iter_mut().enumerate() {
+            *state = [next[0][j], next[1][j], next[2][j], next[3][j]];
+        }
     }
 }
 
@@ -170,8 +207,8 @@ fn sweep(plant: &Loop, states: &mut [State], steps: usize, k0: usize, pool: Opti
     let serial = |chunk: &mut [State]| {
         for k in k0..k0 + steps {
             let t0 = k as f64 * dt;
-            for s in chunk.iter_mut() {
-                plant.step(s, t0);
+            for group in chunk.chunks_mut(LANES) {
+                plant.step(group, t0);
             }
         }
     };
@@ -181,7 +218,7 @@ fn sweep(plant: &Loop, states: &mut [State], steps: usize, k0: usize, pool: Opti
             Schedule::Step if states.len() >= 2 * MIN_ENVS_PER_THREAD => pool.install(|| {
                 for k in k0..k0 + steps {
                     let t0 = k as f64 * dt;
-                    states.par_iter_mut().with_min_len(MIN_ENVS_PER_THREAD).for_each(|s| plant.step(s, t0));
+                    states.par_chunks_mut(LANES).with_min_len(MIN_ENVS_PER_THREAD / LANES).for_each(|g| plant.step(g, t0));
                 }
             }),
             Schedule::Step => serial(states),
@@ -265,11 +302,12 @@ fn measure(o: &Options, plant: &Loop, n: usize, threads: usize) -> Result<String
     }
     Ok(format!(
         "{{\"bench\": \"ceiling\", \"n\": {n}, \"steps\": {steps}, \"threads\": {threads}, \"schedule\": \"{schedule}\", \
-\"policy\": \"{policy}\", \"repeats\": {repeats}, \"sweeps_in_best\": {best_sweeps}, \"seconds_per_sweep\": {best:e}, \
+\"policy\": \"{policy}\", \"kernel\": \"{kernel}\", \"repeats\": {repeats}, \"sweeps_in_best\": {best_sweeps}, \"seconds_per_sweep\": {best:e}, \
 \"env_steps_per_s\": {rate:.1}, \"ns_per_env_step\": {ns:.3}, \"cpu_per_wall\": {cpu_per_wall}, \"checksum\": {checksum:e}}}",
         steps = o.steps,
         schedule = if o.schedule == Schedule::Step { "step" } else { "chunk" },
         policy = if o.policy == Policy::Feedback { "feedback" } else { "zero" },
+        kernel = if o.lanes { "lanes" } else { "scalar" },
         repeats = o.repeats,
         rate = env_steps / best,
         ns = best / env_steps * 1e9,
@@ -288,9 +326,11 @@ fn main() -> ExitCode {
     };
     let plant = Loop {
         plant: Plant::new(&KrangParams::default()),
+        plants: PlantLanes::splat(&Plant::new(&KrangParams::default())),
         stepper: Stepper::default(),
         max_current: Some(DEFAULT_MAX_CURRENT),
         policy: o.policy,
+        lanes: o.lanes,
     };
     for &threads in &o.threads {
         for &n in &o.n {

@@ -9,7 +9,8 @@ use rayon::prelude::*;
 
 use crate::dynamics::State;
 use crate::env::config::EnvConfig;
-use crate::env::slot::{EnvSlot, ResetOverrides};
+use crate::env::batch::{AutoresetMode, Batch, StepArrays};
+use crate::env::slot::ResetOverrides;
 use crate::error::{KrangError, Result};
 use crate::integrate::Impulse;
 use crate::kalman::KalmanFilter;
@@ -164,15 +165,29 @@ pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> 
         })
         .enumerate()
         .collect();
-    let run = |(i, record): (usize, EnvRecord)| run_env(spec, i, record);
+    // Envs are rolled out in groups of one lane width, each group as a small batch so that it
+    // steps through the lane kernel; groups are independent and spread over the threads.
+    let mut groups: Vec<(usize, Vec<EnvRecord>)> = Vec::with_capacity(n.div_ceil(GROUP));
+    let mut records_iter = chunks.into_iter();
+    while let Some((first, record)) = records_iter.next() {
+        let mut group = vec![record];
+        while group.len() < GROUP {
+            match records_iter.next() {
+                Some((_, record)) => group.push(record),
+                None => break,
+            }
+        }
+        groups.push((first, group));
+    }
+    let run = |(first, group): (usize, Vec<EnvRecord>)| run_group(spec, first, group);
     if num_threads == 1 {
-        chunks.into_iter().for_each(run);
+        groups.into_iter().try_for_each(run)?;
     } else {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(num_threads)
             .build()
             .map_err(|e| KrangError::Numerical(format!("could not start {num_threads} threads: {e}")))?;
-        pool.install(|| chunks.into_par_iter().with_min_len(16).for_each(run));
+        pool.install(|| groups.into_par_iter().with_min_len(2).try_for_each(run))?;
     }
     Ok(result)
 }
@@ -188,54 +203,78 @@ struct EnvRecord<'a> {
     cost: &'a mut f64,
 }
 
-fn run_env(spec: &RolloutSpec, i: usize, out: EnvRecord) {
+/// Envs rolled out together: the lane width of [`Batch`]'s kernel.
+const GROUP: usize = 8;
+
+/// Rolls out envs `first..first + out.len()` as one batch.
+fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Result<()> {
+    let n = out.len();
     // One entry serves every env; otherwise env i takes entry i (lengths were validated).
-    let at = |len: usize| i.min(len.saturating_sub(1));
+    let at = |len: usize, i: usize| i.min(len.saturating_sub(1));
     let config = &spec.config;
-    let gains = spec.gains[at(spec.gains.len())];
-    let overrides = ResetOverrides {
-        initial_state: Some(spec.initial_states[i]),
-        impulse: (!spec.impulses.is_empty()).then(|| spec.impulses[at(spec.impulses.len())]),
-        params: (!spec.plant_params.is_empty()).then(|| spec.plant_params[at(spec.plant_params.len())]),
-    };
-    let mut slot = EnvSlot::new(spec.seed.wrapping_add(i as u64));
-    let (mut measured, _) = slot.reset(config, &overrides);
-    let mut filter = spec.kalman.as_ref().and_then(|k| {
-        KalmanFilter::new(config.stepper.control_period, k.process_noise, k.measurement_noise).ok()
-    });
+    let mut batch = Batch::new(config.clone(), n, AutoresetMode::Disabled, 1)?;
+    let seeds: Vec<(usize, u64)> = (0..n).map(|j| (j, spec.seed.wrapping_add((first + j) as u64))).collect();
+    batch.seed(&seeds)?;
+    let overrides: Vec<ResetOverrides> = (first..first + n)
+        .map(|i| ResetOverrides {
+            initial_state: Some(spec.initial_states[i]),
+            impulse: (!spec.impulses.is_empty()).then(|| spec.impulses[at(spec.impulses.len(), i)]),
+            params: (!spec.plant_params.is_empty()).then(|| spec.plant_params[at(spec.plant_params.len(), i)]),
+        })
+        .collect();
+    let gains: Vec<[f64; 4]> = (first..first + n).map(|i| spec.gains[at(spec.gains.len(), i)]).collect();
+    let mut measured: Vec<State> = batch.reset(None, &overrides)?.into_iter().map(|(o, _)| o).collect();
+    // A fallen env is held where it fell: its later steps (with zero current) are not looked at.
+    let mut held: Vec<State> = batch.slots().iter().map(|s| *s.state()).collect();
+    let mut filters: Vec<Option<KalmanFilter>> = (0..n)
+        .map(|_| spec.kalman.as_ref().and_then(|k| KalmanFilter::new(config.stepper.control_period, k.process_noise, k.measurement_noise).ok()))
+        .collect();
     let dt = config.stepper.control_period;
     let every = spec.record_every;
-    out.states[..4].copy_from_slice(slot.state());
+    for (record, state) in out.iter_mut().zip(&held) {
+        record.states[..4].copy_from_slice(state);
+    }
+    let mut commands = vec![0.0; n];
+    let mut seen = vec![[0.0; 4]; n];
+    let mut estimates = vec![[0.0; 4]; n];
+    let mut arrays = StepArrays::zeros(n);
     for k in 0..spec.steps {
-        let seen = measured;
-        let mut estimate = seen;
-        if let Some(f) = filter.as_mut() {
-            let [phi, phi_rate] = track(f, [seen[0], seen[1]], k == 0);
-            estimate[0] = phi;
-            estimate[1] = phi_rate;
+        for j in 0..n {
+            seen[j] = measured[j];
+            estimates[j] = seen[j];
+            if let Some(f) = filters[j].as_mut() {
+                let [phi, phi_rate] = track(f, [seen[j][0], seen[j][1]], k == 0);
+                estimates[j][0] = phi;
+                estimates[j][1] = phi_rate;
+            }
+            commands[j] = if *out[j].fell { 0.0 } else { -dot(&gains[j], &estimates[j]) };
         }
-        let mut applied = 0.0;
-        if !*out.fell {
-            let step = slot.step(config, -dot(&gains, &estimate));
-            measured = step.observation;
-            applied = step.info.current;
-            *out.cost += dt * (quadratic_state_cost(config, &step.info.state) + config.reward.current * applied * applied);
-            if step.terminated {
-                *out.fell = true;
-                *out.fall_step = k as i64 + 1;
+        batch.step(&commands, arrays.outputs())?;
+        for (j, (record, slot)) in out.iter_mut().zip(batch.slots()).enumerate() {
+            let mut applied = 0.0;
+            if !*record.fell {
+                measured[j] = slot.last().0;
+                held[j] = *slot.state();
+                applied = arrays.current[j];
+                *record.cost += dt * (quadratic_state_cost(config, &held[j]) + config.reward.current * applied * applied);
+                if arrays.terminated[j] {
+                    *record.fell = true;
+                    *record.fall_step = k as i64 + 1;
+                }
+            }
+            if k % every == 0 {
+                let r = k / every;
+                record.measured[4 * r..4 * r + 4].copy_from_slice(&seen[j]);
+                record.estimated[4 * r..4 * r + 4].copy_from_slice(&estimates[j]);
+                record.currents[r] = applied;
+            }
+            if (k + 1) % every == 0 {
+                let r = (k + 1) / every;
+                record.states[4 * r..4 * r + 4].copy_from_slice(&held[j]);
             }
         }
-        if k % every == 0 {
-            let r = k / every;
-            out.measured[4 * r..4 * r + 4].copy_from_slice(&seen);
-            out.estimated[4 * r..4 * r + 4].copy_from_slice(&estimate);
-            out.currents[r] = applied;
-        }
-        if (k + 1) % every == 0 {
-            let r = (k + 1) / every;
-            out.states[4 * r..4 * r + 4].copy_from_slice(slot.state());
-        }
     }
+    Ok(())
 }
 
 fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
