@@ -147,7 +147,7 @@ pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> 
         fall_step: vec![-1; n],
         cost: vec![0.0; n],
     };
-    let chunks: Vec<(usize, EnvRecord)> = result
+    let records: Vec<EnvRecord> = result
         .states
         .chunks_mut((records + 1) * 4)
         .zip(result.measured.chunks_mut(records * 4))
@@ -163,21 +163,17 @@ pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> 
             fall_step,
             cost,
         })
-        .enumerate()
         .collect();
     // Envs are rolled out in groups of one lane width, each group as a small batch so that it
     // steps through the lane kernel; groups are independent and spread over the threads.
     let mut groups: Vec<(usize, Vec<EnvRecord>)> = Vec::with_capacity(n.div_ceil(GROUP));
-    let mut records_iter = chunks.into_iter();
-    while let Some((first, record)) = records_iter.next() {
-        let mut group = vec![record];
-        while group.len() < GROUP {
-            match records_iter.next() {
-                Some((_, record)) => group.push(record),
-                None => break,
-            }
+    for (i, record) in records.into_iter().enumerate() {
+        if i % GROUP == 0 {
+            groups.push((i, Vec::with_capacity(GROUP)));
         }
-        groups.push((first, group));
+        if let Some((_, group)) = groups.last_mut() {
+            group.push(record);
+        }
     }
     let run = |(first, group): (usize, Vec<EnvRecord>)| run_group(spec, first, group);
     if num_threads == 1 {
