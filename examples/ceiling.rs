@@ -41,8 +41,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use krang_env::dynamics::State;
-use krang_env::integrate::{advance_lanes, control_step, saturate, Stepper, DEFAULT_MAX_CURRENT, LANES};
 use krang_env::dynamics::{Plant, PlantLanes};
+use krang_env::integrate::{advance_lanes, control_step, saturate, Stepper, DEFAULT_MAX_CURRENT, LANES};
 use krang_env::params::KrangParams;
 
 /// `K` of `u = −K s`: `lqr(linearize(), Q = I, R = 1)` for the default plant.
@@ -202,7 +202,14 @@ fn initial_states(n: usize) -> Vec<State> {
 }
 
 /// Steps every state `steps` control periods, starting at period `k0` (which sets `t0`).
-fn sweep(plant: &Loop, states: &mut [State], steps: usize, k0: usize, pool: Option<&rayon::ThreadPool>, schedule: Schedule) {
+fn sweep(
+    plant: &Loop,
+    states: &mut [State],
+    steps: usize,
+    k0: usize,
+    pool: Option<&rayon::ThreadPool>,
+    schedule: Schedule,
+) {
     let dt = plant.stepper.control_period;
     let serial = |chunk: &mut [State]| {
         for k in k0..k0 + steps {
@@ -218,7 +225,10 @@ fn sweep(plant: &Loop, states: &mut [State], steps: usize, k0: usize, pool: Opti
             Schedule::Step if states.len() >= 2 * MIN_ENVS_PER_THREAD => pool.install(|| {
                 for k in k0..k0 + steps {
                     let t0 = k as f64 * dt;
-                    states.par_chunks_mut(LANES).with_min_len(MIN_ENVS_PER_THREAD / LANES).for_each(|g| plant.step(g, t0));
+                    states
+                        .par_chunks_mut(LANES)
+                        .with_min_len(MIN_ENVS_PER_THREAD / LANES)
+                        .for_each(|g| plant.step(g, t0));
                 }
             }),
             Schedule::Step => serial(states),

@@ -137,7 +137,16 @@ impl Coefficients {
     /// ways give the same value then).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn accelerations_with(&self, sin_phi: f64, cos_phi: f64, phi_rate: f64, x_rate: f64, current: f64, force: f64, coulomb: bool) -> (f64, f64) {
+    fn accelerations_with(
+        &self,
+        sin_phi: f64,
+        cos_phi: f64,
+        phi_rate: f64,
+        x_rate: f64,
+        current: f64,
+        force: f64,
+        coulomb: bool,
+    ) -> (f64, f64) {
         let r = self.wheel_radius;
         let a = self.pitch_inertia;
         let d = self.wheel_coefficient;
@@ -147,7 +156,8 @@ impl Coefficients {
         let wheel_rhs_free = drive + force * r * cos_phi + centrifugal;
         let body_rhs_free = -drive + force * self.com_height + self.gravity_moment * sin_phi;
         let viscous = self.viscous_friction * x_rate;
-        let friction = if coulomb { self.friction_torque(viscous, a, c, x_rate, wheel_rhs_free, body_rhs_free) } else { viscous };
+        let friction =
+            if coulomb { self.friction_torque(viscous, a, c, x_rate, wheel_rhs_free, body_rhs_free) } else { viscous };
         let wheel_rhs = wheel_rhs_free - friction;
         let body_rhs = body_rhs_free + friction;
         // One division per evaluation: `1/r` is a plant constant and `1/Δ` is shared.
@@ -160,7 +170,15 @@ impl Coefficients {
     }
 
     #[inline(always)]
-    fn accelerations(&self, sin_phi: f64, cos_phi: f64, phi_rate: f64, x_rate: f64, current: f64, force: f64) -> (f64, f64) {
+    fn accelerations(
+        &self,
+        sin_phi: f64,
+        cos_phi: f64,
+        phi_rate: f64,
+        x_rate: f64,
+        current: f64,
+        force: f64,
+    ) -> (f64, f64) {
         self.accelerations_with(sin_phi, cos_phi, phi_rate, x_rate, current, force, !self.coulomb_free())
     }
 
@@ -177,13 +195,25 @@ impl Coefficients {
     /// `A − C`). Inside the stick band the viscous part is folded into `Γ`. All cases are
     /// computed and one selected, so the code has no branches.
     #[inline(always)]
-    fn friction_torque(&self, viscous: f64, a: f64, c: f64, x_rate: f64, wheel_rhs_free: f64, body_rhs_free: f64) -> f64 {
+    fn friction_torque(
+        &self,
+        viscous: f64,
+        a: f64,
+        c: f64,
+        x_rate: f64,
+        wheel_rhs_free: f64,
+        body_rhs_free: f64,
+    ) -> f64 {
         let kinetic = viscous + self.coulomb_kinetic * self.normal_torque * signum(x_rate);
         let holding = (a * wheel_rhs_free - c * body_rhs_free) / (a + c);
         let static_limit = self.coulomb_static * self.normal_torque;
         let stuck = if holding.abs() <= static_limit { holding } else { static_limit * signum(holding) };
         let coulomb = if x_rate.abs() > STICK_SPEED { kinetic } else { stuck };
-        if self.coulomb_free() { viscous } else { coulomb }
+        if self.coulomb_free() {
+            viscous
+        } else {
+            coulomb
+        }
     }
 }
 
@@ -191,7 +221,11 @@ impl Coefficients {
 #[inline(always)]
 fn signum(x: f64) -> f64 {
     let s = 1.0f64.copysign(x);
-    if x.is_nan() { x } else { s }
+    if x.is_nan() {
+        x
+    } else {
+        s
+    }
 }
 
 /// Declares [`PlantLanes`] with one `[f64; L]` per field of [`Coefficients`].
@@ -251,7 +285,12 @@ pub type LaneState<const L: usize> = [[f64; L]; 4];
 /// [`Plant::derivative`] for `L` plants at once: lane `l` gets exactly the value
 /// `Plant::derivative` gives its plant, state, current and force.
 #[inline(always)]
-pub fn derivative_lanes<const L: usize>(plants: &PlantLanes<L>, s: &LaneState<L>, current: &[f64; L], force: &[f64; L]) -> LaneState<L> {
+pub fn derivative_lanes<const L: usize>(
+    plants: &PlantLanes<L>,
+    s: &LaneState<L>,
+    current: &[f64; L],
+    force: &[f64; L],
+) -> LaneState<L> {
     let (sin_phi, cos_phi) = sin_cos_lanes(&s[0]);
     let mut phi_acc = [0.0; L];
     let mut x_acc = [0.0; L];
@@ -264,8 +303,9 @@ pub fn derivative_lanes<const L: usize>(plants: &PlantLanes<L>, s: &LaneState<L>
         }
     } else {
         for l in 0..L {
-            (phi_acc[l], x_acc[l]) =
-                plants.lane(l).accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], false);
+            (phi_acc[l], x_acc[l]) = plants
+                .lane(l)
+                .accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], false);
         }
     }
     [s[1], phi_acc, s[3], x_acc]

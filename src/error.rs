@@ -26,11 +26,7 @@ impl KrangError {
     }
 
     /// Shorthand for [`KrangError::Shape`].
-    pub fn shape(
-        name: impl Into<String>,
-        expected: impl Into<String>,
-        got: impl Into<String>,
-    ) -> Self {
+    pub fn shape(name: impl Into<String>, expected: impl Into<String>, got: impl Into<String>) -> Self {
         KrangError::Shape { name: name.into(), expected: expected.into(), got: got.into() }
     }
 }

@@ -143,7 +143,12 @@ impl Stepper {
     /// currents: lane `l` ends exactly where [`Stepper::advance`] takes it when
     /// [`Stepper::active_kick`] is `None` (the same operations, lane by lane).
     #[inline(always)]
-    pub fn advance_lanes<const L: usize>(&self, plants: &PlantLanes<L>, state: &LaneState<L>, current: &[f64; L]) -> LaneState<L> {
+    pub fn advance_lanes<const L: usize>(
+        &self,
+        plants: &PlantLanes<L>,
+        state: &LaneState<L>,
+        current: &[f64; L],
+    ) -> LaneState<L> {
         let (substeps, h) = self.substeps(self.control_period);
         let force = [0.0; L];
         let mut s = *state;
@@ -203,7 +208,13 @@ fn axpy(s: &State, h: f64, k: &State) -> State {
 
 /// [`rk4`] for `L` plants at once (the same operations, lane by lane).
 #[inline(always)]
-pub fn rk4_lanes<const L: usize>(plants: &PlantLanes<L>, s: &LaneState<L>, current: &[f64; L], force: &[f64; L], h: f64) -> LaneState<L> {
+pub fn rk4_lanes<const L: usize>(
+    plants: &PlantLanes<L>,
+    s: &LaneState<L>,
+    current: &[f64; L],
+    force: &[f64; L],
+    h: f64,
+) -> LaneState<L> {
     let f = |x: &LaneState<L>| derivative_lanes(plants, x, current, force);
     let k1 = f(s);
     let k2 = f(&axpy_lanes(s, 0.5 * h, &k1));
@@ -246,7 +257,12 @@ pub const LANES: usize = 8;
 /// [`Stepper::advance_lanes`] over [`LANES`] envs, compiled for AVX2 when the CPU has it. Both builds perform the
 /// same IEEE operations in the same order (no FMA: Rust never contracts `a * b + c`), so the
 /// results do not depend on which one runs.
-pub fn advance_lanes(stepper: &Stepper, plants: &PlantLanes<LANES>, state: &LaneState<LANES>, current: &[f64; LANES]) -> LaneState<LANES> {
+pub fn advance_lanes(
+    stepper: &Stepper,
+    plants: &PlantLanes<LANES>,
+    state: &LaneState<LANES>,
+    current: &[f64; LANES],
+) -> LaneState<LANES> {
     #[cfg(target_arch = "x86_64")]
     {
         if is_x86_feature_detected!("avx2") {
@@ -261,7 +277,12 @@ pub fn advance_lanes(stepper: &Stepper, plants: &PlantLanes<LANES>, state: &Lane
 /// Only call on a CPU with AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn advance_lanes_avx2(stepper: &Stepper, plants: &PlantLanes<LANES>, state: &LaneState<LANES>, current: &[f64; LANES]) -> LaneState<LANES> {
+unsafe fn advance_lanes_avx2(
+    stepper: &Stepper,
+    plants: &PlantLanes<LANES>,
+    state: &LaneState<LANES>,
+    current: &[f64; LANES],
+) -> LaneState<LANES> {
     stepper.advance_lanes(plants, state, current)
 }
 
@@ -371,7 +392,12 @@ mod tests {
             let plant = Plant::new(&params);
             plants.set(l, &plant);
             // Upright, fallen, beyond the reduction's range, and a stuck wheel.
-            let s = [[0.1 * f - 0.3, 0.5, 0.2, -0.4], [2.5 + 1.0e3 * f, -3.0, 1.0, 2.0], [3.0e6, 1.0, 0.0, 0.0], [0.05, 0.0, 0.0, 0.0]][l % 4];
+            let s = [
+                [0.1 * f - 0.3, 0.5, 0.2, -0.4],
+                [2.5 + 1.0e3 * f, -3.0, 1.0, 2.0],
+                [3.0e6, 1.0, 0.0, 0.0],
+                [0.05, 0.0, 0.0, 0.0],
+            ][l % 4];
             for i in 0..4 {
                 state[i][l] = s[i];
             }

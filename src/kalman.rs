@@ -61,16 +61,9 @@ impl KalmanFilter {
     /// [`KrangError::InvalidArgument`] naming the argument if `sample_time` is not a finite
     /// number > 0, `process_noise` is not a finite symmetric positive semidefinite matrix, or
     /// `measurement_noise` is not a finite symmetric positive definite matrix.
-    pub fn new(
-        sample_time: f64,
-        process_noise: Matrix2<f64>,
-        measurement_noise: Matrix2<f64>,
-    ) -> Result<Self> {
+    pub fn new(sample_time: f64, process_noise: Matrix2<f64>, measurement_noise: Matrix2<f64>) -> Result<Self> {
         if !(sample_time.is_finite() && sample_time > 0.0) {
-            return Err(KrangError::invalid(
-                "sample_time",
-                format!("must be finite and > 0, got {sample_time}"),
-            ));
+            return Err(KrangError::invalid("sample_time", format!("must be finite and > 0, got {sample_time}")));
         }
         let process_noise = checked_covariance("process_noise", process_noise, false)?;
         let measurement_noise = checked_covariance("measurement_noise", measurement_noise, true)?;
@@ -137,8 +130,7 @@ impl KalmanFilter {
         self.estimate += gain * (z - c * self.estimate);
         let residual_map = Matrix2::identity() - gain * c;
         self.covariance = symmetric_part(
-            residual_map * p * residual_map.transpose()
-                + gain * self.measurement_noise * gain.transpose(),
+            residual_map * p * residual_map.transpose() + gain * self.measurement_noise * gain.transpose(),
         );
     }
 
@@ -199,17 +191,11 @@ fn symmetric_part(m: Matrix2<f64>) -> Matrix2<f64> {
 /// PD ⇔ the first diagonal entry and the determinant are > 0.
 fn checked_covariance(name: &str, m: Matrix2<f64>, definite: bool) -> Result<Matrix2<f64>> {
     if !m.iter().all(|v| v.is_finite()) {
-        return Err(KrangError::invalid(
-            name,
-            "all entries must be finite (no NaN or infinity)",
-        ));
+        return Err(KrangError::invalid(name, "all entries must be finite (no NaN or infinity)"));
     }
     let scale = m.amax();
     if (m[(0, 1)] - m[(1, 0)]).abs() > SYMMETRY_RTOL * scale {
-        return Err(KrangError::invalid(
-            name,
-            format!("{name} must be symmetric"),
-        ));
+        return Err(KrangError::invalid(name, format!("{name} must be symmetric")));
     }
     let s = symmetric_part(m);
     let det = s[(0, 0)] * s[(1, 1)] - s[(0, 1)] * s[(0, 1)];
@@ -221,15 +207,8 @@ fn checked_covariance(name: &str, m: Matrix2<f64>, definite: bool) -> Result<Mat
     if ok {
         Ok(s)
     } else {
-        let kind = if definite {
-            "positive definite"
-        } else {
-            "positive semidefinite"
-        };
-        Err(KrangError::invalid(
-            name,
-            format!("{name} must be symmetric {kind}"),
-        ))
+        let kind = if definite { "positive definite" } else { "positive semidefinite" };
+        Err(KrangError::invalid(name, format!("{name} must be symmetric {kind}")))
     }
 }
 
@@ -280,10 +259,7 @@ mod tests {
 
     impl Lcg {
         fn uniform(&mut self) -> f64 {
-            self.0 = self
-                .0
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1_442_695_040_888_963_407);
+            self.0 = self.0.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
             (self.0 >> 11) as f64 / (1u64 << 53) as f64
         }
 
@@ -294,10 +270,7 @@ mod tests {
     }
 
     fn assert_spd(p: &Matrix2<f64>) {
-        assert!(
-            (p[(0, 1)] - p[(1, 0)]).abs() <= SYMMETRY_TOL,
-            "P not symmetric: {p}"
-        );
+        assert!((p[(0, 1)] - p[(1, 0)]).abs() <= SYMMETRY_TOL, "P not symmetric: {p}");
         let det = p[(0, 0)] * p[(1, 1)] - p[(0, 1)] * p[(1, 0)];
         assert!(p[(0, 0)] > 0.0 && det > 0.0, "P not positive definite: {p}");
     }
@@ -352,16 +325,10 @@ mod tests {
         let posterior = &prior - correction;
         let p = to_dynamic(filter.covariance());
         let error = (&p - &posterior).norm() / posterior.norm();
-        assert!(
-            error < STEADY_STATE_TOL,
-            "P = {p}, DARE posterior = {posterior}, error {error:e}"
-        );
+        assert!(error < STEADY_STATE_TOL, "P = {p}, DARE posterior = {posterior}, error {error:e}");
         filter.predict();
         let prior_error = (to_dynamic(filter.covariance()) - &prior).norm() / prior.norm();
-        assert!(
-            prior_error < STEADY_STATE_TOL,
-            "prior error {prior_error:e}"
-        );
+        assert!(prior_error < STEADY_STATE_TOL, "prior error {prior_error:e}");
     }
 
     #[test]
@@ -386,10 +353,7 @@ mod tests {
         let gain = prior * (prior + Matrix2::identity()).try_inverse().unwrap();
         let estimate = filter.step(z);
         let expected = gain * z;
-        assert!(
-            (estimate - expected).amax() < HAND_TOL,
-            "{estimate} vs {expected}"
-        );
+        assert!((estimate - expected).amax() < HAND_TOL, "{estimate} vs {expected}");
         assert!((filter.covariance() - (Matrix2::identity() - gain) * prior).amax() < HAND_TOL);
     }
 
@@ -414,10 +378,7 @@ mod tests {
         // Singular: acceptable process noise, not acceptable measurement noise.
         let singular = Matrix2::new(1.0, 0.0, 0.0, 0.0);
         assert!(KalmanFilter::new(TS, singular, r).is_ok());
-        assert_eq!(
-            name_of(KalmanFilter::new(TS, q, singular)),
-            "measurement_noise"
-        );
+        assert_eq!(name_of(KalmanFilter::new(TS, q, singular)), "measurement_noise");
     }
 
     #[test]

@@ -27,7 +27,12 @@ pub struct KalmanBank {
 
 impl KalmanBank {
     /// `num_filters` (≥ 1) filters, each `KalmanFilter::new(sample_time, Q, R)`.
-    pub fn new(num_filters: usize, sample_time: f64, process_noise: Matrix2<f64>, measurement_noise: Matrix2<f64>) -> Result<Self> {
+    pub fn new(
+        num_filters: usize,
+        sample_time: f64,
+        process_noise: Matrix2<f64>,
+        measurement_noise: Matrix2<f64>,
+    ) -> Result<Self> {
         if num_filters == 0 {
             return Err(KrangError::invalid("num_filters", "must be an integer >= 1, got 0"));
         }

@@ -35,10 +35,22 @@ pub fn linearize(params: &KrangParams) -> LinearModel {
     let mgl = p.body_mass * p.gravity * p.com_height;
     let visc = p.viscous_friction;
     let state = Matrix4::new(
-        0.0, 1.0, 0.0, 0.0,
-        d * mgl / e, 0.0, 0.0, (b + d) * visc / e,
-        0.0, 0.0, 0.0, 1.0,
-        -c * mgl / e, 0.0, 0.0, -(a + c) * visc / e,
+        0.0,
+        1.0,
+        0.0,
+        0.0,
+        d * mgl / e,
+        0.0,
+        0.0,
+        (b + d) * visc / e,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        -c * mgl / e,
+        0.0,
+        0.0,
+        -(a + c) * visc / e,
     );
     let kf = p.torque_per_amp;
     let b_current = Vector4::new(0.0, -(b + d) * kf / e, 0.0, (a + c) * kf / e);

@@ -165,33 +165,26 @@ impl KrangParams {
 
     /// `A = m l² + I + η² I_m` (section 3.3): the coefficient of φ̈ in eq. 16, kg·m².
     pub fn pitch_inertia(&self) -> f64 {
-        self.body_mass * self.com_height * self.com_height
-            + self.body_inertia
-            + self.reflected_rotor_inertia()
+        self.body_mass * self.com_height * self.com_height + self.body_inertia + self.reflected_rotor_inertia()
     }
 
     /// `D = (m + M) r + I_w / r + η² I_m / r` (section 3.3): the coefficient of ẍ in eq. 13,
     /// kg·m.
     pub fn wheel_coefficient(&self) -> f64 {
         let r = self.wheel_radius;
-        (self.body_mass + self.wheel_mass) * r
-            + (self.wheel_inertia + self.reflected_rotor_inertia()) / r
+        (self.body_mass + self.wheel_mass) * r + (self.wheel_inertia + self.reflected_rotor_inertia()) / r
     }
 
     /// `C(φ) = m r l cos φ − η² I_m`: the coefficient of φ̈ in eq. 13, kg·m². Eq. 16's
     /// coefficient of ẍ is `C(φ) / r`; at φ = 0 these are the report's `C` and `B`.
     pub fn coupling(&self, cos_phi: f64) -> f64 {
-        self.body_mass * self.wheel_radius * self.com_height * cos_phi
-            - self.reflected_rotor_inertia()
+        self.body_mass * self.wheel_radius * self.com_height * cos_phi - self.reflected_rotor_inertia()
     }
 }
 
 fn unknown_field(name: &str) -> KrangError {
     let valid: Vec<&str> = KrangParams::field_names().collect();
-    KrangError::invalid(
-        "params",
-        format!("unknown field {name:?}; valid fields: {}", valid.join(", ")),
-    )
+    KrangError::invalid("params", format!("unknown field {name:?}; valid fields: {}", valid.join(", ")))
 }
 
 #[cfg(test)]

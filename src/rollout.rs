@@ -8,8 +8,8 @@ use nalgebra::Matrix2;
 use rayon::prelude::*;
 
 use crate::dynamics::State;
-use crate::env::config::EnvConfig;
 use crate::env::batch::{AutoresetMode, Batch, StepArrays};
+use crate::env::config::EnvConfig;
 use crate::env::slot::ResetOverrides;
 use crate::error::{KrangError, Result};
 use crate::integrate::Impulse;
@@ -115,11 +115,17 @@ impl RolloutSpec {
             return Err(KrangError::invalid("steps", "must be an integer >= 1, got 0"));
         }
         if self.record_every == 0 || self.steps % self.record_every != 0 {
-            return Err(KrangError::invalid("record_every", format!("must be >= 1 and divide steps = {}, got {}", self.steps, self.record_every)));
+            return Err(KrangError::invalid(
+                "record_every",
+                format!("must be >= 1 and divide steps = {}, got {}", self.steps, self.record_every),
+            ));
         }
         let records = self.steps / self.record_every;
         if n.saturating_mul(records + 1).saturating_mul(13) > MAX_RECORDED_VALUES {
-            return Err(KrangError::invalid("steps", "N × steps / record_every is too large to record; raise record_every"));
+            return Err(KrangError::invalid(
+                "steps",
+                "N × steps / record_every is too large to record; raise record_every",
+            ));
         }
         if let Some(k) = &self.kalman {
             KalmanFilter::new(self.config.stepper.control_period, k.process_noise, k.measurement_noise)?;
@@ -223,7 +229,11 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
     // A fallen env is held where it fell: its later steps (with zero current) are not looked at.
     let mut held: Vec<State> = batch.slots().iter().map(|s| *s.state()).collect();
     let mut filters: Vec<Option<KalmanFilter>> = (0..n)
-        .map(|_| spec.kalman.as_ref().and_then(|k| KalmanFilter::new(config.stepper.control_period, k.process_noise, k.measurement_noise).ok()))
+        .map(|_| {
+            spec.kalman.as_ref().and_then(|k| {
+                KalmanFilter::new(config.stepper.control_period, k.process_noise, k.measurement_noise).ok()
+            })
+        })
         .collect();
     let dt = config.stepper.control_period;
     let every = spec.record_every;
@@ -252,7 +262,8 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
                 measured[j] = slot.last().0;
                 held[j] = *slot.state();
                 applied = arrays.current[j];
-                *record.cost += dt * (quadratic_state_cost(config, &held[j]) + config.reward.current * applied * applied);
+                *record.cost +=
+                    dt * (quadratic_state_cost(config, &held[j]) + config.reward.current * applied * applied);
                 if arrays.terminated[j] {
                     *record.fell = true;
                     *record.fall_step = k as i64 + 1;

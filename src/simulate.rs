@@ -49,7 +49,10 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
         return Err(KrangError::invalid("initial_state", "must be 4 finite numbers [phi, phidot, x, xdot]"));
     }
     if !(duration.is_finite() && duration >= 0.0) {
-        return Err(KrangError::invalid("duration", format!("must be a finite number of seconds >= 0, got {duration}")));
+        return Err(KrangError::invalid(
+            "duration",
+            format!("must be a finite number of seconds >= 0, got {duration}"),
+        ));
     }
     if let Some(gains) = &spec.gains {
         if !gains.iter().all(|k| k.is_finite()) {
@@ -58,7 +61,10 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
     }
     if let Some(limit) = spec.max_current {
         if !(limit.is_finite() && limit > 0.0) {
-            return Err(KrangError::invalid("max_current", format!("must be a finite current > 0 A or None, got {limit}")));
+            return Err(KrangError::invalid(
+                "max_current",
+                format!("must be a finite current > 0 A or None, got {limit}"),
+            ));
         }
     }
     if let Some(impulse) = &spec.impulse {
@@ -68,7 +74,10 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
     // The slack keeps a duration that is a multiple of the period up to rounding exact.
     let steps_f = (duration / period - 1e-9).ceil().max(0.0);
     if steps_f > MAX_SIMULATION_STEPS as f64 {
-        return Err(KrangError::invalid("duration", format!("needs {steps_f} control periods; at most {MAX_SIMULATION_STEPS} are simulated in one call")));
+        return Err(KrangError::invalid(
+            "duration",
+            format!("needs {steps_f} control periods; at most {MAX_SIMULATION_STEPS} are simulated in one call"),
+        ));
     }
     let steps = steps_f as usize;
     let mut trajectory = Trajectory {

@@ -174,7 +174,8 @@ mod tests {
         if got == reference {
             return 0.0;
         }
-        let ulp = f64::from_bits(reference.abs().max(f64::MIN_POSITIVE).to_bits() + 1) - reference.abs().max(f64::MIN_POSITIVE);
+        let ulp = f64::from_bits(reference.abs().max(f64::MIN_POSITIVE).to_bits() + 1)
+            - reference.abs().max(f64::MIN_POSITIVE);
         (got - reference).abs() / ulp
     }
 
@@ -196,7 +197,11 @@ mod tests {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
         let random = worst((0..1_000_000).map(|_| {
             let magnitude = 10f64.powf(rng.random_range(-8.0..5.0));
-            if rng.random::<bool>() { magnitude } else { -magnitude }
+            if rng.random::<bool>() {
+                magnitude
+            } else {
+                -magnitude
+            }
         }));
         // Near multiples of π/2, where the reduction cancels most.
         let near = worst((1..100_000i64).flat_map(|k| {

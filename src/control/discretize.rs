@@ -49,9 +49,7 @@ pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     let norm = norm1(m);
     if !norm.is_finite() {
         // Entries near f64::MAX whose column sums overflow: e^M would overflow anyway.
-        return Err(KrangError::Numerical(
-            "matrix exponential overflows f64".into(),
-        ));
+        return Err(KrangError::Numerical("matrix exponential overflows f64".into()));
     }
     let squarings = squarings_needed(norm);
     let scaled = m * 2.0_f64.powi(-squarings);
@@ -62,9 +60,7 @@ pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     if result.iter().all(|v| v.is_finite()) {
         Ok(result)
     } else {
-        Err(KrangError::Numerical(
-            "matrix exponential overflows f64".into(),
-        ))
+        Err(KrangError::Numerical("matrix exponential overflows f64".into()))
     }
 }
 
@@ -82,28 +78,18 @@ pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>> {
 /// * [`KrangError::InvalidArgument`] if an entry of `A` or `B` is not finite, or `dt` is not a
 ///   finite number > 0.
 /// * [`KrangError::Numerical`] if the exponential cannot be computed (overflow).
-pub fn discretize(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    dt: f64,
-) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+pub fn discretize(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let n = check_square("A", a)?;
     check_finite("A", a)?;
     let m = check_input_matrix(b, n)?;
     if !(dt.is_finite() && dt > 0.0) {
-        return Err(KrangError::invalid(
-            "dt",
-            format!("must be finite and > 0, got {dt}"),
-        ));
+        return Err(KrangError::invalid("dt", format!("must be finite and > 0, got {dt}")));
     }
     let mut block = DMatrix::zeros(n + m, n + m);
     block.view_mut((0, 0), (n, n)).copy_from(&(a * dt));
     block.view_mut((0, n), (n, m)).copy_from(&(b * dt));
     let phi = expm(&block)?;
-    Ok((
-        phi.view((0, 0), (n, n)).into_owned(),
-        phi.view((0, n), (n, m)).into_owned(),
-    ))
+    Ok((phi.view((0, 0), (n, n)).into_owned(), phi.view((0, n), (n, m)).into_owned()))
 }
 
 /// Smallest `s ≥ 0` with `norm / 2ˢ ≤ θ₁₃`.
@@ -160,16 +146,8 @@ mod tests {
     fn pade_coefficients_match_higham_table() {
         // Higham's b₁₃ … b₀ are integers with b₁₃ = 1; ours are scaled to c₀ = 1.
         let b0 = 64_764_752_532_480_000.0;
-        assert_relative_eq!(
-            PADE_13[1] * b0,
-            32_382_376_266_240_000.0,
-            max_relative = PADE_TOL
-        );
-        assert_relative_eq!(
-            PADE_13[5] * b0,
-            10_559_470_521_600.0,
-            max_relative = PADE_TOL
-        );
+        assert_relative_eq!(PADE_13[1] * b0, 32_382_376_266_240_000.0, max_relative = PADE_TOL);
+        assert_relative_eq!(PADE_13[5] * b0, 10_559_470_521_600.0, max_relative = PADE_TOL);
         assert_relative_eq!(PADE_13[6] * b0, 670_442_572_800.0, max_relative = PADE_TOL);
         assert_relative_eq!(PADE_13[12] * b0, 182.0, max_relative = PADE_TOL);
         assert_relative_eq!(PADE_13[13] * b0, 1.0, max_relative = PADE_TOL);

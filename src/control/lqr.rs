@@ -37,12 +37,7 @@ pub struct LqrSolution {
 ///   positive semidefinite, `R` not positive definite.
 /// * [`KrangError::Numerical`] when the Riccati equation has no stabilising solution (`(A, B)`
 ///   not stabilisable or `(A, Q)` not detectable).
-pub fn lqr(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-) -> Result<LqrSolution> {
+pub fn lqr(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<LqrSolution> {
     let s = solve_care(a, b, q, r)?;
     let gain = continuous_gain(b, r, &s).ok_or_else(singular_gain)?;
     solution(a, b, gain, s)
@@ -60,12 +55,7 @@ pub fn lqr(
 ///
 /// # Errors
 /// As [`lqr`].
-pub fn dlqr(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-) -> Result<LqrSolution> {
+pub fn dlqr(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<LqrSolution> {
     let s = solve_dare(a, b, q, r)?;
     let gain = discrete_gain(a, b, r, &s).ok_or_else(singular_gain)?;
     solution(a, b, gain, s)
@@ -77,18 +67,9 @@ fn singular_gain() -> KrangError {
 }
 
 /// Bundles gain and Riccati solution with the eigenvalues of `A − B K`.
-fn solution(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    gain: DMatrix<f64>,
-    riccati: DMatrix<f64>,
-) -> Result<LqrSolution> {
+fn solution(a: &DMatrix<f64>, b: &DMatrix<f64>, gain: DMatrix<f64>, riccati: DMatrix<f64>) -> Result<LqrSolution> {
     let closed_loop_eigenvalues = sorted_eigenvalues(&(a - b * &gain))?;
-    Ok(LqrSolution {
-        gain,
-        riccati,
-        closed_loop_eigenvalues,
-    })
+    Ok(LqrSolution { gain, riccati, closed_loop_eigenvalues })
 }
 
 #[cfg(test)]
@@ -112,8 +93,7 @@ mod tests {
 
     /// The report's linearised Krang model, state [phi, phidot, x, xdot], input motor current.
     fn krang() -> (DMatrix<f64>, DMatrix<f64>) {
-        let (big_m, m, b, inertia, g, l, k_f, r, eta) =
-            (9.32, 135.18, 0.8, 30.0, 9.8, 0.25, 1.7, 0.254, 15.0);
+        let (big_m, m, b, inertia, g, l, k_f, r, eta) = (9.32, 135.18, 0.8, 30.0, 9.8, 0.25, 1.7, 0.254, 15.0);
         let i_w = 4.66 * (0.8_f64 * 0.254).powi(2);
         let i_m = 1.6e-4;
         let a_ = m * l * l + inertia + eta * eta * i_m;
@@ -143,11 +123,7 @@ mod tests {
                 -(a_ + c_) * b / e_,
             ],
         );
-        let input = mat(
-            4,
-            1,
-            &[0.0, -(b_ + d_) * k_f / e_, 0.0, (a_ + c_) * k_f / e_],
-        );
+        let input = mat(4, 1, &[0.0, -(b_ + d_) * k_f / e_, 0.0, (a_ + c_) * k_f / e_]);
         (a, input)
     }
 
@@ -177,11 +153,7 @@ mod tests {
         let a = mat(2, 2, &[0.0, 1.0, 0.0, 0.0]);
         let b = mat(2, 1, &[0.0, 1.0]);
         let sol = lqr(&a, &b, &DMatrix::identity(2, 2), &mat(1, 1, &[1.0])).unwrap();
-        assert_matrix_close(
-            &sol.gain,
-            &mat(1, 2, &[1.0, 3.0_f64.sqrt()]),
-            CLOSED_FORM_TOL,
-        );
+        assert_matrix_close(&sol.gain, &mat(1, 2, &[1.0, 3.0_f64.sqrt()]), CLOSED_FORM_TOL);
         // Closed loop s² + √3 s + 1: eigenvalues (−√3 ± i)/2, sorted by imaginary part.
         let (re, im) = (-3.0_f64.sqrt() / 2.0, 0.5);
         let e = &sol.closed_loop_eigenvalues;
@@ -197,20 +169,11 @@ mod tests {
         let sol = dlqr(&one, &one, &one, &one).unwrap();
         let s = (1.0 + 5.0_f64.sqrt()) / 2.0;
         assert_relative_eq!(sol.gain[(0, 0)], s / (1.0 + s), epsilon = CLOSED_FORM_TOL);
-        assert_relative_eq!(
-            sol.closed_loop_eigenvalues[0].re,
-            1.0 / (1.0 + s),
-            epsilon = CLOSED_FORM_TOL
-        );
+        assert_relative_eq!(sol.closed_loop_eigenvalues[0].re, 1.0 / (1.0 + s), epsilon = CLOSED_FORM_TOL);
     }
 
     fn valid() -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-        (
-            mat(2, 2, &[0.0, 1.0, 0.0, 0.0]),
-            mat(2, 1, &[0.0, 1.0]),
-            DMatrix::identity(2, 2),
-            mat(1, 1, &[1.0]),
-        )
+        (mat(2, 2, &[0.0, 1.0, 0.0, 0.0]), mat(2, 1, &[0.0, 1.0]), DMatrix::identity(2, 2), mat(1, 1, &[1.0]))
     }
 
     /// Runs both regulators and asserts that each returns the error `check` accepts.
@@ -257,58 +220,22 @@ mod tests {
         assert_both(&with_nan(&a), &b, &q, &r, is_invalid("A", "finite"));
         assert_both(&a, &with_nan(&b), &q, &r, is_invalid("B", "finite"));
         assert_both(&a, &b, &with_nan(&q), &r, is_invalid("Q", "finite"));
-        assert_both(
-            &a,
-            &b,
-            &q,
-            &mat(1, 1, &[f64::INFINITY]),
-            is_invalid("R", "finite"),
-        );
+        assert_both(&a, &b, &q, &mat(1, 1, &[f64::INFINITY]), is_invalid("R", "finite"));
     }
 
     #[test]
     fn bad_weights_are_invalid_arguments() {
         let (a, b, q, r) = valid();
         let asymmetric = mat(2, 2, &[1.0, 0.1, 0.0, 1.0]);
-        assert_both(
-            &a,
-            &b,
-            &asymmetric,
-            &r,
-            is_invalid("Q", "Q must be symmetric"),
-        );
+        assert_both(&a, &b, &asymmetric, &r, is_invalid("Q", "Q must be symmetric"));
         let indefinite = mat(2, 2, &[1.0, 0.0, 0.0, -0.5]);
-        assert_both(
-            &a,
-            &b,
-            &indefinite,
-            &r,
-            is_invalid("Q", "positive semidefinite"),
-        );
-        assert_both(
-            &a,
-            &b,
-            &q,
-            &mat(1, 1, &[0.0]),
-            is_invalid("R", "positive definite"),
-        );
+        assert_both(&a, &b, &indefinite, &r, is_invalid("Q", "positive semidefinite"));
+        assert_both(&a, &b, &q, &mat(1, 1, &[0.0]), is_invalid("R", "positive definite"));
         let two_inputs = mat(2, 2, &[0.0, 1.0, 1.0, 0.0]);
         let r_indefinite = mat(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert_both(
-            &a,
-            &two_inputs,
-            &q,
-            &r_indefinite,
-            is_invalid("R", "positive definite"),
-        );
+        assert_both(&a, &two_inputs, &q, &r_indefinite, is_invalid("R", "positive definite"));
         let r_asymmetric = mat(2, 2, &[1.0, 0.0, 0.5, 1.0]);
-        assert_both(
-            &a,
-            &two_inputs,
-            &q,
-            &r_asymmetric,
-            is_invalid("R", "R must be symmetric"),
-        );
+        assert_both(&a, &two_inputs, &q, &r_asymmetric, is_invalid("R", "R must be symmetric"));
     }
 
     #[test]

@@ -46,23 +46,13 @@ fn shape_of(m: &DMatrix<f64>) -> String {
 /// Checks that `m` is a non-empty square matrix and returns its size.
 fn check_square(name: &str, m: &DMatrix<f64>) -> Result<usize> {
     if m.nrows() == 0 || !m.is_square() {
-        return Err(KrangError::shape(
-            name,
-            "a square n×n matrix with n ≥ 1",
-            shape_of(m),
-        ));
+        return Err(KrangError::shape(name, "a square n×n matrix with n ≥ 1", shape_of(m)));
     }
     Ok(m.nrows())
 }
 
 /// Checks that `m` is `rows × cols`; `expected` describes that shape for the message.
-fn check_shape(
-    name: &str,
-    m: &DMatrix<f64>,
-    rows: usize,
-    cols: usize,
-    expected: &str,
-) -> Result<()> {
+fn check_shape(name: &str, m: &DMatrix<f64>, rows: usize, cols: usize, expected: &str) -> Result<()> {
     if m.nrows() != rows || m.ncols() != cols {
         return Err(KrangError::shape(name, expected, shape_of(m)));
     }
@@ -72,11 +62,7 @@ fn check_shape(
 /// Checks that the input matrix `B` is n×m with m ≥ 1 and finite, and returns m.
 fn check_input_matrix(b: &DMatrix<f64>, n: usize) -> Result<usize> {
     if b.nrows() != n || b.ncols() == 0 {
-        return Err(KrangError::shape(
-            "B",
-            format!("{n}×m with m ≥ 1 (one row per row of A)"),
-            shape_of(b),
-        ));
+        return Err(KrangError::shape("B", format!("{n}×m with m ≥ 1 (one row per row of A)"), shape_of(b)));
     }
     check_finite("B", b)?;
     Ok(b.ncols())
@@ -87,19 +73,14 @@ fn check_finite(name: &str, m: &DMatrix<f64>) -> Result<()> {
     if m.iter().all(|v| v.is_finite()) {
         Ok(())
     } else {
-        Err(KrangError::invalid(
-            name,
-            "all entries must be finite (no NaN or infinity)",
-        ))
+        Err(KrangError::invalid(name, "all entries must be finite (no NaN or infinity)"))
     }
 }
 
 /// Induced 1-norm (largest absolute column sum): the norm of the expm scaling bound and of
 /// the condition estimates.
 fn norm1(m: &DMatrix<f64>) -> f64 {
-    m.column_iter()
-        .map(|c| c.iter().map(|v| v.abs()).sum::<f64>())
-        .fold(0.0, f64::max)
+    m.column_iter().map(|c| c.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max)
 }
 
 /// Largest absolute entry, the scale the relative tolerances refer to.
@@ -132,17 +113,9 @@ fn check_psd(name: &str, m: &DMatrix<f64>) -> Result<()> {
     let eigen = m
         .clone()
         .try_symmetric_eigen(f64::EPSILON, EIGEN_ITER_PER_DIM * n)
-        .ok_or_else(|| {
-            KrangError::Numerical(format!("eigenvalues of {name} could not be computed"))
-        })?;
-    let smallest = eigen
-        .eigenvalues
-        .iter()
-        .fold(f64::INFINITY, |acc, &v| acc.min(v));
-    let largest = eigen
-        .eigenvalues
-        .iter()
-        .fold(0.0_f64, |acc, &v| acc.max(v.abs()));
+        .ok_or_else(|| KrangError::Numerical(format!("eigenvalues of {name} could not be computed")))?;
+    let smallest = eigen.eigenvalues.iter().fold(f64::INFINITY, |acc, &v| acc.min(v));
+    let largest = eigen.eigenvalues.iter().fold(0.0_f64, |acc, &v| acc.max(v.abs()));
     if smallest >= -PSD_RTOL * largest {
         Ok(())
     } else {
@@ -158,10 +131,7 @@ fn check_pd(name: &str, m: &DMatrix<f64>) -> Result<()> {
     if m.clone().cholesky().is_some() {
         Ok(())
     } else {
-        Err(KrangError::invalid(
-            name,
-            format!("{name} must be positive definite"),
-        ))
+        Err(KrangError::invalid(name, format!("{name} must be positive definite")))
     }
 }
 
@@ -180,13 +150,7 @@ fn validate_lq_problem(
     check_finite("Q", q)?;
     check_symmetric("Q", q)?;
     check_psd("Q", &symmetrize(q))?;
-    check_shape(
-        "R",
-        r,
-        m,
-        m,
-        &format!("{m}×{m} (one row and column per column of B)"),
-    )?;
+    check_shape("R", r, m, m, &format!("{m}×{m} (one row and column per column of B)"))?;
     check_finite("R", r)?;
     check_symmetric("R", r)?;
     check_pd("R", &symmetrize(r))?;
@@ -213,22 +177,14 @@ fn sorted_eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>> {
     let mut i = 0;
     while i < n {
         if i + 1 < n && t[(i + 1, i)] != 0.0 {
-            eigenvalues.extend(block_eigenvalues(
-                t[(i, i)],
-                t[(i, i + 1)],
-                t[(i + 1, i)],
-                t[(i + 1, i + 1)],
-            ));
+            eigenvalues.extend(block_eigenvalues(t[(i, i)], t[(i, i + 1)], t[(i + 1, i)], t[(i + 1, i + 1)]));
             i += 2;
         } else {
             eigenvalues.push(Complex::new(t[(i, i)], 0.0));
             i += 1;
         }
     }
-    if eigenvalues
-        .iter()
-        .any(|z| !z.re.is_finite() || !z.im.is_finite())
-    {
+    if eigenvalues.iter().any(|z| !z.re.is_finite() || !z.im.is_finite()) {
         return Err(KrangError::Numerical("eigenvalues are not finite".into()));
     }
     eigenvalues.sort_by(|x, y| x.re.total_cmp(&y.re).then(x.im.total_cmp(&y.im)));
@@ -243,10 +199,7 @@ fn block_eigenvalues(p: f64, q: f64, r: f64, s: f64) -> [Complex<f64>; 2] {
     let discriminant = half_gap * half_gap + q * r;
     let root = discriminant.abs().sqrt();
     if discriminant >= 0.0 {
-        [
-            Complex::new(mean - root, 0.0),
-            Complex::new(mean + root, 0.0),
-        ]
+        [Complex::new(mean - root, 0.0), Complex::new(mean + root, 0.0)]
     } else {
         [Complex::new(mean, -root), Complex::new(mean, root)]
     }
@@ -259,10 +212,7 @@ fn block_eigenvalues(p: f64, q: f64, r: f64, s: f64) -> [Complex<f64>; 2] {
 fn assert_matrix_close(got: &DMatrix<f64>, want: &DMatrix<f64>, tol: f64) {
     assert_eq!(got.shape(), want.shape(), "shapes differ");
     let diff = max_abs(&(got - want));
-    assert!(
-        diff <= tol,
-        "max |got − want| = {diff:e} > {tol:e}\ngot {got}want {want}"
-    );
+    assert!(diff <= tol, "max |got − want| = {diff:e} > {tol:e}\ngot {got}want {want}");
 }
 
 #[cfg(test)]
@@ -277,11 +227,7 @@ mod tests {
     fn eigenvalues_of_rotation_generator_are_imaginary_pair() {
         let m = DMatrix::from_row_slice(3, 3, &[0.0, -2.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
         let e = sorted_eigenvalues(&m).unwrap();
-        let expected = [
-            Complex::new(-1.0, 0.0),
-            Complex::new(0.0, -2.0),
-            Complex::new(0.0, 2.0),
-        ];
+        let expected = [Complex::new(-1.0, 0.0), Complex::new(0.0, -2.0), Complex::new(0.0, 2.0)];
         for (got, want) in e.iter().zip(expected.iter()) {
             assert!((got - want).norm() < EIG_TOL, "{got} vs {want}");
         }

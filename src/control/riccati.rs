@@ -84,12 +84,7 @@ const CAYLEY_SHIFT_FACTORS: [f64; 5] = [1.0, 0.25, 4.0, 1.0 / 16.0, 16.0];
 ///   positive definite; the error names the argument.
 /// * [`KrangError::Numerical`] when no stabilising solution was found, which is what happens
 ///   when `(A, B)` is not stabilisable or `(A, Q)` is not detectable.
-pub fn solve_care(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-) -> Result<DMatrix<f64>> {
+pub fn solve_care(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     validate_lq_problem(a, b, q, r)?;
     let g = input_weight(b, r)?;
     let q = symmetrize(q);
@@ -119,12 +114,7 @@ pub fn solve_care(
 ///
 /// # Errors
 /// As [`solve_care`].
-pub fn solve_dare(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-) -> Result<DMatrix<f64>> {
+pub fn solve_dare(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<DMatrix<f64>> {
     validate_lq_problem(a, b, q, r)?;
     let g = input_weight(b, r)?;
     let q_sym = symmetrize(q);
@@ -136,14 +126,8 @@ pub fn solve_dare(
 }
 
 /// The continuous-time gain `K = R⁻¹BᵀX`, or `None` if `R` has no Cholesky factor.
-pub(super) fn continuous_gain(
-    b: &DMatrix<f64>,
-    r: &DMatrix<f64>,
-    x: &DMatrix<f64>,
-) -> Option<DMatrix<f64>> {
-    symmetrize(r)
-        .cholesky()
-        .map(|chol| chol.solve(&(b.transpose() * x)))
+pub(super) fn continuous_gain(b: &DMatrix<f64>, r: &DMatrix<f64>, x: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    symmetrize(r).cholesky().map(|chol| chol.solve(&(b.transpose() * x)))
 }
 
 /// The discrete-time gain `K = (R + BᵀXB)⁻¹BᵀXA`, or `None` if `R + BᵀXB` has no Cholesky
@@ -170,9 +154,7 @@ fn failure(kind: &str, reason: &str) -> KrangError {
 
 /// `G = B R⁻¹ Bᵀ`, the weight through which the input enters both Riccati equations.
 fn input_weight(b: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<DMatrix<f64>> {
-    let chol = symmetrize(r)
-        .cholesky()
-        .ok_or_else(|| KrangError::invalid("R", "R must be positive definite"))?;
+    let chol = symmetrize(r).cholesky().ok_or_else(|| KrangError::invalid("R", "R must be positive definite"))?;
     Ok(symmetrize(&(b * chol.solve(&b.transpose()))))
 }
 
@@ -221,12 +203,10 @@ fn cayley_transform(
     let n = a.nrows();
     let identity = DMatrix::<f64>::identity(n, n);
     let mut k = DMatrix::zeros(2 * n, 2 * n);
-    k.view_mut((0, 0), (n, n))
-        .copy_from(&(a - &identity * gamma));
+    k.view_mut((0, 0), (n, n)).copy_from(&(a - &identity * gamma));
     k.view_mut((0, n), (n, n)).copy_from(&(-g));
     k.view_mut((n, 0), (n, n)).copy_from(&(-q));
-    k.view_mut((n, n), (n, n))
-        .copy_from(&(&identity * gamma - a.transpose()));
+    k.view_mut((n, n), (n, n)).copy_from(&(&identity * gamma - a.transpose()));
     let p = k
         .clone()
         .lu()
@@ -235,9 +215,7 @@ fn cayley_transform(
         .ok_or_else(|| format!("Cayley shift {gamma:e} makes the Hamiltonian pencil singular"))?;
     let condition = norm1(&k) * norm1(&p);
     if !condition.is_finite() || condition > CAYLEY_MAX_CONDITION {
-        return Err(format!(
-            "Cayley shift {gamma:e} is ill-conditioned (condition {condition:e})"
-        ));
+        return Err(format!("Cayley shift {gamma:e} is ill-conditioned (condition {condition:e})"));
     }
     let two_gamma = 2.0 * gamma;
     let e0 = identity + p.view((0, 0), (n, n)) * two_gamma;
@@ -269,19 +247,13 @@ fn doubling(
         let mut rhs = DMatrix::zeros(n, 2 * n);
         rhs.view_mut((0, 0), (n, n)).copy_from(&e);
         rhs.view_mut((0, n), (n, n)).copy_from(&g);
-        let solved = w
-            .lu()
-            .solve(&rhs)
-            .ok_or("I + GH became singular during doubling")?;
+        let solved = w.lu().solve(&rhs).ok_or("I + GH became singular during doubling")?;
         let w_inv_e = solved.view((0, 0), (n, n));
         let w_inv_g = solved.view((0, n), (n, n));
         let h_next = symmetrize(&(&h + e.transpose() * &h * w_inv_e));
         let g_next = symmetrize(&(&g + &e * w_inv_g * e.transpose()));
         let e_next = &e * w_inv_e;
-        if ![&e_next, &g_next, &h_next]
-            .iter()
-            .all(|m| m.iter().all(|v| v.is_finite()))
-        {
+        if ![&e_next, &g_next, &h_next].iter().all(|m| m.iter().all(|v| v.is_finite())) {
             return Err("doubling iterates overflowed".into());
         }
         let change = (&h_next - &h).norm();
@@ -292,9 +264,7 @@ fn doubling(
         e = e_next;
         g = g_next;
     }
-    Err(format!(
-        "doubling did not converge in {SDA_MAX_DOUBLINGS} steps"
-    ))
+    Err(format!("doubling did not converge in {SDA_MAX_DOUBLINGS} steps"))
 }
 
 /// `a / b`, read as 0 when both vanish (an all-zero equation solved exactly).
@@ -323,20 +293,12 @@ impl Residual {
 }
 
 /// CARE residual `AᵀX + XA − XGX + Q`.
-fn care_residual(
-    a: &DMatrix<f64>,
-    g: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    x: &DMatrix<f64>,
-) -> Residual {
+fn care_residual(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>, x: &DMatrix<f64>) -> Residual {
     let atx = a.transpose() * x;
     let xgx = x * g * x;
     let matrix = symmetrize(&(&atx + atx.transpose() - &xgx + q));
     let x_norm = x.norm();
-    Residual {
-        matrix,
-        bound: 2.0 * a.norm() * x_norm + g.norm() * x_norm * x_norm + q.norm(),
-    }
+    Residual { matrix, bound: 2.0 * a.norm() * x_norm + g.norm() * x_norm * x_norm + q.norm() }
 }
 
 /// DARE residual `AᵀXA − X − AᵀXB(R + BᵀXB)⁻¹BᵀXA + Q`, or `None` if `R + BᵀXB` has no
@@ -353,18 +315,12 @@ fn dare_residual(
     let atxb = a.transpose() * x * b;
     let matrix = symmetrize(&(&atxa - x - &atxb * &k + q));
     let x_norm = x.norm();
-    Some(Residual {
-        matrix,
-        bound: a.norm_squared() * x_norm + x_norm + atxb.norm() * k.norm() + q.norm(),
-    })
+    Some(Residual { matrix, bound: a.norm_squared() * x_norm + x_norm + atxb.norm() * k.norm() + q.norm() })
 }
 
 /// Applies `step` up to [`NEWTON_MAX_STEPS`] times, stopping at the first step that brings no
 /// improvement (`None`).
-fn polish(
-    mut x: DMatrix<f64>,
-    step: impl Fn(&DMatrix<f64>) -> Option<DMatrix<f64>>,
-) -> DMatrix<f64> {
+fn polish(mut x: DMatrix<f64>, step: impl Fn(&DMatrix<f64>) -> Option<DMatrix<f64>>) -> DMatrix<f64> {
     for _ in 0..NEWTON_MAX_STEPS {
         match step(&x) {
             Some(better) => x = better,
@@ -377,12 +333,7 @@ fn polish(
 /// One Kleinman (Newton) step on the CARE: with `A_c = A − GX` the derivative of the residual
 /// map is `Δ ↦ A_cᵀΔ + ΔA_c`, so the step solves `A_cᵀΔ + ΔA_c = −Res(X)`. Returns `X + Δ` if
 /// that lowers the residual.
-fn newton_step_care(
-    a: &DMatrix<f64>,
-    g: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    x: &DMatrix<f64>,
-) -> Option<DMatrix<f64>> {
+fn newton_step_care(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>, x: &DMatrix<f64>) -> Option<DMatrix<f64>> {
     let before = care_residual(a, g, q, x);
     let delta = solve_lyapunov(&(a - g * x), &before.matrix)?;
     let refined = symmetrize(&(x + delta));
@@ -453,15 +404,11 @@ fn verify_care(
     check_residual(care_residual(a, g, q, &x).relative())?;
     let closed_loop = a - g * &x;
     let eigenvalues = sorted_eigenvalues(&closed_loop).map_err(|e| e.to_string())?;
-    let worst = eigenvalues
-        .iter()
-        .fold(f64::NEG_INFINITY, |acc, z| acc.max(z.re));
+    let worst = eigenvalues.iter().fold(f64::NEG_INFINITY, |acc, z| acc.max(z.re));
     if worst < 0.0 {
         Ok(x)
     } else {
-        Err(format!(
-            "closed loop is not stable (eigenvalue with real part {worst:e})"
-        ))
+        Err(format!("closed loop is not stable (eigenvalue with real part {worst:e})"))
     }
 }
 
@@ -482,9 +429,7 @@ fn verify_dare(
     if worst < 1.0 {
         Ok(x)
     } else {
-        Err(format!(
-            "closed loop is not stable (eigenvalue of modulus {worst})"
-        ))
+        Err(format!("closed loop is not stable (eigenvalue of modulus {worst})"))
     }
 }
 
@@ -541,11 +486,7 @@ mod tests {
         // 2x − x² + 1 = 0 → x = 1 + √2.
         let one = mat(1, 1, &[1.0]);
         let x = solve_care(&one, &one, &one, &one).unwrap();
-        assert_relative_eq!(
-            x[(0, 0)],
-            1.0 + 2.0_f64.sqrt(),
-            max_relative = CLOSED_FORM_TOL
-        );
+        assert_relative_eq!(x[(0, 0)], 1.0 + 2.0_f64.sqrt(), max_relative = CLOSED_FORM_TOL);
     }
 
     #[test]
@@ -553,11 +494,7 @@ mod tests {
         // x²/(1 + x) = 1 → x = (1 + √5)/2.
         let one = mat(1, 1, &[1.0]);
         let x = solve_dare(&one, &one, &one, &one).unwrap();
-        assert_relative_eq!(
-            x[(0, 0)],
-            (1.0 + 5.0_f64.sqrt()) / 2.0,
-            max_relative = CLOSED_FORM_TOL
-        );
+        assert_relative_eq!(x[(0, 0)], (1.0 + 5.0_f64.sqrt()) / 2.0, max_relative = CLOSED_FORM_TOL);
     }
 
     #[test]
@@ -602,15 +539,9 @@ mod tests {
         let b = mat(2, 1, &[1.0, 1.0]);
         let q = mat(2, 2, &[0.0, 0.0, 0.0, 1.0]);
         let r = mat(1, 1, &[1.0]);
-        assert!(matches!(
-            solve_care(&a, &b, &q, &r),
-            Err(KrangError::Numerical(_))
-        ));
+        assert!(matches!(solve_care(&a, &b, &q, &r), Err(KrangError::Numerical(_))));
         let ad = mat(2, 2, &[1.5, 0.0, 0.0, 0.5]);
-        assert!(matches!(
-            solve_dare(&ad, &b, &q, &r),
-            Err(KrangError::Numerical(_))
-        ));
+        assert!(matches!(solve_dare(&ad, &b, &q, &r), Err(KrangError::Numerical(_))));
     }
 
     #[test]
@@ -632,11 +563,7 @@ mod tests {
 
     /// Smallest singular value of `[A − λI, B]` over the eigenvalues λ of A that `unstable`
     /// selects, relative to ‖[A B]‖_F (the PBH controllability margin of those modes).
-    fn pbh_margin(
-        a: &DMatrix<f64>,
-        b: &DMatrix<f64>,
-        unstable: impl Fn(Complex<f64>) -> bool,
-    ) -> f64 {
+    fn pbh_margin(a: &DMatrix<f64>, b: &DMatrix<f64>, unstable: impl Fn(Complex<f64>) -> bool) -> f64 {
         let n = a.nrows();
         let m = b.ncols();
         let scale = (a.norm_squared() + b.norm_squared()).sqrt();
@@ -647,8 +574,7 @@ mod tests {
             .map(|l| {
                 let pencil = DMatrix::from_fn(n, n + m, |i, j| {
                     if j < n {
-                        Complex::new(a[(i, j)], 0.0)
-                            - if i == j { l } else { Complex::new(0.0, 0.0) }
+                        Complex::new(a[(i, j)], 0.0) - if i == j { l } else { Complex::new(0.0, 0.0) }
                     } else {
                         Complex::new(b[(i, j - n)], 0.0)
                     }
@@ -659,17 +585,11 @@ mod tests {
     }
 
     /// Random problems: A, B entries in [−2, 2]; Q = GᵀG + εI and R = HᵀH + εI.
-    fn problems() -> impl Strategy<Value = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)>
-    {
+    fn problems() -> impl Strategy<Value = (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>)> {
         const EPS: f64 = 0.01;
         (2usize..=5, 1usize..=2).prop_flat_map(|(n, m)| {
-            (
-                vec(-2.0..2.0, n * n),
-                vec(-2.0..2.0, n * m),
-                vec(-1.0..1.0, n * n),
-                vec(-1.0..1.0, m * m),
-            )
-                .prop_map(move |(av, bv, gv, hv)| {
+            (vec(-2.0..2.0, n * n), vec(-2.0..2.0, n * m), vec(-1.0..1.0, n * n), vec(-1.0..1.0, m * m)).prop_map(
+                move |(av, bv, gv, hv)| {
                     let g = mat(n, n, &gv);
                     let h = mat(m, m, &hv);
                     (
@@ -678,7 +598,8 @@ mod tests {
                         g.transpose() * &g + DMatrix::identity(n, n) * EPS,
                         h.transpose() * &h + DMatrix::identity(m, m) * EPS,
                     )
-                })
+                },
+            )
         })
     }
 
@@ -688,13 +609,7 @@ mod tests {
     }
 
     /// Sum of the norms of the DARE's terms `AᵀXA`, `X`, `AᵀXBK`, `Q`.
-    fn dare_terms(
-        a: &DMatrix<f64>,
-        b: &DMatrix<f64>,
-        q: &DMatrix<f64>,
-        r: &DMatrix<f64>,
-        x: &DMatrix<f64>,
-    ) -> f64 {
+    fn dare_terms(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>, x: &DMatrix<f64>) -> f64 {
         let k = discrete_gain(a, b, r, x).unwrap();
         (a.transpose() * x * a).norm() + x.norm() + (a.transpose() * x * b * k).norm() + q.norm()
     }
@@ -703,30 +618,15 @@ mod tests {
     /// norm-product bound, and ‖Q‖ alone.
     fn assert_residual_small(residual: &Residual, terms: f64, q: &DMatrix<f64>) {
         let norm = residual.matrix.norm();
-        assert!(
-            norm <= RELATIVE_RESIDUAL_TOL * terms,
-            "terms-relative {:e}",
-            norm / terms
-        );
-        assert!(
-            residual.relative() <= BOUND_RESIDUAL_TOL,
-            "bound-relative {:e}",
-            residual.relative()
-        );
-        assert!(
-            norm <= Q_RESIDUAL_TOL * q.norm(),
-            "residual {norm:e}, ‖Q‖ {:e}",
-            q.norm()
-        );
+        assert!(norm <= RELATIVE_RESIDUAL_TOL * terms, "terms-relative {:e}", norm / terms);
+        assert!(residual.relative() <= BOUND_RESIDUAL_TOL, "bound-relative {:e}", residual.relative());
+        assert!(norm <= Q_RESIDUAL_TOL * q.norm(), "residual {norm:e}, ‖Q‖ {:e}", q.norm());
     }
 
     fn assert_symmetric_psd(s: &DMatrix<f64>) {
         assert_eq!(s, &s.transpose());
         let smallest = s.clone().symmetric_eigen().eigenvalues.min();
-        assert!(
-            smallest >= -S_PSD_TOL * s.norm(),
-            "smallest eigenvalue {smallest}"
-        );
+        assert!(smallest >= -S_PSD_TOL * s.norm(), "smallest eigenvalue {smallest}");
     }
 
     proptest! {

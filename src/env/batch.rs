@@ -7,8 +7,8 @@ use super::config::EnvConfig;
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
 use crate::dynamics::{LaneState, Plant, PlantLanes, State};
-use crate::integrate::{advance_lanes, LANES};
 use crate::error::{KrangError, Result};
+use crate::integrate::{advance_lanes, LANES};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -282,7 +282,14 @@ impl Task<'_> {
     /// Steps `slots`, writing to `out`; when `parallel`, halves are stepped on the pool's
     /// threads down to `MIN_ENVS_PER_THREAD` envs, so results are written in place by
     /// whichever thread steps the env and never depend on the thread count.
-    fn step_range(self, slots: &mut [EnvSlot], caches: &mut [PlantCache], commands: &[f64], out: StepOutputs<'_>, parallel: bool) -> usize {
+    fn step_range(
+        self,
+        slots: &mut [EnvSlot],
+        caches: &mut [PlantCache],
+        commands: &[f64],
+        out: StepOutputs<'_>,
+        parallel: bool,
+    ) -> usize {
         if parallel && slots.len() >= 2 * MIN_ENVS_PER_THREAD {
             // Split on a chunk boundary, so that each chunk keeps its plant cache.
             let mid = slots.len() / 2 / LANES * LANES;
@@ -298,7 +305,9 @@ impl Task<'_> {
         }
         let mut out = out;
         let mut finals = 0;
-        for (c, ((chunk, cache), chunk_commands)) in slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate() {
+        for (c, ((chunk, cache), chunk_commands)) in
+            slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate()
+        {
             finals += self.step_chunk(chunk, cache, chunk_commands, &mut out, c * LANES);
         }
         finals
@@ -306,7 +315,14 @@ impl Task<'_> {
 
     /// Steps up to [`LANES`] envs: those on a plain kick-free period together through the
     /// lane kernel, the others (resetting, or kicked during this period) one by one.
-    fn step_chunk(self, chunk: &mut [EnvSlot], cache: &mut PlantCache, commands: &[f64], out: &mut StepOutputs<'_>, base: usize) -> usize {
+    fn step_chunk(
+        self,
+        chunk: &mut [EnvSlot],
+        cache: &mut PlantCache,
+        commands: &[f64],
+        out: &mut StepOutputs<'_>,
+        base: usize,
+    ) -> usize {
         let config = self.config;
         let mut ready = [false; LANES];
         let mut any = false;

@@ -158,7 +158,12 @@ impl EnvConfig {
         if let Some(limit) = self.max_current {
             check(limit.is_finite() && limit > 0.0, "max_current", "a finite current > 0 A or None", limit)?;
         }
-        check(self.phi_limit.is_finite() && self.phi_limit > 0.0, "phi_limit", "a finite angle > 0 rad", self.phi_limit)?;
+        check(
+            self.phi_limit.is_finite() && self.phi_limit > 0.0,
+            "phi_limit",
+            "a finite angle > 0 rad",
+            self.phi_limit,
+        )?;
         if let Some(limit) = self.x_limit {
             check(limit.is_finite() && limit > 0.0, "x_limit", "a finite distance > 0 m or None", limit)?;
         }
@@ -174,11 +179,21 @@ impl EnvConfig {
         for range in &self.randomization {
             self.params.get(&range.field)?;
             let ok = range.low.is_finite() && range.high.is_finite() && range.low > 0.0 && range.high >= range.low;
-            check(ok, "randomization", "factor ranges with 0 < low <= high", format!("{}: ({}, {})", range.field, range.low, range.high))?;
+            check(
+                ok,
+                "randomization",
+                "factor ranges with 0 < low <= high",
+                format!("{}: ({}, {})", range.field, range.low, range.high),
+            )?;
         }
         finite_non_negative("reward weights", &self.reward.state)?;
         finite_non_negative("reward weights", &[self.reward.current])?;
-        check(self.reward.cost_scale.is_finite() && self.reward.cost_scale > 0.0, "cost_scale", "finite and > 0", self.reward.cost_scale)
+        check(
+            self.reward.cost_scale.is_finite() && self.reward.cost_scale > 0.0,
+            "cost_scale",
+            "finite and > 0",
+            self.reward.cost_scale,
+        )
     }
 }
 
@@ -188,9 +203,19 @@ impl KickDistribution {
     pub fn validate(&self) -> Result<()> {
         check((0.0..=1.0).contains(&self.probability), "kick_probability", "in [0, 1]", self.probability)?;
         let (m0, m1) = self.magnitude;
-        check(m0.is_finite() && m1.is_finite() && 0.0 <= m0 && m0 <= m1, "kick_magnitude", "a range 0 <= low <= high in N", format!("({m0}, {m1})"))?;
+        check(
+            m0.is_finite() && m1.is_finite() && 0.0 <= m0 && m0 <= m1,
+            "kick_magnitude",
+            "a range 0 <= low <= high in N",
+            format!("({m0}, {m1})"),
+        )?;
         let (s0, s1) = self.start;
-        check(s0.is_finite() && s1.is_finite() && 0.0 <= s0 && s0 <= s1, "kick_start", "a range 0 <= low <= high in s", format!("({s0}, {s1})"))?;
+        check(
+            s0.is_finite() && s1.is_finite() && 0.0 <= s0 && s0 <= s1,
+            "kick_start",
+            "a range 0 <= low <= high in s",
+            format!("({s0}, {s1})"),
+        )?;
         check(self.duration.is_finite() && self.duration >= 0.0, "kick_duration", "finite and >= 0 s", self.duration)
     }
 }
@@ -212,8 +237,14 @@ mod tests {
             ("phi_limit", Box::new(|c| c.phi_limit = f64::NAN)),
             ("noise_std", Box::new(|c| c.noise_std[0] = -0.1)),
             ("control_period", Box::new(|c| c.stepper.control_period = 0.0)),
-            ("kick_probability", Box::new(|c| c.kick = Some(KickDistribution { probability: 2.0, ..Default::default() }))),
-            ("randomization", Box::new(|c| c.randomization = vec![ParamRange { field: "body_mass".into(), low: 1.2, high: 0.8 }])),
+            (
+                "kick_probability",
+                Box::new(|c| c.kick = Some(KickDistribution { probability: 2.0, ..Default::default() })),
+            ),
+            (
+                "randomization",
+                Box::new(|c| c.randomization = vec![ParamRange { field: "body_mass".into(), low: 1.2, high: 0.8 }]),
+            ),
             ("params", Box::new(|c| c.randomization = vec![ParamRange { field: "mass".into(), low: 0.8, high: 1.2 }])),
         ];
         for (name, mutate) in cases {

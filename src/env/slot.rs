@@ -1,8 +1,8 @@
 //! One environment: its random generator, its episode and its plant state. The batch holds a
 //! vector of these; the single env is a batch of one.
 
-use rand::SeedableRng;
 use rand::distr::{Distribution, StandardUniform};
+use rand::SeedableRng;
 use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -221,7 +221,13 @@ impl EnvSlot {
     /// integrated elsewhere to `state` under `current` (the very operations
     /// [`control_step`] would perform, lane by lane).
     #[inline(always)]
-    pub(crate) fn step_autoreset_integrated(&mut self, config: &EnvConfig, mode: AutoresetMode, state: State, current: f64) -> EnvStep {
+    pub(crate) fn step_autoreset_integrated(
+        &mut self,
+        config: &EnvConfig,
+        mode: AutoresetMode,
+        state: State,
+        current: f64,
+    ) -> EnvStep {
         self.final_transition = None;
         let result = self.finish_step(config, Transition { state, current, force: 0.0 });
         self.same_step_reset(config, mode, result)
@@ -236,21 +242,13 @@ impl EnvSlot {
         self.state = state;
         self.steps += 1;
         let [phi, _, x, _] = state;
-        let terminated = !finite
-            || phi.abs() > config.phi_limit
-            || config.x_limit.is_some_and(|limit| x.abs() > limit);
+        let terminated = !finite || phi.abs() > config.phi_limit || config.x_limit.is_some_and(|limit| x.abs() > limit);
         let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
         self.done = terminated || truncated;
         let info = StepInfo { state, current: transition.current, force: transition.force, time: self.time(config) };
         let observation = self.measure(config, state);
         self.last = (observation, info);
-        EnvStep {
-            observation,
-            reward: config.reward.reward(&state, transition.current),
-            terminated,
-            truncated,
-            info,
-        }
+        EnvStep { observation, reward: config.reward.reward(&state, transition.current), terminated, truncated, info }
     }
 
     /// One step of a batch under `mode`: an env that ended is reset on the next step

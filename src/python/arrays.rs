@@ -3,8 +3,8 @@
 
 use nalgebra::DMatrix;
 use numpy::ndarray::{Array1, Array2, Array3};
-use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayLikeDyn};
 pub use numpy::PyUntypedArrayMethods;
+use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayLikeDyn};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -47,7 +47,11 @@ pub fn rows4(name: &str, array: &ArrayArg<'_>) -> PyResult<Vec<[f64; 4]>> {
     let rows = match shape.as_slice() {
         [4] => 1,
         [n, 4] if *n >= 1 => *n,
-        _ => return Err(PyValueError::new_err(format!("{name} must have shape (4,) or (n, 4) with n >= 1, got {shape:?}"))),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "{name} must have shape (4,) or (n, 4) with n >= 1, got {shape:?}"
+            )))
+        }
     };
     let values = flat(array);
     all_finite(name, &values)?;
@@ -86,7 +90,14 @@ pub fn rows4_out<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>) -> PyR
 }
 
 /// A flat env-major buffer as an `(n, records, width)` array (moved, not copied).
-pub fn cube_out<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, n: usize, records: usize, width: usize) -> PyResult<Bound<'py, PyArray3<T>>> {
-    let array = Array3::from_shape_vec((n, records, width), values).map_err(|e| PyValueError::new_err(e.to_string()))?;
+pub fn cube_out<'py, T: numpy::Element>(
+    py: Python<'py>,
+    values: Vec<T>,
+    n: usize,
+    records: usize,
+    width: usize,
+) -> PyResult<Bound<'py, PyArray3<T>>> {
+    let array =
+        Array3::from_shape_vec((n, records, width), values).map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(array.into_pyarray(py))
 }

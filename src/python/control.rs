@@ -27,7 +27,13 @@ fn lq_args(a: &ArrayArg<'_>, b: &ArrayArg<'_>, q: &ArrayArg<'_>, r: &ArrayArg<'_
 #[pyfunction]
 #[pyo3(name = "lqr", signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
-fn lqr_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, Q: ArrayArg<'py>, R: ArrayArg<'py>) -> PyResult<LqrOut<'py>> {
+fn lqr_py<'py>(
+    py: Python<'py>,
+    A: ArrayArg<'py>,
+    B: ArrayArg<'py>,
+    Q: ArrayArg<'py>,
+    R: ArrayArg<'py>,
+) -> PyResult<LqrOut<'py>> {
     let [a, b, q, r] = lq_args(&A, &B, &Q, &R)?;
     let solution = py.detach(|| crate::control::lqr(&a, &b, &q, &r)).map_err(to_py_err)?;
     Ok(lqr_out(py, solution))
@@ -36,7 +42,13 @@ fn lqr_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, Q: ArrayArg<
 #[pyfunction]
 #[pyo3(name = "dlqr", signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
-fn dlqr_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, Q: ArrayArg<'py>, R: ArrayArg<'py>) -> PyResult<LqrOut<'py>> {
+fn dlqr_py<'py>(
+    py: Python<'py>,
+    A: ArrayArg<'py>,
+    B: ArrayArg<'py>,
+    Q: ArrayArg<'py>,
+    R: ArrayArg<'py>,
+) -> PyResult<LqrOut<'py>> {
     let [a, b, q, r] = lq_args(&A, &B, &Q, &R)?;
     let solution = py.detach(|| crate::control::dlqr(&a, &b, &q, &r)).map_err(to_py_err)?;
     Ok(lqr_out(py, solution))
@@ -57,7 +69,11 @@ fn matrix2(name: &str, value: Option<ArrayArg<'_>>, default_diagonal: f64) -> Py
         Some(array) => {
             let m = matrix(name, &array)?;
             if m.shape() != (2, 2) {
-                return Err(to_py_err(crate::error::KrangError::shape(name, "2×2", format!("{}×{}", m.nrows(), m.ncols()))));
+                return Err(to_py_err(crate::error::KrangError::shape(
+                    name,
+                    "2×2",
+                    format!("{}×{}", m.nrows(), m.ncols()),
+                )));
             }
             Ok(Matrix2::new(m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]))
         }
@@ -78,7 +94,11 @@ pub struct PyKalmanFilter {
 impl PyKalmanFilter {
     #[new]
     #[pyo3(signature = (sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
-    fn new(sample_time: f64, process_noise: Option<ArrayArg<'_>>, measurement_noise: Option<ArrayArg<'_>>) -> PyResult<Self> {
+    fn new(
+        sample_time: f64,
+        process_noise: Option<ArrayArg<'_>>,
+        measurement_noise: Option<ArrayArg<'_>>,
+    ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
         Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time, q, r).map_err(to_py_err)? })
@@ -145,7 +165,12 @@ pub struct PyKalmanBank {
 impl PyKalmanBank {
     #[new]
     #[pyo3(signature = (num_filters, sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
-    fn new(num_filters: usize, sample_time: f64, process_noise: Option<ArrayArg<'_>>, measurement_noise: Option<ArrayArg<'_>>) -> PyResult<Self> {
+    fn new(
+        num_filters: usize,
+        sample_time: f64,
+        process_noise: Option<ArrayArg<'_>>,
+        measurement_noise: Option<ArrayArg<'_>>,
+    ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
         Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r).map_err(to_py_err)? })
@@ -153,7 +178,12 @@ impl PyKalmanBank {
 
     /// Filters `z` (N, 2) = measured `[phi, phidot]` per env; filters where `episode_start`
     /// is true restart from their measurement. Returns the estimates, (N, 2).
-    fn track<'py>(&mut self, py: Python<'py>, z: ArrayArg<'py>, episode_start: Vec<bool>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn track<'py>(
+        &mut self,
+        py: Python<'py>,
+        z: ArrayArg<'py>,
+        episode_start: Vec<bool>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let n = self.inner.len();
         let shape = z.shape().to_vec();
         if shape != [n, 2] {

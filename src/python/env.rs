@@ -13,7 +13,9 @@ use super::physics::impulse_from_tuple;
 use super::to_py_err;
 use crate::dynamics::State;
 use crate::env::batch::{AutoresetMode, Batch, StepArrays};
-use crate::env::config::{EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_INITIAL_TILT, DEFAULT_PHI_LIMIT};
+use crate::env::config::{
+    EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_INITIAL_TILT, DEFAULT_PHI_LIMIT,
+};
 use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_CURRENT, DEFAULT_MAX_SUBSTEP};
 
@@ -68,7 +70,9 @@ impl PyTaskConfig {
     ) -> PyResult<Self> {
         let mut ranges = Vec::new();
         for (field, bounds) in randomization.into_iter().flat_map(|d| d.iter()) {
-            let (low, high): (f64, f64) = bounds.extract().map_err(|_| PyValueError::new_err("randomization values must be (low, high) factor pairs"))?;
+            let (low, high): (f64, f64) = bounds
+                .extract()
+                .map_err(|_| PyValueError::new_err("randomization values must be (low, high) factor pairs"))?;
             ranges.push(ParamRange { field: field.extract()?, low, high });
         }
         let default_range = [DEFAULT_INITIAL_TILT, 0.0, 0.0, 0.0];
@@ -80,13 +84,19 @@ impl PyTaskConfig {
             phi_limit,
             x_limit,
             max_episode_steps,
-            initial_state_range: initial_state_range.map(|a| vector::<4>("initial_state_range", &a)).transpose()?.unwrap_or(default_range),
+            initial_state_range: initial_state_range
+                .map(|a| vector::<4>("initial_state_range", &a))
+                .transpose()?
+                .unwrap_or(default_range),
             noise_std: noise_std.map(|a| vector::<4>("noise_std", &a)).transpose()?.unwrap_or([0.0; 4]),
             phi_bias,
             kick: kick.map(kick_from_dict).transpose()?,
             randomization: ranges,
             reward: RewardWeights {
-                state: reward_state_weights.map(|a| vector::<4>("reward_state_weights", &a)).transpose()?.unwrap_or(defaults.state),
+                state: reward_state_weights
+                    .map(|a| vector::<4>("reward_state_weights", &a))
+                    .transpose()?
+                    .unwrap_or(defaults.state),
                 current: reward_current_weight,
                 cost_scale: reward_cost_scale.unwrap_or(defaults.cost_scale),
             },
@@ -131,7 +141,9 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
         "NextStep" => Ok(AutoresetMode::NextStep),
         "SameStep" => Ok(AutoresetMode::SameStep),
         "Disabled" => Ok(AutoresetMode::Disabled),
-        _ => Err(PyValueError::new_err(format!("autoreset must be 'NextStep', 'SameStep' or 'Disabled' (Gymnasium's AutoresetMode values), got {name:?}"))),
+        _ => Err(PyValueError::new_err(format!(
+            "autoreset must be 'NextStep', 'SameStep' or 'Disabled' (Gymnasium's AutoresetMode values), got {name:?}"
+        ))),
     }
 }
 
@@ -149,7 +161,8 @@ fn observation_f32(observations: impl Iterator<Item = State>) -> Vec<f32> {
 /// `(mask, final_obs, final_info_arrays)` of a same-step autoreset.
 type FinalArrays<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f32>>, InfoArrays<'py>);
 
-type InfoArrays<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+type InfoArrays<'py> =
+    (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 fn info_arrays<'py>(py: Python<'py>, infos: &[StepInfo]) -> PyResult<InfoArrays<'py>> {
     Ok((
@@ -178,7 +191,8 @@ impl PyBatch {
     #[new]
     #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=1))]
     fn new(config: PyRef<'_, PyTaskConfig>, num_envs: usize, autoreset: &str, num_threads: usize) -> PyResult<Self> {
-        let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads).map_err(to_py_err)?;
+        let batch =
+            Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads).map_err(to_py_err)?;
         Ok(PyBatch { inner: batch })
     }
 
@@ -244,10 +258,12 @@ impl PyBatch {
         }
         let commands: Vec<f64> = actions.as_array().iter().copied().collect();
         let inner = &mut self.inner;
-        let (out, finals) = py.detach(|| {
-            let mut out = StepArrays::zeros(n);
-            inner.step(&commands, out.outputs()).map(|finals| (out, finals))
-        }).map_err(to_py_err)?;
+        let (out, finals) = py
+            .detach(|| {
+                let mut out = StepArrays::zeros(n);
+                inner.step(&commands, out.outputs()).map(|finals| (out, finals))
+            })
+            .map_err(to_py_err)?;
         let finals = if finals > 0 { Some(self.final_transitions(py)?) } else { None };
         let infos = (
             rows4_out(py, out.state)?,
@@ -273,7 +289,9 @@ impl PyBatch {
         }
         let shape = action.shape().to_vec();
         if shape.iter().product::<usize>() != 1 || shape.len() > 2 {
-            return Err(PyValueError::new_err(format!("action must be one current in A, shape (1,), got shape {shape:?}")));
+            return Err(PyValueError::new_err(format!(
+                "action must be one current in A, shape (1,), got shape {shape:?}"
+            )));
         }
         let command: Vec<f64> = action.as_array().iter().copied().collect();
         let mut out = StepArrays::zeros(1);
@@ -320,9 +338,9 @@ impl PyBatch {
     }
 
     fn slot(&self, index: usize) -> PyResult<&crate::env::slot::EnvSlot> {
-        self.inner
-            .slot(index)
-            .ok_or_else(|| PyIndexError::new_err(format!("env index must be in 0..{}, got {index}", self.inner.num_envs())))
+        self.inner.slot(index).ok_or_else(|| {
+            PyIndexError::new_err(format!("env index must be in 0..{}, got {index}", self.inner.num_envs()))
+        })
     }
 }
 

@@ -18,7 +18,8 @@ pub struct PyKrangParams {
 pub fn apply_overrides(mut params: KrangParams, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<KrangParams> {
     if let Some(overrides) = overrides {
         for (key, value) in overrides.iter() {
-            let name: String = key.extract().map_err(|_| PyTypeError::new_err("KrangParams field names must be strings"))?;
+            let name: String =
+                key.extract().map_err(|_| PyTypeError::new_err("KrangParams field names must be strings"))?;
             params.get(&name).map_err(to_py_err)?;
             // bool is an int subclass in Python; a flag is never a physical quantity.
             let is_bool = value.is_instance_of::<pyo3::types::PyBool>();

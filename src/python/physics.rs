@@ -31,7 +31,13 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
 
 #[pyfunction]
 #[pyo3(signature = (state, current, force=0.0, params=None))]
-fn dynamics<'py>(py: Python<'py>, state: ArrayArg<'py>, current: f64, force: f64, params: Option<PyRef<'py, PyKrangParams>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn dynamics<'py>(
+    py: Python<'py>,
+    state: ArrayArg<'py>,
+    current: f64,
+    force: f64,
+    params: Option<PyRef<'py, PyKrangParams>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let state = vector::<4>("state", &state)?;
     let current = finite("current", current)?;
     let force = finite("force", force)?;
@@ -48,7 +54,10 @@ fn energy<'py>(state: ArrayArg<'py>, params: Option<PyRef<'py, PyKrangParams>>) 
 
 #[pyfunction]
 #[pyo3(signature = (params=None))]
-fn linearize<'py>(py: Python<'py>, params: Option<PyRef<'py, PyKrangParams>>) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>) {
+fn linearize<'py>(
+    py: Python<'py>,
+    params: Option<PyRef<'py, PyKrangParams>>,
+) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>) {
     let model = crate::linearize::linearize(&params_or_default(params.as_deref()));
     let a = DMatrix::from_fn(4, 4, |i, j| model.a[(i, j)]);
     let b = DMatrix::from_fn(4, 1, |i, _| model.b_current[i]);
