@@ -505,7 +505,12 @@ class TaskConfig:
         max_current: current limit, A, > 0; ``None``: no saturation.
         phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0.
         x_limit: an episode terminates when ``|x| > x_limit``, m, > 0; ``None``: never.
-        max_episode_steps: truncation after this many steps (>= 1); ``None``: never.
+        max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
+            never.
+        action_repeat: control periods each env step holds the commanded current for, an int
+            >= 1. The step's reward is the sum over those periods; termination is checked
+            after every period and the step stops at the first that terminates; the
+            observation is measured (and its noise drawn) once, at the end of the step.
         initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
             rad/s, m, m/s), >= 0; default ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
         noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
@@ -517,12 +522,14 @@ class TaskConfig:
             ``0 < low <= high`` (section 4.8).
         reward_state_weights: diagonal of ``Q`` (4,), >= 0; default ones.
         reward_current_weight: ``R``, per A^2, >= 0.
-        reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * 50^2``.
+        reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
+            = 2500.
 
     The per-step reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
     Raises:
-        ValueError: an invalid argument (the message names it).
+        ValueError: an invalid value (the message names the argument and its valid range).
+        TypeError: an argument of the wrong type (the message names it).
     """
 
     def __new__(
@@ -535,6 +542,7 @@ class TaskConfig:
         phi_limit: float = 0.5,
         x_limit: float | None = None,
         max_episode_steps: int | None = None,
+        action_repeat: int = 1,
         initial_state_range: ArrayLike | None = None,
         noise_std: ArrayLike | None = None,
         phi_bias: float = 0.0,
@@ -542,7 +550,7 @@ class TaskConfig:
         randomization: dict[str, tuple[float, float]] | None = None,
         reward_state_weights: ArrayLike | None = None,
         reward_current_weight: float = 1.0,
-        reward_cost_scale: float | None = None,
+        reward_cost_scale: float = 2500.0,
     ) -> Self: ...
     @property
     def params(self) -> KrangParams:
@@ -559,6 +567,9 @@ class TaskConfig:
     @property
     def max_episode_steps(self) -> int | None:
         """Truncation step count, or ``None``."""
+    @property
+    def action_repeat(self) -> int:
+        """Control periods each env step holds the commanded current for."""
 
 @final
 class Batch:

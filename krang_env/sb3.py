@@ -65,7 +65,8 @@ class KrangVecEnv(VecEnv):
             ``krang_env.registration.VARIANTS``) whose keyword arguments set the task; the
             ``task_kwargs`` given here override them. ``None``: the nominal task.
         max_episode_steps: truncation after this many steps (5000 = 10 s at the 2 ms control
-            period, as the registered ids); ``None``: never truncate.
+            period, as the registered ids); ``None``: never truncate. It counts env steps
+            (decisions): a 10 s episode at ``action_repeat=10`` is 500.
         num_threads: threads a step may use; ``None``: one per 4096 envs, up to the core
             count. Results never depend on it.
         render_mode: ``"rgb_array"`` or ``None``.
@@ -73,7 +74,9 @@ class KrangVecEnv(VecEnv):
             :meth:`seed` would set them.
         **task_kwargs: the task arguments of :class:`krang_env.envs.KrangBalanceEnv`
             (``max_current`` in A, ``phi_limit`` in rad, ``noise_std``, ``kick_magnitude`` in
-            N, ``kick_start`` in s, ``param_ranges``, ...).
+            N, ``kick_start`` in s, ``param_ranges``, ``action_repeat`` (control periods each
+            step holds the current for; the reward is summed over them),
+            ``reward_state_weights``, ``reward_current_weight``, ``reward_cost_scale``, ...).
 
     Spaces (per env, as SB3 expects): observation ``Box(-inf, inf, (4,), float32)``, the
     *measured* state ``[phi (rad), phidot (rad/s), x (m), xdot (m/s)]``; action

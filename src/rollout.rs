@@ -89,6 +89,16 @@ fn check_per_env<T>(name: &str, values: &[T], n: usize) -> Result<()> {
 impl RolloutSpec {
     fn validate(&self) -> Result<()> {
         self.config.validate()?;
+        if self.config.action_repeat != 1 {
+            // A rollout records, costs and filters per control period: feedback runs every period.
+            return Err(KrangError::invalid(
+                "action_repeat",
+                format!(
+                    "must be 1 in a rollout (the feedback acts every control period), got {}",
+                    self.config.action_repeat
+                ),
+            ));
+        }
         let n = self.initial_states.len();
         if n == 0 {
             return Err(KrangError::invalid("initial_states", "must hold at least one state"));

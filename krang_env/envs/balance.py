@@ -48,11 +48,14 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Rewards
 
-    `r = 1 - min((sᵀQs + R u²) / 2500, 1)` per step, with the true state s, the applied
-    current u, Q = I and R = 1 (the LQR weights of section 4.2) and 2500 = R·(50 A)². So r is
-    in [0, 1]: the 1 is a survival term (falling, which ends the episode, is never better than
-    staying up), and while the clip is inactive maximising the return minimises the quadratic
-    cost that LQR minimises.
+    `r = 1 - min((sᵀQs + R u²) / cost_scale, 1)` per control period, with the true state s,
+    the applied current u, and by default Q = I and R = 1 (the LQR weights of section 4.2) and
+    cost_scale = 2500 = R·(50 A)² (`reward_state_weights`, `reward_current_weight` and
+    `reward_cost_scale` change them). So r is in [0, 1]: the 1 is a survival term (falling,
+    which ends the episode, is never better than staying up), and while the clip is inactive
+    maximising the return minimises the quadratic cost that LQR minimises. With
+    `action_repeat = k` a step's reward is the sum over its k periods, so that an episode's
+    return stays comparable with the 2 ms task.
 
     ## Starting State
 
@@ -72,7 +75,14 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     3. Termination: the state is no longer finite (possible only without saturation); the
        env then keeps its last finite state.
     4. Truncation: after 5000 steps (10 s at 2 ms), by `max_episode_steps` of the
-       registration.
+       registration. It counts env steps (decisions), as in Gymnasium: a 10 s episode at
+       `action_repeat=10` is `max_episode_steps=500`.
+
+    Under `action_repeat = k` the commanded current is held for k control periods; the
+    termination conditions are checked after every period and the step stops at the first
+    that terminates. Kicks act exactly as if the current had been commanded every period;
+    the observation (and its noise) is drawn once, at the end of the step, and `info`
+    reports the last period's current, force and time.
 
     ## Arguments
 
@@ -93,6 +103,10 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `kick_duration`       | float (s)          | 0.1              | kick length |
     | `param_ranges`        | dict               | None             | field -> (low, high) factor on the true plant per episode (section 4.8) |
     | `max_substep`         | float (s)          | 0.001            | longest RK4 substep |
+    | `action_repeat`       | int                | 1                | control periods each step holds the current for (≥ 1) |
+    | `reward_state_weights`| 4 floats           | (1, 1, 1, 1)     | diagonal of Q in the reward, per component of the state (≥ 0) |
+    | `reward_current_weight`| float (1/A²)      | 1.0              | R in the reward (≥ 0) |
+    | `reward_cost_scale`   | float              | 2500.0           | cost at which the reward reaches 0: R·(50 A)² (> 0) |
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
     the step (N) and the `time` since the episode began (s).

@@ -81,6 +81,10 @@ def make_task_config(
     param_ranges: Optional[Mapping[str, Range]] = None,
     max_substep: float = 0.001,
     max_episode_steps: Optional[int] = None,
+    action_repeat: int = 1,
+    reward_state_weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0),
+    reward_current_weight: float = 1.0,
+    reward_cost_scale: float = 2500.0,
 ) -> TaskConfig:
     """Validate the task arguments and build the native config (errors name the argument)."""
     if params is not None and not isinstance(params, KrangParams):
@@ -125,6 +129,10 @@ def make_task_config(
         phi_bias=_real("phi_bias", phi_bias),
         kick=kick,
         randomization=ranges,
+        action_repeat=action_repeat,
+        reward_state_weights=_four("reward_state_weights", reward_state_weights),
+        reward_current_weight=reward_current_weight,
+        reward_cost_scale=reward_cost_scale,
     )
 
 

@@ -33,7 +33,8 @@ class KrangBalanceVectorEnv(VectorEnv):
     counter; `gymnasium.make_vec` passes the registration's 5000), `autoreset_mode` (all three
     Gymnasium modes; NEXT_STEP by default), `num_threads` (None: one thread per 4096 envs up to
     the core count; results do not depend on it) and the task arguments of
-    :class:`krang_env.envs.KrangBalanceEnv`.
+    :class:`krang_env.envs.KrangBalanceEnv` (`action_repeat`, `reward_state_weights`, ...
+    included). `max_episode_steps` counts env steps (decisions), not control periods.
 
     `reset(seed=s)` seeds env i with s + i: env i then follows exactly the trajectory of
     `KrangBalanceEnv` reset with seed s + i under the same actions. `infos` is a dict of

@@ -8,7 +8,7 @@ pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
 use crate::dynamics::{LaneState, Plant, PlantLanes, State};
 use crate::error::{KrangError, Result};
-use crate::integrate::{advance_lanes, LANES};
+use crate::integrate::{advance_lanes, Transition, LANES};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -313,8 +313,9 @@ impl Task<'_> {
         finals
     }
 
-    /// Steps up to [`LANES`] envs: those on a plain kick-free period together through the
-    /// lane kernel, the others (resetting, or kicked during this period) one by one.
+    /// Steps up to [`LANES`] envs through `action_repeat` control periods each: per period,
+    /// the envs on a kick-free period together through the lane kernel, the others (kicked
+    /// during this period) one by one; an env whose period terminates stops there.
     fn step_chunk(
         self,
         chunk: &mut [EnvSlot],
@@ -324,17 +325,53 @@ impl Task<'_> {
         base: usize,
     ) -> usize {
         let config = self.config;
+        // Envs whose step runs control periods (not reset instead), and those still running.
+        let mut stepping = [false; LANES];
+        let mut running = [false; LANES];
+        for (j, slot) in chunk.iter_mut().enumerate() {
+            match slot.begin_step(config, self.mode) {
+                Some(reset) => out.write(base + j, &reset),
+                None => (stepping[j], running[j]) = (true, true),
+            }
+        }
+        for _ in 0..config.action_repeat {
+            if !running.iter().any(|&r| r) {
+                break;
+            }
+            self.chunk_period(chunk, cache, commands, &mut running);
+        }
+        let mut finals = 0;
+        for (j, slot) in chunk.iter_mut().enumerate() {
+            if stepping[j] {
+                let step = slot.finish_step(config, self.mode);
+                finals += usize::from(slot.final_transition().is_some());
+                out.write(base + j, &step);
+            }
+        }
+        finals
+    }
+
+    /// One control period of the chunk's `running` envs; clears `running` for those whose
+    /// period terminates the episode.
+    #[inline(always)]
+    fn chunk_period(
+        self,
+        chunk: &mut [EnvSlot],
+        cache: &mut PlantCache,
+        commands: &[f64],
+        running: &mut [bool; LANES],
+    ) {
+        let config = self.config;
         let mut ready = [false; LANES];
         let mut any = false;
         // A chunk of one or two envs (a single env, a batch's tail) is cheaper one by one;
         // both ways give the same results.
         if chunk.len() > 2 {
             for (j, slot) in chunk.iter().enumerate() {
-                ready[j] = slot.lane_ready(config, self.mode);
+                ready[j] = running[j] && slot.period_is_kick_free(config);
                 any |= ready[j];
             }
         }
-        let mut finals = 0;
         if any {
             // Every lane of the chunk runs its own plant and state; lanes that are not ready
             // (and those past the chunk's end, on the cache's initial plant at rest) are
@@ -359,20 +396,15 @@ impl Task<'_> {
             for (j, slot) in chunk.iter_mut().enumerate() {
                 if ready[j] {
                     let state = [next[0][j], next[1][j], next[2][j], next[3][j]];
-                    let step = slot.step_autoreset_integrated(config, self.mode, state, currents[j]);
-                    finals += usize::from(slot.final_transition().is_some());
-                    out.write(base + j, &step);
+                    running[j] = slot.end_period(config, Transition { state, current: currents[j], force: 0.0 });
                 }
             }
         }
         for (j, slot) in chunk.iter_mut().enumerate() {
-            if !ready[j] {
-                let step = slot.step_autoreset(config, self.mode, commands[j]);
-                finals += usize::from(slot.final_transition().is_some());
-                out.write(base + j, &step);
+            if running[j] && !ready[j] {
+                running[j] = slot.advance_period(config, commands[j]);
             }
         }
-        finals
     }
 }
 
@@ -387,6 +419,7 @@ struct PlantCache {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::integrate::Impulse;
 
     fn noisy_config() -> EnvConfig {
         EnvConfig { noise_std: [0.01, 0.02, 0.0, 0.0], max_episode_steps: Some(300), ..EnvConfig::default() }
@@ -446,6 +479,71 @@ mod tests {
         let mut out = StepArrays::zeros(2);
         assert_eq!(batch.step(&[0.0, 0.0], out.outputs()).unwrap(), 0);
         assert!(batch.slot(0).unwrap().final_transition().is_none(), "cleared on the next step");
+    }
+
+    /// `n` envs under `config` (kicks fixed at 20 ms so that some periods are kicked), reset
+    /// from the same tilts.
+    fn fixed_batch(config: EnvConfig, n: usize) -> Batch {
+        let mut batch = Batch::new(config, n, AutoresetMode::Disabled, 1).unwrap();
+        let overrides: Vec<ResetOverrides> = (0..n)
+            .map(|i| ResetOverrides {
+                initial_state: Some([0.02 * i as f64 - 0.05, 0.0, 0.0, 0.0]),
+                impulse: Some(Some(Impulse { force: 300.0 + 50.0 * i as f64, start: 0.021, duration: 0.01 })),
+                params: None,
+            })
+            .collect();
+        batch.reset(None, &overrides).unwrap();
+        batch
+    }
+
+    #[test]
+    fn a_repeated_step_is_that_many_periods_of_the_held_current() {
+        let k = 7;
+        let n = 5;
+        let base = EnvConfig { max_episode_steps: None, ..EnvConfig::default() };
+        let mut repeated = fixed_batch(EnvConfig { action_repeat: k, ..base.clone() }, n);
+        let mut periods = fixed_batch(base, n);
+        let commands: Vec<f64> = (0..n).map(|i| 4.0 * i as f64 - 9.0).collect();
+        for step in 0..10 {
+            let mut out = StepArrays::zeros(n);
+            repeated.step(&commands, out.outputs()).unwrap();
+            let mut reward = vec![0.0; n];
+            let mut last = StepArrays::zeros(n);
+            for _ in 0..k {
+                last = StepArrays::zeros(n);
+                periods.step(&commands, last.outputs()).unwrap();
+                for (r, got) in reward.iter_mut().zip(&last.reward) {
+                    *r += got;
+                }
+            }
+            assert_eq!(out.state, last.state, "step {step}");
+            assert_eq!(out.observation, last.observation, "step {step}");
+            assert_eq!((&out.current, &out.force, &out.time), (&last.current, &last.force, &last.time), "step {step}");
+            assert_eq!(out.reward, reward, "step {step}");
+            assert!(out.terminated.iter().all(|t| !t), "step {step}");
+        }
+        assert!((repeated.slot(0).unwrap().time(repeated.config()) - 10.0 * 7.0 * 0.002).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_repeated_step_stops_at_the_period_that_terminates() {
+        let config = EnvConfig { kick: None, action_repeat: 50, max_episode_steps: Some(3), ..EnvConfig::default() };
+        let mut batch = Batch::new(config, 1, AutoresetMode::Disabled, 1).unwrap();
+        let overrides = ResetOverrides { initial_state: Some([0.45, 1.0, 0.0, 0.0]), ..ResetOverrides::default() };
+        batch.reset(None, &[overrides]).unwrap();
+        let mut out = StepArrays::zeros(1);
+        batch.step(&[0.0], out.outputs()).unwrap();
+        assert!(out.terminated[0] && !out.truncated[0]);
+        assert!(out.state[0] > 0.5, "stopped past phi_limit");
+        let periods = (out.time[0] / 0.002).round();
+        assert!((2.0..50.0).contains(&periods), "stopped after {periods} periods");
+        // Each period's reward is in [0, 1] and close to 1 this near upright: the step's is
+        // their sum.
+        assert!(
+            out.reward[0] > periods - 1.0 && out.reward[0] <= periods,
+            "reward {} over {periods} periods",
+            out.reward[0]
+        );
     }
 
     #[test]

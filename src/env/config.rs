@@ -12,6 +12,9 @@ pub const DEFAULT_PHI_LIMIT: f64 = 0.5;
 /// Default half-width of the uniform starting tilt, rad (≈ 2.9°).
 pub const DEFAULT_INITIAL_TILT: f64 = 0.05;
 
+/// Default control periods per env step: one, the report's 2 ms decision rate.
+pub const DEFAULT_ACTION_REPEAT: u64 = 1;
+
 /// A random kick per episode: a force at the centre of mass along the body's normal
 /// (section 4.2).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,6 +80,19 @@ impl Default for RewardWeights {
 }
 
 impl RewardWeights {
+    /// Checks the weights: finite and ≥ 0, the scale finite and > 0; errors carry the env
+    /// keyword names.
+    pub fn validate(&self) -> Result<()> {
+        finite_non_negative("reward_state_weights", &self.state)?;
+        finite_non_negative("reward_current_weight", &[self.current])?;
+        check(
+            self.cost_scale.is_finite() && self.cost_scale > 0.0,
+            "reward_cost_scale",
+            "finite and > 0",
+            self.cost_scale,
+        )
+    }
+
     /// The reward for the state reached and the current applied.
     pub fn reward(&self, state: &[f64; 4], current: f64) -> f64 {
         let mut cost = self.current * current * current;
@@ -90,7 +106,7 @@ impl RewardWeights {
 /// Everything that defines the task, shared by all envs of a batch.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvConfig {
-    /// Nominal plant; the true plant of an episode is this times the `randomization` factors.
+    /// Nominal plant; the true plant of an episode is this times the `param_ranges` factors.
     pub params: KrangParams,
     /// Control period and integration substep.
     pub stepper: Stepper,
@@ -100,8 +116,12 @@ pub struct EnvConfig {
     pub phi_limit: f64,
     /// Termination when `|x| > x_limit`, m; `None`: never.
     pub x_limit: Option<f64>,
-    /// Truncation after this many steps; `None`: never (a wrapper may truncate instead).
+    /// Truncation after this many env steps (decisions, not control periods); `None`: never
+    /// (a wrapper may truncate instead).
     pub max_episode_steps: Option<u64>,
+    /// Control periods each env step holds the commanded current for (≥ 1). The step's reward
+    /// is the sum over those periods, so that a return stays comparable across repeats.
+    pub action_repeat: u64,
     /// Half-widths of the uniform starting state around 0, in SI units per component.
     pub initial_state_range: [f64; 4],
     /// Standard deviation of the Gaussian measurement noise per component (section 4.9).
@@ -111,7 +131,7 @@ pub struct EnvConfig {
     /// Random kicks; `None`: no kicks.
     pub kick: Option<KickDistribution>,
     /// Per-episode randomisation of the true parameters.
-    pub randomization: Vec<ParamRange>,
+    pub param_ranges: Vec<ParamRange>,
     /// Reward weights.
     pub reward: RewardWeights,
 }
@@ -125,11 +145,12 @@ impl Default for EnvConfig {
             phi_limit: DEFAULT_PHI_LIMIT,
             x_limit: None,
             max_episode_steps: None,
+            action_repeat: DEFAULT_ACTION_REPEAT,
             initial_state_range: [DEFAULT_INITIAL_TILT, 0.0, 0.0, 0.0],
             noise_std: [0.0; 4],
             phi_bias: 0.0,
             kick: Some(KickDistribution::default()),
-            randomization: Vec::new(),
+            param_ranges: Vec::new(),
             reward: RewardWeights::default(),
         }
     }
@@ -141,6 +162,15 @@ fn check(ok: bool, name: &str, range: &str, got: impl std::fmt::Display) -> Resu
     } else {
         Err(KrangError::invalid(name, format!("must be {range}, got {got}")))
     }
+}
+
+/// `value` as a count of at least 1, for front ends whose integers are signed; errors name
+/// `name` and the valid range.
+pub fn positive_count(name: &str, value: i64) -> Result<u64> {
+    u64::try_from(value)
+        .ok()
+        .filter(|&count| count >= 1)
+        .ok_or_else(|| KrangError::invalid(name, format!("must be an integer >= 1, got {value}")))
 }
 
 fn finite_non_negative(name: &str, values: &[f64]) -> Result<()> {
@@ -170,30 +200,30 @@ impl EnvConfig {
         if let Some(steps) = self.max_episode_steps {
             check(steps >= 1, "max_episode_steps", "an integer >= 1 or None", steps)?;
         }
-        finite_non_negative("initial_state_range", &self.initial_state_range)?;
-        finite_non_negative("noise_std", &self.noise_std)?;
-        check(self.phi_bias.is_finite(), "phi_bias", "a finite angle in rad", self.phi_bias)?;
+        check(self.action_repeat >= 1, "action_repeat", "an integer >= 1", self.action_repeat)?;
         if let Some(kick) = &self.kick {
             kick.validate()?;
         }
-        for range in &self.randomization {
-            self.params.get(&range.field)?;
+        finite_non_negative("initial_state_range", &self.initial_state_range)?;
+        finite_non_negative("noise_std", &self.noise_std)?;
+        check(self.phi_bias.is_finite(), "phi_bias", "a finite angle in rad", self.phi_bias)?;
+        for range in &self.param_ranges {
+            if self.params.get(&range.field).is_err() {
+                let valid: Vec<&str> = KrangParams::field_names().collect();
+                return Err(KrangError::invalid(
+                    "param_ranges",
+                    format!("unknown KrangParams field {:?}; valid fields: {}", range.field, valid.join(", ")),
+                ));
+            }
             let ok = range.low.is_finite() && range.high.is_finite() && range.low > 0.0 && range.high >= range.low;
             check(
                 ok,
-                "randomization",
+                "param_ranges",
                 "factor ranges with 0 < low <= high",
                 format!("{}: ({}, {})", range.field, range.low, range.high),
             )?;
         }
-        finite_non_negative("reward weights", &self.reward.state)?;
-        finite_non_negative("reward weights", &[self.reward.current])?;
-        check(
-            self.reward.cost_scale.is_finite() && self.reward.cost_scale > 0.0,
-            "cost_scale",
-            "finite and > 0",
-            self.reward.cost_scale,
-        )
+        self.reward.validate()
     }
 }
 
@@ -242,10 +272,17 @@ mod tests {
                 Box::new(|c| c.kick = Some(KickDistribution { probability: 2.0, ..Default::default() })),
             ),
             (
-                "randomization",
-                Box::new(|c| c.randomization = vec![ParamRange { field: "body_mass".into(), low: 1.2, high: 0.8 }]),
+                "param_ranges",
+                Box::new(|c| c.param_ranges = vec![ParamRange { field: "body_mass".into(), low: 1.2, high: 0.8 }]),
             ),
-            ("params", Box::new(|c| c.randomization = vec![ParamRange { field: "mass".into(), low: 0.8, high: 1.2 }])),
+            (
+                "param_ranges",
+                Box::new(|c| c.param_ranges = vec![ParamRange { field: "mass".into(), low: 0.8, high: 1.2 }]),
+            ),
+            ("action_repeat", Box::new(|c| c.action_repeat = 0)),
+            ("reward_state_weights", Box::new(|c| c.reward.state[2] = -1.0)),
+            ("reward_current_weight", Box::new(|c| c.reward.current = f64::INFINITY)),
+            ("reward_cost_scale", Box::new(|c| c.reward.cost_scale = 0.0)),
         ];
         for (name, mutate) in cases {
             let mut config = EnvConfig::default();

@@ -62,6 +62,19 @@ pub enum AutoresetMode {
     Disabled,
 }
 
+/// The running totals of a step over its control periods.
+#[derive(Debug, Clone, Copy, Default)]
+struct PendingStep {
+    /// Sum of the periods' rewards.
+    reward: f64,
+    /// The applied current of the last period, A.
+    current: f64,
+    /// The mean external force of the last period, N.
+    force: f64,
+    /// The last period terminated the episode.
+    terminated: bool,
+}
+
 /// One environment.
 #[derive(Debug, Clone)]
 pub struct EnvSlot {
@@ -72,7 +85,12 @@ pub struct EnvSlot {
     plant_version: u64,
     state: State,
     impulse: Option<Impulse>,
+    /// Env steps (decisions) of the episode so far, for truncation.
     steps: u64,
+    /// Control periods of the episode so far, for the time.
+    periods: u64,
+    /// What the step under way has accumulated over its control periods.
+    pending: PendingStep,
     /// The episode ended on the last step; under next-step autoreset the next step resets.
     done: bool,
     /// The last observation and info handed out, for batch resets that leave this env alone.
@@ -92,6 +110,8 @@ impl EnvSlot {
             state: [0.0; 4],
             impulse: None,
             steps: 0,
+            periods: 0,
+            pending: PendingStep::default(),
             done: true,
             last: ([0.0; 4], StepInfo::default()),
             final_transition: None,
@@ -129,15 +149,10 @@ impl EnvSlot {
         self.final_transition.as_ref()
     }
 
-    /// Whether the episode ended on the last step.
-    pub fn is_done(&self) -> bool {
-        self.done
-    }
-
     /// Time since the episode started, s.
     pub fn time(&self, config: &EnvConfig) -> f64 {
         // A multiple of the period, not a running sum, so that the time never drifts.
-        self.steps as f64 * config.stepper.control_period
+        self.periods as f64 * config.stepper.control_period
     }
 
     /// Starts a new episode and returns its first observation and info.
@@ -147,7 +162,7 @@ impl EnvSlot {
     /// of later episodes.
     pub fn reset(&mut self, config: &EnvConfig, overrides: &ResetOverrides) -> (State, StepInfo) {
         let mut params = config.params;
-        for range in &config.randomization {
+        for range in &config.param_ranges {
             let factor = uniform(&mut self.rng, range.low, range.high);
             if let Ok(nominal) = params.get(&range.field) {
                 // The field name was checked when the config was validated.
@@ -164,6 +179,7 @@ impl EnvSlot {
         self.state = overrides.initial_state.unwrap_or(state);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
         self.steps = 0;
+        self.periods = 0;
         self.done = false;
         let info = StepInfo { state: self.state, current: 0.0, force: 0.0, time: 0.0 };
         self.last = (self.measure(config, self.state), info);
@@ -183,12 +199,38 @@ impl EnvSlot {
         })
     }
 
-    /// Advances one control period under the commanded current (A, saturated here).
-    ///
-    /// A state that stops being finite (only possible without saturation and with an absurd
-    /// command) is not stored: the env keeps its last finite state and terminates, so that no
-    /// NaN reaches a user.
-    pub fn step(&mut self, config: &EnvConfig, command: f64) -> EnvStep {
+    /// Starts a step of a batch under `mode`: an env that ended under next-step autoreset is
+    /// reset instead, and that reset's transition (reward 0) is returned; otherwise `None`,
+    /// and the step runs through [`EnvSlot::advance_period`] and [`EnvSlot::finish_step`].
+    #[inline(always)]
+    pub(crate) fn begin_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> Option<EnvStep> {
+        self.final_transition = None;
+        self.pending = PendingStep::default();
+        if mode == AutoresetMode::NextStep && self.done {
+            let (observation, info) = self.reset(config, &ResetOverrides::default());
+            return Some(EnvStep { observation, info, ..EnvStep::default() });
+        }
+        None
+    }
+
+    /// Whether the coming control period is kick-free, so that a batch may integrate it for
+    /// several envs at once through the lane kernel (see [`EnvSlot::lane_inputs`]).
+    #[inline(always)]
+    pub(crate) fn period_is_kick_free(&self, config: &EnvConfig) -> bool {
+        config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
+    }
+
+    /// The plant (and its version: see `plant_version`), state and applied current of the
+    /// next control period under `command`.
+    #[inline(always)]
+    pub(crate) fn lane_inputs(&self, config: &EnvConfig, command: f64) -> (&Plant, u64, &State, f64) {
+        (&self.plant, self.plant_version, &self.state, saturate(command, config.max_current))
+    }
+
+    /// Integrates one control period here (kick windows included) under `command`; returns
+    /// whether the step goes on (see [`EnvSlot::end_period`]).
+    #[inline(always)]
+    pub(crate) fn advance_period(&mut self, config: &EnvConfig, command: f64) -> bool {
         let t0 = self.time(config);
         let transition = control_step(
             &self.plant,
@@ -199,79 +241,71 @@ impl EnvSlot {
             t0,
             self.impulse.as_ref(),
         );
-        self.finish_step(config, transition)
+        self.end_period(config, transition)
     }
 
-    /// Whether the next [`EnvSlot::step_autoreset`] under `mode` is one kick-free control
-    /// period of the plant (no reset, no kick active), which a batch may integrate for
-    /// several envs at once: see [`EnvSlot::lane_inputs`].
-    pub(crate) fn lane_ready(&self, config: &EnvConfig, mode: AutoresetMode) -> bool {
-        !(mode == AutoresetMode::NextStep && self.done)
-            && config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
-    }
-
-    /// The plant (and its version: see `plant_version`), state and applied current of the
-    /// next step under `command`.
+    /// The bookkeeping of one control period once the plant has moved (here, or lane by lane
+    /// in the batch's kernel with the very operations [`control_step`] performs): keeps the
+    /// state, adds the period's reward and checks termination. Returns whether the step goes
+    /// on, i.e. the period did not terminate the episode.
+    ///
+    /// A state that stops being finite (only possible without saturation and with an absurd
+    /// command) is not stored: the env keeps its last finite state and terminates, so that no
+    /// NaN reaches a user.
     #[inline(always)]
-    pub(crate) fn lane_inputs(&self, config: &EnvConfig, command: f64) -> (&Plant, u64, &State, f64) {
-        (&self.plant, self.plant_version, &self.state, saturate(command, config.max_current))
-    }
-
-    /// [`EnvSlot::step_autoreset`] of a [`EnvSlot::lane_ready`] env whose kick-free period was
-    /// integrated elsewhere to `state` under `current` (the very operations
-    /// [`control_step`] would perform, lane by lane).
-    #[inline(always)]
-    pub(crate) fn step_autoreset_integrated(
-        &mut self,
-        config: &EnvConfig,
-        mode: AutoresetMode,
-        state: State,
-        current: f64,
-    ) -> EnvStep {
-        self.final_transition = None;
-        let result = self.finish_step(config, Transition { state, current, force: 0.0 });
-        self.same_step_reset(config, mode, result)
-    }
-
-    /// The bookkeeping of a step once the plant has moved.
-    #[inline(always)]
-    fn finish_step(&mut self, config: &EnvConfig, transition: Transition) -> EnvStep {
+    pub(crate) fn end_period(&mut self, config: &EnvConfig, transition: Transition) -> bool {
         let finite = transition.state.iter().all(|v| v.is_finite());
         // Kept in a local (not re-read from `self`) to spare the hot batch loop the reloads.
         let state = if finite { transition.state } else { self.state };
         self.state = state;
-        self.steps += 1;
+        self.periods += 1;
         let [phi, _, x, _] = state;
         let terminated = !finite || phi.abs() > config.phi_limit || config.x_limit.is_some_and(|limit| x.abs() > limit);
+        let pending = &mut self.pending;
+        pending.reward += config.reward.reward(&state, transition.current);
+        pending.current = transition.current;
+        pending.force = transition.force;
+        pending.terminated = terminated;
+        !terminated
+    }
+
+    /// Ends a step whose control periods have run: counts the decision, checks truncation,
+    /// measures the state once and, under same-step autoreset, resets an env whose episode
+    /// ended (keeping the ending transition in [`EnvSlot::final_transition`]).
+    #[inline(always)]
+    pub(crate) fn finish_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> EnvStep {
+        let PendingStep { reward, current, force, terminated } = self.pending;
+        let state = self.state;
+        self.steps += 1;
         let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
         self.done = terminated || truncated;
-        let info = StepInfo { state, current: transition.current, force: transition.force, time: self.time(config) };
+        let info = StepInfo { state, current, force, time: self.time(config) };
         let observation = self.measure(config, state);
         self.last = (observation, info);
-        EnvStep { observation, reward: config.reward.reward(&state, transition.current), terminated, truncated, info }
-    }
-
-    /// One step of a batch under `mode`: an env that ended is reset on the next step
-    /// (next-step), on the same step (same-step, keeping the ending transition) or never.
-    pub fn step_autoreset(&mut self, config: &EnvConfig, mode: AutoresetMode, command: f64) -> EnvStep {
-        self.final_transition = None;
-        if mode == AutoresetMode::NextStep && self.done {
-            let (observation, info) = self.reset(config, &ResetOverrides::default());
-            return EnvStep { observation, info, ..EnvStep::default() };
-        }
-        let result = self.step(config, command);
-        self.same_step_reset(config, mode, result)
-    }
-
-    #[inline(always)]
-    fn same_step_reset(&mut self, config: &EnvConfig, mode: AutoresetMode, mut result: EnvStep) -> EnvStep {
-        if mode == AutoresetMode::SameStep && (result.terminated || result.truncated) {
-            self.final_transition = Some((result.observation, result.info));
+        let mut result = EnvStep { observation, reward, terminated, truncated, info };
+        if mode == AutoresetMode::SameStep && self.done {
+            self.final_transition = Some((observation, info));
             let (observation, info) = self.reset(config, &ResetOverrides::default());
             result.observation = observation;
             result.info = info;
         }
         result
+    }
+
+    /// One step of this env alone under `mode`: the commanded current (A, saturated here) held
+    /// for `action_repeat` control periods, stopping at the first that terminates. An env
+    /// that ended is reset on the next step (next-step), on the same step (same-step, keeping
+    /// the ending transition) or never.
+    pub fn step_autoreset(&mut self, config: &EnvConfig, mode: AutoresetMode, command: f64) -> EnvStep {
+        if let Some(reset) = self.begin_step(config, mode) {
+            return reset;
+        }
+        for _ in 0..config.action_repeat {
+            if !self.advance_period(config, command) {
+                break;
+            }
+        }
+        self.finish_step(config, mode)
     }
 
     /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in

@@ -7,6 +7,7 @@ use pyo3::exceptions::{PyIndexError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
+use super::args::{Count, Real};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::{params_or_default, PyKrangParams};
 use super::physics::impulse_from_tuple;
@@ -14,7 +15,8 @@ use super::to_py_err;
 use crate::dynamics::State;
 use crate::env::batch::{AutoresetMode, Batch, StepArrays};
 use crate::env::config::{
-    EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_INITIAL_TILT, DEFAULT_PHI_LIMIT,
+    positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
+    DEFAULT_INITIAL_TILT, DEFAULT_PHI_LIMIT,
 };
 use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_CURRENT, DEFAULT_MAX_SUBSTEP};
@@ -49,7 +51,7 @@ fn kick_from_dict(kick: &Bound<'_, PyDict>) -> PyResult<KickDistribution> {
 #[pymethods]
 impl PyTaskConfig {
     #[new]
-    #[pyo3(signature = (*, params=None, control_period=DEFAULT_CONTROL_PERIOD, max_substep=DEFAULT_MAX_SUBSTEP, max_current=Some(DEFAULT_MAX_CURRENT), phi_limit=DEFAULT_PHI_LIMIT, x_limit=None, max_episode_steps=None, initial_state_range=None, noise_std=None, phi_bias=0.0, kick=None, randomization=None, reward_state_weights=None, reward_current_weight=1.0, reward_cost_scale=None))]
+    #[pyo3(signature = (*, params=None, control_period=DEFAULT_CONTROL_PERIOD, max_substep=DEFAULT_MAX_SUBSTEP, max_current=Some(DEFAULT_MAX_CURRENT), phi_limit=DEFAULT_PHI_LIMIT, x_limit=None, max_episode_steps=None, action_repeat=Count(DEFAULT_ACTION_REPEAT as i64), initial_state_range=None, noise_std=None, phi_bias=0.0, kick=None, randomization=None, reward_state_weights=None, reward_current_weight=Real(RewardWeights::default().current), reward_cost_scale=Real(RewardWeights::default().cost_scale)))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         params: Option<PyRef<'_, PyKrangParams>>,
@@ -59,14 +61,15 @@ impl PyTaskConfig {
         phi_limit: f64,
         x_limit: Option<f64>,
         max_episode_steps: Option<u64>,
+        action_repeat: Count,
         initial_state_range: Option<ArrayArg<'_>>,
         noise_std: Option<ArrayArg<'_>>,
         phi_bias: f64,
         kick: Option<&Bound<'_, PyDict>>,
         randomization: Option<&Bound<'_, PyDict>>,
         reward_state_weights: Option<ArrayArg<'_>>,
-        reward_current_weight: f64,
-        reward_cost_scale: Option<f64>,
+        reward_current_weight: Real,
+        reward_cost_scale: Real,
     ) -> PyResult<Self> {
         let mut ranges = Vec::new();
         for (field, bounds) in randomization.into_iter().flat_map(|d| d.iter()) {
@@ -84,6 +87,7 @@ impl PyTaskConfig {
             phi_limit,
             x_limit,
             max_episode_steps,
+            action_repeat: positive_count("action_repeat", action_repeat.0).map_err(to_py_err)?,
             initial_state_range: initial_state_range
                 .map(|a| vector::<4>("initial_state_range", &a))
                 .transpose()?
@@ -91,14 +95,14 @@ impl PyTaskConfig {
             noise_std: noise_std.map(|a| vector::<4>("noise_std", &a)).transpose()?.unwrap_or([0.0; 4]),
             phi_bias,
             kick: kick.map(kick_from_dict).transpose()?,
-            randomization: ranges,
+            param_ranges: ranges,
             reward: RewardWeights {
                 state: reward_state_weights
                     .map(|a| vector::<4>("reward_state_weights", &a))
                     .transpose()?
                     .unwrap_or(defaults.state),
-                current: reward_current_weight,
-                cost_scale: reward_cost_scale.unwrap_or(defaults.cost_scale),
+                current: reward_current_weight.0,
+                cost_scale: reward_cost_scale.0,
             },
         };
         config.validate().map_err(to_py_err)?;
@@ -133,6 +137,12 @@ impl PyTaskConfig {
     #[getter]
     fn max_episode_steps(&self) -> Option<u64> {
         self.inner.max_episode_steps
+    }
+
+    /// Control periods each env step holds the commanded current for.
+    #[getter]
+    fn action_repeat(&self) -> u64 {
+        self.inner.action_repeat
     }
 }
 

@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 
 use crate::error::KrangError;
 
+mod args;
 mod arrays;
 mod control;
 mod env;
