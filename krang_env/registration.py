@@ -32,7 +32,18 @@ VARIANTS: dict[str, tuple[dict, str]] = {
         {"kick_magnitude": (2000.0, 9000.0)},
         "kicks of 2000–9000 N against the 50 A limit (section 4.3)",
     ),
+    "KrangBalance20ms-v0": (
+        {"action_repeat": 10},
+        "the nominal task deciding every 20 ms: each action is held for 10 control periods of 2 ms (500 steps)",
+    ),
 }
+
+
+def max_episode_steps(env_id: str) -> int:
+    """The registered step limit of a Krang id: 10 s of decisions (``action_repeat`` control
+    periods each)."""
+    kwargs, _ = VARIANTS[env_id]
+    return MAX_EPISODE_STEPS // int(kwargs.get("action_repeat", 1))
 
 
 def register_envs() -> None:
@@ -44,6 +55,6 @@ def register_envs() -> None:
             id=env_id,
             entry_point="krang_env.envs:KrangBalanceEnv",
             vector_entry_point="krang_env.envs:KrangBalanceVectorEnv",
-            max_episode_steps=MAX_EPISODE_STEPS,
+            max_episode_steps=max_episode_steps(env_id),
             kwargs=kwargs,
         )

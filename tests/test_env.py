@@ -148,7 +148,9 @@ def test_make_after_import(env_id):
     assert env_id in gym.registry
     env = gym.make(env_id)
     assert isinstance(env.unwrapped, KrangBalanceEnv)
-    assert env.spec.max_episode_steps == MAX_EPISODE_STEPS == 5000
+    # 10 s of decisions: 5000 at 2 ms, 500 for the id that holds each action for 10 periods.
+    repeat = VARIANTS[env_id][0].get("action_repeat", 1)
+    assert env.spec.max_episode_steps * repeat == MAX_EPISODE_STEPS == 5000
     assert env.spec.kwargs == VARIANTS[env_id][0]
     assert env.spec.vector_entry_point == "krang_env.envs:KrangBalanceVectorEnv"
     wrappers = []
@@ -207,7 +209,9 @@ def test_spaces(env_id):
     obs, reward, terminated, truncated, info = env.step(act_space.sample())
     assert obs.dtype == np.float32 and obs in obs_space
     assert isinstance(reward, float) and isinstance(terminated, bool) and isinstance(truncated, bool)
-    assert info["time"] == pytest.approx(0.002, abs=1e-15)
+    # One step is action_repeat control periods of 2 ms.
+    periods = VARIANTS[env_id][0].get("action_repeat", 1)
+    assert info["time"] == pytest.approx(0.002 * periods, abs=1e-15)
     env.close()
 
 

@@ -48,7 +48,7 @@ def test_make_vec_returns_the_native_vector_env(env_id):
     venv = gym.make_vec(env_id, num_envs=3)
     assert isinstance(venv, KrangBalanceVectorEnv)
     assert venv.num_envs == 3
-    assert venv.task_config.max_episode_steps == 5000
+    assert venv.task_config.max_episode_steps == gym.spec(env_id).max_episode_steps
     single = KrangBalanceEnv(**VARIANTS[env_id][0])
     assert venv.single_observation_space == single.observation_space
     assert venv.single_action_space == single.action_space
