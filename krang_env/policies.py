@@ -29,8 +29,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env._core import KalmanBank, KrangParams, discretize, dlqr, linearize, lqr
+from krang_env.learned import LearnedPolicy, load
 
-__all__ = ["LQGPolicy", "LQRPolicy"]
+__all__ = ["LQGPolicy", "LQRPolicy", "LearnedPolicy", "load"]
 
 
 def _positive(name: str, value: Any) -> float:

@@ -1,0 +1,512 @@
+"""Learned balancers: Stable-Baselines3 models that carry the settings they were trained on.
+
+A trained balancer is a folder with two files, written by ``baselines/train_sb3.py``:
+
+* ``model.zip``: the SB3 model (PPO, SAC or TD3), acting in ``[-1, 1]`` on normalised
+  observations;
+* ``krang.json``: everything needed to run it on the task, so that loading it can never apply
+  the wrong scaling or decision period: the algorithm, the env id and keyword arguments it was
+  trained on (``action_repeat`` among them), the observation statistics of its
+  ``VecNormalize``, the current that an action of 1 stands for, and a record of the training
+  run (seed, steps, wall time, hyperparameters).
+
+::
+
+    from krang_env.policies import load
+
+    policy = load("sac")                      # a model shipped inside the package
+    policy = load("runs/sac_s0")              # or a training run's folder
+    actions, state = policy.predict(obs, state=state, episode_start=starts)
+
+:class:`LearnedPolicy` follows the contract of :func:`krang_env.evaluate` and of
+:class:`~krang_env.policies.LQRPolicy`: it is called once per control period of the task with
+raw observations ``(N, 4)`` and returns currents ``(N, 1)`` in A. A model trained with
+``action_repeat = k`` decides every k-th call and holds its current in between, carrying the
+held currents and the countdown in SB3's recurrent ``state`` slot; pass ``state`` and
+``episode_start`` back in, as SB3's ``evaluate_policy`` does.
+
+Loading needs Stable-Baselines3 (``pip install "krang-env[sb3]"``); reading a model's settings
+(:func:`read_settings`) does not.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+import zipfile
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable, Optional, Union
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "MODEL_FILE",
+    "SETTINGS_FILE",
+    "SHIPPED_MODELS",
+    "HeldPolicy",
+    "LearnedPolicy",
+    "ModelError",
+    "NumpyActor",
+    "Settings",
+    "load",
+    "read_settings",
+    "hold_actions",
+    "shipped_model_path",
+]
+
+#: The SB3 model in a trained balancer's folder.
+MODEL_FILE = "model.zip"
+
+#: The settings in a trained balancer's folder.
+SETTINGS_FILE = "krang.json"
+
+#: Version of the ``krang.json`` layout; a newer one is refused rather than misread.
+SETTINGS_VERSION = 1
+
+#: The balancers that ship inside the package (``krang_env/models/<name>/``), each trained
+#: on ``KrangBalance-v0`` at the task's own 2 ms.
+SHIPPED_MODELS = ("ppo", "sac", "td3")
+
+_ALGORITHMS = ("ppo", "sac", "td3")
+
+
+class ModelError(ValueError):
+    """A trained balancer cannot be used: a missing or corrupt file, settings of another
+    version, a model for other spaces, or an unknown name. The message names the file or
+    name."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What a trained balancer needs to act on the task (the contents of ``krang.json``).
+
+    Attributes:
+        algo: ``"ppo"``, ``"sac"`` or ``"td3"``.
+        env_id: the registered id it was trained on.
+        env_kwargs: the task keywords it was trained with (on top of the id's own).
+        action_repeat: control periods each decision is held for (1: every period).
+        action_scale: the current an action of 1 stands for, A.
+        obs_mean, obs_var: the observation statistics of the training ``VecNormalize``, (4,);
+            ``None`` when observations were not normalised.
+        clip_obs, epsilon: ``VecNormalize``'s clip and epsilon.
+        training: the record of the training run (free-form, for people).
+    """
+
+    algo: str
+    env_id: str
+    env_kwargs: dict[str, Any]
+    action_repeat: int
+    action_scale: float
+    obs_mean: Optional[tuple[float, ...]]
+    obs_var: Optional[tuple[float, ...]]
+    clip_obs: float
+    epsilon: float
+    training: dict[str, Any]
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``krang.json`` document."""
+        return {
+            "version": SETTINGS_VERSION,
+            "algo": self.algo,
+            "env_id": self.env_id,
+            "env_kwargs": self.env_kwargs,
+            "action_repeat": self.action_repeat,
+            "action_scale": self.action_scale,
+            "observation_normalization": None
+            if self.obs_mean is None
+            else {
+                "mean": list(self.obs_mean),
+                "var": list(self.obs_var or ()),
+                "clip_obs": self.clip_obs,
+                "epsilon": self.epsilon,
+            },
+            "training": self.training,
+        }
+
+    @classmethod
+    def from_json(cls, document: Any, source: str) -> "Settings":
+        """Parse a ``krang.json`` document; ``source`` names it in errors."""
+        try:
+            if not isinstance(document, dict):
+                raise TypeError("not a JSON object")
+            version = document.get("version")
+            if version != SETTINGS_VERSION:
+                raise ValueError(f"settings version {version!r}, this krang-env reads version {SETTINGS_VERSION}")
+            algo = str(document["algo"]).lower()
+            if algo not in _ALGORITHMS:
+                raise ValueError(f"algo {algo!r} is none of {', '.join(_ALGORITHMS)}")
+            repeat = document["action_repeat"]
+            if not isinstance(repeat, int) or isinstance(repeat, bool) or repeat < 1:
+                raise ValueError(f"action_repeat must be an integer >= 1, got {repeat!r}")
+            scale = float(document["action_scale"])
+            if not (math.isfinite(scale) and scale > 0):
+                raise ValueError(f"action_scale must be a current > 0 A, got {scale!r}")
+            norm = document.get("observation_normalization")
+            mean = var = None
+            clip_obs, epsilon = 10.0, 1e-8
+            if norm is not None:
+                mean = tuple(float(v) for v in norm["mean"])
+                var = tuple(float(v) for v in norm["var"])
+                if len(mean) != 4 or len(var) != 4:
+                    raise ValueError("observation statistics must hold 4 values each")
+                if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v >= 0 for v in var):
+                    raise ValueError("observation statistics must be finite (variances >= 0)")
+                clip_obs, epsilon = float(norm["clip_obs"]), float(norm["epsilon"])
+            kwargs = document.get("env_kwargs") or {}
+            if not isinstance(kwargs, dict):
+                raise ValueError("env_kwargs must be a JSON object")
+            return cls(
+                algo=algo,
+                env_id=str(document["env_id"]),
+                env_kwargs=dict(kwargs),
+                action_repeat=repeat,
+                action_scale=scale,
+                obs_mean=mean,
+                obs_var=var,
+                clip_obs=clip_obs,
+                epsilon=epsilon,
+                training=dict(document.get("training") or {}),
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise ModelError(f"{source}: not a valid trained-balancer settings file ({detail})") from None
+
+    @property
+    def control_period(self) -> float:
+        """The task's control period the model was trained on, s (the env's own default
+        unless ``env_kwargs`` set one)."""
+        from krang_env._core import DEFAULT_CONTROL_PERIOD
+
+        return float(self.env_kwargs.get("control_period", DEFAULT_CONTROL_PERIOD))
+
+    @property
+    def decision_period(self) -> float:
+        """Time between two decisions, s: ``action_repeat`` control periods."""
+        return self.action_repeat * self.control_period
+
+
+def shipped_model_path(name: str) -> Path:
+    """The folder of a model shipped inside the package (one of :data:`SHIPPED_MODELS`)."""
+    if name not in SHIPPED_MODELS:
+        raise ModelError(f"unknown shipped model {name!r}; shipped: {', '.join(SHIPPED_MODELS)}")
+    return Path(str(resources.files("krang_env") / "models" / name))
+
+
+def _folder(name_or_path: Union[str, os.PathLike]) -> Path:
+    text = os.fspath(name_or_path)
+    if text.lower() in SHIPPED_MODELS and not Path(text).exists():
+        return shipped_model_path(text.lower())
+    path = Path(text)
+    if path.is_file() and path.name in (MODEL_FILE, SETTINGS_FILE):
+        return path.parent
+    if path.is_dir():
+        return path
+    raise ModelError(
+        f"{text!r} is neither a shipped model ({', '.join(SHIPPED_MODELS)}) nor a folder holding {MODEL_FILE} and {SETTINGS_FILE}"
+    )
+
+
+def read_settings(name_or_path: Union[str, os.PathLike]) -> Settings:
+    """The settings of a shipped model (by name) or of a trained balancer's folder; needs no
+    Stable-Baselines3."""
+    folder = _folder(name_or_path)
+    path = folder / SETTINGS_FILE
+    try:
+        with open(path, encoding="utf-8") as f:
+            document = json.load(f)
+    except FileNotFoundError:
+        raise ModelError(f"{path}: no such settings file (a trained balancer's folder holds {MODEL_FILE} and {SETTINGS_FILE})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f"{path}: unreadable settings file ({exc})") from None
+    return Settings.from_json(document, str(path))
+
+
+HoldState = tuple[NDArray[np.float32], NDArray[np.int64]]
+
+
+def hold_actions(
+    decide: Callable[[NDArray[np.float64]], NDArray[np.float32]],
+    observation: ArrayLike,
+    state: Optional[HoldState],
+    episode_start: Optional[ArrayLike],
+    repeat: int,
+) -> tuple[NDArray[np.float32], HoldState]:
+    """One control period of a controller that decides every ``repeat`` periods.
+
+    ``decide`` maps observations ``(M, 4)`` to currents ``(M, 1)``; it is called for the envs
+    whose hold has run out or that start an episode. ``state`` is ``(held currents (N, 1),
+    periods left to hold (N,))`` as returned by the previous call (``None`` at first).
+    Returns the currents ``(N, 1)`` (``(1,)`` for a single observation ``(4,)``) and the state.
+    """
+    obs = np.asarray(observation, dtype=np.float64)
+    single = obs.ndim == 1
+    obs = obs.reshape(1, -1) if single else obs
+    if obs.ndim != 2 or obs.shape[1] != 4:
+        raise ValueError(f"observation must have shape (N, 4) or (4,), got {np.shape(observation)}")
+    n = obs.shape[0]
+    if state is None:
+        held = np.zeros((n, 1), dtype=np.float32)
+        left = np.zeros(n, dtype=np.int64)
+    else:
+        held = np.array(state[0], dtype=np.float32).reshape(n, 1)
+        left = np.array(state[1], dtype=np.int64).reshape(n)
+    due = left <= 0
+    if episode_start is not None:
+        due |= np.asarray(episode_start, dtype=bool).reshape(n)
+    if due.any():
+        held[due] = decide(obs[due])
+        left[due] = repeat
+    left -= 1
+    actions = held.copy()
+    return (actions[0] if single else actions), (held, left)
+
+
+class HeldPolicy:
+    """Any batched SB3-style policy deciding every ``action_repeat`` control periods and
+    holding its current in between (e.g. an LQR designed for a 20 ms period, run on the 2 ms
+    task: ``HeldPolicy(LQRPolicy(control_period=0.02), 10)``).
+
+    Pass ``state`` and ``episode_start`` back into :meth:`predict`, as SB3's
+    ``evaluate_policy`` does.
+    """
+
+    filters_observations = False
+
+    def __init__(self, policy: Any, action_repeat: int, name: Optional[str] = None):
+        if not isinstance(action_repeat, int) or isinstance(action_repeat, bool) or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+        self.policy = policy
+        self.action_repeat = action_repeat
+        self.name = name or f"{policy!r} every {action_repeat} periods"
+
+    def with_overrides(self, **overrides: Any) -> "HeldPolicy":
+        """The same hold around ``policy.with_overrides(**overrides)`` (for the scenarios that
+        change an LQR-type policy); a policy without that method is kept as it is."""
+        inner = getattr(self.policy, "with_overrides", None)
+        return HeldPolicy(inner(**overrides), self.action_repeat, self.name) if callable(inner) else self
+
+    def _decide(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
+        actions, _ = self.policy.predict(observation.astype(np.float32), deterministic=True)
+        return np.asarray(actions, dtype=np.float32).reshape(-1, 1)
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Optional[HoldState] = None,
+        episode_start: Optional[ArrayLike] = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], HoldState]:
+        """As :meth:`LearnedPolicy.predict`."""
+        return hold_actions(self._decide, observation, state, episode_start, self.action_repeat)
+
+    def __repr__(self) -> str:
+        return f"HeldPolicy({self.name})"
+
+
+#: ``("linear", W, b)``, ``("tanh",)``, ``("relu",)`` or ``("clip", low, high)``.
+Layer = tuple[Any, ...]
+
+
+class NumpyActor:
+    """The deterministic action of an SB3 ``MlpPolicy`` (PPO, SAC, TD3), as NumPy layers.
+
+    SB3's ``predict`` costs a fraction of a millisecond per call in torch overhead, which at
+    one call per 2 ms control period dominates an evaluation; the same float32 layers in NumPy
+    cost microseconds. The result equals ``model.predict(obs, deterministic=True)`` to float32
+    rounding (tested to 1e-5). :meth:`from_model` returns ``None`` for a policy it cannot
+    translate (other layers or feature extractors), and the caller keeps SB3's ``predict``.
+    """
+
+    def __init__(self, layers: list[Layer]):
+        self.layers = layers
+
+    @classmethod
+    def from_model(cls, model: Any) -> Optional["NumpyActor"]:
+        """The actor of ``model``, or ``None``."""
+        try:
+            import torch.nn as nn
+            from stable_baselines3.common.torch_layers import FlattenExtractor
+        except ImportError:
+            return None
+        policy = getattr(model, "policy", None)
+        actor = getattr(policy, "actor", None)
+        if actor is not None and hasattr(actor, "latent_pi"):  # SAC: squashed Gaussian
+            extractor, modules, squash = actor.features_extractor, [actor.latent_pi, actor.mu], True
+        elif actor is not None and hasattr(actor, "mu"):  # TD3: the net ends in tanh
+            extractor, modules, squash = actor.features_extractor, [actor.mu], False
+        elif policy is not None and hasattr(policy, "mlp_extractor"):  # PPO: Gaussian mean, clipped
+            extractor, modules, squash = policy.pi_features_extractor, [policy.mlp_extractor.policy_net, policy.action_net], False
+        else:
+            return None
+        if type(extractor) is not FlattenExtractor:
+            return None
+        layers: list[Layer] = []
+
+        def walk(module: Any) -> bool:
+            if isinstance(module, nn.Sequential):
+                return all(walk(m) for m in module)
+            if isinstance(module, nn.Linear):
+                weight = module.weight.detach().cpu().numpy().astype(np.float32).T.copy()
+                bias = module.bias.detach().cpu().numpy().astype(np.float32).copy()
+                layers.append(("linear", weight, bias))
+            elif isinstance(module, nn.Tanh):
+                layers.append(("tanh",))
+            elif isinstance(module, nn.ReLU):
+                layers.append(("relu",))
+            elif isinstance(module, nn.Hardtanh):
+                layers.append(("clip", float(module.min_val), float(module.max_val)))
+            elif not isinstance(module, nn.Identity):
+                return False
+            return True
+
+        if not all(walk(m) for m in modules):
+            return None
+        if squash:
+            layers.append(("tanh",))
+        return cls(layers)
+
+    def __call__(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Actions in ``[-1, 1]`` for normalised observations ``(N, 4)``."""
+        x = np.asarray(observation, dtype=np.float32)
+        for kind, *args in self.layers:
+            if kind == "linear":
+                x = x @ args[0] + args[1]
+            elif kind == "tanh":
+                x = np.tanh(x)
+            elif kind == "relu":
+                x = np.maximum(x, np.float32(0.0))
+            else:
+                x = np.clip(x, np.float32(args[0]), np.float32(args[1]))
+        return np.clip(x, np.float32(-1.0), np.float32(1.0))
+
+
+class LearnedPolicy:
+    """A trained SB3 model on the task: raw observations in, currents in A out, each decision
+    held for the model's ``action_repeat`` control periods.
+
+    Args:
+        model: anything with SB3's ``predict`` acting in ``[-1, 1]``.
+        settings: the model's :class:`Settings`.
+        name: how tables and plots call it (default: the algorithm in capitals).
+    """
+
+    #: Learned policies see the measured state; a scenario's Kalman filter may go in front.
+    filters_observations = False
+
+    def __init__(self, model: Any, settings: Settings, name: Optional[str] = None):
+        self.model = model
+        self.settings = settings
+        self.name = name or settings.algo.upper()
+        self._mean = None if settings.obs_mean is None else np.asarray(settings.obs_mean, dtype=np.float64)
+        self._std = None if settings.obs_var is None else np.sqrt(np.asarray(settings.obs_var, dtype=np.float64) + settings.epsilon)
+        self._warned_stateless = False
+        self._actor = NumpyActor.from_model(model)
+
+    @property
+    def action_repeat(self) -> int:
+        """Control periods each decision is held for."""
+        return self.settings.action_repeat
+
+    def normalize(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """The observation as the model saw it in training (``VecNormalize.normalize_obs``)."""
+        obs = np.asarray(observation, dtype=np.float64)
+        if self._mean is None:
+            return obs.astype(np.float32)
+        clip = self.settings.clip_obs
+        return np.clip((obs - self._mean) / self._std, -clip, clip).astype(np.float32)
+
+    def decide(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """A fresh decision for each row of ``observation`` (N, 4): currents (N, 1), A."""
+        seen = self.normalize(observation)
+        actions = self._actor(seen) if self._actor is not None else self.model.predict(seen, deterministic=True)[0]
+        unit = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, 1), -1.0, 1.0)
+        return (unit * self.settings.action_scale).astype(np.float32)
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Optional[HoldState] = None,
+        episode_start: Optional[ArrayLike] = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], HoldState]:
+        """Currents for a batch of raw observations, one call per control period.
+
+        Args:
+            observation: ``(N, 4)`` (or ``(4,)``) measured states.
+            state: what the previous call returned: ``(held currents (N, 1), periods left to
+                hold (N,))``; ``None`` on the first call.
+            episode_start: ``(N,)`` bools; an env starting an episode decides afresh.
+            deterministic: accepted for SB3's signature; a learned balancer always acts on its
+                mean action here (the exploration noise belongs to training).
+
+        Returns:
+            ``(currents (N, 1) float32 A, state)``.
+        """
+        if state is None and episode_start is None and self.action_repeat > 1 and not self._warned_stateless:
+            warnings.warn(
+                f"{self.name} decides every {self.action_repeat} control periods; pass the returned state "
+                "and episode_start back into predict() so that it holds its current in between",
+                stacklevel=2,
+            )
+            self._warned_stateless = True
+        return hold_actions(self.decide, observation, state, episode_start, self.action_repeat)
+
+    def __repr__(self) -> str:
+        s = self.settings
+        return (
+            f"LearnedPolicy({self.name}: {s.algo.upper()} trained on {s.env_id}, deciding every "
+            f"{s.decision_period * 1e3:g} ms, actions scaled to ±{s.action_scale:g} A)"
+        )
+
+
+def _check_zip(path: Path) -> None:
+    if not path.is_file():
+        raise ModelError(f"{path}: no such model file")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if "data" not in archive.namelist() or "policy.pth" not in archive.namelist():
+                raise ModelError(f"{path}: not a Stable-Baselines3 model (no data or policy.pth inside)")
+            bad = archive.testzip()
+    except zipfile.BadZipFile:
+        raise ModelError(f"{path}: corrupt model file (not a zip archive)") from None
+    if bad is not None:
+        raise ModelError(f"{path}: corrupt model file ({bad} fails its checksum)")
+
+
+def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optional[str] = None) -> LearnedPolicy:
+    """Load a trained balancer: a shipped model by name (``"ppo"``, ``"sac"``, ``"td3"``) or a
+    folder written by ``baselines/train_sb3.py``.
+
+    Raises:
+        ModelError: a missing or corrupt file, an unknown name, or a model whose spaces are
+            not the task's (4 observations, 1 action in ``[-1, 1]``).
+        ImportError: Stable-Baselines3 is not installed (with the install hint).
+    """
+    folder = _folder(name_or_path)
+    settings = read_settings(folder)
+    path = folder / MODEL_FILE
+    _check_zip(path)
+    try:
+        import stable_baselines3 as sb3
+    except ImportError:
+        raise ImportError('loading a learned balancer needs Stable-Baselines3: pip install "krang-env[sb3]"') from None
+    algorithm = getattr(sb3, settings.algo.upper())
+    try:
+        model = algorithm.load(path, device=device)
+    except Exception as exc:  # SB3 raises whatever torch or pickle raise on a damaged file
+        raise ModelError(f"{path}: cannot be loaded as {settings.algo.upper()} ({type(exc).__name__}: {exc})") from None
+    obs_shape = getattr(model.observation_space, "shape", None)
+    act_space = model.action_space
+    unit_box = getattr(act_space, "shape", None) == (1,) and np.all(act_space.low == -1.0) and np.all(act_space.high == 1.0)
+    if obs_shape != (4,) or not unit_box:
+        raise ModelError(
+            f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
+            "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
+        )
+    label = name or (settings.algo.upper() if folder.parent.name == "models" else f"{settings.algo.upper()} ({folder.name})")
+    return LearnedPolicy(model, settings, name=label)

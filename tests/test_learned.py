@@ -1,0 +1,240 @@
+"""Learned balancers: settings files, loading errors, the action hold, the NumPy actor and
+the shipped models."""
+
+from __future__ import annotations
+
+import json
+import math
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import krang_env
+from krang_env.learned import (
+    SETTINGS_FILE,
+    SHIPPED_MODELS,
+    HeldPolicy,
+    ModelError,
+    Settings,
+    hold_actions,
+    load,
+    read_settings,
+    shipped_model_path,
+)
+from krang_env.policies import LQRPolicy
+
+SETTINGS = Settings(
+    algo="sac",
+    env_id="KrangBalance-v0",
+    env_kwargs={"reward_current_weight": 0.1},
+    action_repeat=1,
+    action_scale=50.0,
+    obs_mean=(0.0, 0.1, 0.2, 0.3),
+    obs_var=(1.0, 2.0, 3.0, 4.0),
+    clip_obs=10.0,
+    epsilon=1e-8,
+    training={"seed": 3},
+)
+
+
+def write_settings(folder: Path, document) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / SETTINGS_FILE).write_text(json.dumps(document) if not isinstance(document, str) else document)
+    return folder
+
+
+def test_settings_round_trip(tmp_path):
+    folder = write_settings(tmp_path / "m", SETTINGS.to_json())
+    assert read_settings(folder) == SETTINGS
+    assert read_settings(folder / SETTINGS_FILE) == SETTINGS
+
+
+def test_decision_period_follows_action_repeat_and_control_period():
+    s = Settings(**{**vars(SETTINGS), "action_repeat": 10})
+    assert s.control_period == krang_env._core.DEFAULT_CONTROL_PERIOD
+    assert s.decision_period == pytest.approx(10 * s.control_period)
+    s = Settings(**{**vars(SETTINGS), "env_kwargs": {"control_period": 0.005}})
+    assert s.decision_period == 0.005
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"version": 99}, "settings version 99"),
+        ({"algo": "dqn"}, "algo 'dqn'"),
+        ({"action_repeat": 0}, "action_repeat must be an integer >= 1"),
+        ({"action_repeat": True}, "action_repeat must be an integer >= 1"),
+        ({"action_scale": -5}, "action_scale must be a current > 0 A"),
+        ({"observation_normalization": {"mean": [0, 0], "var": [1, 1], "clip_obs": 10, "epsilon": 1e-8}}, "4 values"),
+        ({"observation_normalization": {"mean": [0] * 4, "var": [-1] * 4, "clip_obs": 10, "epsilon": 1e-8}}, "finite"),
+        ({"env_kwargs": [1, 2]}, "env_kwargs must be a JSON object"),
+    ],
+)
+def test_bad_settings_name_the_file_and_the_field(tmp_path, change, message):
+    folder = write_settings(tmp_path / "m", {**SETTINGS.to_json(), **change})
+    with pytest.raises(ModelError, match=message) as info:
+        read_settings(folder)
+    assert str(folder / SETTINGS_FILE) in str(info.value)
+
+
+def test_missing_key_and_corrupt_json_name_the_file(tmp_path):
+    document = SETTINGS.to_json()
+    del document["env_id"]
+    folder = write_settings(tmp_path / "a", document)
+    with pytest.raises(ModelError, match="missing key 'env_id'"):
+        read_settings(folder)
+    folder = write_settings(tmp_path / "b", "{not json")
+    with pytest.raises(ModelError, match=r"b/krang\.json: unreadable settings file"):
+        read_settings(folder)
+    with pytest.raises(ModelError, match="no such settings file"):
+        read_settings(tmp_path)
+
+
+def test_unknown_names_and_paths():
+    with pytest.raises(ModelError, match=r"'dqn' is neither a shipped model \(ppo, sac, td3\)"):
+        load("dqn")
+    with pytest.raises(ModelError, match="unknown shipped model"):
+        shipped_model_path("dqn")
+    assert isinstance(ModelError("x"), ValueError)
+
+
+def test_missing_and_corrupt_model_files(tmp_path):
+    folder = write_settings(tmp_path / "m", SETTINGS.to_json())
+    with pytest.raises(ModelError, match=r"model\.zip: no such model file"):
+        load(folder)
+    (folder / "model.zip").write_bytes(b"garbage")
+    with pytest.raises(ModelError, match="corrupt model file"):
+        load(folder)
+    with zipfile.ZipFile(folder / "model.zip", "w") as archive:
+        archive.writestr("something", "else")
+    with pytest.raises(ModelError, match="not a Stable-Baselines3 model"):
+        load(folder)
+
+
+def test_hold_decides_every_k_calls_and_on_episode_start():
+    calls = []
+
+    def decide(obs):
+        calls.append(obs.shape[0])
+        return obs[:, :1].astype(np.float32) * 10
+
+    obs = np.arange(8, dtype=np.float64).reshape(2, 4)
+    state = None
+    seen = []
+    for k in range(7):
+        start = np.array([k == 0, k == 4])
+        actions, state = hold_actions(decide, obs + k, state, start, 3)
+        seen.append(actions[:, 0].tolist())
+    # env 0 decides at calls 0, 3, 6; env 1 at 0, 3 and (episode start) 4, then holds to 6.
+    assert [row[0] for row in seen] == [0, 0, 0, 30, 30, 30, 60]
+    assert [row[1] for row in seen] == [40, 40, 40, 70, 80, 80, 80]
+    single, _ = hold_actions(decide, obs[0], None, None, 2)
+    assert single.shape == (1,)
+    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+        hold_actions(decide, np.zeros((2, 3)), None, None, 2)
+
+
+def test_held_lqr_on_the_2ms_task_equals_lqr_on_the_action_repeat_task():
+    """An LQR held for 10 periods of the 2 ms task and the same LQR on a task whose steps hold
+    the current for 10 periods drive the same plant bit for bit."""
+    held_env = gym_vec(2, {})
+    repeat_env = gym_vec(2, {"action_repeat": 10})
+    lqr = LQRPolicy(control_period=0.02)
+    held = HeldPolicy(lqr, 10)
+    obs_h, info_h = held_env.reset(seed=5)
+    obs_r, info_r = repeat_env.reset(seed=5)
+    np.testing.assert_array_equal(info_h["state"], info_r["state"])
+    state = None
+    for step in range(60):
+        for k in range(10):
+            actions, state = held.predict(obs_h, state=state, episode_start=np.array([step == 0 and k == 0] * 2))
+            obs_h, _, _, _, info_h = held_env.step(actions)
+        obs_r, _, _, _, info_r = repeat_env.step(lqr.predict(obs_r)[0])
+        np.testing.assert_array_equal(info_h["state"], info_r["state"])
+
+
+def gym_vec(n, kwargs):
+    import gymnasium as gym
+
+    return gym.make_vec("KrangBalance-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_held_policy_rejects_bad_repeat_and_passes_overrides():
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="action_repeat must be an integer >= 1"):
+            HeldPolicy(LQRPolicy(), bad)
+    held = HeldPolicy(LQRPolicy(), 10).with_overrides(position_control=False)
+    assert held.policy.gains[2] == 0.0 and held.action_repeat == 10
+
+
+# ------------------------------------------------------------------------------------------
+# With Stable-Baselines3
+# ------------------------------------------------------------------------------------------
+
+
+def test_numpy_actor_matches_sb3_predict_for_every_algorithm():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from krang_env.learned import NumpyActor
+
+    rng = np.random.default_rng(0)
+    obs = (rng.normal(size=(256, 4)) * 3).astype(np.float32)
+    for name, kwargs in (("PPO", {"use_sde": True}), ("PPO", {}), ("SAC", {}), ("TD3", {})):
+        env = _unit_env()
+        model = getattr(sb3, name)("MlpPolicy", env, seed=1, device="cpu", **kwargs)
+        actor = NumpyActor.from_model(model)
+        assert actor is not None, name
+        expected = model.predict(obs, deterministic=True)[0]
+        np.testing.assert_allclose(actor(obs), expected, atol=1e-5, err_msg=name)
+
+
+def _unit_env():
+    from krang_env.sb3 import KrangVecEnv
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+    from gymnasium import spaces
+
+    class Unit(VecEnvWrapper):
+        def __init__(self, venv):
+            super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (1,), np.float32))
+
+        def reset(self):
+            return self.venv.reset()
+
+        def step_async(self, actions):
+            self.venv.step_async(actions * 50.0)
+
+        def step_wait(self):
+            return self.venv.step_wait()
+
+    return Unit(KrangVecEnv(2, "KrangBalance-v0", seed=0))
+
+
+def test_a_model_for_other_spaces_is_refused(tmp_path):
+    sb3 = pytest.importorskip("stable_baselines3")
+    import gymnasium as gym
+
+    model = sb3.PPO("MlpPolicy", gym.make("Pendulum-v1"), n_steps=64, device="cpu")
+    folder = write_settings(tmp_path / "pendulum", {**SETTINGS.to_json(), "algo": "ppo"})
+    model.save(folder / "model.zip")
+    with pytest.raises(ModelError, match=r"a model for other spaces \(observations \(3,\)"):
+        load(folder)
+    folder = write_settings(tmp_path / "wrong_algo", SETTINGS.to_json())  # says SAC, holds PPO
+    model.save(folder / "model.zip")
+    with pytest.raises(ModelError, match="cannot be loaded as SAC"):
+        load(folder)
+
+
+@pytest.mark.parametrize("name", SHIPPED_MODELS)
+def test_shipped_model_keeps_the_nominal_task_up(name):
+    """Every shipped balancer loads by name and keeps 20 seeded nominal episodes of
+    KrangBalance-v0 up, deciding every 2 ms (a stale or broken model fails here)."""
+    pytest.importorskip("stable_baselines3")
+    policy = load(name)
+    s = policy.settings
+    assert (s.algo, s.env_id, s.action_repeat) == (name, "KrangBalance-v0", 1)
+    assert s.training["seed"] == 0, "the shipped model is training seed 0, chosen before training"
+    assert (shipped_model_path(name) / "model.zip").stat().st_size < 1_000_000
+    result = krang_env.evaluate(policy, ["nominal"], episodes=20, seed=123).results[0]
+    assert result.success_rate == 1.0
+    assert math.isfinite(result.cost_mean) and result.peak_current <= 50.0
