@@ -1,0 +1,46 @@
+"""Learned balancers against the linear references, on the same scenarios and seeds.
+
+::
+
+    from krang_env.comparison import compare, learned_controllers, reference_controllers
+
+    result = compare(reference_controllers() + learned_controllers(["ppo", "sac", "td3"]))
+    print(result.to_markdown())
+    result.write("comparison")          # comparison.md, summary.csv, runs.csv, robustness.csv
+
+``krang-env compare`` runs the same from the command line, with plots
+(:mod:`krang_env.comparison.plots`, needs matplotlib).
+"""
+
+from krang_env.comparison.robustness import Trajectory, largest_kick, largest_tilt, survives, trajectory
+from krang_env.comparison.runner import (
+    Comparison,
+    Controller,
+    Run,
+    compare,
+    learned_controllers,
+    reference_controllers,
+)
+from krang_env.comparison.stats import Estimate, bootstrap_ci, estimate, iqm
+from krang_env.comparison.suite import GROUPS, SUITES, suite
+
+__all__ = [
+    "GROUPS",
+    "SUITES",
+    "Comparison",
+    "Controller",
+    "Estimate",
+    "Run",
+    "Trajectory",
+    "bootstrap_ci",
+    "compare",
+    "estimate",
+    "iqm",
+    "largest_kick",
+    "largest_tilt",
+    "learned_controllers",
+    "reference_controllers",
+    "suite",
+    "survives",
+    "trajectory",
+]

@@ -1,0 +1,203 @@
+"""What a controller survives: the largest kick and the largest initial tilt, by multisection.
+
+Every controller runs through the same native vector env, one env per candidate, all
+candidates of a round in one batch: a round tries ``points`` values of the quantity between
+the last bracket's ends, for both signs, and keeps the interval between the largest value that
+survived with every smaller one and the first that did not. Survival is assumed monotonic in
+the magnitude, as bisection must; a controller that survives a larger kick after failing a
+smaller one is credited with the smaller.
+
+Conventions (as the report's sections 4.3 and 4.7): a kick is a force at the centre of mass
+along the body's normal over the first ``kick_duration`` s, from rest, with the 50 A limit; a
+tilt is an initial ``phi`` with zero rates and no kick. A run survives when ``|phi|`` stays
+below ``phi_limit`` (0.5 rad) for ``duration`` s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from numpy.typing import NDArray
+
+from krang_env.envs.vector import KrangBalanceVectorEnv
+
+__all__ = ["Trajectory", "largest_kick", "largest_tilt", "survives", "trajectory"]
+
+#: Simulated time after the kick or from the tilted start, s: a fall comes within ~2 s.
+DURATION = 5.0
+
+#: Candidates per sign and round.
+POINTS = 24
+
+
+def _policy_loop(policy: Any, env: KrangBalanceVectorEnv, obs: NDArray[np.float32], steps: int, record: bool = False):
+    """Runs ``policy`` on every env of ``env`` until all have ended; returns which fell and,
+    with ``record``, the true states and applied currents of every period."""
+    n = env.num_envs
+    alive = np.ones(n, dtype=bool)
+    fell = np.zeros(n, dtype=bool)
+    start = np.ones(n, dtype=bool)
+    state = None
+    states, currents = [], []
+    for _ in range(steps):
+        seen = np.array(obs, dtype=np.float32)
+        seen[~alive] = 0.0
+        actions, state = policy.predict(seen, state=state, episode_start=start, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(np.asarray(actions, dtype=np.float32).reshape(n, 1))
+        if record:
+            states.append(np.array(info["state"], dtype=np.float64))
+            currents.append(np.array(info["current"], dtype=np.float64))
+        fell |= terminated & alive
+        alive &= ~(terminated | truncated)
+        start = np.zeros(n, dtype=bool)
+        if not alive.any():
+            break
+    return fell, states, currents
+
+
+def _env(n: int, duration: float, env_kwargs: Optional[Mapping[str, Any]]) -> KrangBalanceVectorEnv:
+    kwargs = {"kick_probability": 0.0, **dict(env_kwargs or {})}
+    probe = KrangBalanceVectorEnv(1, **kwargs)
+    steps = int(round(duration / probe.task_config.control_period))
+    probe.close()
+    return KrangBalanceVectorEnv(n, max_episode_steps=steps, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
+
+
+def survives(
+    policy: Any,
+    *,
+    initial_states: Optional[Sequence[Sequence[float]]] = None,
+    impulses: Optional[Sequence[Optional[tuple[float, float, float]]]] = None,
+    duration: float = DURATION,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+    seed: int = 0,
+) -> NDArray[np.bool_]:
+    """Whether ``policy`` keeps each of a batch of runs up for ``duration`` s.
+
+    Args:
+        policy: anything with SB3's batched ``predict``.
+        initial_states: ``(M, 4)`` starts; default rest.
+        impulses: one kick ``(force_N, start_s, duration_s)`` (or ``None``) per run; default none.
+        duration: s.
+        env_kwargs: task keywords (kicks are off unless given here or in ``impulses``).
+        seed: the runs' seed (matters only for noise or randomisation in ``env_kwargs``).
+    """
+    if initial_states is None and impulses is None:
+        raise ValueError("survives needs initial_states or impulses")
+    n = len(initial_states) if initial_states is not None else len(impulses)  # type: ignore[arg-type]
+    if impulses is not None and len(impulses) != n:
+        raise ValueError(f"impulses must hold one entry per run ({n}), got {len(impulses)}")
+    env = _env(n, duration, env_kwargs)
+    options: dict[str, Any] = {}
+    if initial_states is not None:
+        options["initial_state"] = np.asarray(initial_states, dtype=np.float64).reshape(n, 4)
+    obs, _ = env.reset(seed=seed, options=options or None)
+    if impulses is not None:
+        obs = np.array(obs)
+        for i, impulse in enumerate(impulses):
+            mask = np.zeros(n, dtype=bool)
+            mask[i] = True
+            masked = {"reset_mask": mask, "impulse": impulse, **options}
+            obs[i] = env.reset(options=masked)[0][i]
+    fell, _, _ = _policy_loop(policy, env, obs, _steps(env))
+    env.close()
+    return ~fell
+
+
+def _steps(env: KrangBalanceVectorEnv) -> int:
+    steps = env.task_config.max_episode_steps
+    assert steps is not None
+    return int(steps)
+
+
+def _largest(try_values, high: float, resolution: float, points: int) -> float:
+    """The multisection of the module docstring over magnitudes in ``[0, high]``."""
+    low = 0.0
+    while high - low > resolution:
+        grid = np.linspace(low, high, points + 1)[1:]
+        ok = try_values(grid)
+        if ok.all():
+            return float(grid[-1])
+        first = int(np.argmax(~ok))
+        high = float(grid[first])
+        low = float(grid[first - 1]) if first > 0 else low
+    return low
+
+
+def largest_kick(
+    policy: Any,
+    *,
+    high: float = 30_000.0,
+    resolution: float = 25.0,
+    kick_duration: float = 0.1,
+    duration: float = DURATION,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+    points: int = POINTS,
+) -> float:
+    """The largest kick magnitude, N, that ``policy`` survives from rest with either sign
+    (within ``resolution``; ``high`` if it survives every candidate)."""
+
+    def both_signs(forces: NDArray[np.float64]) -> NDArray[np.bool_]:
+        impulses = [(s * f, 0.0, kick_duration) for s in (1.0, -1.0) for f in forces]
+        ok = survives(policy, impulses=impulses, duration=duration, env_kwargs=env_kwargs)
+        return ok[: len(forces)] & ok[len(forces) :]
+
+    return _largest(both_signs, high, resolution, points)
+
+
+def largest_tilt(
+    policy: Any,
+    *,
+    high: Optional[float] = None,
+    resolution: float = 1e-3,
+    duration: float = DURATION,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+    points: int = POINTS,
+) -> float:
+    """The largest initial tilt, rad, that ``policy`` recovers from with either sign, zero
+    rates and no kick (the region of attraction along phi, section 4.7), within
+    ``resolution``; at most the env's ``phi_limit`` (the default ``high``)."""
+    if high is None:
+        probe = KrangBalanceVectorEnv(1, **dict(env_kwargs or {}))
+        high = float(probe.task_config.phi_limit) * (1.0 - 1e-9)
+        probe.close()
+
+    def both_signs(tilts: NDArray[np.float64]) -> NDArray[np.bool_]:
+        starts = [(s * t, 0.0, 0.0, 0.0) for s in (1.0, -1.0) for t in tilts]
+        ok = survives(policy, initial_states=starts, duration=duration, env_kwargs=env_kwargs)
+        return ok[: len(tilts)] & ok[len(tilts) :]
+
+    return _largest(both_signs, high, resolution, points)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One run's true state and applied current at the control instants."""
+
+    time: NDArray[np.float64]
+    state: NDArray[np.float64]
+    current: NDArray[np.float64]
+    fell: bool
+
+
+def trajectory(
+    policy: Any,
+    impulse: Optional[tuple[float, float, float]],
+    *,
+    duration: float = 10.0,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+) -> Trajectory:
+    """The run of ``policy`` from rest under ``impulse`` for ``duration`` s (kicks otherwise
+    off): true states ``(T, 4)`` and applied currents ``(T,)`` after each period."""
+    env = _env(1, duration, env_kwargs)
+    obs, info = env.reset(seed=0, options={"impulse": impulse})
+    fell, states, currents = _policy_loop(policy, env, obs, _steps(env), record=True)
+    period = env.task_config.control_period
+    env.close()
+    state = np.vstack([np.asarray(info["state"], dtype=np.float64)[:1], *[s[:1] for s in states]])
+    current = np.concatenate([[0.0], [c[0] for c in currents]])
+    return Trajectory(time=np.arange(len(state)) * period, state=state, current=current, fell=bool(fell[0]))
