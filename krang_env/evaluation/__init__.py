@@ -1,0 +1,95 @@
+"""Evaluate any policy with SB3's ``predict()`` on the scenarios of :mod:`krang_env.scenarios`.
+
+::
+
+    from krang_env.evaluation import evaluate
+    from krang_env.policies import LQRPolicy
+
+    results = evaluate(LQRPolicy(), ["nominal", "impulse_9000N_saturated"], episodes=8)
+    print(results.to_markdown())
+    results.to_csv("lqr.csv")
+
+A policy is anything with ``predict(observation, state=None, episode_start=None,
+deterministic=True) -> (actions, state)`` taking a batch ``(N, 4)`` of observations and
+returning ``(N, 1)`` currents (A): :class:`krang_env.policies.LQRPolicy`,
+:class:`~krang_env.policies.LQGPolicy`, or a Stable-Baselines3 model. A model trained under
+``VecNormalize`` sees normalised observations; wrap it so that it sees what it was trained on:
+
+* ``krang_env.sb3.load_sb3_policy("run/model.zip")`` loads the model and, when a ``vecnormalize.pkl`` lies
+  beside it (or is named with ``vecnormalize=``), wraps it in :class:`NormalizedPolicy`; a
+  model acting in ``[-1, 1]`` (``baselines/train_sb3.py``'s ``NormalizeActions``) gets its
+  actions scaled to ±50 A (``action_bound=``);
+* or by hand: ``NormalizedPolicy.from_vecnormalize(model, "run/vecnormalize.pkl",
+  action_low=-50, action_high=50)``, or ``NormalizedPolicy(model, obs_mean, obs_var,
+  clip_obs=10.0)`` with the running statistics.
+
+How a scenario runs (:func:`evaluate`): the scenario's native vector env holds
+``num_envs = episodes`` envs with autoreset disabled, reset with seeds
+``seed + scenario.seed + i`` and the scenario's reset options; the policy (with the scenario's
+``policy_overrides`` applied through ``policy.with_overrides(**overrides)`` where it has that
+method) gets the whole batch each control period, with ``episode_start`` true on the first
+call only, until every episode has ended (fallen, or reached the scenario's duration).
+
+Metrics (per episode, then aggregated over the scenario's episodes), all from the *true*
+state and the *applied* (saturated) current, sampled at the control instants
+``t_k = k T_s`` (the state after each period, plus the initial state for the tilt metrics):
+
+* ``success``: the episode reached the duration without terminating (``|phi| > phi_limit``).
+  Aggregate: ``success_rate``, the share of successful episodes.
+* ``cost``: ``sum_k T_s (s_k^T Q s_k + R u_k^2)`` over the periods alive (``Q = I``, ``R = 1``,
+  ``s_k`` the state at the end of period ``k``, ``u_k`` the current held over it; the
+  native :func:`krang_env._core.rollout` integrates the same sum). A fallen episode's cost
+  stops at the fall. Aggregates: ``cost_mean`` and ``cost_worst`` (max).
+* ``max_abs_phi``: max ``|phi|``, rad (the table also shows degrees). Aggregate: max.
+* ``peak_current``: max applied ``|u|``, A. Aggregate: max.
+* ``saturated_share``: share of the periods alive with ``|u| >= max_current - 1e-9``
+  (0 without a limit). Aggregate: pooled over the episodes' periods.
+* ``settling_time``: the last sample time at which ``|phi| > 0.5°``; from the next sample on
+  ``|phi|`` stays within 0.5° to the end. 0 when ``|phi|`` never leaves the band (the initial
+  state counts); ``inf`` when the final sample is still outside (never settled); ``nan`` for a
+  fallen episode. Aggregate: the mean over the successful episodes (``inf`` if one of them
+  never settled, ``nan`` if none succeeded).
+* ``final_x``: ``x`` at the episode's last sample (the fall for a fallen one), m.
+  Aggregate: mean (signed).
+* ``x_wander_rms``: RMS of ``x`` about its mean over the samples with ``t >= duration / 2``
+  while alive, m (``nan`` if the episode fell before). Aggregate: mean over the episodes that
+  have it.
+
+The package's modules: :mod:`~krang_env.evaluation.results` (the result types and their
+writers), :mod:`~krang_env.evaluation.harness` (:func:`evaluate`) and
+:mod:`~krang_env.evaluation.cli` (``krang-env evaluate``). The SB3 model loaders live beside
+the SB3 adapter, in :mod:`krang_env.sb3.models`; they are re-exported here on first use, so
+that importing this package never imports Stable-Baselines3 or torch.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from krang_env.evaluation.cli import cli
+from krang_env.evaluation.harness import SETTLING_BAND, evaluate, make_policy
+from krang_env.evaluation.results import COLUMNS, EpisodeResult, EvaluationResults, ScenarioResult
+
+__all__ = [
+    "COLUMNS",
+    "SETTLING_BAND",
+    "EpisodeResult",
+    "EvaluationResults",
+    "NormalizedPolicy",
+    "ScenarioResult",
+    "cli",
+    "evaluate",
+    "load_sb3_policy",
+    "make_policy",
+]
+
+#: Names served from :mod:`krang_env.sb3.models`, imported only when asked for.
+_SB3_MODEL_NAMES = ("NormalizedPolicy", "load_sb3_policy")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _SB3_MODEL_NAMES:
+        from krang_env.sb3 import models
+
+        return getattr(models, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,84 @@
+"""``krang-env evaluate``: evaluate a policy on the scenarios and print a markdown table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from typing import Optional
+
+from krang_env.evaluation.harness import evaluate, make_policy
+from krang_env.scenarios import SCENARIOS, names
+
+__all__ = ["cli"]
+
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="krang-env evaluate",
+        description="Evaluate a policy on the report's section-4 scenarios and print a markdown table.",
+    )
+    parser.add_argument("--policy", default="lqr", help="lqr, lqg, or the path of an SB3 model .zip (default: lqr)")
+    parser.add_argument(
+        "--vecnormalize",
+        default=None,
+        help="VecNormalize pickle of an SB3 model (default: vecnormalize.pkl beside the .zip, if any)",
+    )
+    parser.add_argument(
+        "--action-bound",
+        type=float,
+        default=None,
+        metavar="A",
+        help="current an action of 1 stands for, for SB3 models acting in [-1, 1] "
+        "(default: 50 A when the model's action space is Box(-1, 1))",
+    )
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--scenarios", nargs="+", metavar="NAME", help="scenario names (default: all)")
+    which.add_argument("--group", metavar="SECTION", help="the scenarios of a section, e.g. 4.2 or 4.8")
+    parser.add_argument("--episodes", type=int, default=8, help="episodes per scenario (default: 8)")
+    parser.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    parser.add_argument("--num-threads", type=int, default=None, help="native threads (default: automatic)")
+    parser.add_argument("--csv", metavar="PATH", help="also write the results as CSV")
+    parser.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="show a progress bar (default: on a terminal, for more than a few scenarios)",
+    )
+    parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    return parser
+
+
+def cli(argv: Optional[Sequence[str]] = None) -> int:
+    """``krang-env evaluate --policy lqr|lqg|PATH.zip [--scenarios NAME ...|--group 4.2]
+    [--episodes 8] [--seed 0] [--csv out.csv]``: prints the markdown table; returns the exit
+    status (0, or 2 for a bad argument). ``argv`` excludes the program name; a leading
+    ``"evaluate"`` is skipped."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in[:1] == ["evaluate"]:
+        args_in = args_in[1:]
+    parser = _parser()
+    args = parser.parse_args(args_in)
+    if args.list:
+        from krang_env.scenarios import markdown_table
+
+        print(markdown_table())
+        return 0
+    try:
+        selected = names(args.group) if args.group else (args.scenarios or None)
+        bound = "auto" if args.action_bound is None else args.action_bound
+        policy = make_policy(args.policy, vecnormalize=args.vecnormalize, action_bound=bound)
+        # Long runs show their progress on a terminal unless asked not to.
+        progress = args.progress if args.progress is not None else (sys.stderr.isatty() and len(selected if selected is not None else SCENARIOS) > 4)
+        results = evaluate(policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=progress)
+    except (KeyError, ValueError, TypeError, FileNotFoundError) as err:
+        message = err.args[0] if isinstance(err, KeyError) and err.args else err
+        print(f"krang-env evaluate: error: {message}", file=sys.stderr)
+        return 2
+    print(results.to_markdown())
+    print(f"\n{len(results)} scenarios x {results.episodes} episodes, seed {results.seed}, {results.wall_s:.1f} s")
+    if args.csv:
+        results.to_csv(args.csv)
+    return 0
+

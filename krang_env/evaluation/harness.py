@@ -1,0 +1,307 @@
+"""The evaluation harness: runs a policy on scenarios in the native vector env and tallies
+the metrics (the protocol and the metrics are described in :mod:`krang_env.evaluation`)."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from typing import Any, Optional, Union
+
+import numpy as np
+from numpy.typing import NDArray
+
+from krang_env._core import KalmanBank
+from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
+from krang_env.policies import LQGPolicy, LQRPolicy
+from krang_env.scenarios import SCENARIOS, Scenario, get
+
+__all__ = ["SETTLING_BAND", "evaluate", "make_policy"]
+
+#: The settling band on ``|phi|``, rad: 0.5°.
+SETTLING_BAND = math.radians(0.5)
+
+#: A current within this of the limit counts as saturated, A.
+_SATURATION_TOLERANCE = 1e-9
+
+
+def make_policy(
+    spec: Union[str, os.PathLike],
+    vecnormalize: Union[str, os.PathLike, bool, None] = None,
+    action_bound: Union[float, str, None] = "auto",
+) -> Any:
+    """``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
+    :class:`~krang_env.policies.LQGPolicy` (defaults), anything else -> :func:`krang_env.sb3.load_sb3_policy`
+    (with ``vecnormalize`` and ``action_bound``)."""
+    if str(spec).lower() == "lqr":
+        return LQRPolicy()
+    if str(spec).lower() == "lqg":
+        return LQGPolicy()
+    from krang_env.sb3.models import load_sb3_policy
+
+    return load_sb3_policy(spec, vecnormalize=vecnormalize, action_bound=action_bound)
+
+
+
+class _Tally:
+    """Per-episode metrics over a batch. Each control period's samples go into a buffer of
+    :attr:`CHUNK` periods, summarised in one vectorised pass when it fills (per-period numpy
+    work on a handful of envs would cost more than the simulation)."""
+
+    CHUNK = 512
+
+    def __init__(self, initial_states: NDArray[np.float64], scenario: Scenario):
+        n = initial_states.shape[0]
+        self.dt = scenario.control_period
+        self.half = scenario.duration / 2.0 - 1e-9 * self.dt
+        self.limit = scenario.max_current
+        phi0 = np.abs(initial_states[:, 0])
+        self.cost = np.zeros(n)
+        self.max_phi = phi0.copy()
+        self.peak_u = np.zeros(n)
+        self.saturated = np.zeros(n, dtype=np.int64)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.last_outside = np.where(phi0 > SETTLING_BAND, 0.0, -math.inf)
+        self.final_phi = phi0.copy()
+        self.final_x = initial_states[:, 2].copy()
+        self.time_alive = np.zeros(n)
+        self.fell = np.zeros(n, dtype=bool)
+        # x over the second half: count, mean and sum of squared deviations (Chan et al.).
+        self.count2 = np.zeros(n)
+        self.mean2 = np.zeros(n)
+        self.m2 = np.zeros(n)
+        self._states = np.zeros((self.CHUNK, n, 4))
+        self._currents = np.zeros((self.CHUNK, n))
+        self._times = np.zeros((self.CHUNK, n))
+        self._alive = np.zeros((self.CHUNK, n), dtype=bool)
+        self._fill = 0
+
+    def update(self, alive: NDArray[np.bool_], states: Any, currents: Any, t: Any) -> None:
+        """One period's samples: the state at its end, the current held over it, the time at
+        its end; ``alive``: the envs whose episode was still running during it."""
+        k = self._fill
+        self._states[k] = states
+        self._currents[k] = currents
+        self._times[k] = t
+        self._alive[k] = alive
+        self._fill = k + 1
+        if self._fill == self.CHUNK:
+            self.flush()
+
+    def flush(self) -> None:
+        k = self._fill
+        if k == 0:
+            return
+        self._fill = 0
+        mask = self._alive[:k]
+        s, u, t = self._states[:k], self._currents[:k], self._times[:k]
+        phi = np.abs(s[:, :, 0])
+        abs_u = np.abs(u)
+        self.cost += self.dt * np.where(mask, np.einsum("kij,kij->ki", s, s) + u * u, 0.0).sum(axis=0)
+        self.max_phi = np.maximum(self.max_phi, np.where(mask, phi, 0.0).max(axis=0))
+        self.peak_u = np.maximum(self.peak_u, np.where(mask, abs_u, 0.0).max(axis=0))
+        if self.limit is not None:
+            self.saturated += (mask & (abs_u >= self.limit - _SATURATION_TOLERANCE)).sum(axis=0)
+        alive_steps = mask.sum(axis=0)
+        self.steps += alive_steps
+        outside = np.where(mask & (phi > SETTLING_BAND), t, -math.inf).max(axis=0)
+        self.last_outside = np.maximum(self.last_outside, outside)
+        # An env is alive over a prefix of the chunk: its last sample is at alive_steps - 1.
+        some = alive_steps > 0
+        cols = np.flatnonzero(some)
+        last = alive_steps[some] - 1
+        self.time_alive[cols] = t[last, cols]
+        self.final_phi[cols] = phi[last, cols]
+        self.final_x[cols] = s[last, cols, 2]
+        late = mask & (t >= self.half)
+        count = late.sum(axis=0).astype(np.float64)
+        if count.any():
+            x = s[:, :, 2]
+            safe = np.maximum(count, 1.0)
+            mean = np.where(late, x, 0.0).sum(axis=0) / safe
+            m2 = np.where(late, (x - mean) ** 2, 0.0).sum(axis=0)
+            total = self.count2 + count
+            delta = mean - self.mean2
+            with np.errstate(invalid="ignore", divide="ignore"):
+                self.m2 = np.where(
+                    count > 0, self.m2 + m2 + delta**2 * self.count2 * count / np.maximum(total, 1.0), self.m2
+                )
+                self.mean2 = np.where(count > 0, self.mean2 + delta * count / np.maximum(total, 1.0), self.mean2)
+            self.count2 = total
+
+    def episodes(self, seeds: Sequence[int]) -> tuple[EpisodeResult, ...]:
+        self.flush()
+        out = []
+        for i, seed in enumerate(seeds):
+            success = not self.fell[i]
+            if not success:
+                settling = math.nan
+            elif self.final_phi[i] > SETTLING_BAND:
+                settling = math.inf
+            else:
+                settling = max(float(self.last_outside[i]), 0.0)
+            wander = math.sqrt(self.m2[i] / self.count2[i]) if self.count2[i] > 0 else math.nan
+            out.append(
+                EpisodeResult(
+                    seed=int(seed),
+                    success=bool(success),
+                    steps=int(self.steps[i]),
+                    time_alive=float(self.time_alive[i]),
+                    cost=float(self.cost[i]),
+                    max_abs_phi=float(self.max_phi[i]),
+                    peak_current=float(self.peak_u[i]),
+                    saturated_steps=int(self.saturated[i]),
+                    settling_time=settling,
+                    final_x=float(self.final_x[i]),
+                    x_wander_rms=wander,
+                )
+            )
+        return tuple(out)
+
+
+def _actions(actions: Any, n: int) -> NDArray[np.float64]:
+    a = np.asarray(actions, dtype=np.float64)
+    if a.size != n:
+        raise ValueError(f"policy.predict returned actions of shape {a.shape} for {n} observations; expected ({n}, 1)")
+    a = a.reshape(n, 1)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("policy.predict returned non-finite actions")
+    return a
+
+
+def _policy_for(policy: Any, scenario: Scenario) -> tuple[Any, str]:
+    if not scenario.policy_overrides:
+        return policy, "none"
+    with_overrides = getattr(policy, "with_overrides", None)
+    if callable(with_overrides):
+        return with_overrides(**scenario.policy_overrides), "applied"
+    return policy, "not applicable"
+
+
+def _run_scenario(policy: Any, scenario: Scenario, episodes: int, seed: int, num_threads: Optional[int]) -> ScenarioResult:
+    start = time.perf_counter()
+    actor, overrides = _policy_for(policy, scenario)
+    own_filter = bool(getattr(actor, "filters_observations", False))
+    bank = None
+    filter_label = None
+    if scenario.observation_filter == "kalman":
+        if own_filter:
+            filter_label = "kalman (policy's own)"
+        else:
+            filter_label = "kalman"
+            bank = KalmanBank(episodes, scenario.control_period)
+    env = scenario.make_env(episodes, num_threads=num_threads)
+    first_seed = seed + scenario.seed
+    obs, info = env.reset(seed=first_seed, options=dict(scenario.reset_options) or None)
+    tally = _Tally(np.asarray(info["state"], dtype=np.float64), scenario)
+    alive = np.ones(episodes, dtype=bool)
+    episode_start = np.ones(episodes, dtype=bool)
+    state = None
+    for _ in range(scenario.max_episode_steps):
+        seen = np.array(obs, dtype=np.float32)
+        seen[~alive] = 0.0  # ended envs keep stepping; keep their drift away from the policy
+        if bank is not None:
+            estimates = bank.track(seen[:, :2].astype(np.float64), episode_start.tolist())
+            seen[:, :2] = estimates
+        actions, state = actor.predict(seen, state=state, episode_start=episode_start, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(_actions(actions, episodes))
+        tally.update(alive, np.asarray(info["state"]), np.asarray(info["current"]), np.asarray(info["time"]))
+        tally.fell |= terminated & alive
+        alive &= ~(terminated | truncated)
+        episode_start = np.zeros(episodes, dtype=bool)
+        if not alive.any():
+            break
+    env.close()
+    return ScenarioResult(
+        scenario=scenario,
+        policy_overrides=overrides,
+        observation_filter=filter_label,
+        episodes=tally.episodes(range(first_seed, first_seed + episodes)),
+        wall_s=time.perf_counter() - start,
+    )
+
+
+def _scenario_list(scenarios: Union[None, str, Scenario, Iterable[Union[str, Scenario]]]) -> list[Scenario]:
+    if scenarios is None:
+        return list(SCENARIOS.values())
+    if isinstance(scenarios, (str, Scenario)):
+        scenarios = [scenarios]
+    out = []
+    for s in scenarios:
+        if isinstance(s, Scenario):
+            out.append(s)
+        elif isinstance(s, str):
+            out.append(get(s))
+        else:
+            raise TypeError(f"scenarios must hold names or Scenario objects, got {type(s).__name__}")
+    if not out:
+        raise ValueError("scenarios is empty")
+    return out
+
+
+def evaluate(
+    policy: Any,
+    scenarios: Union[None, str, Scenario, Iterable[Union[str, Scenario]]] = None,
+    episodes: int = 8,
+    seed: int = 0,
+    num_threads: Optional[int] = None,
+    progress: bool = False,
+) -> EvaluationResults:
+    """Run ``policy`` on each scenario (see :mod:`krang_env.evaluation` for the protocol and
+    the metrics).
+
+    Args:
+        policy: an object with SB3's ``predict`` (batched, ``(N, 4) -> (N, 1)``), or a spec for
+            :func:`make_policy` (``"lqr"``, ``"lqg"``, the path of an SB3 ``.zip``).
+        scenarios: scenario names or :class:`~krang_env.scenarios.Scenario` objects (one or
+            several); ``None``: every registered scenario.
+        episodes: episodes per scenario (the envs of one batch), >= 1.
+        seed: episode ``i`` of a scenario is seeded with ``seed + scenario.seed + i``. Results
+            are deterministic for a fixed seed (and do not depend on ``num_threads``).
+        num_threads: threads of the native env; ``None``: its default.
+        progress: show a tqdm progress bar (a line per scenario on stderr without tqdm).
+
+    Returns:
+        :class:`EvaluationResults`.
+    """
+    if isinstance(policy, (str, os.PathLike)):
+        policy = make_policy(policy)
+    if not callable(getattr(policy, "predict", None)):
+        raise TypeError(f"policy must have a predict() method, got {type(policy).__name__}")
+    if not isinstance(episodes, (int, np.integer)) or isinstance(episodes, bool) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    todo = _scenario_list(scenarios)
+    start = time.perf_counter()
+    bar = None
+    if progress:
+        try:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(todo), desc="evaluate", unit="scenario")
+        except ImportError:
+            bar = None
+    results = []
+    try:
+        for scenario in todo:
+            if bar is not None:
+                bar.set_postfix_str(scenario.name)
+            result = _run_scenario(policy, scenario, int(episodes), int(seed), num_threads)
+            results.append(result)
+            if bar is not None:
+                bar.update(1)
+            elif progress:
+                print(f"{scenario.name}: success {result.success_rate:.2f} ({result.wall_s:.2f} s)", file=sys.stderr)
+    finally:
+        if bar is not None:
+            bar.close()
+    return EvaluationResults(
+        policy=repr(policy),
+        seed=int(seed),
+        episodes=int(episodes),
+        results=tuple(results),
+        wall_s=time.perf_counter() - start,
+    )
