@@ -3,15 +3,33 @@
 from __future__ import annotations
 
 import argparse
+import runpy
 import sys
+from pathlib import Path
 from typing import Optional
 
 COMMANDS = {
     "demo": "the report's LQR balancer under a kick, simulated and in the env (default)",
-    "bench": "the speed benchmark table (see README)",
+    "bench": "the speed benchmark of a source checkout (benches/bench.py)",
     "evaluate": "evaluate a policy on the report's scenarios",
     "reproduce": "regenerate the report's studies as figures and report.md",
 }
+
+
+def run_bench(args: list[str]) -> int:
+    """Runs benches/bench.py of the checkout the package was installed from (editable installs
+    keep the package in it); the benchmark is not part of the installed package."""
+    script = Path(__file__).resolve().parent.parent / "benches" / "bench.py"
+    if not script.is_file():
+        print(
+            "krang-env bench: the benchmark lives in the source checkout (benches/bench.py), which "
+            "this installation does not come from; clone the repository, `pip install -e .` there "
+            "and run `python benches/bench.py`",
+            file=sys.stderr,
+        )
+        return 2
+    sys.path.insert(0, str(script.parent))  # bench.py imports its sibling modules
+    return runpy.run_path(str(script), run_name="krang_bench")["main"](args)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -29,7 +47,6 @@ def main(argv: Optional[list[str]] = None) -> int:
         from krang_env.demo import main as run_demo
         return run_demo(ns.args)
     if ns.command == "bench":
-        from krang_env.bench import main as run_bench
         return run_bench(ns.args)
     if ns.command == "evaluate":
         from krang_env.evaluation import cli as run_evaluate

@@ -1,37 +1,44 @@
-"""Smoke test of the benchmark of issue 4 (krang_env.bench): it runs and prints its one table.
+"""Smoke test of the speed benchmark (benches/bench.py): it runs and prints its one table.
 
-No speed is asserted (timed tests are forbidden: the numbers depend on the machine and its
-load); only that every row is there and holds finite, positive numbers.
+No speed is asserted (timed tests would depend on the machine and its load); only that every
+row is there and holds finite, positive numbers, and that every target gets a verdict.
 """
 
 import math
 import re
+import subprocess
+import sys
+from pathlib import Path
 
-from krang_env import bench
+BENCHES = Path(__file__).resolve().parent.parent / "benches"
+sys.path.insert(0, str(BENCHES))
+
+import bench  # noqa: E402
+from bench_rows import LABELS  # noqa: E402
 
 
 def test_quick_benchmark_prints_every_row_with_finite_positive_numbers(capsys):
     report = bench.run(["--quick", "--no-cargo", "--repeats", "1", "--min-time", "0.002"])
     out = capsys.readouterr().out
 
-    assert out.startswith("command: ")
+    assert out.startswith("command: python benches/bench.py --quick")
     assert "os.cpu_count()" in out and "numpy" in out
-    for label in bench.LABELS.values():
+    for label in LABELS.values():
         assert label in out, label
     assert "unavailable: --no-cargo" in out
 
     timed = [r for r in report.rows if r.value is None]
     assert {r.label for r in timed} >= {
-        bench.LABELS[k]
+        LABELS[k]
         for k in ("vector", "cartpole_vector", "numpy", "sync", "single", "cartpole_single", "rollout", "dummy_vecenv")
     }
     for row in timed:
         assert math.isfinite(row.rate) and row.rate > 0, row
         assert math.isfinite(row.us_per_call) and row.us_per_call > 0, row
-    vector_ns = {r.n for r in timed if r.label == bench.LABELS["vector"]}
+    vector_ns = {r.n for r in timed if r.label == LABELS["vector"]}
     assert vector_ns == set(bench.QUICK_NS)
 
-    memory = next(r for r in report.rows if r.label == bench.LABELS["memory"])
+    memory = next(r for r in report.rows if r.label == LABELS["memory"])
     added = float(re.match(r"(-?[\d.]+) MB", memory.value).group(1))
     assert math.isfinite(added) and added > 0
 
@@ -40,3 +47,11 @@ def test_quick_benchmark_prints_every_row_with_finite_positive_numbers(capsys):
         assert check.status in {"PASS", "MISS", "N/A"}
         assert f"{check.status:4}  {check.name}" in out
     assert "NumPy RK4 vs Rust env" in out
+
+
+def test_the_cli_runs_the_checkouts_benchmark_and_its_help_names_the_script():
+    done = subprocess.run(
+        [sys.executable, "-m", "krang_env.cli", "bench", "--help"], capture_output=True, text=True, check=True
+    )
+    assert done.stdout.startswith("usage: python benches/bench.py")
+    assert "--no-cargo" in done.stdout and "80 s" in done.stdout
