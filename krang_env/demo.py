@@ -15,23 +15,16 @@ import gymnasium as gym
 import numpy as np
 
 import krang_env
+from krang_env.settling import settling_time
 
 #: Kicks at the centre of mass for 0.1 s from t = 0: the force of sections 4.4–4.5 and the
 #: largest of sections 4.2–4.3, which needs more than the 50 A limit.
 DEMO_FORCES = (2000.0, 9000.0)
 DEMO_KICK_DURATION = 0.1
 
-#: Seconds simulated: long enough for the 10 s settling the report sees (section 4.2).
+#: Seconds simulated: long enough for the 2 % settling of about 13.4 s that the report
+#: measures for these kicks (section 4.2).
 DEMO_DURATION = 20.0
-
-#: Below this tilt (rad) the body counts as settled.
-SETTLED_TILT = math.radians(0.5)
-
-
-def settling_time(t: np.ndarray, phi: np.ndarray, tolerance: float = SETTLED_TILT) -> float:
-    """The last time |phi| exceeds ``tolerance`` (s); 0 if it never does."""
-    outside = np.flatnonzero(np.abs(phi) > tolerance)
-    return float(t[outside[-1] + 1]) if outside.size else 0.0
 
 
 def report_gains() -> np.ndarray:
@@ -79,7 +72,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     gains = report_gains()
     print("krang-env: the report's LQR balancer (section 4.2)")
     print(f"  gains K = [{', '.join(f'{k:.4f}' for k in gains)}]  (u = -K s, x gain zeroed)")
-    print(f"  kicks for {DEMO_KICK_DURATION} s from rest, simulated {DEMO_DURATION:.0f} s at 2 ms\n")
+    print(f"  kicks for {DEMO_KICK_DURATION} s from rest, simulated {DEMO_DURATION:.0f} s at 2 ms;")
+    print("  settled: phi, phidot and xdot within 2 % of their peaks from then on\n")
     header = f"  {'kick (N)':>9}  {'saturation':<11}{'peak |phi| (deg)':>17}{'peak |u| (A)':>14}{'settling (s)':>14}{'final x (m)':>13}"
     print(header)
     for force in DEMO_FORCES:
@@ -89,7 +83,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             phi = sim.states[:, 0]
             print(
                 f"  {force:>9.0f}  {label:<11}{math.degrees(np.abs(phi).max()):>17.2f}"
-                f"{np.abs(sim.currents).max():>14.1f}{settling_time(sim.t, phi):>14.2f}{sim.states[-1, 2]:>13.3f}"
+                f"{np.abs(sim.currents).max():>14.1f}{settling_time(sim.t, sim.states):>14.2f}{sim.states[-1, 2]:>13.3f}"
             )
     steps, total, fell = run_episode(gains)
     print(f"\n  KrangBalance-v0, seed 0: {steps} steps, return {total:.1f}, {'fell' if fell else 'stayed up'}")

@@ -14,6 +14,7 @@ from krang_env._core import rollout
 from krang_env import scenarios
 from krang_env.evaluation import COLUMNS, NormalizedPolicy, cli, evaluate, load_sb3_policy
 from krang_env.policies import LQGPolicy, LQRPolicy
+from krang_env.settling import settling_time
 
 STUDY = [
     "nominal",
@@ -171,12 +172,24 @@ def test_metrics_of_a_settled_kick(lqr_results):
     r = lqr_results["impulse_2000N_saturated"]
     e = r.episodes[0]
     assert e.success and e.steps == 5000 and e.time_alive == pytest.approx(10.0)
-    assert 0.0 < e.settling_time < 10.0
+    assert math.isinf(e.settling_time)  # xdot is still above 2 % of its peak at 10 s
     assert e.final_x > 0.5  # pushed toward +x, no position control (section 4.2)
     assert 0.0 <= e.x_wander_rms < 1.0
     assert r.max_abs_phi == pytest.approx(0.0736, abs=2e-3)
     row = r.row()
     assert row["max_abs_phi_deg"] == pytest.approx(math.degrees(row["max_abs_phi_rad"]))
+
+
+def test_settling_time_is_the_shared_definition_on_the_true_states():
+    s = dataclasses.replace(scenarios.get("impulse_2000N_saturated"), duration=20.0)
+    result = evaluate(LQRPolicy(), [s], episodes=1)[0]
+    config = s.make_env(1).task_config
+    policy = LQRPolicy(position_control=False)
+    native = rollout(policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"])
+    expected = settling_time(native.t, native.states[0])
+    assert 10.0 < expected < 20.0
+    assert result.episodes[0].settling_time == expected
+    assert result.settling_time == expected
 
 
 def test_writers_produce_every_column(lqr_results, tmp_path):

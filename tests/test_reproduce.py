@@ -14,7 +14,7 @@ pytest.importorskip("scipy")
 
 from krang_env.reproduce import STUDIES, _resolve, main  # noqa: E402
 from krang_env.reproduce.common import (SEED_GAIN_NO_X, SEED_LQR_GAIN, Context, fit_slope,  # noqa: E402
-                                        fmt, md_table, multisection, settling_time)
+                                        fmt, md_table, multisection)
 from krang_env.reproduce.response import _discrete_radius  # noqa: E402
 
 EXPECTED_FIGURES = [
@@ -134,18 +134,6 @@ def test_discrete_radius_brackets_the_instability(tmp_path):
     assert _discrete_radius(ctx, 0.002) < 1.0
     assert _discrete_radius(ctx, 0.2) < 1.0
     assert _discrete_radius(ctx, 0.5) > 1.0
-
-
-def test_settling_time_of_an_exponential():
-    t = np.linspace(0.0, 20.0, 20001)
-    tau = 1.5
-    s = np.zeros((len(t), 4))
-    s[:, 0] = np.exp(-t / tau)
-    assert settling_time(t, s) == pytest.approx(tau * math.log(50.0), abs=2e-3)
-    s[:, 3] = np.exp(-t / (2 * tau))  # the slowest component decides
-    assert settling_time(t, s) == pytest.approx(2 * tau * math.log(50.0), abs=2e-3)
-    s[-1, 0] = 1.0  # not settled within the horizon
-    assert settling_time(t, s) == t[-1]
 
 
 def test_fit_slope_and_formatting():

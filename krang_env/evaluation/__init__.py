@@ -44,11 +44,13 @@ state and the *applied* (saturated) current, sampled at the control instants
 * ``peak_current``: max applied ``|u|``, A. Aggregate: max.
 * ``saturated_share``: share of the periods alive with ``|u| >= max_current - 1e-9``
   (0 without a limit). Aggregate: pooled over the episodes' periods.
-* ``settling_time``: the last sample time at which ``|phi| > 0.5°``; from the next sample on
-  ``|phi|`` stays within 0.5° to the end. 0 when ``|phi|`` never leaves the band (the initial
-  state counts); ``inf`` when the final sample is still outside (never settled); ``nan`` for a
-  fallen episode. Aggregate: the mean over the successful episodes (``inf`` if one of them
-  never settled, ``nan`` if none succeeded).
+* ``settling_time``: :func:`krang_env.settling.settling_time` of the episode's true states
+  from ``t = 0`` (the initial state counts): the time from which phi, phidot and xdot stay
+  within 2 % of their own peaks to the end; 0 when they never leave the band; ``inf`` when
+  one is still outside at the final sample (not settled within the episode: the 2 % settling
+  of a kicked LQR balancer without position control takes about 13 s); ``nan`` for a fallen
+  episode. Aggregate: the mean over the successful episodes (``inf`` if one of them never
+  settled, ``nan`` if none succeeded).
 * ``final_x``: ``x`` at the episode's last sample (the fall for a fallen one), m.
   Aggregate: mean (signed).
 * ``x_wander_rms``: RMS of ``x`` about its mean over the samples with ``t >= duration / 2``
@@ -67,12 +69,11 @@ from __future__ import annotations
 from typing import Any
 
 from krang_env.evaluation.cli import cli
-from krang_env.evaluation.harness import SETTLING_BAND, evaluate, make_policy
+from krang_env.evaluation.harness import evaluate, make_policy
 from krang_env.evaluation.results import COLUMNS, EpisodeResult, EvaluationResults, ScenarioResult
 
 __all__ = [
     "COLUMNS",
-    "SETTLING_BAND",
     "EpisodeResult",
     "EvaluationResults",
     "NormalizedPolicy",

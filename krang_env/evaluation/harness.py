@@ -17,11 +17,9 @@ from krang_env._core import KalmanBank
 from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
 from krang_env.policies import LQGPolicy, LQRPolicy
 from krang_env.scenarios import SCENARIOS, Scenario, get
+from krang_env.settling import settling_time
 
-__all__ = ["SETTLING_BAND", "evaluate", "make_policy"]
-
-#: The settling band on ``|phi|``, rad: 0.5°.
-SETTLING_BAND = math.radians(0.5)
+__all__ = ["evaluate", "make_policy"]
 
 #: A current within this of the limit counts as saturated, A.
 _SATURATION_TOLERANCE = 1e-9
@@ -48,7 +46,9 @@ def make_policy(
 class _Tally:
     """Per-episode metrics over a batch. Each control period's samples go into a buffer of
     :attr:`CHUNK` periods, summarised in one vectorised pass when it fills (per-period numpy
-    work on a handful of envs would cost more than the simulation)."""
+    work on a handful of envs would cost more than the simulation). The settling time needs
+    each episode's whole trajectory (its band is relative to the peak), so the true states are
+    also kept: 32 bytes per env and period."""
 
     CHUNK = 512
 
@@ -58,13 +58,12 @@ class _Tally:
         self.half = scenario.duration / 2.0 - 1e-9 * self.dt
         self.limit = scenario.max_current
         phi0 = np.abs(initial_states[:, 0])
+        self.initial_states = initial_states.copy()
         self.cost = np.zeros(n)
         self.max_phi = phi0.copy()
         self.peak_u = np.zeros(n)
         self.saturated = np.zeros(n, dtype=np.int64)
         self.steps = np.zeros(n, dtype=np.int64)
-        self.last_outside = np.where(phi0 > SETTLING_BAND, 0.0, -math.inf)
-        self.final_phi = phi0.copy()
         self.final_x = initial_states[:, 2].copy()
         self.time_alive = np.zeros(n)
         self.fell = np.zeros(n, dtype=bool)
@@ -77,6 +76,7 @@ class _Tally:
         self._times = np.zeros((self.CHUNK, n))
         self._alive = np.zeros((self.CHUNK, n), dtype=bool)
         self._fill = 0
+        self._trajectory: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
 
     def update(self, alive: NDArray[np.bool_], states: Any, currents: Any, t: Any) -> None:
         """One period's samples: the state at its end, the current held over it, the time at
@@ -106,14 +106,12 @@ class _Tally:
             self.saturated += (mask & (abs_u >= self.limit - _SATURATION_TOLERANCE)).sum(axis=0)
         alive_steps = mask.sum(axis=0)
         self.steps += alive_steps
-        outside = np.where(mask & (phi > SETTLING_BAND), t, -math.inf).max(axis=0)
-        self.last_outside = np.maximum(self.last_outside, outside)
+        self._trajectory.append((s.copy(), t.copy()))
         # An env is alive over a prefix of the chunk: its last sample is at alive_steps - 1.
         some = alive_steps > 0
         cols = np.flatnonzero(some)
         last = alive_steps[some] - 1
         self.time_alive[cols] = t[last, cols]
-        self.final_phi[cols] = phi[last, cols]
         self.final_x[cols] = s[last, cols, 2]
         late = mask & (t >= self.half)
         count = late.sum(axis=0).astype(np.float64)
@@ -133,15 +131,19 @@ class _Tally:
 
     def episodes(self, seeds: Sequence[int]) -> tuple[EpisodeResult, ...]:
         self.flush()
+        states = np.concatenate([chunk for chunk, _ in self._trajectory])
+        times = np.concatenate([chunk for _, chunk in self._trajectory])
         out = []
         for i, seed in enumerate(seeds):
             success = not self.fell[i]
-            if not success:
-                settling = math.nan
-            elif self.final_phi[i] > SETTLING_BAND:
-                settling = math.inf
-            else:
-                settling = max(float(self.last_outside[i]), 0.0)
+            settling = math.nan
+            if success:
+                # The episode's samples: the initial state at t = 0, then its periods alive.
+                alive = int(self.steps[i])
+                settling = settling_time(
+                    np.concatenate([[0.0], times[:alive, i]]),
+                    np.vstack([self.initial_states[i], states[:alive, i]]),
+                )
             wander = math.sqrt(self.m2[i] / self.count2[i]) if self.count2[i] > 0 else math.nan
             out.append(
                 EpisodeResult(

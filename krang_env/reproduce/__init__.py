@@ -18,7 +18,9 @@ import platform
 import sys
 from typing import Callable, Optional, Sequence
 
-from .common import Context, Section, Timer, fmt, multisection, settling_time  # noqa: F401
+from krang_env.settling import settling_time
+
+from .common import Context, Section, Timer, fmt, multisection  # noqa: F401
 
 __all__ = ["STUDIES", "main", "multisection", "run", "settling_time"]
 

@@ -164,32 +164,10 @@ class Context:
 # --------------------------------------------------------------------------------------------
 
 
-def settling_time(t: np.ndarray, states: np.ndarray, frac: float = 0.02,
-                  components: Sequence[int] = (0, 1, 3)) -> float:
-    """The time after which each of the given state components stays within ``frac`` of its own
-    peak magnitude (2 % band by default, on phi, phidot and xdot, the regulated states).
-
-    Returns ``t[-1]`` (i.e. "not settled within the horizon") when a component is still outside
-    its band at the end, and ``nan`` for a non-finite trajectory.
-    """
-    states = np.asarray(states)
-    if not np.all(np.isfinite(states)):
-        return float("nan")
-    ts = 0.0
-    for i in components:
-        v = np.abs(states[:, i])
-        peak = v.max()
-        if peak == 0.0:
-            continue
-        outside = np.nonzero(v > frac * peak)[0]
-        if len(outside):
-            ts = max(ts, float(t[min(outside[-1] + 1, len(t) - 1)]))
-    return ts
-
-
 def settled(ts: float, t_end: float) -> str:
-    """A settling time as prose: '12.3 s' or '> 30 s (not settled)'."""
-    if not np.isfinite(ts):
+    """A settling time (:func:`krang_env.settling.settling_time`) as prose: '12.3 s' or
+    '> 30 s (not settled)'."""
+    if np.isnan(ts):
         return "diverged"
     if ts >= t_end - 1e-9:
         return f"> {fmt(t_end, 3)} s (not settled)"

@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from krang_env.settling import settling_time
+
 from .common import (DEG, KICK_DURATION, RAD, Context, Section, Trace, fmt, fit_slope, md_table,
-                     peak, settled, settling_time, state_figure, sweep_colors, traces_from_rollout)
+                     peak, settled, state_figure, sweep_colors, traces_from_rollout)
 from .gains import lqr_gain
 
 FACTORS = np.linspace(0.2, 1.8, 10)

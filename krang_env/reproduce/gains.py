@@ -8,8 +8,10 @@ from scipy.optimize import brentq, least_squares
 
 import krang_env as ke
 
+from krang_env.settling import settling_time
+
 from .common import (DEG, DPI, KICK_DURATION, Context, Section, fmt, md_table, plt, settled,
-                     settling_time, state_figure, traces_from_rollout)
+                     state_figure, traces_from_rollout)
 
 KP_VALUES = np.arange(250.0, 651.0, 50.0)
 KD_VALUES = np.arange(14.0, 375.0, 30.0)

@@ -7,8 +7,10 @@ import numpy as np
 
 import krang_env as ke
 
+from krang_env.settling import settling_time
+
 from .common import (DEG, KICK_DURATION, SEED_GAIN_NO_X, SEED_LQR_GAIN, Context, Section, Trace,
-                     fmt, md_table, multisection, peak, settled, settling_time, snapshot_strip,
+                     fmt, md_table, multisection, peak, settled, snapshot_strip,
                      state_figure, sweep_colors, traces_from_simulation)
 
 FORCES = (500.0, 2000.0, 3000.0, 9000.0)
