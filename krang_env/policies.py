@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from krang_env._core import KalmanBank, KrangParams, discretize, dlqr, linearize, lqr
 
-__all__ = ["LQGPolicy", "LQRPolicy"]
+__all__ = ["KalmanObservationFilter", "LQGPolicy", "LQRPolicy"]
 
 
 def _positive(name: str, value: Any) -> float:
@@ -223,6 +223,81 @@ class LQRPolicy:
         return f"{type(self).__name__}({', '.join(self._describe())})"
 
 
+class KalmanObservationFilter:
+    """The Kalman filter of section 4.9.1 (eq. 28) on a batch of observations: ``phi`` and
+    ``phidot`` replaced by their estimates, ``x`` and ``xdot`` passed as measured.
+
+    One filter per env, in a native :class:`krang_env._core.KalmanBank` (model
+    ``A = [[1, T_s], [0, 1]]``, both components measured). Each call is one control period:
+    the filters predict one ``T_s`` and take the new measurement. A filter restarts from its
+    measurement (estimate = measurement, ``P = I``) where ``episode_start`` is true; the first
+    call, and any call whose batch size differs from the previous one, starts a new bank with
+    every filter starting from its measurement. :class:`LQGPolicy` and the evaluation harness
+    (for scenarios with ``observation_filter="kalman"``) both filter through this class.
+
+    Args:
+        sample_time: the filters' ``T_s``, s (the env's control period).
+        process_noise: ``Q`` of the filter, (2, 2); ``None``: ``1e-3 I`` (eq. 28).
+        measurement_noise: ``R`` of the filter, (2, 2); ``None``: ``I`` (eq. 28).
+
+    Attributes:
+        estimates: the last ``[phi_hat, phidot_hat]`` per env, (N, 2), or ``None`` before the
+            first call (and after :meth:`reset`).
+    """
+
+    def __init__(
+        self,
+        sample_time: float,
+        process_noise: Optional[NDArray[np.float64]] = None,
+        measurement_noise: Optional[NDArray[np.float64]] = None,
+    ):
+        self.sample_time = sample_time
+        self.process_noise = process_noise
+        self.measurement_noise = measurement_noise
+        # Fail now, not at the first call, on covariances the filter rejects.
+        KalmanBank(1, sample_time, process_noise, measurement_noise)
+        self._bank: Optional[KalmanBank] = None
+        self.estimates: Optional[NDArray[np.float64]] = None
+
+    def reset(self) -> None:
+        """Forget the filters: the next call starts every filter from its measurement."""
+        self._bank = None
+        self.estimates = None
+
+    def _starts(self, episode_start: Any, n: int, new_bank: bool) -> list[bool]:
+        if new_bank:
+            return [True] * n
+        if episode_start is None:
+            return [False] * n
+        starts = np.asarray(episode_start)
+        if starts.ndim == 0:
+            starts = np.full(n, bool(starts))
+        starts = starts.reshape(-1)
+        if starts.shape != (n,):
+            raise ValueError(
+                f"episode_start must be a bool or hold one bool per env ({n}), got shape {np.shape(episode_start)}"
+            )
+        return [bool(s) for s in starts]
+
+    def __call__(self, observations: NDArray[np.float64], episode_start: Any = None) -> NDArray[np.float64]:
+        """The observations ``(N, 4)`` float64 with ``phi`` and ``phidot`` filtered (a new
+        array). ``episode_start``: a bool or one bool per env (SB3 convention), ``None`` for
+        "no new episode".
+
+        Raises:
+            ValueError: ``episode_start`` of the wrong length.
+        """
+        n = observations.shape[0]
+        new_bank = self._bank is None or len(self._bank) != n
+        starts = self._starts(episode_start, n, new_bank)
+        if new_bank:
+            self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
+        self.estimates = self._bank.track(np.ascontiguousarray(observations[:, :2]), starts)
+        filtered = observations.copy()
+        filtered[:, :2] = self.estimates
+        return filtered
+
+
 class LQGPolicy(LQRPolicy):
     """LQR on a Kalman estimate: ``u = -K [phi_hat, phidot_hat, x, xdot]`` (section 4.9.1).
 
@@ -234,23 +309,13 @@ class LQGPolicy(LQRPolicy):
         process_noise: ``Q`` of the filter, (2, 2); ``None``: ``1e-3 I`` (eq. 28).
         measurement_noise: ``R`` of the filter, (2, 2); ``None``: ``I`` (eq. 28).
 
-    ``phi`` and ``phidot`` are filtered by a native :class:`krang_env._core.KalmanBank` with
-    one filter per env (model ``A = [[1, T_s], [0, 1]]``, both measured); ``x`` and ``xdot``
-    are used as measured.
-
-    The policy has memory, kept inside it across ``predict`` calls (not in SB3's ``state``):
-
-    * each call is one control period: the filters predict one ``T_s`` and take the new
-      measurement;
-    * a filter restarts from its measurement (estimate = measurement, ``P = I``) where
-      ``episode_start`` is true. ``episode_start`` is a bool or one bool per env (SB3
-      convention: true on the first observation of an episode); ``None`` means "no new
-      episode", except on the first call, when every filter starts;
-    * the first call, and any call whose batch size differs from the previous one, creates a
-      new bank of the new size, all filters starting from their measurements;
-    * :meth:`reset` drops the bank (the next call starts afresh).
-
-    A single observation (4,) uses a bank of one. Use one policy object per vector env.
+    ``phi`` and ``phidot`` are filtered by a :class:`KalmanObservationFilter` (one filter per
+    env; ``x`` and ``xdot`` are used as measured), which is the policy's memory, kept inside it
+    across ``predict`` calls (not in SB3's ``state``): each call is one control period, a
+    filter restarts where ``episode_start`` is true (``None`` means "no new episode", except
+    on the first call, when every filter starts), a call with another batch size starts every
+    filter afresh, and :meth:`reset` forgets them all. A single observation (4,) uses a bank of
+    one. Use one policy object per vector env.
 
     Attributes:
         estimates: the last filtered ``[phi_hat, phidot_hat]`` per env, (N, 2), or ``None``
@@ -289,30 +354,17 @@ class LQGPolicy(LQRPolicy):
         self.sample_time = self.control_period if sample_time is None else _positive("sample_time", sample_time)
         self.process_noise = None if process_noise is None else _weights("process_noise", process_noise, 2)
         self.measurement_noise = None if measurement_noise is None else _weights("measurement_noise", measurement_noise, 2)
-        # Fail now, not at the first predict, on covariances the filter rejects.
-        KalmanBank(1, self.sample_time, self.process_noise, self.measurement_noise)
-        self._bank: Optional[KalmanBank] = None
-        self.estimates: Optional[NDArray[np.float64]] = None
+        self._filter = KalmanObservationFilter(self.sample_time, self.process_noise, self.measurement_noise)
+
+    @property
+    def estimates(self) -> Optional[NDArray[np.float64]]:
+        """The last filtered ``[phi_hat, phidot_hat]`` per env, (N, 2), or ``None`` before the
+        first call."""
+        return self._filter.estimates
 
     def reset(self) -> None:
         """Forget the filters: the next ``predict`` starts every filter from its measurement."""
-        self._bank = None
-        self.estimates = None
-
-    def _starts(self, episode_start: Any, n: int, new_bank: bool) -> list[bool]:
-        if new_bank:
-            return [True] * n
-        if episode_start is None:
-            return [False] * n
-        starts = np.asarray(episode_start)
-        if starts.ndim == 0:
-            starts = np.full(n, bool(starts))
-        starts = starts.reshape(-1)
-        if starts.shape != (n,):
-            raise ValueError(
-                f"episode_start must be a bool or hold one bool per env ({n}), got shape {np.shape(episode_start)}"
-            )
-        return [bool(s) for s in starts]
+        self._filter.reset()
 
     def predict(
         self,
@@ -329,16 +381,7 @@ class LQGPolicy(LQRPolicy):
                 of the wrong length.
         """
         obs, single = self._observations(observation)
-        n = obs.shape[0]
-        new_bank = self._bank is None or len(self._bank) != n
-        starts = self._starts(episode_start, n, new_bank)
-        if new_bank:
-            self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
-        estimates = self._bank.track(np.ascontiguousarray(obs[:, :2]), starts)
-        self.estimates = estimates
-        filtered = obs.copy()
-        filtered[:, :2] = estimates
-        return self._currents(filtered, single), state
+        return self._currents(self._filter(obs, episode_start), single), state
 
     def _describe(self) -> list[str]:
         parts = super()._describe()

@@ -13,9 +13,8 @@ from typing import Any, Optional, Union
 import numpy as np
 from numpy.typing import NDArray
 
-from krang_env._core import KalmanBank
 from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
-from krang_env.policies import LQGPolicy, LQRPolicy
+from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
 from krang_env.scenarios import SCENARIOS, Scenario, get
 from krang_env.settling import settling_time
 
@@ -186,14 +185,14 @@ def _run_scenario(policy: Any, scenario: Scenario, episodes: int, seed: int, num
     start = time.perf_counter()
     actor, overrides = _policy_for(policy, scenario)
     own_filter = bool(getattr(actor, "filters_observations", False))
-    bank = None
+    kalman = None
     filter_label = None
     if scenario.observation_filter == "kalman":
         if own_filter:
             filter_label = "kalman (policy's own)"
         else:
             filter_label = "kalman"
-            bank = KalmanBank(episodes, scenario.control_period)
+            kalman = KalmanObservationFilter(scenario.control_period)
     env = scenario.make_env(episodes, num_threads=num_threads)
     first_seed = seed + scenario.seed
     obs, info = env.reset(seed=first_seed, options=dict(scenario.reset_options) or None)
@@ -204,9 +203,8 @@ def _run_scenario(policy: Any, scenario: Scenario, episodes: int, seed: int, num
     for _ in range(scenario.max_episode_steps):
         seen = np.array(obs, dtype=np.float32)
         seen[~alive] = 0.0  # ended envs keep stepping; keep their drift away from the policy
-        if bank is not None:
-            estimates = bank.track(seen[:, :2].astype(np.float64), episode_start.tolist())
-            seen[:, :2] = estimates
+        if kalman is not None:
+            seen = kalman(seen.astype(np.float64), episode_start).astype(np.float32)
         actions, state = actor.predict(seen, state=state, episode_start=episode_start, deterministic=True)
         obs, _, terminated, truncated, info = env.step(_actions(actions, episodes))
         tally.update(alive, np.asarray(info["state"]), np.asarray(info["current"]), np.asarray(info["time"]))
