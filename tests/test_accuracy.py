@@ -14,7 +14,7 @@ scipy_integrate = pytest.importorskip("scipy.integrate")
 
 from krang_env import DEFAULT_CONTROL_PERIOD, KrangParams, linearize, lqr, simulate  # noqa: E402
 
-# The brief's accuracy target for the default substep: 20 s of closed loop within 1e-6 rad
+# The accuracy the default substep must reach: 20 s of closed loop within 1e-6 rad
 # of the reference everywhere. (Measured: ~1e-13 rad, the reference's own error level.)
 PHI_TOL = 1e-6  # rad
 

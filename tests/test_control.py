@@ -77,11 +77,9 @@ def assert_sorted(e: np.ndarray) -> None:
     assert keys == sorted(keys), e
 
 
-def test_report_gain(capsys: pytest.CaptureFixture[str]) -> None:
+def test_report_gain() -> None:
     k, s, e = lqr(*linearize(), np.eye(4), 1)
     assert k.shape == (1, 4)
-    with capsys.disabled():
-        print(f"\nKrang LQR gain K = {np.array2string(k[0], precision=6, floatmode='fixed')}")
     np.testing.assert_allclose(k[0], REPORT_GAIN, rtol=0, atol=REPORT_GAIN_TOL)
     assert np.all(e.real < 0)
     # python-control computes the same gain.

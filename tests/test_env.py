@@ -1,4 +1,4 @@
-"""Tests of KrangBalanceEnv and its registered ids (issue: KrangBalance-v0)."""
+"""Tests of KrangBalanceEnv and its registered ids."""
 
 from __future__ import annotations
 

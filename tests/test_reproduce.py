@@ -13,7 +13,7 @@ pytest.importorskip("matplotlib")
 pytest.importorskip("scipy")
 
 from krang_env.reproduce import STUDIES, _resolve, main  # noqa: E402
-from krang_env.reproduce.common import (SEED_GAIN_NO_X, SEED_LQR_GAIN, Context, fit_slope,  # noqa: E402
+from krang_env.reproduce.common import (REPORT_GAIN_NO_X, REPORT_LQR_GAIN, Context, fit_slope,  # noqa: E402
                                         fmt, md_table, multisection)
 from krang_env.reproduce.response import _discrete_radius  # noqa: E402
 
@@ -69,7 +69,7 @@ def test_quick_report_names_every_study_and_figure(quick_report):
                    if line.startswith("#")), key
     for name in EXPECTED_FIGURES:
         assert f"]({name})" in text, name
-    assert "Seed report says" in text and "We measure" in text
+    assert "The report says" in text and "We measure" in text
     # No failed computation or formatting leaked into the report.
     assert re.search(r"\bnan\b", text, re.IGNORECASE) is None
     assert "{" not in text and "}" not in text
@@ -112,20 +112,20 @@ def test_multisection_keeps_bracket_when_all_inside_or_outside():
     assert lo[0] == 0.0 and hi[0] == pytest.approx(1.0 / 64)
 
 
-def test_gains_of_4_2_match_the_seed():
+def test_gains_of_4_2_match_the_report():
     import krang_env as ke
 
     A, B = ke.linearize(ke.KrangParams())
     K = np.asarray(ke.lqr(A, B, np.eye(4), 1.0)[0]).ravel()
-    np.testing.assert_allclose(K, SEED_LQR_GAIN, atol=1e-4)
+    np.testing.assert_allclose(K, REPORT_LQR_GAIN, atol=1e-4)
     K0 = K.copy()
     K0[2] = 0.0
-    np.testing.assert_allclose(K0, SEED_GAIN_NO_X, atol=1e-4)
+    np.testing.assert_allclose(K0, REPORT_GAIN_NO_X, atol=1e-4)
 
 
 def test_context_gains(tmp_path):
     ctx = Context(out=str(tmp_path))
-    np.testing.assert_allclose(ctx.K0, SEED_GAIN_NO_X, atol=1e-4)
+    np.testing.assert_allclose(ctx.K0, REPORT_GAIN_NO_X, atol=1e-4)
     assert ctx.K0[2] == 0.0 and ctx.K[2] == pytest.approx(-1.0, abs=1e-9)
 
 

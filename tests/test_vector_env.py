@@ -1,4 +1,4 @@
-"""Tests of KrangBalanceVectorEnv, the native Gymnasium vector env (issue: native vector env)."""
+"""Tests of KrangBalanceVectorEnv, the native Gymnasium vector env."""
 
 from __future__ import annotations
 

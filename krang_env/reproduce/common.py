@@ -2,7 +2,7 @@
 metrics, the boundary search and the figure helpers.
 
 Conventions: states are ``[phi, phidot, x, xdot]`` in SI units; angles are turned into degrees
-only in figures and prose, as in the seed report.
+only in figures and prose, as in the report.
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from krang_env.envs.task import make_task_config  # noqa: E402
 DEG = 180.0 / math.pi
 RAD = math.pi / 180.0
 
-#: The LQR gain the seed prints in section 4.2 (Q = I, R = 1), and its x-gain-free version.
-SEED_LQR_GAIN = np.array([-225.8715, -70.5301, -1.0000, -7.8310])
-SEED_GAIN_NO_X = np.array([-225.8715, -70.5301, 0.0, -7.8310])
+#: The LQR gain the report prints in section 4.2 (Q = I, R = 1), and its x-gain-free version.
+REPORT_LQR_GAIN = np.array([-225.8715, -70.5301, -1.0000, -7.8310])
+REPORT_GAIN_NO_X = np.array([-225.8715, -70.5301, 0.0, -7.8310])
 
 #: Figure resolution; with the figure sizes below each PNG stays around 100 kB.
 DPI = 96
@@ -63,7 +63,7 @@ class Section:
     key: str
     title: str
     setup: str = ""
-    seed: list[str] = dataclasses.field(default_factory=list)
+    report_says: list[str] = dataclasses.field(default_factory=list)
     ours: list[str] = dataclasses.field(default_factory=list)
     notes: list[str] = dataclasses.field(default_factory=list)
     figures: list[tuple[str, str]] = dataclasses.field(default_factory=list)
@@ -78,8 +78,8 @@ class Section:
             out += [f"**Setup.** {self.setup}", ""]
         for name, caption in self.figures:
             out += [f"![{caption}]({name})", "", f"*{caption}*", ""]
-        if self.seed:
-            out += ["**Seed report says:**", ""] + [f"- {s}" for s in self.seed] + [""]
+        if self.report_says:
+            out += ["**The report says:**", ""] + [f"- {s}" for s in self.report_says] + [""]
         if self.ours:
             out += ["**We measure:**", ""] + [f"- {s}" for s in self.ours] + [""]
         for table in self.tables:
@@ -373,7 +373,7 @@ def draw_robot(ax, state, params, *, color="k", lw=3.0, body_scale=3.0, wheel=Tr
 def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[float],
                    title: str, path: str, *, trail_seconds: float = 0.4, trail: int = 12,
                    forces: Optional[Callable[[float], float]] = None, cols: int = 4) -> str:
-    """Snapshots at the given times (Figure 4/6 of the seed): the darkest drawing is the state
+    """Snapshots at the given times (Figure 4/6 of the report): the darkest drawing is the state
     at that time, grey ones are the previous ``trail_seconds``. Camera centred on the wheel,
     3 m wide, as in the listing."""
     rows = int(math.ceil(len(times) / cols))

@@ -1,4 +1,4 @@
-"""Section 4.8 of the seed: gains designed from wrong m, I or l, and a biased phi measurement
+"""Section 4.8 of the report: gains designed from wrong m, I or l, and a biased phi measurement
 (COM estimation error) with and without position control."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ FACTORS = np.linspace(0.2, 1.8, 10)
 FIELDS = [("4.8.1", "body_mass", "m", "mass of the rod m"),
           ("4.8.2", "body_inertia", "I", "inertia of the rod I"),
           ("4.8.3", "com_height", "l", "COM distance l")]
-SEED_TEXT = {
+REPORT_TEXT = {
     "body_mass": ["Little change except when m is modelled much too small: smaller m_model gives higher "
                   "peaks, more overshoot, larger displacement and longer settling; larger m_model the "
                   "opposite for the states, but for u higher peaks, overshoots and settling. The "
@@ -60,7 +60,7 @@ def _model_error(ctx: Context, key, field, sym, desc, duration) -> tuple[Section
                      fmt(m["damp"], 3)])
     sec = Section(key, f"Effect of modelling error in {desc.split()[-1]}")
     sec.figures = [(fig, f"Responses with gains designed for {sym}_model = 20 %...180 % of {sym}.")]
-    sec.seed = SEED_TEXT[field]
+    sec.report_says = REPORT_TEXT[field]
     nom, hi = metrics[int(np.argmin(np.abs(FACTORS - 1.0)))], metrics[-1]
     unstable = [f"{100 * m['f']:.0f} %" for m in metrics if m["re"] > 0 or m["fell"]]
     stable = [m for m in metrics if not (m["re"] > 0 or m["fell"])]
@@ -91,10 +91,10 @@ def _model_error(ctx: Context, key, field, sym, desc, duration) -> tuple[Section
         return f"{fmt(a, 3)} -> {fmt(b, 3)}"
 
     sec.notes = [
-        (f"Seed: large effects only for very small model values. Here {sym}_model = "
+        (f"The report: large effects only for very small model values. Here {sym}_model = "
          f"{', '.join(unstable)} does not just degrade the response: the closed loop is unstable."
          if unstable else
-         "Seed: large effects only for very small model values. Here every design is stable; the "
+         "The report: large effects only for very small model values. Here every design is stable; the "
          f"smallest ({100 * first['f']:.0f} %) is the least damped."),
         f"From the smallest stable design ({100 * first['f']:.0f} %) to 180 %: |peak phi| "
         f"{change('phi', True)} deg, x final {change('x')} m, |peak u| {change('u', True)} A, "
@@ -168,14 +168,14 @@ def _bias_study(ctx: Context, duration) -> Section:
             pred[g] = dict(xdot=v, u=b_over_kf * v, phi=0.0, x=None)
         else:
             pred[g] = dict(xdot=0.0, u=0.0, phi=0.0, x=-k[0] / k[2] * RAD)
-    # When do the transient slopes stand in the seed's ratio u/xdot = 1.01/0.8?
-    seed_ratio = 1.01 / 0.8
+    # When do the transient slopes stand in the report's ratio u/xdot = 1.01/0.8?
+    report_ratio = 1.01 / 0.8
     at_ratio = {}
     for g in (0, 2):
         for idx in range(1, U.shape[2]):
             xs_ = fit_slope(BIASES_DEG, S[:, g, idx, 3])[0]
             us_ = fit_slope(BIASES_DEG, U[:, g, idx])[0]
-            if t[idx] > 1.0 and xs_ != 0 and us_ / xs_ <= seed_ratio:
+            if t[idx] > 1.0 and xs_ != 0 and us_ / xs_ <= report_ratio:
                 at_ratio[g] = (t[idx], xs_, us_)
                 break
     closest = (min(at_ratio, key=lambda g: np.hypot(at_ratio[g][1] + 0.8, at_ratio[g][2] + 1.01))
@@ -190,12 +190,12 @@ def _bias_study(ctx: Context, duration) -> Section:
         f"[{', '.join(fmt(k, 5) for k in ctx.K0)}]; with it the full LQR K (x gain "
         f"{fmt(ctx.K[2], 3)}). Slopes are least-squares fits through the origin over the "
         f"{len(BIASES_DEG)} biases, per degree of bias, with phi in degrees and x, xdot, u in SI "
-        "(m, m/s, A); this is our reading of the seed's 'phi_tilde in degrees'. We also run the seed's "
+        "(m, m/s, A); this is our reading of the report's 'phi_tilde in degrees'. We also run the report's "
         "4.5 'optimum' K_P = 400, K_D = 134 (same xdot gain, x gain -1 with position control), "
-        "because the seed's x slope points to it.")
-    sec.figures = [(figs[0], "Bias without position control (seed Figure 16)."),
-                   (figs[1], "Bias with position control (seed Figure 17).")]
-    sec.seed = [
+        "because the report's x slope points to it.")
+    sec.figures = [(figs[0], "Bias without position control (the report's Figure 16)."),
+                   (figs[1], "Bias with position control (the report's Figure 17).")]
+    sec.report_says = [
         "Without position control: the robot first tilts to phi = -phi_tilde, then returns to phi = 0 "
         "while a steady xdot absorbs the bias; xdot_inf = -0.8 phi_tilde and u_inf = -1.01 phi_tilde "
         "(phi_tilde in degrees).",
@@ -204,16 +204,16 @@ def _bias_study(ctx: Context, duration) -> Section:
     ]
     f0, f1, f2, f3 = final[0], final[1], final[2], final[3]
     ctx.key(f"4.8.4: per degree of phi bias, no position control: xdot_inf {fmt(f0['xdot'][0], 4)} m/s, "
-            f"u_inf {fmt(f0['u'][0], 4)} A (seed -0.8, -1.01); with position control x_inf "
-            f"{fmt(f1['x'][0], 4)} m (seed -7; K_P = 400 with K_x = -1 gives {fmt(f3['x'][0], 4)}), phi_inf "
-            f"{fmt(f1['phi'][0], 2)}, u_inf {fmt(f1['u'][0], 2)} (seed -0.0076, -0.02).")
+            f"u_inf {fmt(f0['u'][0], 4)} A (the report: -0.8, -1.01); with position control x_inf "
+            f"{fmt(f1['x'][0], 4)} m (the report: -7; K_P = 400 with K_x = -1 gives {fmt(f3['x'][0], 4)}), phi_inf "
+            f"{fmt(f1['phi'][0], 2)}, u_inf {fmt(f1['u'][0], 2)} (the report: -0.0076, -0.02).")
     min_phi = float(np.min(S[-1, 0, :, 0])) * DEG
     sec.ours = [
         f"Without position control (LQR): xdot_inf = {fmt(f0['xdot'][0], 4)} phi_tilde m/s "
         f"(R^2 {fmt(f0['xdot'][1], 4)}), u_inf = {fmt(f0['u'][0], 4)} phi_tilde A, phi_inf = "
         f"{fmt(f0['phi'][0], 3)} phi_tilde. Closed form (steady state of eqs. 24-25: K_f u = b xdot, phi "
         f"= 0, u = -K s_hat): xdot_inf = {fmt(pred[0]['xdot'], 4)}, u_inf = {fmt(pred[0]['u'], 4)} per deg. "
-        f"The {fmt(BIASES_DEG[-1], 2)} deg run first tilts to {fmt(min_phi, 3)} deg (the seed: the system "
+        f"The {fmt(BIASES_DEG[-1], 2)} deg run first tilts to {fmt(min_phi, 3)} deg (the report: the system "
         f"first makes phi equal to -phi_tilde, i.e. {fmt(-BIASES_DEG[-1], 2)} deg), then returns to phi = 0.",
         f"With position control (LQR): x_inf = {fmt(f1['x'][0], 4)} phi_tilde m (closed form "
         f"-K_phi/K_x = {fmt(pred[1]['x'], 4)} m per deg), phi_inf = {fmt(f1['phi'][0], 3)} phi_tilde, "
@@ -226,22 +226,22 @@ def _bias_study(ctx: Context, duration) -> Section:
                   "deg of bias):",
                   md_table(["gains", "t (s)", "phi", "xdot", "u", "x"], table_rows)]
     sec.notes = [
-        f"x slope with position control: the seed's -7 m/deg is -K_phi/K_x for K_phi = -400, K_x = -1 "
+        f"x slope with position control: the report's -7 m/deg is -K_phi/K_x for K_phi = -400, K_x = -1 "
         f"({fmt(pred[3]['x'], 3)} m/deg), not for the Q = I gain of 4.2 ({fmt(pred[1]['x'], 3)} m/deg). "
-        "This is independent evidence that the seed's later sections used K_P = 400 with a unit x gain.",
+        "This is independent evidence that the report's later sections used K_P = 400 with a unit x gain.",
         f"At a true steady state K_f u = b xdot, so u_inf / xdot_inf = b / K_f = {fmt(b_over_kf, 3)} A "
-        f"per m/s whatever the gains. The seed's pair (-0.8, -1.01) has ratio {fmt(1.01 / 0.8, 3)}, "
+        f"per m/s whatever the gains. The report's pair (-0.8, -1.01) has ratio {fmt(1.01 / 0.8, 3)}, "
         "which no steady state of this model has. During the transient the ratio falls from large "
-        "values to b / K_f; it passes the seed's ratio at "
+        "values to b / K_f; it passes the report's ratio at "
         + "; ".join(f"t = {fmt(v[0], 3)} s for {names[g]} (slopes xdot {fmt(v[1], 3)}, u {fmt(v[2], 3)})"
                     for g, v in at_ratio.items())
-        + f". So the seed's pair is consistent with reading an unsettled run (closest: "
+        + f". So the report's pair is consistent with reading an unsettled run (closest: "
         f"{names[closest] if closest is not None else 'none'}), "
         "but we cannot tell which time or gains it used.",
         "With position control the exact steady state has phi = 0 and u = 0 (a steady x absorbs the "
-        "whole bias); the seed's small non-zero phi_inf and u_inf are consistent with a run that had "
+        "whole bias); the report's small non-zero phi_inf and u_inf are consistent with a run that had "
         f"not fully settled: at t = {fmt(t[i30], 3)} s our LQR run with position control still shows "
-        f"phi {fmt(res30['phi'][0], 3)} and u {fmt(res30['u'][0], 3)} per deg (seed: -0.0076 and -0.02).",
+        f"phi {fmt(res30['phi'][0], 3)} and u {fmt(res30['u'][0], 3)} per deg (the report: -0.0076 and -0.02).",
     ]
     return sec
 
@@ -253,7 +253,7 @@ def study_4_8(ctx: Context) -> Section:
                  f"{', '.join(f'{100 * f:.0f}' for f in FACTORS)} % of the truth; the true plant is "
                  f"nominal. 2000 N kick, no current limit (so that the current the design asks for "
                  f"shows), {fmt(duration)} s.")
-    sec.seed = ["The modelling errors change the response little except for very small model "
+    sec.report_says = ["The modelling errors change the response little except for very small model "
                 "values; the phi estimation error (4.8.4) matters most."]
     subs = []
     for key, field, sym, desc in FIELDS:

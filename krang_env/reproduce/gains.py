@@ -1,4 +1,4 @@
-"""Sections 4.5 and 4.6 of the seed: sweeps of the balance gains K_P, K_D and the LQR gains as
+"""Sections 4.5 and 4.6 of the report: sweeps of the balance gains K_P, K_D and the LQR gains as
 functions of the body inertia I and the COM distance l."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from .common import (DEG, DPI, KICK_DURATION, Context, Section, fmt, md_table, p
 
 KP_VALUES = np.arange(250.0, 651.0, 50.0)
 KD_VALUES = np.arange(14.0, 375.0, 30.0)
-SEED_KP, SEED_KD = 400.0, 134.0
+REPORT_KP, REPORT_KD = 400.0, 134.0
 
 
 def lqr_gain(params, Q=None, R=1.0) -> np.ndarray:
@@ -69,16 +69,16 @@ def _find_400_134(ctx: Context) -> tuple[str, list[str]]:
         rows.append([name] + [fmt(k, 5) for k in K] + [fmt(K[1] / K[0], 3)])
 
     add("Q = I, R = 1 (nominal; 4.2)", ctx.K)
-    qx = brentq(lambda q: lqr_gain(p, np.diag([1, 1, q, 1]))[0] + SEED_KP, 1.0, 1e6)
+    qx = brentq(lambda q: lqr_gain(p, np.diag([1, 1, q, 1]))[0] + REPORT_KP, 1.0, 1e6)
     Kx = lqr_gain(p, np.diag([1, 1, qx, 1]))
     add(f"Q = diag(1, 1, {fmt(qx, 4)}, 1)", Kx)
-    qv = brentq(lambda q: lqr_gain(p, np.diag([1, 1, 1, q]))[0] + SEED_KP, 1.0, 1e7)
+    qv = brentq(lambda q: lqr_gain(p, np.diag([1, 1, 1, q]))[0] + REPORT_KP, 1.0, 1e7)
     Kv = lqr_gain(p, np.diag([1, 1, 1, qv]))
     add(f"Q = diag(1, 1, 1, {fmt(qv, 4)})", Kv)
-    qp = brentq(lambda q: lqr_gain(p, np.diag([q, 1, 1, 1]))[0] + SEED_KP, 1.0, 1e9)
+    qp = brentq(lambda q: lqr_gain(p, np.diag([q, 1, 1, 1]))[0] + REPORT_KP, 1.0, 1e9)
     Kp = lqr_gain(p, np.diag([qp, 1, 1, 1]))
     add(f"Q = diag({fmt(qp, 4)}, 1, 1, 1)", Kp)
-    Rr = brentq(lambda r: lqr_gain(p, None, r)[0] + SEED_KP, 1e-8, 1.0)
+    Rr = brentq(lambda r: lqr_gain(p, None, r)[0] + REPORT_KP, 1e-8, 1.0)
     Kr = lqr_gain(p, None, Rr)
     add(f"Q = I, R = {fmt(Rr, 4)}", Kr)
     Kf = lqr_gain(p.replace(torque_per_amp=p.torque_per_amp / 2))
@@ -87,7 +87,7 @@ def _find_400_134(ctx: Context) -> tuple[str, list[str]]:
     def res(z):
         I, l = np.exp(z)
         k = lqr_gain(p.replace(body_inertia=I, com_height=l))
-        return [k[0] / SEED_KP + 1.0, k[1] / SEED_KD + 1.0]
+        return [k[0] / REPORT_KP + 1.0, k[1] / REPORT_KD + 1.0]
 
     fit = least_squares(res, np.log([p.body_inertia, p.com_height]))
     I_fit, l_fit = np.exp(fit.x)
@@ -97,11 +97,11 @@ def _find_400_134(ctx: Context) -> tuple[str, list[str]]:
     findings = [
         f"Raising one weight (x, xdot or phi) or lowering R until K_P = 400 gives K_D = "
         f"{fmt(-Kx[1], 4)}, {fmt(-Kv[1], 4)}, {fmt(-Kp[1], 4)} and {fmt(-Kr[1], 4)} respectively, so a "
-        f"heavy x or xdot weight comes within {fmt(100 * abs(-Kv[1] - SEED_KD) / SEED_KD, 2)} % of the "
-        f"seed's 134 but none gives it exactly. Halving K_f (a single wheel's 0.85 N m/A) gives "
+        f"heavy x or xdot weight comes within {fmt(100 * abs(-Kv[1] - REPORT_KD) / REPORT_KD, 2)} % of the "
+        f"report's 134 but none gives it exactly. Halving K_f (a single wheel's 0.85 N m/A) gives "
         f"[{fmt(Kf[0], 4)}, {fmt(Kf[1], 4)}]. Exactly [-400, -134] with Q = I needs I = {fmt(I_fit, 4)} "
         f"kg m^2 and l = {fmt(l_fit, 4)} m, far from the listing's 30 and 0.25.",
-        f"The K_D/K_P ratio 134/400 = {fmt(SEED_KD / SEED_KP, 3)} is close to what a heavy weight on "
+        f"The K_D/K_P ratio 134/400 = {fmt(REPORT_KD / REPORT_KP, 3)} is close to what a heavy weight on "
         f"x or xdot produces ({fmt(Kx[1] / Kx[0], 3)}, {fmt(Kv[1] / Kv[0], 3)}); Q = I gives "
         f"{fmt(ctx.K[1] / ctx.K[0], 3)}. A heavy xdot weight also brings k_xdot = {fmt(Kv[3], 4)}; see "
         f"the alternative sweep below.",
@@ -113,8 +113,8 @@ def _find_400_134(ctx: Context) -> tuple[str, list[str]]:
 def study_4_5(ctx: Context) -> Section:
     duration = 20.0 if ctx.quick else 60.0
     kv = ctx.K[3]
-    g_kp = np.array([[-kp, -SEED_KD, 0.0, kv] for kp in KP_VALUES])
-    g_kd = np.array([[-SEED_KP, -kd, 0.0, kv] for kd in KD_VALUES])
+    g_kp = np.array([[-kp, -REPORT_KD, 0.0, kv] for kp in KP_VALUES])
+    g_kd = np.array([[-REPORT_KP, -kd, 0.0, kv] for kd in KD_VALUES])
     res_p, m_p = _sweep(ctx, g_kp, duration)
     res_d, m_d = _sweep(ctx, g_kd, duration)
     fig_p = state_figure(traces_from_rollout(res_p, [f"K_P = {v:.0f}" for v in KP_VALUES]),
@@ -125,9 +125,9 @@ def study_4_5(ctx: Context) -> Section:
                          ctx.path("fig_4_5_2_kd_sweep.png"), legend_title="K = [-400, -K_D, 0, k_xdot]")
     table_alt, findings = _find_400_134(ctx)
     kv_alt = ctx.gain_alternatives["Kv"][3]
-    g_alt = np.array([[-SEED_KP, -kd, 0.0, kv_alt] for kd in KD_VALUES])
+    g_alt = np.array([[-REPORT_KP, -kd, 0.0, kv_alt] for kd in KD_VALUES])
     res_a, m_a = _sweep(ctx, g_alt, duration)
-    g_alt_p = np.array([[-kp, -SEED_KD, 0.0, kv_alt] for kp in KP_VALUES])
+    g_alt_p = np.array([[-kp, -REPORT_KD, 0.0, kv_alt] for kp in KP_VALUES])
     _, m_ap = _sweep(ctx, g_alt_p, duration)
     fig_a = state_figure(traces_from_rollout(res_a, [f"K_D = {v:.0f}" for v in KD_VALUES]),
                          f"4.5.2 (alternative) K_D sweep with k_xdot = {fmt(kv_alt, 4)} (heavy xdot weight), 2000 N, |u| <= 50 A",
@@ -148,19 +148,19 @@ def study_4_5(ctx: Context) -> Section:
     sec = Section("4.5", "Effect of changing the control gains")
     sec.setup = (
         f"2000 N kick, |u| <= 50 A (the realistic loop of 4.3), zero initial state, {fmt(duration)} s. "
-        "The seed writes K_P 400 and K_D 134 as magnitudes of the (negative) phi and phidot gains "
-        "(\"optimum -400\", \"-14 to -374\"), so we use K = [-K_P, -K_D, 0, k_xdot]. The seed never "
+        "The report writes K_P 400 and K_D 134 as magnitudes of the (negative) phi and phidot gains "
+        "(\"optimum -400\", \"-14 to -374\"), so we use K = [-K_P, -K_D, 0, k_xdot]. The report never "
         f"states the xdot gain of these runs; we keep the LQR value k_xdot = {fmt(kv, 5)} of 4.2 and the "
-        "x gain at 0 (no position control, as in 4.2). Because the seed's 'optimum' 400/134 is not the "
+        "x gain at 0 (no position control, as in 4.2). Because the report's 'optimum' 400/134 is not the "
         "Q = I gain of 4.2, we also tried to find the LQR setup that gives it (table below) and repeat "
         "the sweeps with the xdot gain that setup implies.")
-    sec.figures = [(fig_p, "K_P sweep (seed Figure 9)."), (fig_d, "K_D sweep (seed Figure 10)."),
+    sec.figures = [(fig_p, "K_P sweep (the report's Figure 9)."), (fig_d, "K_D sweep (the report's Figure 10)."),
                    (fig_a, "K_D sweep with the heavier xdot gain of the Q = diag(1,1,1,q) setup "
                            "that gives K_P = 400 (first 20 s; unstable runs are drawn up to their fall).")]
-    sec.tables = ["Which LQR setup gives the seed's K_P = 400, K_D = 134 (all with the nominal plant "
+    sec.tables = ["Which LQR setup gives the report's K_P = 400, K_D = 134 (all with the nominal plant "
                   "unless stated):", table_alt]
     p1 = Section("4.5.1", "Changing K_P")
-    p1.seed = [
+    p1.report_says = [
         "K_P = 250: settling about 15 s, one and a half cycles of phi oscillation, about 1 m "
         "displacement, current peaks at 30 A and overshoots to -5 A.",
         "Up to the optimum 400: settling falls (best 6 s), oscillations go, displacement unchanged, "
@@ -178,7 +178,7 @@ def study_4_5(ctx: Context) -> Section:
         f"{fmt(c['u_max'], 3)} A.",
         f"From K_P = 250 to 650 the phi dip goes from {fmt(a['phi_min'], 3)} to {fmt(c['phi_min'], 3)} deg "
         f"and x final from {fmt(a['x'], 3)} to {fmt(c['x'], 3)} m: with the xdot gain fixed the slow pole "
-        f"moves (max Re {fmt(a['re'], 3)} to {fmt(c['re'], 3)} 1/s). The seed instead reports settling "
+        f"moves (max Re {fmt(a['re'], 3)} to {fmt(c['re'], 3)} 1/s). The report instead reports settling "
         "time falling to 2 s and the displacement decreasing slightly as K_P grows.",
         f"With the heavier k_xdot = {fmt(kv_alt, 4)}: K_P = 250 / 400 / 650 settle in "
         f"{settled(m_ap[i250]['ts'], m_ap[i250]['t_end'])} / {settled(m_ap[i400]['ts'], m_ap[i400]['t_end'])} / "
@@ -189,7 +189,7 @@ def study_4_5(ctx: Context) -> Section:
     p1.tables = [f"K_P sweep, k_xdot = {fmt(kv, 4)}:", _rows(KP_VALUES, m_p),
                  f"K_P sweep, k_xdot = {fmt(kv_alt, 4)} (alternative):", _rows(KP_VALUES, m_ap)]
     p2 = Section("4.5.2", "Changing K_D")
-    p2.seed = [
+    p2.report_says = [
         "Settling time stays at 6 s and the displacement at 0.8 m for every K_D.",
         "Unstable for small K_D; oscillations shrink toward the optimum 134; increasing K_D further "
         "removes all overshoot but the current peak rises from 30 A to 50 A.",
@@ -200,7 +200,7 @@ def study_4_5(ctx: Context) -> Section:
     p2.ours = [
         f"With k_xdot = {fmt(kv, 4)}: stable for every K_D from 14 to 374 "
         f"({'none unstable' if not unstable_d else 'unstable: ' + ', '.join(unstable_d)}); x final "
-        f"{fmt(xs.min(), 4)}-{fmt(xs.max(), 4)} m (almost independent of K_D, as in the seed); phi "
+        f"{fmt(xs.min(), 4)}-{fmt(xs.max(), 4)} m (almost independent of K_D, as in the report); phi "
         f"sign changes {d0['osc']} (K_D 14), {d1['osc']} (134), {d2['osc']} (374); peak u "
         f"{fmt(d0['u_max'], 3)}, {fmt(d1['u_max'], 3)}, {fmt(d2['u_max'], 3)} A.",
         f"With k_xdot = {fmt(kv_alt, 4)}: unstable for K_D = {', '.join(unstable_a) or 'none'}; "
@@ -216,18 +216,18 @@ def study_4_5(ctx: Context) -> Section:
     alt = ctx.gain_alternatives
     ctx.key(f"4.5: K_P 400 / K_D 134 is not the Q = I gain; Q = diag(1, 1, 1, {fmt(alt['qv'], 4)}) gives "
             f"[{', '.join(fmt(k, 4) for k in alt['Kv'])}]; with that xdot gain K_D <= "
-            f"{unstable_a[-1] if unstable_a else 'none'} is unstable (seed: unstable for small K_D).")
+            f"{unstable_a[-1] if unstable_a else 'none'} is unstable (the report: unstable for small K_D).")
     sec.notes = findings + [
         f"With our choice of k_xdot (the 4.2 value {fmt(kv, 4)}) the sweep stays comparable with 4.2-4.4, "
         f"but at K_P = 400 the slow pole sits at {fmt(m_p[i400]['re'], 3)} 1/s, so the 2000 N kick ends "
-        f"{fmt(b['x'], 3)} m away and settles in {settled(b['ts'], b['t_end'])}, against the seed's "
+        f"{fmt(b['x'], 3)} m away and settles in {settled(b['ts'], b['t_end'])}, against the report's "
         "0.8-1 m and 6 s.",
         f"With the heavier k_xdot = {fmt(kv_alt, 4)}: K_D = "
         f"{', '.join(unstable_a) or 'none'} {'is' if len(unstable_a) == 1 else 'are'} unstable "
-        f"(seed: 'unstable when K_D is small'; with k_xdot = {fmt(kv, 4)}: "
+        f"(the report: 'unstable when K_D is small'; with k_xdot = {fmt(kv, 4)}: "
         f"{', '.join(unstable_d) or 'none'}), and K_D = 134 ends {fmt(a1['x'], 3)} m away after "
         f"{settled(a1['ts'], a1['t_end'])} (k_xdot {fmt(kv, 3)}: {fmt(x134, 3)} m). This suggests the "
-        "seed's 4.5 runs used a larger xdot gain than 4.2's, but the seed does not print it.",
+        "report's 4.5 runs used a larger xdot gain than 4.2's, but the report does not print it.",
     ]
     sec.subsections = [p1, p2]
     return sec
@@ -283,15 +283,15 @@ def study_4_6(ctx: Context) -> Section:
     dP_dl = np.mean(np.diff(KP, axis=1))
     dD_dl = np.mean(np.diff(KD, axis=1))
     ctx.key(f"4.6: over I 10-50, l 0.1-0.5: K_P {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)}, K_D "
-            f"{fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} (seed: 360-460 and 50-380).")
+            f"{fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} (the report: 360-460 and 50-380).")
     sec = Section("4.6", "Effect of changing I and l on the control gains")
     sec.setup = (f"LQR (Q = I, R = 1) on the linearisation for I in {fmt(I_vals[0])}-{fmt(I_vals[-1])} "
                  f"kg m^2 and l in {fmt(l_vals[0])}-{fmt(l_vals[-1])} m ({n} x {n} grid), other "
-                 "parameters nominal. The seed does not give its ranges; these bracket the nominal "
+                 "parameters nominal. The report does not give its ranges; these bracket the nominal "
                  "I = 30, l = 0.25.")
     sec.figures = [(name, "K_P and K_D over (I, l): surfaces (top) and contour maps (bottom) "
-                          "(seed Figure 11).")]
-    sec.seed = [
+                          "(the report's Figure 11).")]
+    sec.report_says = [
         "The optimum gains decrease with increasing I and increase with increasing l.",
         "K_P stays between 360 and 460; K_D goes from 50 (high I, low l) to 380 (low I, high l).",
     ]
@@ -308,21 +308,21 @@ def study_4_6(ctx: Context) -> Section:
     def trend(d):
         return "increases" if d > 0 else "decreases"
 
-    seed_p = (360.0, 460.0)
-    seed_d = (50.0, 380.0)
-    overlap_p = max(0.0, min(KP.max(), seed_p[1]) - max(KP.min(), seed_p[0]))
+    report_p = (360.0, 460.0)
+    report_d = (50.0, 380.0)
+    overlap_p = max(0.0, min(KP.max(), report_p[1]) - max(KP.min(), report_p[0]))
     sec.notes = [
         f"Trends: here K_P {trend(dP_dl)} with l and {trend(dP_dI)} with I; K_D "
-        f"{trend(dD_dI)} with I and, on average, {trend(dD_dl)} with l. The seed has both gains "
+        f"{trend(dD_dI)} with I and, on average, {trend(dD_dl)} with l. The report has both gains "
         "decreasing with I and increasing with l, and K_D smallest at high I / low l and largest at "
         f"low I / high l; ours has K_D smallest at {where(KD, np.argmin)} and largest at "
         f"{where(KD, np.argmax)}.",
         f"Ranges: our K_P spans {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)} "
-        + ("(no overlap with the seed's 360-460)" if overlap_p == 0 else
-           f"(overlapping the seed's 360-460 over {fmt(overlap_p, 3)})")
-        + f"; our K_D spans {fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} against the seed's 50-380. "
+        + ("(no overlap with the report's 360-460)" if overlap_p == 0 else
+           f"(overlapping the report's 360-460 over {fmt(overlap_p, 3)})")
+        + f"; our K_D spans {fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} against the report's 50-380. "
         f"Halving K_f gives K_P {fmt(KPf.min(), 3)}-{fmt(KPf.max(), 3)} and K_D {fmt(KDf.min(), 3)}-"
-        f"{fmt(KDf.max(), 3)}. Neither reproduces the seed's mesh, whose model, weights and ranges "
-        "the seed does not state; its 400/134 'optimum' is not the Q = I gain either (4.5).",
+        f"{fmt(KDf.max(), 3)}. Neither reproduces the report's mesh, whose model, weights and ranges "
+        "the report does not state; its 400/134 'optimum' is not the Q = I gain either (4.5).",
     ]
     return sec

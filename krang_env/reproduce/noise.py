@@ -1,4 +1,4 @@
-"""Sections 4.9 and 4.9.1 of the seed: Gaussian noise on the measured phi, and the Kalman filter
+"""Sections 4.9 and 4.9.1 of the report: Gaussian noise on the measured phi, and the Kalman filter
 of eq. 28 that cleans it."""
 
 from __future__ import annotations
@@ -139,14 +139,14 @@ def study_4_9(ctx: Context) -> Section:
     sec.setup = (
         f"K as in 4.2 (no position control), |u| <= 50 A, 2 ms control; white Gaussian noise of the "
         f"given standard deviation added to the measured phi at every control step (`noise_std`). "
-        f"500 N kick at t = 0 unless stated (the seed's 4.9.1 uses 500 N; its 4.9 says the force was "
+        f"500 N kick at t = 0 unless stated (the report's 4.9.1 uses 500 N; its 4.9 says the force was "
         f"'increased to 3000 N' for Figure 20). {seeds} noise seeds per setup; the figures show one. "
         f"'Spread of x' is the standard deviation over seeds of x minus the noise-free x.")
-    sec.figures = [(f18, "2 deg noise over 30 s (seed Figure 18)."),
-                   (f19, "2 and 5 deg over 60 s (seed Figure 19)."),
-                   (f20, "2 deg noise with a 3000 N kick (seed Figure 20)."),
-                   (f21, "20 deg noise (seed Figure 21).")]
-    sec.seed = [
+    sec.figures = [(f18, "2 deg noise over 30 s (the report's Figure 18)."),
+                   (f19, "2 and 5 deg over 60 s (the report's Figure 19)."),
+                   (f20, "2 deg noise with a 3000 N kick (the report's Figure 20)."),
+                   (f21, "20 deg noise (the report's Figure 21).")]
+    sec.report_says = [
         "2 deg: stays stable, but x keeps changing and u changes randomly; everything shows random "
         "oscillations.",
         "Over 60 s x wanders randomly around zero instead of drifting one way; 5 deg is still stable "
@@ -173,7 +173,7 @@ def study_4_9(ctx: Context) -> Section:
     ]
     sec.tables = [table]
     sec.notes = [
-        f"The seed's 'x oscillates around the zero position' is one sample path. Over {seeds} seeds the "
+        f"The report's 'x oscillates around the zero position' is one sample path. Over {seeds} seeds the "
         f"mean final x is {fmt(s2['x_mean_end'], 3)} m (noise-free {fmt(x500[-1], 3)} m) while the "
         + ("spread keeps growing like sqrt(t)" if consistent else "spread keeps growing")
         + ": x has no restoring force, so it does not settle anywhere.",
@@ -225,8 +225,8 @@ def study_4_9_1(ctx: Context) -> Section:
         f"As 4.9 with 2 deg noise and a 500 N kick, {fmt(duration)} s, {seeds} seeds; the controller "
         "uses the Kalman estimate of [phi, phidot] from the filter of eq. 28 (A = [[1, T_s], [0, 1]], "
         "C = I, Q = 1e-3 I, R = I, T_s = 2 ms; `rollout(..., kalman=True)`), x and xdot as measured.")
-    sec.figures = [(fig, "One seed with and without the filter (seed Figure 22).")]
-    sec.seed = ["With the filter the disturbances in the states are much smaller, the wandering of x "
+    sec.figures = [(fig, "One seed with and without the filter (the report's Figure 22).")]
+    sec.report_says = ["With the filter the disturbances in the states are much smaller, the wandering of x "
                 "is much reduced and the disturbance in u is minimised."]
     sec.ours = [
         f"Unfiltered -> filtered (std after 5 s): u {cmp(sr, sk, 'u_std')} A, phi "
@@ -243,7 +243,7 @@ def study_4_9_1(ctx: Context) -> Section:
         "plant itself low-passes the noisy current.",
         f"The x wandering {'shrinks' if sk['x_spread'][duration] < sr['x_spread'][duration] else 'does not shrink'} "
         "with the filter here. x is driven by the low-frequency part of the noise, which the filter "
-        "(a random-walk velocity model with a slow gain, Q/R = 1e-3) passes; the seed's 'much more "
+        "(a random-walk velocity model with a slow gain, Q/R = 1e-3) passes; the report's 'much more "
         "stabilised' x is from one run.",
     ]
     return sec

@@ -1,4 +1,4 @@
-"""Sections 4.1-4.4 of the seed: the uncontrolled swing, impulse responses with and without
+"""Sections 4.1-4.4 of the report: the uncontrolled swing, impulse responses with and without
 current saturation, and the discrete (zero-order-hold) control period."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import krang_env as ke
 
 from krang_env.settling import settling_time
 
-from .common import (DEG, KICK_DURATION, SEED_GAIN_NO_X, SEED_LQR_GAIN, Context, Section, Trace,
+from .common import (DEG, KICK_DURATION, REPORT_GAIN_NO_X, REPORT_LQR_GAIN, Context, Section, Trace,
                      fmt, md_table, multisection, peak, settled, snapshot_strip,
                      state_figure, sweep_colors, traces_from_simulation)
 
@@ -50,9 +50,9 @@ def study_4_1(ctx: Context) -> Section:
     sec = Section("4.1", "Uncontrolled system")
     sec.setup = (f"`simulate(x0=[0, 0.1, 0, 0], {fmt(duration)} s, gains=None)`: u = 0, F = 0, nominal "
                  "parameters of the listing, RK4 with 1 ms substeps.")
-    sec.figures = [(fig1, "States of the uncontrolled system (seed Figure 3)."),
-                   (fig2, "Snapshots at the times phi first passes 0, 45, ..., 315 deg (seed Figure 4).")]
-    sec.seed = [
+    sec.figures = [(fig1, "States of the uncontrolled system (the report's Figure 3)."),
+                   (fig2, "Snapshots at the times phi first passes 0, 45, ..., 315 deg (the report's Figure 4).")]
+    sec.report_says = [
         "The pendulum should oscillate between the extremities shown; the wheel oscillates with it.",
         "The wheel centre drifts in the positive direction over time because energy is lost to "
         "friction, so the first half-cycle dominates the net displacement.",
@@ -71,8 +71,8 @@ def study_4_1(ctx: Context) -> Section:
         f"{fmt(s[:, 2].max())} m) and drifts forward: mean x is {fmt(x_first)} m over the first half "
         f"and {fmt(x_second)} m over the second half; x({fmt(duration)} s) = {fmt(s[-1, 2])} m.",
     ]
-    sec.notes = ["Qualitatively the same as the seed (full swings between near-upright extremes, "
-                 "wheel oscillating and drifting toward +x). The seed gives no numbers to compare."]
+    sec.notes = ["Qualitatively the same as the report (full swings between near-upright extremes, "
+                 "wheel oscillating and drifting toward +x). The report gives no numbers to compare."]
     return sec
 
 
@@ -101,8 +101,8 @@ def _impulse_figure(ctx, sims, title, name):
 
 def study_4_2(ctx: Context) -> Section:
     duration = 15.0 if ctx.quick else 25.0
-    gain_err = float(np.max(np.abs(ctx.K - SEED_LQR_GAIN)))
-    gain_err0 = float(np.max(np.abs(ctx.K0 - SEED_GAIN_NO_X)))
+    gain_err = float(np.max(np.abs(ctx.K - REPORT_LQR_GAIN)))
+    gain_err0 = float(np.max(np.abs(ctx.K0 - REPORT_GAIN_NO_X)))
     sims, metrics, table = _impulse_runs(ctx, None, duration)
     fig1 = _impulse_figure(ctx, sims, "4.2 Impulse responses, K = [-225.87, -70.53, 0, -7.83], "
                            "no saturation (Figure 5)", "fig_4_2_impulse.png")
@@ -119,9 +119,9 @@ def study_4_2(ctx: Context) -> Section:
     sec.setup = (f"LQR on the linearisation with Q = I, R = 1, then the x gain set to 0. Zero initial "
                  f"state, F_ext = F for 0 <= t < 0.1 s, u = -K s every 2 ms (zero-order hold), no "
                  f"current limit, {fmt(duration)} s.")
-    sec.figures = [(fig1, "States and current for 500/2000/3000/9000 N kicks, no saturation (seed Figure 5)."),
-                   (fig2, "Snapshots of the 9000 N run (seed Figure 6).")]
-    sec.seed = [
+    sec.figures = [(fig1, "States and current for 500/2000/3000/9000 N kicks, no saturation (the report's Figure 5)."),
+                   (fig2, "Snapshots of the 9000 N run (the report's Figure 6).")]
+    sec.report_says = [
         "LQR gains K = [-225.8715, -70.5301, -1.0000, -7.8310]; with the x gain zeroed, "
         "K = [-225.8715, -70.5301, 0, -7.8310].",
         "The closed loop is stable; the settling time does not change with the force and is about 10 s.",
@@ -130,8 +130,8 @@ def study_4_2(ctx: Context) -> Section:
     ]
     sec.ours = [
         f"`lqr(*linearize(), I, 1)` gives K = [{', '.join(fmt(k, 7) for k in ctx.K)}]; largest "
-        f"difference from the seed's printed gain: {gain_err:.2e} (the seed prints 4 decimals); with the "
-        f"x gain zeroed, K = [{', '.join(fmt(k, 7) for k in ctx.K0)}], {gain_err0:.2e} from the seed's. "
+        f"difference from the report's printed gain: {gain_err:.2e} (the report prints 4 decimals); with the "
+        f"x gain zeroed, K = [{', '.join(fmt(k, 7) for k in ctx.K0)}], {gain_err0:.2e} from the report's. "
         f"Closed-loop poles: {', '.join(fmt(p.real, 4) + ('%+.4fj' % p.imag if abs(p.imag) > 0 else '') for p in ctx.lqr_poles)}.",
         f"Stable for every force. Settling time (all of phi, phidot, xdot inside 2 % of their peaks): "
         f"{fmt(ts.min(), 4)}-{fmt(ts.max(), 4)} s across the four forces, i.e. independent of F.",
@@ -142,19 +142,19 @@ def study_4_2(ctx: Context) -> Section:
     ]
     sec.tables = [table]
     sec.notes = [
-        f"Settling time: ours is {fmt(ts.mean(), 3)} s with a 2 % band; the seed's 'about 10 s' is an "
+        f"Settling time: ours is {fmt(ts.mean(), 3)} s with a 2 % band; the report's 'about 10 s' is an "
         f"eyeball value. With the x gain zeroed the slowest pole of the (phi, phidot, xdot) loop is "
         f"at -{fmt(_slow_pole(ctx), 3)} 1/s (time constant {fmt(1 / _slow_pole(ctx), 3)} s); it sets "
         f"the slow tail of xdot, and a 2 % band takes about 4 time constants from the peak.",
         f"Peak current at 9000 N is {fmt(abs(metrics[-1]['u']))} A here versus 'as high as 100 A' in the "
-        f"seed; since the system is linear in F for these kicks the ratio is fixed by the gains and the "
-        f"plant. The seed's figure is not available to check how it read its peak.",
+        f"report; since the system is linear in F for these kicks the ratio is fixed by the gains and the "
+        f"plant. The report's figure is not available to check how it read its peak.",
     ]
     ctx.impulse_metrics = metrics
-    ctx.key(f"4.2: LQR (Q = I, R = 1) K = [{', '.join(fmt(k, 7) for k in ctx.K)}] (seed: [-225.8715, "
+    ctx.key(f"4.2: LQR (Q = I, R = 1) K = [{', '.join(fmt(k, 7) for k in ctx.K)}] (the report: [-225.8715, "
             f"-70.5301, -1.0000, -7.8310]); settling {fmt(ts.min(), 3)}-{fmt(ts.max(), 3)} s for every "
-            f"force (seed: about 10 s); peak current {fmt(abs(metrics[-1]['u']), 3)} A at 9000 N "
-            "(seed: about 100 A).")
+            f"force (the report: about 10 s); peak current {fmt(abs(metrics[-1]['u']), 3)} A at 9000 N "
+            "(the report: about 100 A).")
     return sec
 
 
@@ -189,8 +189,8 @@ def study_4_3(ctx: Context) -> Section:
             f"{fmt(lo[0], 4)}-{fmt(hi[0], 4)} N.")
     sec = Section("4.3", "Effect of saturation limits on the control input")
     sec.setup = f"As 4.2 but the current is clipped to [-50, 50] A; {fmt(duration)} s."
-    sec.figures = [(fig, "States and current with the 50 A limit (seed Figure 7).")]
-    sec.seed = ["With |u| < 50 A the settling time grows at 9000 N and the state peaks rise above "
+    sec.figures = [(fig, "States and current with the 50 A limit (the report's Figure 7).")]
+    sec.report_says = ["With |u| < 50 A the settling time grows at 9000 N and the state peaks rise above "
                 "the unsaturated ones."]
     m9, r9 = metrics[-1], ref[-1]
     sec.ours = [
@@ -207,10 +207,10 @@ def study_4_3(ctx: Context) -> Section:
     sec.tables = [table]
     d_ts = m9["ts"] - r9["ts"]
     sec.notes = [
-        f"{'Direction agrees with the seed (higher peaks at 9000 N)' if abs(m9['phi']) > abs(r9['phi']) else 'Unlike the seed, the 9000 N peaks do not rise'}, "
+        f"{'Direction agrees with the report (higher peaks at 9000 N)' if abs(m9['phi']) > abs(r9['phi']) else 'Unlike the report, the 9000 N peaks do not rise'}, "
         f"and the size is small: the current "
         f"is clipped only for {fmt(float(np.sum(np.abs(np.asarray(sims[-1].currents)) >= 50.0 - 1e-9) * 0.002), 3)} s "
-        f"and the settling time changes by {fmt(d_ts, 2)} s. The seed's larger effect is consistent "
+        f"and the settling time changes by {fmt(d_ts, 2)} s. The report's larger effect is consistent "
         f"with its larger unsaturated current (about 100 A at 9000 N versus our "
         f"{fmt(abs(r9['u']), 3)} A)."
     ]
@@ -287,14 +287,14 @@ def study_4_4(ctx: Context) -> Section:
         for ms, s in zip(PERIODS_MS, sims) if ms not in blown}
     ctx.key(f"4.4: sampled loop unstable above T_s = {fmt(ts_crit * 1000, 4)} ms ({fmt(ts_delay * 1000, 3)} ms "
             f"with a one-period delay); simulated falls at {', '.join(f'{m} ms' for m in blown) or 'none'} "
-            "(seed: unstable beyond 200 ms).")
+            "(the report: unstable beyond 200 ms).")
     sec = Section("4.4", "Effect of discretisation of the control input")
     sec.setup = (f"K as in 4.2, 2000 N kick, |u| <= 50 A, zero-order hold with T_s = "
                  f"{', '.join(str(m) for m in PERIODS_MS)} ms, {fmt(duration)} s. The instability "
                  "threshold is found by bisection on the spectral radius of the exactly sampled "
                  "(phi, phidot, xdot) loop (`discretize`).")
-    sec.figures = [(fig, "Responses for control periods 2-500 ms (seed Figure 8).")]
-    sec.seed = ["Up to 50 ms the response matches the continuous one; from 50 to 200 ms overshoots "
+    sec.figures = [(fig, "Responses for control periods 2-500 ms (the report's Figure 8).")]
+    sec.report_says = ["Up to 50 ms the response matches the continuous one; from 50 to 200 ms overshoots "
                 "and peaks grow; beyond 200 ms the system blows up."]
     sec.ours = [
         f"Linear sampled loop: spectral radius crosses 1 at T_s = {fmt(ts_crit * 1000, 4)} ms "
@@ -307,9 +307,9 @@ def study_4_4(ctx: Context) -> Section:
     sec.tables = [md_table(["T_s (ms)", "spectral radius", "peak phi (deg)", "peak u (A)",
                             "x final (m)", "outcome"], rows)]
     sec.notes = [
-        f"The seed puts the limit between 200 and 300 ms ('beyond 200 ms ... blows up'); we find "
+        f"The report puts the limit between 200 and 300 ms ('beyond 200 ms ... blows up'); we find "
         f"{fmt(ts_crit * 1000, 3)} ms, so {'300 ms still recovers here' if 300 in ok_ms else '300 ms already fails here too'}."
-        f" The seed's listing does not show how it discretised u. If the current applied over a "
+        f" The report's listing does not show how it discretised u. If the current applied over a "
         f"period were computed from the previous sample (a one-period delay), the linear threshold "
         f"would drop to {fmt(ts_delay * 1000, 3)} ms.",
     ]
