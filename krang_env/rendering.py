@@ -25,6 +25,7 @@ import functools
 import math
 import numbers
 import os
+import sys
 import types
 
 import numpy as np
@@ -249,6 +250,7 @@ class HumanViewer:
         pygame = self._pygame
         size = (frame.shape[1], frame.shape[0])
         if self._screen is None or self._screen.get_size() != size:
+            _choose_headless_video_driver()
             pygame.display.init()
             self._screen = pygame.display.set_mode(size)
             pygame.display.set_caption(self._title)
@@ -266,6 +268,16 @@ class HumanViewer:
             self._pygame.display.quit()
             self._screen = None
             self._clock = None
+
+
+def _choose_headless_video_driver() -> None:
+    """Without a display (Linux and the BSDs with neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``)
+    no window can open: SDL would probe Wayland, print "error: XDG_RUNTIME_DIR is invalid" and
+    fall back to drawing offscreen. Ask for the offscreen driver directly, unless the user
+    chose a driver (``SDL_VIDEODRIVER``)."""
+    on_desktop_unix = os.name == "posix" and not sys.platform.startswith("darwin")
+    if on_desktop_unix and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
 
 def _layout(

@@ -272,3 +272,21 @@ def test_human_viewer_shows_frames(monkeypatch):
     finally:
         viewer.close()
     viewer.close()
+
+
+def test_human_rendering_is_silent_without_a_display():
+    pytest.importorskip("pygame")
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}
+    env.pop("XDG_RUNTIME_DIR", None)
+    code = (
+        "import gymnasium as gym, krang_env\n"
+        "env = gym.make('KrangBalance-v0', render_mode='human')\n"
+        "env.reset(seed=0)\n"
+        "env.render()\n"
+        "env.close()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert done.stdout == "" and done.stderr == ""
