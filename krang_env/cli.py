@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+from krang_env.extras import install_hint
+
 COMMANDS = {
     "demo": "the report's LQR balancer under a kick, simulated and in the env (default)",
     "bench": "the speed benchmark of a source checkout (benches/bench.py)",
@@ -43,21 +45,30 @@ def main(argv: Optional[list[str]] = None) -> int:
     parser.add_argument("command", nargs="?", default="demo", choices=sorted(COMMANDS))
     parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments of the command")
     ns = parser.parse_args(argv)
-    if ns.command == "demo":
-        from krang_env.demo import main as run_demo
-        return run_demo(ns.args)
-    if ns.command == "bench":
-        return run_bench(ns.args)
-    if ns.command == "evaluate":
-        from krang_env.evaluation import cli as run_evaluate
-        return run_evaluate(ns.args)
     try:
-        from krang_env.reproduce import main as run_reproduce
+        return _run(ns.command, ns.args)
     except ImportError as err:
-        print(f"krang-env reproduce needs matplotlib ({err}); install it with: pip install \"krang-env[plots]\"", file=sys.stderr)
+        hint = install_hint(err, f"krang-env {ns.command}")
+        if hint is None:
+            raise
+        print(hint, file=sys.stderr)
         return 1
-    return run_reproduce(ns.args)
 
+
+def _run(command: str, args: list[str]) -> int:
+    if command == "demo":
+        from krang_env.demo import main as run_demo
+
+        return run_demo(args)
+    if command == "bench":
+        return run_bench(args)
+    if command == "evaluate":
+        from krang_env.evaluation import cli as run_evaluate
+
+        return run_evaluate(args)
+    from krang_env.reproduce import main as run_reproduce
+
+    return run_reproduce(args)
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -31,6 +31,8 @@ import types
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
+from krang_env.extras import install_hint
+
 __all__ = ["PALETTE", "HumanViewer", "render_frame"]
 
 #: RGB colour of each element of a frame; every element has its own colour,
@@ -224,9 +226,7 @@ class HumanViewer:
         try:
             import pygame
         except ImportError as err:
-            raise DependencyNotInstalled(
-                'pygame is not installed, run `pip install "krang-env[human]"`'
-            ) from err
+            raise DependencyNotInstalled(install_hint(err, 'render_mode="human"')) from err
         self._pygame = pygame
         self._title = title
         self._screen = None

@@ -23,3 +23,32 @@ def test_cli_demo_prints_the_summary(capsys):
     assert main(["demo"]) == 0
     out = capsys.readouterr().out
     assert "-225.8715" in out and "-70.5301" in out and "stayed up" in out
+
+
+def _cli_without(module, *args):
+    code = (
+        f"import sys; sys.modules[{module!r}] = None\n"
+        "from krang_env.cli import main\n"
+        f"raise SystemExit(main({list(args)!r}))\n"
+    )
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+
+
+def test_a_missing_optional_dependency_gives_one_line_with_the_install_hint(tmp_path):
+    frame = _cli_without("matplotlib", "demo", "--frame", str(tmp_path / "f.png"))
+    assert frame.returncode == 1
+    assert frame.stderr == (
+        'krang-env demo needs matplotlib, which is not installed; install it with: pip install "krang-env[plots]"\n'
+    )
+    reproduce = _cli_without("scipy", "reproduce", "--out", str(tmp_path))
+    assert reproduce.returncode == 1
+    assert reproduce.stderr == (
+        'krang-env reproduce needs scipy, which is not installed; install it with: pip install "krang-env[plots]"\n'
+    )
+
+
+def test_install_hint_leaves_other_import_errors_alone():
+    from krang_env.extras import install_hint
+
+    assert install_hint(ModuleNotFoundError("no", name="not_an_extra"), "x") is None
+    assert install_hint(ModuleNotFoundError("no", name="pygame.display"), "y").endswith('"krang-env[human]"')

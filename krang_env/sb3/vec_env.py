@@ -11,6 +11,8 @@ import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 
+from krang_env.extras import install_hint
+
 try:
     from stable_baselines3.common.vec_env.base_vec_env import (
         VecEnv,
@@ -19,10 +21,7 @@ try:
         VecEnvStepReturn,
     )
 except ImportError as error:  # pragma: no cover - exercised in a subprocess by the tests
-    raise ImportError(
-        "krang_env.sb3 needs Stable-Baselines3, which is not installed; install it with "
-        '`pip install "krang-env[sb3]"` (or `pip install stable-baselines3`).'
-    ) from error
+    raise ImportError(install_hint(error, "krang_env.sb3"), name=error.name) from error
 
 from krang_env._core import Batch
 from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
