@@ -52,12 +52,12 @@ class HoldPolicy:
 
 def main(argv: Optional[list[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", required=True, help="a model.zip saved by train_sb3.py")
-    parser.add_argument("--action-repeat", type=int, default=10, help="the training run's --action-repeat")
+    parser.add_argument("--model", required=True, help="a model.zip saved by train_sb3.py (required; no default)")
+    parser.add_argument("--action-repeat", type=int, default=10, help="the training run's --action-repeat (default: 10)")
     parser.add_argument("--group", nargs="*", default=None, help="scenario sections, e.g. 4.2 4.9 (default: all)")
-    parser.add_argument("--episodes", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, help="also write the table to this markdown file")
+    parser.add_argument("--episodes", type=int, default=8, help="episodes per scenario (default: 8)")
+    parser.add_argument("--seed", type=int, default=0, help="first seed, as krang-env evaluate's (default: 0)")
+    parser.add_argument("--out", type=Path, help="also write the table to this markdown file (default: print only)")
     args = parser.parse_args(argv)
 
     scenarios = sorted({n for g in args.group for n in names(g)}, key=names().index) if args.group else names()
