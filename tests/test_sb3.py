@@ -293,6 +293,38 @@ def test_set_attr():
     assert env.render().shape == (800, 600, 3)  # two 600x400 frames, tiled one above the other
 
 
+def test_set_attr_keeps_other_attributes_per_env_as_dummy_vec_env_does():
+    env = KrangVecEnv(3, seed=0)
+    env.set_attr("episode_label", "a")
+    env.set_attr("episode_label", "b", indices=[2])
+    assert env.get_attr("episode_label") == ["a", "a", "b"]
+    assert env.env_method("get_wrapper_attr", "episode_label", indices=2) == ["b"]
+    env.env_method("set_wrapper_attr", "episode_label", "c", indices=0)
+    assert env.get_attr("episode_label") == ["c", "a", "b"]
+    env.set_attr("only_here", 1, indices=1)
+    assert env.has_attr("only_here") is False  # not on every env
+    assert env.get_attr("only_here", 1) == [1]
+    with pytest.raises(AttributeError, match="no attribute 'only_here'"):
+        env.get_attr("only_here", 0)
+    for task_name in ("max_current", "action_repeat", "body_mass"):
+        with pytest.raises(AttributeError, match=f"no attribute '{task_name}' to set"):
+            env.set_attr(task_name, 1.0)
+    with pytest.raises(AttributeError, match="read-only"):
+        env.set_attr("state", np.zeros(4), indices=0)
+
+
+def test_env_method_reset_of_several_envs_matches_single_envs():
+    env = KrangVecEnv(3, ENV_ID, seed=0)
+    env.reset()
+    results = env.env_method("reset", seed=7, indices=[0, 2])
+    single = gym.make(ENV_ID)
+    expected, info = single.reset(seed=7)
+    for obs, got in results:
+        np.testing.assert_array_equal(obs, expected)
+        np.testing.assert_array_equal(got["state"], info["state"])
+    np.testing.assert_array_equal(env.get_attr("state", 0)[0], env.get_attr("state", 2)[0])
+
+
 def test_env_method_and_env_is_wrapped():
     env = KrangVecEnv(3, ENV_ID)
     env.seed(10)

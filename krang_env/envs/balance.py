@@ -9,7 +9,8 @@ import numpy as np
 
 from krang_env._core import Batch
 from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
-from krang_env.rendering import HumanViewer, render_frame
+from krang_env.envs.batch_slot import slot_frame, slot_info
+from krang_env.rendering import HumanViewer
 
 
 class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -134,7 +135,6 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         self._batch = Batch(self._config, 1, autoreset="Disabled")
         self.observation_space, self.action_space = single_spaces(self._config)
         self._native_seeded = False
-        self._info: dict[str, Any] = {}
         self._viewer: Optional[HumanViewer] = None
 
     @property
@@ -168,15 +168,13 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
             # The native generator's stream is drawn from np_random, so one seed fixes both.
             self._batch.seed([(0, native_seed(self.np_random))])
             self._native_seeded = True
-        obs, (state, current, force, time) = self._batch.reset(**native)
-        self._info = {"state": state[0], "current": float(current[0]), "force": float(force[0]), "time": float(time[0])}
+        obs, info = self._batch.reset(**native)
         if self.render_mode == "human":
             self.render()
-        return obs[0], dict(self._info)
+        return obs[0], slot_info(info, 0)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self._batch.step_single(action)
-        self._info = info
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
@@ -188,14 +186,7 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
                 'Pass render_mode="rgb_array" or "human" to the constructor.'
             )
             return None
-        params = self._batch.params(0)
-        frame = render_frame(
-            self._batch.state(0),
-            wheel_radius=params.wheel_radius,
-            com_height=params.com_height,
-            force=self._info.get("force", 0.0),
-            time=self._info.get("time", 0.0),
-        )
+        frame = slot_frame(self._batch, 0)
         if self.render_mode == "rgb_array":
             return frame
         if self._viewer is None:

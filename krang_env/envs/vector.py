@@ -6,13 +6,12 @@ import os
 from typing import Any, Optional, Union
 
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from krang_env._core import Batch
-from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
-from krang_env.rendering import render_frame
+from krang_env.envs.batch_slot import slot_frame, slot_seed
+from krang_env.envs.task import build_task_config, check_options, single_spaces
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
 #: short for a second thread to pay for its hand-off.
@@ -106,8 +105,7 @@ class KrangBalanceVectorEnv(VectorEnv):
             seeds = list(seed)
         else:
             raise ValueError(f"seed must be None, an int or a list of {self.num_envs} ints, got {seed!r}")
-        # Each env's stream is drawn from its own np_random, as KrangBalanceEnv draws its own.
-        return [(i, native_seed(seeding.np_random(seeds[i])[0])) for i in indices]
+        return [(i, slot_seed(seeds[i])) for i in indices]
 
     def reset(self, *, seed: Union[int, list, None] = None, options: Optional[dict[str, Any]] = None):
         native = check_options(options, num_envs=self.num_envs)
@@ -152,19 +150,7 @@ class KrangBalanceVectorEnv(VectorEnv):
         """A tuple with one RGB frame per env (like SyncVectorEnv), or None without a mode."""
         if self.render_mode is None:
             return None
-        frames = []
-        for i in range(self.num_envs):
-            params, info = self._batch.params(i), self._batch.last_info(i)
-            frames.append(
-                render_frame(
-                    info["state"],
-                    wheel_radius=params.wheel_radius,
-                    com_height=params.com_height,
-                    force=info["force"],
-                    time=info["time"],
-                )
-            )
-        return tuple(frames)
+        return tuple(slot_frame(self._batch, i) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release: the envs live in one Rust struct freed with this object."""

@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable, Sequence
+import inspect
+from collections.abc import Sequence
 from typing import Any, Optional
 
 import gymnasium
 import numpy as np
-from gymnasium.utils import seeding
 
 from krang_env.extras import install_hint
 
@@ -23,11 +23,11 @@ try:
 except ImportError as error:  # pragma: no cover - exercised in a subprocess by the tests
     raise ImportError(install_hint(error, "krang_env.sb3"), name=error.name) from error
 
-from krang_env._core import Batch
-from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
+from krang_env._core import Batch, KrangParams
+from krang_env.envs.batch_slot import slot_frame, slot_info, slot_seed
+from krang_env.envs.task import build_task_config, check_options, make_task_config, single_spaces
 from krang_env.envs.vector import default_num_threads
 from krang_env.registration import MAX_EPISODE_STEPS
-from krang_env.rendering import render_frame
 
 __all__ = ["KrangVecEnv"]
 
@@ -87,24 +87,22 @@ class KrangVecEnv(VecEnv):
     * Actions must have shape (N,) or (N, 1) and be finite; otherwise :meth:`step_async`
       raises ``ValueError`` and no env moves.
 
-    Attributes (:meth:`get_attr`, one value per env): ``render_mode``, ``params`` (the true
-    plant of the current episode, a ``KrangParams``), ``state`` (true state, float64 (4,)),
-    ``impulse`` (the episode's kick ``(force_N, start_s, duration_s)`` or ``None``),
+    Sub-envs: :meth:`get_attr`, :meth:`set_attr` and :meth:`env_method` act on one view per
+    env, as ``DummyVecEnv``'s act on its envs. A view reads ``render_mode``, ``params`` (the
+    true plant of the current episode, a ``KrangParams``), ``state`` (true state, float64
+    (4,)), ``impulse`` (the episode's kick ``(force_N, start_s, duration_s)`` or ``None``),
     ``last_info``, ``task_config`` (shared), ``max_episode_steps``, ``observation_space`` and
-    ``action_space`` (of one env), ``metadata``, ``spec``. Other names raise
-    ``AttributeError``.
-
-    :meth:`set_attr` accepts only ``render_mode`` (``None`` or ``"rgb_array"``, for all envs
-    at once): the task is one config shared by the whole batch, fixed at construction, so
-    every other attribute raises ``AttributeError`` (build a new ``KrangVecEnv`` to change the
-    task, or fix a plant, start or kick for the next reset with
-    ``set_options({"params": ..., "initial_state": ..., "impulse": ...})``).
-
-    :meth:`env_method` supports ``render``, ``reset`` (``seed``, ``options``: resets only the
-    targeted envs, each with that exact seed as ``Env.reset`` would, and returns their
-    ``(obs, info)``), ``get_wrapper_attr``, ``has_wrapper_attr`` and ``set_wrapper_attr``;
-    other names raise ``AttributeError``. :meth:`env_is_wrapped` is all ``False`` (no
-    Gymnasium wrappers are involved).
+    ``action_space`` (of one env), ``metadata`` and ``spec`` from the batch; those are
+    read-only, and so are the task's and the plant's names (the task is one config shared by
+    the batch, fixed at construction: build a new ``KrangVecEnv`` to change it, or fix a
+    plant, start or kick for the next reset with ``set_options({"params": ...,
+    "initial_state": ..., "impulse": ...})``). Any other attribute set on a view is kept and
+    read back, per env. ``render_mode`` is the batch's: ``set_attr("render_mode", ...)`` sets
+    it (``None`` or ``"rgb_array"``) for all envs at once. A view's methods: ``render()``,
+    ``reset(seed=, options=)`` (resets that env alone, with exactly that seed as
+    ``Env.reset`` would, and returns its ``(obs, info)``), ``get_wrapper_attr``,
+    ``has_wrapper_attr`` and ``set_wrapper_attr``. :meth:`env_is_wrapped` is all ``False``
+    (no Gymnasium wrappers are involved).
     """
 
     def __init__(
@@ -132,7 +130,8 @@ class KrangVecEnv(VecEnv):
         threads = default_num_threads(n) if num_threads is None else num_threads
         self._config = build_task_config("KrangVecEnv", task, max_episode_steps)
         self._batch = Batch(self._config, n, autoreset="SameStep", num_threads=threads)
-        self._render_mode = render_mode
+        self._render_mode = render_mode  # the batch's; SB3's VecEnv reads it through the views
+        self._views = [_EnvView(self, i) for i in range(n)]
         self._native_seeded = np.zeros(n, dtype=bool)
         self._was_reset = False
         self._actions: Optional[np.ndarray] = None
@@ -220,17 +219,11 @@ class KrangVecEnv(VecEnv):
             for i in range(self.num_envs)
         ]
         if final is not None:
-            mask, final_obs, (f_state, f_current, f_force, f_time) = final
+            mask, final_obs, final_info = final
             for i in np.flatnonzero(mask).tolist():
                 # As DummyVecEnv: infos[i] is the ending step's, reset_infos[i] the new one's.
                 self.reset_infos[i] = {key: infos[i][key] for key in _INFO_KEYS}
-                infos[i].update(
-                    state=f_state[i].copy(),
-                    current=float(f_current[i]),
-                    force=float(f_force[i]),
-                    time=float(f_time[i]),
-                    terminal_observation=final_obs[i].copy(),
-                )
+                infos[i].update(slot_info(final_info, i), terminal_observation=final_obs[i].copy())
         return obs, rewards.astype(np.float32), dones, infos
 
     def _reset_envs(
@@ -246,8 +239,7 @@ class KrangVecEnv(VecEnv):
         reseed = []
         for i, seed in zip(indices, seeds):
             if seed is not None or not self._native_seeded[i]:
-                # As KrangBalanceEnv: the native stream is drawn from a np_random of that seed.
-                reseed.append((i, native_seed(seeding.np_random(None if seed is None else int(seed))[0])))
+                reseed.append((i, slot_seed(None if seed is None else int(seed))))
         if reseed:
             self._batch.seed(reseed)
             self._native_seeded[[i for i, _ in reseed]] = True
@@ -263,10 +255,7 @@ class KrangVecEnv(VecEnv):
             for i, kwargs in zip(indices, native_options):
                 rows[i] = self._batch.reset(mask=_mask(n, [i]), **kwargs)
             obs = rows[indices[-1]][0]
-        infos = []
-        for i in indices:
-            state, current, force, time = rows[i][1]
-            infos.append({"state": state[i].copy(), "current": float(current[i]), "force": float(force[i]), "time": float(time[i])})
+        infos = [slot_info(rows[i][1], i) for i in indices]
         self._was_reset = self._was_reset or len(indices) == n
         return obs, infos
 
@@ -290,22 +279,12 @@ class KrangVecEnv(VecEnv):
                 f"The render mode is {self.render_mode}, but this method assumes it is `rgb_array` to obtain images."
             )
             return [None for _ in range(self.num_envs)]
-        return [self._frame(i) for i in range(self.num_envs)]
+        return [slot_frame(self._batch, i) for i in range(self.num_envs)]
 
     def render(self, mode: Optional[str] = None) -> Optional[np.ndarray]:
         """The envs' frames tiled into one RGB image (``VecEnv.render``); ``"human"`` shows it
         with OpenCV, as SB3 does."""
         return super().render(mode=mode)
-
-    def _frame(self, index: int) -> np.ndarray:
-        params, info = self._batch.params(index), self._batch.last_info(index)
-        return render_frame(
-            info["state"],
-            wheel_radius=params.wheel_radius,
-            com_height=params.com_height,
-            force=info["force"],
-            time=info["time"],
-        )
 
     def close(self) -> None:
         """Nothing to release: the envs live in one native struct freed with this object."""
@@ -315,114 +294,168 @@ class KrangVecEnv(VecEnv):
     # Attributes and methods of the "sub-envs"
     # ------------------------------------------------------------------------------------
 
-    def _getters(self) -> dict[str, Callable[[int], Any]]:
-        batch = self._batch
-        return {
-            "render_mode": lambda i: self._render_mode,
-            "params": batch.params,
-            "state": batch.state,
-            "impulse": batch.impulse,
-            "last_info": batch.last_info,
-            "task_config": lambda i: self._config,
-            "max_episode_steps": lambda i: self._config.max_episode_steps,
-            "observation_space": lambda i: self.observation_space,
-            "action_space": lambda i: self.action_space,
-            "metadata": lambda i: copy.deepcopy(_ENV_METADATA),
-            "spec": lambda i: self.spec,
-        }
-
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        out = [int(i) for i in self._get_indices(indices)]
-        bad = [i for i in out if not 0 <= i < self.num_envs]
+    def _target_envs(self, indices: VecEnvIndices) -> list[_EnvView]:
+        """The views of the envs ``indices`` targets (as ``DummyVecEnv._get_target_envs``)."""
+        targets = [int(i) for i in self._get_indices(indices)]
+        bad = [i for i in targets if not 0 <= i < self.num_envs]
         if bad:
-            raise IndexError(f"env indices must be in 0..{self.num_envs}, got {bad}")
-        return out
+            raise IndexError(f"env indices must be in 0..{self.num_envs - 1}, got {bad}")
+        return [self._views[i] for i in targets]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        """One value of ``attr_name`` per targeted env (the names are listed in the class
-        docstring).
+        """One value of ``attr_name`` per targeted env (see the class docstring).
 
         Raises:
             AttributeError: an attribute the envs do not have.
         """
-        getter = self._getters().get(attr_name)
-        if getter is None:
-            raise AttributeError(
-                f"KrangVecEnv envs have no attribute {attr_name!r}; available: {sorted(self._getters())}"
-            )
-        return [getter(i) for i in self._indices(indices)]
+        return [getattr(env, attr_name) for env in self._target_envs(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        """Sets ``render_mode`` (``None`` or ``"rgb_array"``) for all envs; nothing else.
+        """Sets ``attr_name`` to ``value`` on each targeted env (see the class docstring);
+        ``render_mode`` is the batch's, set for all envs at once.
 
         Raises:
-            AttributeError: any other attribute (the batch's task is fixed at construction).
+            AttributeError: a read-only attribute, or a name of the task or the plant.
             ValueError: ``render_mode`` for only some envs, or an unsupported mode.
         """
-        targets = self._indices(indices)
+        targets = self._target_envs(indices)
         if attr_name == "render_mode":
-            if sorted(set(targets)) != list(range(self.num_envs)):
+            if len({env.index for env in targets}) != self.num_envs:
                 raise ValueError("render_mode is shared by the batch: set it for all envs (indices=None)")
-            if value is not None and value not in _ENV_METADATA["render_modes"]:
-                raise ValueError(f"render_mode must be 'rgb_array' or None, got {value!r}")
-            self._render_mode = value
-            self.render_mode = value
-            self.metadata = {
-                **self.metadata,
-                "render_modes": [] if value is None else ["human", "rgb_array"],
-            }
+            self._set_render_mode(value)
             return
-        if attr_name in self._getters():
-            raise AttributeError(
-                f"{attr_name!r} is read-only in KrangVecEnv: the task is one config shared by the "
-                "batch and fixed at construction. Build a new KrangVecEnv with other task "
-                "arguments, or fix the next reset with set_options({'params': ..., "
-                "'initial_state': ..., 'impulse': ...})."
-            )
-        raise AttributeError(
-            f"KrangVecEnv envs have no attribute {attr_name!r} to set; only 'render_mode' can be set"
-        )
+        for env in targets:
+            setattr(env, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
-        """Calls ``render``, ``reset``, ``get_wrapper_attr``, ``has_wrapper_attr`` or
-        ``set_wrapper_attr`` as if on each targeted env; returns one result per env.
+        """Calls ``method_name`` on each targeted env (see the class docstring); returns one
+        result per env.
 
         Raises:
-            AttributeError: any other method name.
+            AttributeError: a method the envs do not have.
         """
-        targets = self._indices(indices)
-        if method_name == "render":
-            if method_args or method_kwargs:
-                raise TypeError("render() takes no arguments")
-            return [self._frame(i) if self.render_mode == "rgb_array" else None for i in targets]
-        if method_name == "reset":
-            return self._env_reset(targets, *method_args, **method_kwargs)
-        if method_name == "get_wrapper_attr":
-            (name,) = method_args
-            return self.get_attr(name, indices=targets)
-        if method_name == "has_wrapper_attr":
-            (name,) = method_args
-            return [name in self._getters() for _ in targets]
-        if method_name == "set_wrapper_attr":
-            name, value = method_args
-            self.set_attr(name, value, indices=targets)
-            return [None for _ in targets]
-        raise AttributeError(
-            f"KrangVecEnv envs have no method {method_name!r}; available: render, reset, "
-            "get_wrapper_attr, has_wrapper_attr, set_wrapper_attr"
-        )
-
-    def _env_reset(self, targets: list[int], *, seed: Optional[int] = None, options: Optional[dict] = None) -> list[Any]:
-        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool)):
-            raise ValueError(f"seed must be None or an int, got {seed!r}")
-        obs, infos = self._reset_envs(targets, [seed] * len(targets), [options] * len(targets))
-        for i, info in zip(targets, infos):
-            self.reset_infos[i] = info
-        return [(obs[i].copy(), info) for i, info in zip(targets, infos)]
+        results = []
+        for env in self._target_envs(indices):
+            method = getattr(env, method_name, None)
+            if not callable(method):
+                raise AttributeError(f"KrangVecEnv envs have no method {method_name!r}")
+            results.append(method(*method_args, **method_kwargs))
+        return results
 
     def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """All ``False``: the envs are native, not Gymnasium envs with wrappers."""
-        return [False for _ in self._indices(indices)]
+        return [False for _ in self._target_envs(indices)]
+
+    def _set_render_mode(self, value: Optional[str]) -> None:
+        if value is not None and value not in _ENV_METADATA["render_modes"]:
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {value!r}")
+        self._render_mode = self.render_mode = value
+        self.metadata = {**self.metadata, "render_modes": [] if value is None else ["human", "rgb_array"]}
+
+
+class _EnvView:
+    """Env ``index`` of a :class:`KrangVecEnv`, as ``get_attr``, ``set_attr`` and
+    ``env_method`` see a sub-env: its attributes read from the native batch, its methods acting
+    on that env alone. Attributes set on it that are neither its own nor the task's are kept,
+    as on any Python env."""
+
+    #: Names of the task and the plant: shared by the batch and fixed at construction.
+    _FIXED = frozenset(KrangParams.fields) | frozenset(inspect.signature(make_task_config).parameters)
+
+    def __init__(self, vec: KrangVecEnv, index: int):
+        object.__setattr__(self, "_vec", vec)
+        object.__setattr__(self, "index", index)
+
+    @property
+    def render_mode(self) -> Optional[str]:
+        return self._vec._render_mode
+
+    @property
+    def params(self) -> KrangParams:
+        """The true plant of the current episode."""
+        return self._vec.batch.params(self.index)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state, float64 (4,)."""
+        return self._vec.batch.state(self.index)
+
+    @property
+    def impulse(self) -> Optional[tuple[float, float, float]]:
+        """The episode's kick ``(force_N, start_s, duration_s)``, or ``None``."""
+        return self._vec.batch.impulse(self.index)
+
+    @property
+    def last_info(self) -> dict[str, Any]:
+        return self._vec.batch.last_info(self.index)
+
+    @property
+    def task_config(self) -> Any:
+        return self._vec.task_config
+
+    @property
+    def max_episode_steps(self) -> Optional[int]:
+        return self._vec.task_config.max_episode_steps
+
+    @property
+    def observation_space(self) -> gymnasium.spaces.Box:
+        return self._vec.observation_space
+
+    @property
+    def action_space(self) -> gymnasium.spaces.Box:
+        return self._vec.action_space
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        return copy.deepcopy(_ENV_METADATA)
+
+    @property
+    def spec(self) -> Optional[gymnasium.envs.registration.EnvSpec]:
+        return self._vec.spec
+
+    def render(self) -> Optional[np.ndarray]:
+        """The env's frame, (H, W, 3) uint8, or ``None`` without ``rgb_array``."""
+        return slot_frame(self._vec.batch, self.index) if self.render_mode == "rgb_array" else None
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets this env alone, with exactly this seed as ``Env.reset`` would; returns its
+        ``(obs, info)`` and updates the VecEnv's ``reset_infos``."""
+        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool)):
+            raise ValueError(f"seed must be None or an int, got {seed!r}")
+        obs, (info,) = self._vec._reset_envs([self.index], [seed], [options])
+        self._vec.reset_infos[self.index] = info
+        return obs[self.index].copy(), info
+
+    def get_wrapper_attr(self, name: str) -> Any:
+        return getattr(self, name)
+
+    def has_wrapper_attr(self, name: str) -> bool:
+        return hasattr(self, name)
+
+    def set_wrapper_attr(self, name: str, value: Any) -> None:
+        if name == "render_mode":
+            raise ValueError("render_mode is shared by the batch: set it with set_attr for all envs")
+        setattr(self, name, value)
+
+    def __getattr__(self, name: str) -> Any:
+        # Only reached for names that are neither properties nor attributes set on the view.
+        raise AttributeError(f"KrangVecEnv envs have no attribute {name!r}")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if isinstance(getattr(type(self), name, None), property) or name == "index":
+            raise AttributeError(
+                f"{name!r} is read-only in KrangVecEnv: it is read from the native batch. Fix a "
+                "plant, start or kick for the next reset with set_options({'params': ..., "
+                "'initial_state': ..., 'impulse': ...})."
+            )
+        if name in self._FIXED:
+            raise AttributeError(
+                f"KrangVecEnv envs have no attribute {name!r} to set: the task and the plant are one "
+                "config shared by the batch and fixed at construction. Build a new KrangVecEnv with "
+                "other task arguments, or fix the next reset's plant with set_options({'params': "
+                "KrangParams(...)})."
+            )
+        object.__setattr__(self, name, value)
 
 
 def _mask(n: int, indices: Sequence[int]) -> list[bool]:

@@ -1,0 +1,48 @@
+"""One env (a slot) of a native :class:`krang_env._core.Batch` as the Python envs see it: its
+native seed from a Gymnasium seed, its info dict, its frame. :class:`KrangBalanceEnv`,
+:class:`KrangBalanceVectorEnv` and the SB3 ``KrangVecEnv`` share these."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+from gymnasium.utils import seeding
+
+from krang_env._core import Batch
+from krang_env.envs.task import native_seed
+from krang_env.rendering import render_frame
+
+__all__ = ["slot_frame", "slot_info", "slot_seed"]
+
+
+def slot_seed(seed: Optional[int]) -> int:
+    """The native seed of an env reset with the Gymnasium seed ``seed`` (``None``: fresh
+    entropy): drawn from the ``np_random`` that seed makes, as :class:`KrangBalanceEnv` draws
+    it from its own, so that one seed fixes both."""
+    return native_seed(seeding.np_random(seed)[0])
+
+
+def slot_info(arrays: tuple[Any, Any, Any, Any], index: int) -> dict[str, Any]:
+    """Env ``index``'s info from the native ``(state, current, force, time)`` arrays: the true
+    ``state`` (float64 (4,), a copy), the applied ``current`` (A), the mean ``force`` over the
+    step (N) and the ``time`` since its episode began (s)."""
+    state, current, force, time = arrays
+    return {
+        "state": state[index].copy(),
+        "current": float(current[index]),
+        "force": float(force[index]),
+        "time": float(time[index]),
+    }
+
+
+def slot_frame(batch: Batch, index: int) -> np.ndarray:
+    """Env ``index``'s RGB frame, (H, W, 3) uint8: its true state, plant, force and time."""
+    params, info = batch.params(index), batch.last_info(index)
+    return render_frame(
+        info["state"],
+        wheel_radius=params.wheel_radius,
+        com_height=params.com_height,
+        force=info["force"],
+        time=info["time"],
+    )
