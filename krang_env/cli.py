@@ -3,15 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import runpy
 import sys
+from pathlib import Path
 from typing import Optional
+
+from krang_env.extras import install_hint
 
 COMMANDS = {
     "demo": "the report's LQR balancer under a kick, simulated and in the env (default)",
-    "bench": "the speed benchmark table (see README)",
+    "bench": "the speed benchmark of a source checkout (benches/bench.py)",
     "evaluate": "evaluate a policy on the report's scenarios",
     "reproduce": "regenerate the report's studies as figures and report.md",
 }
+
+
+def run_bench(args: list[str]) -> int:
+    """Runs benches/bench.py of the checkout the package was installed from (editable installs
+    keep the package in it); the benchmark is not part of the installed package."""
+    script = Path(__file__).resolve().parent.parent / "benches" / "bench.py"
+    if not script.is_file():
+        print(
+            "krang-env bench: the benchmark lives in the source checkout (benches/bench.py), which "
+            "this installation does not come from; clone the repository, `pip install -e .` there "
+            "and run `python benches/bench.py`",
+            file=sys.stderr,
+        )
+        return 2
+    sys.path.insert(0, str(script.parent))  # bench.py imports its sibling modules
+    return runpy.run_path(str(script), run_name="krang_bench")["main"](args)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -25,22 +45,30 @@ def main(argv: Optional[list[str]] = None) -> int:
     parser.add_argument("command", nargs="?", default="demo", choices=sorted(COMMANDS))
     parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments of the command")
     ns = parser.parse_args(argv)
-    if ns.command == "demo":
-        from krang_env.demo import main as run_demo
-        return run_demo(ns.args)
-    if ns.command == "bench":
-        from krang_env.bench import main as run_bench
-        return run_bench(ns.args)
-    if ns.command == "evaluate":
-        from krang_env.evaluation import cli as run_evaluate
-        return run_evaluate(ns.args)
     try:
-        from krang_env.reproduce import main as run_reproduce
+        return _run(ns.command, ns.args)
     except ImportError as err:
-        print(f"krang-env reproduce needs matplotlib ({err}); install it with: pip install \"krang-env[plots]\"", file=sys.stderr)
+        hint = install_hint(err, f"krang-env {ns.command}")
+        if hint is None:
+            raise
+        print(hint, file=sys.stderr)
         return 1
-    return run_reproduce(ns.args)
 
+
+def _run(command: str, args: list[str]) -> int:
+    if command == "demo":
+        from krang_env.demo import main as run_demo
+
+        return run_demo(args)
+    if command == "bench":
+        return run_bench(args)
+    if command == "evaluate":
+        from krang_env.evaluation import cli as run_evaluate
+
+        return run_evaluate(args)
+    from krang_env.reproduce import main as run_reproduce
+
+    return run_reproduce(args)
 
 if __name__ == "__main__":
     raise SystemExit(main())
