@@ -14,6 +14,7 @@ COMMANDS = {
     "demo": "the report's LQR balancer under a kick, simulated and in the env (default)",
     "bench": "the speed benchmark of a source checkout (benches/bench.py)",
     "evaluate": "evaluate a policy on the report's scenarios",
+    "compare": "LQR and LQG against the learned balancers (PPO, SAC, TD3), with tables and plots",
     "reproduce": "regenerate the report's studies as figures and report.md",
 }
 
@@ -66,6 +67,10 @@ def _run(command: str, args: list[str]) -> int:
         from krang_env.evaluation import cli as run_evaluate
 
         return run_evaluate(args)
+    if command == "compare":
+        from krang_env.comparison.cli import main as run_compare
+
+        return run_compare(args)
     from krang_env.reproduce import main as run_reproduce
 
     return run_reproduce(args)

@@ -2,10 +2,12 @@
 
 Every controller runs through the same native vector env, one env per candidate, all
 candidates of a round in one batch: a round tries ``points`` values of the quantity between
-the last bracket's ends, for both signs, and keeps the interval between the largest value that
-survived with every smaller one and the first that did not. Survival is assumed monotonic in
-the magnitude, as bisection must; a controller that survives a larger kick after failing a
-smaller one is credited with the smaller.
+the last bracket's ends, for both signs, and keeps the interval between the first value that
+failed and the one below it. Near its boundary, survival is not monotonic in the kick (LQR
+survives some kicks a few hundred N above one it falls under: saturation and the fall race),
+so the result is "the largest value that survived together with the grid below it", good to a
+few hundred N; a controller that survives a larger kick after failing a smaller one is
+credited with the smaller.
 
 Conventions (as the report's sections 4.3 and 4.7): a kick is a force at the centre of mass
 along the body's normal over the first ``kick_duration`` s, from rest, with the 50 A limit; a
@@ -92,16 +94,14 @@ def survives(
     if impulses is not None and len(impulses) != n:
         raise ValueError(f"impulses must hold one entry per run ({n}), got {len(impulses)}")
     env = _env(n, duration, env_kwargs)
-    options: dict[str, Any] = {}
-    if initial_states is not None:
-        options["initial_state"] = np.asarray(initial_states, dtype=np.float64).reshape(n, 4)
-    obs, _ = env.reset(seed=seed, options=options or None)
+    starts = np.zeros((n, 4)) if initial_states is None else np.asarray(initial_states, dtype=np.float64).reshape(n, 4)
+    obs, _ = env.reset(seed=seed, options={"initial_state": starts})
     if impulses is not None:
         obs = np.array(obs)
         for i, impulse in enumerate(impulses):
             mask = np.zeros(n, dtype=bool)
             mask[i] = True
-            masked = {"reset_mask": mask, "impulse": impulse, **options}
+            masked = {"reset_mask": mask, "impulse": impulse, "initial_state": starts}
             obs[i] = env.reset(options=masked)[0][i]
     fell, _, _ = _policy_loop(policy, env, obs, _steps(env))
     env.close()
@@ -194,7 +194,7 @@ def trajectory(
     """The run of ``policy`` from rest under ``impulse`` for ``duration`` s (kicks otherwise
     off): true states ``(T, 4)`` and applied currents ``(T,)`` after each period."""
     env = _env(1, duration, env_kwargs)
-    obs, info = env.reset(seed=0, options={"impulse": impulse})
+    obs, info = env.reset(seed=0, options={"impulse": impulse, "initial_state": np.zeros(4)})
     fell, states, currents = _policy_loop(policy, env, obs, _steps(env), record=True)
     period = env.task_config.control_period
     env.close()

@@ -19,7 +19,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="krang-env evaluate",
         description="Evaluate a policy on the report's section-4 scenarios and print a markdown table.",
     )
-    parser.add_argument("--policy", default="lqr", help="lqr, lqg, or the path of an SB3 model .zip (default: lqr)")
+    parser.add_argument("--policy", default="lqr", help="lqr, lqg, a shipped learned balancer (ppo, sac, td3), a folder written by baselines/train_sb3.py, or an SB3 model .zip (default: lqr)")
     parser.add_argument(
         "--vecnormalize",
         default=None,

@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -29,17 +30,32 @@ def make_policy(
     vecnormalize: Union[str, os.PathLike, bool, None] = None,
     action_bound: Union[float, str, None] = "auto",
 ) -> Any:
-    """``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
-    :class:`~krang_env.policies.LQGPolicy` (defaults), anything else -> :func:`krang_env.sb3.load_sb3_policy`
-    (with ``vecnormalize`` and ``action_bound``)."""
-    if str(spec).lower() == "lqr":
+    """A policy from its name or path:
+
+    * ``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
+      :class:`~krang_env.policies.LQGPolicy` (defaults);
+    * a shipped learned balancer (``"ppo"``, ``"sac"``, ``"td3"``), a folder written by
+      ``baselines/train_sb3.py``, or a ``model.zip`` with a ``krang.json`` beside it ->
+      :func:`krang_env.policies.load`, which applies the model's own scaling and decision
+      period;
+    * any other SB3 ``.zip`` -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize``
+      and ``action_bound``): a bare model says nothing of its decision period, so it decides
+      every control period.
+    """
+    from krang_env.learned import SETTINGS_FILE, SHIPPED_MODELS, load
+
+    text = os.fspath(spec)
+    if text.lower() == "lqr":
         return LQRPolicy()
-    if str(spec).lower() == "lqg":
+    if text.lower() == "lqg":
         return LQGPolicy()
+    path = Path(text)
+    folder = path if path.is_dir() else path.parent
+    if text.lower() in SHIPPED_MODELS or (folder / SETTINGS_FILE).is_file():
+        return load(text if path.is_dir() or text.lower() in SHIPPED_MODELS else folder)
     from krang_env.sb3.models import load_sb3_policy
 
     return load_sb3_policy(spec, vecnormalize=vecnormalize, action_bound=action_bound)
-
 
 
 class _Tally:

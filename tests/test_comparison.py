@@ -1,0 +1,179 @@
+"""The comparison: its statistics against SciPy, the robustness search against brute force,
+and a smoke run of training and comparing every algorithm."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from krang_env.comparison import (
+    GROUPS,
+    SUITES,
+    Controller,
+    compare,
+    estimate,
+    iqm,
+    largest_kick,
+    largest_tilt,
+    reference_controllers,
+    suite,
+    survives,
+)
+from krang_env.comparison.cli import main as compare_main
+from krang_env.comparison.stats import bootstrap_ci
+from krang_env.policies import LQRPolicy
+from krang_env.scenarios import get
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_iqm_is_scipys_25_percent_trimmed_mean():
+    stats = pytest.importorskip("scipy.stats")
+    rng = np.random.default_rng(1)
+    for n in (4, 5, 17, 100):
+        x = rng.lognormal(size=n)
+        assert iqm(x) == pytest.approx(stats.trim_mean(x, 0.25), rel=1e-12)
+    assert iqm([1.0, 2.0, 3.0, 1000.0]) == 2.5
+
+
+def test_bootstrap_interval_agrees_with_scipy_and_covers_the_estimate():
+    stats = pytest.importorskip("scipy.stats")
+    x = np.random.default_rng(2).normal(3.0, 1.0, size=200)
+    low, high = bootstrap_ci(x, lambda a, axis=-1: np.mean(a, axis=axis))
+    ref = stats.bootstrap((x,), np.mean, method="percentile", n_resamples=4000, random_state=0).confidence_interval
+    # Both are Monte Carlo intervals: they agree to the resampling error, ~2 % of the width.
+    width = ref.high - ref.low
+    assert abs(low - ref.low) < 0.1 * width and abs(high - ref.high) < 0.1 * width
+    assert low < x.mean() < high
+
+
+def test_estimate_of_constant_and_empty_runs():
+    e = estimate([1.0] * 10)
+    assert (e.value, e.low, e.high, e.runs) == (1.0, 1.0, 1.0, 10)
+    assert e.format(".2f") == "1.00 [1.00, 1.00]"
+    empty = estimate([], "iqm")
+    assert empty.runs == 0 and math.isnan(empty.value) and empty.format() == "–"
+    with pytest.raises(ValueError, match="statistic must be"):
+        estimate([1.0], "median")
+
+
+def test_suites_name_real_scenarios_and_model_errors_become_plant_errors():
+    for name in SUITES:
+        groups = suite(name)
+        assert set(groups) <= set(GROUPS)
+        for scenarios in groups.values():
+            for s in scenarios:
+                assert "model_params" not in s.policy_overrides, s.name
+    plant = suite({"g": ["model_body_mass_180pct"]})["g"][0]
+    assert plant.name == "model_body_mass_180pct_as_plant" and plant.reset_options["params"] is not None
+    with pytest.raises(ValueError, match="suite must be one of"):
+        suite("huge")
+    with pytest.raises(KeyError, match="unknown scenario"):
+        suite({"g": ["nope"]})
+
+
+def test_largest_kick_is_the_survival_boundary():
+    """LQR as in the report's section 4.3 scenarios (no position gain) survives the found kick
+    and every kick up to 1 kN below it on a grid, with either sign, and falls 1 kN above it.
+    (Within a few hundred N of the boundary survival is not monotonic in the force.)"""
+    policy = LQRPolicy().with_overrides(**get("impulse_9000N_saturated").policy_overrides)
+    kick = largest_kick(policy, resolution=25.0)
+    assert 11_000 < kick < 14_000
+    below = np.linspace(kick - 1000.0, kick, 9)
+    ok = survives(policy, impulses=[(s * f, 0.0, 0.1) for s in (1, -1) for f in below])
+    assert ok.all()
+    assert not survives(policy, impulses=[(kick + 1000.0, 0.0, 0.1), (-kick - 1000.0, 0.0, 0.1)]).any()
+
+
+def test_largest_tilt_is_the_region_of_attraction():
+    policy = LQRPolicy().with_overrides(**get("tilt_20deg").policy_overrides)
+    tilt = largest_tilt(policy, resolution=1e-3)
+    assert math.radians(26) < tilt < math.radians(28.6)
+    below = np.linspace(tilt - 0.05, tilt, 11)
+    assert survives(policy, initial_states=[(s * t, 0, 0, 0) for s in (1, -1) for t in below]).all()
+    assert not survives(policy, initial_states=[(tilt + 0.01, 0, 0, 0), (-tilt - 0.01, 0, 0, 0)]).any()
+
+
+def test_compare_pools_members_and_writes_tables(tmp_path):
+    lqr = LQRPolicy()
+    controllers = [Controller("twin", "twin a", lqr, 0), Controller("twin", "twin b", lqr, 1), *reference_controllers()]
+    result = compare(controllers, suite={"kicks": ["impulse_2000N_saturated", "tilt_25deg"]}, episodes=3, robustness=False)
+    assert result.families == ("twin", "LQR (Q = I)", "LQG")
+    runs = [r for r in result.runs if r.family == "twin"]
+    assert len(runs) == 2 * 2 * 3
+    success, cost = result.summary("twin", "kicks")
+    lqr_success, lqr_cost = result.summary("LQR (Q = I)", "kicks")
+    # Two members of the same policy pool to the policy's own figures, with twice the runs.
+    assert success.runs == 2 * lqr_success.runs and success.value == lqr_success.value
+    assert cost.value == pytest.approx(lqr_cost.value)
+    paths = result.write(tmp_path)
+    with open(paths["summary"]) as f:
+        rows = list(csv.DictReader(f))
+    assert {r["controller"] for r in rows} == {"twin", "LQR (Q = I)", "LQG"}
+    assert all(math.isfinite(float(r["success_rate"])) for r in rows)
+    assert "| kicks |" in Path(paths["markdown"]).read_text()
+    with pytest.raises(ValueError, match="labels must be unique"):
+        compare([controllers[0], controllers[0]], suite={"g": ["nominal"]})
+
+
+def test_held_reference_for_a_slower_decision_period():
+    refs = reference_controllers([1, 10])
+    assert [c.family for c in refs] == ["LQR (Q = I)", "LQG", "LQR (Q = I, 20 ms)"]
+    assert refs[2].policy.action_repeat == 10 and refs[2].policy.policy.control_period == pytest.approx(0.02)
+
+
+def test_cli_bad_model_and_scenario_are_one_line(capsys):
+    assert compare_main(["--models", "nope", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'nope' is neither a shipped model" in err[0]
+    assert compare_main(["--models", "--scenarios", "zzz", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["krang-env compare: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
+
+
+def _train_script():
+    spec = importlib.util.spec_from_file_location("train_sb3", ROOT / "baselines" / "train_sb3.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys):
+    """A few hundred steps of PPO, SAC and TD3 through baselines/train_sb3.py, then the
+    comparison on two scenarios: every file is written and every number is finite."""
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("yaml")
+    pytest.importorskip("matplotlib")
+    train = _train_script()
+    models = []
+    for algo in ("ppo", "sac", "td3"):
+        out = tmp_path / algo
+        train.main(["--algo", algo, "-n", "600", "--n-envs", "2", "--out", str(out), "--eval-episodes", "2", "--no-progress"])
+        settings = json.loads((out / "krang.json").read_text())
+        assert settings["algo"] == algo and settings["action_repeat"] == 1 and settings["action_scale"] == 50.0
+        assert settings["env_kwargs"]["reward_current_weight"] == 0.1
+        assert len(settings["observation_normalization"]["mean"]) == 4
+        evaluation = json.loads((out / "eval.json").read_text())
+        assert evaluation["LQR"]["success_rate"] == 1.0 and 0.0 <= evaluation["policy"]["success_rate"] <= 1.0
+        models.append(str(out))
+    out = tmp_path / "comparison"
+    status = compare_main(
+        ["--models", *models, "--scenarios", "nominal", "impulse_9000N_saturated", "--episodes", "2", "--out", str(out)]
+    )
+    assert status == 0
+    for name in ("comparison.md", "summary.csv", "runs.csv", "robustness.csv", "success.png", "robustness.png", "kicks.png"):
+        assert (out / name).stat().st_size > 0, name
+    with open(out / "summary.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQG", "PPO", "SAC", "TD3"}
+    assert all(math.isfinite(float(r["success_rate"])) for r in rows)
+    with open(out / "robustness.csv") as f:
+        for row in csv.DictReader(f):
+            assert math.isfinite(float(row["largest_kick_N"])) and math.isfinite(float(row["largest_tilt_rad"]))
+    assert "| nominal |" in capsys.readouterr().out
