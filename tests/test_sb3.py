@@ -400,3 +400,11 @@ def test_vec_normalize_pickles_without_the_native_batch():
     env.reset()
     state = pickle.dumps(env.__getstate__())
     assert len(state) > 0
+
+
+def test_default_episode_limit_is_the_registered_one():
+    """10 s of decisions for every id: 500 steps where each step holds 10 control periods."""
+    assert KrangVecEnv(1, "KrangBalance20ms-v0").task_config.max_episode_steps == 500
+    assert KrangVecEnv(1, "KrangBalance-v0").task_config.max_episode_steps == 5000
+    assert KrangVecEnv(1).task_config.max_episode_steps == 5000
+    assert KrangVecEnv(1, "KrangBalance20ms-v0", max_episode_steps=None).task_config.max_episode_steps is None

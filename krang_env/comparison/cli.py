@@ -13,9 +13,11 @@ from krang_env.comparison.suite import suite as suite_check
 from krang_env.learned import SHIPPED_MODELS, ModelError
 
 
-def parser(prog: str = "krang-env compare", models: Sequence[str] = SHIPPED_MODELS, out: str = "comparison") -> argparse.ArgumentParser:
-    """The command's options; ``models`` and ``out`` are its defaults (``baselines/compare.py``
-    gives its own)."""
+def parser(
+    prog: str = "krang-env compare", models: Sequence[str] = SHIPPED_MODELS, out: str = "comparison", suite: str = "quick"
+) -> argparse.ArgumentParser:
+    """The command's options; ``models``, ``out`` and ``suite`` are its defaults
+    (``baselines/compare.py`` gives its own)."""
     p = argparse.ArgumentParser(
         prog=prog,
         description="Run LQR, LQG and learned balancers over the same seeded scenarios; print a markdown "
@@ -28,7 +30,7 @@ def parser(prog: str = "krang-env compare", models: Sequence[str] = SHIPPED_MODE
         default=list(models),
         help="learned balancers: shipped names (ppo, sac, td3) or folders written by baselines/train_sb3.py",
     )
-    p.add_argument("--suite", choices=sorted(SUITES), default="quick", help="scenario groups: quick (one or two hard cases each) or full")
+    p.add_argument("--suite", choices=sorted(SUITES), default=suite, help="scenario groups: quick (one or two hard cases each) or full")
     p.add_argument(
         "--scenarios", nargs="+", default=None, help="run these scenarios (each its own group) instead of a suite"
     )

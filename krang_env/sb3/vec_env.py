@@ -6,7 +6,7 @@ from __future__ import annotations
 import copy
 import inspect
 from collections.abc import Sequence
-from typing import Any, Optional
+from typing import Any, Literal, Optional, Union
 
 import gymnasium
 import numpy as np
@@ -49,9 +49,10 @@ class KrangVecEnv(VecEnv):
         env_id: a registered Krang id (e.g. ``"KrangBalanceNoisy-v0"``, see
             ``krang_env.registration.VARIANTS``) whose keyword arguments set the task; the
             ``task_kwargs`` given here override them. ``None``: the nominal task.
-        max_episode_steps: truncation after this many steps (5000 = 10 s at the 2 ms control
-            period, as the registered ids); ``None``: never truncate. It counts env steps
-            (decisions): a 10 s episode at ``action_repeat=10`` is 500.
+        max_episode_steps: truncation after this many steps; ``None``: never truncate. It
+            counts env steps (decisions): a 10 s episode is 5000 at the 2 ms control period
+            and 500 at ``action_repeat=10``. Default: the registered limit of ``env_id``
+            (10 s for every Krang id), else 5000.
         num_threads: threads a step may use; ``None``: one per 4096 envs, up to the core
             count. Results never depend on it.
         render_mode: ``"rgb_array"`` or ``None``.
@@ -110,7 +111,7 @@ class KrangVecEnv(VecEnv):
         n_envs: int = 1,
         env_id: Optional[str] = None,
         *,
-        max_episode_steps: Optional[int] = MAX_EPISODE_STEPS,
+        max_episode_steps: Union[int, None, Literal["registered"]] = "registered",
         num_threads: Optional[int] = None,
         render_mode: Optional[str] = None,
         seed: Optional[int] = None,
@@ -127,6 +128,8 @@ class KrangVecEnv(VecEnv):
             self.spec = _krang_spec(env_id)
             task = {k: copy.deepcopy(v) for k, v in self.spec.kwargs.items() if k != "render_mode"}
         task.update(task_kwargs)
+        if max_episode_steps == "registered":
+            max_episode_steps = self.spec.max_episode_steps if self.spec is not None else MAX_EPISODE_STEPS
         threads = default_num_threads(n) if num_threads is None else num_threads
         self._config = build_task_config("KrangVecEnv", task, max_episode_steps)
         self._batch = Batch(self._config, n, autoreset="SameStep", num_threads=threads)
