@@ -13,10 +13,11 @@ throughout:
 * Linear state feedback is ``u = -K s`` (python-control convention), ``K`` of shape (1, 4).
 * SI units everywhere: rad, m, s, kg, A, N.
 
-Every invalid argument raises ``ValueError`` whose message names the argument. An argument
-that cannot be converted at all (a string for a number, a list for a tuple) raises PyO3's
-``TypeError`` (or ``ValueError`` for a tuple of the wrong length), naming the argument in the
-exception's notes (``while processing 'impulse'``).
+Errors follow one mapping: an invalid value raises ``ValueError`` whose message names the
+argument and its valid range; an argument of the wrong type (a string for a number, a bool
+for a count) raises ``TypeError`` naming the argument; a numerical procedure that fails on the
+problem given (a Riccati solve, a matrix exponential) raises :class:`NumericalError`, a
+``ValueError``.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "NumericalError",
     "KrangParams",
     "Simulation",
     "dynamics",
@@ -52,8 +54,13 @@ __all__ = [
 ]
 
 # ----------------------------------------------------------------------------------------------
-# Constants
+# Constants and errors
 # ----------------------------------------------------------------------------------------------
+
+class NumericalError(ValueError):
+    """A numerical procedure of the core (a Riccati solve, a matrix inverse or exponential)
+    failed on the problem given. A ValueError: the problem posed was one the core cannot
+    solve."""
 
 DEFAULT_CONTROL_PERIOD: Final[float]
 """Control period ``T_s``, s: 0.002 (report section 4.4, "currently 2 ms")."""
@@ -470,88 +477,87 @@ class KalmanBank:
 # Environment core
 # ----------------------------------------------------------------------------------------------
 
-class _KickSpec(TypedDict, total=False):
-    """The ``kick`` argument of :class:`TaskConfig` (a dict; only these keys; missing keys take
-    the defaults shown)."""
-
-    probability: float
-    """Probability that an episode has a kick, in [0, 1]; default 1.0."""
-    magnitude: tuple[float, float]
-    """Uniform range ``(low, high)`` of the force magnitude, N, ``0 <= low <= high``; default
-    ``(0.0, 2000.0)``."""
-    start: tuple[float, float]
-    """Uniform range ``(low, high)`` of the start time, s, ``0 <= low <= high``; default
-    ``(1.0, 8.0)``."""
-    duration: float
-    """Duration, s, >= 0; default 0.1."""
-    random_sign: bool
-    """Whether the sign is drawn at random (else positive); default True."""
-
-_InfoArrays: TypeAlias = tuple[
-    NDArray[np.float64],  # true states [phi, phidot, x, xdot], (N, 4)
-    NDArray[np.float64],  # applied current over the last period, A, (N,) (0 after a reset)
-    NDArray[np.float64],  # mean external force over the last period, N, (N,) (0 after a reset)
-    NDArray[np.float64],  # time since the episode started, s, (N,)
-]
-
-@final
 class TaskConfig:
     """The task shared by every env of a :class:`Batch` (immutable; keyword-only arguments).
 
+    The keywords are exactly the task arguments of ``krang_env.KrangBalanceEnv`` (plus
+    ``max_episode_steps``); :meth:`defaults` gives every default, and each argument reads back
+    as a property of the same name. Every value is checked here, once, for every front end.
+
     Args:
         params: nominal plant; ``None`` for the defaults.
-        control_period: ``T_s``, s, > 0.
-        max_substep: longest RK4 substep, s, > 0.
-        max_current: current limit, A, > 0; ``None``: no saturation.
-        phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0.
+        control_period: ``T_s``, s, > 0 (default :data:`DEFAULT_CONTROL_PERIOD`).
+        max_substep: longest RK4 substep, s, > 0 (default :data:`DEFAULT_MAX_SUBSTEP`).
+        max_current: current limit, A, > 0; ``None``: no saturation (default
+            :data:`DEFAULT_MAX_CURRENT`).
+        phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0 (default
+            :data:`DEFAULT_PHI_LIMIT`).
         x_limit: an episode terminates when ``|x| > x_limit``, m, > 0; ``None``: never.
         max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
             never.
         action_repeat: control periods each env step holds the commanded current for, an int
             >= 1. The step's reward is the sum over those periods; termination is checked
-            after every period and the step stops at the first that terminates; the
-            observation is measured (and its noise drawn) once, at the end of the step.
+            after every period and the step stops at the first that terminates; kicks act as
+            if the current were commanded every period; the observation is measured (and its
+            noise drawn) once, at the end of the step.
         initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
-            rad/s, m, m/s), >= 0; default ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
+            rad/s, m, m/s), >= 0; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
         noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
-            >= 0; default zeros (section 4.9).
+            >= 0; ``None``: zeros (section 4.9).
         phi_bias: constant error added to the measured ``phi``, rad (section 4.8.4).
-        kick: a random kick per episode (see ``_KickSpec``); ``None``: no kicks.
-        randomization: ``{field: (low, high)}``: the true value of a :class:`KrangParams` field
+        kick_probability: chance of a kick per episode, in [0, 1]; 0 disables kicks.
+        kick_magnitude: uniform range ``(low, high)`` of the kick force magnitude, N,
+            ``0 <= low <= high``; the sign is drawn at random.
+        kick_start: uniform range ``(low, high)`` of the kick start time, s, ``0 <= low <= high``.
+        kick_duration: kick length, s, >= 0.
+        param_ranges: ``{field: (low, high)}``: the true value of a :class:`KrangParams` field
             is the nominal one times a factor drawn uniformly from ``[low, high]`` each episode,
             ``0 < low <= high`` (section 4.8).
-        reward_state_weights: diagonal of ``Q`` (4,), >= 0; default ones.
+        reward_state_weights: diagonal of ``Q`` (4,), >= 0; ``None``: ones.
         reward_current_weight: ``R``, per A^2, >= 0.
         reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
             = 2500.
 
-    The per-step reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
+    The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
     Raises:
         ValueError: an invalid value (the message names the argument and its valid range).
-        TypeError: an argument of the wrong type (the message names it).
+        TypeError: an argument of the wrong type, or an unknown keyword (the message names it).
     """
 
     def __new__(
         cls,
         *,
         params: KrangParams | None = None,
-        control_period: float = 0.002,
-        max_substep: float = 0.001,
-        max_current: float | None = 50.0,
-        phi_limit: float = 0.5,
+        control_period: float = ...,
+        max_substep: float = ...,
+        max_current: float | None = ...,
+        phi_limit: float = ...,
         x_limit: float | None = None,
         max_episode_steps: int | None = None,
-        action_repeat: int = 1,
+        action_repeat: int = ...,
         initial_state_range: ArrayLike | None = None,
         noise_std: ArrayLike | None = None,
-        phi_bias: float = 0.0,
-        kick: _KickSpec | None = None,
-        randomization: dict[str, tuple[float, float]] | None = None,
+        phi_bias: float = ...,
+        kick_probability: float = ...,
+        kick_magnitude: tuple[float, float] = ...,
+        kick_start: tuple[float, float] = ...,
+        kick_duration: float = ...,
+        param_ranges: dict[str, tuple[float, float]] | None = None,
         reward_state_weights: ArrayLike | None = None,
-        reward_current_weight: float = 1.0,
-        reward_cost_scale: float = 2500.0,
+        reward_current_weight: float = ...,
+        reward_cost_scale: float = ...,
     ) -> Self: ...
+    @staticmethod
+    def argument_names() -> list[str]:
+        """The names of the task arguments (the constructor's keywords), in order."""
+    @staticmethod
+    def defaults() -> dict[str, Any]:
+        """The default of every task argument, as a dict keyed by the argument names."""
+    def to_dict(self) -> dict[str, Any]:
+        """Every task argument of this config, as a dict keyed by the argument names: passed
+        back as keywords, it builds an equal config."""
+    def __eq__(self, other: object) -> bool: ...
     @property
     def params(self) -> KrangParams:
         """The nominal plant."""
@@ -559,17 +565,56 @@ class TaskConfig:
     def control_period(self) -> float:
         """Control period ``T_s``, s."""
     @property
+    def max_substep(self) -> float:
+        """Longest RK4 substep, s."""
+    @property
     def max_current(self) -> float | None:
         """Current limit, A, or ``None``."""
     @property
     def phi_limit(self) -> float:
         """Termination tilt, rad."""
     @property
+    def x_limit(self) -> float | None:
+        """Termination distance, m, or ``None``."""
+    @property
     def max_episode_steps(self) -> int | None:
-        """Truncation step count, or ``None``."""
+        """Truncation step count (env steps), or ``None``."""
     @property
     def action_repeat(self) -> int:
         """Control periods each env step holds the commanded current for."""
+    @property
+    def initial_state_range(self) -> list[float]:
+        """Half-widths of the uniform starting state ``[phi, phidot, x, xdot]``."""
+    @property
+    def noise_std(self) -> list[float]:
+        """Standard deviations of the measurement noise per state component."""
+    @property
+    def phi_bias(self) -> float:
+        """Constant error added to the measured phi, rad."""
+    @property
+    def kick_probability(self) -> float:
+        """Chance of a kick per episode."""
+    @property
+    def kick_magnitude(self) -> tuple[float, float]:
+        """Range of the kick force magnitude, N."""
+    @property
+    def kick_start(self) -> tuple[float, float]:
+        """Range of the kick start time, s."""
+    @property
+    def kick_duration(self) -> float:
+        """Kick duration, s."""
+    @property
+    def param_ranges(self) -> dict[str, tuple[float, float]]:
+        """``{field: (low, high)}`` factors on the true plant per episode."""
+    @property
+    def reward_state_weights(self) -> list[float]:
+        """Diagonal of Q in the reward, per state component."""
+    @property
+    def reward_current_weight(self) -> float:
+        """R in the reward, per A^2."""
+    @property
+    def reward_cost_scale(self) -> float:
+        """Cost at which the reward reaches 0."""
 
 @final
 class Batch:
@@ -661,6 +706,13 @@ class Batch:
 
         Raises:
             ValueError: ``actions`` of the wrong shape or non-finite; no env moves then.
+        """
+    def check_actions(self, actions: ArrayLike) -> NDArray[np.float64]:
+        """Checks ``actions`` as :meth:`step` does (shape (N,) or (N, 1), numbers, finite)
+        without stepping; returns them as float64 (N,).
+
+        Raises:
+            ValueError: wrong shape, not numbers, or not finite.
         """
     def step_single(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one finite current, A,

@@ -22,25 +22,24 @@ float32.
 
 from __future__ import annotations
 
-import math
 from typing import Any, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from krang_env._core import KalmanBank, KrangParams, discretize, dlqr, linearize, lqr
+from krang_env._core import (
+    DEFAULT_CONTROL_PERIOD,
+    DEFAULT_MAX_CURRENT,
+    KalmanBank,
+    KrangParams,
+    TaskConfig,
+    discretize,
+    dlqr,
+    linearize,
+    lqr,
+)
 
 __all__ = ["LQGPolicy", "LQRPolicy"]
-
-
-def _positive(name: str, value: Any) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(number) or number <= 0.0:
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return number
 
 
 def _weights(name: str, value: Optional[ArrayLike], size: int) -> NDArray[np.float64]:
@@ -100,20 +99,22 @@ class LQRPolicy:
         params: Optional[KrangParams] = None,
         Q: Optional[ArrayLike] = None,
         R: Optional[ArrayLike] = None,
-        control_period: float = 0.002,
+        control_period: float = DEFAULT_CONTROL_PERIOD,
         discrete: bool = True,
         position_control: bool = True,
         model_params: Optional[KrangParams] = None,
-        max_current: Optional[float] = 50.0,
+        max_current: Optional[float] = DEFAULT_MAX_CURRENT,
     ):
         self.params = _params("params", params)
         self.model_params = _params("model_params", model_params)
         self.Q = _weights("Q", Q, 4)
         self.R = _weights("R", R, 1)
-        self.control_period = _positive("control_period", control_period)
+        # The task's own checks (and messages) for the two arguments the policy shares with it.
+        task = TaskConfig(control_period=control_period, max_current=max_current)
+        self.control_period = task.control_period
         self.discrete = bool(discrete)
         self.position_control = bool(position_control)
-        self.max_current = None if max_current is None else _positive("max_current", max_current)
+        self.max_current = task.max_current
         self._init_kwargs: dict[str, Any] = {
             "params": params,
             "Q": Q,
@@ -264,11 +265,11 @@ class LQGPolicy(LQRPolicy):
         params: Optional[KrangParams] = None,
         Q: Optional[ArrayLike] = None,
         R: Optional[ArrayLike] = None,
-        control_period: float = 0.002,
+        control_period: float = DEFAULT_CONTROL_PERIOD,
         discrete: bool = True,
         position_control: bool = True,
         model_params: Optional[KrangParams] = None,
-        max_current: Optional[float] = 50.0,
+        max_current: Optional[float] = DEFAULT_MAX_CURRENT,
         sample_time: Optional[float] = None,
         process_noise: Optional[ArrayLike] = None,
         measurement_noise: Optional[ArrayLike] = None,
@@ -286,10 +287,10 @@ class LQGPolicy(LQRPolicy):
         self._init_kwargs.update(
             sample_time=sample_time, process_noise=process_noise, measurement_noise=measurement_noise
         )
-        self.sample_time = self.control_period if sample_time is None else _positive("sample_time", sample_time)
+        self.sample_time = self.control_period if sample_time is None else sample_time
         self.process_noise = None if process_noise is None else _weights("process_noise", process_noise, 2)
         self.measurement_noise = None if measurement_noise is None else _weights("measurement_noise", measurement_noise, 2)
-        # Fail now, not at the first predict, on covariances the filter rejects.
+        # Fail now, not at the first predict, on a sample time or covariances the filter rejects.
         KalmanBank(1, self.sample_time, self.process_noise, self.measurement_noise)
         self._bank: Optional[KalmanBank] = None
         self.estimates: Optional[NDArray[np.float64]] = None

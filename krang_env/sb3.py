@@ -200,17 +200,7 @@ class KrangVecEnv(VecEnv):
             ValueError: wrong shape, not numbers, or not finite; nothing changes then.
         """
         self._actions = None
-        n = self.num_envs
-        try:
-            commands = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be numbers (currents in A) of shape ({n},) or ({n}, 1), got {actions!r}") from None
-        if commands.shape not in ((n,), (n, 1)):
-            raise ValueError(f"actions must have shape ({n},) or ({n}, 1), got {commands.shape}")
-        if not np.all(np.isfinite(commands)):
-            bad = int(np.flatnonzero(~np.isfinite(commands.reshape(n)))[0])
-            raise ValueError(f"actions must be finite currents in A; env {bad} got {commands.reshape(n)[bad]}")
-        self._actions = np.ascontiguousarray(commands.reshape(n))
+        self._actions = self._batch.check_actions(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Steps every env one control period with the actions of :meth:`step_async`."""

@@ -37,15 +37,14 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import inspect
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional
 
 from gymnasium.vector import AutoresetMode
 
-from krang_env._core import KrangParams
-from krang_env.envs.task import make_task_config
+from krang_env._core import KrangParams, TaskConfig
+from krang_env.envs.task import TASK_ARGUMENTS
 from krang_env.envs.vector import KrangBalanceVectorEnv
 
 __all__ = [
@@ -79,7 +78,9 @@ STUDIES: dict[str, str] = {
     "4.9.1": "Kalman filtering of the noisy phi",
 }
 
-_TASK_KWARGS = frozenset(inspect.signature(make_task_config).parameters) - {"max_episode_steps"}
+_TASK_KWARGS = frozenset(TASK_ARGUMENTS)
+#: The task's defaults, as the core sets them.
+_TASK_DEFAULTS = TaskConfig.defaults()
 _RESET_KEYS = frozenset({"initial_state", "impulse", "params"})
 
 
@@ -149,12 +150,12 @@ class Scenario:
     @property
     def control_period(self) -> float:
         """The env's control period, s."""
-        return float(self.env_kwargs.get("control_period", 0.002))
+        return float(self.env_kwargs.get("control_period", _TASK_DEFAULTS["control_period"]))
 
     @property
     def max_current(self) -> Optional[float]:
         """The env's current limit, A, or ``None``."""
-        return self.env_kwargs.get("max_current", 50.0)
+        return self.env_kwargs.get("max_current", _TASK_DEFAULTS["max_current"])
 
     @property
     def max_episode_steps(self) -> int:

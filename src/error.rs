@@ -17,6 +17,9 @@ pub enum KrangError {
     /// A numerical procedure (Riccati solver, matrix inverse, ...) did not succeed.
     #[error("{0}")]
     Numerical(String),
+    /// Something the core needs from the system (threads) could not be had.
+    #[error("{0}")]
+    Resource(String),
 }
 
 impl KrangError {

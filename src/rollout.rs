@@ -198,7 +198,7 @@ pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> 
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(num_threads)
             .build()
-            .map_err(|e| KrangError::Numerical(format!("could not start {num_threads} threads: {e}")))?;
+            .map_err(|e| KrangError::Resource(format!("could not start {num_threads} threads: {e}")))?;
         pool.install(|| groups.into_par_iter().with_min_len(2).try_for_each(run))?;
     }
     Ok(result)

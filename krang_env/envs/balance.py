@@ -86,6 +86,10 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Arguments
 
+    The task arguments are the keywords of the core's `krang_env.TaskConfig`, which checks
+    them (a `ValueError` naming the argument and its valid range, a `TypeError` for a wrong
+    type) and owns their defaults: `krang_env.TaskConfig.defaults()`.
+
     | Argument              | Type               | Default          | Meaning |
     |-----------------------|--------------------|------------------|---------|
     | `render_mode`         | str or None        | None             | "rgb_array" or "human" |

@@ -38,7 +38,7 @@ impl Batch {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(num_threads)
                 .build()
-                .map_err(|e| KrangError::Numerical(format!("could not start {num_threads} threads: {e}")))?;
+                .map_err(|e| KrangError::Resource(format!("could not start {num_threads} threads: {e}")))?;
             Some(pool)
         } else {
             None
@@ -121,11 +121,8 @@ impl Batch {
     /// transitions are in [`EnvSlot::final_transition`]). The commands and the output sizes
     /// are checked before any env moves.
     pub fn step(&mut self, commands: &[f64], out: StepOutputs<'_>) -> Result<usize> {
-        self.check_len("actions", commands.len())?;
+        self.check_commands(commands)?;
         self.check_len("outputs", out.len())?;
-        if let Some((i, bad)) = commands.iter().enumerate().find(|(_, c)| !c.is_finite()) {
-            return Err(KrangError::invalid("actions", format!("must be finite currents in A; env {i} got {bad}")));
-        }
         let task = Task { config: &self.config, mode: self.autoreset };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -136,6 +133,15 @@ impl Batch {
             }
             _ => task.step_range(&mut self.slots, caches, commands, out, false),
         })
+    }
+
+    /// Checks commanded currents as [`Batch::step`] does: one per env, all finite.
+    pub fn check_commands(&self, commands: &[f64]) -> Result<()> {
+        self.check_len("actions", commands.len())?;
+        if let Some((i, bad)) = commands.iter().enumerate().find(|(_, c)| !c.is_finite()) {
+            return Err(KrangError::invalid("actions", format!("must be finite currents in A; env {i} got {bad}")));
+        }
+        Ok(())
     }
 
     fn check_len(&self, name: &str, len: usize) -> Result<()> {

@@ -1,57 +1,87 @@
-//! Scalar arguments extracted strictly: Python's `bool` is an `int` subclass and NumPy scalars
-//! are not `float`s, so the plain conversions would let `True` through as 1 and turn an
-//! overflowing integer into an `OverflowError`. Wrong types are a `TypeError` (pyo3 prefixes
-//! the argument's name); the ranges are checked by the core.
+//! Arguments extracted strictly and reported by name. Python's `bool` is an `int` subclass and
+//! NumPy scalars are not `float`s, so the plain conversions would let `True` through as 1 and
+//! turn an overflowing integer into an `OverflowError`; and PyO3 names a failed argument only
+//! in an exception note, which Python < 3.11 drops. So an [`Arg`] never fails to extract: it
+//! keeps the value or the reason it is none, and [`Arg::get`] raises a `TypeError` that names
+//! the argument. The ranges are the core's to check.
 
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyInt};
+use pyo3::types::{PyBool, PyInt, PyString};
 
-fn type_name(obj: &Bound<'_, PyAny>) -> String {
+/// The name of `obj`'s type, for error messages.
+pub fn type_name(obj: &Bound<'_, PyAny>) -> String {
     obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
 }
 
-/// A real number: a Python or NumPy int or float, never a bool.
-#[derive(Debug, Clone, Copy)]
-pub struct Real(pub f64);
+/// A value parsed strictly from a Python object, or a description of what it must be.
+pub trait Strict: Sized {
+    /// The value of `obj`, or the end of the sentence "`name` …" saying what it must be.
+    fn parse(obj: &Bound<'_, PyAny>) -> Result<Self, String>;
+}
 
-impl<'a, 'py> FromPyObject<'a, 'py> for Real {
+/// An argument as given: its value, or why it is not one, raised by [`Arg::get`].
+#[derive(Debug, Clone)]
+pub struct Arg<T>(Result<T, String>);
+
+impl<T> Arg<T> {
+    /// An argument holding `value` (a default).
+    pub fn of(value: T) -> Self {
+        Arg(Ok(value))
+    }
+
+    /// The value, or a `TypeError` naming the argument `name`.
+    pub fn get(self, name: &str) -> PyResult<T> {
+        self.0.map_err(|why| PyTypeError::new_err(format!("{name} {why}")))
+    }
+}
+
+impl<'a, 'py, T: Strict> FromPyObject<'a, 'py> for Arg<T> {
     type Error = PyErr;
 
     fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
-        let obj = obj.to_owned();
+        Ok(Arg(T::parse(&obj.to_owned())))
+    }
+}
+
+/// A real number: a Python or NumPy int or float, never a bool.
+impl Strict for f64 {
+    fn parse(obj: &Bound<'_, PyAny>) -> Result<Self, String> {
         if obj.is_instance_of::<PyBool>() {
-            return Err(PyTypeError::new_err(format!("must be a real number, got {obj}")));
+            return Err(format!("must be a real number, got {obj}"));
         }
-        obj.extract::<f64>()
-            .map(Real)
-            .map_err(|_| PyTypeError::new_err(format!("must be a real number, got {}", type_name(&obj))))
+        obj.extract::<f64>().map_err(|_| format!("must be a real number, got {}", type_name(obj)))
     }
 }
 
 /// An integer: a Python or NumPy int, never a bool or a float. Integers beyond `i64`
 /// saturate, so that the core's range check (not an `OverflowError`) reports them.
-#[derive(Debug, Clone, Copy)]
-pub struct Count(pub i64);
-
-impl<'a, 'py> FromPyObject<'a, 'py> for Count {
-    type Error = PyErr;
-
-    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
-        let obj = obj.to_owned();
-        let not_an_int = || PyTypeError::new_err(format!("must be an int, got {}", type_name(&obj)));
+impl Strict for i64 {
+    fn parse(obj: &Bound<'_, PyAny>) -> Result<Self, String> {
         if obj.is_instance_of::<PyBool>() {
-            return Err(PyTypeError::new_err(format!("must be an int, got {obj}")));
+            return Err(format!("must be an int, got {obj}"));
         }
+        let not_an_int = || format!("must be an int, got {}", type_name(obj));
         // `__index__` is what makes a NumPy integer an int; floats and strings lack it.
         let index = obj.call_method0("__index__").map_err(|_| not_an_int())?;
         let index = index.cast_into::<PyInt>().map_err(|_| not_an_int())?;
-        match index.extract::<i64>() {
-            Ok(value) => Ok(Count(value)),
-            Err(_) => {
-                let negative = index.lt(0).unwrap_or(false);
-                Ok(Count(if negative { i64::MIN } else { i64::MAX }))
+        Ok(index.extract::<i64>().unwrap_or_else(|_| if index.lt(0).unwrap_or(false) { i64::MIN } else { i64::MAX }))
+    }
+}
+
+/// A `(low, high)` pair of real numbers: any sequence of exactly two but a string.
+impl Strict for (f64, f64) {
+    fn parse(obj: &Bound<'_, PyAny>) -> Result<Self, String> {
+        let not_a_pair = || format!("must be a (low, high) pair of numbers, got {obj}");
+        if obj.is_instance_of::<PyString>() {
+            return Err(not_a_pair());
+        }
+        let items: Vec<Bound<'_, PyAny>> = obj.try_iter().and_then(|it| it.collect()).map_err(|_| not_a_pair())?;
+        match items.as_slice() {
+            [low, high] => {
+                Ok((f64::parse(low).map_err(|_| not_a_pair())?, f64::parse(high).map_err(|_| not_a_pair())?))
             }
+            _ => Err(not_a_pair()),
         }
     }
 }

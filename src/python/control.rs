@@ -6,7 +6,6 @@ use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 
 use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
-use super::to_py_err;
 use crate::control::LqrSolution;
 use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::kalman_bank::KalmanBank;
@@ -35,7 +34,7 @@ fn lqr_py<'py>(
     R: ArrayArg<'py>,
 ) -> PyResult<LqrOut<'py>> {
     let [a, b, q, r] = lq_args(&A, &B, &Q, &R)?;
-    let solution = py.detach(|| crate::control::lqr(&a, &b, &q, &r)).map_err(to_py_err)?;
+    let solution = py.detach(|| crate::control::lqr(&a, &b, &q, &r))?;
     Ok(lqr_out(py, solution))
 }
 
@@ -50,7 +49,7 @@ fn dlqr_py<'py>(
     R: ArrayArg<'py>,
 ) -> PyResult<LqrOut<'py>> {
     let [a, b, q, r] = lq_args(&A, &B, &Q, &R)?;
-    let solution = py.detach(|| crate::control::dlqr(&a, &b, &q, &r)).map_err(to_py_err)?;
+    let solution = py.detach(|| crate::control::dlqr(&a, &b, &q, &r))?;
     Ok(lqr_out(py, solution))
 }
 
@@ -59,7 +58,7 @@ fn dlqr_py<'py>(
 #[allow(non_snake_case)]
 fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: f64) -> PyResult<MatrixPair<'py>> {
     let (a, b) = (matrix("A", &A)?, matrix("B", &B)?);
-    let (ad, bd) = crate::control::discretize(&a, &b, dt).map_err(to_py_err)?;
+    let (ad, bd) = crate::control::discretize(&a, &b, dt)?;
     Ok((matrix_out(py, &ad), matrix_out(py, &bd)))
 }
 
@@ -69,7 +68,7 @@ fn matrix2(name: &str, value: Option<ArrayArg<'_>>, default_diagonal: f64) -> Py
         Some(array) => {
             let m = matrix(name, &array)?;
             if m.shape() != (2, 2) {
-                return Err(to_py_err(crate::error::KrangError::shape(
+                return Err(PyErr::from(crate::error::KrangError::shape(
                     name,
                     "2×2",
                     format!("{}×{}", m.nrows(), m.ncols()),
@@ -101,7 +100,7 @@ impl PyKalmanFilter {
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
-        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time, q, r).map_err(to_py_err)? })
+        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time, q, r)? })
     }
 
     /// Restarts from the estimate `x0` (default zeros) with the initial covariance.
@@ -173,7 +172,7 @@ impl PyKalmanBank {
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
-        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r).map_err(to_py_err)? })
+        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r)? })
     }
 
     /// Filters `z` (N, 2) = measured `[phi, phidot]` per env; filters where `episode_start`
@@ -191,7 +190,7 @@ impl PyKalmanBank {
         }
         let values: Vec<f64> = z.as_array().iter().copied().collect();
         let measurements: Vec<[f64; 2]> = values.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
-        let estimates = self.inner.track(&measurements, &episode_start).map_err(to_py_err)?;
+        let estimates = self.inner.track(&measurements, &episode_start)?;
         let flat: Vec<f64> = estimates.into_iter().flatten().collect();
         numpy::ndarray::Array2::from_shape_vec((n, 2), flat)
             .map(|a| a.into_pyarray(py))

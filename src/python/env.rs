@@ -3,23 +3,22 @@
 
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
-use pyo3::exceptions::{PyIndexError, PyValueError};
+use pyo3::exceptions::{PyIndexError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::types::{PyDict, PyMapping, PyTuple};
 
-use super::args::{Count, Real};
+use super::args::{type_name, Arg, Strict};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
-use super::params::{params_or_default, PyKrangParams};
+use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
-use super::to_py_err;
 use crate::dynamics::State;
 use crate::env::batch::{AutoresetMode, Batch, StepArrays};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
-    DEFAULT_INITIAL_TILT, DEFAULT_PHI_LIMIT,
 };
 use crate::env::slot::{ResetOverrides, StepInfo};
-use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_CURRENT, DEFAULT_MAX_SUBSTEP};
+use crate::integrate::Stepper;
+use crate::params::KrangParams;
 
 /// The task shared by all envs of a batch (see the `.pyi` stub for every argument).
 #[pyclass(name = "TaskConfig", module = "krang_env._core", frozen)]
@@ -28,85 +27,204 @@ pub struct PyTaskConfig {
     pub inner: EnvConfig,
 }
 
-fn kick_from_dict(kick: &Bound<'_, PyDict>) -> PyResult<KickDistribution> {
-    let mut out = KickDistribution::default();
-    for (key, value) in kick.iter() {
-        let key: String = key.extract()?;
-        match key.as_str() {
-            "probability" => out.probability = value.extract()?,
-            "magnitude" => out.magnitude = value.extract()?,
-            "start" => out.start = value.extract()?,
-            "duration" => out.duration = value.extract()?,
-            "random_sign" => out.random_sign = value.extract()?,
-            _ => {
-                return Err(PyValueError::new_err(format!(
-                    "kick: unknown key {key:?}; valid keys: probability, magnitude, start, duration, random_sign"
-                )))
-            }
-        }
+/// Defaults of the task, for the constructor's signature: one source, the core's.
+fn defaults() -> EnvConfig {
+    EnvConfig::default()
+}
+
+/// The kick distribution of `config`; a config without kicks reads as probability 0.
+fn kick_of(config: &EnvConfig) -> KickDistribution {
+    config.kick.unwrap_or(KickDistribution { probability: 0.0, ..KickDistribution::default() })
+}
+
+/// `param_ranges`: a mapping from [`KrangParams`](crate::params::KrangParams) field names to
+/// `(low, high)` factors. Field names and ranges are checked by the core.
+fn param_ranges_from(ranges: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<ParamRange>> {
+    let Some(ranges) = ranges.filter(|r| !r.is_none()) else { return Ok(Vec::new()) };
+    let mapping = ranges.cast::<PyMapping>().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "param_ranges must map KrangParams field names to (low, high) factors, got {}",
+            type_name(ranges)
+        ))
+    })?;
+    let mut out = Vec::new();
+    for item in mapping.items()?.iter() {
+        let (field, bounds): (Bound<'_, PyAny>, Bound<'_, PyAny>) = item.extract()?;
+        let field: String = field.extract().map_err(|_| {
+            PyTypeError::new_err(format!("param_ranges keys must be KrangParams field names, got {field}"))
+        })?;
+        let (low, high) = <(f64, f64)>::parse(&bounds)
+            .map_err(|why| PyTypeError::new_err(format!("param_ranges[{field:?}] {why}")))?;
+        out.push(ParamRange { field, low, high });
     }
     Ok(out)
 }
 
+/// A 4-vector argument (one value per component of `[phi, phidot, x, xdot]`), `default`
+/// when `None`.
+fn four(name: &str, value: Option<&Bound<'_, PyAny>>, default: [f64; 4]) -> PyResult<[f64; 4]> {
+    let Some(value) = value.filter(|v| !v.is_none()) else { return Ok(default) };
+    let array: ArrayArg<'_> = value.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{name} must hold 4 numbers, one per component of [phi, phidot, x, xdot], got {}",
+            type_name(value)
+        ))
+    })?;
+    vector::<4>(name, &array)
+}
+
+/// The `params` argument: a `KrangParams`, or the defaults for `None`.
+fn params_arg(value: Option<&Bound<'_, PyAny>>) -> PyResult<KrangParams> {
+    match value.filter(|v| !v.is_none()) {
+        None => Ok(KrangParams::default()),
+        Some(value) => value.cast::<PyKrangParams>().map(|p| p.get().inner).map_err(|_| {
+            PyTypeError::new_err(format!("params must be a KrangParams or None, got {}", type_name(value)))
+        }),
+    }
+}
+
+/// The names of the task arguments, in the constructor's order.
+const ARGUMENTS: [&str; 19] = [
+    "params",
+    "control_period",
+    "max_substep",
+    "max_current",
+    "phi_limit",
+    "x_limit",
+    "max_episode_steps",
+    "action_repeat",
+    "initial_state_range",
+    "noise_std",
+    "phi_bias",
+    "kick_probability",
+    "kick_magnitude",
+    "kick_start",
+    "kick_duration",
+    "param_ranges",
+    "reward_state_weights",
+    "reward_current_weight",
+    "reward_cost_scale",
+];
+
 #[pymethods]
 impl PyTaskConfig {
     #[new]
-    #[pyo3(signature = (*, params=None, control_period=DEFAULT_CONTROL_PERIOD, max_substep=DEFAULT_MAX_SUBSTEP, max_current=Some(DEFAULT_MAX_CURRENT), phi_limit=DEFAULT_PHI_LIMIT, x_limit=None, max_episode_steps=None, action_repeat=Count(DEFAULT_ACTION_REPEAT as i64), initial_state_range=None, noise_std=None, phi_bias=0.0, kick=None, randomization=None, reward_state_weights=None, reward_current_weight=Real(RewardWeights::default().current), reward_cost_scale=Real(RewardWeights::default().cost_scale)))]
+    #[pyo3(signature = (
+        *,
+        params=None,
+        control_period=Arg::of(defaults().stepper.control_period),
+        max_substep=Arg::of(defaults().stepper.max_substep),
+        max_current=defaults().max_current.map(Arg::of),
+        phi_limit=Arg::of(defaults().phi_limit),
+        x_limit=defaults().x_limit.map(Arg::of),
+        max_episode_steps=None,
+        action_repeat=Arg::of(DEFAULT_ACTION_REPEAT as i64),
+        initial_state_range=None,
+        noise_std=None,
+        phi_bias=Arg::of(defaults().phi_bias),
+        kick_probability=Arg::of(kick_of(&defaults()).probability),
+        kick_magnitude=Arg::of(kick_of(&defaults()).magnitude),
+        kick_start=Arg::of(kick_of(&defaults()).start),
+        kick_duration=Arg::of(kick_of(&defaults()).duration),
+        param_ranges=None,
+        reward_state_weights=None,
+        reward_current_weight=Arg::of(defaults().reward.current),
+        reward_cost_scale=Arg::of(defaults().reward.cost_scale),
+    ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        params: Option<PyRef<'_, PyKrangParams>>,
-        control_period: f64,
-        max_substep: f64,
-        max_current: Option<f64>,
-        phi_limit: f64,
-        x_limit: Option<f64>,
-        max_episode_steps: Option<u64>,
-        action_repeat: Count,
-        initial_state_range: Option<ArrayArg<'_>>,
-        noise_std: Option<ArrayArg<'_>>,
-        phi_bias: f64,
-        kick: Option<&Bound<'_, PyDict>>,
-        randomization: Option<&Bound<'_, PyDict>>,
-        reward_state_weights: Option<ArrayArg<'_>>,
-        reward_current_weight: Real,
-        reward_cost_scale: Real,
+        params: Option<&Bound<'_, PyAny>>,
+        control_period: Arg<f64>,
+        max_substep: Arg<f64>,
+        max_current: Option<Arg<f64>>,
+        phi_limit: Arg<f64>,
+        x_limit: Option<Arg<f64>>,
+        max_episode_steps: Option<Arg<i64>>,
+        action_repeat: Arg<i64>,
+        initial_state_range: Option<&Bound<'_, PyAny>>,
+        noise_std: Option<&Bound<'_, PyAny>>,
+        phi_bias: Arg<f64>,
+        kick_probability: Arg<f64>,
+        kick_magnitude: Arg<(f64, f64)>,
+        kick_start: Arg<(f64, f64)>,
+        kick_duration: Arg<f64>,
+        param_ranges: Option<&Bound<'_, PyAny>>,
+        reward_state_weights: Option<&Bound<'_, PyAny>>,
+        reward_current_weight: Arg<f64>,
+        reward_cost_scale: Arg<f64>,
     ) -> PyResult<Self> {
-        let mut ranges = Vec::new();
-        for (field, bounds) in randomization.into_iter().flat_map(|d| d.iter()) {
-            let (low, high): (f64, f64) = bounds
-                .extract()
-                .map_err(|_| PyValueError::new_err("randomization values must be (low, high) factor pairs"))?;
-            ranges.push(ParamRange { field: field.extract()?, low, high });
-        }
-        let default_range = [DEFAULT_INITIAL_TILT, 0.0, 0.0, 0.0];
-        let defaults = RewardWeights::default();
+        let base = defaults();
+        let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
         let config = EnvConfig {
-            params: params_or_default(params.as_deref()),
-            stepper: Stepper::new(control_period, max_substep).map_err(to_py_err)?,
-            max_current,
-            phi_limit,
-            x_limit,
-            max_episode_steps,
-            action_repeat: positive_count("action_repeat", action_repeat.0).map_err(to_py_err)?,
-            initial_state_range: initial_state_range
-                .map(|a| vector::<4>("initial_state_range", &a))
-                .transpose()?
-                .unwrap_or(default_range),
-            noise_std: noise_std.map(|a| vector::<4>("noise_std", &a)).transpose()?.unwrap_or([0.0; 4]),
-            phi_bias,
-            kick: kick.map(kick_from_dict).transpose()?,
-            param_ranges: ranges,
+            params: params_arg(params)?,
+            stepper: Stepper {
+                control_period: control_period.get("control_period")?,
+                max_substep: max_substep.get("max_substep")?,
+            },
+            max_current: max_current.map(|r| r.get("max_current")).transpose()?,
+            phi_limit: phi_limit.get("phi_limit")?,
+            x_limit: x_limit.map(|r| r.get("x_limit")).transpose()?,
+            max_episode_steps: max_episode_steps.map(|c| positive_count("max_episode_steps", c)).transpose()?,
+            action_repeat: positive_count("action_repeat", action_repeat.get("action_repeat")?)?,
+            initial_state_range: four("initial_state_range", initial_state_range, base.initial_state_range)?,
+            noise_std: four("noise_std", noise_std, base.noise_std)?,
+            phi_bias: phi_bias.get("phi_bias")?,
+            // The kick is always kept, even at probability 0, so that its draws (and so every
+            // later draw of an episode) do not depend on the probability.
+            kick: Some(KickDistribution {
+                probability: kick_probability.get("kick_probability")?,
+                magnitude: kick_magnitude.get("kick_magnitude")?,
+                start: kick_start.get("kick_start")?,
+                duration: kick_duration.get("kick_duration")?,
+                random_sign: true,
+            }),
+            param_ranges: param_ranges_from(param_ranges)?,
             reward: RewardWeights {
-                state: reward_state_weights
-                    .map(|a| vector::<4>("reward_state_weights", &a))
-                    .transpose()?
-                    .unwrap_or(defaults.state),
-                current: reward_current_weight.0,
-                cost_scale: reward_cost_scale.0,
+                state: four("reward_state_weights", reward_state_weights, base.reward.state)?,
+                current: reward_current_weight.get("reward_current_weight")?,
+                cost_scale: reward_cost_scale.get("reward_cost_scale")?,
             },
         };
-        config.validate().map_err(to_py_err)?;
+        config.validate()?;
         Ok(PyTaskConfig { inner: config })
+    }
+
+    /// The names of the task arguments (the constructor's keywords), in order.
+    #[staticmethod]
+    fn argument_names() -> Vec<&'static str> {
+        ARGUMENTS.to_vec()
+    }
+
+    /// The default of every task argument, as a dict keyed by the argument names.
+    #[staticmethod]
+    fn defaults<'py>(py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        Bound::new(py, PyTaskConfig { inner: defaults() })?
+            .call_method0("to_dict")?
+            .cast_into::<PyDict>()
+            .map_err(PyErr::from)
+    }
+
+    /// Every task argument of this config, as a dict keyed by the argument names: passed
+    /// back as keywords, it builds an equal config.
+    fn to_dict<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyDict>> {
+        let dict = PyDict::new(slf.py());
+        for name in ARGUMENTS {
+            dict.set_item(name, slf.getattr(name)?)?;
+        }
+        Ok(dict)
+    }
+
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner)
+    }
+
+    fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
+        let dict = Self::to_dict(slf)?;
+        let mut parts = Vec::new();
+        for (key, value) in dict.iter() {
+            parts.push(format!("{key}={}", value.repr()?));
+        }
+        Ok(format!("TaskConfig({})", parts.join(", ")))
     }
 
     /// The nominal plant.
@@ -121,6 +239,12 @@ impl PyTaskConfig {
         self.inner.stepper.control_period
     }
 
+    /// Longest RK4 substep, s.
+    #[getter]
+    fn max_substep(&self) -> f64 {
+        self.inner.stepper.max_substep
+    }
+
     /// Current limit, A, or None.
     #[getter]
     fn max_current(&self) -> Option<f64> {
@@ -133,7 +257,13 @@ impl PyTaskConfig {
         self.inner.phi_limit
     }
 
-    /// Truncation step count, or None.
+    /// Termination distance, m, or None.
+    #[getter]
+    fn x_limit(&self) -> Option<f64> {
+        self.inner.x_limit
+    }
+
+    /// Truncation step count (env steps), or None.
     #[getter]
     fn max_episode_steps(&self) -> Option<u64> {
         self.inner.max_episode_steps
@@ -143,6 +273,76 @@ impl PyTaskConfig {
     #[getter]
     fn action_repeat(&self) -> u64 {
         self.inner.action_repeat
+    }
+
+    /// Half-widths of the uniform starting state `[phi, phidot, x, xdot]`.
+    #[getter]
+    fn initial_state_range(&self) -> [f64; 4] {
+        self.inner.initial_state_range
+    }
+
+    /// Standard deviations of the measurement noise per state component.
+    #[getter]
+    fn noise_std(&self) -> [f64; 4] {
+        self.inner.noise_std
+    }
+
+    /// Constant error added to the measured phi, rad.
+    #[getter]
+    fn phi_bias(&self) -> f64 {
+        self.inner.phi_bias
+    }
+
+    /// Chance of a kick per episode.
+    #[getter]
+    fn kick_probability(&self) -> f64 {
+        kick_of(&self.inner).probability
+    }
+
+    /// Range of the kick force magnitude, N.
+    #[getter]
+    fn kick_magnitude(&self) -> (f64, f64) {
+        kick_of(&self.inner).magnitude
+    }
+
+    /// Range of the kick start time, s.
+    #[getter]
+    fn kick_start(&self) -> (f64, f64) {
+        kick_of(&self.inner).start
+    }
+
+    /// Kick duration, s.
+    #[getter]
+    fn kick_duration(&self) -> f64 {
+        kick_of(&self.inner).duration
+    }
+
+    /// `{field: (low, high)}` factors on the true plant per episode.
+    #[getter]
+    fn param_ranges<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let dict = PyDict::new(py);
+        for range in &self.inner.param_ranges {
+            dict.set_item(&range.field, (range.low, range.high))?;
+        }
+        Ok(dict)
+    }
+
+    /// Diagonal of Q in the reward, per state component.
+    #[getter]
+    fn reward_state_weights(&self) -> [f64; 4] {
+        self.inner.reward.state
+    }
+
+    /// R in the reward, per A².
+    #[getter]
+    fn reward_current_weight(&self) -> f64 {
+        self.inner.reward.current
+    }
+
+    /// Cost at which the reward reaches 0.
+    #[getter]
+    fn reward_cost_scale(&self) -> f64 {
+        self.inner.reward.cost_scale
     }
 }
 
@@ -201,8 +401,7 @@ impl PyBatch {
     #[new]
     #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=1))]
     fn new(config: PyRef<'_, PyTaskConfig>, num_envs: usize, autoreset: &str, num_threads: usize) -> PyResult<Self> {
-        let batch =
-            Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads).map_err(to_py_err)?;
+        let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads)?;
         Ok(PyBatch { inner: batch })
     }
 
@@ -226,7 +425,7 @@ impl PyBatch {
 
     /// Reseeds the generator of each env index in `seeds` (a list of `(index, seed)`).
     fn seed(&mut self, seeds: Vec<(usize, u64)>) -> PyResult<()> {
-        self.inner.seed(&seeds).map_err(to_py_err)
+        self.inner.seed(&seeds).map_err(PyErr::from)
     }
 
     /// Resets the masked envs (all by default); returns `(obs, (state, current, force, time))`
@@ -245,14 +444,14 @@ impl PyBatch {
         let impulse = impulse_from_tuple(impulse)?;
         let params = params.map(|p| p.inner);
         if let Some(p) = &params {
-            p.validate().map_err(to_py_err)?;
+            p.validate()?;
         }
         let base = ResetOverrides { initial_state: None, impulse: fix_impulse.then_some(impulse), params };
         let overrides: Vec<ResetOverrides> = match states {
             None => vec![base],
             Some(rows) => rows.into_iter().map(|s| ResetOverrides { initial_state: Some(s), ..base }).collect(),
         };
-        let results = self.inner.reset(mask.as_deref(), &overrides).map_err(to_py_err)?;
+        let results = self.inner.reset(mask.as_deref(), &overrides)?;
         let observations = observation_f32(results.iter().map(|(o, _)| *o));
         let infos: Vec<StepInfo> = results.iter().map(|(_, i)| *i).collect();
         Ok((rows4_out(py, observations)?, info_arrays(py, &infos)?))
@@ -260,20 +459,14 @@ impl PyBatch {
 
     /// Steps all envs; returns `(obs, rewards, terminated, truncated, info_arrays, final)`,
     /// `final` being None or `(mask, final_obs, final_info_arrays)` under same-step autoreset.
-    fn step<'py>(&mut self, py: Python<'py>, actions: ArrayArg<'py>) -> PyResult<Bound<'py, PyTuple>> {
+    fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
         let n = self.inner.num_envs();
-        let shape = actions.shape().to_vec();
-        if !(shape == [n] || shape == [n, 1]) {
-            return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
-        }
-        let commands: Vec<f64> = actions.as_array().iter().copied().collect();
+        let commands = self.commands(actions)?;
         let inner = &mut self.inner;
-        let (out, finals) = py
-            .detach(|| {
-                let mut out = StepArrays::zeros(n);
-                inner.step(&commands, out.outputs()).map(|finals| (out, finals))
-            })
-            .map_err(to_py_err)?;
+        let (out, finals) = py.detach(|| {
+            let mut out = StepArrays::zeros(n);
+            inner.step(&commands, out.outputs()).map(|finals| (out, finals))
+        })?;
         let finals = if finals > 0 { Some(self.final_transitions(py)?) } else { None };
         let infos = (
             rows4_out(py, out.state)?,
@@ -305,7 +498,7 @@ impl PyBatch {
         }
         let command: Vec<f64> = action.as_array().iter().copied().collect();
         let mut out = StepArrays::zeros(1);
-        self.inner.step(&command, out.outputs()).map_err(to_py_err)?;
+        self.inner.step(&command, out.outputs())?;
         let info = StepInfo {
             state: [out.state[0], out.state[1], out.state[2], out.state[3]],
             current: out.current[0],
@@ -314,6 +507,12 @@ impl PyBatch {
         };
         let observation = Array1::from_vec(out.observation).into_pyarray(py);
         (observation, out.reward[0], out.terminated[0], out.truncated[0], info_dict(py, &info)?).into_pyobject(py)
+    }
+
+    /// Checks `actions` as :meth:`step` does (shape `(N,)` or `(N, 1)`, numbers, finite)
+    /// without stepping; returns them as float64 `(N,)`.
+    fn check_actions<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(vector_out(py, self.commands(actions)?))
     }
 
     /// True state of env `index`.
@@ -338,6 +537,24 @@ impl PyBatch {
 }
 
 impl PyBatch {
+    /// The commanded currents of `actions`, one per env: shape `(N,)` or `(N, 1)`, numbers,
+    /// finite (checked by the core).
+    fn commands(&self, actions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+        let n = self.inner.num_envs();
+        let array: ArrayArg<'_> = actions.extract().map_err(|_| {
+            PyValueError::new_err(format!(
+                "actions must be numbers (currents in A) of shape ({n},) or ({n}, 1), got {actions}"
+            ))
+        })?;
+        let shape = array.shape().to_vec();
+        if !(shape == [n] || shape == [n, 1]) {
+            return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
+        }
+        let commands: Vec<f64> = array.as_array().iter().copied().collect();
+        self.inner.check_commands(&commands)?;
+        Ok(commands)
+    }
+
     /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.
     fn final_transitions<'py>(&self, py: Python<'py>) -> PyResult<FinalArrays<'py>> {
         let finals: Vec<Option<&(State, StepInfo)>> = self.inner.slots().iter().map(|s| s.final_transition()).collect();

@@ -1,7 +1,9 @@
 //! The binding layer: the only module that knows about Python. Each function converts its
-//! arguments, calls the pure core and converts the result; core errors become `ValueError`.
+//! arguments, calls the pure core and converts the result; core errors become Python
+//! exceptions through the one mapping below.
 
-use pyo3::exceptions::PyValueError;
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::KrangError;
@@ -14,13 +16,31 @@ mod params;
 mod physics;
 mod rollout;
 
-/// Every core error is a bad argument or an unsolvable problem posed by the caller.
-pub fn to_py_err(err: KrangError) -> PyErr {
-    PyValueError::new_err(err.to_string())
+create_exception!(
+    krang_env._core,
+    NumericalError,
+    PyValueError,
+    "A numerical procedure of the core (a Riccati solve, a matrix inverse or exponential) \
+     failed on the problem given. A ValueError: the problem posed was one the core cannot solve."
+);
+
+/// The one mapping of core errors: a bad value (out of range, wrong shape) is a `ValueError`
+/// naming the argument, a numerical failure a [`NumericalError`], a resource the core could
+/// not get (threads) a `RuntimeError`. Wrong types never reach the core: the argument
+/// conversions raise `TypeError` first.
+impl From<KrangError> for PyErr {
+    fn from(err: KrangError) -> PyErr {
+        match err {
+            KrangError::InvalidArgument { .. } | KrangError::Shape { .. } => PyValueError::new_err(err.to_string()),
+            KrangError::Numerical(_) => NumericalError::new_err(err.to_string()),
+            KrangError::Resource(_) => PyRuntimeError::new_err(err.to_string()),
+        }
+    }
 }
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("NumericalError", m.py().get_type::<NumericalError>())?;
     m.add_class::<params::PyKrangParams>()?;
     physics::register(m)?;
     control::register(m)?;

@@ -4,7 +4,7 @@ use pyo3::exceptions::{PyAttributeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-use super::to_py_err;
+use super::args::Strict;
 use crate::params::KrangParams;
 
 /// Physical parameters of Krang, SI units; see the `.pyi` stub for each field.
@@ -20,21 +20,14 @@ pub fn apply_overrides(mut params: KrangParams, overrides: Option<&Bound<'_, PyD
         for (key, value) in overrides.iter() {
             let name: String =
                 key.extract().map_err(|_| PyTypeError::new_err("KrangParams field names must be strings"))?;
-            params.get(&name).map_err(to_py_err)?;
-            // bool is an int subclass in Python; a flag is never a physical quantity.
-            let is_bool = value.is_instance_of::<pyo3::types::PyBool>();
-            let number: f64 = value.extract().ok().filter(|_| !is_bool).ok_or_else(|| {
-                PyTypeError::new_err(format!("{name} must be a real number, got {}", type_name(&value)))
-            })?;
-            params.set(&name, number).map_err(to_py_err)?;
+            params.get(&name)?;
+            // A flag is never a physical quantity: `Strict` refuses bools.
+            let number = f64::parse(&value).map_err(|why| PyTypeError::new_err(format!("{name} {why}")))?;
+            params.set(&name, number)?;
         }
     }
-    params.validate().map_err(to_py_err)?;
+    params.validate()?;
     Ok(params)
-}
-
-fn type_name(value: &Bound<'_, PyAny>) -> String {
-    value.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
 }
 
 #[pymethods]
@@ -55,7 +48,7 @@ impl PyKrangParams {
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let dict = PyDict::new(py);
         for name in KrangParams::field_names() {
-            dict.set_item(name, self.inner.get(name).map_err(to_py_err)?)?;
+            dict.set_item(name, self.inner.get(name)?)?;
         }
         Ok(dict)
     }

@@ -6,7 +6,6 @@ use pyo3::prelude::*;
 
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
 use super::params::{params_or_default, PyKrangParams};
-use super::to_py_err;
 use crate::integrate::{Impulse, Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_SUBSTEP};
 use crate::simulate::{simulate as simulate_core, SimulationSpec};
 use nalgebra::DMatrix;
@@ -24,7 +23,7 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
     value
         .map(|(force, start, duration)| {
             let impulse = Impulse { force, start, duration };
-            impulse.validate().map(|_| impulse).map_err(to_py_err)
+            impulse.validate().map(|_| impulse).map_err(PyErr::from)
         })
         .transpose()
 }
@@ -114,12 +113,12 @@ fn simulate<'py>(
     let initial_state = vector::<4>("initial_state", &initial_state)?;
     let spec = SimulationSpec {
         params: params_or_default(params.as_deref()),
-        stepper: Stepper::new(control_period, max_substep).map_err(to_py_err)?,
+        stepper: Stepper::new(control_period, max_substep)?,
         max_current,
         gains: gains_arg(gains)?,
         impulse: impulse_from_tuple(impulse)?,
     };
-    let trajectory = py.detach(|| simulate_core(&initial_state, duration, &spec)).map_err(to_py_err)?;
+    let trajectory = py.detach(|| simulate_core(&initial_state, duration, &spec))?;
     let flat_states: Vec<f64> = trajectory.states.iter().flatten().copied().collect();
     Ok(PySimulation {
         t: vector_out(py, trajectory.times).unbind(),

@@ -10,7 +10,6 @@ use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods
 use super::env::PyTaskConfig;
 use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
-use super::to_py_err;
 use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::rollout::{rollout as rollout_core, KalmanSettings, RolloutSpec};
 
@@ -108,7 +107,7 @@ fn rollout<'py>(
         seed,
         record_every,
     };
-    let result = py.detach(|| rollout_core(&spec, num_threads)).map_err(to_py_err)?;
+    let result = py.detach(|| rollout_core(&spec, num_threads))?;
     let (n, r) = (result.num_envs, result.records);
     Ok(PyRolloutResult {
         states: cube_out(py, result.states, n, r + 1, 4)?.unbind(),
