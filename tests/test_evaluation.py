@@ -180,6 +180,20 @@ def test_metrics_of_a_settled_kick(lqr_results):
     assert row["max_abs_phi_deg"] == pytest.approx(math.degrees(row["max_abs_phi_rad"]))
 
 
+def test_cost_takes_the_tasks_weights_as_the_native_rollout_does():
+    base = scenarios.get("impulse_2000N_saturated")
+    weights = {"reward_state_weights": (2.0, 0.5, 3.0, 1.5), "reward_current_weight": 0.25}
+    s = dataclasses.replace(base, name="weighted_2000N", env_kwargs={**base.env_kwargs, **weights})
+    result = evaluate(LQRPolicy(), [s], episodes=1)[0]
+    config = s.make_env(1).task_config
+    assert list(config.reward_state_weights) == [2.0, 0.5, 3.0, 1.5] and config.reward_current_weight == 0.25
+    policy = LQRPolicy(position_control=False)
+    native = rollout(policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"])
+    assert result.episodes[0].cost == pytest.approx(native.cost[0], rel=1e-9)
+    unweighted = evaluate(LQRPolicy(), [base], episodes=1)[0]
+    assert result.episodes[0].cost != pytest.approx(unweighted.episodes[0].cost, rel=1e-3)
+
+
 def test_settling_time_is_the_shared_definition_on_the_true_states():
     s = dataclasses.replace(scenarios.get("impulse_2000N_saturated"), duration=20.0)
     result = evaluate(LQRPolicy(), [s], episodes=1)[0]

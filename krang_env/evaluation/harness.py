@@ -13,6 +13,7 @@ from typing import Any, Optional, Union
 import numpy as np
 from numpy.typing import NDArray
 
+from krang_env._core import TaskConfig
 from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
 from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
 from krang_env.scenarios import SCENARIOS, Scenario, get
@@ -51,8 +52,11 @@ class _Tally:
 
     CHUNK = 512
 
-    def __init__(self, initial_states: NDArray[np.float64], scenario: Scenario):
+    def __init__(self, initial_states: NDArray[np.float64], scenario: Scenario, config: TaskConfig):
         n = initial_states.shape[0]
+        # The cost's weights are the task's reward weights, as in the native rollout's cost.
+        self.state_weights = np.asarray(config.reward_state_weights, dtype=np.float64)
+        self.current_weight = float(config.reward_current_weight)
         self.dt = scenario.control_period
         self.half = scenario.duration / 2.0 - 1e-9 * self.dt
         self.limit = scenario.max_current
@@ -98,7 +102,8 @@ class _Tally:
         s, u, t = self._states[:k], self._currents[:k], self._times[:k]
         phi = np.abs(s[:, :, 0])
         abs_u = np.abs(u)
-        self.cost += self.dt * np.where(mask, np.einsum("kij,kij->ki", s, s) + u * u, 0.0).sum(axis=0)
+        quadratic = np.einsum("kij,kij->ki", s * self.state_weights, s) + u * u * self.current_weight
+        self.cost += self.dt * np.where(mask, quadratic, 0.0).sum(axis=0)
         self.max_phi = np.maximum(self.max_phi, np.where(mask, phi, 0.0).max(axis=0))
         self.peak_u = np.maximum(self.peak_u, np.where(mask, abs_u, 0.0).max(axis=0))
         if self.limit is not None:
@@ -196,7 +201,7 @@ def _run_scenario(policy: Any, scenario: Scenario, episodes: int, seed: int, num
     env = scenario.make_env(episodes, num_threads=num_threads)
     first_seed = seed + scenario.seed
     obs, info = env.reset(seed=first_seed, options=dict(scenario.reset_options) or None)
-    tally = _Tally(np.asarray(info["state"], dtype=np.float64), scenario)
+    tally = _Tally(np.asarray(info["state"], dtype=np.float64), scenario, env.task_config)
     alive = np.ones(episodes, dtype=bool)
     episode_start = np.ones(episodes, dtype=bool)
     state = None
