@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import copy
-import inspect
 from collections.abc import Sequence
 from typing import Any, Literal, Optional, Union
 
@@ -25,7 +24,7 @@ except ImportError as error:  # pragma: no cover - exercised in a subprocess by 
 
 from krang_env._core import Batch, KrangParams
 from krang_env.envs.batch_slot import slot_frame, slot_info, slot_seed
-from krang_env.envs.task import build_task_config, check_options, make_task_config, single_spaces
+from krang_env.envs.task import TASK_ARGUMENTS, build_task_config, check_options, single_spaces
 from krang_env.envs.vector import default_num_threads
 from krang_env.registration import MAX_EPISODE_STEPS
 
@@ -187,17 +186,7 @@ class KrangVecEnv(VecEnv):
             ValueError: wrong shape, not numbers, or not finite; nothing changes then.
         """
         self._actions = None
-        n = self.num_envs
-        try:
-            commands = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be numbers (currents in A) of shape ({n},) or ({n}, 1), got {actions!r}") from None
-        if commands.shape not in ((n,), (n, 1)):
-            raise ValueError(f"actions must have shape ({n},) or ({n}, 1), got {commands.shape}")
-        if not np.all(np.isfinite(commands)):
-            bad = int(np.flatnonzero(~np.isfinite(commands.reshape(n)))[0])
-            raise ValueError(f"actions must be finite currents in A; env {bad} got {commands.reshape(n)[bad]}")
-        self._actions = np.ascontiguousarray(commands.reshape(n))
+        self._actions = self._batch.check_actions(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Steps every env one control period with the actions of :meth:`step_async`."""
@@ -363,7 +352,7 @@ class _EnvView:
     as on any Python env."""
 
     #: Names of the task and the plant: shared by the batch and fixed at construction.
-    _FIXED = frozenset(KrangParams.fields) | frozenset(inspect.signature(make_task_config).parameters)
+    _FIXED = frozenset(KrangParams.fields) | frozenset(TASK_ARGUMENTS)
 
     def __init__(self, vec: KrangVecEnv, index: int):
         object.__setattr__(self, "_vec", vec)
