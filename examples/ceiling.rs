@@ -1,4 +1,4 @@
-//! The Rust ceiling of the benchmark (issue 4): the environments' physics with no Python.
+//! The Rust ceiling of the benchmark: the environments' physics with no Python.
 //!
 //! N plant states are stepped T control periods through the lane kernel the environments use
 //! ([`krang_env::integrate::advance_lanes`], eight envs at a time; a tail of fewer than eight

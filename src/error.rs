@@ -10,10 +10,22 @@ use thiserror::Error;
 pub enum KrangError {
     /// An argument is outside its valid range (non-finite, negative, wrong size, ...).
     #[error("invalid {name}: {reason}")]
-    InvalidArgument { name: String, reason: String },
+    InvalidArgument {
+        /// The argument, by the name the caller knows it by.
+        name: String,
+        /// What is wrong and what the valid range is.
+        reason: String,
+    },
     /// Matrix arguments whose shapes do not fit together.
     #[error("shape mismatch for {name}: expected {expected}, got {got}")]
-    Shape { name: String, expected: String, got: String },
+    Shape {
+        /// The argument, by the name the caller knows it by.
+        name: String,
+        /// The shape it must have.
+        expected: String,
+        /// The shape it has.
+        got: String,
+    },
     /// A numerical procedure (Riccati solver, matrix inverse, ...) did not succeed.
     #[error("{0}")]
     Numerical(String),

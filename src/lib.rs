@@ -16,6 +16,8 @@
 //! * [`env`] — the reinforcement-learning environment core, single and batched.
 //! * [`rollout`] — batched closed-loop rollouts of linear feedback.
 
+#![warn(missing_docs)]
+
 pub mod control;
 pub mod dynamics;
 pub mod env;

@@ -209,8 +209,10 @@ mod tests {
             [m, f64::from_bits(m.to_bits() + 1), f64::from_bits(m.to_bits() - 1), -m]
         }));
         let max = dense.max(wide).max(random).max(near);
-        println!("sin_cos max error: dense {dense:.3} ulp, wide {wide:.3}, random {random:.3}, near kπ/2 {near:.3}");
-        assert!(max <= 2.0, "max error {max} ulp");
+        assert!(
+            max <= 2.0,
+            "max error {max} ulp: dense {dense:.3}, wide {wide:.3}, random {random:.3}, near kπ/2 {near:.3}"
+        );
     }
 
     #[test]

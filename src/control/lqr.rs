@@ -80,7 +80,7 @@ mod tests {
     use proptest::collection::vec;
     use proptest::prelude::*;
 
-    /// The brief asks for the report's K to 4 decimals: half a unit in the 4th decimal.
+    /// The report quotes K to 4 decimals: a match is within half a unit in the 4th decimal.
     const KRANG_GAIN_TOL: f64 = 5e-5;
 
     /// Gains of tiny closed-form problems come out at rounding level; 1e-12 allows for the
@@ -131,13 +131,11 @@ mod tests {
     fn krang_gain_matches_report() {
         let (a, b) = krang();
         let sol = lqr(&a, &b, &DMatrix::identity(4, 4), &mat(1, 1, &[1.0])).unwrap();
-        println!("Krang K = {:.6?}", sol.gain.as_slice());
-        println!("Krang E = {:?}", sol.closed_loop_eigenvalues);
         let expected = [-225.8715, -70.5301, -1.0000, -7.8310];
         for (got, want) in sol.gain.iter().zip(expected) {
             assert!((got - want).abs() <= KRANG_GAIN_TOL, "K = {}", sol.gain);
         }
-        assert!(sol.closed_loop_eigenvalues.iter().all(|z| z.re < 0.0));
+        assert!(sol.closed_loop_eigenvalues.iter().all(|z| z.re < 0.0), "E = {:?}", sol.closed_loop_eigenvalues);
     }
 
     #[test]

@@ -59,11 +59,6 @@ impl Batch {
         &self.config
     }
 
-    /// The autoreset mode.
-    pub fn autoreset(&self) -> AutoresetMode {
-        self.autoreset
-    }
-
     /// Number of threads a step may use.
     pub fn num_threads(&self) -> usize {
         self.pool.as_ref().map_or(1, |p| p.current_num_threads())
@@ -174,8 +169,9 @@ pub struct StepOutputs<'a> {
 }
 
 impl<'a> StepOutputs<'a> {
-    /// Number of envs the buffers hold, or `usize::MAX` when their sizes disagree.
-    pub fn len(&self) -> usize {
+    /// Number of envs the buffers hold, or `usize::MAX` when their sizes disagree (so that
+    /// [`Batch::step`]'s length check refuses them).
+    fn len(&self) -> usize {
         let n = self.reward.len();
         let rows_ok = self.observation.len() == 4 * n && self.state.len() == 4 * n;
         let ok = [self.terminated.len(), self.truncated.len(), self.current.len(), self.force.len(), self.time.len()]
@@ -186,11 +182,6 @@ impl<'a> StepOutputs<'a> {
         } else {
             usize::MAX
         }
-    }
-
-    /// Whether the buffers hold no env.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
     }
 
     /// The buffers of envs `..mid` and `mid..`.
@@ -237,13 +228,21 @@ impl<'a> StepOutputs<'a> {
 /// Owned buffers for [`StepOutputs`], to be handed over to the caller after a step.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StepArrays {
+    /// Measured states as float32, N × 4, row-major.
     pub observation: Vec<f32>,
+    /// Rewards, N.
     pub reward: Vec<f64>,
+    /// Terminations, N.
     pub terminated: Vec<bool>,
+    /// Truncations, N.
     pub truncated: Vec<bool>,
+    /// True states, N × 4, row-major.
     pub state: Vec<f64>,
+    /// Applied currents, A, N.
     pub current: Vec<f64>,
+    /// Mean forces, N, N.
     pub force: Vec<f64>,
+    /// Episode times, s, N.
     pub time: Vec<f64>,
 }
 

@@ -203,6 +203,7 @@ impl PyKalmanBank {
     }
 }
 
+/// Adds this file's classes and functions to the module `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyKalmanFilter>()?;
     m.add_class::<PyKalmanBank>()?;

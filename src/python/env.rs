@@ -24,6 +24,7 @@ use crate::params::KrangParams;
 #[pyclass(name = "TaskConfig", module = "krang_env._core", frozen)]
 #[derive(Clone)]
 pub struct PyTaskConfig {
+    /// The core config.
     pub inner: EnvConfig,
 }
 
@@ -571,6 +572,7 @@ impl PyBatch {
     }
 }
 
+/// Adds this file's classes and functions to the module `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyTaskConfig>()?;
     m.add_class::<PyBatch>()?;

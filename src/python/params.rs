@@ -11,6 +11,7 @@ use crate::params::KrangParams;
 #[pyclass(name = "KrangParams", module = "krang_env._core", frozen, eq, from_py_object)]
 #[derive(Clone, PartialEq)]
 pub struct PyKrangParams {
+    /// The core parameters.
     pub inner: KrangParams,
 }
 

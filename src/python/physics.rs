@@ -129,6 +129,7 @@ fn simulate<'py>(
     })
 }
 
+/// Adds this file's classes and functions to the module `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySimulation>()?;
     m.add_function(wrap_pyfunction!(dynamics, m)?)?;

@@ -124,6 +124,7 @@ fn rollout<'py>(
     })
 }
 
+/// Adds this file's classes and functions to the module `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRolloutResult>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
