@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import sys
 import time
@@ -107,7 +106,9 @@ def _check_wrappers(wrappers: Any, conf_file: Path) -> None:
     """The native trainer supports exactly the zoo file's ``RescaleAction(-1, 1)``."""
     expected = [{"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}]
     if wrappers != expected:
-        raise SystemExit(f"train_sb3.py: {conf_file}: env_wrapper must be {expected} (the policy acts in [-1, 1]), got {wrappers!r}")
+        raise SystemExit(
+            f"train_sb3.py: {conf_file}: env_wrapper must be {expected} (the policy acts in [-1, 1]), got {wrappers!r}"
+        )
 
 
 def make_env(env_id: str, n_envs: int, seed: Optional[int], env_kwargs: dict[str, Any]) -> VecEnv:
@@ -140,7 +141,9 @@ def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Na
     )
 
 
-def settings_of(args: argparse.Namespace, env: VecNormalize, params: dict[str, Any], training: dict[str, Any]) -> Settings:
+def settings_of(
+    args: argparse.Namespace, env: VecNormalize, params: dict[str, Any], training: dict[str, Any]
+) -> Settings:
     """The ``krang.json`` of the trained model."""
     native = env.unwrapped
     assert isinstance(native, KrangVecEnv)
@@ -223,23 +226,43 @@ def evaluate_saved(out: Path, episodes: int, seed: int) -> dict[str, Any]:
 
 
 def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--algo", choices=ALGORITHMS, default="ppo", help="the SB3 algorithm")
-    p.add_argument("--env", default="KrangBalance-v0", help="a registered Krang id (an entry of the hyperparameter file)")
-    p.add_argument("--conf-file", type=Path, default=None, help="zoo hyperparameter file [default: baselines/hyperparams/<algo>.yml]")
+    p.add_argument(
+        "--env", default="KrangBalance-v0", help="a registered Krang id (an entry of the hyperparameter file)"
+    )
+    p.add_argument(
+        "--conf-file",
+        type=Path,
+        default=None,
+        help="zoo hyperparameter file [default: baselines/hyperparams/<algo>.yml]",
+    )
     p.add_argument("--seed", type=int, default=0, help="training seed (env i of the batch is seeded seed + i)")
     p.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override the file's n_timesteps (-1: keep)")
     p.add_argument("--n-envs", type=int, default=-1, help="override the file's n_envs (-1: keep)")
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
-    p.add_argument("--tensorboard-log", default=None, help="TensorBoard log folder (needs tensorboard); none if not given")
-    p.add_argument("--save-freq", type=int, default=-1, help="checkpoint every N timesteps into <out>/checkpoints (-1: none)")
-    p.add_argument("--eval-episodes", type=int, default=100, help="seeded nominal episodes for the final evaluation (0: skip)")
     p.add_argument(
-        "--eval-freq", type=int, default=-1, help="also evaluate every N timesteps, for the learning curve in eval.json (-1: never)"
+        "--tensorboard-log", default=None, help="TensorBoard log folder (needs tensorboard); none if not given"
+    )
+    p.add_argument(
+        "--save-freq", type=int, default=-1, help="checkpoint every N timesteps into <out>/checkpoints (-1: none)"
+    )
+    p.add_argument(
+        "--eval-episodes", type=int, default=100, help="seeded nominal episodes for the final evaluation (0: skip)"
+    )
+    p.add_argument(
+        "--eval-freq",
+        type=int,
+        default=-1,
+        help="also evaluate every N timesteps, for the learning curve in eval.json (-1: never)",
     )
     p.add_argument("--eval-seed", type=int, default=1_000_000, help="evaluation episode i is seeded eval-seed + i")
     p.add_argument("--device", default="cpu", help="torch device (an MLP this small is fastest on the CPU)")
-    p.add_argument("--torch-threads", type=int, default=1, help="torch CPU threads (more only contend for MLPs this small)")
+    p.add_argument(
+        "--torch-threads", type=int, default=1, help="torch CPU threads (more only contend for MLPs this small)"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     if args.env not in krang_env.registration.VARIANTS:
@@ -264,7 +287,11 @@ def main(argv: Optional[list[str]] = None) -> None:
         params["n_envs"] = args.n_envs
     timesteps, n_envs = int(float(params["n_timesteps"])), int(params.get("n_envs", 1))
     normalize = _literal(params.get("normalize", False), "normalize")
-    normalize = {"norm_obs": True, "norm_reward": True} if normalize is True else dict(normalize or {"norm_obs": False, "norm_reward": False})
+    normalize = (
+        {"norm_obs": True, "norm_reward": True}
+        if normalize is True
+        else dict(normalize or {"norm_obs": False, "norm_reward": False})
+    )
 
     import torch
 
@@ -282,7 +309,9 @@ def main(argv: Optional[list[str]] = None) -> None:
     if args.save_freq > 0:
         # CheckpointCallback counts calls, one per vector step of n_envs timesteps.
         every = max(args.save_freq // n_envs, 1)
-        callbacks.append(CheckpointCallback(every, str(args.out / "checkpoints"), name_prefix=args.algo, save_vecnormalize=True))
+        callbacks.append(
+            CheckpointCallback(every, str(args.out / "checkpoints"), name_prefix=args.algo, save_vecnormalize=True)
+        )
     print(
         f"Training {args.algo.upper()} on {args.env} for {timesteps} steps with {n_envs} envs "
         f"(seed {args.seed}, {args.conf_file}) -> {args.out}",
@@ -317,7 +346,10 @@ def main(argv: Optional[list[str]] = None) -> None:
     with open(args.out / SETTINGS_FILE, "w", encoding="utf-8") as f:
         json.dump(settings_of(args, env, params, training).to_json(), f, indent=2)
     env.close()
-    print(f"Trained {model.num_timesteps} steps in {train_s:.1f} s ({model.num_timesteps / train_s:.0f} steps/s)", flush=True)
+    print(
+        f"Trained {model.num_timesteps} steps in {train_s:.1f} s ({model.num_timesteps / train_s:.0f} steps/s)",
+        flush=True,
+    )
     if args.eval_episodes:
         result = evaluate_saved(args.out, args.eval_episodes, args.eval_seed)
         if curve is not None:
@@ -327,7 +359,10 @@ def main(argv: Optional[list[str]] = None) -> None:
             json.dump(result, f, indent=2)
         for label in ("policy", "LQR"):
             r = result[label]
-            print(f"{label:>7}: {r['success_rate']:.0%} of {args.eval_episodes} nominal episodes up, mean cost {r['cost_mean']:.4f}")
+            print(
+                f"{label:>7}: {r['success_rate']:.0%} of {args.eval_episodes} nominal episodes up, "
+                f"mean cost {r['cost_mean']:.4f}"
+            )
 
 
 if __name__ == "__main__":

@@ -68,7 +68,10 @@ class TrivialVecEnv(VecEnv):
         self.t += 1
         done = self.t % self.episode == 0
         dones = np.full(self.num_envs, done)
-        infos = [{"TimeLimit.truncated": True, "terminal_observation": self._obs[0].copy()} if done else {} for _ in range(self.num_envs)]
+        infos = [
+            {"TimeLimit.truncated": True, "terminal_observation": self._obs[0].copy()} if done else {}
+            for _ in range(self.num_envs)
+        ]
         return self._obs.copy(), np.ones(self.num_envs, dtype=np.float32), dones, infos
 
     def close(self) -> None:
@@ -89,7 +92,9 @@ class TrivialVecEnv(VecEnv):
 
 def _wrapped(train: Any, base: VecEnv, params: dict[str, Any]) -> VecNormalize:
     normalize = train._literal(params.get("normalize", False), "normalize")
-    return VecNormalize(VecMonitor(train.NormalizeActions(base)), gamma=float(params.get("gamma", 0.99)), **dict(normalize))
+    return VecNormalize(
+        VecMonitor(train.NormalizeActions(base)), gamma=float(params.get("gamma", 0.99)), **dict(normalize)
+    )
 
 
 def _time_learn(train: Any, algo: str, base: VecEnv, params: dict[str, Any], steps: int) -> float:
@@ -104,17 +109,27 @@ def _time_learn(train: Any, algo: str, base: VecEnv, params: dict[str, Any], ste
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     p.add_argument("--algos", nargs="+", default=["ppo", "sac", "td3"], choices=["ppo", "sac", "td3"])
     p.add_argument("--n-envs", nargs="+", type=int, default=[16, 64, 256])
-    p.add_argument("--steps", type=int, default=0, help="timesteps per run (0: 65536 for PPO, 8192 past learning_starts for SAC/TD3)")
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=0,
+        help="timesteps per run (0: 65536 for PPO, 8192 past learning_starts for SAC/TD3)",
+    )
     p.add_argument("--repeats", type=int, default=2, help="best of this many interleaved runs")
     args = p.parse_args()
     import torch
 
     torch.set_num_threads(1)
     train = _train_module()
-    print(f"{'algo':<5} {'n_envs':>6} {'steps':>7} {'krang s':>8} {'trivial s':>9} {'steps/s':>8} {'env share':>9}  target <= {TARGET_SHARE:.0%}")
+    print(
+        f"{'algo':<5} {'n_envs':>6} {'steps':>7} {'krang s':>8} {'trivial s':>9} {'steps/s':>8} {'env share':>9}  "
+        f"target <= {TARGET_SHARE:.0%}"
+    )
     for algo in args.algos:
         params = train.read_hyperparams(train.HYPERPARAMS / f"{algo}.yml", "KrangBalance-v0")
         for n in args.n_envs:
@@ -127,12 +142,18 @@ def main() -> None:
                 steps = args.steps or int(run.get("learning_starts", 0)) + 8192
             best = {"krang": np.inf, "trivial": np.inf}
             for _ in range(args.repeats):
-                best["krang"] = min(best["krang"], _time_learn(train, algo, KrangVecEnv(n, "KrangBalance-v0", seed=0, **run["env_kwargs"]), run, steps))
+                best["krang"] = min(
+                    best["krang"],
+                    _time_learn(
+                        train, algo, KrangVecEnv(n, "KrangBalance-v0", seed=0, **run["env_kwargs"]), run, steps
+                    ),
+                )
                 best["trivial"] = min(best["trivial"], _time_learn(train, algo, TrivialVecEnv(n), run, steps))
             share = 1.0 - best["trivial"] / best["krang"]
             verdict = "PASS" if share <= TARGET_SHARE else "MISS"
             print(
-                f"{algo:<5} {n:>6} {steps:>7} {best['krang']:>8.2f} {best['trivial']:>9.2f} {steps / best['krang']:>8.0f} {share:>9.1%}  {verdict}",
+                f"{algo:<5} {n:>6} {steps:>7} {best['krang']:>8.2f} {best['trivial']:>9.2f} "
+                f"{steps / best['krang']:>8.0f} {share:>9.1%}  {verdict}",
                 flush=True,
             )
 

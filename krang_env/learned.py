@@ -129,7 +129,7 @@ class Settings:
         }
 
     @classmethod
-    def from_json(cls, document: Any, source: str) -> "Settings":
+    def from_json(cls, document: Any, source: str) -> Settings:
         """Parse a ``krang.json`` document; ``source`` names it in errors."""
         try:
             if not isinstance(document, dict):
@@ -207,7 +207,8 @@ def _folder(name_or_path: Union[str, os.PathLike]) -> Path:
     if path.is_dir():
         return path
     raise ModelError(
-        f"{text!r} is neither a shipped model ({', '.join(SHIPPED_MODELS)}) nor a folder holding {MODEL_FILE} and {SETTINGS_FILE}"
+        f"{text!r} is neither a shipped model ({', '.join(SHIPPED_MODELS)}) "
+        f"nor a folder holding {MODEL_FILE} and {SETTINGS_FILE}"
     )
 
 
@@ -220,7 +221,9 @@ def read_settings(name_or_path: Union[str, os.PathLike]) -> Settings:
         with open(path, encoding="utf-8") as f:
             document = json.load(f)
     except FileNotFoundError:
-        raise ModelError(f"{path}: no such settings file (a trained balancer's folder holds {MODEL_FILE} and {SETTINGS_FILE})") from None
+        raise ModelError(
+            f"{path}: no such settings file (a trained balancer's folder holds {MODEL_FILE} and {SETTINGS_FILE})"
+        ) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ModelError(f"{path}: unreadable settings file ({exc})") from None
     return Settings.from_json(document, str(path))
@@ -284,7 +287,7 @@ class HeldPolicy:
         self.action_repeat = action_repeat
         self.name = name or f"{policy!r} every {action_repeat} periods"
 
-    def with_overrides(self, **overrides: Any) -> "HeldPolicy":
+    def with_overrides(self, **overrides: Any) -> HeldPolicy:
         """The same hold around ``policy.with_overrides(**overrides)`` (for the scenarios that
         change an LQR-type policy); a policy without that method is kept as it is."""
         inner = getattr(self.policy, "with_overrides", None)
@@ -326,7 +329,7 @@ class NumpyActor:
         self.layers = layers
 
     @classmethod
-    def from_model(cls, model: Any) -> Optional["NumpyActor"]:
+    def from_model(cls, model: Any) -> Optional[NumpyActor]:
         """The actor of ``model``, or ``None``."""
         try:
             import torch.nn as nn
@@ -340,7 +343,11 @@ class NumpyActor:
         elif actor is not None and hasattr(actor, "mu"):  # TD3: the net ends in tanh
             extractor, modules, squash = actor.features_extractor, [actor.mu], False
         elif policy is not None and hasattr(policy, "mlp_extractor"):  # PPO: Gaussian mean, clipped
-            extractor, modules, squash = policy.pi_features_extractor, [policy.mlp_extractor.policy_net, policy.action_net], False
+            extractor, modules, squash = (
+                policy.pi_features_extractor,
+                [policy.mlp_extractor.policy_net, policy.action_net],
+                False,
+            )
         else:
             return None
         if type(extractor) is not FlattenExtractor:
@@ -403,7 +410,11 @@ class LearnedPolicy:
         self.settings = settings
         self.name = name or settings.algo.upper()
         self._mean = None if settings.obs_mean is None else np.asarray(settings.obs_mean, dtype=np.float64)
-        self._std = None if settings.obs_var is None else np.sqrt(np.asarray(settings.obs_var, dtype=np.float64) + settings.epsilon)
+        self._std = (
+            None
+            if settings.obs_var is None
+            else np.sqrt(np.asarray(settings.obs_var, dtype=np.float64) + settings.epsilon)
+        )
         self._warned_stateless = False
         self._actor = NumpyActor.from_model(model)
 
@@ -502,11 +513,15 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
         raise ModelError(f"{path}: cannot be loaded as {settings.algo.upper()} ({type(exc).__name__}: {exc})") from None
     obs_shape = getattr(model.observation_space, "shape", None)
     act_space = model.action_space
-    unit_box = getattr(act_space, "shape", None) == (1,) and np.all(act_space.low == -1.0) and np.all(act_space.high == 1.0)
+    unit_box = (
+        getattr(act_space, "shape", None) == (1,) and np.all(act_space.low == -1.0) and np.all(act_space.high == 1.0)
+    )
     if obs_shape != (4,) or not unit_box:
         raise ModelError(
             f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
             "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
         )
-    label = name or (settings.algo.upper() if folder.parent.name == "models" else f"{settings.algo.upper()} ({folder.name})")
+    label = name or (
+        settings.algo.upper() if folder.parent.name == "models" else f"{settings.algo.upper()} ({folder.name})"
+    )
     return LearnedPolicy(model, settings, name=label)

@@ -103,7 +103,9 @@ def test_largest_tilt_is_the_region_of_attraction():
 def test_compare_pools_members_and_writes_tables(tmp_path):
     lqr = LQRPolicy()
     controllers = [Controller("twin", "twin a", lqr, 0), Controller("twin", "twin b", lqr, 1), *reference_controllers()]
-    result = compare(controllers, suite={"kicks": ["impulse_2000N_saturated", "tilt_25deg"]}, episodes=3, robustness=False)
+    result = compare(
+        controllers, suite={"kicks": ["impulse_2000N_saturated", "tilt_25deg"]}, episodes=3, robustness=False
+    )
     assert result.families == ("twin", "LQR (Q = I)", "LQG")
     runs = [r for r in result.runs if r.family == "twin"]
     assert len(runs) == 2 * 2 * 3
@@ -154,7 +156,9 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys):
     models = []
     for algo in ("ppo", "sac", "td3"):
         out = tmp_path / algo
-        train.main(["--algo", algo, "-n", "600", "--n-envs", "2", "--out", str(out), "--eval-episodes", "2", "--no-progress"])
+        train.main(
+            ["--algo", algo, "-n", "600", "--n-envs", "2", "--out", str(out), "--eval-episodes", "2", "--no-progress"]
+        )
         settings = json.loads((out / "krang.json").read_text())
         assert settings["algo"] == algo and settings["action_repeat"] == 1 and settings["action_scale"] == 50.0
         assert settings["env_kwargs"]["reward_current_weight"] == 0.1
@@ -167,7 +171,15 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys):
         ["--models", *models, "--scenarios", "nominal", "impulse_9000N_saturated", "--episodes", "2", "--out", str(out)]
     )
     assert status == 0
-    for name in ("comparison.md", "summary.csv", "runs.csv", "robustness.csv", "success.png", "robustness.png", "kicks.png"):
+    for name in (
+        "comparison.md",
+        "summary.csv",
+        "runs.csv",
+        "robustness.csv",
+        "success.png",
+        "robustness.png",
+        "kicks.png",
+    ):
         assert (out / name).stat().st_size > 0, name
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))

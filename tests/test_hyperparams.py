@@ -37,7 +37,7 @@ def test_entries_are_valid_for_the_algorithm_and_the_env(path):
     assert {"KrangBalance-v0", "KrangBalance20ms-v0"} <= set(table) <= set(krang_env.registration.VARIANTS)
     algorithm = getattr(sb3, path.stem.upper())
     accepted = set(inspect.signature(algorithm.__init__).parameters)
-    for env_id, entry in table.items():
+    for env_id in table:
         params = train.read_hyperparams(path, env_id)
         for key in set(params) - set(train._RUN_KEYS):
             assert key in accepted, f"{path.name}: {env_id}: {key} is not an argument of {algorithm.__name__}"

@@ -190,9 +190,10 @@ def test_numpy_actor_matches_sb3_predict_for_every_algorithm():
 
 
 def _unit_env():
-    from krang_env.sb3 import KrangVecEnv
-    from stable_baselines3.common.vec_env import VecEnvWrapper
     from gymnasium import spaces
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    from krang_env.sb3 import KrangVecEnv
 
     class Unit(VecEnvWrapper):
         def __init__(self, venv):

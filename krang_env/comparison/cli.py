@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from typing import Optional, Sequence
+from collections.abc import Sequence
+from typing import Optional
 
 from krang_env.comparison.runner import compare, learned_controllers, reference_controllers
 from krang_env.comparison.suite import SUITES
@@ -14,7 +15,10 @@ from krang_env.learned import SHIPPED_MODELS, ModelError
 
 
 def parser(
-    prog: str = "krang-env compare", models: Sequence[str] = SHIPPED_MODELS, out: str = "comparison", suite: str = "quick"
+    prog: str = "krang-env compare",
+    models: Sequence[str] = SHIPPED_MODELS,
+    out: str = "comparison",
+    suite: str = "quick",
 ) -> argparse.ArgumentParser:
     """The command's options; ``models``, ``out`` and ``suite`` are its defaults
     (``baselines/compare.py`` gives its own)."""
@@ -30,7 +34,12 @@ def parser(
         default=list(models),
         help="learned balancers: shipped names (ppo, sac, td3) or folders written by baselines/train_sb3.py",
     )
-    p.add_argument("--suite", choices=sorted(SUITES), default=suite, help="scenario groups: quick (one or two hard cases each) or full")
+    p.add_argument(
+        "--suite",
+        choices=sorted(SUITES),
+        default=suite,
+        help="scenario groups: quick (one or two hard cases each) or full",
+    )
     p.add_argument(
         "--scenarios", nargs="+", default=None, help="run these scenarios (each its own group) instead of a suite"
     )
@@ -64,7 +73,14 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     except (KeyError, ValueError) as exc:
         print(f"{p.prog}: {exc.args[0] if exc.args else exc}", file=sys.stderr)
         return 2
-    result = compare(controllers, suite=suite, episodes=args.episodes, seed=args.seed, robustness=not args.no_robustness, progress=True)
+    result = compare(
+        controllers,
+        suite=suite,
+        episodes=args.episodes,
+        seed=args.seed,
+        robustness=not args.no_robustness,
+        progress=True,
+    )
     paths = result.write(args.out)
     if not args.no_plots:
         try:
@@ -74,5 +90,8 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
         except ImportError as exc:
             print(f"{p.prog}: no plots: {exc}", file=sys.stderr)
     print(result.to_markdown())
-    print(f"\n{len(controllers)} controllers in {time.perf_counter() - start:.1f} s; wrote {', '.join(sorted(paths.values()))}")
+    print(
+        f"\n{len(controllers)} controllers in {time.perf_counter() - start:.1f} s; "
+        f"wrote {', '.join(sorted(paths.values()))}"
+    )
     return 0

@@ -143,14 +143,17 @@ class Comparison:
             "|---|" + "---|" * len(families),
         ]
         for group in self.groups:
-            cells = [f"{self.summary(f, group)[0].value:.0%}" if self.summary(f, group)[0].runs else "–" for f in families]
+            cells = [
+                f"{self.summary(f, group)[0].value:.0%}" if self.summary(f, group)[0].runs else "–" for f in families
+            ]
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
         lines += ["", "| group | controller | runs | success [95 % CI] | cost IQM [95 % CI] |", "|---|---|---|---|---|"]
         for row in self.summary_rows():
             success = Estimate(row["success_rate"], row["success_ci_low"], row["success_ci_high"], row["runs"])
             cost = Estimate(row["cost_iqm"], row["cost_ci_low"], row["cost_ci_high"], row["cost_runs"])
             lines.append(
-                f"| {row['group']} | {row['controller']} | {row['runs']} | {success.format('.2f')} | {cost.format('.3g')} |"
+                f"| {row['group']} | {row['controller']} | {row['runs']} | {success.format('.2f')} "
+                f"| {cost.format('.3g')} |"
             )
         if self.robustness:
             lines += [
@@ -160,7 +163,8 @@ class Comparison:
             ]
             for row in self.robustness_rows():
                 lines.append(
-                    f"| {row['controller']} | {row['member']} | {row['largest_kick_N'] / 1e3:.2f} | {row['largest_tilt_deg']:.1f} |"
+                    f"| {row['controller']} | {row['member']} | {row['largest_kick_N'] / 1e3:.2f} "
+                    f"| {row['largest_tilt_deg']:.1f} |"
                 )
         return "\n".join(lines)
 

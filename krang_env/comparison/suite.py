@@ -58,7 +58,9 @@ def suite(name: Union[str, Mapping[str, Sequence[str]]] = "quick") -> dict[str, 
     to scenario names."""
     if isinstance(name, str):
         if name not in SUITES:
-            raise ValueError(f"suite must be one of {', '.join(SUITES)} or a mapping of groups to scenario names, got {name!r}")
+            raise ValueError(
+                f"suite must be one of {', '.join(SUITES)} or a mapping of groups to scenario names, got {name!r}"
+            )
         name = SUITES[name]
     groups = {str(group): tuple(_scenario(n) for n in names) for group, names in name.items()}
     if not groups or not all(groups.values()):
