@@ -60,32 +60,9 @@ KrangBalance20ms-v0:
   use_sde: True
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
-# The report's harder conditions, to train for what LQR's assumptions do not cover: the same
-# settings, one million steps.
+# The report's harder conditions (kicks of 2-9 kN, 2 degrees of phi noise), to train for what
+# LQR's assumptions do not cover: the same settings, one million steps.
 KrangBalanceHardKicks-v0:
-  n_envs: 16
-  n_timesteps: !!float 1e6
-  policy: 'MlpPolicy'
-  normalize: "{'norm_obs': True, 'norm_reward': True}"
-  env_wrapper:
-    - gymnasium.wrappers.RescaleAction:
-        min_action: -1.0
-        max_action: 1.0
-  env_kwargs:
-    reward_state_weights: [20000.0, 100.0, 10.0, 10.0]
-    reward_current_weight: 0.1
-  n_steps: 512
-  batch_size: 256
-  n_epochs: 10
-  gamma: 0.998
-  gae_lambda: 0.98
-  learning_rate: !!float 3e-4
-  clip_range: 0.2
-  ent_coef: 0.0
-  use_sde: True
-  policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
-
-KrangBalanceRandomized-v0:
   n_envs: 16
   n_timesteps: !!float 1e6
   policy: 'MlpPolicy'
