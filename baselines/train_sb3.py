@@ -102,6 +102,20 @@ def read_hyperparams(conf_file: Path, env_id: str) -> dict[str, Any]:
     return dict(table[env_id])
 
 
+def overrides(pairs: list[str]) -> dict[str, Any]:
+    """``KEY:VALUE`` pairs with YAML values, as the zoo's ``--hyperparams``."""
+    out = {}
+    for pair in pairs:
+        key, sep, value = pair.partition(":")
+        if not sep or not key:
+            raise SystemExit(f"train_sb3.py: --hyperparams takes KEY:VALUE pairs, got {pair!r}")
+        try:
+            out[key] = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise SystemExit(f"train_sb3.py: --hyperparams {key}: cannot read {value!r} ({exc})") from None
+    return out
+
+
 def _check_wrappers(wrappers: Any, conf_file: Path) -> None:
     """The native trainer supports exactly the zoo file's ``RescaleAction(-1, 1)``."""
     expected = [{"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}]
@@ -242,6 +256,14 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0, help="training seed (env i of the batch is seeded seed + i)")
     p.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override the file's n_timesteps (-1: keep)")
     p.add_argument("--n-envs", type=int, default=-1, help="override the file's n_envs (-1: keep)")
+    p.add_argument(
+        "--hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="override entries of the file, as the zoo's --hyperparams (values in YAML: use_sde:False, "
+        "gamma:0.99, 'env_kwargs:{}')",
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
     p.add_argument(
         "--tensorboard-log", default=None, help="TensorBoard log folder (needs tensorboard); none if not given"
@@ -280,6 +302,7 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
 def main(argv: Optional[list[str]] = None) -> None:
     args = parse_args(argv)
     params = read_hyperparams(args.conf_file, args.env)
+    params.update(overrides(args.hyperparams))
     _check_wrappers(params.get("env_wrapper"), args.conf_file)
     if args.n_timesteps > 0:
         params["n_timesteps"] = args.n_timesteps

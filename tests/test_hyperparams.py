@@ -57,3 +57,14 @@ def test_unknown_entry_and_bad_wrapper_are_one_line_errors(tmp_path):
         train._check_wrappers(["gymnasium.wrappers.ClipAction"], FILES[0])
     with pytest.raises(ValueError, match="policy_kwargs: cannot read"):
         train._literal("__import__('os')", "policy_kwargs")
+
+
+def test_command_line_overrides_read_yaml_values():
+    train = _train()
+    assert train.overrides(["use_sde:False", "gamma:0.99", "env_kwargs:{}"]) == {
+        "use_sde": False,
+        "gamma": 0.99,
+        "env_kwargs": {},
+    }
+    with pytest.raises(SystemExit, match="KEY:VALUE"):
+        train.overrides(["gamma=0.99"])
