@@ -45,6 +45,8 @@ class TrivialVecEnv(VecEnv):
     """The spaces of the Krang task and nothing else: zero observations, reward 1, every env
     done every ``episode`` steps."""
 
+    render_mode = None
+
     def __init__(self, n_envs: int, episode: int = 5000):
         limit = np.float32(50.0)
         super().__init__(
@@ -52,7 +54,6 @@ class TrivialVecEnv(VecEnv):
             spaces.Box(-np.inf, np.inf, (4,), np.float32),
             spaces.Box(-limit, limit, (1,), np.float32),
         )
-        self.render_mode = None
         self.episode = episode
         self.t = 0
         self._obs = np.zeros((n_envs, 4), dtype=np.float32)

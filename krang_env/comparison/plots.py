@@ -48,7 +48,7 @@ def plot_success(comparison: Comparison, path: Union[str, os.PathLike]) -> None:
     plt = _pyplot()
     families, groups = comparison.families, comparison.groups
     width = 0.8 / len(families)
-    fig, ax = plt.subplots(figsize=(max(8.0, 1.3 * len(groups)), 4.2))
+    fig, ax = plt.subplots(figsize=(max(8.0, 1.3 * len(groups)) + 2.5, 4.2))
     x = np.arange(len(groups))
     for i, family in enumerate(families):
         estimates = [comparison.summary(family, g)[0] for g in groups]
@@ -60,7 +60,7 @@ def plot_success(comparison: Comparison, path: Union[str, os.PathLike]) -> None:
     ax.set_ylabel("success rate")
     ax.set_ylim(0, 1.05)
     ax.set_title(f"Episodes kept up, per scenario group ({comparison.episodes} episodes per scenario and member)")
-    ax.legend(fontsize=8, ncol=min(len(families), 4), loc="lower left")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

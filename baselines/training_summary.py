@@ -1,0 +1,66 @@
+#!/usr/bin/env python
+"""The table of training runs behind the committed balancers, from their own records.
+
+    python baselines/training_summary.py [FOLDER ...]
+
+Reads each folder's ``krang.json`` (the training record ``baselines/train_sb3.py`` writes) and
+``eval.json`` (its evaluation on 100 seeded nominal episodes, beside LQR's, and the learning
+curve when training ran with ``--eval-freq``) and prints one markdown row per run: every
+seed, in name order. Default folders: the shipped models and ``baselines/models/*``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from krang_env.learned import SHIPPED_MODELS, read_settings, shipped_model_path
+
+HERE = Path(__file__).resolve().parent
+
+
+def _folders(argv: list[str]) -> list[Path]:
+    if argv:
+        return [Path(a) for a in argv]
+    shipped = [shipped_model_path(name) for name in SHIPPED_MODELS]
+    return shipped + sorted(p.parent for p in (HERE / "models").glob("*/krang.json"))
+
+
+def row(folder: Path) -> dict[str, Any]:
+    """One run's figures."""
+    settings = read_settings(folder)
+    evaluation = json.loads((folder / "eval.json").read_text())
+    first = evaluation.get("first_full_success")
+    training = settings.training
+    return {
+        "algo": settings.algo.upper(),
+        "env": settings.env_id,
+        "decides every": f"{settings.decision_period * 1e3:g} ms",
+        "seed": training["seed"],
+        "steps": f"{training['timesteps']:,}",
+        "train wall": f"{training['wall_s']:.0f} s",
+        "steps/s": training["steps_per_s"],
+        "first 100 %": "never" if first is None else f"{first['timesteps']:,} steps, {first['train_wall_s']:.0f} s",
+        "nominal up": f"{evaluation['policy']['success_rate']:.0%}",
+        "cost": f"{evaluation['policy']['cost_mean']:.0f}",
+        "LQR cost": f"{evaluation['LQR']['cost_mean']:.0f}",
+    }
+
+
+def main(argv: list[str]) -> int:
+    rows = [row(f) for f in _folders(argv)]
+    if not rows:
+        print("no trained balancers found", file=sys.stderr)
+        return 1
+    keys = list(rows[0])
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for r in sorted(rows, key=lambda r: (r["env"], r["decides every"], r["algo"], r["seed"])):
+        print("| " + " | ".join(str(r[k]) for k in keys) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
