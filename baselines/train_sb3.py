@@ -46,7 +46,7 @@ except ImportError:  # pragma: no cover - the message is the point
 from gymnasium import spaces
 
 import krang_env
-from krang_env.learned import MODEL_FILE, SETTINGS_FILE, LearnedPolicy, Settings
+from krang_env.learned import MODEL_FILE, SETTINGS_FILE, LearnedPolicy, Settings, read_settings
 from krang_env.sb3 import KrangVecEnv
 
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
@@ -153,6 +153,24 @@ def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Na
         tensorboard_log=args.tensorboard_log,
         **kwargs,
     )
+
+
+def resume(args: argparse.Namespace, env: VecEnv, params: dict[str, Any]):
+    """The model and observation statistics of ``--init-from`` on the new ``env``, training
+    on with the hyperparameters it was trained with (a fine-tune: the file's entry for the
+    new env only sets the env, its timesteps and its wrappers)."""
+    folder = args.init_from
+    settings = read_settings(folder)
+    if settings.algo != args.algo:
+        raise SystemExit(
+            f"train_sb3.py: --init-from {folder} holds a {settings.algo.upper()} model, not {args.algo.upper()}"
+        )
+    env = VecNormalize.load(str(folder / "vecnormalize.pkl"), env)
+    env.training = True
+    algorithm = getattr(sb3, args.algo.upper())
+    model = algorithm.load(folder / MODEL_FILE, env=env, device=args.device, tensorboard_log=args.tensorboard_log)
+    model.set_random_seed(args.seed)
+    return env, model
 
 
 def settings_of(
@@ -264,6 +282,12 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         help="override entries of the file, as the zoo's --hyperparams (values in YAML: use_sde:False, "
         "gamma:0.99, 'env_kwargs:{}')",
     )
+    p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        help="start from a trained balancer's folder (its weights and observation statistics) instead of from scratch",
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
     p.add_argument(
         "--tensorboard-log", default=None, help="TensorBoard log folder (needs tensorboard); none if not given"
@@ -322,8 +346,11 @@ def main(argv: Optional[list[str]] = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     env_kwargs = dict(params.get("env_kwargs") or {})
     env = VecMonitor(make_env(args.env, n_envs, args.seed, env_kwargs))
-    env = VecNormalize(env, gamma=float(params.get("gamma", 0.99)), **normalize)
-    model = make_model(args.algo, env, params, args)
+    if args.init_from is None:
+        env = VecNormalize(env, gamma=float(params.get("gamma", 0.99)), **normalize)
+        model = make_model(args.algo, env, params, args)
+    else:
+        env, model = resume(args, env, params)
     callbacks: list[BaseCallback] = []
     curve = None
     if args.eval_freq > 0 and args.eval_episodes:
@@ -354,6 +381,7 @@ def main(argv: Optional[list[str]] = None) -> None:
         "steps_per_s": round(model.num_timesteps / train_s),
         "hyperparams": {k: v for k, v in params.items()},
         "conf_file": args.conf_file.name,
+        "init_from": None if args.init_from is None else str(args.init_from),
         "last_training_episodes": {
             "count": len(episodes),
             "mean_return": float(np.mean([e["r"] for e in episodes])) if episodes else None,
