@@ -1,10 +1,12 @@
-"""Reference controllers with Stable-Baselines3's ``predict()`` interface: LQR and LQR + Kalman.
+"""Reference controllers with Stable-Baselines3's ``predict()`` interface: LQR, LQR + Kalman,
+and fixed gains.
 
-Both are linear state feedback ``u = -K s`` (report section 4.2), clipped to the current limit
+All are linear state feedback ``u = -K s`` (report section 4.2), clipped to the current limit
 (section 4.3). :class:`LQGPolicy` feeds the gains a Kalman estimate of ``[phi, phidot]``
-(section 4.9.1, eq. 28) instead of the raw measurement.
+(section 4.9.1, eq. 28) instead of the raw measurement; :class:`GainPolicy` takes ``K`` as
+given instead of computing it from weights (e.g. gains found by :mod:`krang_env.tune`).
 
-Either policy drops in wherever an SB3 model is expected (``evaluate_policy``,
+Any of them drops in wherever an SB3 model is expected (``evaluate_policy``,
 :func:`krang_env.evaluation.evaluate`, a hand-written loop)::
 
     import gymnasium as gym
@@ -40,7 +42,7 @@ from krang_env._core import (
 )
 from krang_env.learned import LearnedPolicy, load
 
-__all__ = ["KalmanObservationFilter", "LQGPolicy", "LQRPolicy", "LearnedPolicy", "load"]
+__all__ = ["GainPolicy", "KalmanObservationFilter", "LQGPolicy", "LQRPolicy", "LearnedPolicy", "load"]
 
 
 def _weights(name: str, value: Optional[ArrayLike], size: int) -> NDArray[np.float64]:
@@ -60,7 +62,96 @@ def _params(name: str, value: Any) -> Optional[KrangParams]:
     return value
 
 
-class LQRPolicy:
+class _LinearFeedback:
+    """What the linear policies share: ``u = -gains . obs`` clipped to ``±max_current``, SB3's
+    ``predict``, and ``with_overrides`` over the constructor arguments kept in
+    ``_init_kwargs``. Subclasses set ``gains``, ``K``, ``max_current`` and ``_init_kwargs``."""
+
+    #: Whether the policy filters its observations itself (the evaluation harness then
+    #: leaves a scenario's Kalman filter off).
+    filters_observations = False
+
+    gains: NDArray[np.float64]
+    K: NDArray[np.float64]
+    max_current: Optional[float]
+    _init_kwargs: dict[str, Any]
+
+    def with_overrides(self, **overrides: Any) -> _LinearFeedback:
+        """A new policy of the same class with some constructor arguments changed (e.g.
+        ``position_control=False``, or ``model_params=...`` for :class:`LQRPolicy`); ``self``
+        is unchanged. The evaluation harness applies a scenario's ``policy_overrides``
+        through this.
+
+        Raises:
+            TypeError: an argument the constructor does not take.
+        """
+        unknown = set(overrides) - set(self._init_kwargs)
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__}.with_overrides got unknown arguments {sorted(unknown)}; "
+                f"valid: {sorted(self._init_kwargs)}"
+            )
+        return type(self)(**{**self._init_kwargs, **overrides})
+
+    def _observations(self, observation: Any) -> tuple[NDArray[np.float64], bool]:
+        try:
+            obs = np.asarray(observation, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"observation must be numeric [phi, phidot, x, xdot], got {observation!r}") from None
+        single = obs.ndim == 1
+        if obs.shape != (4,) and not (obs.ndim == 2 and obs.shape[1] == 4 and obs.shape[0] >= 1):
+            raise ValueError(
+                f"observation must have shape (4,) or (N, 4) ([phi, phidot, x, xdot] per env), got {obs.shape}"
+            )
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("observation must be finite")
+        return obs.reshape(-1, 4), single
+
+    def _currents(self, states: NDArray[np.float64], single: bool) -> NDArray[np.float32]:
+        u = 0.0 - states @ self.gains  # 0.0 - ...: no -0.0 for a zero state
+        if self.max_current is not None:
+            u = np.clip(u, -self.max_current, self.max_current)
+        actions = u.astype(np.float32).reshape(-1, 1)
+        return actions[0] if single else actions
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """SB3's ``predict``: the currents for one observation (4,) -> (1,) or a batch
+        (N, 4) -> (N, 1), float32, A. ``state`` is returned unchanged (the policy has no
+        memory); ``episode_start`` and ``deterministic`` are accepted and ignored.
+
+        Raises:
+            ValueError: ``observation`` of the wrong shape or not finite.
+        """
+        obs, single = self._observations(observation)
+        return self._currents(obs, single), state
+
+    def __call__(self, observation: ArrayLike) -> NDArray[np.float32]:
+        """``predict(observation)[0]``."""
+        return self.predict(observation)[0]
+
+    def _describe(self) -> list[str]:
+        return [f"gains={np.array2string(self.gains, precision=4, separator=', ')}"]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(self._describe())})"
+
+
+def _frozen_gains(gains: NDArray[np.float64], position_control: bool) -> NDArray[np.float64]:
+    """``gains`` as a read-only (1, 4) matrix, with the x gain zeroed without position control."""
+    K = np.array(gains, dtype=np.float64).reshape(1, 4)
+    if not position_control:
+        K[0, 2] = 0.0
+    K.flags.writeable = False
+    return K
+
+
+class LQRPolicy(_LinearFeedback):
     """Linear-quadratic regulator on the measured state: ``u = -K obs``, clipped to
     ``±max_current``.
 
@@ -90,10 +181,6 @@ class LQRPolicy:
         gains: the same gains as a vector, (4,).
         model: the parameters the gains were computed from.
     """
-
-    #: Whether the policy filters its observations itself (the evaluation harness then
-    #: leaves a scenario's Kalman filter off).
-    filters_observations = False
 
     def __init__(
         self,
@@ -132,12 +219,8 @@ class LQRPolicy:
             K = dlqr(*discretize(A, B, self.control_period), self.Q, self.R)[0]
         else:
             K = lqr(A, B, self.Q, self.R)[0]
-        K = np.array(K, dtype=np.float64).reshape(1, 4)
-        if not self.position_control:
-            K[0, 2] = 0.0
-        K.flags.writeable = False
-        self.K: NDArray[np.float64] = K
-        self.gains: NDArray[np.float64] = K[0]
+        self.K = _frozen_gains(K, self.position_control)
+        self.gains = self.K[0]
 
     @property
     def model(self) -> KrangParams:
@@ -147,69 +230,8 @@ class LQRPolicy:
             return self.model_params
         return self.params if self.params is not None else KrangParams()
 
-    def with_overrides(self, **overrides: Any) -> "LQRPolicy":
-        """A new policy of the same class with some constructor arguments changed (e.g.
-        ``position_control=False`` or ``model_params=...``); ``self`` is unchanged. The
-        evaluation harness applies a scenario's ``policy_overrides`` through this.
-
-        Raises:
-            TypeError: an argument the constructor does not take.
-        """
-        unknown = set(overrides) - set(self._init_kwargs)
-        if unknown:
-            raise TypeError(
-                f"{type(self).__name__}.with_overrides got unknown arguments {sorted(unknown)}; "
-                f"valid: {sorted(self._init_kwargs)}"
-            )
-        return type(self)(**{**self._init_kwargs, **overrides})
-
-    # -- SB3 interface ---------------------------------------------------------------------
-
-    def _observations(self, observation: Any) -> tuple[NDArray[np.float64], bool]:
-        try:
-            obs = np.asarray(observation, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"observation must be numeric [phi, phidot, x, xdot], got {observation!r}") from None
-        single = obs.ndim == 1
-        if obs.shape != (4,) and not (obs.ndim == 2 and obs.shape[1] == 4 and obs.shape[0] >= 1):
-            raise ValueError(
-                f"observation must have shape (4,) or (N, 4) ([phi, phidot, x, xdot] per env), "
-                f"got {obs.shape}"
-            )
-        if not np.all(np.isfinite(obs)):
-            raise ValueError("observation must be finite")
-        return obs.reshape(-1, 4), single
-
-    def _currents(self, states: NDArray[np.float64], single: bool) -> NDArray[np.float32]:
-        u = 0.0 - states @ self.gains  # 0.0 - ...: no -0.0 for a zero state
-        if self.max_current is not None:
-            u = np.clip(u, -self.max_current, self.max_current)
-        actions = u.astype(np.float32).reshape(-1, 1)
-        return actions[0] if single else actions
-
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """SB3's ``predict``: the currents for one observation (4,) -> (1,) or a batch
-        (N, 4) -> (N, 1), float32, A. ``state`` is returned unchanged (the policy has no
-        memory); ``episode_start`` and ``deterministic`` are accepted and ignored.
-
-        Raises:
-            ValueError: ``observation`` of the wrong shape or not finite.
-        """
-        obs, single = self._observations(observation)
-        return self._currents(obs, single), state
-
-    def __call__(self, observation: ArrayLike) -> NDArray[np.float32]:
-        """``predict(observation)[0]``."""
-        return self.predict(observation)[0]
-
     def _describe(self) -> list[str]:
-        parts = [f"gains={np.array2string(self.gains, precision=4, separator=', ')}"]
+        parts = super()._describe()
         if not self.discrete:
             parts.append("discrete=False")
         else:
@@ -221,8 +243,60 @@ class LQRPolicy:
         parts.append(f"max_current={self.max_current}")
         return parts
 
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}({', '.join(self._describe())})"
+
+class GainPolicy(_LinearFeedback):
+    """Fixed linear state feedback: ``u = -K obs`` with ``K`` as given, clipped to
+    ``±max_current`` (for gains that are no LQR design, e.g. found by a direct search in
+    :mod:`krang_env.tune`).
+
+    Args:
+        gains: ``K``, four finite numbers ``[k_phi, k_phidot, k_x, k_xdot]`` (A/rad, A s/rad,
+            A/m, A s/m), ``u = -K s``.
+        position_control: ``False`` zeroes the gain on ``x``, as :class:`LQRPolicy` does (the
+            report's studies from section 4.2 on).
+        max_current: the clip on the returned current, A; ``None``: unclipped.
+
+    ``with_overrides`` takes these three arguments. It takes no ``model_params``: the gains do
+    not come from a model, so there is no model to get wrong; a modelling-error scenario
+    (``model_*``) raises TypeError, and the comparison runs its plant-side twin instead
+    (:func:`krang_env.scenarios.as_plant_error`), as it does for learned policies.
+
+    Attributes:
+        K: the gain matrix, (1, 4).
+        gains: the same gains as a vector, (4,).
+    """
+
+    def __init__(
+        self,
+        gains: ArrayLike,
+        position_control: bool = True,
+        max_current: Optional[float] = DEFAULT_MAX_CURRENT,
+    ):
+        try:
+            vector = np.asarray(gains, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise TypeError(f"gains must be four numbers [k_phi, k_phidot, k_x, k_xdot], got {gains!r}") from None
+        if vector.size != 4:
+            raise ValueError(f"gains must hold four numbers [k_phi, k_phidot, k_x, k_xdot], got shape {vector.shape}")
+        if not np.all(np.isfinite(vector)):
+            raise ValueError(f"gains must be finite, got {vector.ravel().tolist()}")
+        # The task's own check (and message) for the current limit.
+        self.max_current = TaskConfig(max_current=max_current).max_current
+        self.position_control = bool(position_control)
+        self._init_kwargs = {
+            "gains": vector.ravel().tolist(),
+            "position_control": position_control,
+            "max_current": max_current,
+        }
+        self.K = _frozen_gains(vector, self.position_control)
+        self.gains = self.K[0]
+
+    def _describe(self) -> list[str]:
+        parts = super()._describe()
+        if not self.position_control:
+            parts.append("position_control=False")
+        parts.append(f"max_current={self.max_current}")
+        return parts
 
 
 class KalmanObservationFilter:
@@ -355,7 +429,9 @@ class LQGPolicy(LQRPolicy):
         )
         self.sample_time = self.control_period if sample_time is None else sample_time
         self.process_noise = None if process_noise is None else _weights("process_noise", process_noise, 2)
-        self.measurement_noise = None if measurement_noise is None else _weights("measurement_noise", measurement_noise, 2)
+        self.measurement_noise = (
+            None if measurement_noise is None else _weights("measurement_noise", measurement_noise, 2)
+        )
         self._filter = KalmanObservationFilter(self.sample_time, self.process_noise, self.measurement_noise)
 
     @property

@@ -1,7 +1,8 @@
-"""The LQR and LQG reference policies (krang_env.policies)."""
+"""The LQR, LQG and fixed-gain reference policies (krang_env.policies)."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import gymnasium as gym
@@ -10,9 +11,12 @@ import pytest
 
 import krang_env  # noqa: F401  (registers the envs)
 from krang_env import KrangParams, discretize, dlqr, linearize, lqr
-from krang_env.policies import LQGPolicy, LQRPolicy
+from krang_env.policies import GainPolicy, LQGPolicy, LQRPolicy
 
 REPORT_K = np.array([-225.8715, -70.5301, -1.0000, -7.8310])
+
+#: A fixed-gain policy with the report's gains, constructible like the LQR classes.
+ReportGains = functools.partial(GainPolicy, REPORT_K)
 
 
 # -- gains ------------------------------------------------------------------------------------
@@ -87,10 +91,30 @@ def test_invalid_arguments_are_named(kwargs, match):
         LQRPolicy(**kwargs)
 
 
+def test_gain_policy_keeps_its_gains_and_overrides_what_it_has():
+    policy = GainPolicy(REPORT_K)
+    np.testing.assert_array_equal(policy.gains, REPORT_K)
+    assert policy.K.shape == (1, 4) and not policy.gains.flags.writeable
+    no_x = policy.with_overrides(position_control=False)
+    np.testing.assert_array_equal(no_x.gains, [REPORT_K[0], REPORT_K[1], 0.0, REPORT_K[3]])
+    assert policy.gains[2] == REPORT_K[2]  # the original is unchanged
+    assert policy.with_overrides(max_current=None).max_current is None
+    with pytest.raises(TypeError, match="model_params"):
+        policy.with_overrides(model_params=KrangParams())
+
+
+@pytest.mark.parametrize(
+    ("gains", "error"), [([1.0, 2.0, 3.0], ValueError), ([0.0, np.inf, 0.0, 0.0], ValueError), (["a"] * 4, TypeError)]
+)
+def test_gain_policy_rejects_bad_gains(gains, error):
+    with pytest.raises(error, match="gains"):
+        GainPolicy(gains)
+
+
 # -- predict ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy])
+@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy, ReportGains])
 def test_predict_single_and_batched(cls):
     policy = cls()
     obs = np.array([0.01, -0.02, 0.3, 0.1], dtype=np.float32)
@@ -104,7 +128,7 @@ def test_predict_single_and_batched(cls):
     assert actions[2, 0] == 0.0 and not np.signbit(actions[2, 0])
 
 
-@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy])
+@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy, ReportGains])
 def test_predict_clips_at_the_current_limit(cls):
     obs = np.array([[0.4, 0, 0, 0], [-0.4, 0, 0, 0], [0.001, 0, 0, 0]])
     actions, _ = cls().predict(obs)
@@ -116,8 +140,10 @@ def test_predict_clips_at_the_current_limit(cls):
     assert cls(max_current=20.0).predict(obs)[0][0, 0] == 20.0
 
 
-@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy])
-@pytest.mark.parametrize("bad", [np.zeros(3), np.zeros((2, 5)), np.zeros((2, 2, 4)), np.zeros((0, 4)), [0, 0, np.nan, 0], "abc"])
+@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy, ReportGains])
+@pytest.mark.parametrize(
+    "bad", [np.zeros(3), np.zeros((2, 5)), np.zeros((2, 2, 4)), np.zeros((0, 4)), [0, 0, np.nan, 0], "abc"]
+)
 def test_predict_rejects_bad_observations(cls, bad):
     with pytest.raises(ValueError, match="observation"):
         cls().predict(bad)
