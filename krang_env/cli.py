@@ -15,6 +15,7 @@ COMMANDS = {
     "bench": "the speed benchmark of a source checkout (benches/bench.py)",
     "evaluate": "evaluate a policy on the report's scenarios",
     "compare": "LQR and LQG against the learned balancers (PPO, SAC, TD3), with tables and plots",
+    "tune": "search the linear feedback that does best on a tuning set (the comparison's 'LQR (tuned)')",
     "reproduce": "regenerate the report's studies as figures and report.md",
 }
 
@@ -71,9 +72,14 @@ def _run(command: str, args: list[str]) -> int:
         from krang_env.comparison.cli import main as run_compare
 
         return run_compare(args)
+    if command == "tune":
+        from krang_env.tune import main as run_tune
+
+        return run_tune(args)
     from krang_env.reproduce import main as run_reproduce
 
     return run_reproduce(args)
+
 
 if __name__ == "__main__":
     raise SystemExit(main())
