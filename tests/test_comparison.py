@@ -106,7 +106,7 @@ def test_compare_pools_members_and_writes_tables(tmp_path):
     result = compare(
         controllers, suite={"kicks": ["impulse_2000N_saturated", "tilt_25deg"]}, episodes=3, robustness=False
     )
-    assert result.families == ("twin", "LQR (Q = I)", "LQG")
+    assert result.families == ("twin", "LQR (Q = I)", "LQR (tuned)", "LQG")
     runs = [r for r in result.runs if r.family == "twin"]
     assert len(runs) == 2 * 2 * 3
     success, cost = result.summary("twin", "kicks")
@@ -117,7 +117,7 @@ def test_compare_pools_members_and_writes_tables(tmp_path):
     paths = result.write(tmp_path)
     with open(paths["summary"]) as f:
         rows = list(csv.DictReader(f))
-    assert {r["controller"] for r in rows} == {"twin", "LQR (Q = I)", "LQG"}
+    assert {r["controller"] for r in rows} == {"twin", "LQR (Q = I)", "LQR (tuned)", "LQG"}
     assert all(math.isfinite(float(r["success_rate"])) for r in rows)
     assert "| kicks |" in Path(paths["markdown"]).read_text()
     with pytest.raises(ValueError, match="labels must be unique"):
@@ -126,8 +126,8 @@ def test_compare_pools_members_and_writes_tables(tmp_path):
 
 def test_held_reference_for_a_slower_decision_period():
     refs = reference_controllers([1, 10])
-    assert [c.family for c in refs] == ["LQR (Q = I)", "LQG", "LQR (Q = I, 20 ms)"]
-    assert refs[2].policy.action_repeat == 10 and refs[2].policy.policy.control_period == pytest.approx(0.02)
+    assert [c.family for c in refs] == ["LQR (Q = I)", "LQR (tuned)", "LQG", "LQR (Q = I, 20 ms)"]
+    assert refs[3].policy.action_repeat == 10 and refs[3].policy.policy.control_period == pytest.approx(0.02)
 
 
 def test_cli_bad_model_and_scenario_are_one_line(capsys):
@@ -178,14 +178,36 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys):
         "robustness.csv",
         "success.png",
         "robustness.png",
+        "frontier.png",
         "kicks.png",
     ):
         assert (out / name).stat().st_size > 0, name
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))
-    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQG", "PPO", "SAC", "TD3"}
+    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQR (tuned)", "LQG", "PPO", "SAC", "TD3"}
     assert all(math.isfinite(float(r["success_rate"])) for r in rows)
     with open(out / "robustness.csv") as f:
         for row in csv.DictReader(f):
             assert math.isfinite(float(row["largest_kick_N"])) and math.isfinite(float(row["largest_tilt_rad"]))
+            # A few hundred training steps may balance nothing; the references tolerate noise.
+            assert 0.0 <= float(row["largest_noise_rad"]) <= 1.0
+            assert float(row["largest_noise_rad"]) > 0.0 or not row["controller"].startswith("LQR")
     assert "| nominal |" in capsys.readouterr().out
+
+
+def test_noise_enters_the_robustness_rows_table_and_frontier(tmp_path):
+    pytest.importorskip("matplotlib")
+    from krang_env.comparison.plots import nominal_cost, plot_frontier
+
+    lqr = Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy())
+    result = compare([lqr], suite={"nominal": ["nominal"]}, episodes=2, robustness=False)
+    result.robustness[lqr.label] = (12_600.0, 0.47, 0.35)
+    (row,) = result.robustness_rows()
+    assert row["largest_noise_rad"] == 0.35 and row["largest_noise_deg"] == pytest.approx(math.degrees(0.35))
+    assert "| largest phi noise (deg std) |" in result.to_markdown()
+    assert f"| {math.degrees(0.35):.1f} |" in result.to_markdown()
+    costs = [r.cost for r in result.runs if r.success]
+    assert nominal_cost(result, lqr.label) == pytest.approx(np.mean(costs))  # IQM of two is their mean
+    assert math.isnan(nominal_cost(result, "nobody"))
+    plot_frontier(result, tmp_path / "frontier.png")
+    assert (tmp_path / "frontier.png").stat().st_size > 0

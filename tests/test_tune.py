@@ -1,12 +1,15 @@
 """The tuned linear reference: the search improves on Q = I, the seed sets stay apart, the
-shipped gains load and beat Q = I where they were tuned to."""
+shipped gains load and beat Q = I where they were tuned to, and largest_noise against brute
+force."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
-from krang_env.comparison.robustness import survives
+from krang_env.comparison.robustness import largest_noise, survives
+from krang_env.envs import KrangBalanceVectorEnv
 from krang_env.policies import GainPolicy, LQRPolicy
 from krang_env.tune import (
     HELD_OUT_SEED,
@@ -108,3 +111,45 @@ def test_objective_rejects_gains_of_the_wrong_shape(small_objective):
     # Non-finite candidates count as fallen everywhere: the worst objective, (n + 1) / n.
     n = small_objective.episodes * len(TUNING_GROUPS)
     assert small_objective(np.full((1, 4), np.nan))[0] == pytest.approx((n + 1) / n)
+
+
+def _brute_force_survives(policy, std: float, episodes: int, duration: float) -> bool:
+    """Every one of ``episodes`` runs from rest with noise ``std`` on phi, a plain loop."""
+    steps = int(round(duration / 0.002))
+    env = KrangBalanceVectorEnv(
+        episodes,
+        max_episode_steps=steps,
+        kick_probability=0.0,
+        noise_std=(std, 0.0, 0.0, 0.0),
+        autoreset_mode=AutoresetMode.DISABLED,
+    )
+    obs, _ = env.reset(seed=0, options={"initial_state": np.zeros((episodes, 4)), "impulse": None})
+    fell = np.zeros(episodes, dtype=bool)
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(policy.predict(obs)[0])
+        fell |= terminated
+        if (terminated | truncated).all():
+            break
+    env.close()
+    return not fell.any()
+
+
+@pytest.mark.parametrize("gains", [[-225.07, -70.28, 0.0, -7.78], [-60.0, -12.0, 0.0, -2.0]])
+def test_largest_noise_matches_brute_force_on_its_grid(gains):
+    # One round (resolution above the grid spacing): the answer is the grid value below the
+    # first level at which some episode fell.
+    policy = GainPolicy(gains)
+    grid = np.linspace(0.0, 1.2, 7)[1:]
+    found = largest_noise(policy, high=1.2, resolution=0.25, points=6, episodes=3, duration=3.0)
+    ok = [_brute_force_survives(policy, std, 3, 3.0) for std in grid]
+    expected = 1.2 if all(ok) else (0.0 if not ok[0] else float(grid[ok.index(False) - 1]))
+    assert found == pytest.approx(expected)
+    assert not all(ok)  # the grid brackets a failure, so the comparison means something
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"), [({"high": -1.0}, "high"), ({"resolution": 2.0}, "resolution"), ({"episodes": 0}, "episodes")]
+)
+def test_largest_noise_rejects_bad_arguments(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        largest_noise(LQRPolicy(), **kwargs)

@@ -12,7 +12,14 @@
 (:mod:`krang_env.comparison.plots`, needs matplotlib).
 """
 
-from krang_env.comparison.robustness import Trajectory, largest_kick, largest_tilt, survives, trajectory
+from krang_env.comparison.robustness import (
+    Trajectory,
+    largest_kick,
+    largest_noise,
+    largest_tilt,
+    survives,
+    trajectory,
+)
 from krang_env.comparison.runner import (
     Comparison,
     Controller,
@@ -37,6 +44,7 @@ __all__ = [
     "estimate",
     "iqm",
     "largest_kick",
+    "largest_noise",
     "largest_tilt",
     "learned_controllers",
     "reference_controllers",

@@ -4,6 +4,8 @@
   bootstrap intervals;
 * :func:`plot_robustness`: each controller's largest survivable kick against its largest
   recoverable initial tilt (every training seed a point);
+* :func:`plot_frontier`: what each controller trades: its largest survivable kick against the
+  largest phi noise it tolerates and against its cost on the nominal task;
 * :func:`plot_kicks`: phi, x and the applied current over time for LQR and one member of each
   learned family under a 2000 N and a 9000 N kick with the 50 A limit.
 
@@ -21,9 +23,10 @@ import numpy as np
 
 from krang_env.comparison.robustness import trajectory
 from krang_env.comparison.runner import Comparison, Controller
+from krang_env.comparison.stats import iqm
 from krang_env.scenarios import get
 
-__all__ = ["plot_all", "plot_kicks", "plot_robustness", "plot_success"]
+__all__ = ["plot_all", "plot_frontier", "plot_kicks", "plot_robustness", "plot_success"]
 
 #: The kicks of :func:`plot_kicks`, N (the report's sections 4.2–4.3).
 KICKS = (2000.0, 9000.0)
@@ -85,6 +88,39 @@ def plot_robustness(comparison: Comparison, path: Union[str, os.PathLike]) -> No
     plt.close(fig)
 
 
+def nominal_cost(comparison: Comparison, label: str) -> float:
+    """The IQM cost of member ``label`` over its episodes of the ``nominal`` scenario that
+    stayed up; NaN without such episodes."""
+    costs = [r.cost for r in comparison.runs if r.label == label and r.scenario == "nominal" and r.success]
+    return float(iqm(costs)) if costs else math.nan
+
+
+def plot_frontier(comparison: Comparison, path: Union[str, os.PathLike]) -> None:
+    """Largest kick (kN) against the largest phi noise std tolerated (deg) and against the
+    nominal cost, a point per member: up and right is more robust, up and left cheaper."""
+    plt = _pyplot()
+    fig, (noise_ax, cost_ax) = plt.subplots(1, 2, figsize=(11.0, 4.5), sharey=True)
+    for family in comparison.families:
+        members = [c for c in comparison.members(family) if c.label in comparison.robustness]
+        kicks = [comparison.robustness[c.label][0] / 1e3 for c in members]
+        noises = [math.degrees(comparison.robustness[c.label][2]) for c in members]
+        costs = [nominal_cost(comparison, c.label) for c in members]
+        noise_ax.scatter(noises, kicks, label=family, s=40, alpha=0.8)
+        cost_ax.scatter(costs, kicks, label=family, s=40, alpha=0.8)
+    noise_ax.set_xlabel("largest phi noise kept up (deg std, 10 s from rest)")
+    noise_ax.set_ylabel("largest kick survived from rest (kN, 0.1 s)")
+    cost_ax.set_xlabel("nominal cost (IQM over the episodes kept up)")
+    if not any(r.scenario == "nominal" for r in comparison.runs):
+        cost_ax.text(0.5, 0.5, "no nominal runs in this comparison", ha="center", transform=cost_ax.transAxes)
+    for ax in (noise_ax, cost_ax):
+        ax.grid(alpha=0.3)
+    noise_ax.legend(fontsize=8)
+    fig.suptitle("What each controller trades, with the 50 A limit")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def _one_per_family(controllers: Sequence[Controller]) -> list[Controller]:
     return list({c.family: c for c in reversed(controllers)}.values())[::-1]
 
@@ -118,17 +154,20 @@ def plot_kicks(controllers: Sequence[Controller], path: Union[str, os.PathLike],
 
 
 def plot_all(comparison: Comparison, out: Union[str, os.PathLike]) -> dict[str, str]:
-    """The three figures into ``out``; returns their paths by kind."""
+    """The four figures into ``out`` (the robustness and frontier figures only with
+    robustness results); returns their paths by kind."""
     os.makedirs(out, exist_ok=True)
     paths = {
         "success": os.path.join(out, "success.png"),
         "robustness": os.path.join(out, "robustness.png"),
+        "frontier": os.path.join(out, "frontier.png"),
         "kicks": os.path.join(out, "kicks.png"),
     }
     plot_success(comparison, paths["success"])
     if comparison.robustness:
         plot_robustness(comparison, paths["robustness"])
+        plot_frontier(comparison, paths["frontier"])
     else:
-        del paths["robustness"]
+        del paths["robustness"], paths["frontier"]
     plot_kicks(comparison.controllers, paths["kicks"])
     return paths

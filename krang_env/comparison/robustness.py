@@ -1,4 +1,4 @@
-"""What a controller survives: the largest kick and the largest initial tilt, by multisection.
+"""What a controller survives: the largest kick, initial tilt and phi noise, by multisection.
 
 Every controller runs through the same native vector env, one env per candidate, all
 candidates of a round in one batch: a round tries ``points`` values of the quantity between
@@ -11,12 +11,16 @@ credited with the smaller.
 
 Conventions (as the report's sections 4.3 and 4.7): a kick is a force at the centre of mass
 along the body's normal over the first ``kick_duration`` s, from rest, with the 50 A limit; a
-tilt is an initial ``phi`` with zero rates and no kick. A run survives when ``|phi|`` stays
-below ``phi_limit`` (0.5 rad) for ``duration`` s.
+tilt is an initial ``phi`` with zero rates and no kick; a noise level is the standard deviation
+of Gaussian noise on the measured ``phi`` (the task's ``noise_std``), from rest with no kick,
+and is survived when every one of a few seeded episodes is (the same seeds at every level, so
+that the levels differ only in the noise's scale). A run survives when ``|phi|`` stays below
+``phi_limit`` (0.5 rad) for ``duration`` s.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Optional
@@ -27,13 +31,20 @@ from numpy.typing import NDArray
 
 from krang_env.envs.vector import KrangBalanceVectorEnv
 
-__all__ = ["Trajectory", "largest_kick", "largest_tilt", "survives", "trajectory"]
+__all__ = ["Trajectory", "largest_kick", "largest_noise", "largest_tilt", "survives", "trajectory"]
 
 #: Simulated time after the kick or from the tilted start, s: a fall comes within ~2 s.
 DURATION = 5.0
 
 #: Candidates per sign and round.
 POINTS = 24
+
+#: Episode length of the noise search, s: noise can topple a controller late, not only
+#: within the ~2 s a kick takes.
+NOISE_DURATION = 10.0
+
+#: Seeded episodes per noise level.
+NOISE_EPISODES = 4
 
 
 def _policy_loop(policy: Any, env: KrangBalanceVectorEnv, obs: NDArray[np.float32], steps: int, record: bool = False):
@@ -59,6 +70,25 @@ def _policy_loop(policy: Any, env: KrangBalanceVectorEnv, obs: NDArray[np.float3
         if not alive.any():
             break
     return fell, states, currents
+
+
+class _Stacked:
+    """Several vector envs stepped as one batch, so that one ``predict`` call per period
+    serves them all (the envs differ in their task, e.g. the noise level)."""
+
+    def __init__(self, envs: Sequence[KrangBalanceVectorEnv]):
+        self.envs = list(envs)
+        self.num_envs = sum(e.num_envs for e in self.envs)
+        self._cuts = np.cumsum([e.num_envs for e in self.envs])[:-1]
+
+    def step(self, actions: NDArray[np.float32]):
+        parts = [e.step(a) for e, a in zip(self.envs, np.split(actions, self._cuts))]
+        info = {key: np.concatenate([p[4][key] for p in parts]) for key in ("state", "current")}
+        return tuple(np.concatenate([p[i] for p in parts]) for i in range(4)) + (info,)
+
+    def close(self) -> None:
+        for e in self.envs:
+            e.close()
 
 
 def _env(n: int, duration: float, env_kwargs: Optional[Mapping[str, Any]]) -> KrangBalanceVectorEnv:
@@ -172,6 +202,50 @@ def largest_tilt(
         return ok[: len(tilts)] & ok[len(tilts) :]
 
     return _largest(both_signs, high, resolution, points)
+
+
+def largest_noise(
+    policy: Any,
+    *,
+    high: float = 1.0,
+    resolution: float = 2e-3,
+    episodes: int = NOISE_EPISODES,
+    duration: float = NOISE_DURATION,
+    env_kwargs: Optional[Mapping[str, Any]] = None,
+    points: int = POINTS,
+    seed: int = 0,
+) -> float:
+    """The largest std, rad, of Gaussian noise on the measured phi under which ``policy``
+    keeps every one of ``episodes`` seeded runs from rest (no kick) up for ``duration`` s,
+    within ``resolution``; ``high`` if it survives every candidate. The runs at every level
+    reset with ``seed`` (env ``i`` of a level seeded ``seed + i``), so they meet the same
+    draws, scaled.
+
+    Raises:
+        ValueError: ``high``, ``resolution``, ``episodes`` or ``points`` out of range.
+    """
+    if not (math.isfinite(high) and high > 0):
+        raise ValueError(f"high must be a finite std > 0 rad, got {high!r}")
+    if not (math.isfinite(resolution) and 0 < resolution < high):
+        raise ValueError(f"resolution must be in (0, high = {high}) rad, got {resolution!r}")
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    if isinstance(points, bool) or not isinstance(points, int) or points < 2:
+        raise ValueError(f"points must be an integer >= 2, got {points!r}")
+    base = dict(env_kwargs or {})
+    other = tuple(base.pop("noise_std", (0.0, 0.0, 0.0, 0.0)))[1:]
+
+    def every_seed(stds: NDArray[np.float64]) -> NDArray[np.bool_]:
+        envs = [_env(episodes, duration, {**base, "noise_std": (float(std), *other)}) for std in stds]
+        obs = np.concatenate(
+            [e.reset(seed=seed, options={"initial_state": np.zeros((episodes, 4)), "impulse": None})[0] for e in envs]
+        )
+        stacked = _Stacked(envs)
+        fell, _, _ = _policy_loop(policy, stacked, obs, _steps(envs[0]))
+        stacked.close()
+        return ~fell.reshape(len(stds), episodes).any(axis=1)
+
+    return _largest(every_seed, high, resolution, points)
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from krang_env.comparison.robustness import largest_kick, largest_tilt
+from krang_env.comparison.robustness import largest_kick, largest_noise, largest_tilt
 from krang_env.comparison.stats import Estimate, estimate
 from krang_env.comparison.suite import suite as named_suite
 from krang_env.evaluation import evaluate
@@ -74,8 +74,9 @@ class Comparison:
     controllers: tuple[Controller, ...]
     groups: tuple[str, ...]
     runs: list[Run] = field(default_factory=list)
-    #: label -> (largest kick N, largest tilt rad), with the 50 A limit, from rest.
-    robustness: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: label -> (largest kick N, largest tilt rad, largest phi noise std rad), with the 50 A
+    #: limit, from rest.
+    robustness: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     wall_s: float = 0.0
 
     @property
@@ -118,7 +119,7 @@ class Comparison:
         return rows
 
     def robustness_rows(self) -> list[dict[str, Any]]:
-        """One row per controller: its largest survivable kick and initial tilt."""
+        """One row per controller: its largest survivable kick, initial tilt and phi noise."""
         return [
             {
                 "controller": c.family,
@@ -126,6 +127,8 @@ class Comparison:
                 "largest_kick_N": self.robustness[c.label][0],
                 "largest_tilt_rad": self.robustness[c.label][1],
                 "largest_tilt_deg": math.degrees(self.robustness[c.label][1]),
+                "largest_noise_rad": self.robustness[c.label][2],
+                "largest_noise_deg": math.degrees(self.robustness[c.label][2]),
             }
             for c in self.controllers
             if c.label in self.robustness
@@ -158,13 +161,14 @@ class Comparison:
         if self.robustness:
             lines += [
                 "",
-                "| controller | member | largest kick from rest (kN, 0.1 s, 50 A) | largest initial tilt (deg) |",
-                "|---|---|---|---|",
+                "| controller | member | largest kick from rest (kN, 0.1 s, 50 A) | largest initial tilt (deg) "
+                "| largest phi noise (deg std) |",
+                "|---|---|---|---|---|",
             ]
             for row in self.robustness_rows():
                 lines.append(
                     f"| {row['controller']} | {row['member']} | {row['largest_kick_N'] / 1e3:.2f} "
-                    f"| {row['largest_tilt_deg']:.1f} |"
+                    f"| {row['largest_tilt_deg']:.1f} | {row['largest_noise_deg']:.1f} |"
                 )
         return "\n".join(lines)
 
@@ -196,14 +200,20 @@ def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
 
 
 def reference_controllers(decision_periods: Iterable[int] = ()) -> list[Controller]:
-    """LQR (Q = I, R = 1, the report's weights, discrete design at 2 ms) and LQG (the same
-    gains on a Kalman estimate); for each ``action_repeat`` k > 1 in ``decision_periods``, the
+    """LQR (Q = I, R = 1, the report's weights, discrete design at 2 ms), the tuned linear
+    reference (:func:`krang_env.tune.tuned_policy`, "LQR (tuned)") and LQG (the Q = I gains on
+    a Kalman estimate); for each ``action_repeat`` k > 1 in ``decision_periods``, the
     LQR designed for a k-times-longer period and held over it."""
     from krang_env._core import DEFAULT_CONTROL_PERIOD
     from krang_env.learned import HeldPolicy
     from krang_env.policies import LQGPolicy, LQRPolicy
+    from krang_env.tune import tuned_policy
 
-    out = [Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy()), Controller("LQG", "LQG", LQGPolicy())]
+    out = [
+        Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy()),
+        Controller("LQR (tuned)", "LQR (tuned)", tuned_policy()),
+        Controller("LQG", "LQG", LQGPolicy()),
+    ]
     for k in sorted(set(decision_periods) - {1}):
         family = f"LQR (Q = I, {k * DEFAULT_CONTROL_PERIOD * 1e3:g} ms)"
         policy = HeldPolicy(LQRPolicy(control_period=k * DEFAULT_CONTROL_PERIOD), k, name=family)
@@ -248,9 +258,9 @@ def compare(
     progress: bool = False,
 ) -> Comparison:
     """Runs every controller over the suite's scenarios (``episodes`` each, the same seeds for
-    all) and, with ``robustness``, finds each one's largest survivable kick and tilt (with the
-    policy changes of the report's section 4.3 and 4.7 scenarios, as those scenarios apply
-    them to LQR-type controllers)."""
+    all) and, with ``robustness``, finds each one's largest survivable kick, initial tilt and
+    phi noise (with the policy changes of the report's section 4.3, 4.7 and 4.9 scenarios, as
+    those scenarios apply them to LQR-type controllers)."""
     if not controllers:
         raise ValueError("controllers is empty")
     labels = [c.label for c in controllers]
@@ -261,6 +271,7 @@ def compare(
     label = suite if isinstance(suite, str) else "custom"
     result = Comparison(suite=label, episodes=episodes, seed=seed, controllers=tuple(controllers), groups=tuple(groups))
     kick_scenario, tilt_scenario = get("impulse_9000N_saturated"), get("tilt_20deg")
+    noise_scenario = get("noise_5deg")  # its overrides (no x gain); largest_noise sets the level
     for controller in controllers:
         t0 = time.perf_counter()
         for group, scenarios in groups.items():
@@ -284,6 +295,7 @@ def compare(
             result.robustness[controller.label] = (
                 largest_kick(_with_overrides(controller.policy, kick_scenario)),
                 largest_tilt(_with_overrides(controller.policy, tilt_scenario)),
+                largest_noise(_with_overrides(controller.policy, noise_scenario)),
             )
         if progress:
             print(f"{controller.label}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
