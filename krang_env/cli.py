@@ -14,7 +14,7 @@ COMMANDS = {
     "demo": "the report's LQR balancer under a kick, simulated and in the env (default)",
     "bench": "the speed benchmark of a source checkout (benches/bench.py)",
     "evaluate": "evaluate a policy on the report's scenarios",
-    "compare": "LQR and LQG against the learned balancers (PPO, SAC, TD3), with tables and plots",
+    "compare": "LQR (Q = I and tuned) and LQG against the learned balancers (PPO, SAC, TD3), with tables and plots",
     "tune": "search the linear feedback that does best on a tuning set (the comparison's 'LQR (tuned)')",
     "reproduce": "regenerate the report's studies as figures and report.md",
 }

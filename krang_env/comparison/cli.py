@@ -1,4 +1,4 @@
-"""``krang-env compare``: learned balancers against LQR and LQG, tables and plots."""
+"""``krang-env compare``: learned balancers against LQR (Q = I and tuned) and LQG, tables and plots."""
 
 from __future__ import annotations
 
@@ -24,8 +24,8 @@ def parser(
     (``baselines/compare.py`` gives its own)."""
     p = argparse.ArgumentParser(
         prog=prog,
-        description="Run LQR, LQG and learned balancers over the same seeded scenarios; print a markdown "
-        "table and write it, CSVs and plots.",
+        description="Run LQR (Q = I and tuned), LQG and learned balancers over the same seeded scenarios; print a "
+        "markdown table and write it, CSVs and plots.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
