@@ -6,8 +6,8 @@
 //! pushes the body back (toward negative φ); a positive external force acts at the centre of
 //! mass along the body's normal `i`, which points toward +x when the body is upright.
 
+use crate::kernel::sincos::sin_cos;
 use crate::params::KrangParams;
-use crate::sincos::{sin_cos, sin_cos_lanes};
 
 /// The plant state `[φ, φ̇, x, ẋ]` (the report's `x1..x4`): rad, rad/s, m, m/s.
 pub type State = [f64; 4];
@@ -75,8 +75,8 @@ impl Plant {
     /// `m*I^2` is a typo for `m l²`). `Δ > 0` for any positive masses and inertias because it
     /// is `r` times the determinant of the (positive definite) mass matrix.
     ///
-    /// The same operations as one lane of [`derivative_lanes`] (sin and cos from
-    /// [`crate::sincos::sin_cos`]), so a single env and a batch lane agree bit for bit.
+    /// The same operations as one lane of [`crate::kernel::lanes::derivative_lanes`] (sin and cos from
+    /// [`crate::kernel::sincos::sin_cos`]), so a single env and a batch lane agree bit for bit.
     #[inline(always)]
     pub fn derivative(&self, state: &State, current: f64, force: f64) -> State {
         let [phi, phi_rate, _, x_rate] = *state;
@@ -111,23 +111,24 @@ impl Plant {
 /// The per-plant constants of eq. 19, flat, for [`Plant::derivative`] and its lane form.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Coefficients {
-    wheel_radius: f64,
-    com_height: f64,
-    torque_per_amp: f64,
-    viscous_friction: f64,
-    coulomb_kinetic: f64,
-    coulomb_static: f64,
-    pitch_inertia: f64,
-    wheel_coefficient: f64,
-    reflected_rotor_inertia: f64,
-    body_moment: f64,
-    gravity_moment: f64,
-    normal_torque: f64,
-    inverse_radius: f64,
+    pub(crate) wheel_radius: f64,
+    pub(crate) com_height: f64,
+    pub(crate) torque_per_amp: f64,
+    pub(crate) viscous_friction: f64,
+    pub(crate) coulomb_kinetic: f64,
+    pub(crate) coulomb_static: f64,
+    pub(crate) pitch_inertia: f64,
+    pub(crate) wheel_coefficient: f64,
+    pub(crate) reflected_rotor_inertia: f64,
+    pub(crate) body_moment: f64,
+    pub(crate) gravity_moment: f64,
+    pub(crate) normal_torque: f64,
+    pub(crate) inverse_radius: f64,
 }
 
 impl Coefficients {
-    fn coulomb_free(&self) -> bool {
+    /// Whether this plant has no Coulomb friction.
+    pub(crate) fn coulomb_free(&self) -> bool {
         self.coulomb_kinetic == 0.0 && self.coulomb_static == 0.0
     }
 
@@ -137,7 +138,7 @@ impl Coefficients {
     /// ways give the same value then).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn accelerations_with(
+    pub(crate) fn accelerations_with(
         &self,
         sin_phi: f64,
         cos_phi: f64,
@@ -226,89 +227,6 @@ fn signum(x: f64) -> f64 {
     } else {
         s
     }
-}
-
-/// Declares [`PlantLanes`] with one `[f64; L]` per field of [`Coefficients`].
-macro_rules! plant_lanes {
-    ($($field:ident),* $(,)?) => {
-        /// The constants of `L` plants, one per lane (structure of arrays, so that a lane loop
-        /// loads each constant as a vector).
-        #[derive(Debug, Clone, Copy, PartialEq)]
-        pub struct PlantLanes<const L: usize> {
-            $($field: [f64; L],)*
-            /// Some lane has Coulomb friction.
-            coulomb: bool,
-        }
-
-        impl<const L: usize> PlantLanes<L> {
-            /// Every lane holds `plant`.
-            pub fn splat(plant: &Plant) -> Self {
-                let k = plant.coefficients();
-                PlantLanes { $($field: [k.$field; L],)* coulomb: !k.coulomb_free() }
-            }
-
-            /// Lane `lane` holds `plant`.
-            #[inline]
-            pub fn set(&mut self, lane: usize, plant: &Plant) {
-                let k = plant.coefficients();
-                $(self.$field[lane] = k.$field;)*
-                self.coulomb = (0..L).any(|l| !self.lane(l).coulomb_free());
-            }
-
-            #[inline(always)]
-            fn lane(&self, l: usize) -> Coefficients {
-                Coefficients { $($field: self.$field[l],)* }
-            }
-        }
-    };
-}
-
-plant_lanes!(
-    wheel_radius,
-    com_height,
-    torque_per_amp,
-    viscous_friction,
-    coulomb_kinetic,
-    coulomb_static,
-    pitch_inertia,
-    wheel_coefficient,
-    reflected_rotor_inertia,
-    body_moment,
-    gravity_moment,
-    normal_torque,
-    inverse_radius,
-);
-
-/// A state per lane, component-major: `s[j][l]` is component `j` of lane `l`.
-pub type LaneState<const L: usize> = [[f64; L]; 4];
-
-/// [`Plant::derivative`] for `L` plants at once: lane `l` gets exactly the value
-/// `Plant::derivative` gives its plant, state, current and force.
-#[inline(always)]
-pub fn derivative_lanes<const L: usize>(
-    plants: &PlantLanes<L>,
-    s: &LaneState<L>,
-    current: &[f64; L],
-    force: &[f64; L],
-) -> LaneState<L> {
-    let (sin_phi, cos_phi) = sin_cos_lanes(&s[0]);
-    let mut phi_acc = [0.0; L];
-    let mut x_acc = [0.0; L];
-    // Two loops so that the common case (no Coulomb friction in any lane) has no dead work;
-    // a lane without Coulomb friction gets the same value from either.
-    if plants.coulomb {
-        for l in 0..L {
-            (phi_acc[l], x_acc[l]) =
-                plants.lane(l).accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], true);
-        }
-    } else {
-        for l in 0..L {
-            (phi_acc[l], x_acc[l]) = plants
-                .lane(l)
-                .accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], false);
-        }
-    }
-    [s[1], phi_acc, s[3], x_acc]
 }
 
 /// The time derivative of `state` for the plant `params`: [`Plant::derivative`] for a

@@ -1,8 +1,14 @@
-//! Time stepping: fixed-step RK4 over one control period with the current and the force held
-//! constant (zero-order hold), and the period split at the edges of an impulse window.
+//! Time stepping over one control period: the current and the force held constant
+//! (zero-order hold), the period split at the edges of an impulse window and each piece
+//! integrated by RK4 ([`crate::kernel::rk4`]) in equal substeps. This is the one place that
+//! decides how a period is cut up, for the scalar path and the lane kernel alike.
 
-use crate::dynamics::{derivative_lanes, LaneState, Plant, PlantLanes, State};
+use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
+use crate::impulse::Impulse;
+use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::kernel::rk4::{rk4, rk4_lanes};
+use crate::saturation::saturate;
 
 /// The report's control period, s (section 4.4: "This time is currently 2 ms").
 pub const DEFAULT_CONTROL_PERIOD: f64 = 0.002;
@@ -10,38 +16,6 @@ pub const DEFAULT_CONTROL_PERIOD: f64 = 0.002;
 /// Longest RK4 substep, s. With it a 20 s closed-loop LQR trajectory agrees with an adaptive
 /// reference (rtol 1e-10) to well under 1e-6 rad (tests/test_accuracy.py checks this).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.001;
-
-/// The report's motor-current limit, A (section 4.3).
-pub const DEFAULT_MAX_CURRENT: f64 = 50.0;
-
-/// A force `force` (N) at the centre of mass, along the body's normal, acting over
-/// `[start, start + duration)` (s). The report's kicks are 500–9000 N for 0.1 s (section 4.2).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Impulse {
-    /// `F_impulse`, N.
-    pub force: f64,
-    /// Start time, s.
-    pub start: f64,
-    /// Duration, s.
-    pub duration: f64,
-}
-
-impl Impulse {
-    /// Checks that all fields are finite and the duration non-negative.
-    pub fn validate(&self) -> Result<()> {
-        if !(self.force.is_finite() && self.start.is_finite() && self.duration.is_finite()) {
-            return Err(KrangError::invalid("impulse", "force, start and duration must be finite"));
-        }
-        if self.duration < 0.0 {
-            return Err(KrangError::invalid("impulse", format!("duration must be >= 0 s, got {}", self.duration)));
-        }
-        Ok(())
-    }
-
-    fn end(&self) -> f64 {
-        self.start + self.duration
-    }
-}
 
 /// How one control period is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,7 +90,7 @@ impl Stepper {
 
     /// The kick that acts during the period starting at `t0`, if any: then [`Stepper::advance`]
     /// splits the period at the window's edges; otherwise the period is one
-    /// [`Stepper::integrate_lanes`] lane under zero force.
+    /// [`Stepper::advance_lanes`] lane under zero force.
     pub fn active_kick<'a>(&self, t0: f64, impulse: Option<&'a Impulse>) -> Option<&'a Impulse> {
         let t1 = t0 + self.control_period;
         impulse.filter(|k| k.force != 0.0 && k.start < t1 && k.end() > t0)
@@ -184,106 +158,6 @@ pub fn control_step(
     let current = saturate(command, max_current);
     let (state, force) = stepper.advance(plant, state, current, t0, impulse);
     Transition { state, current, force }
-}
-
-/// One classical Runge–Kutta step of length `h`: one lane of [`rk4_lanes`].
-#[inline(always)]
-pub fn rk4(plant: &Plant, s: &State, current: f64, force: f64, h: f64) -> State {
-    let f = |x: &State| plant.derivative(x, current, force);
-    let k1 = f(s);
-    let k2 = f(&axpy(s, 0.5 * h, &k1));
-    let k3 = f(&axpy(s, 0.5 * h, &k2));
-    let k4 = f(&axpy(s, h, &k3));
-    let mut out = *s;
-    for i in 0..4 {
-        out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-    }
-    out
-}
-
-#[inline(always)]
-fn axpy(s: &State, h: f64, k: &State) -> State {
-    [s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3]]
-}
-
-/// [`rk4`] for `L` plants at once (the same operations, lane by lane).
-#[inline(always)]
-pub fn rk4_lanes<const L: usize>(
-    plants: &PlantLanes<L>,
-    s: &LaneState<L>,
-    current: &[f64; L],
-    force: &[f64; L],
-    h: f64,
-) -> LaneState<L> {
-    let f = |x: &LaneState<L>| derivative_lanes(plants, x, current, force);
-    let k1 = f(s);
-    let k2 = f(&axpy_lanes(s, 0.5 * h, &k1));
-    let k3 = f(&axpy_lanes(s, 0.5 * h, &k2));
-    let k4 = f(&axpy_lanes(s, h, &k3));
-    let mut out = *s;
-    let w = h / 6.0;
-    for i in 0..4 {
-        for l in 0..L {
-            out[i][l] += w * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
-        }
-    }
-    out
-}
-
-#[inline(always)]
-fn axpy_lanes<const L: usize>(s: &LaneState<L>, h: f64, k: &LaneState<L>) -> LaneState<L> {
-    let mut out = *s;
-    for i in 0..4 {
-        for l in 0..L {
-            out[i][l] = s[i][l] + h * k[i][l];
-        }
-    }
-    out
-}
-
-/// The applied current: `clip(u, −max_current, max_current)`, or `u` when `max_current` is
-/// `None` (section 4.3).
-pub fn saturate(current: f64, max_current: Option<f64>) -> f64 {
-    match max_current {
-        Some(limit) => current.clamp(-limit, limit),
-        None => current,
-    }
-}
-
-/// Envs integrated together by the lane kernel: two AVX2 registers, or four SSE2 ones, per
-/// quantity.
-pub const LANES: usize = 8;
-
-/// [`Stepper::advance_lanes`] over [`LANES`] envs, compiled for AVX2 when the CPU has it. Both builds perform the
-/// same IEEE operations in the same order (no FMA: Rust never contracts `a * b + c`), so the
-/// results do not depend on which one runs.
-pub fn advance_lanes(
-    stepper: &Stepper,
-    plants: &PlantLanes<LANES>,
-    state: &LaneState<LANES>,
-    current: &[f64; LANES],
-) -> LaneState<LANES> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { advance_lanes_avx2(stepper, plants, state, current) };
-        }
-    }
-    stepper.advance_lanes(plants, state, current)
-}
-
-/// # Safety
-/// Only call on a CPU with AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn advance_lanes_avx2(
-    stepper: &Stepper,
-    plants: &PlantLanes<LANES>,
-    state: &LaneState<LANES>,
-    current: &[f64; LANES],
-) -> LaneState<LANES> {
-    stepper.advance_lanes(plants, state, current)
 }
 
 #[cfg(test)]
@@ -357,62 +231,8 @@ mod tests {
     }
 
     #[test]
-    fn saturation_clips_symmetrically() {
-        assert_eq!(saturate(80.0, Some(50.0)), 50.0);
-        assert_eq!(saturate(-80.0, Some(50.0)), -50.0);
-        assert_eq!(saturate(12.5, Some(50.0)), 12.5);
-        assert_eq!(saturate(-800.0, None), -800.0);
-    }
-
-    #[test]
-    fn invalid_stepper_and_impulse_are_rejected() {
+    fn invalid_stepper_is_rejected() {
         assert!(Stepper::new(0.0, 0.001).is_err());
         assert!(Stepper::new(0.002, f64::NAN).is_err());
-        assert!(Impulse { force: 1.0, start: 0.0, duration: -0.1 }.validate().is_err());
-        assert!(Impulse { force: f64::INFINITY, start: 0.0, duration: 0.1 }.validate().is_err());
-    }
-
-    #[test]
-    fn lane_kernel_matches_the_scalar_step_on_every_code_path() {
-        use crate::dynamics::Plant;
-        use crate::params::KrangParams;
-        let stepper = Stepper::default();
-        let mut plants = PlantLanes::<LANES>::splat(&Plant::new(&KrangParams::default()));
-        let mut singles = Vec::new();
-        let mut state: LaneState<LANES> = [[0.0; LANES]; 4];
-        let mut current = [0.0; LANES];
-        for l in 0..LANES {
-            let f = l as f64;
-            let params = KrangParams {
-                body_mass: 30.0 + f,
-                coulomb_kinetic: if l % 3 == 0 { 0.02 } else { 0.0 },
-                coulomb_static: if l % 3 == 0 { 0.03 } else { 0.0 },
-                ..KrangParams::default()
-            };
-            let plant = Plant::new(&params);
-            plants.set(l, &plant);
-            // Upright, fallen, beyond the reduction's range, and a stuck wheel.
-            let s = [
-                [0.1 * f - 0.3, 0.5, 0.2, -0.4],
-                [2.5 + 1.0e3 * f, -3.0, 1.0, 2.0],
-                [3.0e6, 1.0, 0.0, 0.0],
-                [0.05, 0.0, 0.0, 0.0],
-            ][l % 4];
-            for i in 0..4 {
-                state[i][l] = s[i];
-            }
-            current[l] = 10.0 * f - 35.0;
-            singles.push((plant, s));
-        }
-        // Dispatched (AVX2 where the CPU has it) and the baseline (SSE2) build.
-        let dispatched = advance_lanes(&stepper, &plants, &state, &current);
-        let baseline = stepper.advance_lanes(&plants, &state, &current);
-        for (l, (plant, s)) in singles.iter().enumerate() {
-            let (scalar, _) = stepper.advance(plant, s, current[l], 0.0, None);
-            for i in 0..4 {
-                assert_eq!(dispatched[i][l].to_bits(), scalar[i].to_bits(), "lane {l} component {i}");
-                assert_eq!(baseline[i][l].to_bits(), scalar[i].to_bits(), "lane {l} component {i}");
-            }
-        }
     }
 }

@@ -7,13 +7,16 @@
 //! * [`params`] — the physical parameters and their defaults.
 //! * [`dynamics`] — eq. 13/16/19: the state derivative, friction, energy.
 //! * [`linearize`] — the analytic linearisation about upright.
-//! * [`integrate`] — RK4 over a zero-order-hold control period, impulses, saturation.
+//! * [`integrate`] — one zero-order-hold control period, cut at kick edges into RK4 substeps.
+//! * [`impulse`] — the kick: a force at the centre of mass over a time window.
+//! * [`saturation`] — the motor-current limit.
+//! * [`kernel`] — RK4, `sin_cos`, the lane layout and the CPU dispatch, in scalar and lane
+//!   forms that agree bit for bit.
 //! * [`simulate`] — the report's one-shot closed-loop simulation.
-//! * [`sincos`] — the branch-free, vectorisable `sin_cos` every path of the dynamics uses.
 //! * [`control`] — LQR, DLQR, zero-order-hold discretisation.
 //! * [`kalman`] — the two-state Kalman filter of section 4.9.1.
 //! * [`kalman_bank`] — one filter per env, for batched estimation.
-//! * [`env`] — the reinforcement-learning environment core, single and batched.
+//! * [`env`](mod@env) — the reinforcement-learning environment core, single and batched.
 //! * [`rollout`] — batched closed-loop rollouts of linear feedback.
 
 #![warn(missing_docs)]
@@ -22,14 +25,16 @@ pub mod control;
 pub mod dynamics;
 pub mod env;
 pub mod error;
+pub mod impulse;
 pub mod integrate;
 pub mod kalman;
 pub mod kalman_bank;
+pub mod kernel;
 pub mod linearize;
 pub mod params;
 pub mod rollout;
+pub mod saturation;
 pub mod simulate;
-pub mod sincos;
 
 #[cfg(feature = "python")]
 mod python;

@@ -1,7 +1,7 @@
 //! Closed-loop rollouts of a linear state-feedback policy `u = −K ŝ` for N envs × T steps,
 //! entirely in Rust: the engine of gain, period and region-of-attraction sweeps.
 //!
-//! Each env is an [`EnvSlot`] stepped exactly as the environments step it, so a rollout and
+//! Each env is an [`EnvSlot`](crate::env::slot::EnvSlot) stepped exactly as the environments step it, so a rollout and
 //! an env driven by the same gains produce the same trajectory.
 
 use nalgebra::Matrix2;
@@ -12,7 +12,7 @@ use crate::env::batch::{AutoresetMode, Batch, StepArrays};
 use crate::env::config::EnvConfig;
 use crate::env::slot::ResetOverrides;
 use crate::error::{KrangError, Result};
-use crate::integrate::Impulse;
+use crate::impulse::Impulse;
 use crate::kalman::KalmanFilter;
 use crate::kalman_bank::track;
 use crate::params::KrangParams;

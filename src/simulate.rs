@@ -3,7 +3,8 @@
 
 use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
-use crate::integrate::{control_step, Impulse, Stepper};
+use crate::impulse::Impulse;
+use crate::integrate::{control_step, Stepper};
 use crate::params::KrangParams;
 
 /// Longest simulation accepted, in control periods: beyond this the arrays would not fit in

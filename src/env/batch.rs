@@ -6,9 +6,11 @@
 use super::config::EnvConfig;
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
-use crate::dynamics::{LaneState, Plant, PlantLanes, State};
+use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
-use crate::integrate::{advance_lanes, Transition, LANES};
+use crate::integrate::Transition;
+use crate::kernel::dispatch::{advance_lanes, LANES};
+use crate::kernel::lanes::{LaneState, PlantLanes};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -424,7 +426,7 @@ struct PlantCache {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::integrate::Impulse;
+    use crate::impulse::Impulse;
 
     fn noisy_config() -> EnvConfig {
         EnvConfig { noise_std: [0.01, 0.02, 0.0, 0.0], max_episode_steps: Some(300), ..EnvConfig::default() }

@@ -2,8 +2,9 @@
 //! randomisation and reward. One config is shared by every env of a batch.
 
 use crate::error::{KrangError, Result};
-use crate::integrate::{Stepper, DEFAULT_MAX_CURRENT};
+use crate::integrate::Stepper;
 use crate::params::KrangParams;
+use crate::saturation::DEFAULT_MAX_CURRENT;
 
 /// Default termination tilt, rad (0.5 rad ≈ 28.6°): past the report's largest recoverable
 /// tilt (21.8°, section 4.7), so an episode ends only once the body is beyond saving.

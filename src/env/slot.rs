@@ -8,8 +8,10 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::EnvConfig;
 use crate::dynamics::{Plant, State};
-use crate::integrate::{control_step, saturate, Impulse, Transition};
+use crate::impulse::Impulse;
+use crate::integrate::{control_step, Transition};
 use crate::params::KrangParams;
+use crate::saturation::saturate;
 
 /// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

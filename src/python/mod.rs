@@ -48,7 +48,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rollout::register(m)?;
     m.add("DEFAULT_CONTROL_PERIOD", crate::integrate::DEFAULT_CONTROL_PERIOD)?;
     m.add("DEFAULT_MAX_SUBSTEP", crate::integrate::DEFAULT_MAX_SUBSTEP)?;
-    m.add("DEFAULT_MAX_CURRENT", crate::integrate::DEFAULT_MAX_CURRENT)?;
+    m.add("DEFAULT_MAX_CURRENT", crate::saturation::DEFAULT_MAX_CURRENT)?;
     m.add("DEFAULT_PHI_LIMIT", crate::env::config::DEFAULT_PHI_LIMIT)?;
     m.add("DEFAULT_INITIAL_TILT", crate::env::config::DEFAULT_INITIAL_TILT)?;
     Ok(())

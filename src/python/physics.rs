@@ -6,7 +6,8 @@ use pyo3::prelude::*;
 
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
 use super::params::{params_or_default, PyKrangParams};
-use crate::integrate::{Impulse, Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_SUBSTEP};
+use crate::impulse::Impulse;
+use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_SUBSTEP};
 use crate::simulate::{simulate as simulate_core, SimulationSpec};
 use nalgebra::DMatrix;
 

@@ -69,7 +69,7 @@ fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::params:
 }
 
 /// One `(force, start, duration)` for all envs, or a sequence of one (or None) per env.
-fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::integrate::Impulse>>> {
+fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::impulse::Impulse>>> {
     let Some(impulse) = impulse else { return Ok(Vec::new()) };
     if let Ok(one) = impulse.extract::<(f64, f64, f64)>() {
         return Ok(vec![impulse_from_tuple(Some(one))?]);

@@ -1,0 +1,92 @@
+//! CPU dispatch of the lane kernel: one control period for [`LANES`] envs, compiled twice
+//! (the baseline x86-64 build and an AVX2 build) and chosen at run time. Kept apart from the
+//! integrator so that the only `unsafe` of the crate, and the reason it is sound, sit in one
+//! small file.
+
+use crate::integrate::Stepper;
+use crate::kernel::lanes::{LaneState, PlantLanes};
+
+/// Envs integrated together by the lane kernel: two AVX2 registers, or four SSE2 ones, per
+/// quantity.
+pub const LANES: usize = 8;
+
+/// [`Stepper::advance_lanes`] over [`LANES`] envs, compiled for AVX2 when the CPU has it. Both builds perform the
+/// same IEEE operations in the same order (no FMA: Rust never contracts `a * b + c`), so the
+/// results do not depend on which one runs.
+pub fn advance_lanes(
+    stepper: &Stepper,
+    plants: &PlantLanes<LANES>,
+    state: &LaneState<LANES>,
+    current: &[f64; LANES],
+) -> LaneState<LANES> {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { advance_lanes_avx2(stepper, plants, state, current) };
+        }
+    }
+    stepper.advance_lanes(plants, state, current)
+}
+
+/// # Safety
+/// Only call on a CPU with AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn advance_lanes_avx2(
+    stepper: &Stepper,
+    plants: &PlantLanes<LANES>,
+    state: &LaneState<LANES>,
+    current: &[f64; LANES],
+) -> LaneState<LANES> {
+    stepper.advance_lanes(plants, state, current)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::Plant;
+    use crate::params::KrangParams;
+
+    #[test]
+    fn lane_kernel_matches_the_scalar_step_on_every_code_path() {
+        let stepper = Stepper::default();
+        let mut plants = PlantLanes::<LANES>::splat(&Plant::new(&KrangParams::default()));
+        let mut singles = Vec::new();
+        let mut state: LaneState<LANES> = [[0.0; LANES]; 4];
+        let mut current = [0.0; LANES];
+        for l in 0..LANES {
+            let f = l as f64;
+            let params = KrangParams {
+                body_mass: 30.0 + f,
+                coulomb_kinetic: if l % 3 == 0 { 0.02 } else { 0.0 },
+                coulomb_static: if l % 3 == 0 { 0.03 } else { 0.0 },
+                ..KrangParams::default()
+            };
+            let plant = Plant::new(&params);
+            plants.set(l, &plant);
+            // Upright, fallen, beyond the reduction's range, and a stuck wheel.
+            let s = [
+                [0.1 * f - 0.3, 0.5, 0.2, -0.4],
+                [2.5 + 1.0e3 * f, -3.0, 1.0, 2.0],
+                [3.0e6, 1.0, 0.0, 0.0],
+                [0.05, 0.0, 0.0, 0.0],
+            ][l % 4];
+            for i in 0..4 {
+                state[i][l] = s[i];
+            }
+            current[l] = 10.0 * f - 35.0;
+            singles.push((plant, s));
+        }
+        // Dispatched (AVX2 where the CPU has it) and the baseline (SSE2) build.
+        let dispatched = advance_lanes(&stepper, &plants, &state, &current);
+        let baseline = stepper.advance_lanes(&plants, &state, &current);
+        for (l, (plant, s)) in singles.iter().enumerate() {
+            let (scalar, _) = stepper.advance(plant, s, current[l], 0.0, None);
+            for i in 0..4 {
+                assert_eq!(dispatched[i][l].to_bits(), scalar[i].to_bits(), "lane {l} component {i}");
+                assert_eq!(baseline[i][l].to_bits(), scalar[i].to_bits(), "lane {l} component {i}");
+            }
+        }
+    }
+}
