@@ -691,6 +691,23 @@ class Batch:
             ``(obs, info)`` for every env (the new ones where reset, the last ones elsewhere):
             ``obs`` the measured states (N, 4) float32, ``info`` the ``_InfoArrays``.
         """
+    @staticmethod
+    def check_reset(
+        num_envs: int,
+        mask: Sequence[bool] | None = None,
+        initial_state: ArrayLike | None = None,
+        impulse: tuple[float, float, float] | None = None,
+        fix_impulse: bool = False,
+        params: KrangParams | None = None,
+    ) -> None:
+        """Checks the arguments of :meth:`reset` for a batch of ``num_envs`` envs as it does,
+        without a batch and without resetting anything (so that an env can refuse bad options
+        before it reseeds).
+
+        Raises:
+            ValueError: a value out of range or of the wrong shape (the message names it).
+            TypeError: an argument of the wrong type (the message names it).
+        """
     def step(
         self, actions: ArrayLike
     ) -> tuple[

@@ -135,3 +135,25 @@ def test_sb3_checks_actions_in_the_core():
         with pytest.raises(ValueError, match=match):
             env.step_async(bad)
     np.testing.assert_array_equal(env.batch.check_actions(np.array([[1.0], [2.0]], np.float32)), [1.0, 2.0])
+
+
+@pytest.mark.parametrize(
+    "options, error, name",
+    [
+        ({"initial_state": [np.nan, 0.0, 0.0, 0.0]}, ValueError, "initial_state"),
+        ({"initial_state": np.zeros((3, 4))}, ValueError, "initial_state"),
+        ({"initial_state": "upright"}, TypeError, "initial_state"),
+        ({"impulse": "abc"}, TypeError, "impulse"),
+        ({"impulse": (100.0, 1.0, -0.1)}, ValueError, "impulse"),
+        ({"params": {"body_mass": 100.0}}, TypeError, "params"),
+    ],
+)
+def test_reset_options_are_checked_by_the_core_before_anything_changes(options, error, name):
+    env = KrangBalanceVectorEnv(2)
+    env.reset(seed=0)
+    state = env.batch.state(1).copy()
+    with pytest.raises(error, match=name):
+        env.reset(seed=1, options=options)
+    with pytest.raises(error, match=name):
+        krang_env._core.Batch.check_reset(2, **options, fix_impulse="impulse" in options)
+    assert env.batch.state(1).tobytes() == state.tobytes()

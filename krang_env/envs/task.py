@@ -7,14 +7,13 @@ The single env, the vector env and the SB3 VecEnv take the same keyword argument
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any, Optional
 
 import numpy as np
 from gymnasium import spaces
 
-from krang_env._core import KrangParams, TaskConfig
+from krang_env._core import Batch, TaskConfig
 
 #: Action bound (A) when saturation is disabled: twice the ~100 A the report's 9000 N kick
 #: calls for without a limit (section 4.2), so the learner is never boxed in by the space.
@@ -70,40 +69,20 @@ def native_seed(rng: np.random.Generator) -> int:
 
 
 def check_options(options: Optional[Mapping[str, Any]], num_envs: int) -> dict[str, Any]:
-    """Validate ``reset(options=...)`` before anything changes; returns native reset kwargs.
+    """Check ``reset(options=...)`` before anything changes; returns native reset kwargs.
 
     Keys: ``initial_state`` (4,) or, for a vector env, (num_envs, 4); ``impulse``
-    ``(force_N, start_s, duration_s)`` or None for no kick; ``params`` a KrangParams.
+    ``(force_N, start_s, duration_s)`` or None for no kick; ``params`` a KrangParams. The
+    values are checked by the core, as the reset itself checks them.
     """
     known = {"initial_state", "impulse", "params", "reset_mask"}
     options = dict(options or {})
     unknown = set(options) - known
     if unknown:
         raise ValueError(f"unknown reset options {sorted(unknown)}; valid: {sorted(known)}")
-    kwargs: dict[str, Any] = {}
-    if options.get("initial_state") is not None:
-        state = np.asarray(options["initial_state"], dtype=np.float64)
-        if state.shape not in ((4,), (num_envs, 4)) or not np.all(np.isfinite(state)):
-            raise ValueError(
-                f"options['initial_state'] must be 4 finite numbers [phi, phidot, x, xdot]"
-                f"{' or shape (%d, 4)' % num_envs if num_envs > 1 else ''}, got {options['initial_state']!r}"
-            )
-        kwargs["initial_state"] = state
+    kwargs: dict[str, Any] = {key: options[key] for key in ("initial_state", "params") if options.get(key) is not None}
     if "impulse" in options:
-        impulse = options["impulse"]
-        if impulse is not None:
-            try:
-                force, start, duration = (float(v) for v in impulse)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    "options['impulse'] must be (force_N, start_s, duration_s) or None"
-                ) from None
-            if not all(math.isfinite(v) for v in (force, start, duration)) or duration < 0:
-                raise ValueError("options['impulse'] must be finite with duration >= 0 s")
-            kwargs["impulse"] = (force, start, duration)
+        kwargs["impulse"] = options["impulse"]
         kwargs["fix_impulse"] = True
-    if options.get("params") is not None:
-        if not isinstance(options["params"], KrangParams):
-            raise TypeError("options['params'] must be a KrangParams")
-        kwargs["params"] = options["params"]
+    Batch.check_reset(num_envs, **kwargs)
     return kwargs

@@ -92,12 +92,7 @@ impl Batch {
     /// envs, or one per env) and returns every env's current observation and info: the new
     /// ones where reset, the last ones elsewhere.
     pub fn reset(&mut self, mask: Option<&[bool]>, overrides: &[ResetOverrides]) -> Result<Vec<(State, StepInfo)>> {
-        if let Some(mask) = mask {
-            self.check_len("reset_mask", mask.len())?;
-        }
-        if overrides.len() != 1 {
-            self.check_len("options", overrides.len())?;
-        }
+        self.check_reset(mask, overrides)?;
         let config = &self.config;
         Ok(self
             .slots
@@ -132,6 +127,11 @@ impl Batch {
         })
     }
 
+    /// Checks a reset's arguments as [`Batch::reset`] does: see [`check_reset`].
+    pub fn check_reset(&self, mask: Option<&[bool]>, overrides: &[ResetOverrides]) -> Result<()> {
+        check_reset(self.slots.len(), mask, overrides)
+    }
+
     /// Checks commanded currents as [`Batch::step`] does: one per env, all finite.
     pub fn check_commands(&self, commands: &[f64]) -> Result<()> {
         self.check_len("actions", commands.len())?;
@@ -148,6 +148,37 @@ impl Batch {
             Err(KrangError::shape(name, format!("{} entries (one per env)", self.slots.len()), len.to_string()))
         }
     }
+}
+
+/// Checks a reset's arguments for a batch of `num_envs` envs, before any env changes: the
+/// mask and the overrides one per env (or one override for all), fixed parameters and kicks
+/// valid, fixed starting states finite.
+pub fn check_reset(num_envs: usize, mask: Option<&[bool]>, overrides: &[ResetOverrides]) -> Result<()> {
+    let check_len = |name: &str, len: usize| {
+        if len == num_envs {
+            Ok(())
+        } else {
+            Err(KrangError::shape(name, format!("{num_envs} entries (one per env)"), len.to_string()))
+        }
+    };
+    if let Some(mask) = mask {
+        check_len("reset_mask", mask.len())?;
+    }
+    if overrides.len() != 1 {
+        check_len("initial_state", overrides.len())?;
+    }
+    for o in overrides {
+        if let Some(params) = &o.params {
+            params.validate()?;
+        }
+        if let Some(Some(impulse)) = &o.impulse {
+            impulse.validate()?;
+        }
+        if o.initial_state.is_some_and(|s| !s.iter().all(|v| v.is_finite())) {
+            return Err(KrangError::invalid("initial_state", "must be 4 finite numbers [phi, phidot, x, xdot]"));
+        }
+    }
+    Ok(())
 }
 
 /// Where a batch step writes its results: one entry, or one row of 4, per env.

@@ -10,13 +10,13 @@ use pyo3::types::{PyDict, PyMapping, PyTuple};
 use super::args::{type_name, Arg, Strict};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::PyKrangParams;
-use super::physics::impulse_from_tuple;
 use crate::dynamics::State;
-use crate::env::batch::{AutoresetMode, Batch, StepArrays};
+use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
 };
 use crate::env::slot::{ResetOverrides, StepInfo};
+use crate::impulse::Impulse;
 use crate::integrate::Stepper;
 use crate::params::KrangParams;
 
@@ -118,14 +118,48 @@ fn four(name: &str, value: Option<&Bound<'_, PyAny>>, default: [f64; 4]) -> PyRe
     vector::<4>(name, &array)
 }
 
-/// The `params` argument: a `KrangParams`, or the defaults for `None`.
-fn params_arg(value: Option<&Bound<'_, PyAny>>) -> PyResult<KrangParams> {
+/// A `params` argument: a `KrangParams`, or `None`.
+fn params_arg(value: Option<&Bound<'_, PyAny>>) -> PyResult<Option<KrangParams>> {
     match value.filter(|v| !v.is_none()) {
-        None => Ok(KrangParams::default()),
-        Some(value) => value.cast::<PyKrangParams>().map(|p| p.get().inner).map_err(|_| {
+        None => Ok(None),
+        Some(value) => value.cast::<PyKrangParams>().map(|p| Some(p.get().inner)).map_err(|_| {
             PyTypeError::new_err(format!("params must be a KrangParams or None, got {}", type_name(value)))
         }),
     }
+}
+
+/// The overrides of a reset (one for all envs, or one per row of `initial_state`); their
+/// values are checked by the core.
+fn reset_overrides(
+    initial_state: Option<&Bound<'_, PyAny>>,
+    impulse: Option<&Bound<'_, PyAny>>,
+    fix_impulse: bool,
+    params: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Vec<ResetOverrides>> {
+    let states = match initial_state.filter(|v| !v.is_none()) {
+        None => None,
+        Some(value) => {
+            let array: ArrayArg<'_> = value.extract().map_err(|_| {
+                PyTypeError::new_err(format!("initial_state must be numbers [phi, phidot, x, xdot], got {value}"))
+            })?;
+            Some(rows4("initial_state", &array)?)
+        }
+    };
+    let impulse = match impulse.filter(|v| !v.is_none()) {
+        None => None,
+        Some(value) => {
+            let (force, start, duration) = value.extract::<(f64, f64, f64)>().map_err(|_| {
+                PyTypeError::new_err(format!("impulse must be (force_N, start_s, duration_s) or None, got {value}"))
+            })?;
+            Some(Impulse { force, start, duration })
+        }
+    };
+    let base =
+        ResetOverrides { initial_state: None, impulse: fix_impulse.then_some(impulse), params: params_arg(params)? };
+    Ok(match states {
+        None => vec![base],
+        Some(rows) => rows.into_iter().map(|s| ResetOverrides { initial_state: Some(s), ..base }).collect(),
+    })
 }
 
 /// The names of the task arguments, in the constructor's order.
@@ -201,7 +235,7 @@ impl PyTaskConfig {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
         let config = EnvConfig {
-            params: params_arg(params)?,
+            params: params_arg(params)?.unwrap_or_default(),
             stepper: Stepper {
                 control_period: control_period.get("control_period")?,
                 max_substep: max_substep.get("max_substep")?,
@@ -490,32 +524,41 @@ impl PyBatch {
     }
 
     /// Resets the masked envs (all by default); returns `(obs, (state, current, force, time))`
-    /// for every env.
+    /// for every env. ``initial_state`` (4,) or (N, 4), ``impulse`` ``(force_N, start_s,
+    /// duration_s)`` (with ``fix_impulse``; ``None`` then means no kick) and ``params`` fix
+    /// what the reset would otherwise draw.
     #[pyo3(signature = (mask=None, initial_state=None, impulse=None, fix_impulse=false, params=None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
         mask: Option<Vec<bool>>,
-        initial_state: Option<ArrayArg<'py>>,
-        impulse: Option<(f64, f64, f64)>,
+        initial_state: Option<&Bound<'py, PyAny>>,
+        impulse: Option<&Bound<'py, PyAny>>,
         fix_impulse: bool,
-        params: Option<PyRef<'py, PyKrangParams>>,
+        params: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray2<f32>>, InfoArrays<'py>)> {
-        let states = initial_state.map(|a| rows4("initial_state", &a)).transpose()?;
-        let impulse = impulse_from_tuple(impulse)?;
-        let params = params.map(|p| p.inner);
-        if let Some(p) = &params {
-            p.validate()?;
-        }
-        let base = ResetOverrides { initial_state: None, impulse: fix_impulse.then_some(impulse), params };
-        let overrides: Vec<ResetOverrides> = match states {
-            None => vec![base],
-            Some(rows) => rows.into_iter().map(|s| ResetOverrides { initial_state: Some(s), ..base }).collect(),
-        };
+        let overrides = reset_overrides(initial_state, impulse, fix_impulse, params)?;
         let results = self.inner.reset(mask.as_deref(), &overrides)?;
         let observations = observation_f32(results.iter().map(|(o, _)| *o));
         let infos: Vec<StepInfo> = results.iter().map(|(_, i)| *i).collect();
         Ok((rows4_out(py, observations)?, info_arrays(py, &infos)?))
+    }
+
+    /// Checks the arguments of :meth:`reset` for a batch of ``num_envs`` envs as it does,
+    /// without a batch and without resetting anything (so that an env can refuse bad options
+    /// before it reseeds).
+    #[staticmethod]
+    #[pyo3(signature = (num_envs, mask=None, initial_state=None, impulse=None, fix_impulse=false, params=None))]
+    fn check_reset(
+        num_envs: usize,
+        mask: Option<Vec<bool>>,
+        initial_state: Option<&Bound<'_, PyAny>>,
+        impulse: Option<&Bound<'_, PyAny>>,
+        fix_impulse: bool,
+        params: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let overrides = reset_overrides(initial_state, impulse, fix_impulse, params)?;
+        Ok(check_reset(num_envs, mask.as_deref(), &overrides)?)
     }
 
     /// Steps all envs; returns `(obs, rewards, terminated, truncated, info_arrays, final)`,
