@@ -273,7 +273,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
                 held[j] = *slot.state();
                 applied = arrays.current[j];
                 *record.cost +=
-                    dt * (quadratic_state_cost(config, &held[j]) + config.reward.current * applied * applied);
+                    dt * (quadratic_state_cost(config, &held[j]) + config.reward.current_weight * applied * applied);
                 if arrays.terminated[j] {
                     *record.fell = true;
                     *record.fall_step = k as i64 + 1;
@@ -295,5 +295,5 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
 }
 
 fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
-    (0..4).map(|j| config.reward.state[j] * s[j] * s[j]).sum()
+    (0..4).map(|j| config.reward.state_weights[j] * s[j] * s[j]).sum()
 }

@@ -66,17 +66,21 @@ pub struct ParamRange {
 /// section 4.2).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RewardWeights {
-    /// Diagonal of `Q`, per component of `[φ, φ̇, x, ẋ]` in SI units.
-    pub state: [f64; 4],
-    /// `R`, per A².
-    pub current: f64,
+    /// Diagonal of `Q`, per component of `[φ, φ̇, x, ẋ]` in SI units (`reward_state_weights`).
+    pub state_weights: [f64; 4],
+    /// `R`, per A² (`reward_current_weight`).
+    pub current_weight: f64,
     /// Cost at which the reward reaches 0. Default `R · (50 A)²`: full saturation.
     pub cost_scale: f64,
 }
 
 impl Default for RewardWeights {
     fn default() -> Self {
-        RewardWeights { state: [1.0; 4], current: 1.0, cost_scale: DEFAULT_MAX_CURRENT * DEFAULT_MAX_CURRENT }
+        RewardWeights {
+            state_weights: [1.0; 4],
+            current_weight: 1.0,
+            cost_scale: DEFAULT_MAX_CURRENT * DEFAULT_MAX_CURRENT,
+        }
     }
 }
 
@@ -84,8 +88,8 @@ impl RewardWeights {
     /// Checks the weights: finite and ≥ 0, the scale finite and > 0; errors carry the env
     /// keyword names.
     pub fn validate(&self) -> Result<()> {
-        finite_non_negative("reward_state_weights", &self.state)?;
-        finite_non_negative("reward_current_weight", &[self.current])?;
+        finite_non_negative("reward_state_weights", &self.state_weights)?;
+        finite_non_negative("reward_current_weight", &[self.current_weight])?;
         check(
             self.cost_scale.is_finite() && self.cost_scale > 0.0,
             "reward_cost_scale",
@@ -96,8 +100,8 @@ impl RewardWeights {
 
     /// The reward for the state reached and the current applied.
     pub fn reward(&self, state: &[f64; 4], current: f64) -> f64 {
-        let mut cost = self.current * current * current;
-        for (weight, s) in self.state.iter().zip(state) {
+        let mut cost = self.current_weight * current * current;
+        for (weight, s) in self.state_weights.iter().zip(state) {
             cost += weight * s * s;
         }
         1.0 - (cost / self.cost_scale).min(1.0)
@@ -105,11 +109,19 @@ impl RewardWeights {
 }
 
 /// Everything that defines the task, shared by all envs of a batch.
+///
+/// Its fields are the envs' task keywords (`TaskConfig(...)` in Python, the same names): each
+/// keyword is a field of the same name, except that the grouped ones are a field of a group
+/// named by their prefix — `kick_probability` is `kick.probability`, `reward_cost_scale` is
+/// `reward.cost_scale` — and `control_period` / `max_substep` are `stepper`'s. The Python
+/// binding always sets `kick` (probability 0 disables kicks, keeping the random stream of an
+/// episode independent of the probability); `None` is for Rust callers that want no kick
+/// draws at all.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvConfig {
     /// Nominal plant; the true plant of an episode is this times the `param_ranges` factors.
     pub params: KrangParams,
-    /// Control period and integration substep.
+    /// Control period and integration substep (`control_period`, `max_substep`).
     pub stepper: Stepper,
     /// Current limit, A; `None` disables saturation.
     pub max_current: Option<f64>,
@@ -129,11 +141,11 @@ pub struct EnvConfig {
     pub noise_std: [f64; 4],
     /// Constant error added to the measured φ, rad: the COM-estimation error of section 4.8.4.
     pub phi_bias: f64,
-    /// Random kicks; `None`: no kicks.
+    /// Random kicks (`kick_*`); `None`: no kicks and no kick draws.
     pub kick: Option<KickDistribution>,
     /// Per-episode randomisation of the true parameters.
     pub param_ranges: Vec<ParamRange>,
-    /// Reward weights.
+    /// Reward weights (`reward_*`).
     pub reward: RewardWeights,
 }
 
@@ -281,8 +293,8 @@ mod tests {
                 Box::new(|c| c.param_ranges = vec![ParamRange { field: "mass".into(), low: 0.8, high: 1.2 }]),
             ),
             ("action_repeat", Box::new(|c| c.action_repeat = 0)),
-            ("reward_state_weights", Box::new(|c| c.reward.state[2] = -1.0)),
-            ("reward_current_weight", Box::new(|c| c.reward.current = f64::INFINITY)),
+            ("reward_state_weights", Box::new(|c| c.reward.state_weights[2] = -1.0)),
+            ("reward_current_weight", Box::new(|c| c.reward.current_weight = f64::INFINITY)),
             ("reward_cost_scale", Box::new(|c| c.reward.cost_scale = 0.0)),
         ];
         for (name, mutate) in cases {

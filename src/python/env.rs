@@ -207,7 +207,7 @@ impl PyTaskConfig {
         kick_duration=Arg::of(kick_of(&defaults()).duration),
         param_ranges=None,
         reward_state_weights=None,
-        reward_current_weight=Arg::of(defaults().reward.current),
+        reward_current_weight=Arg::of(defaults().reward.current_weight),
         reward_cost_scale=Arg::of(defaults().reward.cost_scale),
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -259,8 +259,8 @@ impl PyTaskConfig {
             }),
             param_ranges: param_ranges_from(param_ranges)?,
             reward: RewardWeights {
-                state: four("reward_state_weights", reward_state_weights, base.reward.state)?,
-                current: reward_current_weight.get("reward_current_weight")?,
+                state_weights: four("reward_state_weights", reward_state_weights, base.reward.state_weights)?,
+                current_weight: reward_current_weight.get("reward_current_weight")?,
                 cost_scale: reward_cost_scale.get("reward_cost_scale")?,
             },
         };
@@ -409,13 +409,13 @@ impl PyTaskConfig {
     /// Diagonal of Q in the reward, per state component.
     #[getter]
     fn reward_state_weights(&self) -> [f64; 4] {
-        self.inner.reward.state
+        self.inner.reward.state_weights
     }
 
     /// R in the reward, per A².
     #[getter]
     fn reward_current_weight(&self) -> f64 {
-        self.inner.reward.current
+        self.inner.reward.current_weight
     }
 
     /// Cost at which the reward reaches 0.
