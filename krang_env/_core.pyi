@@ -23,12 +23,12 @@ problem given (a Riccati solve, a matrix exponential) raises :class:`NumericalEr
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Final, Literal, Sequence, TypedDict, final
-
-from typing_extensions import Self, TypeAlias
+from collections.abc import Sequence
+from typing import Any, ClassVar, Final, Literal, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import Self, TypeAlias
 
 __all__ = [
     "NumericalError",
@@ -743,8 +743,9 @@ class Batch:
         """
     def step_single(self, action: ArrayLike) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one finite current, A,
-        shape (1,) (any array of one element, at most 2-D). Returns ``(obs (4,) float32, reward, terminated, truncated, info)`` with
-        ``info = {"state": (4,) array, "current": A, "force": N, "time": s}``.
+        shape (1,) (any array of one element, at most 2-D). Returns ``(obs (4,) float32,
+        reward, terminated, truncated, info)`` with ``info = {"state": (4,) array, "current": A,
+        "force": N, "time": s}``.
 
         Raises:
             ValueError: the batch holds more than one env, or ``action`` is not one finite

@@ -38,7 +38,8 @@ def test_repeated_step_equals_that_many_periods_of_the_held_action():
         assert info_r["state"].tobytes() == info_p["state"].tobytes(), step
         assert obs_r.tobytes() == obs_p.tobytes(), step
         assert reward_r == total, step
-        assert (info_r["current"], info_r["force"], info_r["time"]) == (info_p["current"], info_p["force"], info_p["time"])
+        for key in ("current", "force", "time"):
+            assert info_r[key] == info_p[key], (step, key)
         assert not (term_r or trunc_r or term_p or trunc_p)
         kicked |= info_r["force"] != 0.0
     assert kicked, "a kick must fall inside the compared steps"
@@ -90,7 +91,17 @@ def test_max_episode_steps_counts_decisions():
     np.testing.assert_allclose(infos["time"], 5 * 10 * 0.002)
 
 
-@pytest.mark.parametrize("value, error", [(0, ValueError), (-1, ValueError), (1.5, TypeError), (True, TypeError), ("2", TypeError), (None, TypeError)])
+BAD_REPEATS = [
+    (0, ValueError),
+    (-1, ValueError),
+    (1.5, TypeError),
+    (True, TypeError),
+    ("2", TypeError),
+    (None, TypeError),
+]
+
+
+@pytest.mark.parametrize("value, error", BAD_REPEATS)
 def test_bad_action_repeat_is_named(value, error):
     for make in (lambda: KrangBalanceEnv(action_repeat=value), lambda: KrangBalanceVectorEnv(2, action_repeat=value)):
         with pytest.raises(error, match="action_repeat") as excinfo:

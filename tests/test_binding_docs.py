@@ -23,8 +23,14 @@ def test_every_binding_has_a_docstring(name):
             assert getattr(value, "__doc__", None), f"{name}.{attr}"
 
 
-@pytest.mark.parametrize("name", [n for n in PUBLIC if callable(getattr(core, n)) and not inspect.isclass(getattr(core, n))])
+FUNCTIONS = [
+    name for name in PUBLIC if inspect.isbuiltin(getattr(core, name)) or inspect.isfunction(getattr(core, name))
+]
+
+
+@pytest.mark.parametrize("name", FUNCTIONS)
 def test_every_function_has_a_signature(name):
+    assert len(FUNCTIONS) >= 8
     assert inspect.signature(getattr(core, name)).parameters, name
 
 
@@ -36,4 +42,4 @@ def test_params_fields_are_real_attributes():
         assert getattr(params, field) == params.to_dict()[field]
     assert "kg" in core.KrangParams.body_mass.__doc__
     with pytest.raises(AttributeError, match="fields: wheel_mass"):
-        params.mass
+        _ = params.mass

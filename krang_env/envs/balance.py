@@ -8,8 +8,8 @@ import gymnasium as gym
 import numpy as np
 
 from krang_env._core import Batch
-from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
 from krang_env.envs.batch_slot import slot_frame, slot_info
+from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
 from krang_env.rendering import HumanViewer
 
 
@@ -91,27 +91,27 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     them (a `ValueError` naming the argument and its valid range, a `TypeError` for a wrong
     type) and owns their defaults: `krang_env.TaskConfig.defaults()`.
 
-    | Argument              | Type               | Default          | Meaning |
-    |-----------------------|--------------------|------------------|---------|
-    | `render_mode`         | str or None        | None             | "rgb_array" or "human" |
-    | `params`              | KrangParams        | report's values  | nominal plant |
-    | `control_period`      | float (s)          | 0.002            | current held this long (section 4.4) |
-    | `max_current`         | float (A) or None  | 50.0             | saturation (section 4.3) |
-    | `phi_limit`           | float (rad)        | 0.5              | termination tilt |
-    | `x_limit`             | float (m) or None  | None             | termination distance |
-    | `initial_state_range` | 4 floats           | (0.05, 0, 0, 0)  | uniform half-widths of the start state |
-    | `noise_std`           | 4 floats           | (0, 0, 0, 0)     | measurement noise std per component (section 4.9) |
-    | `phi_bias`            | float (rad)        | 0.0              | COM-estimation error on phi (section 4.8.4) |
-    | `kick_probability`    | float              | 1.0              | chance of a kick per episode; 0 disables kicks |
-    | `kick_magnitude`      | (float, float) (N) | (0, 2000)        | kick force range |
-    | `kick_start`          | (float, float) (s) | (1, 8)           | kick start range |
-    | `kick_duration`       | float (s)          | 0.1              | kick length |
-    | `param_ranges`        | dict               | None             | field -> (low, high) factor on the true plant per episode (section 4.8) |
-    | `max_substep`         | float (s)          | 0.001            | longest RK4 substep |
-    | `action_repeat`       | int                | 1                | control periods each step holds the current for (≥ 1) |
-    | `reward_state_weights`| 4 floats           | (1, 1, 1, 1)     | diagonal of Q in the reward, per component of the state (≥ 0) |
-    | `reward_current_weight`| float (1/A²)      | 1.0              | R in the reward (≥ 0) |
-    | `reward_cost_scale`   | float              | 2500.0           | cost at which the reward reaches 0: R·(50 A)² (> 0) |
+    | Argument                | Type               | Default         | Meaning |
+    |-------------------------|--------------------|-----------------|---------|
+    | `render_mode`           | str or None        | None            | "rgb_array" or "human" |
+    | `params`                | KrangParams        | report's values | nominal plant |
+    | `control_period`        | float (s)          | 0.002           | current held this long (section 4.4) |
+    | `max_current`           | float (A) or None  | 50.0            | saturation (section 4.3) |
+    | `phi_limit`             | float (rad)        | 0.5             | termination tilt |
+    | `x_limit`               | float (m) or None  | None            | termination distance |
+    | `initial_state_range`   | 4 floats           | (0.05, 0, 0, 0) | uniform half-widths of the start state |
+    | `noise_std`             | 4 floats           | (0, 0, 0, 0)    | measurement noise std per component (4.9) |
+    | `phi_bias`              | float (rad)        | 0.0             | COM-estimation error on phi (section 4.8.4) |
+    | `kick_probability`      | float              | 1.0             | chance of a kick per episode; 0 disables kicks |
+    | `kick_magnitude`        | (float, float) (N) | (0, 2000)       | kick force range |
+    | `kick_start`            | (float, float) (s) | (1, 8)          | kick start range |
+    | `kick_duration`         | float (s)          | 0.1             | kick length |
+    | `param_ranges`          | dict               | None            | field -> (low, high) factor on the plant (4.8) |
+    | `max_substep`           | float (s)          | 0.001           | longest RK4 substep |
+    | `action_repeat`         | int                | 1               | periods each step holds the current, >= 1 |
+    | `reward_state_weights`  | 4 floats           | (1, 1, 1, 1)    | diagonal of Q in the reward (>= 0) |
+    | `reward_current_weight` | float (1/A²)       | 1.0             | R in the reward (>= 0) |
+    | `reward_cost_scale`     | float              | 2500.0          | cost where the reward is 0: R·(50 A)² |
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
     the step (N) and the `time` since the episode began (s).
@@ -131,9 +131,7 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(self, render_mode: Optional[str] = None, **task: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
-            )
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self._config = build_task_config("KrangBalanceEnv", task)
         self._batch = Batch(self._config, 1, autoreset="Disabled")
