@@ -6,8 +6,8 @@ scenario suite, with intervals over training seeds and episodes.
     python baselines/compare.py --models runs/sac_s0 --suite quick --out /tmp/cmp
 
 It is ``krang-env compare`` (:mod:`krang_env.comparison.cli`) with the benchmark's defaults:
-every model folder under ``baselines/models/`` (three training seeds per algorithm and
-decision period), the ``full`` suite, 20 episodes per scenario and member, and
+the shipped balancers and every model folder under ``baselines/models/`` (three training
+seeds per algorithm and decision period), the ``full`` suite, 20 episodes per scenario and member, and
 ``baselines/results/`` as the output folder.
 """
 
@@ -16,13 +16,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from krang_env.comparison.cli import main
+from krang_env.learned import SHIPPED_MODELS
 
 HERE = Path(__file__).resolve().parent
 
 
 def models() -> list[str]:
-    """Every trained balancer committed under ``baselines/models/``, in name order."""
-    return sorted(str(p.parent) for p in (HERE / "models").glob("*/krang.json"))
+    """The shipped balancers (training seed 0 at 2 ms), then every one committed under
+    ``baselines/models/``, in name order."""
+    return list(SHIPPED_MODELS) + sorted(str(p.parent) for p in (HERE / "models").glob("*/krang.json"))
 
 
 if __name__ == "__main__":

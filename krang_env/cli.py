@@ -11,10 +11,11 @@ from typing import Optional
 from krang_env.extras import install_hint
 
 COMMANDS = {
-    "demo": "the report's LQR balancer under a kick, simulated and in the env (default)",
+    "demo": "the report's LQR balancer under a kick, simulated and in the env",
     "bench": "the speed benchmark of a source checkout (benches/bench.py)",
     "evaluate": "evaluate a policy on the report's scenarios",
-    "compare": "LQR (Q = I and tuned) and LQG against the learned balancers (PPO, SAC, TD3), with tables and plots",
+    "compare": "LQR (Q = I and tuned) and LQG against the learned balancers (PPO, SAC, TD3), with tables and "
+    "plots (default; needs the sb3 extra)",
     "tune": "search the linear feedback that does best on a tuning set (the comparison's 'LQR (tuned)')",
     "reproduce": "regenerate the report's studies as figures and report.md",
 }
@@ -44,7 +45,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         epilog="\n".join(f"  {name:<10} {text}" for name, text in COMMANDS.items()),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("command", nargs="?", default="demo", choices=sorted(COMMANDS))
+    parser.add_argument("command", nargs="?", default="compare", choices=sorted(COMMANDS))
     parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments of the command")
     ns = parser.parse_args(argv)
     try:

@@ -52,3 +52,11 @@ def test_install_hint_leaves_other_import_errors_alone():
 
     assert install_hint(ModuleNotFoundError("no", name="not_an_extra"), "x") is None
     assert install_hint(ModuleNotFoundError("no", name="pygame.display"), "y").endswith('"krang-env[human]"')
+
+
+def test_bare_command_is_the_comparison_and_says_what_it_needs():
+    """`krang-env` alone runs `krang-env compare`; without Stable-Baselines3 it says, in one line,
+    which extra brings it."""
+    bare = _cli_without("stable_baselines3")
+    assert bare.returncode != 0
+    assert bare.stderr.strip().splitlines()[-1].endswith('pip install "krang-env[sb3]"')
