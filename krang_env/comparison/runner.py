@@ -221,10 +221,20 @@ def reference_controllers(decision_periods: Iterable[int] = ()) -> list[Controll
     return out
 
 
+def _task_of(env_id: str) -> dict[str, Any]:
+    """What a registered id changes in the nominal task, beyond its decision period (which the
+    family name shows already); unknown ids count as changed."""
+    from krang_env.registration import VARIANTS
+
+    if env_id not in VARIANTS:
+        return {"env_id": env_id}
+    return {k: v for k, v in VARIANTS[env_id][0].items() if k != "action_repeat"}
+
+
 def learned_controllers(models: Sequence[Union[str, os.PathLike]]) -> list[Controller]:
     """Loads each model (shipped name or folder) as a member of its family: the algorithm,
-    with the decision period when it is not the control period and the env id when it is not
-    the nominal task."""
+    with the decision period when it is not the control period and the env id when its task
+    is not the nominal one."""
     from krang_env.learned import load
 
     out = []
@@ -234,7 +244,7 @@ def learned_controllers(models: Sequence[Union[str, os.PathLike]]) -> list[Contr
         family = s.algo.upper()
         if s.action_repeat > 1:
             family += f" ({s.decision_period * 1e3:g} ms)"
-        if s.env_id != "KrangBalance-v0":
+        if _task_of(s.env_id):
             family += f" [{s.env_id}]"
         seed = s.training.get("seed")
         label = f"{family} s{seed}" if seed is not None else f"{family} ({os.fspath(model)})"
