@@ -14,7 +14,11 @@ ROOT = Path(__file__).resolve().parent.parent
 BLOCK = re.compile(r"^( *)```python\n(.*?)^\1```", re.S | re.M)
 
 #: Modules whose use in a block means it needs that optional dependency.
-EXTRA_MODULES = {"krang_env.sb3": "stable_baselines3", "stable_baselines3": "stable_baselines3"}
+EXTRA_MODULES = {
+    "krang_env.sb3": "stable_baselines3",
+    "stable_baselines3": "stable_baselines3",
+    "from krang_env.policies import load": "stable_baselines3",
+}
 
 #: What a block that needs a trained model reads.
 TRAINED_MODEL = "runs/"
@@ -35,8 +39,8 @@ RUNNABLE = [(name, code) for name, code in README_BLOCKS + BASELINES_BLOCKS if T
 
 
 def test_the_blocks_are_found():
-    assert len(README_BLOCKS) == 5
-    assert len(BASELINES_BLOCKS) == 1 and TRAINED_MODEL in BASELINES_BLOCKS[0][1]
+    assert len(README_BLOCKS) == 6
+    assert len(BASELINES_BLOCKS) == 1 and TRAINED_MODEL not in BASELINES_BLOCKS[0][1]
 
 
 @pytest.mark.parametrize(("name", "code"), RUNNABLE, ids=[name for name, _ in RUNNABLE])
