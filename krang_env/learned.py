@@ -49,6 +49,7 @@ __all__ = [
     "SETTINGS_FILE",
     "SHIPPED_MODELS",
     "HeldPolicy",
+    "HoldingPolicy",
     "LearnedPolicy",
     "ModelError",
     "NumpyActor",
@@ -269,7 +270,56 @@ def hold_actions(
     return (actions[0] if single else actions), (held, left)
 
 
-class HeldPolicy:
+class HoldingPolicy:
+    """A batched SB3-style policy that decides every :attr:`action_repeat` control periods
+    and holds its current in between; subclasses say how to decide (:meth:`decide`)."""
+
+    #: These policies see the measured state; a scenario's Kalman filter may go in front.
+    filters_observations = False
+
+    #: Control periods each decision is held for.
+    action_repeat: int = 1
+
+    #: How warnings and tables call it.
+    name: str = ""
+
+    _warned_stateless = False
+
+    def decide(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
+        """A fresh decision for each row of ``observation`` (M, 4): currents (M, 1), A."""
+        raise NotImplementedError
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Optional[HoldState] = None,
+        episode_start: Optional[ArrayLike] = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], HoldState]:
+        """Currents for a batch of raw observations, one call per control period.
+
+        Args:
+            observation: ``(N, 4)`` (or ``(4,)``) measured states.
+            state: what the previous call returned: ``(held currents (N, 1), periods left to
+                hold (N,))``; ``None`` on the first call.
+            episode_start: ``(N,)`` bools; an env starting an episode decides afresh.
+            deterministic: accepted for SB3's signature; these policies always act on their
+                mean action (exploration noise belongs to training).
+
+        Returns:
+            ``(currents (N, 1) float32 A, state)``.
+        """
+        if state is None and episode_start is None and self.action_repeat > 1 and not self._warned_stateless:
+            warnings.warn(
+                f"{self.name} decides every {self.action_repeat} control periods; pass the returned state "
+                "and episode_start back into predict() so that it holds its current in between",
+                stacklevel=2,
+            )
+            self._warned_stateless = True
+        return hold_actions(self.decide, observation, state, episode_start, self.action_repeat)
+
+
+class HeldPolicy(HoldingPolicy):
     """Any batched SB3-style policy deciding every ``action_repeat`` control periods and
     holding its current in between (e.g. an LQR designed for a 20 ms period, run on the 2 ms
     task: ``HeldPolicy(LQRPolicy(control_period=0.02), 10)``).
@@ -277,8 +327,6 @@ class HeldPolicy:
     Pass ``state`` and ``episode_start`` back into :meth:`predict`, as SB3's
     ``evaluate_policy`` does.
     """
-
-    filters_observations = False
 
     def __init__(self, policy: Any, action_repeat: int, name: Optional[str] = None):
         if not isinstance(action_repeat, int) or isinstance(action_repeat, bool) or action_repeat < 1:
@@ -293,19 +341,10 @@ class HeldPolicy:
         inner = getattr(self.policy, "with_overrides", None)
         return HeldPolicy(inner(**overrides), self.action_repeat, self.name) if callable(inner) else self
 
-    def _decide(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
+    def decide(self, observation: NDArray[np.float64]) -> NDArray[np.float32]:
+        """The wrapped policy's currents for ``observation`` (M, 4)."""
         actions, _ = self.policy.predict(observation.astype(np.float32), deterministic=True)
         return np.asarray(actions, dtype=np.float32).reshape(-1, 1)
-
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Optional[HoldState] = None,
-        episode_start: Optional[ArrayLike] = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], HoldState]:
-        """As :meth:`LearnedPolicy.predict`."""
-        return hold_actions(self._decide, observation, state, episode_start, self.action_repeat)
 
     def __repr__(self) -> str:
         return f"HeldPolicy({self.name})"
@@ -392,7 +431,7 @@ class NumpyActor:
         return np.clip(x, np.float32(-1.0), np.float32(1.0))
 
 
-class LearnedPolicy:
+class LearnedPolicy(HoldingPolicy):
     """A trained SB3 model on the task: raw observations in, currents in A out, each decision
     held for the model's ``action_repeat`` control periods.
 
@@ -401,9 +440,6 @@ class LearnedPolicy:
         settings: the model's :class:`Settings`.
         name: how tables and plots call it (default: the algorithm in capitals).
     """
-
-    #: Learned policies see the measured state; a scenario's Kalman filter may go in front.
-    filters_observations = False
 
     def __init__(self, model: Any, settings: Settings, name: Optional[str] = None):
         self.model = model
@@ -415,7 +451,6 @@ class LearnedPolicy:
             if settings.obs_var is None
             else np.sqrt(np.asarray(settings.obs_var, dtype=np.float64) + settings.epsilon)
         )
-        self._warned_stateless = False
         self._actor = NumpyActor.from_model(model)
 
     @property
@@ -437,35 +472,6 @@ class LearnedPolicy:
         actions = self._actor(seen) if self._actor is not None else self.model.predict(seen, deterministic=True)[0]
         unit = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, 1), -1.0, 1.0)
         return (unit * self.settings.action_scale).astype(np.float32)
-
-    def predict(
-        self,
-        observation: ArrayLike,
-        state: Optional[HoldState] = None,
-        episode_start: Optional[ArrayLike] = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], HoldState]:
-        """Currents for a batch of raw observations, one call per control period.
-
-        Args:
-            observation: ``(N, 4)`` (or ``(4,)``) measured states.
-            state: what the previous call returned: ``(held currents (N, 1), periods left to
-                hold (N,))``; ``None`` on the first call.
-            episode_start: ``(N,)`` bools; an env starting an episode decides afresh.
-            deterministic: accepted for SB3's signature; a learned balancer always acts on its
-                mean action here (the exploration noise belongs to training).
-
-        Returns:
-            ``(currents (N, 1) float32 A, state)``.
-        """
-        if state is None and episode_start is None and self.action_repeat > 1 and not self._warned_stateless:
-            warnings.warn(
-                f"{self.name} decides every {self.action_repeat} control periods; pass the returned state "
-                "and episode_start back into predict() so that it holds its current in between",
-                stacklevel=2,
-            )
-            self._warned_stateless = True
-        return hold_actions(self.decide, observation, state, episode_start, self.action_repeat)
 
     def __repr__(self) -> str:
         s = self.settings
