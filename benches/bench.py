@@ -75,7 +75,12 @@ def _parser() -> argparse.ArgumentParser:
         prog="python benches/bench.py",
         description="Speed of every way of stepping Krang, side by side, against the Rust ceiling.",
     )
-    p.add_argument("--quick", action="store_true", help="smaller N and shorter timings: a smoke test of a few seconds (the first run also builds the Rust ceiling, about 80 s; --no-cargo skips it)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="smaller N and shorter timings: a smoke test of a few seconds (the first run also "
+        "builds the Rust ceiling, about 80 s; --no-cargo skips it)",
+    )
     p.add_argument("--repeats", type=int, default=None, help="measurement rounds; each row keeps its best (default 5, --quick 1)")
     p.add_argument("--min-time", type=float, default=None, help="seconds each row is timed for per round (default 0.15, --quick 0.01)")
     p.add_argument("--threads", type=int, default=None, help="the 'all cores' thread count (default os.cpu_count())")
@@ -126,7 +131,7 @@ def header(argv: Sequence[str]) -> str:
         pass
     versions.append(f"krang-env {krang_env.__version__}")
     try:
-        load = " load average %.2f %.2f %.2f" % os.getloadavg()
+        load = " load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
     except OSError:
         load = ""
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()

@@ -226,8 +226,9 @@ def numpy_cases(opts: Options) -> list[Case]:
         sim = NumpyKrang(n)
         sim.state[0] = np.random.default_rng(0).uniform(-0.05, 0.05, n)
         actions = np.zeros((n, 1), dtype=np.float32)
+        start = sim.state.copy()
 
-        def run(k: int, sim=sim, actions=actions, start=sim.state.copy()) -> float:
+        def run(k: int, sim=sim, actions=actions, start=start) -> float:
             sim.state = start.copy()  # stay in the upright regime (falls would grow phi)
             t = time.perf_counter()
             for _ in range(k):

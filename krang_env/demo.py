@@ -74,7 +74,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     print(f"  gains K = [{', '.join(f'{k:.4f}' for k in gains)}]  (u = -K s, x gain zeroed)")
     print(f"  kicks for {DEMO_KICK_DURATION} s from rest, simulated {DEMO_DURATION:.0f} s at 2 ms;")
     print("  settled: phi, phidot and xdot within 2 % of their peaks from then on\n")
-    header = f"  {'kick (N)':>9}  {'saturation':<11}{'peak |phi| (deg)':>17}{'peak |u| (A)':>14}{'settling (s)':>14}{'final x (m)':>13}"
+    header = (
+        f"  {'kick (N)':>9}  {'saturation':<11}{'peak |phi| (deg)':>17}{'peak |u| (A)':>14}"
+        f"{'settling (s)':>14}{'final x (m)':>13}"
+    )
     print(header)
     for force in DEMO_FORCES:
         for label, limit in (("none", None), ("±50 A", 50.0)):
@@ -83,7 +86,8 @@ def main(argv: Optional[list[str]] = None) -> int:
             phi = sim.states[:, 0]
             print(
                 f"  {force:>9.0f}  {label:<11}{math.degrees(np.abs(phi).max()):>17.2f}"
-                f"{np.abs(sim.currents).max():>14.1f}{settling_time(sim.t, sim.states):>14.2f}{sim.states[-1, 2]:>13.3f}"
+                f"{np.abs(sim.currents).max():>14.1f}{settling_time(sim.t, sim.states):>14.2f}"
+                f"{sim.states[-1, 2]:>13.3f}"
             )
     steps, total, fell = run_episode(gains)
     print(f"\n  KrangBalance-v0, seed 0: {steps} steps, return {total:.1f}, {'fell' if fell else 'stayed up'}")

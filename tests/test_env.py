@@ -30,7 +30,8 @@ CHECK_ENV_IGNORE_WARNINGS = [
     for message in [
         "A Box observation space minimum value is -infinity. This is probably too low.",
         "A Box observation space maximum value is infinity. This is probably too high.",
-        "For Box action spaces, we recommend using a symmetric and normalized space (range=[-1, 1] or [0, 1]). See https://stable-baselines3.readthedocs.io/en/master/guide/rl_tips.html for more information.",
+        "For Box action spaces, we recommend using a symmetric and normalized space (range=[-1, 1] or [0, 1]). "
+        "See https://stable-baselines3.readthedocs.io/en/master/guide/rl_tips.html for more information.",
     ]
 ]
 
@@ -529,7 +530,7 @@ def test_reward_formula(env_id):
 def test_falling_terminates(command):
     env = gym.make("KrangBalance-v0")
     env.reset(seed=0, options={"impulse": None})
-    for step in range(1, 2000):
+    for _ in range(1, 2000):
         obs, reward, terminated, truncated, info = env.step(np.array([command], dtype=np.float32))
         phi = info["state"][0]
         if terminated:

@@ -92,7 +92,10 @@ def test_kalman_filter_reduces_the_cost_of_noise():
     s0 = np.zeros((8, 4))
     raw = rollout(K, s0, 2500, config, seed=1)
     filtered = rollout(K, s0, 2500, config, seed=1, kalman=True)
-    noise = lambda r: r.measured - r.states[:, :-1]
+
+    def noise(r):
+        return r.measured - r.states[:, :-1]
+
     assert np.allclose(noise(raw), noise(filtered), rtol=0, atol=1e-12), "the same noise stream"
     assert not np.array_equal(filtered.estimated, filtered.measured)
     assert np.median(filtered.cost) < 0.5 * np.median(raw.cost)

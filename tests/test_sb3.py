@@ -217,7 +217,7 @@ def test_vec_monitor_and_vec_normalize_wrap_it(tmp_path):
     obs = env.reset()
     assert obs.shape == (2, 4)
     total = np.zeros(2)
-    for k in range(20):
+    for _ in range(20):
         obs, rewards, dones, infos = env.step(np.zeros((2, 1), np.float32))
         total += env.get_original_reward()
     assert dones.all()

@@ -132,7 +132,7 @@ def _bias_study(ctx: Context, duration) -> Section:
     figs = []
     for g, tag, fignum in [(0, "without", 16), (1, "with", 17)]:
         traces = []
-        for i, b in enumerate(BIASES_DEG):
+        for i in range(len(BIASES_DEG)):
             traces.append(Trace(t, S[i, g], U[i, g], label=labels[i], color=colors[i], lw=1.1))
         figs.append(state_figure(
             traces, f"4.8.4 phi bias 0.5-5 deg {tag} position control (Figure {fignum})",

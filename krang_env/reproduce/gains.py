@@ -196,7 +196,7 @@ def study_4_5(ctx: Context) -> Section:
     ]
     d0, d1, d2 = m_d[0], m_d[i134], m_d[-1]
     xs = np.array([m["x"] for m in m_d])
-    a0, a1, a2 = m_a[0], m_a[i134], m_a[-1]
+    a1, a2 = m_a[i134], m_a[-1]
     p2.ours = [
         f"With k_xdot = {fmt(kv, 4)}: stable for every K_D from 14 to 374 "
         f"({'none unstable' if not unstable_d else 'unstable: ' + ', '.join(unstable_d)}); x final "
@@ -309,7 +309,6 @@ def study_4_6(ctx: Context) -> Section:
         return "increases" if d > 0 else "decreases"
 
     report_p = (360.0, 460.0)
-    report_d = (50.0, 380.0)
     overlap_p = max(0.0, min(KP.max(), report_p[1]) - max(KP.min(), report_p[0]))
     sec.notes = [
         f"Trends: here K_P {trend(dP_dl)} with l and {trend(dP_dI)} with I; K_D "

@@ -17,6 +17,11 @@ FORCES = (500.0, 2000.0, 3000.0, 9000.0)
 PERIODS_MS = (2, 10, 50, 100, 200, 300, 500)
 
 
+def _pole(p: complex) -> str:
+    """A closed-loop pole as text: its real part, and its imaginary part when it has one."""
+    return fmt(p.real, 4) + (f"{p.imag:+.4f}j" if abs(p.imag) > 0 else "")
+
+
 def _first_crossing(t: np.ndarray, v: np.ndarray, level: float) -> float:
     idx = np.nonzero(v >= level)[0]
     return float(t[idx[0]]) if len(idx) else float("nan")
@@ -132,7 +137,7 @@ def study_4_2(ctx: Context) -> Section:
         f"`lqr(*linearize(), I, 1)` gives K = [{', '.join(fmt(k, 7) for k in ctx.K)}]; largest "
         f"difference from the report's printed gain: {gain_err:.2e} (the report prints 4 decimals); with the "
         f"x gain zeroed, K = [{', '.join(fmt(k, 7) for k in ctx.K0)}], {gain_err0:.2e} from the report's. "
-        f"Closed-loop poles: {', '.join(fmt(p.real, 4) + ('%+.4fj' % p.imag if abs(p.imag) > 0 else '') for p in ctx.lqr_poles)}.",
+        f"Closed-loop poles: {', '.join(_pole(p) for p in ctx.lqr_poles)}.",
         f"Stable for every force. Settling time (all of phi, phidot, xdot inside 2 % of their peaks): "
         f"{fmt(ts.min(), 4)}-{fmt(ts.max(), 4)} s across the four forces, i.e. independent of F.",
         f"Peaks are proportional to F: |peak phi|/F = {fmt(per_n.min() * 1000, 4)}-{fmt(per_n.max() * 1000, 4)} "
@@ -207,8 +212,9 @@ def study_4_3(ctx: Context) -> Section:
     sec.tables = [table]
     d_ts = m9["ts"] - r9["ts"]
     sec.notes = [
-        f"{'Direction agrees with the report (higher peaks at 9000 N)' if abs(m9['phi']) > abs(r9['phi']) else 'Unlike the report, the 9000 N peaks do not rise'}, "
-        f"and the size is small: the current "
+        ("Direction agrees with the report (higher peaks at 9000 N), " if abs(m9["phi"]) > abs(r9["phi"])
+         else "Unlike the report, the 9000 N peaks do not rise, ")
+        + f"and the size is small: the current "
         f"is clipped only for {fmt(float(np.sum(np.abs(np.asarray(sims[-1].currents)) >= 50.0 - 1e-9) * 0.002), 3)} s "
         f"and the settling time changes by {fmt(d_ts, 2)} s. The report's larger effect is consistent "
         f"with its larger unsaturated current (about 100 A at 9000 N versus our "
@@ -308,7 +314,8 @@ def study_4_4(ctx: Context) -> Section:
                             "x final (m)", "outcome"], rows)]
     sec.notes = [
         f"The report puts the limit between 200 and 300 ms ('beyond 200 ms ... blows up'); we find "
-        f"{fmt(ts_crit * 1000, 3)} ms, so {'300 ms still recovers here' if 300 in ok_ms else '300 ms already fails here too'}."
+        f"{fmt(ts_crit * 1000, 3)} ms, so "
+        f"{'300 ms still recovers here' if 300 in ok_ms else '300 ms already fails here too'}."
         f" The report's listing does not show how it discretised u. If the current applied over a "
         f"period were computed from the previous sample (a one-period delay), the linear threshold "
         f"would drop to {fmt(ts_delay * 1000, 3)} ms.",

@@ -221,7 +221,7 @@ class KrangVecEnv(VecEnv):
         """Resets the envs ``indices`` (seed and options per index); everything is checked
         before anything changes. Returns all envs' observations and the reset envs' infos."""
         native_options = []
-        for i, opts in zip(indices, options):
+        for opts in options:
             if opts and "reset_mask" in opts:
                 raise ValueError("options['reset_mask'] is not supported by KrangVecEnv: reset() resets every env")
             native_options.append(check_options(opts, num_envs=1))
@@ -265,7 +265,8 @@ class KrangVecEnv(VecEnv):
             import warnings
 
             warnings.warn(
-                f"The render mode is {self.render_mode}, but this method assumes it is `rgb_array` to obtain images."
+                f"The render mode is {self.render_mode}, but this method assumes it is `rgb_array` to obtain images.",
+                stacklevel=2,
             )
             return [None for _ in range(self.num_envs)]
         return [slot_frame(self._batch, i) for i in range(self.num_envs)]
