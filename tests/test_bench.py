@@ -55,3 +55,12 @@ def test_the_cli_runs_the_checkouts_benchmark_and_its_help_names_the_script():
     )
     assert done.stdout.startswith("usage: python benches/bench.py")
     assert "--no-cargo" in done.stdout and "80 s" in done.stdout
+
+
+def test_the_cli_says_where_the_benchmark_is_outside_a_checkout(monkeypatch, tmp_path, capsys):
+    from krang_env import cli
+
+    monkeypatch.setattr(cli, "__file__", str(tmp_path / "site-packages" / "krang_env" / "cli.py"))
+    assert cli.run_bench(["--quick"]) == 2
+    err = capsys.readouterr().err
+    assert "benches/bench.py" in err and "pip install -e ." in err
