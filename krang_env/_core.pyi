@@ -1,5 +1,6 @@
-"""Typed stub of ``krang_env._core``, the Rust core of krang-env (hand-written; keep in step
-with ``src/python/*.rs``).
+"""Typed stub of ``krang_env._core``, the Rust core of krang-env (hand-written beside the
+``///`` docstrings of ``src/python/*.rs``, which ``help()`` shows at runtime; ``.ci/run`` checks
+it against the built module with ``python -m mypy.stubtest krang_env._core``).
 
 Krang is modelled as a wheeled inverted pendulum (report sections 3 and 4). Conventions used
 throughout:
@@ -284,11 +285,11 @@ def simulate(
     duration: float,
     *,
     gains: ArrayLike | None = None,
-    control_period: float = 0.002,
-    max_current: float | None = 50.0,
+    control_period: float = ...,
+    max_current: float | None = ...,
     impulse: tuple[float, float, float] | None = None,
     params: KrangParams | None = None,
-    max_substep: float = 0.001,
+    max_substep: float = ...,
 ) -> Simulation:
     """Simulates the report's closed loop (section 4): ``u = -K s`` on the true state,
     computed at the start of each control period and held over it (zero-order hold), clipped
@@ -301,8 +302,9 @@ def simulate(
             (``n = ceil(duration / control_period)``).
         gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:
             ``u = 0`` (the uncontrolled body of section 4.1).
-        control_period: ``T_s``, s, finite and > 0.
-        max_current: current limit, A, finite and > 0; ``None``: no saturation.
+        control_period: ``T_s``, s, finite and > 0; default :data:`DEFAULT_CONTROL_PERIOD`.
+        max_current: current limit, A, finite and > 0; ``None``: no saturation; default
+            :data:`DEFAULT_MAX_CURRENT`.
         impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
             ``[start, start + duration)``, all finite, duration >= 0. Periods are split at the
             window's edges, so a window off the control grid is applied exactly.
@@ -402,7 +404,7 @@ class KalmanFilter:
 
     def __new__(
         cls,
-        sample_time: float = 0.002,
+        sample_time: float = ...,
         process_noise: ArrayLike | None = None,
         measurement_noise: ArrayLike | None = None,
     ) -> Self: ...
@@ -451,7 +453,7 @@ class KalmanBank:
     def __new__(
         cls,
         num_filters: int,
-        sample_time: float = 0.002,
+        sample_time: float = ...,
         process_noise: ArrayLike | None = None,
         measurement_noise: ArrayLike | None = None,
     ) -> Self: ...
@@ -477,6 +479,14 @@ class KalmanBank:
 # Environment core
 # ----------------------------------------------------------------------------------------------
 
+_InfoArrays: TypeAlias = tuple[
+    NDArray[np.float64],  # true states [phi, phidot, x, xdot], (N, 4)
+    NDArray[np.float64],  # applied current over the last period, A, (N,) (0 after a reset)
+    NDArray[np.float64],  # mean external force over the last period, N, (N,) (0 after a reset)
+    NDArray[np.float64],  # time since the episode started, s, (N,)
+]
+
+@final
 class TaskConfig:
     """The task shared by every env of a :class:`Batch` (immutable; keyword-only arguments).
 
@@ -557,7 +567,7 @@ class TaskConfig:
     def to_dict(self) -> dict[str, Any]:
         """Every task argument of this config, as a dict keyed by the argument names: passed
         back as keywords, it builds an equal config."""
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, other: object, /) -> bool: ...
     @property
     def params(self) -> KrangParams:
         """The nominal plant."""

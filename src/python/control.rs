@@ -23,6 +23,26 @@ fn lq_args(a: &ArrayArg<'_>, b: &ArrayArg<'_>, q: &ArrayArg<'_>, r: &ArrayArg<'_
     Ok([matrix("A", a)?, matrix("B", b)?, matrix("Q", q)?, matrix("R", r)?])
 }
 
+/// Continuous-time linear-quadratic regulator, python-control conventions.
+///
+/// For ``xdot = A x + B u`` and the control law ``u = -K x``, minimises
+/// ``J = integral_0^inf (x^T Q x + u^T R u) dt``. ``K = R^-1 B^T S`` with ``S`` the stabilising
+/// solution of ``A^T S + S A - S B R^-1 B^T S + Q = 0``.
+///
+/// Args:
+///     A: (n, n). B: (n, m). Q: (n, n) symmetric positive semidefinite. R: (m, m) symmetric
+///         positive definite. All finite. A scalar counts as 1x1 and a 1-D array as a single
+///         row (so ``R=1`` works for one input).
+///
+/// Returns:
+///     ``(K, S, E)``: ``K`` (m, n) float64, ``S`` (n, n) float64 symmetric PSD (the optimal cost
+///     from ``x0`` is ``x0^T S x0``), ``E`` (n,) complex128, the eigenvalues of ``A - B K``
+///     (all with negative real part), sorted by real part, then imaginary part.
+///
+/// Raises:
+///     ValueError: a wrong shape, a non-finite entry, an asymmetric or indefinite ``Q``, an ``R``
+///         that is not positive definite (the message names the argument); or no stabilising
+///         solution (``(A, B)`` not stabilisable or ``(A, Q)`` not detectable).
 #[pyfunction]
 #[pyo3(name = "lqr", signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
@@ -38,6 +58,14 @@ fn lqr_py<'py>(
     Ok(lqr_out(py, solution))
 }
 
+/// Discrete-time linear-quadratic regulator, python-control conventions.
+///
+/// For ``x[k+1] = A x[k] + B u[k]`` and ``u[k] = -K x[k]``, minimises
+/// ``J = sum_k (x[k]^T Q x[k] + u[k]^T R u[k])``. ``K = (R + B^T S B)^-1 B^T S A`` with ``S``
+/// the stabilising solution of ``A^T S A - S - A^T S B (R + B^T S B)^-1 B^T S A + Q = 0``.
+///
+/// Arguments, shapes and errors as for :func:`lqr`; ``E`` (the eigenvalues of ``A - B K``) lie
+/// strictly inside the unit circle. Pass a sampled model, e.g. from :func:`discretize`.
 #[pyfunction]
 #[pyo3(name = "dlqr", signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
@@ -53,6 +81,16 @@ fn dlqr_py<'py>(
     Ok(lqr_out(py, solution))
 }
 
+/// Exact zero-order-hold discretisation of ``xdot = A x + B u`` with sample time ``dt`` (s).
+///
+/// Returns:
+///     ``(Ad, Bd)`` with ``Ad = e^(A dt)`` and ``Bd = integral_0^dt e^(A tau) dtau B``, of the
+///     shapes of ``A`` (n, n) and ``B`` (n, m); as ``scipy.signal.cont2discrete(...,
+///     method="zoh")``. Valid for singular ``A``.
+///
+/// Raises:
+///     ValueError: ``A`` not square, ``B`` without n rows, a non-finite entry, ``dt`` not finite
+///         and > 0 (the message names the argument), or overflow of the exponential.
 #[pyfunction]
 #[pyo3(name = "discretize", signature = (A, B, dt))]
 #[allow(non_snake_case)]
@@ -83,7 +121,21 @@ fn matrix2_out<'py>(py: Python<'py>, m: &Matrix2<f64>) -> Bound<'py, PyArray2<f6
     matrix_out(py, &DMatrix::from_fn(2, 2, |i, j| m[(i, j)]))
 }
 
-/// The two-state Kalman filter of section 4.9.1 (see the `.pyi` stub).
+/// The discrete Kalman filter of section 4.9.1 (eq. 28) on ``x = [phi, phidot]`` (rad,
+/// rad/s), both measured:
+///
+/// ``x[k+1] = A x[k] + w``, ``A = [[1, T_s], [0, 1]]``, ``w ~ N(0, Q)``;
+/// ``z[k] = x[k] + v``, ``v ~ N(0, R)``.
+///
+/// Starts from ``x = 0``, ``P = P0 = I``.
+///
+/// Args:
+///     sample_time: ``T_s``, s, finite and > 0.
+///     process_noise: ``Q``, (2, 2), symmetric positive semidefinite; default ``1e-3 I``.
+///     measurement_noise: ``R``, (2, 2), symmetric positive definite; default ``I``.
+///
+/// Raises:
+///     ValueError: an invalid argument (the message names it).
 #[pyclass(name = "KalmanFilter", module = "krang_env._core")]
 pub struct PyKalmanFilter {
     inner: KalmanFilter,
@@ -154,7 +206,17 @@ impl PyKalmanFilter {
     }
 }
 
-/// One Kalman filter per env (see the `.pyi` stub).
+/// ``num_filters`` independent :class:`KalmanFilter` s (same ``T_s``, ``Q``, ``R``), one per
+/// env, for policies that estimate ``[phi, phidot]`` across a batch.
+///
+/// Args:
+///     num_filters: N, >= 1.
+///     sample_time: ``T_s``, s, finite and > 0.
+///     process_noise: ``Q``, (2, 2), symmetric positive semidefinite; default ``1e-3 I``.
+///     measurement_noise: ``R``, (2, 2), symmetric positive definite; default ``I``.
+///
+/// Raises:
+///     ValueError: an invalid argument (the message names it).
 #[pyclass(name = "KalmanBank", module = "krang_env._core")]
 pub struct PyKalmanBank {
     inner: KalmanBank,

@@ -20,7 +20,51 @@ use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::integrate::Stepper;
 use crate::params::KrangParams;
 
-/// The task shared by all envs of a batch (see the `.pyi` stub for every argument).
+/// The task shared by every env of a :class:`Batch` (immutable; keyword-only arguments).
+///
+/// The keywords are exactly the task arguments of ``krang_env.KrangBalanceEnv`` (plus
+/// ``max_episode_steps``); :meth:`defaults` gives every default, and each argument reads back
+/// as a property of the same name. Every value is checked here, once, for every front end.
+///
+/// Args:
+///     params: nominal plant; ``None`` for the defaults.
+///     control_period: ``T_s``, s, > 0 (default :data:`DEFAULT_CONTROL_PERIOD`).
+///     max_substep: longest RK4 substep, s, > 0 (default :data:`DEFAULT_MAX_SUBSTEP`).
+///     max_current: current limit, A, > 0; ``None``: no saturation (default
+///         :data:`DEFAULT_MAX_CURRENT`).
+///     phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0 (default
+///         :data:`DEFAULT_PHI_LIMIT`).
+///     x_limit: an episode terminates when ``|x| > x_limit``, m, > 0; ``None``: never.
+///     max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
+///         never.
+///     action_repeat: control periods each env step holds the commanded current for, an int
+///         >= 1. The step's reward is the sum over those periods; termination is checked
+///         after every period and the step stops at the first that terminates; kicks act as
+///         if the current were commanded every period; the observation is measured (and its
+///         noise drawn) once, at the end of the step.
+///     initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
+///         rad/s, m, m/s), >= 0; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
+///     noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
+///         >= 0; ``None``: zeros (section 4.9).
+///     phi_bias: constant error added to the measured ``phi``, rad (section 4.8.4).
+///     kick_probability: chance of a kick per episode, in [0, 1]; 0 disables kicks.
+///     kick_magnitude: uniform range ``(low, high)`` of the kick force magnitude, N,
+///         ``0 <= low <= high``; the sign is drawn at random.
+///     kick_start: uniform range ``(low, high)`` of the kick start time, s, ``0 <= low <= high``.
+///     kick_duration: kick length, s, >= 0.
+///     param_ranges: ``{field: (low, high)}``: the true value of a :class:`KrangParams` field
+///         is the nominal one times a factor drawn uniformly from ``[low, high]`` each episode,
+///         ``0 < low <= high`` (section 4.8).
+///     reward_state_weights: diagonal of ``Q`` (4,), >= 0; ``None``: ones.
+///     reward_current_weight: ``R``, per A^2, >= 0.
+///     reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
+///         = 2500.
+///
+/// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
+///
+/// Raises:
+///     ValueError: an invalid value (the message names the argument and its valid range).
+///     TypeError: an argument of the wrong type, or an unknown keyword (the message names it).
 #[pyclass(name = "TaskConfig", module = "krang_env._core", frozen)]
 #[derive(Clone)]
 pub struct PyTaskConfig {
@@ -117,7 +161,7 @@ impl PyTaskConfig {
         max_substep=Arg::of(defaults().stepper.max_substep),
         max_current=defaults().max_current.map(Arg::of),
         phi_limit=Arg::of(defaults().phi_limit),
-        x_limit=defaults().x_limit.map(Arg::of),
+        x_limit=None,
         max_episode_steps=None,
         action_repeat=Arg::of(DEFAULT_ACTION_REPEAT as i64),
         initial_state_range=None,
@@ -358,7 +402,23 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
     }
 }
 
-/// N envs stepped in one call (see the `.pyi` stub).
+/// ``num_envs`` environments under one :class:`TaskConfig`, stepped by one call.
+///
+/// Env ``i``'s generator starts seeded with ``i`` (reseed with :meth:`seed`); results do not
+/// depend on ``num_threads``. Call :meth:`reset` before the first :meth:`step`.
+///
+/// Args:
+///     config: the shared task.
+///     num_envs: number of envs, >= 1.
+///     autoreset: what happens to an env whose episode ended, by the names of Gymnasium's
+///         ``AutoresetMode`` values: ``"NextStep"`` (the following step resets it and returns
+///         its first observation, reward 0), ``"SameStep"`` (the ending step also resets it;
+///         the ending observation and info come back in ``final``), ``"Disabled"`` (reset it
+///         yourself with a mask).
+///     num_threads: threads a step may use, >= 1.
+///
+/// Raises:
+///     ValueError: an invalid argument (the message names it).
 #[pyclass(name = "Batch", module = "krang_env._core")]
 pub struct PyBatch {
     inner: Batch,

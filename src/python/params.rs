@@ -7,7 +7,20 @@ use pyo3::types::{PyDict, PyTuple};
 use super::args::Strict;
 use crate::params::KrangParams;
 
-/// Physical parameters of Krang, SI units; see the `.pyi` stub for each field.
+/// Physical parameters of Krang, SI units; immutable.
+///
+/// Defaults are the values of the report's MATLAB listing (section 4). Construct with keyword
+/// overrides, e.g. ``KrangParams(body_mass=120.0)``. Every field must be finite; masses,
+/// inertias, lengths, ``torque_per_amp`` and ``gear_ratio`` must be > 0; ``viscous_friction``,
+/// ``gravity``, ``coulomb_kinetic`` and ``coulomb_static`` must be >= 0.
+///
+/// Raises:
+///     ValueError: an unknown field name (the message names it and lists the valid ones), or
+///         an invalid value (the message names the field and its valid range).
+///     TypeError: a value that is not a real number.
+///
+/// Instances compare equal field by field, pickle, and are not hashable. Setting an attribute
+/// raises ``AttributeError``.
 #[pyclass(name = "KrangParams", module = "krang_env._core", frozen, eq, from_py_object)]
 #[derive(Clone, PartialEq)]
 pub struct PyKrangParams {
@@ -31,8 +44,40 @@ pub fn apply_overrides(mut params: KrangParams, overrides: Option<&Bound<'_, PyD
     Ok(params)
 }
 
-#[pymethods]
-impl PyKrangParams {
+/// The `#[pymethods]` of [`PyKrangParams`] with one getter per field: a class has one such
+/// block, so the field getters are written by this macro inside it (each field is a real
+/// attribute, for `help()`, introspection and the stub check).
+macro_rules! params_methods {
+    ($($field:ident: $doc:literal,)* ; $($methods:tt)*) => {
+        #[pymethods]
+        impl PyKrangParams {
+            $(
+                #[doc = $doc]
+                #[getter]
+                fn $field(&self) -> f64 {
+                    self.inner.$field
+                }
+            )*
+            $($methods)*
+        }
+    };
+}
+
+params_methods! {
+    wheel_mass: "`M`: mass of the wheels, kg.",
+    body_mass: "`m`: mass of the body, kg.",
+    viscous_friction: "`b`: viscous friction coefficient of the wheel, N·s (friction torque `b ẋ`).",
+    body_inertia: "`I`: moment of inertia of the body about its centre of mass, kg·m².",
+    gravity: "`g`: gravitational acceleration, m/s².",
+    com_height: "`l`: distance from the wheel axle to the body's centre of mass, m.",
+    torque_per_amp: "`K_f`: wheel torque per ampere of motor current, N·m/A, both wheels together.",
+    wheel_radius: "`r`: wheel radius, m.",
+    wheel_inertia: "`I_w`: moment of inertia of the wheels about the axle, kg·m².",
+    rotor_inertia: "`I_m`: moment of inertia of the motor rotor, kg·m².",
+    gear_ratio: "`η`: gear ratio between motor and wheel.",
+    coulomb_kinetic: "`μ_k`: kinetic Coulomb friction coefficient of the gearbox (eq. 23).",
+    coulomb_static: "`μ_s`: static Coulomb friction coefficient of the gearbox (eq. 23).",
+    ;
     #[new]
     #[pyo3(signature = (**overrides))]
     fn new(overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
@@ -60,10 +105,13 @@ impl PyKrangParams {
         PyTuple::new(py, KrangParams::field_names().collect::<Vec<_>>())
     }
 
+    /// Called only for a name that is not an attribute: says which fields there are.
     fn __getattr__(&self, name: &str) -> PyResult<f64> {
-        self.inner
-            .get(name)
-            .map_err(|_| PyAttributeError::new_err(format!("'KrangParams' object has no attribute {name:?}")))
+        let fields: Vec<&str> = KrangParams::field_names().collect();
+        Err(PyAttributeError::new_err(format!(
+            "'KrangParams' object has no attribute {name:?}; fields: {}",
+            fields.join(", ")
+        )))
     }
 
     fn __hash__(&self) -> u64 {

@@ -28,6 +28,24 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
         .transpose()
 }
 
+/// Time derivative of the state (eq. 19 with the friction torque of section 3.2.1).
+///
+/// Args:
+///     state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), finite.
+///     current: motor current ``u``, A, finite; applied as given (no saturation here).
+///     force: external force ``F``, N, at the centre of mass along the body's normal, finite.
+///     params: the plant; ``None`` for the defaults.
+///
+/// Returns:
+///     ``[phidot, phiddot, xdot, xddot]`` (rad/s, rad/s^2, m/s, m/s^2), shape (4,).
+///
+/// The listing's ``m*I^2`` in ``del`` is read as ``m*l^2``. The friction torque is
+/// ``tau_f = b xdot`` plus, when ``coulomb_kinetic`` or ``coulomb_static`` is non-zero, the
+/// Coulomb term of eq. 23 (the wheel counts as stuck for ``|xdot| <= 1e-4`` m/s).
+///
+/// Raises:
+///     ValueError: ``state`` of the wrong shape or non-finite, non-finite ``current`` or
+///         ``force``.
 #[pyfunction]
 #[pyo3(signature = (state, current, force=0.0, params=None))]
 fn dynamics<'py>(
@@ -44,6 +62,15 @@ fn dynamics<'py>(
     Ok(vector_out(py, crate::dynamics::derivative(&params, &state, current, force).to_vec()))
 }
 
+/// Total mechanical energy, J, of ``state = [phi, phidot, x, xdot]`` (shape (4,) or (1, 4)):
+///
+/// ``1/2 (M + m) xdot^2 + m l xdot phidot cos(phi) + 1/2 (m l^2 + I) phidot^2
+/// + 1/2 I_w (xdot / r)^2 + 1/2 eta^2 I_m (xdot / r - phidot)^2 + m g l cos(phi)``.
+///
+/// Conserved by ``dynamics`` when ``b``, ``mu_k``, ``mu_s``, the current and the force are all 0.
+///
+/// Raises:
+///     ValueError: ``state`` of the wrong shape or non-finite.
 #[pyfunction]
 #[pyo3(signature = (state, params=None))]
 fn energy<'py>(state: ArrayArg<'py>, params: Option<PyRef<'py, PyKrangParams>>) -> PyResult<f64> {
@@ -51,6 +78,24 @@ fn energy<'py>(state: ArrayArg<'py>, params: Option<PyRef<'py, PyKrangParams>>) 
     Ok(crate::dynamics::energy(&params_or_default(params.as_deref()), &state))
 }
 
+/// The linearisation ``sdot = A s + B u`` of ``dynamics`` about the upright rest state
+/// ``s = 0, u = 0, F = 0`` (section 3.3), ``u`` the motor current in A.
+///
+/// Returns:
+///     ``(A, B)``: ``A`` of shape (4, 4) (entries in 1/s and 1/s^2), ``B`` of shape (4, 1)
+///     (per A). With the report's ``A_ = m l^2 + I + eta^2 I_m``, ``B_ = m l - eta^2 I_m / r``,
+///     ``C_ = m r l - eta^2 I_m``, ``D_ = (m + M) r + I_w / r + eta^2 I_m / r`` and
+///     ``E = A_ D_ - B_ C_``::
+///
+///         A = [[0,               1, 0, 0],
+///              [D_ m g l / E,    0, 0,  (B_ + D_) b / E],
+///              [0,               0, 0, 1],
+///              [-C_ m g l / E,   0, 0, -(A_ + C_) b / E]]
+///         B = [[0], [-(B_ + D_) K_f / E], [0], [(A_ + C_) K_f / E]]
+///
+///     i.e. the section-3.3 matrix divided by ``E`` once (the report prints a second
+///     ``1/(AD - BC)``). Coulomb friction is left out. ``lqr(*linearize(), np.eye(4), 1)``
+///     gives the report's gain ``K = [-225.8715, -70.5301, -1.0000, -7.8310]``.
 #[pyfunction]
 #[pyo3(signature = (params=None))]
 fn linearize<'py>(
@@ -63,7 +108,8 @@ fn linearize<'py>(
     (matrix_out(py, &a), matrix_out(py, &b))
 }
 
-/// A closed-loop trajectory (see `krang_env.simulate`).
+/// A closed-loop trajectory over ``n`` control periods, returned by :func:`simulate` (not
+/// constructible from Python).
 #[pyclass(name = "Simulation", module = "krang_env._core", frozen)]
 pub struct PySimulation {
     /// Times, s, shape (n + 1,).
@@ -96,6 +142,37 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
     gains.map(|g| vector::<4>("gains", &g)).transpose()
 }
 
+/// Simulates the report's closed loop (section 4): ``u = -K s`` on the true state,
+/// computed at the start of each control period and held over it (zero-order hold), clipped
+/// to ``[-max_current, max_current]``, integrated by fixed-step RK4.
+///
+/// Args:
+///     initial_state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4),
+///         finite.
+///     duration: simulated time, s, finite and >= 0; rounded up to whole control periods
+///         (``n = ceil(duration / control_period)``).
+///     gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:
+///         ``u = 0`` (the uncontrolled body of section 4.1).
+///     control_period: ``T_s``, s, finite and > 0; default :data:`DEFAULT_CONTROL_PERIOD`.
+///     max_current: current limit, A, finite and > 0; ``None``: no saturation; default
+///         :data:`DEFAULT_MAX_CURRENT`.
+///     impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
+///         ``[start, start + duration)``, all finite, duration >= 0. Periods are split at the
+///         window's edges, so a window off the control grid is applied exactly.
+///     params: the plant; ``None`` for the defaults.
+///     max_substep: longest RK4 substep, s, finite and > 0. Each period (or piece of one) is
+///         split into equal substeps no longer than this.
+///
+/// Returns:
+///     The trajectory. The simulation never stops on a fall: the uncontrolled body swings
+///     through full turns. It ends early only if the state stops being finite
+///     (``diverged``).
+///
+/// Raises:
+///     ValueError: an argument out of range or of the wrong shape (the message names it), or
+///         ``impulse`` a tuple of the wrong length.
+///     TypeError: an argument of the wrong type (e.g. ``impulse`` not a tuple of numbers,
+///         ``params`` not a :class:`KrangParams`).
 #[pyfunction]
 #[pyo3(signature = (initial_state, duration, *, gains=None, control_period=DEFAULT_CONTROL_PERIOD, max_current=Some(50.0), impulse=None, params=None, max_substep=DEFAULT_MAX_SUBSTEP))]
 #[allow(clippy::too_many_arguments)]

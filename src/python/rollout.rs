@@ -13,7 +13,8 @@ use super::physics::impulse_from_tuple;
 use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::rollout::{rollout as rollout_core, KalmanSettings, RolloutSpec};
 
-/// Results of `rollout` (see the `.pyi` stub).
+/// Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
+/// constructible from Python).
 #[pyclass(name = "RolloutResult", module = "krang_env._core", frozen)]
 pub struct PyRolloutResult {
     /// True states, (N, R + 1, 4).
@@ -77,6 +78,28 @@ fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate
     many.into_iter().map(impulse_from_tuple).collect()
 }
 
+/// Closed-loop rollouts of ``u = -K s_hat`` for N envs x ``steps`` control periods, in Rust.
+///
+/// Each env is stepped exactly as a :class:`Batch` env (saturation, noise, bias, kicks, falls
+/// from ``config``), so a rollout and an env driven by the same gains agree.
+///
+/// Args:
+///     gains: ``K``, shape (4,) for all envs or (N, 4), one per env.
+///     initial_states: starting states, (4,) (N = 1) or (N, 4); this fixes N.
+///     steps: control periods, >= 1.
+///     config: the task.
+///     params: true plant, one for all envs or one per env; ``None``: drawn from ``config``.
+///     impulse: kick ``(force_N, start_s, duration_s)`` for all envs, or one (or ``None``) per
+///         env; ``None``: drawn from ``config`` (no kick unless it has a ``kick``).
+///     kalman: filter the measured ``[phi, phidot]`` with a :class:`KalmanFilter`
+///         (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
+///         measurement.
+///     seed: env ``i``'s generator is seeded with ``seed + i``.
+///     record_every: keep every ``record_every``-th step; must divide ``steps``.
+///     num_threads: threads, >= 1; results do not depend on it.
+///
+/// Raises:
+///     ValueError: an invalid argument (the message names it).
 #[pyfunction]
 #[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=0, record_every=1, num_threads=1))]
 #[allow(clippy::too_many_arguments)]
