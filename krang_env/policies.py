@@ -38,8 +38,9 @@ from krang_env._core import (
     linearize,
     lqr,
 )
+from krang_env.learned import LearnedPolicy, load
 
-__all__ = ["KalmanObservationFilter", "LQGPolicy", "LQRPolicy"]
+__all__ = ["KalmanObservationFilter", "LQGPolicy", "LQRPolicy", "LearnedPolicy", "load"]
 
 
 def _weights(name: str, value: Optional[ArrayLike], size: int) -> NDArray[np.float64]:
