@@ -44,6 +44,8 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from krang_env.extras import install_hint
+
 __all__ = [
     "MODEL_FILE",
     "SETTINGS_FILE",
@@ -504,8 +506,8 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
     _check_zip(path)
     try:
         import stable_baselines3 as sb3
-    except ImportError:
-        raise ImportError('loading a learned balancer needs Stable-Baselines3: pip install "krang-env[sb3]"') from None
+    except ImportError as exc:
+        raise ImportError(install_hint(exc, "loading a learned balancer") or str(exc), name=exc.name) from None
     algorithm = getattr(sb3, settings.algo.upper())
     try:
         model = algorithm.load(path, device=device)

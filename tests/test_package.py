@@ -52,3 +52,38 @@ def test_install_hint_leaves_other_import_errors_alone():
 
     assert install_hint(ModuleNotFoundError("no", name="not_an_extra"), "x") is None
     assert install_hint(ModuleNotFoundError("no", name="pygame.display"), "y").endswith('"krang-env[human]"')
+
+
+def test_loading_a_learned_balancer_without_sb3_gives_the_install_hint(tmp_path):
+    import json
+    import zipfile
+
+    from krang_env.learned import MODEL_FILE, SETTINGS_FILE, Settings
+
+    settings = Settings(
+        algo="ppo",
+        env_id="KrangBalance-v0",
+        env_kwargs={},
+        action_repeat=1,
+        action_scale=50.0,
+        obs_mean=(0.0, 0.0, 0.0, 0.0),
+        obs_var=(1.0, 1.0, 1.0, 1.0),
+        clip_obs=10.0,
+        epsilon=1e-8,
+        training={},
+    )
+    (tmp_path / SETTINGS_FILE).write_text(json.dumps(settings.to_json()))
+    with zipfile.ZipFile(tmp_path / MODEL_FILE, "w") as archive:
+        archive.writestr("data", "{}")
+        archive.writestr("policy.pth", "")
+    code = (
+        "import sys; sys.modules['stable_baselines3'] = None\n"
+        "from krang_env.learned import load\n"
+        f"load({str(tmp_path)!r})\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode != 0
+    assert done.stderr.splitlines()[-1] == (
+        "ImportError: loading a learned balancer needs stable_baselines3, which is not installed; "
+        'install it with: pip install "krang-env[sb3]"'
+    )
