@@ -48,6 +48,12 @@ def settling_time(
     """
     times = np.asarray(t, dtype=np.float64)
     values = np.asarray(states, dtype=np.float64)
+    if times.ndim != 1 or times.size == 0:
+        raise ValueError(f"t must be a non-empty 1-D array of sample times (s), got shape {times.shape}")
+    if values.ndim != 2 or values.shape[0] != times.size:
+        raise ValueError(f"states must have shape ({times.size}, 4), one row per sample time, got {values.shape}")
+    if not 0.0 < frac < 1.0:
+        raise ValueError(f"frac must be in (0, 1), got {frac!r}")
     if not np.all(np.isfinite(values)):
         return math.nan
     last_outside = -1

@@ -31,6 +31,21 @@ def test_a_trajectory_at_rest_settles_at_once_and_a_diverging_one_never():
     assert math.isnan(settling_time(t, s))
 
 
+@pytest.mark.parametrize(
+    ("t", "states", "frac", "name"),
+    [
+        (np.zeros((2, 2)), np.zeros((2, 4)), 0.02, "t must"),
+        (np.zeros(0), np.zeros((0, 4)), 0.02, "t must"),
+        (np.zeros(3), np.zeros((2, 4)), 0.02, "states must"),
+        (np.zeros(3), np.zeros(3), 0.02, "states must"),
+        (np.zeros(3), np.zeros((3, 4)), 1.5, "frac must"),
+    ],
+)
+def test_bad_input_names_the_argument(t, states, frac, name):
+    with pytest.raises(ValueError, match=name):
+        settling_time(t, states, frac=frac)
+
+
 def test_the_demo_prints_the_reports_settling_of_the_2000N_kick(capsys):
     from krang_env.demo import main
 
