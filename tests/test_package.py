@@ -87,3 +87,11 @@ def test_loading_a_learned_balancer_without_sb3_gives_the_install_hint(tmp_path)
         "ImportError: loading a learned balancer needs stable_baselines3, which is not installed; "
         'install it with: pip install "krang-env[sb3]"'
     )
+
+
+def test_bare_command_is_the_comparison_and_says_what_it_needs():
+    """`krang-env` alone runs `krang-env compare`; without Stable-Baselines3 it says, in one line,
+    which extra brings it."""
+    bare = _cli_without("stable_baselines3")
+    assert bare.returncode != 0
+    assert bare.stderr.strip().splitlines()[-1].endswith('pip install "krang-env[sb3]"')
