@@ -42,6 +42,7 @@ from collections.abc import Sequence
 from typing import Optional
 
 import numpy as np
+
 from bench_report import Report, Row, ceiling_rate_at, format_table, targets
 from bench_rows import (
     AGREEMENT_STEPS,
@@ -81,8 +82,15 @@ def _parser() -> argparse.ArgumentParser:
         help="smaller N and shorter timings: a smoke test of a few seconds (the first run also "
         "builds the Rust ceiling, about 80 s; --no-cargo skips it)",
     )
-    p.add_argument("--repeats", type=int, default=None, help="measurement rounds; each row keeps its best (default 5, --quick 1)")
-    p.add_argument("--min-time", type=float, default=None, help="seconds each row is timed for per round (default 0.15, --quick 0.01)")
+    p.add_argument(
+        "--repeats", type=int, default=None, help="measurement rounds; each row keeps its best (default 5, --quick 1)"
+    )
+    p.add_argument(
+        "--min-time",
+        type=float,
+        default=None,
+        help="seconds each row is timed for per round (default 0.15, --quick 0.01)",
+    )
     p.add_argument("--threads", type=int, default=None, help="the 'all cores' thread count (default os.cpu_count())")
     p.add_argument("--no-cargo", action="store_true", help="skip the Rust ceiling (no cargo build or run)")
     p.add_argument("--no-sb3", action="store_true", help="skip the Stable-Baselines3 rows (which import torch)")
@@ -164,7 +172,9 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
         f"under currents of up to ±80 A (tolerance {AGREEMENT_TOL:g})"
     )
     if not agreement <= AGREEMENT_TOL:
-        report.notes.append("WARNING: the NumPy implementation disagrees with the Rust env: its rows are not comparable")
+        report.notes.append(
+            "WARNING: the NumPy implementation disagrees with the Rust env: its rows are not comparable"
+        )
 
     binary, why = (None, "--no-cargo")
     if opts.cargo:
@@ -225,7 +235,15 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
         rate = case.env_steps_per_call / case.best
         c = ceiling_rate_at(ceiling, case.n, case.threads)
         report.rows.append(
-            Row(case.label, case.n, case.threads, rate, case.best * 1e6, None if c is None else rate / c, case.cpu_per_wall)
+            Row(
+                case.label,
+                case.n,
+                case.threads,
+                rate,
+                case.best * 1e6,
+                None if c is None else rate / c,
+                case.cpu_per_wall,
+            )
         )
     if binary is None:
         report.rows.append(Row(LABELS["ceiling"], None, None, value=f"unavailable: {why}"))
@@ -234,15 +252,16 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
             rate = line["env_steps_per_s"]
             report.rows.append(Row(LABELS["ceiling"], n, threads, rate, 1e6 * n / rate, 1.0, line.get("cpu_per_wall")))
         report.notes.append(
-            "ceiling: " + " ".join(shlex.quote(a) for a in ["cargo", "run", "--release", "--example", "ceiling", "--", *ceiling_args])
+            "ceiling: "
+            + " ".join(
+                shlex.quote(a) for a in ["cargo", "run", "--release", "--example", "ceiling", "--", *ceiling_args]
+            )
             + f" (LQR feedback, {CEILING_STEPS}-step sweeps from tilted states; per round, best kept)"
         )
     if memory is not None:
         added = (memory["after"] - memory["before"]) / 1e6
         peak = (memory["peak_after"] - memory["peak_before"]) / 1e6
-        report.rows.append(
-            Row(LABELS["memory"], MEMORY_N, 1, value=f"{added:.1f} MB (peak +{peak:.1f} MB)")
-        )
+        report.rows.append(Row(LABELS["memory"], MEMORY_N, 1, value=f"{added:.1f} MB (peak +{peak:.1f} MB)"))
     report.rows.sort(key=lambda r: list(LABELS.values()).index(r.label))
 
     report.checks = targets(by_key, ceiling, memory, sb3_keys)

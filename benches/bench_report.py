@@ -94,6 +94,7 @@ def targets(
 
     n = TARGET_N
     two = 2 if ("rollout", n, 2) in by_key else None
+
     def busy(*keys) -> str:
         """A warning when a row behind a check ran with fewer cores than it asked for."""
         worst = None
@@ -111,34 +112,68 @@ def targets(
                 worst = (share, cpu, key[2])
         if worst is None:
             return ""
-        return (f"(unreliable: CPU/wall {worst[1]:.2f} with {worst[2]} thread(s) — other processes "
-                "held the cores; rerun when the machine is idle)")
+        return (
+            f"(unreliable: CPU/wall {worst[1]:.2f} with {worst[2]} thread(s) — other processes "
+            "held the cores; rerun when the machine is idle)"
+        )
 
     sb3_missing = "" if "krang_vecenv" in sb3_keys else "(KrangVecEnv unavailable)"
     return [
-        Check(f"vector env N={n}, 1 thread / Rust ceiling (1 thread, N={n})",
-              ratio(rate(("vector", n, 1)), ceiling_rate(n, 1)), 0.8, True,
-              busy(("vector", n, 1), ("ceiling", n, 1))),
-        Check(f"vector env N={n}, 1 thread / NumPy RK4 (N={n})",
-              ratio(rate(("vector", n, 1)), rate(("numpy", n, 1))), 3.0, True,
-              busy(("vector", n, 1), ("numpy", n, 1))),
-        Check("vector env N=1 per call / CartPoleVectorEnv N=1 per call",
-              ratio(per_call(("vector", 1, 1)), per_call(("cartpole_vector", 1, 1))), 0.2, False,
-              busy(("vector", 1, 1), ("cartpole_vector", 1, 1))),
-        Check("KrangBalance-v0 step / CartPole-v1 step (gymnasium.make)",
-              ratio(per_call(("single", 1, 1)), per_call(("cartpole_single", 1, 1))), 0.7, False,
-              busy(("single", 1, 1), ("cartpole_single", 1, 1))),
-        Check(f"rollout N={n}, 1 thread / Rust ceiling (1 thread, N={n})",
-              ratio(rate(("rollout", n, 1)), ceiling_rate(n, 1)), 0.9, True,
-              busy(("rollout", n, 1), ("ceiling", n, 1))),
-        Check(f"rollout N={n}, 2 threads / rollout 1 thread",
-              None if two is None else ratio(rate(("rollout", n, 2)), rate(("rollout", n, 1))), 1.7, True,
-              busy(("rollout", n, 2), ("rollout", n, 1)) if two is not None else "(fewer than 2 cores)"),
-        Check(f"KrangVecEnv / DummyVecEnv cost per env-step ({SB3_N} envs)",
-              ratio(per_call(("krang_vecenv", SB3_N, 1)), per_call(("dummy_vecenv", SB3_N, 1))), 0.2, False,
-              sb3_missing or busy(("krang_vecenv", SB3_N, 1), ("dummy_vecenv", SB3_N, 1))),
-        Check(f"memory added by {MEMORY_N:,} envs, MB",
-              None if memory is None else (memory["after"] - memory["before"]) / 1e6, 64.0, False),
+        Check(
+            f"vector env N={n}, 1 thread / Rust ceiling (1 thread, N={n})",
+            ratio(rate(("vector", n, 1)), ceiling_rate(n, 1)),
+            0.8,
+            True,
+            busy(("vector", n, 1), ("ceiling", n, 1)),
+        ),
+        Check(
+            f"vector env N={n}, 1 thread / NumPy RK4 (N={n})",
+            ratio(rate(("vector", n, 1)), rate(("numpy", n, 1))),
+            3.0,
+            True,
+            busy(("vector", n, 1), ("numpy", n, 1)),
+        ),
+        Check(
+            "vector env N=1 per call / CartPoleVectorEnv N=1 per call",
+            ratio(per_call(("vector", 1, 1)), per_call(("cartpole_vector", 1, 1))),
+            0.2,
+            False,
+            busy(("vector", 1, 1), ("cartpole_vector", 1, 1)),
+        ),
+        Check(
+            "KrangBalance-v0 step / CartPole-v1 step (gymnasium.make)",
+            ratio(per_call(("single", 1, 1)), per_call(("cartpole_single", 1, 1))),
+            0.7,
+            False,
+            busy(("single", 1, 1), ("cartpole_single", 1, 1)),
+        ),
+        Check(
+            f"rollout N={n}, 1 thread / Rust ceiling (1 thread, N={n})",
+            ratio(rate(("rollout", n, 1)), ceiling_rate(n, 1)),
+            0.9,
+            True,
+            busy(("rollout", n, 1), ("ceiling", n, 1)),
+        ),
+        Check(
+            f"rollout N={n}, 2 threads / rollout 1 thread",
+            None if two is None else ratio(rate(("rollout", n, 2)), rate(("rollout", n, 1))),
+            1.7,
+            True,
+            busy(("rollout", n, 2), ("rollout", n, 1)) if two is not None else "(fewer than 2 cores)",
+        ),
+        Check(
+            f"KrangVecEnv / DummyVecEnv cost per env-step ({SB3_N} envs)",
+            ratio(per_call(("krang_vecenv", SB3_N, 1)), per_call(("dummy_vecenv", SB3_N, 1))),
+            0.2,
+            False,
+            sb3_missing or busy(("krang_vecenv", SB3_N, 1), ("dummy_vecenv", SB3_N, 1)),
+        ),
+        Check(
+            f"memory added by {MEMORY_N:,} envs, MB",
+            None if memory is None else (memory["after"] - memory["before"]) / 1e6,
+            64.0,
+            False,
+        ),
     ]
 
 

@@ -118,7 +118,9 @@ class NumpyKrang:
     of shape (N,), classical RK4 with `substeps` steps per control period, the current held
     and saturated at ±`max_current`. Only the physics: no rewards, resets or observations."""
 
-    def __init__(self, n: int, params=None, control_period: float = 0.002, substeps: int = 2, max_current: float = 50.0):
+    def __init__(
+        self, n: int, params=None, control_period: float = 0.002, substeps: int = 2, max_current: float = 50.0
+    ):
         from krang_env import KrangParams
 
         p = params if params is not None else KrangParams()
@@ -361,8 +363,16 @@ def ceiling_command(opts: Options) -> list[str]:
     ns = ",".join(str(n) for n in opts.ns)
     threads = ",".join(str(t) for t in sorted({1, opts.threads}))
     return [
-        "--n", ns, "--threads", threads, "--steps", str(CEILING_STEPS),
-        "--min-time", f"{opts.min_time:g}", "--repeats", "1",
+        "--n",
+        ns,
+        "--threads",
+        threads,
+        "--steps",
+        str(CEILING_STEPS),
+        "--min-time",
+        f"{opts.min_time:g}",
+        "--repeats",
+        "1",
     ]
 
 
@@ -439,6 +449,9 @@ def measure_memory(n: int = MEMORY_N, steps: int = 10) -> dict:
     `n` envs (bytes), measured in a subprocess so that nothing else here counts."""
     done = subprocess.run(
         [sys.executable, "-c", _MEMORY_SCRIPT, str(n), str(steps)],
-        capture_output=True, text=True, timeout=300, check=True,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
     )
     return json.loads(done.stdout.strip().splitlines()[-1])

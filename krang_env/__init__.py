@@ -21,7 +21,6 @@ from krang_env._core import (
     lqr,
     simulate,
 )
-
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
 from krang_env.evaluation import evaluate
 from krang_env.policies import LQGPolicy, LQRPolicy

@@ -153,11 +153,7 @@ def render_frame(
     r = _check_positive("wheel_radius", wheel_radius)
     com_height = _check_positive("com_height", com_height)
     view_width = _check_positive("view_width", view_width)
-    length = (
-        3.0 * com_height
-        if body_length is None
-        else _check_positive("body_length", body_length)
-    )
+    length = 3.0 * com_height if body_length is None else _check_positive("body_length", body_length)
     force = _check_finite("force", force)
     if time is not None:
         time = _check_finite("time", time)
@@ -243,8 +239,7 @@ class HumanViewer:
         frame = np.asarray(frame)
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise ValueError(
-                f"frame must be a (height, width, 3) uint8 array, got shape "
-                f"{frame.shape} and dtype {frame.dtype}"
+                f"frame must be a (height, width, 3) uint8 array, got shape {frame.shape} and dtype {frame.dtype}"
             )
         fps = _check_positive("fps", fps)
         pygame = self._pygame
@@ -280,9 +275,7 @@ def _choose_headless_video_driver() -> None:
         os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
 
-def _layout(
-    width: int, height: int, view_width: float, r: float, length: float
-) -> tuple[float, int]:
+def _layout(width: int, height: int, view_width: float, r: float, length: float) -> tuple[float, int]:
     """Pixels per metre and the ground row for this frame and robot size."""
     # World extent the robot can reach, relative to the ground: the body
     # points straight up at phi = 0 and straight down at |phi| = pi.
@@ -473,13 +466,6 @@ def _check_positive(name: str, value) -> float:
 
 
 def _check_size(name: str, value) -> int:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, numbers.Integral)
-        or not _MIN_SIZE <= value <= _MAX_SIZE
-    ):
-        raise ValueError(
-            f"{name} must be an int from {_MIN_SIZE} to {_MAX_SIZE} pixels, "
-            f"got {value!r}"
-        )
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not _MIN_SIZE <= value <= _MAX_SIZE:
+        raise ValueError(f"{name} must be an int from {_MIN_SIZE} to {_MAX_SIZE} pixels, got {value!r}")
     return int(value)

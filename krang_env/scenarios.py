@@ -38,8 +38,9 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional
+from typing import Any, Optional
 
 from gymnasium.vector import AutoresetMode
 
@@ -262,7 +263,11 @@ def _build() -> dict[str, Scenario]:
                     f"com_bias_{_deg(deg)}" + ("_position_control" if position else ""),
                     "4.8.4",
                     f"The measured phi is {deg}° off (COM misestimated), from rest, no kick, "
-                    + ("with position control (Fig. 17): x settles." if position else "no position control (Fig. 16): x drifts."),
+                    + (
+                        "with position control (Fig. 17): x settles."
+                        if position
+                        else "no position control (Fig. 16): x drifts."
+                    ),
                     env_kwargs={**still, "phi_bias": math.radians(deg)},
                     reset_options={"initial_state": zero, "impulse": None},
                     duration=20.0,
@@ -277,7 +282,8 @@ def _build() -> dict[str, Scenario]:
                     f"noise_{_deg(deg)}" + ("_kalman" if kalman else ""),
                     "4.9.1" if kalman else "4.9",
                     f"Gaussian noise of std {deg}° on the measured phi, a 500 N, 0.1 s kick from rest, "
-                    "no position control" + ("; phi/phidot Kalman-filtered (eq. 28)." if kalman else "; raw measurements."),
+                    "no position control"
+                    + ("; phi/phidot Kalman-filtered (eq. 28)." if kalman else "; raw measurements."),
                     env_kwargs={**still, "noise_std": (math.radians(deg), 0.0, 0.0, 0.0)},
                     reset_options={"initial_state": zero, "impulse": (500.0, 0.0, 0.1)},
                     duration=20.0,

@@ -5,7 +5,8 @@ window off the control grid, and current saturation."""
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Sequence
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -86,7 +87,9 @@ def reference_trajectory(
         for a, b in zip(edges[:-1], edges[1:]):
             probe = 0.5 * (a + b) if split_impulse else t0
             force = impulse[0] if impulse is not None and impulse[1] <= probe < impulse[1] + impulse[2] else 0.0
-            sol = scipy_integrate.solve_ivp(make_rhs(p, u, force), (a, b), x, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL)
+            sol = scipy_integrate.solve_ivp(
+                make_rhs(p, u, force), (a, b), x, method="DOP853", rtol=REF_RTOL, atol=REF_ATOL
+            )
             assert sol.success, sol.message
             x = sol.y[:, -1]
         states.append(x.copy())

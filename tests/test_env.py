@@ -137,9 +137,7 @@ def test_make_with_module_prefix_in_a_fresh_interpreter():
         ]
     )
     environ = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
-    result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=environ
-    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=environ)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["KrangBalanceEnv", "KrangBalance-v0", "5000"]
 
@@ -295,7 +293,10 @@ def test_unseeded_fresh_envs_differ():
 def test_reset_overrides_do_not_shift_the_random_stream():
     a, b = KrangBalanceEnv(), KrangBalanceEnv()
     a.reset(seed=11)
-    b.reset(seed=11, options={"initial_state": [0.1, 0.0, 0.0, 0.0], "impulse": None, "params": KrangParams(body_mass=100.0)})
+    b.reset(
+        seed=11,
+        options={"initial_state": [0.1, 0.0, 0.0, 0.0], "impulse": None, "params": KrangParams(body_mass=100.0)},
+    )
     assert b.impulse is None and b.params.body_mass == 100.0
     oa, ia = a.reset()
     ob, ib = b.reset()

@@ -9,9 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from krang_env import KrangParams
+from krang_env import KrangParams, scenarios
 from krang_env._core import rollout
-from krang_env import scenarios
 from krang_env.evaluation import COLUMNS, NormalizedPolicy, cli, evaluate, load_sb3_policy
 from krang_env.policies import LQGPolicy, LQRPolicy
 from krang_env.settling import settling_time
@@ -160,7 +159,9 @@ def test_cost_matches_the_native_rollout():
     # The harness's Kalman filter is the rollout's (started at the first measurement).
     filtered = dataclasses.replace(s, name="kalman_2000N", observation_filter="kalman")
     result = evaluate(LQRPolicy(), [filtered], episodes=1)[0]
-    native = rollout(policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"], kalman=True)
+    native = rollout(
+        policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"], kalman=True
+    )
     assert result.episodes[0].cost == pytest.approx(native.cost[0], rel=1e-9)
     # LQG filters itself, identically, and is not filtered twice.
     lqg = evaluate(LQGPolicy(), [filtered], episodes=1)[0]
@@ -250,7 +251,23 @@ def test_evaluate_rejects_bad_arguments():
 
 def test_cli(capsys, tmp_path):
     path = tmp_path / "cli.csv"
-    assert cli(["evaluate", "--policy", "lqg", "--scenarios", "period_500ms", "tilt_5deg", "--episodes", "1", "--csv", str(path)]) == 0
+    assert (
+        cli(
+            [
+                "evaluate",
+                "--policy",
+                "lqg",
+                "--scenarios",
+                "period_500ms",
+                "tilt_5deg",
+                "--episodes",
+                "1",
+                "--csv",
+                str(path),
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "`period_500ms`" in out and "`tilt_5deg`" in out
     assert path.read_text().startswith("scenario,section")

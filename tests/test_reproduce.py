@@ -3,7 +3,6 @@ of its helpers."""
 
 from __future__ import annotations
 
-import math
 import re
 
 import numpy as np
@@ -13,8 +12,15 @@ pytest.importorskip("matplotlib")
 pytest.importorskip("scipy")
 
 from krang_env.reproduce import STUDIES, _resolve, main  # noqa: E402
-from krang_env.reproduce.common import (REPORT_GAIN_NO_X, REPORT_LQR_GAIN, Context, fit_slope,  # noqa: E402
-                                        fmt, md_table, multisection)
+from krang_env.reproduce.common import (
+    REPORT_GAIN_NO_X,
+    REPORT_LQR_GAIN,
+    Context,
+    fit_slope,  # noqa: E402
+    fmt,
+    md_table,
+    multisection,
+)
 from krang_env.reproduce.response import _discrete_radius  # noqa: E402
 
 EXPECTED_FIGURES = [
@@ -42,8 +48,24 @@ EXPECTED_FIGURES = [
     "fig_4_9_1_kalman.png",
 ]
 
-SECTION_KEYS = ["4.1", "4.2", "4.3", "4.4", "4.5", "4.5.1", "4.5.2", "4.6", "4.7", "4.8", "4.8.1",
-                "4.8.2", "4.8.3", "4.8.4", "4.9", "4.9.1"]
+SECTION_KEYS = [
+    "4.1",
+    "4.2",
+    "4.3",
+    "4.4",
+    "4.5",
+    "4.5.1",
+    "4.5.2",
+    "4.6",
+    "4.7",
+    "4.8",
+    "4.8.1",
+    "4.8.2",
+    "4.8.3",
+    "4.8.4",
+    "4.9",
+    "4.9.1",
+]
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +87,9 @@ def test_quick_run_writes_every_figure(quick_report):
 def test_quick_report_names_every_study_and_figure(quick_report):
     text = (quick_report / "report.md").read_text()
     for key in SECTION_KEYS:
-        assert any(line.lstrip("#").strip().startswith(key + " ") for line in text.splitlines()
-                   if line.startswith("#")), key
+        assert any(
+            line.lstrip("#").strip().startswith(key + " ") for line in text.splitlines() if line.startswith("#")
+        ), key
     for name in EXPECTED_FIGURES:
         assert f"]({name})" in text, name
     assert "The report says" in text and "We measure" in text

@@ -77,8 +77,23 @@ def test_falls_are_detected_and_held():
 def test_record_every_subsamples_and_per_env_arguments():
     params = [krang_env.KrangParams(), krang_env.KrangParams(body_mass=100.0)]
     gains = np.stack([K, 0.9 * K])
-    full = rollout(gains, np.zeros((2, 4)), 100, make_task_config(kick_probability=0.0), impulse=[(500.0, 0, 0.1), None], params=params)
-    sub = rollout(gains, np.zeros((2, 4)), 100, make_task_config(kick_probability=0.0), impulse=[(500.0, 0, 0.1), None], params=params, record_every=10)
+    full = rollout(
+        gains,
+        np.zeros((2, 4)),
+        100,
+        make_task_config(kick_probability=0.0),
+        impulse=[(500.0, 0, 0.1), None],
+        params=params,
+    )
+    sub = rollout(
+        gains,
+        np.zeros((2, 4)),
+        100,
+        make_task_config(kick_probability=0.0),
+        impulse=[(500.0, 0, 0.1), None],
+        params=params,
+        record_every=10,
+    )
     assert sub.states.shape == (2, 11, 4) and sub.currents.shape == (2, 10)
     assert np.array_equal(sub.states, full.states[:, ::10])
     assert np.array_equal(sub.currents, full.currents[:, ::10])

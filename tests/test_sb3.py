@@ -330,7 +330,7 @@ def test_env_method_and_env_is_wrapped():
     env.seed(10)
     env.reset()
     assert env.env_is_wrapped(Monitor) == [False] * 3
-    (obs, info), = env.env_method("reset", seed=42, indices=1)
+    ((obs, info),) = env.env_method("reset", seed=42, indices=1)
     single = gym.make(ENV_ID)
     expected, _ = single.reset(seed=42)
     np.testing.assert_array_equal(obs, expected)
@@ -356,7 +356,9 @@ def test_render_and_get_images():
 
 def test_set_options_fix_the_next_reset():
     env = KrangVecEnv(2, seed=0)
-    env.set_options([{"initial_state": [0.1, 0.0, 0.0, 0.0], "impulse": None}, {"params": KrangParams(body_mass=100.0)}])
+    env.set_options(
+        [{"initial_state": [0.1, 0.0, 0.0, 0.0], "impulse": None}, {"params": KrangParams(body_mass=100.0)}]
+    )
     obs = env.reset()
     assert obs[0, 0] == np.float32(0.1) and env.get_attr("impulse", 0) == [None]
     assert env.get_attr("params", 1)[0].body_mass == 100.0

@@ -13,13 +13,17 @@ from krang_env.scenarios import SCENARIOS, names
 __all__ = ["cli"]
 
 
-
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="krang-env evaluate",
         description="Evaluate a policy on the report's section-4 scenarios and print a markdown table.",
     )
-    parser.add_argument("--policy", default="lqr", help="lqr, lqg, a shipped learned balancer (ppo, sac, td3), a folder written by baselines/train_sb3.py, or an SB3 model .zip (default: lqr)")
+    parser.add_argument(
+        "--policy",
+        default="lqr",
+        help="lqr, lqg, a shipped learned balancer (ppo, sac, td3), a folder written by "
+        "baselines/train_sb3.py, or an SB3 model .zip (default: lqr)",
+    )
     parser.add_argument(
         "--vecnormalize",
         default=None,
@@ -70,8 +74,14 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
         bound = "auto" if args.action_bound is None else args.action_bound
         policy = make_policy(args.policy, vecnormalize=args.vecnormalize, action_bound=bound)
         # Long runs show their progress on a terminal unless asked not to.
-        progress = args.progress if args.progress is not None else (sys.stderr.isatty() and len(selected if selected is not None else SCENARIOS) > 4)
-        results = evaluate(policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=progress)
+        progress = (
+            args.progress
+            if args.progress is not None
+            else (sys.stderr.isatty() and len(selected if selected is not None else SCENARIOS) > 4)
+        )
+        results = evaluate(
+            policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=progress
+        )
     except (KeyError, ValueError, TypeError, FileNotFoundError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         print(f"krang-env evaluate: error: {message}", file=sys.stderr)
@@ -81,4 +91,3 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
     if args.csv:
         results.to_csv(args.csv)
     return 0
-

@@ -202,7 +202,9 @@ def _policy_for(policy: Any, scenario: Scenario) -> tuple[Any, str]:
     return policy, "not applicable"
 
 
-def _run_scenario(policy: Any, scenario: Scenario, episodes: int, seed: int, num_threads: Optional[int]) -> ScenarioResult:
+def _run_scenario(
+    policy: Any, scenario: Scenario, episodes: int, seed: int, num_threads: Optional[int]
+) -> ScenarioResult:
     start = time.perf_counter()
     actor, overrides = _policy_for(policy, scenario)
     own_filter = bool(getattr(actor, "filters_observations", False))

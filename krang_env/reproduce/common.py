@@ -11,7 +11,8 @@ import dataclasses
 import math
 import os
 import time
-from typing import Any, Callable, Optional, Sequence
+from collections.abc import Sequence
+from typing import Any, Callable, Optional
 
 import matplotlib
 
@@ -68,7 +69,7 @@ class Section:
     notes: list[str] = dataclasses.field(default_factory=list)
     figures: list[tuple[str, str]] = dataclasses.field(default_factory=list)
     tables: list[str] = dataclasses.field(default_factory=list)
-    subsections: list["Section"] = dataclasses.field(default_factory=list)
+    subsections: list[Section] = dataclasses.field(default_factory=list)
     seconds: float = 0.0
 
     def markdown(self, level: int = 2) -> str:
@@ -137,8 +138,15 @@ class Context:
     def path(self, name: str) -> str:
         return os.path.join(self.out, name)
 
-    def config(self, *, max_current: Optional[float] = 50.0, control_period: float = 0.002,
-               noise_deg: float = 0.0, phi_bias: float = 0.0, phi_limit: float = 1.5):
+    def config(
+        self,
+        *,
+        max_current: Optional[float] = 50.0,
+        control_period: float = 0.002,
+        noise_deg: float = 0.0,
+        phi_bias: float = 0.0,
+        phi_limit: float = 1.5,
+    ):
         """A rollout config without random kicks; ``phi_limit`` 1.5 rad so that blow-ups show."""
         return make_task_config(
             kick_probability=0.0,
@@ -150,13 +158,19 @@ class Context:
             initial_state_range=(0.0, 0.0, 0.0, 0.0),
         )
 
-    def rollout(self, gains, initial_states, duration: float, config, *, record_every: int = 1,
-                **kw):
+    def rollout(self, gains, initial_states, duration: float, config, *, record_every: int = 1, **kw):
         """:func:`krang_env._core.rollout` over ``duration`` seconds (rounded to whole records)."""
         steps = int(round(duration / config.control_period))
         steps = max(record_every, steps - steps % record_every)
-        return rollout(np.asarray(gains, dtype=float), np.asarray(initial_states, dtype=float),
-                       steps, config, record_every=record_every, num_threads=self.threads, **kw)
+        return rollout(
+            np.asarray(gains, dtype=float),
+            np.asarray(initial_states, dtype=float),
+            steps,
+            config,
+            record_every=record_every,
+            num_threads=self.threads,
+            **kw,
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -180,8 +194,9 @@ def peak(v: np.ndarray) -> float:
     return float(v[np.argmax(np.abs(v))])
 
 
-def multisection(ok: Callable[[np.ndarray], np.ndarray], lo, hi, points: int = 15,
-                 rounds: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def multisection(
+    ok: Callable[[np.ndarray], np.ndarray], lo, hi, points: int = 15, rounds: int = 4
+) -> tuple[np.ndarray, np.ndarray]:
     """Vectorised bisection for the boundaries of C monotone predicates at once.
 
     ``ok(candidates)`` gets a (C, points) array (row c lies in the bracket of problem c) and
@@ -268,12 +283,13 @@ def traces_from_rollout(res, labels=None, colors=None, measured: bool = False, *
             s_i = s_i.copy()
             s_i[k:] = np.nan
             u_i = u_i.copy()
-            u_i[max(k - 1, 0):] = np.nan
+            u_i[max(k - 1, 0) :] = np.nan
             if m_i is not None:
                 m_i = m_i.copy()
-                m_i[max(k - 1, 0):] = np.nan
-        out.append(Trace(t, s_i, u_i, label=None if labels is None else labels[i],
-                         color=colors[i], measured_phi=m_i, **kw))
+                m_i[max(k - 1, 0) :] = np.nan
+        out.append(
+            Trace(t, s_i, u_i, label=None if labels is None else labels[i], color=colors[i], measured_phi=m_i, **kw)
+        )
     return out
 
 
@@ -290,19 +306,44 @@ def _fit_y(ax, series, xlim: float) -> None:
         ax.set_ylim(lo - pad, hi + pad)
 
 
-def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title: str = "",
-                 ylims: Optional[dict] = None, note: str = "", xlim: Optional[float] = None,
-                 legend_cols: int = 1) -> str:
+def state_figure(
+    traces: Sequence[Trace],
+    title: str,
+    path: str,
+    *,
+    legend_title: str = "",
+    ylims: Optional[dict] = None,
+    note: str = "",
+    xlim: Optional[float] = None,
+    legend_cols: int = 1,
+) -> str:
     """The report's figure layout: phi, phidot, x, xdot in a 2 x 2 grid (angles in degrees)
     and the motor current below, spanning both columns. Returns the file name."""
     fig = plt.figure(figsize=(10.5, 7.6))
-    gs = fig.add_gridspec(3, 2, height_ratios=[1, 1, 1], hspace=0.45, wspace=0.22,
-                          left=0.085, right=0.78 if any(tr.label for tr in traces) else 0.97,
-                          top=0.885, bottom=0.07)
-    axes = [fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1]), fig.add_subplot(gs[1, 0]),
-            fig.add_subplot(gs[1, 1]), fig.add_subplot(gs[2, :])]
-    names = [("phi", "phi (deg)", DEG), ("phidot", "phidot (deg/s)", DEG), ("x", "x (m)", 1.0),
-             ("xdot", "xdot (m/s)", 1.0)]
+    gs = fig.add_gridspec(
+        3,
+        2,
+        height_ratios=[1, 1, 1],
+        hspace=0.45,
+        wspace=0.22,
+        left=0.085,
+        right=0.78 if any(tr.label for tr in traces) else 0.97,
+        top=0.885,
+        bottom=0.07,
+    )
+    axes = [
+        fig.add_subplot(gs[0, 0]),
+        fig.add_subplot(gs[0, 1]),
+        fig.add_subplot(gs[1, 0]),
+        fig.add_subplot(gs[1, 1]),
+        fig.add_subplot(gs[2, :]),
+    ]
+    names = [
+        ("phi", "phi (deg)", DEG),
+        ("phidot", "phidot (deg/s)", DEG),
+        ("x", "x (m)", 1.0),
+        ("xdot", "xdot (m/s)", 1.0),
+    ]
     for tr in traces:
         if tr.measured_phi is not None:
             n = len(tr.measured_phi)
@@ -310,8 +351,7 @@ def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title
     for k, (name, ylabel, scale) in enumerate(names):
         ax = axes[k]
         for tr in traces:
-            ax.plot(tr.t, tr.states[:, k] * scale, color=tr.color, lw=tr.lw, alpha=tr.alpha,
-                    ls=tr.ls)
+            ax.plot(tr.t, tr.states[:, k] * scale, color=tr.color, lw=tr.lw, alpha=tr.alpha, ls=tr.ls)
         ax.set_title(name)
         ax.set_ylabel(ylabel)
         ax.set_xlabel("time (s)")
@@ -325,8 +365,7 @@ def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title
     ax = axes[4]
     for tr in traces:
         n = len(tr.u)
-        ax.step(tr.t[:n], tr.u, where="post", color=tr.color, lw=tr.lw, alpha=tr.alpha,
-                label=tr.label, ls=tr.ls)
+        ax.step(tr.t[:n], tr.u, where="post", color=tr.color, lw=tr.lw, alpha=tr.alpha, label=tr.label, ls=tr.ls)
     ax.set_title("motor current u")
     ax.set_ylabel("u (A)")
     ax.set_xlabel("time (s)")
@@ -334,14 +373,22 @@ def state_figure(traces: Sequence[Trace], title: str, path: str, *, legend_title
     if ylims and "u" in ylims:
         ax.set_ylim(*ylims["u"])
     elif xlim:
-        _fit_y(ax, [(tr.t[:len(tr.u)], tr.u) for tr in traces], xlim)
+        _fit_y(ax, [(tr.t[: len(tr.u)], tr.u) for tr in traces], xlim)
     if xlim:
         ax.set_xlim(0, xlim)
     if any(tr.label for tr in traces):
         handles, labels = ax.get_legend_handles_labels()
-        fig.legend(handles, labels, loc="center left", bbox_to_anchor=(0.79, 0.5),
-                   title=legend_title or None, fontsize=8.5, title_fontsize=9, ncol=legend_cols,
-                   frameon=False)
+        fig.legend(
+            handles,
+            labels,
+            loc="center left",
+            bbox_to_anchor=(0.79, 0.5),
+            title=legend_title or None,
+            fontsize=8.5,
+            title_fontsize=9,
+            ncol=legend_cols,
+            frameon=False,
+        )
     fig.suptitle(title, fontsize=12, y=0.99)
     if note:
         fig.text(0.5, 0.945, note, fontsize=8.5, color="0.3", va="top", ha="center")
@@ -359,20 +406,34 @@ def draw_robot(ax, state, params, *, color="k", lw=3.0, body_scale=3.0, wheel=Tr
     length = body_scale * params.com_height
     axle = (x, r)
     tip = (x + length * math.sin(phi), r + length * math.cos(phi))
-    ax.plot([axle[0], tip[0]], [axle[1], tip[1]], "-", color=color, lw=lw, alpha=alpha,
-            solid_capstyle="round")
+    ax.plot([axle[0], tip[0]], [axle[1], tip[1]], "-", color=color, lw=lw, alpha=alpha, solid_capstyle="round")
     ax.plot([tip[0]], [tip[1]], "o", color=color, ms=lw * 1.6, alpha=alpha)
     if wheel:
-        ax.add_patch(plt.Circle(axle, r, fill=False, color=color, lw=max(lw * 0.5, 0.8),
-                                alpha=alpha))
+        ax.add_patch(plt.Circle(axle, r, fill=False, color=color, lw=max(lw * 0.5, 0.8), alpha=alpha))
         spoke = -x / r
-        ax.plot([x, x + 0.9 * r * math.sin(spoke)], [r, r + 0.9 * r * math.cos(spoke)], "-",
-                color=color, lw=0.8, alpha=alpha)
+        ax.plot(
+            [x, x + 0.9 * r * math.sin(spoke)],
+            [r, r + 0.9 * r * math.cos(spoke)],
+            "-",
+            color=color,
+            lw=0.8,
+            alpha=alpha,
+        )
 
 
-def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[float],
-                   title: str, path: str, *, trail_seconds: float = 0.4, trail: int = 12,
-                   forces: Optional[Callable[[float], float]] = None, cols: int = 4) -> str:
+def snapshot_strip(
+    t: np.ndarray,
+    states: np.ndarray,
+    params,
+    times: Sequence[float],
+    title: str,
+    path: str,
+    *,
+    trail_seconds: float = 0.4,
+    trail: int = 12,
+    forces: Optional[Callable[[float], float]] = None,
+    cols: int = 4,
+) -> str:
     """Snapshots at the given times (Figure 4/6 of the report): the darkest drawing is the state
     at that time, grey ones are the previous ``trail_seconds``. Camera centred on the wheel,
     3 m wide, as in the listing."""
@@ -383,8 +444,7 @@ def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[fl
     lowest = min(0.0, min(r + length * math.cos(states[k, 0]) for k in shown))
     y_lo, y_hi = lowest - 0.1, length + r + 0.12
     height = 3.0 * (y_hi - y_lo) / 3.0 * 2.9 / 3.0  # axes are 3 m wide and 2.9 in wide
-    fig, axes = plt.subplots(rows, cols, figsize=(2.9 * cols, (height + 0.55) * rows + 0.45),
-                             squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.9 * cols, (height + 0.55) * rows + 0.45), squeeze=False)
     for ax, tk in zip(axes.ravel(), times):
         k = int(np.argmin(np.abs(t - tk)))
         for j in range(trail, 0, -1):
@@ -405,11 +465,18 @@ def snapshot_strip(t: np.ndarray, states: np.ndarray, params, times: Sequence[fl
         label = f"t = {t[k]:.2f} s\nphi = {states[k, 0] * DEG:.1f} deg\nx = {xc:.2f} m"
         if forces is not None and forces(t[k]) != 0:
             label += f"\nF = {forces(t[k]):.0f} N"
-        ax.text(0.02, 0.97, label, transform=ax.transAxes, va="top", fontsize=7.5,
-                bbox=dict(facecolor="white", edgecolor="none", alpha=0.8, pad=1.0))
+        ax.text(
+            0.02,
+            0.97,
+            label,
+            transform=ax.transAxes,
+            va="top",
+            fontsize=7.5,
+            bbox=dict(facecolor="white", edgecolor="none", alpha=0.8, pad=1.0),
+        )
         ax.tick_params(labelsize=7)
         ax.set_xlabel("x (m)", fontsize=7.5)
-    for ax in axes.ravel()[len(times):]:
+    for ax in axes.ravel()[len(times) :]:
         ax.axis("off")
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()

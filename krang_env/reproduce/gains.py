@@ -7,11 +7,21 @@ import numpy as np
 from scipy.optimize import brentq, least_squares
 
 import krang_env as ke
-
 from krang_env.settling import settling_time
 
-from .common import (DEG, DPI, KICK_DURATION, Context, Section, fmt, md_table, plt, settled,
-                     state_figure, traces_from_rollout)
+from .common import (
+    DEG,
+    DPI,
+    KICK_DURATION,
+    Context,
+    Section,
+    fmt,
+    md_table,
+    plt,
+    settled,
+    state_figure,
+    traces_from_rollout,
+)
 
 KP_VALUES = np.arange(250.0, 651.0, 50.0)
 KD_VALUES = np.arange(14.0, 375.0, 30.0)
@@ -33,31 +43,62 @@ def significant_sign_changes(v: np.ndarray, frac: float = 0.05) -> int:
 
 def _sweep(ctx: Context, gains: np.ndarray, duration: float):
     cfg = ctx.config(max_current=50.0)
-    res = ctx.rollout(gains, np.zeros((len(gains), 4)), duration, cfg, record_every=5,
-                      impulse=(2000.0, 0.0, KICK_DURATION))
+    res = ctx.rollout(
+        gains, np.zeros((len(gains), 4)), duration, cfg, record_every=5, impulse=(2000.0, 0.0, KICK_DURATION)
+    )
     t, S, U = np.asarray(res.t), np.asarray(res.states), np.asarray(res.currents)
     out = []
     for i, g in enumerate(gains):
         s = S[i]
         poles = np.linalg.eigvals(ctx.A - ctx.B @ g.reshape(1, 4))
         poles = poles[np.abs(poles) > 1e-9]  # drop the x integrator (x gain is 0)
-        out.append(dict(
-            fell=bool(res.fell[i]), ts=settling_time(t, s) if not res.fell[i] else np.nan,
-            t_end=t[-1], phi_max=np.max(s[:, 0]) * DEG, phi_min=np.min(s[:, 0]) * DEG,
-            x=s[-1, 2], u_max=np.max(U[i]), u_min=np.min(U[i]),
-            osc=significant_sign_changes(s[:, 0]), re=float(np.max(poles.real))))
+        out.append(
+            dict(
+                fell=bool(res.fell[i]),
+                ts=settling_time(t, s) if not res.fell[i] else np.nan,
+                t_end=t[-1],
+                phi_max=np.max(s[:, 0]) * DEG,
+                phi_min=np.min(s[:, 0]) * DEG,
+                x=s[-1, 2],
+                u_max=np.max(U[i]),
+                u_min=np.min(U[i]),
+                osc=significant_sign_changes(s[:, 0]),
+                re=float(np.max(poles.real)),
+            )
+        )
     return res, out
 
 
 def _rows(values, metrics):
     rows = []
     for v, m in zip(values, metrics):
-        rows.append([f"{v:.0f}", "falls" if m["fell"] else settled(m["ts"], m["t_end"]),
-                     m["phi_max"], m["phi_min"], m["osc"], m["x"], m["u_max"], m["u_min"],
-                     fmt(m["re"], 3)])
-    return md_table(["gain", "settling (2 %)", "max phi (deg)", "min phi (deg)",
-                     "phi sign changes", "x final (m)", "max u (A)", "min u (A)",
-                     "max Re(pole) (1/s)"], rows)
+        rows.append(
+            [
+                f"{v:.0f}",
+                "falls" if m["fell"] else settled(m["ts"], m["t_end"]),
+                m["phi_max"],
+                m["phi_min"],
+                m["osc"],
+                m["x"],
+                m["u_max"],
+                m["u_min"],
+                fmt(m["re"], 3),
+            ]
+        )
+    return md_table(
+        [
+            "gain",
+            "settling (2 %)",
+            "max phi (deg)",
+            "min phi (deg)",
+            "phi sign changes",
+            "x final (m)",
+            "max u (A)",
+            "min u (A)",
+            "max Re(pole) (1/s)",
+        ],
+        rows,
+    )
 
 
 def _find_400_134(ctx: Context) -> tuple[str, list[str]]:
@@ -117,27 +158,36 @@ def study_4_5(ctx: Context) -> Section:
     g_kd = np.array([[-REPORT_KP, -kd, 0.0, kv] for kd in KD_VALUES])
     res_p, m_p = _sweep(ctx, g_kp, duration)
     res_d, m_d = _sweep(ctx, g_kd, duration)
-    fig_p = state_figure(traces_from_rollout(res_p, [f"K_P = {v:.0f}" for v in KP_VALUES]),
-                         f"4.5.1 K_P sweep, K_D = 134, k_xdot = {fmt(kv, 4)}, x gain 0, 2000 N, |u| <= 50 A (Figure 9)",
-                         ctx.path("fig_4_5_1_kp_sweep.png"), legend_title="K = [-K_P, -134, 0, k_xdot]")
-    fig_d = state_figure(traces_from_rollout(res_d, [f"K_D = {v:.0f}" for v in KD_VALUES]),
-                         f"4.5.2 K_D sweep, K_P = 400, k_xdot = {fmt(kv, 4)}, x gain 0, 2000 N, |u| <= 50 A (Figure 10)",
-                         ctx.path("fig_4_5_2_kd_sweep.png"), legend_title="K = [-400, -K_D, 0, k_xdot]")
+    fig_p = state_figure(
+        traces_from_rollout(res_p, [f"K_P = {v:.0f}" for v in KP_VALUES]),
+        f"4.5.1 K_P sweep, K_D = 134, k_xdot = {fmt(kv, 4)}, x gain 0, 2000 N, |u| <= 50 A (Figure 9)",
+        ctx.path("fig_4_5_1_kp_sweep.png"),
+        legend_title="K = [-K_P, -134, 0, k_xdot]",
+    )
+    fig_d = state_figure(
+        traces_from_rollout(res_d, [f"K_D = {v:.0f}" for v in KD_VALUES]),
+        f"4.5.2 K_D sweep, K_P = 400, k_xdot = {fmt(kv, 4)}, x gain 0, 2000 N, |u| <= 50 A (Figure 10)",
+        ctx.path("fig_4_5_2_kd_sweep.png"),
+        legend_title="K = [-400, -K_D, 0, k_xdot]",
+    )
     table_alt, findings = _find_400_134(ctx)
     kv_alt = ctx.gain_alternatives["Kv"][3]
     g_alt = np.array([[-REPORT_KP, -kd, 0.0, kv_alt] for kd in KD_VALUES])
     res_a, m_a = _sweep(ctx, g_alt, duration)
     g_alt_p = np.array([[-kp, -REPORT_KD, 0.0, kv_alt] for kp in KP_VALUES])
     _, m_ap = _sweep(ctx, g_alt_p, duration)
-    fig_a = state_figure(traces_from_rollout(res_a, [f"K_D = {v:.0f}" for v in KD_VALUES]),
-                         f"4.5.2 (alternative) K_D sweep with k_xdot = {fmt(kv_alt, 4)} (heavy xdot weight), 2000 N, |u| <= 50 A",
-                         ctx.path("fig_4_5_2_kd_sweep_alt.png"),
-                         legend_title="K = [-400, -K_D, 0, k_xdot]", xlim=min(duration, 20.0),
-                         note="runs that fall (|phi| > 1.5 rad) are drawn up to the fall.")
+    fig_a = state_figure(
+        traces_from_rollout(res_a, [f"K_D = {v:.0f}" for v in KD_VALUES]),
+        f"4.5.2 (alternative) K_D sweep with k_xdot = {fmt(kv_alt, 4)} (heavy xdot weight), 2000 N, |u| <= 50 A",
+        ctx.path("fig_4_5_2_kd_sweep_alt.png"),
+        legend_title="K = [-400, -K_D, 0, k_xdot]",
+        xlim=min(duration, 20.0),
+        note="runs that fall (|phi| > 1.5 rad) are drawn up to the fall.",
+    )
 
     def settle_span(ms):
         v = [m["ts"] for m in ms if not m["fell"] and m["ts"] < m["t_end"] - 1e-9]
-        return (f"{fmt(min(v), 3)}-{fmt(max(v), 3)} s" if v else "not settled in the horizon")
+        return f"{fmt(min(v), 3)}-{fmt(max(v), 3)} s" if v else "not settled in the horizon"
 
     i250 = 0
     i400 = int(np.argmin(np.abs(KP_VALUES - 400)))
@@ -149,16 +199,25 @@ def study_4_5(ctx: Context) -> Section:
     sec.setup = (
         f"2000 N kick, |u| <= 50 A (the realistic loop of 4.3), zero initial state, {fmt(duration)} s. "
         "The report writes K_P 400 and K_D 134 as magnitudes of the (negative) phi and phidot gains "
-        "(\"optimum -400\", \"-14 to -374\"), so we use K = [-K_P, -K_D, 0, k_xdot]. The report never "
+        '("optimum -400", "-14 to -374"), so we use K = [-K_P, -K_D, 0, k_xdot]. The report never '
         f"states the xdot gain of these runs; we keep the LQR value k_xdot = {fmt(kv, 5)} of 4.2 and the "
         "x gain at 0 (no position control, as in 4.2). Because the report's 'optimum' 400/134 is not the "
         "Q = I gain of 4.2, we also tried to find the LQR setup that gives it (table below) and repeat "
-        "the sweeps with the xdot gain that setup implies.")
-    sec.figures = [(fig_p, "K_P sweep (the report's Figure 9)."), (fig_d, "K_D sweep (the report's Figure 10)."),
-                   (fig_a, "K_D sweep with the heavier xdot gain of the Q = diag(1,1,1,q) setup "
-                           "that gives K_P = 400 (first 20 s; unstable runs are drawn up to their fall).")]
-    sec.tables = ["Which LQR setup gives the report's K_P = 400, K_D = 134 (all with the nominal plant "
-                  "unless stated):", table_alt]
+        "the sweeps with the xdot gain that setup implies."
+    )
+    sec.figures = [
+        (fig_p, "K_P sweep (the report's Figure 9)."),
+        (fig_d, "K_D sweep (the report's Figure 10)."),
+        (
+            fig_a,
+            "K_D sweep with the heavier xdot gain of the Q = diag(1,1,1,q) setup "
+            "that gives K_P = 400 (first 20 s; unstable runs are drawn up to their fall).",
+        ),
+    ]
+    sec.tables = [
+        "Which LQR setup gives the report's K_P = 400, K_D = 134 (all with the nominal plant unless stated):",
+        table_alt,
+    ]
     p1 = Section("4.5.1", "Changing K_P")
     p1.report_says = [
         "K_P = 250: settling about 15 s, one and a half cycles of phi oscillation, about 1 m "
@@ -186,8 +245,12 @@ def study_4_5(ctx: Context) -> Section:
         f"{fmt(m_ap[i400]['x'], 3)} / {fmt(m_ap[i650]['x'], 3)} m, peak u {fmt(m_ap[i250]['u_max'], 3)} / "
         f"{fmt(m_ap[i400]['u_max'], 3)} / {fmt(m_ap[i650]['u_max'], 3)} A.",
     ]
-    p1.tables = [f"K_P sweep, k_xdot = {fmt(kv, 4)}:", _rows(KP_VALUES, m_p),
-                 f"K_P sweep, k_xdot = {fmt(kv_alt, 4)} (alternative):", _rows(KP_VALUES, m_ap)]
+    p1.tables = [
+        f"K_P sweep, k_xdot = {fmt(kv, 4)}:",
+        _rows(KP_VALUES, m_p),
+        f"K_P sweep, k_xdot = {fmt(kv_alt, 4)} (alternative):",
+        _rows(KP_VALUES, m_ap),
+    ]
     p2 = Section("4.5.2", "Changing K_D")
     p2.report_says = [
         "Settling time stays at 6 s and the displacement at 0.8 m for every K_D.",
@@ -210,13 +273,19 @@ def study_4_5(ctx: Context) -> Section:
         f"Settling across the stable K_D values: {settle_span(m_d)} (k_xdot {fmt(kv, 3)}), "
         f"{settle_span(m_a)} (k_xdot {fmt(kv_alt, 3)}).",
     ]
-    p2.tables = [f"K_D sweep, k_xdot = {fmt(kv, 4)}:", _rows(KD_VALUES, m_d),
-                 f"K_D sweep, k_xdot = {fmt(kv_alt, 4)} (alternative):", _rows(KD_VALUES, m_a)]
+    p2.tables = [
+        f"K_D sweep, k_xdot = {fmt(kv, 4)}:",
+        _rows(KD_VALUES, m_d),
+        f"K_D sweep, k_xdot = {fmt(kv_alt, 4)} (alternative):",
+        _rows(KD_VALUES, m_a),
+    ]
     x134 = m_d[i134]["x"]
     alt = ctx.gain_alternatives
-    ctx.key(f"4.5: K_P 400 / K_D 134 is not the Q = I gain; Q = diag(1, 1, 1, {fmt(alt['qv'], 4)}) gives "
-            f"[{', '.join(fmt(k, 4) for k in alt['Kv'])}]; with that xdot gain K_D <= "
-            f"{unstable_a[-1] if unstable_a else 'none'} is unstable (the report: unstable for small K_D).")
+    ctx.key(
+        f"4.5: K_P 400 / K_D 134 is not the Q = I gain; Q = diag(1, 1, 1, {fmt(alt['qv'], 4)}) gives "
+        f"[{', '.join(fmt(k, 4) for k in alt['Kv'])}]; with that xdot gain K_D <= "
+        f"{unstable_a[-1] if unstable_a else 'none'} is unstable (the report: unstable for small K_D)."
+    )
     sec.notes = findings + [
         f"With our choice of k_xdot (the 4.2 value {fmt(kv, 4)}) the sweep stays comparable with 4.2-4.4, "
         f"but at K_P = 400 the slow pole sits at {fmt(m_p[i400]['re'], 3)} 1/s, so the 2000 N kick ends "
@@ -263,8 +332,7 @@ def study_4_6(ctx: Context) -> Section:
         cl = ax2.contour(Ig, lg, Z, levels=7, colors="k", linewidths=0.6)
         ax2.clabel(cl, fmt="%.0f", fontsize=8)
         fig.colorbar(cs, ax=ax2, label=name)
-        ax2.plot([ctx.params.body_inertia], [ctx.params.com_height], "r*", ms=12,
-                 label="nominal (I = 30, l = 0.25)")
+        ax2.plot([ctx.params.body_inertia], [ctx.params.com_height], "r*", ms=12, label="nominal (I = 30, l = 0.25)")
         ax2.set_xlabel("inertia I (kg m^2)")
         ax2.set_ylabel("COM distance l (m)")
         ax2.legend(loc="upper left", fontsize=8)
@@ -282,15 +350,20 @@ def study_4_6(ctx: Context) -> Section:
     dD_dI = np.mean(np.diff(KD, axis=0))
     dP_dl = np.mean(np.diff(KP, axis=1))
     dD_dl = np.mean(np.diff(KD, axis=1))
-    ctx.key(f"4.6: over I 10-50, l 0.1-0.5: K_P {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)}, K_D "
-            f"{fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} (the report: 360-460 and 50-380).")
+    ctx.key(
+        f"4.6: over I 10-50, l 0.1-0.5: K_P {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)}, K_D "
+        f"{fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} (the report: 360-460 and 50-380)."
+    )
     sec = Section("4.6", "Effect of changing I and l on the control gains")
-    sec.setup = (f"LQR (Q = I, R = 1) on the linearisation for I in {fmt(I_vals[0])}-{fmt(I_vals[-1])} "
-                 f"kg m^2 and l in {fmt(l_vals[0])}-{fmt(l_vals[-1])} m ({n} x {n} grid), other "
-                 "parameters nominal. The report does not give its ranges; these bracket the nominal "
-                 "I = 30, l = 0.25.")
-    sec.figures = [(name, "K_P and K_D over (I, l): surfaces (top) and contour maps (bottom) "
-                          "(the report's Figure 11).")]
+    sec.setup = (
+        f"LQR (Q = I, R = 1) on the linearisation for I in {fmt(I_vals[0])}-{fmt(I_vals[-1])} "
+        f"kg m^2 and l in {fmt(l_vals[0])}-{fmt(l_vals[-1])} m ({n} x {n} grid), other "
+        "parameters nominal. The report does not give its ranges; these bracket the nominal "
+        "I = 30, l = 0.25."
+    )
+    sec.figures = [
+        (name, "K_P and K_D over (I, l): surfaces (top) and contour maps (bottom) (the report's Figure 11).")
+    ]
     sec.report_says = [
         "The optimum gains decrease with increasing I and increase with increasing l.",
         "K_P stays between 360 and 460; K_D goes from 50 (high I, low l) to 380 (low I, high l).",
@@ -305,6 +378,7 @@ def study_4_6(ctx: Context) -> Section:
         f"With K_f halved (one wheel, 0.85 N m/A): K_P {fmt(KPf.min(), 4)}-{fmt(KPf.max(), 4)}, K_D "
         f"{fmt(KDf.min(), 4)}-{fmt(KDf.max(), 4)}.",
     ]
+
     def trend(d):
         return "increases" if d > 0 else "decreases"
 
@@ -317,8 +391,11 @@ def study_4_6(ctx: Context) -> Section:
         f"low I / high l; ours has K_D smallest at {where(KD, np.argmin)} and largest at "
         f"{where(KD, np.argmax)}.",
         f"Ranges: our K_P spans {fmt(KP.min(), 3)}-{fmt(KP.max(), 3)} "
-        + ("(no overlap with the report's 360-460)" if overlap_p == 0 else
-           f"(overlapping the report's 360-460 over {fmt(overlap_p, 3)})")
+        + (
+            "(no overlap with the report's 360-460)"
+            if overlap_p == 0
+            else f"(overlapping the report's 360-460 over {fmt(overlap_p, 3)})"
+        )
         + f"; our K_D spans {fmt(KD.min(), 3)}-{fmt(KD.max(), 3)} against the report's 50-380. "
         f"Halving K_f gives K_P {fmt(KPf.min(), 3)}-{fmt(KPf.max(), 3)} and K_D {fmt(KDf.min(), 3)}-"
         f"{fmt(KDf.max(), 3)}. Neither reproduces the report's mesh, whose model, weights and ranges "

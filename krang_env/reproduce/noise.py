@@ -5,15 +5,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (DEG, FALL_DRAW_LIMIT, KICK_DURATION, Context, Section, Trace, fmt, md_table,
-                     state_figure)
+from .common import DEG, FALL_DRAW_LIMIT, KICK_DURATION, Context, Section, Trace, fmt, md_table, state_figure
 
 
-def _batch(ctx: Context, noise_deg, force, duration, seeds, *, max_current=50.0, kalman=False,
-           seed=0, record_every=5):
+def _batch(ctx: Context, noise_deg, force, duration, seeds, *, max_current=50.0, kalman=False, seed=0, record_every=5):
     cfg = ctx.config(max_current=max_current, noise_deg=noise_deg)
-    res = ctx.rollout(ctx.K0, np.zeros((seeds, 4)), duration, cfg, record_every=record_every,
-                      impulse=(force, 0.0, KICK_DURATION), kalman=kalman, seed=seed)
+    res = ctx.rollout(
+        ctx.K0,
+        np.zeros((seeds, 4)),
+        duration,
+        cfg,
+        record_every=record_every,
+        impulse=(force, 0.0, KICK_DURATION),
+        kalman=kalman,
+        seed=seed,
+    )
     return res
 
 
@@ -23,8 +29,11 @@ def _stats(res, ref_x=None, control_period: float = 0.002) -> dict:
     t = np.asarray(res.t)
     fell = np.asarray(res.fell)
     ok = ~fell
-    d = dict(n=len(fell), fell=int(fell.sum()),
-             fall_t=np.asarray(res.fall_step)[fell] * control_period if fell.any() else None)
+    d = dict(
+        n=len(fell),
+        fell=int(fell.sum()),
+        fall_t=np.asarray(res.fall_step)[fell] * control_period if fell.any() else None,
+    )
     if ok.any():
         tail = t > 5.0
         d["phi_std"] = float(np.std(S[ok][:, tail, 0])) * DEG
@@ -32,8 +41,9 @@ def _stats(res, ref_x=None, control_period: float = 0.002) -> dict:
         d["xdot_std"] = float(np.std(S[ok][:, tail, 3]))
         d["u_std"] = float(np.std(U[ok][:, tail[:-1]]))
         x = S[ok][:, :, 2] - (0.0 if ref_x is None else ref_x[None, :])
-        d["x_spread"] = {tc: float(np.std(x[:, int(np.argmin(np.abs(t - tc)))])) for tc in (15.0, 30.0, 60.0)
-                         if tc <= t[-1] + 1e-9}
+        d["x_spread"] = {
+            tc: float(np.std(x[:, int(np.argmin(np.abs(t - tc)))])) for tc in (15.0, 30.0, 60.0) if tc <= t[-1] + 1e-9
+        }
         d["x_absmax"] = float(np.max(np.abs(S[ok][:, :, 2])))
         d["x_mean_end"] = float(np.mean(S[ok][:, -1, 2]))
     return d
@@ -48,13 +58,22 @@ def _traces(res, ref=None, i=0, label=None, color="C0", with_measured=True):
     if len(over):  # a fallen env is held where it fell: draw it only up to the fall
         k = int(over[0]) + 1
         s_i[k:] = np.nan
-        u_i[k - 1:] = np.nan
+        u_i[k - 1 :] = np.nan
         if m_i is not None:
-            m_i[k - 1:] = np.nan
+            m_i[k - 1 :] = np.nan
     out = [Trace(t, s_i, u_i, label=label, color=color, lw=1.0, measured_phi=m_i)]
     if ref is not None:
-        out.append(Trace(np.asarray(ref.t), np.asarray(ref.states)[0], np.asarray(ref.currents)[0],
-                         label="no noise", color="k", lw=1.2, ls="--"))
+        out.append(
+            Trace(
+                np.asarray(ref.t),
+                np.asarray(ref.states)[0],
+                np.asarray(ref.currents)[0],
+                label="no noise",
+                color="k",
+                lw=1.2,
+                ls="--",
+            )
+        )
     return out
 
 
@@ -77,6 +96,7 @@ def study_4_9(ctx: Context) -> Section:
     def cut(res, n):
         class _Cut:
             pass
+
         c = _Cut()
         c.t = np.asarray(res.t)[: n + 1]
         c.states = np.asarray(res.states)[:, : n + 1]
@@ -84,37 +104,63 @@ def study_4_9(ctx: Context) -> Section:
         c.measured = np.asarray(res.measured)[:, :n]
         return c
 
-    f18 = state_figure(_traces(cut(r2, n30), cut(ref500, n30), label="2 deg noise (one seed)"),
-                       f"4.9 Noise of 2 deg (std) on measured phi, 500 N kick, {fmt(t30)} s (Figure 18)",
-                       ctx.path("fig_4_9_noise_2deg.png"),
-                       note="grey: the noisy phi the controller sees; blue: true state.")
-    tr19 = _traces(r5, None, label="5 deg noise", color="C1", with_measured=False) + \
-        _traces(r2, ref500, label="2 deg noise", color="C0", with_measured=False)
-    f19 = state_figure(tr19, f"4.9 Noise of 2 and 5 deg over {fmt(t60)} s, 500 N kick (Figure 19)",
-                       ctx.path("fig_4_9_noise_long.png"))
-    f20 = state_figure(_traces(cut(r2k, n30), cut(ref3000, n30), label="2 deg noise, 3000 N",
-                               with_measured=False),
-                       f"4.9 Noise of 2 deg with a 3000 N kick, {fmt(t30)} s (Figure 20)",
-                       ctx.path("fig_4_9_noise_3000N.png"))
-    f21 = state_figure(_traces(cut(r20free, n30), None, label="no current limit",
-                               color="C2", with_measured=False)
-                       + _traces(cut(r20, n30), None, label="|u| <= 50 A", color="C3",
-                                 with_measured=False),
-                       f"4.9 Noise of 20 deg, 500 N kick, {fmt(t30)} s (Figure 21)",
-                       ctx.path("fig_4_9_noise_20deg.png"),
-                       note="a run that falls (|phi| > 1.5 rad) is drawn up to the fall.")
+    f18 = state_figure(
+        _traces(cut(r2, n30), cut(ref500, n30), label="2 deg noise (one seed)"),
+        f"4.9 Noise of 2 deg (std) on measured phi, 500 N kick, {fmt(t30)} s (Figure 18)",
+        ctx.path("fig_4_9_noise_2deg.png"),
+        note="grey: the noisy phi the controller sees; blue: true state.",
+    )
+    tr19 = _traces(r5, None, label="5 deg noise", color="C1", with_measured=False) + _traces(
+        r2, ref500, label="2 deg noise", color="C0", with_measured=False
+    )
+    f19 = state_figure(
+        tr19, f"4.9 Noise of 2 and 5 deg over {fmt(t60)} s, 500 N kick (Figure 19)", ctx.path("fig_4_9_noise_long.png")
+    )
+    f20 = state_figure(
+        _traces(cut(r2k, n30), cut(ref3000, n30), label="2 deg noise, 3000 N", with_measured=False),
+        f"4.9 Noise of 2 deg with a 3000 N kick, {fmt(t30)} s (Figure 20)",
+        ctx.path("fig_4_9_noise_3000N.png"),
+    )
+    f21 = state_figure(
+        _traces(cut(r20free, n30), None, label="no current limit", color="C2", with_measured=False)
+        + _traces(cut(r20, n30), None, label="|u| <= 50 A", color="C3", with_measured=False),
+        f"4.9 Noise of 20 deg, 500 N kick, {fmt(t30)} s (Figure 21)",
+        ctx.path("fig_4_9_noise_20deg.png"),
+        note="a run that falls (|phi| > 1.5 rad) is drawn up to the fall.",
+    )
 
     def row(name, s):
         if s.get("phi_std") is None:
             return [name, f"{s['fell']}/{s['n']}", "", "", "", "", ""]
         sp = s["x_spread"]
-        return [name, f"{s['fell']}/{s['n']}", s["phi_std"], s["xdot_std"], s["u_std"],
-                fmt(sp.get(t30, np.nan), 3), fmt(sp.get(t60, np.nan), 3)]
+        return [
+            name,
+            f"{s['fell']}/{s['n']}",
+            s["phi_std"],
+            s["xdot_std"],
+            s["u_std"],
+            fmt(sp.get(t30, np.nan), 3),
+            fmt(sp.get(t60, np.nan), 3),
+        ]
 
-    table = md_table(["setup", "fell", "std phi (deg)", "std xdot (m/s)", "std u (A)",
-                      f"spread of x at {fmt(t30)} s (m)", f"spread of x at {fmt(t60)} s (m)"],
-                     [row("2 deg, 500 N", s2), row("5 deg, 500 N", s5), row("2 deg, 3000 N", s2k),
-                      row("20 deg, 500 N, |u| <= 50 A", s20), row("20 deg, 500 N, no limit", s20f)])
+    table = md_table(
+        [
+            "setup",
+            "fell",
+            "std phi (deg)",
+            "std xdot (m/s)",
+            "std u (A)",
+            f"spread of x at {fmt(t30)} s (m)",
+            f"spread of x at {fmt(t60)} s (m)",
+        ],
+        [
+            row("2 deg, 500 N", s2),
+            row("5 deg, 500 N", s5),
+            row("2 deg, 3000 N", s2k),
+            row("20 deg, 500 N, |u| <= 50 A", s20),
+            row("20 deg, 500 N, no limit", s20f),
+        ],
+    )
     # Random-walk prediction: a constant phi error e gives xdot = g e at steady state (4.8.4), so
     # white noise of std sigma sampled every T_s makes x diffuse with variance g^2 sigma^2 T_s t.
     # Checked on a larger batch that records only every 0.5 s.
@@ -141,14 +187,16 @@ def study_4_9(ctx: Context) -> Section:
         f"given standard deviation added to the measured phi at every control step (`noise_std`). "
         f"500 N kick at t = 0 unless stated (the report's 4.9.1 uses 500 N; its 4.9 says the force was "
         f"'increased to 3000 N' for Figure 20). {seeds} noise seeds per setup; the figures show one. "
-        f"'Spread of x' is the standard deviation over seeds of x minus the noise-free x.")
-    sec.figures = [(f18, "2 deg noise over 30 s (the report's Figure 18)."),
-                   (f19, "2 and 5 deg over 60 s (the report's Figure 19)."),
-                   (f20, "2 deg noise with a 3000 N kick (the report's Figure 20)."),
-                   (f21, "20 deg noise (the report's Figure 21).")]
+        f"'Spread of x' is the standard deviation over seeds of x minus the noise-free x."
+    )
+    sec.figures = [
+        (f18, "2 deg noise over 30 s (the report's Figure 18)."),
+        (f19, "2 and 5 deg over 60 s (the report's Figure 19)."),
+        (f20, "2 deg noise with a 3000 N kick (the report's Figure 20)."),
+        (f21, "20 deg noise (the report's Figure 21)."),
+    ]
     sec.report_says = [
-        "2 deg: stays stable, but x keeps changing and u changes randomly; everything shows random "
-        "oscillations.",
+        "2 deg: stays stable, but x keeps changing and u changes randomly; everything shows random oscillations.",
         "Over 60 s x wanders randomly around zero instead of drifting one way; 5 deg is still stable "
         "with larger wandering.",
         "With 3000 N the same, after a larger initial displacement.",
@@ -167,8 +215,12 @@ def study_4_9(ctx: Context) -> Section:
         f"3000 N with 2 deg: {s2k['fell']}/{s2k['n']} fall; mean final x {fmt(s2k['x_mean_end'], 3)} m "
         f"(noise-free {fmt(x3000[-1], 3)} m), spread {fmt(s2k['x_spread'][t60], 3)} m.",
         f"20 deg with the 50 A limit: {s20['fell']}/{s20['n']} fall"
-        + (f", after {fmt(float(np.min(fall_times)), 3)}-{fmt(float(np.max(fall_times)), 3)} s "
-           f"(median {fmt(float(np.median(fall_times)), 3)} s)" if fall_times is not None else "")
+        + (
+            f", after {fmt(float(np.min(fall_times)), 3)}-{fmt(float(np.max(fall_times)), 3)} s "
+            f"(median {fmt(float(np.median(fall_times)), 3)} s)"
+            if fall_times is not None
+            else ""
+        )
         + f". Without the limit: {s20f['fell']}/{s20f['n']} fall (u std {fmt(s20f.get('u_std', np.nan), 3)} A).",
     ]
     sec.tables = [table]
@@ -182,10 +234,12 @@ def study_4_9(ctx: Context) -> Section:
         f"{fmt(100 * sat_frac, 3)} % of the control steps before the fall (sampled every 10 ms), the loop loses its "
         "authority and the robot falls.",
     ]
-    ctx.key(f"4.9: 2 deg noise: {s2['fell']}/{s2['n']} fall, u std {fmt(s2['u_std'], 3)} A, x spread "
-            f"{fmt(spread[t60], 3)} m at {fmt(t60)} s over {walkers} seeds (random walk: "
-            f"{fmt(pred[t60], 3)} m); 20 deg with the 50 A limit: "
-            f"{s20['fell']}/{s20['n']} fall (without the limit {s20f['fell']}/{s20f['n']}).")
+    ctx.key(
+        f"4.9: 2 deg noise: {s2['fell']}/{s2['n']} fall, u std {fmt(s2['u_std'], 3)} A, x spread "
+        f"{fmt(spread[t60], 3)} m at {fmt(t60)} s over {walkers} seeds (random walk: "
+        f"{fmt(pred[t60], 3)} m); 20 deg with the 50 A limit: "
+        f"{s20['fell']}/{s20['n']} fall (without the limit {s20f['fell']}/{s20f['n']})."
+    )
     return sec
 
 
@@ -204,30 +258,52 @@ def study_4_9_1(ctx: Context) -> Section:
     E = np.asarray(kal.estimated)
     est_err = float(np.sqrt(np.mean((E[:, :, 0] - S[:, :-1, 0]) ** 2))) * DEG
     est_err_d = float(np.sqrt(np.mean((E[:, :, 1] - S[:, :-1, 1]) ** 2))) * DEG
-    traces = [Trace(np.asarray(raw.t), np.asarray(raw.states)[0], np.asarray(raw.currents)[0],
-                    label="unfiltered", color="C1", lw=0.9),
-              Trace(np.asarray(kal.t), S[0], np.asarray(kal.currents)[0], label="Kalman (eq. 28)",
-                    color="C0", lw=1.2),
-              Trace(np.asarray(ref.t), np.asarray(ref.states)[0], np.asarray(ref.currents)[0],
-                    label="no noise", color="k", lw=1.0, ls="--")]
-    fig = state_figure(traces, f"4.9.1 2 deg phi noise, 500 N kick: with and without the Kalman filter (Figure 22)",
-                       ctx.path("fig_4_9_1_kalman.png"))
+    traces = [
+        Trace(
+            np.asarray(raw.t),
+            np.asarray(raw.states)[0],
+            np.asarray(raw.currents)[0],
+            label="unfiltered",
+            color="C1",
+            lw=0.9,
+        ),
+        Trace(np.asarray(kal.t), S[0], np.asarray(kal.currents)[0], label="Kalman (eq. 28)", color="C0", lw=1.2),
+        Trace(
+            np.asarray(ref.t),
+            np.asarray(ref.states)[0],
+            np.asarray(ref.currents)[0],
+            label="no noise",
+            color="k",
+            lw=1.0,
+            ls="--",
+        ),
+    ]
+    fig = state_figure(
+        traces,
+        "4.9.1 2 deg phi noise, 500 N kick: with and without the Kalman filter (Figure 22)",
+        ctx.path("fig_4_9_1_kalman.png"),
+    )
 
     def cmp(a, b, key):
         return f"{fmt(a[key], 3)} -> {fmt(b[key], 3)}"
 
-    ctx.key(f"4.9.1: Kalman filter (eq. 28) cuts the current std from {fmt(sr['u_std'], 3)} to "
-            f"{fmt(sk['u_std'], 3)} A at 2 deg noise; x spread {fmt(sr['x_spread'][duration], 3)} -> "
-            f"{fmt(sk['x_spread'][duration], 3)} m; at 20 deg {s20r['fell']}/{s20r['n']} -> "
-            f"{s20k['fell']}/{s20k['n']} fall.")
+    ctx.key(
+        f"4.9.1: Kalman filter (eq. 28) cuts the current std from {fmt(sr['u_std'], 3)} to "
+        f"{fmt(sk['u_std'], 3)} A at 2 deg noise; x spread {fmt(sr['x_spread'][duration], 3)} -> "
+        f"{fmt(sk['x_spread'][duration], 3)} m; at 20 deg {s20r['fell']}/{s20r['n']} -> "
+        f"{s20k['fell']}/{s20k['n']} fall."
+    )
     sec = Section("4.9.1", "Filtering the noise in the state measurement")
     sec.setup = (
         f"As 4.9 with 2 deg noise and a 500 N kick, {fmt(duration)} s, {seeds} seeds; the controller "
         "uses the Kalman estimate of [phi, phidot] from the filter of eq. 28 (A = [[1, T_s], [0, 1]], "
-        "C = I, Q = 1e-3 I, R = I, T_s = 2 ms; `rollout(..., kalman=True)`), x and xdot as measured.")
+        "C = I, Q = 1e-3 I, R = I, T_s = 2 ms; `rollout(..., kalman=True)`), x and xdot as measured."
+    )
     sec.figures = [(fig, "One seed with and without the filter (the report's Figure 22).")]
-    sec.report_says = ["With the filter the disturbances in the states are much smaller, the wandering of x "
-                "is much reduced and the disturbance in u is minimised."]
+    sec.report_says = [
+        "With the filter the disturbances in the states are much smaller, the wandering of x "
+        "is much reduced and the disturbance in u is minimised."
+    ]
     sec.ours = [
         f"Unfiltered -> filtered (std after 5 s): u {cmp(sr, sk, 'u_std')} A, phi "
         f"{cmp(sr, sk, 'phi_std')} deg, phidot {cmp(sr, sk, 'phidot_std')} deg/s, xdot "

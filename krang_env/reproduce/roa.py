@@ -5,13 +5,45 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import (DEG, KICK_DURATION, RAD, Context, Section, fmt, md_table, multisection, plt,
-                     state_figure, traces_from_rollout, DPI)
+from .common import (
+    DEG,
+    DPI,
+    KICK_DURATION,
+    RAD,
+    Context,
+    Section,
+    fmt,
+    md_table,
+    multisection,
+    plt,
+    state_figure,
+    traces_from_rollout,
+)
 
 #: The report's Table 1: phi0 (deg) -> x as t -> infinity (m).
-REPORT_TABLE_1 = {1: 5.481, 2: 5.631, 3: 5.762, 4: 5.957, 5: 6.186, 6: 6.289, 7: 6.466, 8: 6.697,
-                9: 6.791, 10: 6.972, 11: 7.010, 12: 7.356, 13: 7.296, 14: 7.975, 15: 8.354,
-                16: 8.855, 17: 9.383, 18: 9.955, 19: 11.040, 20: 12.447, 21: 14.520}
+REPORT_TABLE_1 = {
+    1: 5.481,
+    2: 5.631,
+    3: 5.762,
+    4: 5.957,
+    5: 6.186,
+    6: 6.289,
+    7: 6.466,
+    8: 6.697,
+    9: 6.791,
+    10: 6.972,
+    11: 7.010,
+    12: 7.356,
+    13: 7.296,
+    14: 7.975,
+    15: 8.354,
+    16: 8.855,
+    17: 9.383,
+    18: 9.955,
+    19: 11.040,
+    20: 12.447,
+    21: 14.520,
+}
 
 #: Search range for the initial tilt, rad: a fall is |phi| > 1.5 rad, so start below it.
 PHI_MAX = 1.49
@@ -42,8 +74,7 @@ def roa_boundaries(ctx: Context, setups, duration: float, points: int, rounds: i
             for i in rows:
                 F = setups[i][2]
                 kicks += [None if F is None else (F, 0.0, KICK_DURATION)] * cand.shape[1]
-            res = ctx.rollout(ctx.K0, x0, duration, ctx.config(max_current=limit),
-                              record_every=500, impulse=kicks)
+            res = ctx.rollout(ctx.K0, x0, duration, ctx.config(max_current=limit), record_every=500, impulse=kicks)
             inside[rows] = ~np.asarray(res.fell).reshape(len(rows), cand.shape[1])
         return inside
 
@@ -69,8 +100,10 @@ def study_4_7(ctx: Context) -> Section:
     fig12 = state_figure(
         traces_from_rollout(res12, [f"phi0 = {p * DEG:.1f} deg" for p in pair], colors=["C0", "C3"]),
         "4.7 Just inside and just outside the region of attraction, 2000 N kick, |u| <= 50 A (Figure 12)",
-        ctx.path("fig_4_7_roa_boundary.png"), legend_title="initial tilt",
-        note="a run that falls (|phi| > 1.5 rad) is drawn up to the fall.")
+        ctx.path("fig_4_7_roa_boundary.png"),
+        legend_title="initial tilt",
+        note="a run that falls (|phi| > 1.5 rad) is drawn up to the fall.",
+    )
     # Table 1: x at the end of a long run for phi0 = 1..21 deg.
     t_long = 30.0 if ctx.quick else 60.0
     degs = np.arange(1, 22)
@@ -79,22 +112,28 @@ def study_4_7(ctx: Context) -> Section:
     for _, limit, F in table_setups:
         x0 = np.zeros((len(degs), 4))
         x0[:, 0] = degs * RAD
-        r = ctx.rollout(ctx.K0, x0, t_long, ctx.config(max_current=limit), record_every=500,
-                        impulse=None if F is None else (F, 0.0, KICK_DURATION))
+        r = ctx.rollout(
+            ctx.K0,
+            x0,
+            t_long,
+            ctx.config(max_current=limit),
+            record_every=500,
+            impulse=None if F is None else (F, 0.0, KICK_DURATION),
+        )
         finals.append(np.asarray(r.states)[:, -1, 2])
         fells.append(np.asarray(r.fell))
     # Displacement just inside the boundary (the report: 32.5 m at 21.8 deg).
     edge = np.array([lo[0] - 0.1 * RAD, lo[0] - 0.01 * RAD, lo[0]])
     x0 = np.zeros((len(edge), 4))
     x0[:, 0] = edge
-    redge = ctx.rollout(ctx.K0, x0, 2 * t_long, cfg, record_every=500,
-                        impulse=(2000.0, 0.0, KICK_DURATION))
+    redge = ctx.rollout(ctx.K0, x0, 2 * t_long, cfg, record_every=500, impulse=(2000.0, 0.0, KICK_DURATION))
     x_edge = np.asarray(redge.states)[:, -1, 2]
     # Peak current the unlimited loop needs at the saturated boundary.
     x0 = np.zeros((1, 4))
     x0[0, 0] = lo[0]
-    run_free = ctx.rollout(ctx.K0, x0, 10.0, ctx.config(max_current=None), record_every=1,
-                           impulse=(2000.0, 0.0, KICK_DURATION))
+    run_free = ctx.rollout(
+        ctx.K0, x0, 10.0, ctx.config(max_current=None), record_every=1, impulse=(2000.0, 0.0, KICK_DURATION)
+    )
     u_free = float(np.max(np.abs(np.asarray(run_free.currents))))
 
     fig, ax = plt.subplots(figsize=(8, 4.6))
@@ -114,11 +153,27 @@ def study_4_7(ctx: Context) -> Section:
 
     rows = []
     for d, sv, a, bb, c, fa, fb, fc in zip(degs, report_x, *finals, *fells):
-        rows.append([d, sv, "falls" if fa else fmt(a, 4), "falls" if fb else fmt(bb, 4),
-                     "falls" if fc else fmt(c, 4),
-                     "" if fa else f"{100 * (a - sv) / sv:+.1f} %"])
-    table1 = md_table(["phi0 (deg)", "report x (m)", SETUPS[0][0], SETUPS[1][0], SETUPS[2][0],
-                       "ours (|u| <= 50 A, 2000 N) vs report"], rows)
+        rows.append(
+            [
+                d,
+                sv,
+                "falls" if fa else fmt(a, 4),
+                "falls" if fb else fmt(bb, 4),
+                "falls" if fc else fmt(c, 4),
+                "" if fa else f"{100 * (a - sv) / sv:+.1f} %",
+            ]
+        )
+    table1 = md_table(
+        [
+            "phi0 (deg)",
+            "report x (m)",
+            SETUPS[0][0],
+            SETUPS[1][0],
+            SETUPS[2][0],
+            "ours (|u| <= 50 A, 2000 N) vs report",
+        ],
+        rows,
+    )
     ok_rows = [r for r, f in zip(range(len(degs)), fells[0]) if not f]
     rel = np.array([(finals[0][i] - report_x[i]) / report_x[i] for i in ok_rows])
     roa_rows = []
@@ -127,28 +182,32 @@ def study_4_7(ctx: Context) -> Section:
             roa_rows.append([label, f">= {fmt(PHI_MAX * DEG, 4)}", "recovers at the top of the search"])
         else:
             roa_rows.append([label, fmt(0.5 * (l_ + h_) * DEG, 5), f"{fmt(l_ * DEG, 6)}-{fmt(h_ * DEG, 6)}"])
-    ctx.key("4.7: region of attraction " + "; ".join(f"{r[0]}: {r[1]} deg" for r in roa_rows)
-            + f" (the report: 21.8 deg in the text, 11.2/11.3 deg in Figure 12); Table 1 reproduced within "
-            f"{fmt(100 * rel.min(), 2)} to {fmt(100 * rel.max(), 2)} % with the 50 A limit and the 2000 N kick.")
+    ctx.key(
+        "4.7: region of attraction "
+        + "; ".join(f"{r[0]}: {r[1]} deg" for r in roa_rows)
+        + f" (the report: 21.8 deg in the text, 11.2/11.3 deg in Figure 12); Table 1 reproduced within "
+        f"{fmt(100 * rel.min(), 2)} to {fmt(100 * rel.max(), 2)} % with the 50 A limit and the 2000 N kick."
+    )
     sec = Section("4.7", "Region of attraction")
     sec.setup = (
         f"K as in 4.2 (x gain 0), 2 ms control. For each setup, vectorised bisection over the initial "
         f"tilt phi0 in (0, {fmt(PHI_MAX * DEG, 4)} deg): each round runs {points} candidate tilts per "
         f"setup in one Rust `rollout` batch ({rounds} rounds, bracket shrinks {points + 1}x per round); "
         f"a run counts as fallen if |phi| exceeds 1.5 rad within {fmt(duration)} s. Table 1 uses "
-        f"{fmt(t_long)} s runs.")
-    sec.figures = [(fig12, "Responses just inside and just outside the boundary (the report's Figure 12)."),
-                   (fig_t1, "Final displacement against initial tilt, with the report's Table 1.")]
+        f"{fmt(t_long)} s runs."
+    )
+    sec.figures = [
+        (fig12, "Responses just inside and just outside the boundary (the report's Figure 12)."),
+        (fig_t1, "Final displacement against initial tilt, with the report's Table 1."),
+    ]
     sec.report_says = [
         "Text: the system recovers up to 21.8 deg and goes unstable beyond.",
         "Figure 12 caption: 11.2 deg recovers, 11.3 deg blows up.",
-        "At that angle the wheel travels about 32.5 m; Table 1 lists x_inf from 5.481 m (1 deg) to "
-        "14.520 m (21 deg).",
+        "At that angle the wheel travels about 32.5 m; Table 1 lists x_inf from 5.481 m (1 deg) to 14.520 m (21 deg).",
         "It concludes the robot cannot rise unless the COM is within 8-9 deg of the vertical.",
     ]
     sec.ours = [
-        f"Region of attraction (largest recoverable phi0): "
-        + "; ".join(f"{r[0]}: {r[1]} deg" for r in roa_rows) + ".",
+        "Region of attraction (largest recoverable phi0): " + "; ".join(f"{r[0]}: {r[1]} deg" for r in roa_rows) + ".",
         f"With |u| <= 50 A and the 2000 N kick at t = 0, the boundary is {fmt(b * DEG, 4)} deg; "
         f"phi0 = {pair[0] * DEG:.1f} deg {'falls' if res12.fell[0] else 'recovers'} and "
         f"{pair[1] * DEG:.1f} deg {'falls' if res12.fell[1] else 'recovers'}. Recovering from the "
@@ -161,17 +220,23 @@ def study_4_7(ctx: Context) -> Section:
         f"{len(ok_rows)} tilts. Without the kick the displacement is small and linear in phi0 "
         f"({fmt(finals[2][0], 3)} m at 1 deg, {fmt(finals[2][-1], 3)} m at 21 deg).",
     ]
-    sec.tables = ["Region of attraction in phi0 (deg):",
-                  md_table(["setup", "boundary (deg)", "final bracket (deg)"], roa_rows),
-                  "Table 1 (x at the end of the run; the report's values quoted):", table1]
+    sec.tables = [
+        "Region of attraction in phi0 (deg):",
+        md_table(["setup", "boundary (deg)", "final bracket (deg)"], roa_rows),
+        "Table 1 (x at the end of the run; the report's values quoted):",
+        table1,
+    ]
     sec.notes = [
         "Which setup gives the report's numbers: Table 1 starts at 5.48 m for a 1 deg tilt, which a "
         "pure tilt cannot produce (ours: " + fmt(finals[2][0], 3) + " m). Adding the 2000 N, 0.1 s kick "
         "of 4.4-4.5 at t = 0 gives the Table-1 values within the percentages above, and with the "
         f"50 A limit the region of attraction becomes {fmt(b * DEG, 4)} deg"
-        + (", matching the report's 21.8 deg text. So the report's 4.7 runs were (by this evidence) the "
-           "saturated loop with the 2000 N kick still in place." if abs(b * DEG - 21.8) < 0.1 else
-           f", {fmt(b * DEG - 21.8, 2)} deg from the report's 21.8 deg."),
+        + (
+            ", matching the report's 21.8 deg text. So the report's 4.7 runs were (by this evidence) the "
+            "saturated loop with the 2000 N kick still in place."
+            if abs(b * DEG - 21.8) < 0.1
+            else f", {fmt(b * DEG - 21.8, 2)} deg from the report's 21.8 deg."
+        ),
         f"The 11.2/11.3 deg of Figure 12 is not reproduced by that setup. Of the setups tried, the "
         f"closest is the 9000 N kick with |u| <= 50 A ({fmt(0.5 * (lo[5] + hi[5]) * DEG, 4)} deg); "
         f"the report does not say what produced its figure.",

@@ -17,7 +17,7 @@ Install it with ``pip install "krang-env[sb3]"``. Its modules: :mod:`~krang_env.
 :func:`load_sb3_policy`, :class:`NormalizedPolicy`).
 """
 
-from krang_env.sb3.vec_env import KrangVecEnv
 from krang_env.sb3.models import NormalizedPolicy, load_sb3_policy
+from krang_env.sb3.vec_env import KrangVecEnv
 
 __all__ = ["KrangVecEnv", "NormalizedPolicy", "load_sb3_policy"]

@@ -21,7 +21,6 @@ from krang_env._core import DEFAULT_MAX_CURRENT
 __all__ = ["NormalizedPolicy", "load_sb3_policy"]
 
 
-
 class NormalizedPolicy:
     """A model trained on transformed observations and/or actions, fed raw observations and
     returning currents in A.
@@ -59,7 +58,9 @@ class NormalizedPolicy:
         self.obs_mean = None if obs_mean is None else np.asarray(obs_mean, dtype=np.float64)
         self.obs_var = None if obs_var is None else np.asarray(obs_var, dtype=np.float64)
         if self.obs_mean is not None and (self.obs_mean.shape != (4,) or self.obs_var.shape != (4,)):
-            raise ValueError(f"obs_mean and obs_var must have shape (4,), got {self.obs_mean.shape} and {self.obs_var.shape}")
+            raise ValueError(
+                f"obs_mean and obs_var must have shape (4,), got {self.obs_mean.shape} and {self.obs_var.shape}"
+            )
         if (action_low is None) != (action_high is None):
             raise ValueError("action_low and action_high go together")
         if action_low is not None and not float(action_low) < float(action_high):
@@ -70,7 +71,9 @@ class NormalizedPolicy:
         self.epsilon = float(epsilon)
 
     @classmethod
-    def from_vecnormalize(cls, model: Any, vecnormalize: Any, action_low: Optional[float] = None, action_high: Optional[float] = None) -> "NormalizedPolicy":
+    def from_vecnormalize(
+        cls, model: Any, vecnormalize: Any, action_low: Optional[float] = None, action_high: Optional[float] = None
+    ) -> NormalizedPolicy:
         """Wrap ``model`` with the observation statistics of a ``VecNormalize`` (the object,
         or the path of its pickle; none if it does not normalise observations) and optional
         action bounds."""
@@ -95,7 +98,9 @@ class NormalizedPolicy:
         obs = np.asarray(observation, dtype=np.float64)
         if self.obs_mean is None:
             return obs.astype(np.float32)
-        return np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon), -self.clip_obs, self.clip_obs).astype(np.float32)
+        return np.clip(
+            (obs - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon), -self.clip_obs, self.clip_obs
+        ).astype(np.float32)
 
     def predict(self, observation: ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True):
         actions, state = self.model.predict(
