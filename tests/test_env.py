@@ -30,7 +30,8 @@ CHECK_ENV_IGNORE_WARNINGS = [
     for message in [
         "A Box observation space minimum value is -infinity. This is probably too low.",
         "A Box observation space maximum value is infinity. This is probably too high.",
-        "For Box action spaces, we recommend using a symmetric and normalized space (range=[-1, 1] or [0, 1]). See https://stable-baselines3.readthedocs.io/en/master/guide/rl_tips.html for more information.",
+        "For Box action spaces, we recommend using a symmetric and normalized space (range=[-1, 1] or [0, 1]). "
+        "See https://stable-baselines3.readthedocs.io/en/master/guide/rl_tips.html for more information.",
     ]
 ]
 
@@ -136,9 +137,7 @@ def test_make_with_module_prefix_in_a_fresh_interpreter():
         ]
     )
     environ = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
-    result = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=environ
-    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=environ)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["KrangBalanceEnv", "KrangBalance-v0", "5000"]
 
@@ -294,7 +293,10 @@ def test_unseeded_fresh_envs_differ():
 def test_reset_overrides_do_not_shift_the_random_stream():
     a, b = KrangBalanceEnv(), KrangBalanceEnv()
     a.reset(seed=11)
-    b.reset(seed=11, options={"initial_state": [0.1, 0.0, 0.0, 0.0], "impulse": None, "params": KrangParams(body_mass=100.0)})
+    b.reset(
+        seed=11,
+        options={"initial_state": [0.1, 0.0, 0.0, 0.0], "impulse": None, "params": KrangParams(body_mass=100.0)},
+    )
     assert b.impulse is None and b.params.body_mass == 100.0
     oa, ia = a.reset()
     ob, ib = b.reset()
@@ -533,7 +535,7 @@ def test_reward_formula(env_id):
 def test_falling_terminates(command):
     env = gym.make("KrangBalance-v0")
     env.reset(seed=0, options={"impulse": None})
-    for step in range(1, 2000):
+    for _ in range(1, 2000):
         obs, reward, terminated, truncated, info = env.step(np.array([command], dtype=np.float32))
         phi = info["state"][0]
         if terminated:

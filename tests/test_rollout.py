@@ -77,8 +77,23 @@ def test_falls_are_detected_and_held():
 def test_record_every_subsamples_and_per_env_arguments():
     params = [krang_env.KrangParams(), krang_env.KrangParams(body_mass=100.0)]
     gains = np.stack([K, 0.9 * K])
-    full = rollout(gains, np.zeros((2, 4)), 100, make_task_config(kick_probability=0.0), impulse=[(500.0, 0, 0.1), None], params=params)
-    sub = rollout(gains, np.zeros((2, 4)), 100, make_task_config(kick_probability=0.0), impulse=[(500.0, 0, 0.1), None], params=params, record_every=10)
+    full = rollout(
+        gains,
+        np.zeros((2, 4)),
+        100,
+        make_task_config(kick_probability=0.0),
+        impulse=[(500.0, 0, 0.1), None],
+        params=params,
+    )
+    sub = rollout(
+        gains,
+        np.zeros((2, 4)),
+        100,
+        make_task_config(kick_probability=0.0),
+        impulse=[(500.0, 0, 0.1), None],
+        params=params,
+        record_every=10,
+    )
     assert sub.states.shape == (2, 11, 4) and sub.currents.shape == (2, 10)
     assert np.array_equal(sub.states, full.states[:, ::10])
     assert np.array_equal(sub.currents, full.currents[:, ::10])
@@ -92,7 +107,10 @@ def test_kalman_filter_reduces_the_cost_of_noise():
     s0 = np.zeros((8, 4))
     raw = rollout(K, s0, 2500, config, seed=1)
     filtered = rollout(K, s0, 2500, config, seed=1, kalman=True)
-    noise = lambda r: r.measured - r.states[:, :-1]
+
+    def noise(r):
+        return r.measured - r.states[:, :-1]
+
     assert np.allclose(noise(raw), noise(filtered), rtol=0, atol=1e-12), "the same noise stream"
     assert not np.array_equal(filtered.estimated, filtered.measured)
     assert np.median(filtered.cost) < 0.5 * np.median(raw.cost)
