@@ -211,3 +211,11 @@ def test_noise_enters_the_robustness_rows_table_and_frontier(tmp_path):
     assert math.isnan(nominal_cost(result, "nobody"))
     plot_frontier(result, tmp_path / "frontier.png")
     assert (tmp_path / "frontier.png").stat().st_size > 0
+
+
+def test_robustness_rows_group_members_by_family_then_seed():
+    lqr = LQRPolicy()
+    controllers = [Controller("A", "A s1", lqr, 1), Controller("B", "B s0", lqr, 0), Controller("A", "A s0", lqr, 0)]
+    result = compare(controllers, suite={"g": ["nominal"]}, episodes=1, robustness=False)
+    result.robustness = {c.label: (1.0, 0.1, 0.01) for c in controllers}
+    assert [r["member"] for r in result.robustness_rows()] == ["A s0", "A s1", "B s0"]

@@ -119,7 +119,10 @@ class Comparison:
         return rows
 
     def robustness_rows(self) -> list[dict[str, Any]]:
-        """One row per controller: its largest survivable kick, initial tilt and phi noise."""
+        """One row per controller, grouped by family (in :attr:`families` order) and then by
+        training seed: its largest survivable kick, initial tilt and phi noise."""
+        order = {family: i for i, family in enumerate(self.families)}
+        members = sorted(self.controllers, key=lambda c: (order[c.family], -1 if c.seed is None else c.seed))
         return [
             {
                 "controller": c.family,
@@ -130,7 +133,7 @@ class Comparison:
                 "largest_noise_rad": self.robustness[c.label][2],
                 "largest_noise_deg": math.degrees(self.robustness[c.label][2]),
             }
-            for c in self.controllers
+            for c in members
             if c.label in self.robustness
         ]
 
