@@ -56,9 +56,10 @@ __all__ = [
     "ModelError",
     "NumpyActor",
     "Settings",
+    "balancer_folder",
+    "hold_actions",
     "load",
     "read_settings",
-    "hold_actions",
     "shipped_model_path",
 ]
 
@@ -200,17 +201,26 @@ def shipped_model_path(name: str) -> Path:
     return Path(str(resources.files("krang_env") / "models" / name))
 
 
-def _folder(name_or_path: Union[str, os.PathLike]) -> Path:
+def balancer_folder(name_or_path: Union[str, os.PathLike]) -> Optional[Path]:
+    """The folder a spec names, or ``None``: a shipped model's name (unless a path of that name
+    exists), a folder holding a ``krang.json``, or the ``model.zip``/``krang.json`` inside one."""
     text = os.fspath(name_or_path)
     if text.lower() in SHIPPED_MODELS and not Path(text).exists():
         return shipped_model_path(text.lower())
     path = Path(text)
-    if path.is_file() and path.name in (MODEL_FILE, SETTINGS_FILE):
-        return path.parent
+    folder = path.parent if path.name in (MODEL_FILE, SETTINGS_FILE) else path
+    return folder if (folder / SETTINGS_FILE).is_file() else None
+
+
+def _folder(name_or_path: Union[str, os.PathLike]) -> Path:
+    folder = balancer_folder(name_or_path)
+    if folder is not None:
+        return folder
+    path = Path(os.fspath(name_or_path))
     if path.is_dir():
-        return path
+        return path  # read_settings names the missing krang.json
     raise ModelError(
-        f"{text!r} is neither a shipped model ({', '.join(SHIPPED_MODELS)}) "
+        f"{os.fspath(name_or_path)!r} is neither a shipped model ({', '.join(SHIPPED_MODELS)}) "
         f"nor a folder holding {MODEL_FILE} and {SETTINGS_FILE}"
     )
 
@@ -529,7 +539,6 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
             f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
             "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
         )
-    label = name or (
-        settings.algo.upper() if folder.parent.name == "models" else f"{settings.algo.upper()} ({folder.name})"
-    )
+    shipped = folder.parent == shipped_model_path(SHIPPED_MODELS[0]).parent
+    label = name or (settings.algo.upper() if shipped else f"{settings.algo.upper()} ({folder.name})")
     return LearnedPolicy(model, settings, name=label)

@@ -239,3 +239,22 @@ def test_shipped_model_keeps_the_nominal_task_up(name):
     result = krang_env.evaluate(policy, ["nominal"], episodes=20, seed=123).results[0]
     assert result.success_rate == 1.0
     assert math.isfinite(result.cost_mean) and result.peak_current <= 50.0
+
+
+def test_balancer_folder_names_shipped_models_and_trained_folders(tmp_path):
+    from krang_env.learned import balancer_folder
+
+    assert balancer_folder("sac") == shipped_model_path("sac")
+    folder = write_settings(tmp_path / "run", SETTINGS.to_json())
+    assert balancer_folder(folder) == folder
+    assert balancer_folder(folder / "model.zip") == folder  # the zip need not exist yet
+    assert balancer_folder(folder / SETTINGS_FILE) == folder
+    assert balancer_folder(tmp_path) is None  # a folder without krang.json
+    assert balancer_folder(tmp_path / "bare.zip") is None  # a bare SB3 zip: load_sb3_policy's
+
+
+def test_a_committed_seed_is_labelled_by_its_folder():
+    pytest.importorskip("stable_baselines3")
+    root = Path(__file__).resolve().parent.parent
+    assert load("ppo").name == "PPO"
+    assert load(root / "baselines" / "models" / "ppo_s1").name == "PPO (ppo_s1)"

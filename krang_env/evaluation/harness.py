@@ -8,7 +8,6 @@ import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
-from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -43,17 +42,16 @@ def make_policy(
       and ``action_bound``): a bare model says nothing of its decision period, so it decides
       every control period.
     """
-    from krang_env.learned import SETTINGS_FILE, SHIPPED_MODELS, load
+    from krang_env.learned import balancer_folder, load
 
     text = os.fspath(spec)
     if text.lower() == "lqr":
         return LQRPolicy()
     if text.lower() == "lqg":
         return LQGPolicy()
-    path = Path(text)
-    folder = path if path.is_dir() else path.parent
-    if text.lower() in SHIPPED_MODELS or (folder / SETTINGS_FILE).is_file():
-        return load(text if path.is_dir() or text.lower() in SHIPPED_MODELS else folder)
+    folder = balancer_folder(text)
+    if folder is not None:
+        return load(folder)
     from krang_env.sb3.models import load_sb3_policy
 
     return load_sb3_policy(spec, vecnormalize=vecnormalize, action_bound=action_bound)
