@@ -125,9 +125,16 @@ def _check_wrappers(wrappers: Any, conf_file: Path) -> None:
         )
 
 
-def make_env(env_id: str, n_envs: int, seed: Optional[int], env_kwargs: dict[str, Any]) -> VecEnv:
-    """The native batch of ``n_envs`` envs of ``env_id`` with ``env_kwargs``, acting in [-1, 1]."""
-    return NormalizeActions(KrangVecEnv(n_envs, env_id, seed=seed, **env_kwargs))
+def wrap(native: VecEnv, params: dict[str, Any]) -> VecNormalize:
+    """``native`` wrapped as the zoo file asks: actions in [-1, 1], episode statistics, and
+    ``VecNormalize`` with the file's ``normalize`` settings and ``gamma``."""
+    normalize = _literal(params.get("normalize", False), "normalize")
+    normalize = (
+        {"norm_obs": True, "norm_reward": True}
+        if normalize is True
+        else dict(normalize or {"norm_obs": False, "norm_reward": False})
+    )
+    return VecNormalize(VecMonitor(NormalizeActions(native)), gamma=float(params.get("gamma", 0.99)), **normalize)
 
 
 def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Namespace):
@@ -333,24 +340,17 @@ def main(argv: Optional[list[str]] = None) -> None:
     if args.n_envs > 0:
         params["n_envs"] = args.n_envs
     timesteps, n_envs = int(float(params["n_timesteps"])), int(params.get("n_envs", 1))
-    normalize = _literal(params.get("normalize", False), "normalize")
-    normalize = (
-        {"norm_obs": True, "norm_reward": True}
-        if normalize is True
-        else dict(normalize or {"norm_obs": False, "norm_reward": False})
-    )
 
     import torch
 
     torch.set_num_threads(args.torch_threads)
     args.out.mkdir(parents=True, exist_ok=True)
-    env_kwargs = dict(params.get("env_kwargs") or {})
-    env = VecMonitor(make_env(args.env, n_envs, args.seed, env_kwargs))
+    native = KrangVecEnv(n_envs, args.env, seed=args.seed, **dict(params.get("env_kwargs") or {}))
     if args.init_from is None:
-        env = VecNormalize(env, gamma=float(params.get("gamma", 0.99)), **normalize)
+        env = wrap(native, params)
         model = make_model(args.algo, env, params, args)
     else:
-        env, model = resume(args, env, params)
+        env, model = resume(args, VecMonitor(NormalizeActions(native)), params)
     callbacks: list[BaseCallback] = []
     curve = None
     if args.eval_freq > 0 and args.eval_episodes:

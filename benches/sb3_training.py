@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv
 
 from krang_env.sb3 import KrangVecEnv
 
@@ -91,16 +91,9 @@ class TrivialVecEnv(VecEnv):
         return [False] * self.num_envs
 
 
-def _wrapped(train: Any, base: VecEnv, params: dict[str, Any]) -> VecNormalize:
-    normalize = train._literal(params.get("normalize", False), "normalize")
-    return VecNormalize(
-        VecMonitor(train.NormalizeActions(base)), gamma=float(params.get("gamma", 0.99)), **dict(normalize)
-    )
-
-
 def _time_learn(train: Any, algo: str, base: VecEnv, params: dict[str, Any], steps: int) -> float:
     args = argparse.Namespace(seed=0, device="cpu", tensorboard_log=None)
-    env = _wrapped(train, base, params)
+    env = train.wrap(base, params)
     model = train.make_model(algo, env, params, args)
     start = time.perf_counter()
     model.learn(steps)
