@@ -4,7 +4,6 @@ and a smoke run of training and comparing every algorithm."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 from pathlib import Path
@@ -139,20 +138,11 @@ def test_cli_bad_model_and_scenario_are_one_line(capsys):
     assert err == ["krang-env compare: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
 
 
-def _train_script():
-    spec = importlib.util.spec_from_file_location("train_sb3", ROOT / "baselines" / "train_sb3.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys):
+def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script):
     """A few hundred steps of PPO, SAC and TD3 through baselines/train_sb3.py, then the
     comparison on two scenarios: every file is written and every number is finite."""
-    pytest.importorskip("stable_baselines3")
-    pytest.importorskip("yaml")
     pytest.importorskip("matplotlib")
-    train = _train_script()
+    train = train_script
     models = []
     for algo in ("ppo", "sac", "td3"):
         out = tmp_path / algo

@@ -3,7 +3,6 @@ them, with keys the SB3 algorithms and the env accept."""
 
 from __future__ import annotations
 
-import importlib.util
 import inspect
 from pathlib import Path
 
@@ -19,20 +18,13 @@ ROOT = Path(__file__).resolve().parent.parent
 FILES = sorted((ROOT / "baselines" / "hyperparams").glob("*.yml"))
 
 
-def _train():
-    spec = importlib.util.spec_from_file_location("train_sb3", ROOT / "baselines" / "train_sb3.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_one_file_per_algorithm():
     assert [f.stem for f in FILES] == ["ppo", "sac", "td3"]
 
 
 @pytest.mark.parametrize("path", FILES, ids=lambda p: p.stem)
-def test_entries_are_valid_for_the_algorithm_and_the_env(path):
-    train = _train()
+def test_entries_are_valid_for_the_algorithm_and_the_env(path, train_script):
+    train = train_script
     table = yaml.safe_load(path.read_text())
     assert {"KrangBalance-v0", "KrangBalance20ms-v0"} <= set(table) <= set(krang_env.registration.VARIANTS)
     algorithm = getattr(sb3, path.stem.upper())
@@ -49,8 +41,8 @@ def test_entries_are_valid_for_the_algorithm_and_the_env(path):
         assert params["n_envs"] >= 1 and float(params["n_timesteps"]) > 0
 
 
-def test_unknown_entry_and_bad_wrapper_are_one_line_errors(tmp_path):
-    train = _train()
+def test_unknown_entry_and_bad_wrapper_are_one_line_errors(tmp_path, train_script):
+    train = train_script
     with pytest.raises(SystemExit, match="has no entry for KrangBalanceBiased-v0"):
         train.read_hyperparams(FILES[0], "KrangBalanceBiased-v0")
     with pytest.raises(SystemExit, match="env_wrapper must be"):
@@ -59,8 +51,8 @@ def test_unknown_entry_and_bad_wrapper_are_one_line_errors(tmp_path):
         train._literal("__import__('os')", "policy_kwargs")
 
 
-def test_command_line_overrides_read_yaml_values():
-    train = _train()
+def test_command_line_overrides_read_yaml_values(train_script):
+    train = train_script
     assert train.overrides(["use_sde:False", "gamma:0.99", "env_kwargs:{}"]) == {
         "use_sde": False,
         "gamma": 0.99,
