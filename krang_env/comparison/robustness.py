@@ -29,6 +29,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
+from krang_env.envs.task import make_task_config
 from krang_env.envs.vector import KrangBalanceVectorEnv
 
 __all__ = ["Trajectory", "largest_kick", "largest_noise", "largest_tilt", "survives", "trajectory"]
@@ -93,9 +94,7 @@ class _Stacked:
 
 def _env(n: int, duration: float, env_kwargs: Optional[Mapping[str, Any]]) -> KrangBalanceVectorEnv:
     kwargs = {"kick_probability": 0.0, **dict(env_kwargs or {})}
-    probe = KrangBalanceVectorEnv(1, **kwargs)
-    steps = int(round(duration / probe.task_config.control_period))
-    probe.close()
+    steps = int(round(duration / make_task_config(**kwargs).control_period))
     return KrangBalanceVectorEnv(n, max_episode_steps=steps, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
 
 
@@ -192,9 +191,7 @@ def largest_tilt(
     rates and no kick (the region of attraction along phi, section 4.7), within
     ``resolution``; at most the env's ``phi_limit`` (the default ``high``)."""
     if high is None:
-        probe = KrangBalanceVectorEnv(1, **dict(env_kwargs or {}))
-        high = float(probe.task_config.phi_limit) * (1.0 - 1e-9)
-        probe.close()
+        high = float(make_task_config(**dict(env_kwargs or {})).phi_limit) * (1.0 - 1e-9)
 
     def both_signs(tilts: NDArray[np.float64]) -> NDArray[np.bool_]:
         starts = [(s * t, 0.0, 0.0, 0.0) for s in (1.0, -1.0) for t in tilts]
