@@ -8,6 +8,19 @@ import numpy as np
 from .common import DEG, FALL_DRAW_LIMIT, KICK_DURATION, Context, Section, Trace, fmt, md_table, state_figure
 
 
+def _noise_free(ref, lw: float) -> Trace:
+    """The noise-free reference run's first env, dashed black."""
+    return Trace(
+        np.asarray(ref.t),
+        np.asarray(ref.states)[0],
+        np.asarray(ref.currents)[0],
+        label="no noise",
+        color="k",
+        lw=lw,
+        ls="--",
+    )
+
+
 def _batch(ctx: Context, noise_deg, force, duration, seeds, *, max_current=50.0, kalman=False, seed=0, record_every=5):
     cfg = ctx.config(max_current=max_current, noise_deg=noise_deg)
     res = ctx.rollout(
@@ -63,17 +76,7 @@ def _traces(res, ref=None, i=0, label=None, color="C0", with_measured=True):
             m_i[k - 1 :] = np.nan
     out = [Trace(t, s_i, u_i, label=label, color=color, lw=1.0, measured_phi=m_i)]
     if ref is not None:
-        out.append(
-            Trace(
-                np.asarray(ref.t),
-                np.asarray(ref.states)[0],
-                np.asarray(ref.currents)[0],
-                label="no noise",
-                color="k",
-                lw=1.2,
-                ls="--",
-            )
-        )
+        out.append(_noise_free(ref, lw=1.2))
     return out
 
 
@@ -268,15 +271,7 @@ def study_4_9_1(ctx: Context) -> Section:
             lw=0.9,
         ),
         Trace(np.asarray(kal.t), S[0], np.asarray(kal.currents)[0], label="Kalman (eq. 28)", color="C0", lw=1.2),
-        Trace(
-            np.asarray(ref.t),
-            np.asarray(ref.states)[0],
-            np.asarray(ref.currents)[0],
-            label="no noise",
-            color="k",
-            lw=1.0,
-            ls="--",
-        ),
+        _noise_free(ref, lw=1.0),
     ]
     fig = state_figure(
         traces,
