@@ -21,8 +21,6 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Optional, Union
 
-import numpy as np
-
 from krang_env.comparison.robustness import largest_kick, largest_noise, largest_tilt
 from krang_env.comparison.stats import Estimate, estimate
 from krang_env.comparison.suite import suite as named_suite
@@ -314,13 +312,3 @@ def compare(
             print(f"{controller.label}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     result.wall_s = time.perf_counter() - start
     return result
-
-
-def success_matrix(comparison: Comparison) -> np.ndarray:
-    """Success rates ``(families, groups)`` (NaN where a family has no runs in a group)."""
-    out = np.full((len(comparison.families), len(comparison.groups)), np.nan)
-    for i, family in enumerate(comparison.families):
-        for j, group in enumerate(comparison.groups):
-            success, _ = comparison.summary(family, group)
-            out[i, j] = success.value
-    return out
