@@ -21,7 +21,10 @@ Rows (:mod:`bench_rows`):
   (checked against the Rust env to 1e-9) at the same N;
 * ``SyncVectorEnv`` over ``KrangBalance-v0`` at N = 16;
 * one env through ``gymnasium.make`` (µs per step) beside ``CartPole-v1``;
+* the vector env's ``step`` with ``copy=False`` and a seeded ``reset`` of 65 536 envs;
 * ``krang_env._core.rollout`` at N = 4096;
+* ``krang_env.simulate`` from an ordinary and from a subnormal state (the cost per step must
+  not depend on the state's magnitude);
 * the SB3 ``KrangVecEnv`` beside SB3's ``DummyVecEnv`` at 16 envs;
 * the Rust ceiling; the memory that 65 536 envs add.
 
@@ -61,9 +64,11 @@ from bench_rows import (
     rollout_cases,
     run_ceiling,
     sb3_cases,
+    simulate_cases,
     single_cases,
     sync_case,
     vector_cases,
+    vector_extra_cases,
 )
 
 #: Env counts of the scaling rows (full run, and --quick).
@@ -189,11 +194,13 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
     cases: list[Case] = []
     vector, extra = vector_cases(opts)
     cases += vector
+    cases += vector_extra_cases(opts)
     cases += cartpole_vector_cases(opts)
     cases += numpy_cases(opts)
     cases.append(sync_case())
     cases += single_cases()
     cases += rollout_cases(opts)
+    cases += simulate_cases(opts)
     sb3_keys: set = set()
     if opts.sb3:
         sb3, sb3_notes = sb3_cases()

@@ -127,6 +127,20 @@ def targets(
             busy(("vector", n, 1), ("ceiling", n, 1)),
         ),
         Check(
+            f"vector env N={n}, 1 thread / CartPoleVectorEnv (N={n})",
+            ratio(rate(("vector", n, 1)), rate(("cartpole_vector", n, 1))),
+            1.1,
+            True,
+            busy(("vector", n, 1), ("cartpole_vector", n, 1)),
+        ),
+        Check(
+            f"vector env N={n}, 1 thread, copy=False / Rust ceiling (1 thread, N={n})",
+            ratio(rate(("vector_nocopy", n, 1)), ceiling_rate(n, 1)),
+            0.8,
+            True,
+            busy(("vector_nocopy", n, 1), ("ceiling", n, 1)),
+        ),
+        Check(
             f"vector env N={n}, 1 thread / NumPy RK4 (N={n})",
             ratio(rate(("vector", n, 1)), rate(("numpy", n, 1))),
             3.0,
@@ -157,7 +171,7 @@ def targets(
         Check(
             f"rollout N={n}, 2 threads / rollout 1 thread",
             None if two is None else ratio(rate(("rollout", n, 2)), rate(("rollout", n, 1))),
-            1.7,
+            1.8,
             True,
             busy(("rollout", n, 2), ("rollout", n, 1)) if two is not None else "(fewer than 2 cores)",
         ),
@@ -167,6 +181,20 @@ def targets(
             0.2,
             False,
             sb3_missing or busy(("krang_vecenv", SB3_N, 1), ("dummy_vecenv", SB3_N, 1)),
+        ),
+        Check(
+            f"seeded reset of {MEMORY_N:,} envs / one step at that N (1 thread), in steps",
+            ratio(per_call(("reset", MEMORY_N, 1)), per_call(("vector", MEMORY_N, 1))),
+            10.0,
+            False,
+            busy(("reset", MEMORY_N, 1), ("vector", MEMORY_N, 1)),
+        ),
+        Check(
+            "simulate per step: from 1e-310 rad / from 0.05 rad (flat: no subnormal cliff)",
+            ratio(per_call(("simulate_tiny", 1, 1)), per_call(("simulate", 1, 1))),
+            1.5,
+            False,
+            busy(("simulate_tiny", 1, 1), ("simulate", 1, 1)),
         ),
         Check(
             f"memory added by {MEMORY_N:,} envs, MB",

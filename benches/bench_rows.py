@@ -39,12 +39,16 @@ AGREEMENT_STEPS = 5
 
 LABELS = {
     "vector": "KrangBalanceVectorEnv.step (make_vec, Gymnasium API)",
+    "vector_nocopy": "KrangBalanceVectorEnv.step, copy=False (make_vec)",
+    "reset": "KrangBalanceVectorEnv.reset(seed=0) (make_vec)",
     "cartpole_vector": "CartPoleVectorEnv.step (Gymnasium, NumPy)",
     "numpy": "NumPy RK4 of the same Krang dynamics",
     "sync": "SyncVectorEnv(KrangBalance-v0).step",
     "single": "KrangBalance-v0 single env step (gymnasium.make)",
     "cartpole_single": "CartPole-v1 single env step (gymnasium.make)",
     "rollout": "krang_env._core.rollout (LQR feedback)",
+    "simulate": "krang_env.simulate (LQR, 20 s from 0.05 rad)",
+    "simulate_tiny": "krang_env.simulate (LQR, 20 s from 1e-310 rad)",
     "krang_vecenv": "KrangVecEnv.step (SB3)",
     "dummy_vecenv": "DummyVecEnv(KrangBalance-v0 x16).step (SB3)",
     "ceiling": "Rust ceiling (benches/ceiling.rs)",
@@ -206,6 +210,50 @@ def vector_cases(opts: Options) -> tuple[list[Case], dict]:
             case.env = env  # keep alive
             cases.append(case)
     return cases, extra
+
+
+def vector_extra_cases(opts: Options) -> list[Case]:
+    """`step` with `copy=False` (persistent output arrays) at the target N and the largest N,
+    and a seeded `reset` of every env at the largest N (one thread)."""
+    import gymnasium
+
+    import krang_env  # noqa: F401  (registers the ids)
+
+    cases = []
+    for n in sorted({TARGET_N, max(opts.ns)}):
+        env = gymnasium.make_vec("KrangBalance-v0", num_envs=n, num_threads=1, kick_probability=0.0, copy=False)
+        env.reset(seed=0)
+        actions = np.zeros((n, 1), dtype=np.float32)
+        case = Case(("vector_nocopy", n, 1), LABELS["vector_nocopy"], n, 1, n, _repeat(env.step, actions))
+        case.env = env
+        cases.append(case)
+    n = max(opts.ns)
+    env = gymnasium.make_vec("KrangBalance-v0", num_envs=n, num_threads=1, kick_probability=0.0)
+
+    def reset(_, env=env):
+        env.reset(seed=0)
+
+    # env-steps per call: none; the row is read as µs per call against the step's.
+    case = Case(("reset", n, 1), LABELS["reset"], n, 1, n, _repeat(reset, None))
+    case.env = env
+    cases.append(case)
+    return cases
+
+
+def simulate_cases(opts: Options) -> list[Case]:
+    """One 20 s closed-loop `simulate` from an ordinary tilt and from a subnormal one: the
+    cost per step must not depend on the state's magnitude."""
+    import krang_env
+
+    steps = 500 if opts.quick else 10_000
+    cases = []
+    for key, tilt in (("simulate", 0.05), ("simulate_tiny", 1e-310)):
+
+        def call(_, tilt=tilt):
+            krang_env.simulate([tilt, 0.0, 0.0, 0.0], steps * 0.002, gains=LQR_GAIN)
+
+        cases.append(Case((key, 1, 1), LABELS[key], 1, 1, steps, _repeat(call, None)))
+    return cases
 
 
 def cartpole_vector_cases(opts: Options) -> list[Case]:

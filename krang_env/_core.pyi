@@ -484,6 +484,7 @@ _InfoArrays: TypeAlias = tuple[
     NDArray[np.float64],  # applied current over the last period, A, (N,) (0 after a reset)
     NDArray[np.float64],  # mean external force over the last period, N, (N,) (0 after a reset)
     NDArray[np.float64],  # time since the episode started, s, (N,)
+    NDArray[np.bool_],  # the episode ended because the physics diverged, (N,)
 ]
 
 @final
@@ -667,6 +668,12 @@ class Batch:
         """Reseeds env ``index``'s generator with ``seed`` for each ``(index, seed)`` pair (both
         >= 0); the next reset of that env draws from the new stream. Indices are checked
         before any env changes: ``ValueError`` naming ``seed`` for one out of range."""
+    def seed_gymnasium(self, seeds: NDArray[np.uint64], mask: NDArray[np.bool_] | None = None) -> None:
+        """Reseeds env ``i`` (where ``mask`` is true; every env when ``None``) as
+        ``KrangBalanceEnv.reset(seed=seeds[i])`` seeds its own: with the native seed that
+        Gymnasium's ``np_random(seeds[i])`` draws (NumPy's ``SeedSequence`` and ``PCG64``,
+        reproduced in Rust). ``seeds`` and ``mask`` hold one entry per env (``ValueError``
+        naming them otherwise, before any change)."""
     def reset(
         self,
         mask: Sequence[bool] | None = None,
@@ -709,7 +716,7 @@ class Batch:
             TypeError: an argument of the wrong type (the message names it).
         """
     def step(
-        self, actions: ArrayLike
+        self, actions: ArrayLike, copy: bool = True
     ) -> tuple[
         NDArray[np.float32],
         NDArray[np.float64],
@@ -723,6 +730,8 @@ class Batch:
         Args:
             actions: commanded currents, A, shape (N,) or (N, 1), finite (saturated to
                 ``max_current`` inside).
+            copy: ``True``: new arrays. ``False``: the same arrays on every call, overwritten
+                by the next step (do not read them from another thread during a step).
 
         Returns:
             ``(obs, rewards, terminated, truncated, info, final)``: ``obs`` (N, 4) float32,
@@ -745,7 +754,7 @@ class Batch:
         """Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one finite current, A,
         shape (1,) (any array of one element, at most 2-D). Returns ``(obs (4,) float32,
         reward, terminated, truncated, info)`` with ``info = {"state": (4,) array, "current": A,
-        "force": N, "time": s}``.
+        "force": N, "time": s, "diverged": bool}``.
 
         Raises:
             ValueError: the batch holds more than one env, or ``action`` is not one finite
@@ -760,8 +769,8 @@ class Batch:
         """Env ``index``'s kick ``(force_N, start_s, duration_s)``, or ``None``. ``IndexError``
         out of range."""
     def last_info(self, index: int) -> dict[str, Any]:
-        """Env ``index``'s last info ``{"state", "current", "force", "time"}``. ``IndexError``
-        out of range."""
+        """Env ``index``'s last info ``{"state", "current", "force", "time", "diverged"}``.
+        ``IndexError`` out of range."""
 
 # ----------------------------------------------------------------------------------------------
 # Rollouts
@@ -787,15 +796,16 @@ class RolloutResult:
         """Applied currents at the recorded steps, A, (N, R) (0 once an env has fallen)."""
     @property
     def fell(self) -> NDArray[np.bool_]:
-        """Whether each env fell (``|phi| > phi_limit``, ``|x| > x_limit`` or a non-finite
-        state), (N,). A fallen env is held where it fell."""
+        """Whether each env fell (``|phi| > phi_limit``, ``|x| > x_limit``, or diverged physics:
+        a state component not finite or beyond 1e30), (N,). A fallen env is held where it
+        fell (a diverged one at its last state within bounds)."""
     @property
     def fall_step(self) -> NDArray[np.int64]:
         """The step at which each env fell, or -1, (N,)."""
     @property
     def cost(self) -> NDArray[np.float64]:
         """``integral (s^T Q s + R u^2) dt`` per env until the end or the fall, with the config's
-        reward weights, (N,)."""
+        reward weights, (N,); a diverged period adds nothing, so the cost is always finite."""
     @property
     def record_period(self) -> float:
         """Seconds between records: ``control_period * record_every``."""

@@ -17,6 +17,33 @@ pub const DEFAULT_CONTROL_PERIOD: f64 = 0.002;
 /// reference (rtol 1e-10) to well under 1e-6 rad (tests/test_accuracy.py checks this).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.001;
 
+/// State components smaller in magnitude than this (SI units) are set to zero (keeping their
+/// sign) at the end of every control period, on every path alike.
+///
+/// Without it a state that decays towards rest (a long closed-loop run) ends up in subnormal
+/// floats, where every operation costs tens of times more (a step went from 0.2 µs to 4 µs).
+/// 1e-80 is far below any physical meaning (a tilt of 1e-80 rad) and far enough above the
+/// smallest normal float64 (2.2e-308) that the products of the dynamics of up to three such
+/// components (`m r l φ̇² sin φ`) and a constant stay normal; the same flush at the same
+/// point on the scalar and lane paths keeps them bit-identical.
+pub const FLUSH_BELOW: f64 = 1e-80;
+
+/// `value`, or a zero of its sign when `|value| < FLUSH_BELOW` (NaN is kept).
+#[inline(always)]
+pub fn flush_tiny(value: f64) -> f64 {
+    if value.abs() < FLUSH_BELOW {
+        0.0_f64.copysign(value)
+    } else {
+        value
+    }
+}
+
+/// [`flush_tiny`] on every component of a state.
+#[inline(always)]
+fn flush_state(state: State) -> State {
+    state.map(flush_tiny)
+}
+
 /// How one control period is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stepper {
@@ -49,8 +76,8 @@ impl Stepper {
     }
 
     /// Advances `state` from `t0` over one control period under the held `current` (A) and
-    /// the force of `impulse`, if any. Returns the new state and the mean force over the
-    /// period (N).
+    /// the force of `impulse`, if any. Returns the new state (tiny components flushed to zero:
+    /// see [`FLUSH_BELOW`]) and the mean force over the period (N).
     pub fn advance(
         &self,
         plant: &Plant,
@@ -61,7 +88,7 @@ impl Stepper {
     ) -> (State, f64) {
         let t1 = t0 + self.control_period;
         let Some(kick) = self.active_kick(t0, impulse) else {
-            return (self.integrate(plant, state, current, 0.0, self.control_period), 0.0);
+            return (flush_state(self.integrate(plant, state, current, 0.0, self.control_period)), 0.0);
         };
         let snap = SNAP_FRACTION * self.control_period;
         let inside = |t: f64| t > t0 + snap && t < t1 - snap;
@@ -85,7 +112,7 @@ impl Stepper {
         }
         // Divided by the span actually integrated, so that a period wholly inside the window
         // reports exactly the kick's force.
-        (s, impulse_sum / (t1 - t0))
+        (flush_state(s), impulse_sum / (t1 - t0))
     }
 
     /// The kick that acts during the period starting at `t0`, if any: then [`Stepper::advance`]
@@ -128,6 +155,11 @@ impl Stepper {
         let mut s = *state;
         for _ in 0..substeps {
             s = rk4_lanes(plants, &s, current, &force, h);
+        }
+        for component in s.iter_mut() {
+            for value in component.iter_mut() {
+                *value = flush_tiny(*value);
+            }
         }
         s
     }
@@ -228,6 +260,20 @@ mod tests {
         for i in 0..4 {
             assert!((whole[i] - b[i]).abs() < 1e-12 * b[i].abs().max(1.0), "{whole:?} vs {b:?}");
         }
+    }
+
+    #[test]
+    fn tiny_components_are_flushed_to_signed_zeros_at_the_end_of_a_period() {
+        let stepper = Stepper::default();
+        let plant = Plant::new(&KrangParams::default());
+        // Zero current: a state this close to rest only gets smaller components.
+        let (s, _) = stepper.advance(&plant, &[1e-310, -2e-300, 0.0, -0.0], 0.0, 0.0, None);
+        for v in s {
+            assert_eq!(v, 0.0);
+        }
+        assert_eq!(flush_tiny(-1e-81).to_bits(), (-0.0_f64).to_bits());
+        assert_eq!(flush_tiny(1e-79), 1e-79);
+        assert!(flush_tiny(f64::NAN).is_nan());
     }
 
     #[test]

@@ -67,7 +67,7 @@ pub struct RolloutResult {
     pub estimated: Vec<f64>,
     /// Applied current at the recorded steps: N × R.
     pub currents: Vec<f64>,
-    /// Whether each env fell (|φ| passed the limit or the state stopped being finite).
+    /// Whether each env fell (|φ| or |x| passed its limit, or the physics diverged).
     pub fell: Vec<bool>,
     /// The step at which it fell, or −1. A fallen env is held where it fell.
     pub fall_step: Vec<i64>,
@@ -254,6 +254,11 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
     let mut seen = vec![[0.0; 4]; n];
     let mut estimates = vec![[0.0; 4]; n];
     let mut arrays = StepArrays::zeros(n);
+    // Accumulated here and written once at the end: neighbouring groups share cache lines of
+    // the result arrays and may run on other threads.
+    let mut fell = vec![false; n];
+    let mut cost = vec![0.0; n];
+    let mut fall_step = vec![-1_i64; n];
     for k in 0..spec.steps {
         for j in 0..n {
             seen[j] = measured[j];
@@ -263,20 +268,24 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
                 estimates[j][0] = phi;
                 estimates[j][1] = phi_rate;
             }
-            commands[j] = if *out[j].fell { 0.0 } else { -dot(&gains[j], &estimates[j]) };
+            commands[j] = if fell[j] { 0.0 } else { -dot(&gains[j], &estimates[j]) };
         }
         batch.step(&commands, arrays.outputs())?;
         for (j, (record, slot)) in out.iter_mut().zip(batch.slots()).enumerate() {
             let mut applied = 0.0;
-            if !*record.fell {
-                measured[j] = slot.last().0;
+            if !fell[j] {
+                measured[j] = slot.observation(config);
                 held[j] = *slot.state();
                 applied = arrays.current[j];
-                *record.cost +=
-                    dt * (quadratic_state_cost(config, &held[j]) + config.reward.current_weight * applied * applied);
+                // A diverged period is not kept (the env holds its last state), and costs
+                // nothing, as it pays no reward: the cost stays finite.
+                if !arrays.diverged[j] {
+                    cost[j] += dt
+                        * (quadratic_state_cost(config, &held[j]) + config.reward.current_weight * applied * applied);
+                }
                 if arrays.terminated[j] {
-                    *record.fell = true;
-                    *record.fall_step = k as i64 + 1;
+                    fell[j] = true;
+                    fall_step[j] = k as i64 + 1;
                 }
             }
             if k % every == 0 {
@@ -290,6 +299,9 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
                 record.states[4 * r..4 * r + 4].copy_from_slice(&held[j]);
             }
         }
+    }
+    for (j, record) in out.iter_mut().enumerate() {
+        (*record.fell, *record.fall_step, *record.cost) = (fell[j], fall_step[j], cost[j]);
     }
     Ok(())
 }

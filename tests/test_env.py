@@ -202,7 +202,7 @@ def test_spaces(env_id):
     assert act_space == gym.spaces.Box(-limit, limit, (1,), np.float32)
     obs, info = env.reset(seed=1)
     assert obs.dtype == np.float32 and obs in obs_space
-    assert set(info) == {"state", "current", "force", "time"}
+    assert set(info) == {"state", "current", "force", "time", "diverged"}
     assert info["state"].dtype == np.float64 and info["state"].shape == (4,)
     assert info["current"] == 0.0 and info["force"] == 0.0 and info["time"] == 0.0
     obs, reward, terminated, truncated, info = env.step(act_space.sample())

@@ -93,7 +93,7 @@ def test_spaces_and_return_types_follow_sb3():
     assert np.all(env.action_space.high == 50.0)
     obs = env.reset()
     assert obs.shape == (3, 4) and obs.dtype == np.float32
-    assert len(env.reset_infos) == 3 and set(env.reset_infos[0]) == {"state", "current", "force", "time"}
+    assert len(env.reset_infos) == 3 and set(env.reset_infos[0]) == {"state", "current", "force", "time", "diverged"}
     obs, rewards, dones, infos = env.step(np.zeros((3, 1), np.float32))
     assert obs.shape == (3, 4) and obs.dtype == np.float32
     assert rewards.shape == (3,) and rewards.dtype == np.float32

@@ -14,7 +14,7 @@ from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
 from krang_env.registration import VARIANTS
 
 IDS = list(VARIANTS)
-INFO_KEYS = ("state", "current", "force", "time")
+INFO_KEYS = ("state", "current", "force", "time", "diverged")
 
 #: Task arguments that make episodes end by falls as well as by the step limit within a few
 #: hundred steps of random actions.
@@ -346,9 +346,9 @@ def check_infos(infos, n):
     for key in INFO_KEYS:
         mask = infos[f"_{key}"]
         assert mask.dtype == np.bool_ and mask.shape == (n,) and mask.all()
-        assert infos[key].dtype == np.float64
+        assert infos[key].dtype == (np.bool_ if key == "diverged" else np.float64)
     assert infos["state"].shape == (n, 4)
-    for key in ("current", "force", "time"):
+    for key in ("current", "force", "time", "diverged"):
         assert infos[key].shape == (n,)
 
 

@@ -73,8 +73,10 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     1. Termination: |phi| > `phi_limit` (0.5 rad ≈ 28.6° by default: past the report's
        largest recoverable tilt, 21.8°, section 4.7) — the body has fallen.
     2. Termination: |x| > `x_limit`, when one is set (none by default).
-    3. Termination: the state is no longer finite (possible only without saturation); the
-       env then keeps its last finite state.
+    3. Termination: the physics diverged — a state component is not finite or beyond 1e30
+       (SI units; possible only with a huge kick or current). The step then reports
+       `info["diverged"] = True` and reward 0, and the env keeps its last state within that
+       bound, so the observation (that state, measured) is a finite float32.
     4. Truncation: after 5000 steps (10 s at 2 ms), by `max_episode_steps` of the
        registration. It counts env steps (decisions), as in Gymnasium: a 10 s episode at
        `action_repeat=10` is `max_episode_steps=500`.
@@ -114,7 +116,8 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `reward_cost_scale`     | float              | 2500.0          | cost where the reward is 0: R·(50 A)² |
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
-    the step (N) and the `time` since the episode began (s).
+    the step (N), the `time` since the episode began (s) and `diverged` (True when the episode
+    ended because the physics diverged).
 
     ## Vectorized environment
 

@@ -23,16 +23,18 @@ def slot_seed(seed: Optional[int]) -> int:
     return native_seed(seeding.np_random(seed)[0])
 
 
-def slot_info(arrays: tuple[Any, Any, Any, Any], index: int) -> dict[str, Any]:
-    """Env ``index``'s info from the native ``(state, current, force, time)`` arrays: the true
-    ``state`` (float64 (4,), a copy), the applied ``current`` (A), the mean ``force`` over the
-    step (N) and the ``time`` since its episode began (s)."""
-    state, current, force, time = arrays
+def slot_info(arrays: tuple[Any, Any, Any, Any, Any], index: int) -> dict[str, Any]:
+    """Env ``index``'s info from the native ``(state, current, force, time, diverged)`` arrays:
+    the true ``state`` (float64 (4,), a copy), the applied ``current`` (A), the mean ``force``
+    over the step (N), the ``time`` since its episode began (s) and ``diverged`` (the episode
+    ended because the physics diverged)."""
+    state, current, force, time, diverged = arrays
     return {
         "state": state[index].copy(),
         "current": float(current[index]),
         "force": float(force[index]),
         "time": float(time[index]),
+        "diverged": bool(diverged[index]),
     }
 
 

@@ -17,7 +17,10 @@ from krang_env.envs.task import build_task_config, check_options, single_spaces
 #: short for a second thread to pay for its hand-off.
 ENVS_PER_THREAD = 4096
 
-_INFO_KEYS = ("state", "current", "force", "time")
+_INFO_KEYS = ("state", "current", "force", "time", "diverged")
+
+#: Gymnasium seeds the native core maps to native seeds itself; larger ones go through NumPy.
+_NATIVE_SEED_LIMIT = 2**64
 
 
 def default_num_threads(num_envs: int) -> int:
@@ -35,10 +38,19 @@ class KrangBalanceVectorEnv(VectorEnv):
     :class:`krang_env.envs.KrangBalanceEnv` (`action_repeat`, `reward_state_weights`, ...
     included). `max_episode_steps` counts env steps (decisions), not control periods.
 
-    `reset(seed=s)` seeds env i with s + i: env i then follows exactly the trajectory of
-    `KrangBalanceEnv` reset with seed s + i under the same actions. `infos` is a dict of
-    arrays (`state` (N, 4), `current`, `force`, `time`, each with its `_key` mask); under
-    SAME_STEP it also carries `final_obs` and `final_info` with their masks.
+    `reset(seed=s)` seeds env i with s + i, `reset(seed=[s0, s1, ...])` env i with s_i: env i
+    then follows exactly the trajectory of `KrangBalanceEnv` reset with that seed under the
+    same actions; `np_random_seed` is the tuple of each env's seed (as `SyncVectorEnv`'s).
+    `infos` is a dict of arrays (`state` (N, 4) float64, `current` (A), `force` (N), `time`
+    (s), `diverged` (bool: the episode ended because the physics diverged), each with its
+    `_key` mask); under SAME_STEP it also carries `final_obs` and `final_info` with their
+    masks.
+
+    `copy` (Gymnasium's vector-env argument): True (default) returns new arrays from every
+    `step`. False returns the same arrays every step — observations, rewards, terminations,
+    truncations and the info arrays and their masks — which the next step overwrites (the
+    masks are read-only): for loops that consume each step before the next, at no allocation
+    cost. Either way the arrays are written once, never zero-filled first.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50, "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -51,6 +63,7 @@ class KrangBalanceVectorEnv(VectorEnv):
         max_episode_steps: Optional[int] = None,
         autoreset_mode: Union[str, AutoresetMode] = AutoresetMode.NEXT_STEP,
         num_threads: Optional[int] = None,
+        copy: bool = True,
         **task: Any,
     ):
         if not isinstance(num_envs, (int, np.integer)) or isinstance(num_envs, bool) or num_envs < 1:
@@ -73,9 +86,15 @@ class KrangBalanceVectorEnv(VectorEnv):
         self.single_observation_space, self.single_action_space = single_spaces(self._config)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._all = np.ones(self.num_envs, dtype=bool)
-        self._all.flags.writeable = False
-        self._native_seeded = False
+        self.copy = bool(copy)
+        self._masks = {}
+        if not self.copy:
+            for key in _INFO_KEYS:
+                mask = np.ones(self.num_envs, dtype=bool)
+                mask.flags.writeable = False
+                self._masks[key] = mask
+        # The Gymnasium seed of each env's last seeding; None before any.
+        self._env_seeds: Optional[np.ndarray] = None
 
     @property
     def task_config(self):
@@ -92,20 +111,56 @@ class KrangBalanceVectorEnv(VectorEnv):
         """The native batch (for the SB3 adapter and the evaluation tools)."""
         return self._batch
 
-    def _native_seeds(self, seed: Union[int, list, None], mask: Optional[np.ndarray]) -> list[tuple[int, int]]:
-        """`(index, native seed)` for each env that `seed` reseeds (checked before any change)."""
-        indices = range(self.num_envs) if mask is None else np.flatnonzero(mask).tolist()
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """The Gymnasium seed each env was last seeded with, one per env (as
+        ``SyncVectorEnv.np_random_seed``). Envs never seeded are seeded here with random seeds,
+        as Gymnasium's ``Env.np_random_seed`` does, and the next ``reset(seed=None)`` keeps them;
+        each seed reproduces its env."""
+        if self._env_seeds is None:
+            self._apply_seeds(self._gymnasium_seeds(None), None)
+        return tuple(int(s) for s in self._env_seeds)
+
+    def _gymnasium_seeds(self, seed: Union[int, list, None]) -> Optional[np.ndarray]:
+        """Each env's Gymnasium seed for ``reset(seed=seed)`` (uint64, or object for seeds of
+        64 bits and more), or None when nothing is reseeded; checked before any change."""
+        n = self.num_envs
         if seed is None:
-            if self._native_seeded:
-                return []
-            seeds: list = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        elif isinstance(seed, (list, tuple)) and len(seed) == self.num_envs:
-            seeds = list(seed)
+            if self._env_seeds is not None:
+                return None
+            # Fresh entropy, as `np_random(None)` would give; drawn as seeds so that each env's
+            # stream can be reproduced from `np_random_seed`.
+            return np.random.default_rng().integers(0, 2**63, size=n, dtype=np.uint64)
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seed = int(seed)
+            if seed < 0:
+                raise ValueError(f"seed must be None, an int >= 0 or a list of {n} ints >= 0, got {seed!r}")
+            if seed + n <= _NATIVE_SEED_LIMIT:
+                return np.arange(n, dtype=np.uint64) + np.uint64(seed)
+            return np.arange(n, dtype=object) + seed
+        if isinstance(seed, (list, tuple)) and len(seed) == n:
+            if all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0 for s in seed):
+                seeds = [int(s) for s in seed]
+                return np.array(seeds, dtype=np.uint64 if max(seeds) < _NATIVE_SEED_LIMIT else object)
+        raise ValueError(f"seed must be None, an int >= 0 or a list of {n} ints >= 0, got {seed!r}")
+
+    def _apply_seeds(self, seeds: np.ndarray, mask: Optional[np.ndarray]) -> None:
+        """Seeds the native generators of the masked envs (all when `mask` is None) from their
+        Gymnasium seeds, in Rust; seeds of 64 bits and more go through NumPy."""
+        selected = np.ones(self.num_envs, dtype=bool) if mask is None else mask
+        if seeds.dtype == object:
+            large = selected & np.array([s >= _NATIVE_SEED_LIMIT for s in seeds])
+            self._batch.seed([(int(i), slot_seed(int(seeds[i]))) for i in np.flatnonzero(large)])
+            selected_small = selected & ~large
+            small = np.array([s if s < _NATIVE_SEED_LIMIT else 0 for s in seeds], dtype=np.uint64)
+            self._batch.seed_gymnasium(small, mask=selected_small)
         else:
-            raise ValueError(f"seed must be None, an int or a list of {self.num_envs} ints, got {seed!r}")
-        return [(i, slot_seed(seeds[i])) for i in indices]
+            self._batch.seed_gymnasium(seeds, mask=mask)
+        if self._env_seeds is None:
+            self._env_seeds = np.zeros(self.num_envs, dtype=np.uint64)
+        if seeds.dtype == object and self._env_seeds.dtype != object:
+            self._env_seeds = self._env_seeds.astype(object)
+        self._env_seeds[selected] = seeds[selected]
 
     def reset(self, *, seed: Union[int, list, None] = None, options: Optional[dict[str, Any]] = None):
         native = check_options(options, num_envs=self.num_envs)
@@ -117,17 +172,16 @@ class KrangBalanceVectorEnv(VectorEnv):
             if not mask.any():
                 raise ValueError("options['reset_mask'] must select at least one env")
             native["mask"] = mask.tolist()
-        seeds = self._native_seeds(seed, mask)
+        seeds = self._gymnasium_seeds(seed)
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
-        if seeds:
-            self._batch.seed(seeds)
-            self._native_seeded = True
+        if seeds is not None:
+            self._apply_seeds(seeds, mask)
         obs, info = self._batch.reset(**native)
         # As SyncVectorEnv: after a masked reset only the reset envs report an info.
         return obs, self._infos(info, mask)
 
     def step(self, actions):
-        obs, rewards, terminated, truncated, info, final = self._batch.step(actions)
+        obs, rewards, terminated, truncated, info, final = self._batch.step(actions, copy=self.copy)
         infos = self._infos(info)
         if final is not None:
             mask, final_obs, final_info = final
@@ -139,11 +193,17 @@ class KrangBalanceVectorEnv(VectorEnv):
         return obs, rewards, terminated, truncated, infos
 
     def _infos(self, arrays, mask: Optional[np.ndarray] = None) -> dict[str, Any]:
-        mask = self._all if mask is None else mask
+        """The info dict of the native info arrays: each key with its own `_key` mask, a new
+        array on every call (the persistent read-only masks under `copy=False`)."""
         infos: dict[str, Any] = {}
         for key, value in zip(_INFO_KEYS, arrays):
             infos[key] = value
-            infos[f"_{key}"] = mask
+            if mask is not None:
+                infos[f"_{key}"] = mask.copy()
+            elif self._masks:
+                infos[f"_{key}"] = self._masks[key]
+            else:
+                infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
         return infos
 
     def render(self):

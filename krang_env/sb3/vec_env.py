@@ -34,7 +34,7 @@ __all__ = ["KrangVecEnv"]
 _ENTRY_POINT = "krang_env.envs:KrangBalanceEnv"
 
 #: What one env reports besides its observation (the native info arrays, in this order).
-_INFO_KEYS = ("state", "current", "force", "time")
+_INFO_KEYS = ("state", "current", "force", "time", "diverged")
 
 #: Metadata of one env as seen through ``get_attr("metadata")`` (e.g. by ``VecVideoRecorder``).
 _ENV_METADATA = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -81,9 +81,10 @@ class KrangVecEnv(VecEnv):
       ended, and :attr:`reset_infos` ``[i]`` the new episode's info.
     * ``infos[i]`` holds ``state`` (the true state of the step, float64 (4,), SI units),
       ``current`` (the applied current, A), ``force`` (the mean external force over the step,
-      N), ``time`` (time since the episode began, s) -- for an env that was just reset, those
-      of the step that ended its episode, as ``DummyVecEnv`` reports them -- and
-      ``TimeLimit.truncated`` (truncated and not terminated).
+      N), ``time`` (time since the episode began, s), ``diverged`` (the episode ended because
+      the physics diverged: reward 0, the last state within bounds reported) -- for an env
+      that was just reset, those of the step that ended its episode, as ``DummyVecEnv``
+      reports them -- and ``TimeLimit.truncated`` (truncated and not terminated).
     * Actions must have shape (N,) or (N, 1) and be finite; otherwise :meth:`step_async`
       raises ``ValueError`` and no env moves.
 
@@ -197,8 +198,8 @@ class KrangVecEnv(VecEnv):
         actions, self._actions = self._actions, None
         obs, rewards, terminated, truncated, info, final = self._batch.step(actions)
         dones = terminated | truncated
-        state, current, force, time = info
-        current, force, time = current.tolist(), force.tolist(), time.tolist()
+        state, current, force, time, diverged = info
+        current, force, time, diverged = current.tolist(), force.tolist(), time.tolist(), diverged.tolist()
         time_limit = (truncated & ~terminated).tolist()
         infos: list[dict[str, Any]] = [
             {
@@ -206,6 +207,7 @@ class KrangVecEnv(VecEnv):
                 "current": current[i],
                 "force": force[i],
                 "time": time[i],
+                "diverged": diverged[i],
                 "TimeLimit.truncated": time_limit[i],
             }
             for i in range(self.num_envs)

@@ -3,7 +3,10 @@
 //! Each env owns its random generator, so a batch's trajectories are the same whatever the
 //! thread count, and env `i` of a batch is bit-identical to a batch of one seeded the same.
 
+use std::mem::MaybeUninit;
+
 use super::config::EnvConfig;
+use super::gymnasium_seed;
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
 use crate::dynamics::{Plant, State};
@@ -21,6 +24,9 @@ pub struct Batch {
     slots: Vec<EnvSlot>,
     /// The plant constants of each chunk of [`LANES`] envs, as the lane kernel reads them.
     plant_caches: Vec<PlantCache>,
+    /// The config's nominal plant in every lane: what a chunk whose envs all have the nominal
+    /// plant reads instead of its cache, so that the common case reads one copy from L1.
+    nominal_plants: PlantLanes<LANES>,
     autoreset: AutoresetMode,
     pool: Option<rayon::ThreadPool>,
 }
@@ -46,9 +52,10 @@ impl Batch {
             None
         };
         let slots = (0..num_envs as u64).map(EnvSlot::new).collect();
-        let cache = PlantCache { plants: PlantLanes::splat(&Plant::new(&config.params)), versions: [None; LANES] };
+        let nominal_plants = PlantLanes::splat(&Plant::new(&config.params));
+        let cache = PlantCache { plants: nominal_plants, versions: [None; LANES] };
         let plant_caches = vec![cache; num_envs.div_ceil(LANES)];
-        Ok(Batch { config, slots, plant_caches, autoreset, pool })
+        Ok(Batch { config, slots, plant_caches, nominal_plants, autoreset, pool })
     }
 
     /// Number of envs.
@@ -88,6 +95,22 @@ impl Batch {
         Ok(())
     }
 
+    /// Reseeds env `i` where `mask` is true (every env when `None`) as the single env reset
+    /// with the Gymnasium seed `seeds[i]` seeds its own (see [`gymnasium_seed`]); lengths are
+    /// checked before any change.
+    pub fn seed_gymnasium(&mut self, seeds: &[u64], mask: Option<&[bool]>) -> Result<()> {
+        self.check_len("seed", seeds.len())?;
+        if let Some(mask) = mask {
+            self.check_len("reset_mask", mask.len())?;
+        }
+        for (i, (slot, seed)) in self.slots.iter_mut().zip(seeds).enumerate() {
+            if mask.is_none_or(|m| m[i]) {
+                slot.seed(gymnasium_seed::native_seed(*seed));
+            }
+        }
+        Ok(())
+    }
+
     /// Resets the envs where `mask` is true (all when `None`) with `overrides` (one for all
     /// envs, or one per env) and returns every env's current observation and info: the new
     /// ones where reset, the last ones elsewhere.
@@ -102,7 +125,7 @@ impl Batch {
                 if mask.is_none_or(|m| m[i]) {
                     slot.reset(config, &overrides[i.min(overrides.len() - 1)])
                 } else {
-                    *slot.last()
+                    slot.last(config)
                 }
             })
             .collect())
@@ -115,7 +138,7 @@ impl Batch {
     pub fn step(&mut self, commands: &[f64], out: StepOutputs<'_>) -> Result<usize> {
         self.check_commands(commands)?;
         self.check_len("outputs", out.len())?;
-        let task = Task { config: &self.config, mode: self.autoreset };
+        let task = Task { config: &self.config, mode: self.autoreset, nominal_plants: &self.nominal_plants };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
         let caches = &mut self.plant_caches;
@@ -182,34 +205,59 @@ pub fn check_reset(num_envs: usize, mask: Option<&[bool]>, overrides: &[ResetOve
 }
 
 /// Where a batch step writes its results: one entry, or one row of 4, per env.
+///
+/// The buffers may start uninitialised (a fresh NumPy array, to spare zero-filling what the
+/// step overwrites anyway): [`Batch::step`] writes every entry of every buffer, and only ever
+/// writes initialised values, which is why the fields are private.
 pub struct StepOutputs<'a> {
-    /// Measured states as float32, N × 4.
-    pub observation: &'a mut [f32],
-    /// Rewards, N.
-    pub reward: &'a mut [f64],
-    /// Terminations, N.
-    pub terminated: &'a mut [bool],
-    /// Truncations, N.
-    pub truncated: &'a mut [bool],
-    /// True states, N × 4.
-    pub state: &'a mut [f64],
-    /// Applied currents, A, N.
-    pub current: &'a mut [f64],
-    /// Mean forces, N, N.
-    pub force: &'a mut [f64],
-    /// Episode times, s, N.
-    pub time: &'a mut [f64],
+    observation: &'a mut [MaybeUninit<f32>],
+    reward: &'a mut [MaybeUninit<f64>],
+    terminated: &'a mut [MaybeUninit<bool>],
+    truncated: &'a mut [MaybeUninit<bool>],
+    state: &'a mut [MaybeUninit<f64>],
+    current: &'a mut [MaybeUninit<f64>],
+    force: &'a mut [MaybeUninit<f64>],
+    time: &'a mut [MaybeUninit<f64>],
+    diverged: &'a mut [MaybeUninit<bool>],
 }
 
+/// The buffers of a [`StepOutputs`], in its field order: measured states as float32 (N × 4,
+/// row-major), rewards, terminations, truncations, true states (N × 4), applied currents (A),
+/// mean forces (N), episode times (s) and divergences, one entry per env otherwise.
+pub type StepBuffers<'a> = (
+    &'a mut [MaybeUninit<f32>],
+    &'a mut [MaybeUninit<f64>],
+    &'a mut [MaybeUninit<bool>],
+    &'a mut [MaybeUninit<bool>],
+    &'a mut [MaybeUninit<f64>],
+    &'a mut [MaybeUninit<f64>],
+    &'a mut [MaybeUninit<f64>],
+    &'a mut [MaybeUninit<f64>],
+    &'a mut [MaybeUninit<bool>],
+);
+
 impl<'a> StepOutputs<'a> {
+    /// Outputs over possibly uninitialised buffers.
+    pub fn new(buffers: StepBuffers<'a>) -> Self {
+        let (observation, reward, terminated, truncated, state, current, force, time, diverged) = buffers;
+        StepOutputs { observation, reward, terminated, truncated, state, current, force, time, diverged }
+    }
+
     /// Number of envs the buffers hold, or `usize::MAX` when their sizes disagree (so that
     /// [`Batch::step`]'s length check refuses them).
     fn len(&self) -> usize {
         let n = self.reward.len();
         let rows_ok = self.observation.len() == 4 * n && self.state.len() == 4 * n;
-        let ok = [self.terminated.len(), self.truncated.len(), self.current.len(), self.force.len(), self.time.len()]
-            .iter()
-            .all(|&len| len == n);
+        let ok = [
+            self.terminated.len(),
+            self.truncated.len(),
+            self.current.len(),
+            self.force.len(),
+            self.time.len(),
+            self.diverged.len(),
+        ]
+        .iter()
+        .all(|&len| len == n);
         if rows_ok && ok {
             n
         } else {
@@ -227,8 +275,9 @@ impl<'a> StepOutputs<'a> {
         let (current, current_r) = self.current.split_at_mut(mid);
         let (force, force_r) = self.force.split_at_mut(mid);
         let (time, time_r) = self.time.split_at_mut(mid);
+        let (diverged, diverged_r) = self.diverged.split_at_mut(mid);
         (
-            StepOutputs { observation, reward, terminated, truncated, state, current, force, time },
+            StepOutputs { observation, reward, terminated, truncated, state, current, force, time, diverged },
             StepOutputs {
                 observation: observation_r,
                 reward: reward_r,
@@ -238,6 +287,7 @@ impl<'a> StepOutputs<'a> {
                 current: current_r,
                 force: force_r,
                 time: time_r,
+                diverged: diverged_r,
             },
         )
     }
@@ -246,15 +296,18 @@ impl<'a> StepOutputs<'a> {
     fn write(&mut self, i: usize, step: &EnvStep) {
         for (j, v) in step.observation.iter().enumerate() {
             // The plant runs in float64; observations are float32 by the Gymnasium convention.
-            self.observation[4 * i + j] = *v as f32;
+            self.observation[4 * i + j].write(*v as f32);
         }
-        self.state[4 * i..4 * i + 4].copy_from_slice(&step.info.state);
-        self.reward[i] = step.reward;
-        self.terminated[i] = step.terminated;
-        self.truncated[i] = step.truncated;
-        self.current[i] = step.info.current;
-        self.force[i] = step.info.force;
-        self.time[i] = step.info.time;
+        for (j, v) in step.info.state.iter().enumerate() {
+            self.state[4 * i + j].write(*v);
+        }
+        self.reward[i].write(step.reward);
+        self.terminated[i].write(step.terminated);
+        self.truncated[i].write(step.truncated);
+        self.current[i].write(step.info.current);
+        self.force[i].write(step.info.force);
+        self.time[i].write(step.info.time);
+        self.diverged[i].write(step.info.diverged);
     }
 }
 
@@ -277,6 +330,15 @@ pub struct StepArrays {
     pub force: Vec<f64>,
     /// Episode times, s, N.
     pub time: Vec<f64>,
+    /// Divergences, N.
+    pub diverged: Vec<bool>,
+}
+
+/// `values` as a slice of possibly-uninitialised values, for [`StepOutputs`].
+fn as_uninit<T: Copy>(values: &mut [T]) -> &mut [MaybeUninit<T>] {
+    // SAFETY: `MaybeUninit<T>` has the layout of `T`, and the slice stays initialised because
+    // `StepOutputs`, the only user, writes nothing but initialised values through it.
+    unsafe { &mut *(values as *mut [T] as *mut [MaybeUninit<T>]) }
 }
 
 impl StepArrays {
@@ -291,21 +353,23 @@ impl StepArrays {
             current: vec![0.0; n],
             force: vec![0.0; n],
             time: vec![0.0; n],
+            diverged: vec![false; n],
         }
     }
 
     /// Borrowed views for [`Batch::step`].
     pub fn outputs(&mut self) -> StepOutputs<'_> {
-        StepOutputs {
-            observation: &mut self.observation,
-            reward: &mut self.reward,
-            terminated: &mut self.terminated,
-            truncated: &mut self.truncated,
-            state: &mut self.state,
-            current: &mut self.current,
-            force: &mut self.force,
-            time: &mut self.time,
-        }
+        StepOutputs::new((
+            as_uninit(&mut self.observation),
+            as_uninit(&mut self.reward),
+            as_uninit(&mut self.terminated),
+            as_uninit(&mut self.truncated),
+            as_uninit(&mut self.state),
+            as_uninit(&mut self.current),
+            as_uninit(&mut self.force),
+            as_uninit(&mut self.time),
+            as_uninit(&mut self.diverged),
+        ))
     }
 }
 
@@ -314,6 +378,7 @@ impl StepArrays {
 struct Task<'a> {
     config: &'a EnvConfig,
     mode: AutoresetMode,
+    nominal_plants: &'a PlantLanes<LANES>,
 }
 
 impl Task<'_> {
@@ -343,17 +408,38 @@ impl Task<'_> {
         }
         let mut out = out;
         let mut finals = 0;
-        for (c, ((chunk, cache), chunk_commands)) in
-            slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate()
-        {
-            finals += self.step_chunk(chunk, cache, chunk_commands, &mut out, c * LANES);
+        let mut chunks = slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate();
+        let mut next = chunks.next();
+        let mut begun = next.as_mut().map(|(c, ((chunk, _), _))| self.begin_chunk(chunk, &mut out, *c * LANES));
+        while let (Some((c, ((chunk, cache), chunk_commands))), Some(stepping)) = (next, begun) {
+            // The next chunk begins first: its envs' first cache misses of this step then
+            // overlap this chunk's physics instead of stalling the next chunk.
+            next = chunks.next();
+            begun = next.as_mut().map(|(c, ((chunk, _), _))| self.begin_chunk(chunk, &mut out, *c * LANES));
+            finals += self.step_chunk(chunk, cache, chunk_commands, &mut out, c * LANES, stepping);
         }
         finals
     }
 
-    /// Steps up to [`LANES`] envs through `action_repeat` control periods each: per period,
-    /// the envs on a kick-free period together through the lane kernel, the others (kicked
-    /// during this period) one by one; an env whose period terminates stops there.
+    /// Begins the step of up to [`LANES`] envs: an env reset instead of stepped (next-step
+    /// autoreset) writes its reset to `out`; returns which envs step.
+    #[inline(always)]
+    fn begin_chunk(self, chunk: &mut [EnvSlot], out: &mut StepOutputs<'_>, base: usize) -> [bool; LANES] {
+        let mut stepping = [false; LANES];
+        for (j, slot) in chunk.iter_mut().enumerate() {
+            match slot.begin_step(self.config, self.mode) {
+                Some(reset) => out.write(base + j, &reset),
+                None => stepping[j] = true,
+            }
+        }
+        stepping
+    }
+
+    /// Steps the `stepping` envs of a begun chunk through `action_repeat` control periods
+    /// each: per period, the envs on a kick-free period together through the lane kernel, the
+    /// others (kicked during this period) one by one; an env whose period terminates stops
+    /// there.
+    #[inline(always)]
     fn step_chunk(
         self,
         chunk: &mut [EnvSlot],
@@ -361,17 +447,11 @@ impl Task<'_> {
         commands: &[f64],
         out: &mut StepOutputs<'_>,
         base: usize,
+        stepping: [bool; LANES],
     ) -> usize {
         let config = self.config;
-        // Envs whose step runs control periods (not reset instead), and those still running.
-        let mut stepping = [false; LANES];
-        let mut running = [false; LANES];
-        for (j, slot) in chunk.iter_mut().enumerate() {
-            match slot.begin_step(config, self.mode) {
-                Some(reset) => out.write(base + j, &reset),
-                None => (stepping[j], running[j]) = (true, true),
-            }
-        }
+        // The envs still running.
+        let mut running = stepping;
         for _ in 0..config.action_repeat {
             if !running.iter().any(|&r| r) {
                 break;
@@ -416,20 +496,29 @@ impl Task<'_> {
             // integrated too and their results dropped.
             let mut states: LaneState<LANES> = [[0.0; LANES]; 4];
             let mut currents = [0.0; LANES];
+            let mut nominal = true;
             for (j, slot) in chunk.iter().enumerate() {
-                let (plant, version, state, current) = slot.lane_inputs(config, commands[j]);
-                if cache.versions[j] != Some(version) {
-                    cache.plants.set(j, plant);
-                    cache.versions[j] = Some(version);
-                }
+                let (state, current) = slot.lane_inputs(config, commands[j]);
                 for i in 0..4 {
                     states[i][j] = state[i];
                 }
                 if ready[j] {
                     currents[j] = current;
                 }
+                nominal &= slot.has_nominal_plant();
             }
-            let plants = &cache.plants;
+            let plants = if nominal {
+                self.nominal_plants
+            } else {
+                for (j, slot) in chunk.iter().enumerate() {
+                    let (plant, version) = slot.plant();
+                    if cache.versions[j] != Some(version) {
+                        cache.plants.set(j, plant);
+                        cache.versions[j] = Some(version);
+                    }
+                }
+                &cache.plants
+            };
             let next = advance_lanes(&config.stepper, plants, &states, &currents);
             for (j, slot) in chunk.iter_mut().enumerate() {
                 if ready[j] {
@@ -582,6 +671,30 @@ mod tests {
             "reward {} over {periods} periods",
             out.reward[0]
         );
+    }
+
+    #[test]
+    fn a_diverging_period_terminates_with_reward_zero_and_keeps_the_last_state() {
+        // Without saturation, 1e36 A drives the state past DIVERGENCE_BOUND and 1e300 A to
+        // infinities and NaN, all within one period; 10 A is an ordinary step.
+        let config = EnvConfig { kick: None, max_current: None, action_repeat: 3, ..EnvConfig::default() };
+        let mut batch = Batch::new(config, 3, AutoresetMode::SameStep, 1).unwrap();
+        batch.reset(None, &[ResetOverrides::default()]).unwrap();
+        let before: Vec<State> = batch.slots().iter().map(|s| *s.state()).collect();
+        let mut out = StepArrays::zeros(3);
+        batch.step(&[1e36, 1e300, 10.0], out.outputs()).unwrap();
+        assert_eq!(out.diverged, [false, false, false], "the new episodes have not diverged");
+        assert_eq!(out.terminated, [true, true, false]);
+        assert_eq!(out.reward[..2], [0.0, 0.0]);
+        assert!(out.reward[2] > 2.0);
+        for (i, state) in before.iter().enumerate().take(2) {
+            let (observation, info) = batch.slot(i).and_then(|s| s.final_transition()).copied().unwrap();
+            assert!(info.diverged);
+            assert_eq!(info.state, *state, "env {i} keeps its last state within bounds");
+            assert!(observation.iter().all(|v| (*v as f32).is_finite()));
+            assert!((info.time - 0.002).abs() < 1e-15, "env {i} stopped at the first period");
+        }
+        assert!(batch.slot(2).unwrap().final_transition().is_none());
     }
 
     #[test]

@@ -4,4 +4,5 @@
 
 pub mod batch;
 pub mod config;
+pub mod gymnasium_seed;
 pub mod slot;

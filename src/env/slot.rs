@@ -35,6 +35,24 @@ pub struct StepInfo {
     pub force: f64,
     /// Time since the episode started, s.
     pub time: f64,
+    /// The step ended the episode because the physics diverged (see [`diverged`]): the state
+    /// reported is the last one within bounds, and the step's reward is 0.
+    pub diverged: bool,
+}
+
+/// Largest magnitude a state component may reach, in SI units (rad, rad/s, m, m/s): beyond it
+/// the physics has diverged and the episode ends.
+///
+/// 1e30 is 30 orders of magnitude past anything the robot can do (so no real trajectory is
+/// ever cut short) and 8 orders below float32's largest finite value (3.4e38), so that the
+/// float32 observation of a state within the bound, noise and bias added, stays finite.
+pub const DIVERGENCE_BOUND: f64 = 1e30;
+
+/// Whether `state` has diverged: a component is NaN, infinite or beyond [`DIVERGENCE_BOUND`].
+#[inline(always)]
+pub fn diverged(state: &State) -> bool {
+    // Written so that NaN (which fails every comparison) counts as diverged.
+    !state.iter().all(|v| v.abs() <= DIVERGENCE_BOUND)
 }
 
 /// One env's transition.
@@ -44,7 +62,7 @@ pub struct EnvStep {
     pub observation: State,
     /// The reward of the transition.
     pub reward: f64,
-    /// The body fell, left the track or the state stopped being finite.
+    /// The body fell, left the track or the physics diverged.
     pub terminated: bool,
     /// The step limit was reached.
     pub truncated: bool,
@@ -66,6 +84,7 @@ pub enum AutoresetMode {
 
 /// The running totals of a step over its control periods.
 #[derive(Debug, Clone, Copy, Default)]
+#[repr(C)]
 struct PendingStep {
     /// Sum of the periods' rewards.
     reward: f64,
@@ -75,48 +94,65 @@ struct PendingStep {
     force: f64,
     /// The last period terminated the episode.
     terminated: bool,
+    /// The last period diverged (and so terminated the episode).
+    diverged: bool,
 }
 
 /// One environment.
+///
+/// `repr(C)`, aligned to a cache line, with everything a noise-free step reads or writes in
+/// its first two lines and the rest (the last noisy observation, the generator, the plant,
+/// the ending transition) after them: a batch steps thousands of these per call, so the cache
+/// lines a step touches per env bound its speed.
 #[derive(Debug, Clone)]
+#[repr(C, align(64))]
 pub struct EnvSlot {
-    rng: Xoshiro256PlusPlus,
-    /// The true plant of the current episode.
-    plant: Plant,
-    /// Bumped whenever `plant` changes, so that a batch can cache the plant's constants.
-    plant_version: u64,
     state: State,
-    impulse: Option<Impulse>,
-    /// Env steps (decisions) of the episode so far, for truncation.
-    steps: u64,
     /// Control periods of the episode so far, for the time.
     periods: u64,
-    /// What the step under way has accumulated over its control periods.
+    /// Env steps (decisions) of the episode so far, for truncation.
+    steps: u64,
+    /// What the current or last step accumulated over its control periods: with `state` and
+    /// `periods`, the last info handed out.
     pending: PendingStep,
     /// The episode ended on the last step; under next-step autoreset the next step resets.
     done: bool,
-    /// The last observation and info handed out, for batch resets that leave this env alone.
-    last: (State, StepInfo),
-    /// Under same-step autoreset, the last observation and info of the episode that the last
-    /// step ended (the step itself returned the new episode's first ones).
-    final_transition: Option<(State, StepInfo)>,
+    /// Under same-step autoreset, whether the last step ended an episode (then its last
+    /// observation and info are in `final_transition`).
+    has_final: bool,
+    /// The plant is the config's nominal one (no randomisation, no override), so that a batch
+    /// may use one shared copy of its constants.
+    nominal_plant: bool,
+    impulse: Option<Impulse>,
+    /// Bumped whenever `plant` changes, so that a batch can cache the plant's constants.
+    plant_version: u64,
+    /// The last observation handed out, kept only under measurement noise (without it the
+    /// observation is recomputed from the state: see [`EnvSlot::observation`]).
+    last_observation: State,
+    rng: Xoshiro256PlusPlus,
+    /// The true plant of the current episode.
+    plant: Box<Plant>,
+    /// See `has_final`.
+    final_transition: (State, StepInfo),
 }
 
 impl EnvSlot {
     /// A fresh env whose generator is seeded with `seed`; call [`EnvSlot::reset`] before use.
     pub fn new(seed: u64) -> Self {
         EnvSlot {
-            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
-            plant: Plant::new(&KrangParams::default()),
-            plant_version: 0,
             state: [0.0; 4],
-            impulse: None,
-            steps: 0,
             periods: 0,
-            pending: PendingStep::default(),
+            steps: 0,
+            plant_version: 0,
             done: true,
-            last: ([0.0; 4], StepInfo::default()),
-            final_transition: None,
+            has_final: false,
+            nominal_plant: false,
+            pending: PendingStep::default(),
+            impulse: None,
+            last_observation: [0.0; 4],
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            plant: Box::new(Plant::new(&KrangParams::default())),
+            final_transition: ([0.0; 4], StepInfo::default()),
         }
     }
 
@@ -140,15 +176,32 @@ impl EnvSlot {
         &self.state
     }
 
+    /// The last observation this env handed out.
+    pub fn observation(&self, config: &EnvConfig) -> State {
+        if noisy(config) {
+            self.last_observation
+        } else {
+            biased(config, self.state)
+        }
+    }
+
     /// The last observation and info this env handed out.
-    pub fn last(&self) -> &(State, StepInfo) {
-        &self.last
+    pub fn last(&self, config: &EnvConfig) -> (State, StepInfo) {
+        let PendingStep { current, force, diverged, .. } = self.pending;
+        let info = StepInfo { state: self.state, current, force, time: self.time(config), diverged };
+        (self.observation(config), info)
     }
 
     /// Under same-step autoreset: the ending observation and info, if the last step ended an
     /// episode.
     pub fn final_transition(&self) -> Option<&(State, StepInfo)> {
-        self.final_transition.as_ref()
+        self.has_final.then_some(&self.final_transition)
+    }
+
+    /// Whether the plant is the config's nominal one (see [`EnvSlot::lane_inputs`]).
+    #[inline(always)]
+    pub(crate) fn has_nominal_plant(&self) -> bool {
+        self.nominal_plant
     }
 
     /// Time since the episode started, s.
@@ -176,16 +229,17 @@ impl EnvSlot {
             *s = uniform(&mut self.rng, -half_width, half_width);
         }
         let drawn_kick = self.draw_kick(config);
-        self.plant = Plant::new(&overrides.params.unwrap_or(params));
+        *self.plant = Plant::new(&overrides.params.unwrap_or(params));
         self.plant_version = self.plant_version.wrapping_add(1);
+        self.nominal_plant = overrides.params.is_none() && config.param_ranges.is_empty();
         self.state = overrides.initial_state.unwrap_or(state);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
         self.steps = 0;
         self.periods = 0;
         self.done = false;
-        let info = StepInfo { state: self.state, current: 0.0, force: 0.0, time: 0.0 };
-        self.last = (self.measure(config, self.state), info);
-        self.last
+        self.pending = PendingStep::default();
+        self.last_observation = self.measure(config, self.state);
+        self.last(config)
     }
 
     fn draw_kick(&mut self, config: &EnvConfig) -> Option<Impulse> {
@@ -206,7 +260,7 @@ impl EnvSlot {
     /// and the step runs through [`EnvSlot::advance_period`] and [`EnvSlot::finish_step`].
     #[inline(always)]
     pub(crate) fn begin_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> Option<EnvStep> {
-        self.final_transition = None;
+        self.has_final = false;
         self.pending = PendingStep::default();
         if mode == AutoresetMode::NextStep && self.done {
             let (observation, info) = self.reset(config, &ResetOverrides::default());
@@ -222,11 +276,18 @@ impl EnvSlot {
         config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
     }
 
-    /// The plant (and its version: see `plant_version`), state and applied current of the
-    /// next control period under `command`.
+    /// The state and applied current of the next control period under `command`; the plant
+    /// is [`EnvSlot::plant`], or the config's nominal one where [`EnvSlot::has_nominal_plant`].
     #[inline(always)]
-    pub(crate) fn lane_inputs(&self, config: &EnvConfig, command: f64) -> (&Plant, u64, &State, f64) {
-        (&self.plant, self.plant_version, &self.state, saturate(command, config.max_current))
+    pub(crate) fn lane_inputs(&self, config: &EnvConfig, command: f64) -> (&State, f64) {
+        (&self.state, saturate(command, config.max_current))
+    }
+
+    /// The plant and its version (bumped whenever the plant changes, so that a batch can
+    /// cache its constants).
+    #[inline(always)]
+    pub(crate) fn plant(&self) -> (&Plant, u64) {
+        (&self.plant, self.plant_version)
     }
 
     /// Integrates one control period here (kick windows included) under `command`; returns
@@ -248,26 +309,29 @@ impl EnvSlot {
 
     /// The bookkeeping of one control period once the plant has moved (here, or lane by lane
     /// in the batch's kernel with the very operations [`control_step`] performs): keeps the
-    /// state, adds the period's reward and checks termination. Returns whether the step goes
-    /// on, i.e. the period did not terminate the episode.
+    /// state, adds the period's reward and checks the end conditions. Returns whether the step
+    /// goes on, i.e. the period did not terminate the episode.
     ///
-    /// A state that stops being finite (only possible without saturation and with an absurd
-    /// command) is not stored: the env keeps its last finite state and terminates, so that no
-    /// NaN reaches a user.
+    /// A state that has [`diverged`] (a huge kick or current without saturation) is not
+    /// stored: the env keeps its last state within bounds, the period's reward is 0 and the
+    /// episode terminates with `diverged` set, so that no NaN or infinity reaches a user.
     #[inline(always)]
     pub(crate) fn end_period(&mut self, config: &EnvConfig, transition: Transition) -> bool {
-        let finite = transition.state.iter().all(|v| v.is_finite());
+        let diverged = diverged(&transition.state);
         // Kept in a local (not re-read from `self`) to spare the hot batch loop the reloads.
-        let state = if finite { transition.state } else { self.state };
+        let state = if diverged { self.state } else { transition.state };
         self.state = state;
         self.periods += 1;
         let [phi, _, x, _] = state;
-        let terminated = !finite || phi.abs() > config.phi_limit || config.x_limit.is_some_and(|limit| x.abs() > limit);
+        let terminated =
+            diverged || phi.abs() > config.phi_limit || config.x_limit.is_some_and(|limit| x.abs() > limit);
         let pending = &mut self.pending;
-        pending.reward += config.reward.reward(&state, transition.current);
+        let reward = config.reward.reward(&state, transition.current);
+        pending.reward += if diverged { 0.0 } else { reward };
         pending.current = transition.current;
         pending.force = transition.force;
         pending.terminated = terminated;
+        pending.diverged = diverged;
         !terminated
     }
 
@@ -276,17 +340,20 @@ impl EnvSlot {
     /// ended (keeping the ending transition in [`EnvSlot::final_transition`]).
     #[inline(always)]
     pub(crate) fn finish_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> EnvStep {
-        let PendingStep { reward, current, force, terminated } = self.pending;
+        let PendingStep { reward, current, force, terminated, diverged } = self.pending;
         let state = self.state;
         self.steps += 1;
         let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
         self.done = terminated || truncated;
-        let info = StepInfo { state, current, force, time: self.time(config) };
+        let info = StepInfo { state, current, force, time: self.time(config), diverged };
         let observation = self.measure(config, state);
-        self.last = (observation, info);
+        if noisy(config) {
+            self.last_observation = observation;
+        }
         let mut result = EnvStep { observation, reward, terminated, truncated, info };
         if mode == AutoresetMode::SameStep && self.done {
-            self.final_transition = Some((observation, info));
+            self.has_final = true;
+            self.final_transition = (observation, info);
             let (observation, info) = self.reset(config, &ResetOverrides::default());
             result.observation = observation;
             result.info = info;
@@ -321,9 +388,21 @@ impl EnvSlot {
                 *m += std * z;
             }
         }
-        measured[0] += config.phi_bias;
-        measured
+        biased(config, measured)
     }
+}
+
+/// Whether the config measures with noise (then an observation must be stored, not recomputed).
+#[inline(always)]
+fn noisy(config: &EnvConfig) -> bool {
+    config.noise_std.iter().any(|&std| std > 0.0)
+}
+
+/// `state` with the bias on φ added: the whole measurement without noise.
+#[inline(always)]
+fn biased(config: &EnvConfig, mut state: State) -> State {
+    state[0] += config.phi_bias;
+    state
 }
 
 /// A uniform draw on `[low, high]`; a degenerate range still consumes one draw so that the

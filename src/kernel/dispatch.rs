@@ -65,13 +65,15 @@ mod tests {
             };
             let plant = Plant::new(&params);
             plants.set(l, &plant);
-            // Upright, fallen, beyond the reduction's range, and a stuck wheel.
+            // Upright, fallen, beyond the reduction's range, a stuck wheel, and states near
+            // and below the subnormal range (flushed to zero at the period's end).
             let s = [
                 [0.1 * f - 0.3, 0.5, 0.2, -0.4],
                 [2.5 + 1.0e3 * f, -3.0, 1.0, 2.0],
                 [3.0e6, 1.0, 0.0, 0.0],
                 [0.05, 0.0, 0.0, 0.0],
-            ][l % 4];
+                [1e-310, -3e-310, 2e-79, -1e-200],
+            ][l % 5];
             for i in 0..4 {
                 state[i][l] = s[i];
             }

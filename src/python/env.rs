@@ -1,8 +1,10 @@
 //! Bindings of the environment core: the task config and the batch of envs behind the single
 //! env, the Gymnasium vector env and the SB3 VecEnv.
 
+use std::mem::MaybeUninit;
+
 use numpy::ndarray::Array1;
-use numpy::{IntoPyArray, PyArray1, PyArray2};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyMapping, PyTuple};
@@ -11,7 +13,7 @@ use super::args::{type_name, Arg, Strict};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::PyKrangParams;
 use crate::dynamics::State;
-use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays};
+use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays, StepOutputs};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
 };
@@ -456,6 +458,69 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
 #[pyclass(name = "Batch", module = "krang_env._core")]
 pub struct PyBatch {
     inner: Batch,
+    /// The arrays that `step(copy=False)` writes into and returns, made on its first call.
+    buffers: Option<StepArraysPy>,
+}
+
+/// The NumPy arrays one step writes: `(obs, reward, terminated, truncated, (state, current,
+/// force, time, diverged))`.
+struct StepArraysPy {
+    observation: Py<PyArray2<f32>>,
+    reward: Py<PyArray1<f64>>,
+    terminated: Py<PyArray1<bool>>,
+    truncated: Py<PyArray1<bool>>,
+    state: Py<PyArray2<f64>>,
+    current: Py<PyArray1<f64>>,
+    force: Py<PyArray1<f64>>,
+    time: Py<PyArray1<f64>>,
+    diverged: Py<PyArray1<bool>>,
+}
+
+/// The buffer of a contiguous NumPy array as possibly-uninitialised values.
+///
+/// # Safety
+/// `array` must be C-contiguous and nothing else may access its buffer while the slice lives.
+unsafe fn uninit_slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    array: &'a Bound<'_, numpy::PyArray<T, D>>,
+) -> &'a mut [MaybeUninit<T>] {
+    // SAFETY: the caller guarantees contiguity and exclusive access; `MaybeUninit<T>` admits
+    // any bytes, so an uninitialised buffer is fine.
+    unsafe { std::slice::from_raw_parts_mut(array.data().cast::<MaybeUninit<T>>(), array.len()) }
+}
+
+impl StepArraysPy {
+    /// Fresh, uninitialised arrays for `n` envs: the step writes every entry.
+    fn empty(py: Python<'_>, n: usize) -> Self {
+        // SAFETY: `PyArray::new` makes C-contiguous arrays whose (uninitialised) entries are
+        // written by the step before anyone can read them.
+        unsafe {
+            StepArraysPy {
+                observation: PyArray2::new(py, [n, 4], false).unbind(),
+                reward: PyArray1::new(py, [n], false).unbind(),
+                terminated: PyArray1::new(py, [n], false).unbind(),
+                truncated: PyArray1::new(py, [n], false).unbind(),
+                state: PyArray2::new(py, [n, 4], false).unbind(),
+                current: PyArray1::new(py, [n], false).unbind(),
+                force: PyArray1::new(py, [n], false).unbind(),
+                time: PyArray1::new(py, [n], false).unbind(),
+                diverged: PyArray1::new(py, [n], false).unbind(),
+            }
+        }
+    }
+
+    fn clone_ref(&self, py: Python<'_>) -> Self {
+        StepArraysPy {
+            observation: self.observation.clone_ref(py),
+            reward: self.reward.clone_ref(py),
+            terminated: self.terminated.clone_ref(py),
+            truncated: self.truncated.clone_ref(py),
+            state: self.state.clone_ref(py),
+            current: self.current.clone_ref(py),
+            force: self.force.clone_ref(py),
+            time: self.time.clone_ref(py),
+            diverged: self.diverged.clone_ref(py),
+        }
+    }
 }
 
 fn observation_f32(observations: impl Iterator<Item = State>) -> Vec<f32> {
@@ -466,8 +531,13 @@ fn observation_f32(observations: impl Iterator<Item = State>) -> Vec<f32> {
 /// `(mask, final_obs, final_info_arrays)` of a same-step autoreset.
 type FinalArrays<'py> = (Bound<'py, PyArray1<bool>>, Bound<'py, PyArray2<f32>>, InfoArrays<'py>);
 
-type InfoArrays<'py> =
-    (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+type InfoArrays<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+);
 
 fn info_arrays<'py>(py: Python<'py>, infos: &[StepInfo]) -> PyResult<InfoArrays<'py>> {
     Ok((
@@ -475,6 +545,7 @@ fn info_arrays<'py>(py: Python<'py>, infos: &[StepInfo]) -> PyResult<InfoArrays<
         vector_out(py, infos.iter().map(|i| i.current).collect()),
         vector_out(py, infos.iter().map(|i| i.force).collect()),
         vector_out(py, infos.iter().map(|i| i.time).collect()),
+        bool_out(py, infos.iter().map(|i| i.diverged).collect()),
     ))
 }
 
@@ -484,6 +555,7 @@ fn info_dict<'py>(py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, PyDic
     dict.set_item("current", info.current)?;
     dict.set_item("force", info.force)?;
     dict.set_item("time", info.time)?;
+    dict.set_item("diverged", info.diverged)?;
     Ok(dict)
 }
 
@@ -497,7 +569,7 @@ impl PyBatch {
     #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=1))]
     fn new(config: PyRef<'_, PyTaskConfig>, num_envs: usize, autoreset: &str, num_threads: usize) -> PyResult<Self> {
         let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads)?;
-        Ok(PyBatch { inner: batch })
+        Ok(PyBatch { inner: batch, buffers: None })
     }
 
     /// Number of envs.
@@ -521,6 +593,24 @@ impl PyBatch {
     /// Reseeds the generator of each env index in `seeds` (a list of `(index, seed)`).
     fn seed(&mut self, seeds: Vec<(usize, u64)>) -> PyResult<()> {
         self.inner.seed(&seeds).map_err(PyErr::from)
+    }
+
+    /// Reseeds env ``i`` (where ``mask`` is true; all envs by default) as
+    /// ``KrangBalanceEnv.reset(seed=seeds[i])`` seeds its own: with the native seed that
+    /// Gymnasium's ``np_random(seeds[i])`` draws, computed here without Python.
+    /// ``seeds``: uint64 (N,), one Gymnasium seed per env.
+    #[pyo3(signature = (seeds, mask=None))]
+    fn seed_gymnasium(
+        &mut self,
+        seeds: numpy::PyReadonlyArray1<'_, u64>,
+        mask: Option<numpy::PyReadonlyArray1<'_, bool>>,
+    ) -> PyResult<()> {
+        let seeds = seeds.as_slice()?;
+        let mask = match &mask {
+            Some(m) => Some(m.as_slice()?),
+            None => None,
+        };
+        self.inner.seed_gymnasium(seeds, mask).map_err(PyErr::from)
     }
 
     /// Resets the masked envs (all by default); returns `(obs, (state, current, force, time))`
@@ -563,30 +653,50 @@ impl PyBatch {
 
     /// Steps all envs; returns `(obs, rewards, terminated, truncated, info_arrays, final)`,
     /// `final` being None or `(mask, final_obs, final_info_arrays)` under same-step autoreset.
-    fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
+    ///
+    /// ``copy=True``: fresh arrays. ``copy=False``: the same arrays on every call, which the
+    /// next step overwrites (they must not be read from another thread during a step).
+    #[pyo3(signature = (actions, copy=true))]
+    fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>, copy: bool) -> PyResult<Bound<'py, PyTuple>> {
         let n = self.inner.num_envs();
         let commands = self.commands(actions)?;
-        let inner = &mut self.inner;
-        let (out, finals) = py.detach(|| {
-            let mut out = StepArrays::zeros(n);
-            inner.step(&commands, out.outputs()).map(|finals| (out, finals))
-        })?;
-        let finals = if finals > 0 { Some(self.final_transitions(py)?) } else { None };
-        let infos = (
-            rows4_out(py, out.state)?,
-            vector_out(py, out.current),
-            vector_out(py, out.force),
-            vector_out(py, out.time),
+        let arrays = if copy {
+            StepArraysPy::empty(py, n)
+        } else {
+            self.buffers.get_or_insert_with(|| StepArraysPy::empty(py, n)).clone_ref(py)
+        };
+        let b = (
+            arrays.observation.bind(py),
+            arrays.reward.bind(py),
+            arrays.terminated.bind(py),
+            arrays.truncated.bind(py),
+            arrays.state.bind(py),
+            arrays.current.bind(py),
+            arrays.force.bind(py),
+            arrays.time.bind(py),
+            arrays.diverged.bind(py),
         );
-        (
-            rows4_out(py, out.observation)?,
-            vector_out(py, out.reward),
-            bool_out(py, out.terminated),
-            bool_out(py, out.truncated),
-            infos,
-            finals,
-        )
-            .into_pyobject(py)
+        // SAFETY: the arrays are C-contiguous (made by `PyArray::new`) and nothing else reads
+        // or writes them during the step: fresh ones are not shared yet, and the persistent
+        // ones of `copy=False` are documented as overwritten by the step.
+        let out = unsafe {
+            StepOutputs::new((
+                uninit_slice(b.0),
+                uninit_slice(b.1),
+                uninit_slice(b.2),
+                uninit_slice(b.3),
+                uninit_slice(b.4),
+                uninit_slice(b.5),
+                uninit_slice(b.6),
+                uninit_slice(b.7),
+                uninit_slice(b.8),
+            ))
+        };
+        let inner = &mut self.inner;
+        let finals = py.detach(|| inner.step(&commands, out))?;
+        let finals = if finals > 0 { Some(self.final_transitions(py)?) } else { None };
+        let infos = (b.4, b.5, b.6, b.7, b.8);
+        (b.0, b.1, b.2, b.3, infos, finals).into_pyobject(py)
     }
 
     /// Steps a batch of one: `(obs, reward, terminated, truncated, info)` like `Env.step`.
@@ -608,6 +718,7 @@ impl PyBatch {
             current: out.current[0],
             force: out.force[0],
             time: out.time[0],
+            diverged: out.diverged[0],
         };
         let observation = Array1::from_vec(out.observation).into_pyarray(py);
         (observation, out.reward[0], out.terminated[0], out.truncated[0], info_dict(py, &info)?).into_pyobject(py)
@@ -636,7 +747,7 @@ impl PyBatch {
 
     /// Last info of env `index` as a dict.
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        info_dict(py, &self.slot(index)?.last().1)
+        info_dict(py, &self.slot(index)?.last(self.inner.config()).1)
     }
 }
 
