@@ -12,7 +12,7 @@ use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
 use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
 use crate::integrate::Transition;
-use crate::kernel::dispatch::{advance_lanes, LANES};
+use crate::kernel::dispatch::{advance_lanes, prefetch, LANES};
 use crate::kernel::lanes::{LaneState, PlantLanes};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
@@ -408,6 +408,8 @@ impl Task<'_> {
         }
         let mut out = out;
         let mut finals = 0;
+        // Where the envs two chunks ahead start: they are prefetched while this chunk steps.
+        let ahead = slots.as_ptr_range();
         let mut chunks = slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate();
         let mut next = chunks.next();
         let mut begun = next.as_mut().map(|(c, ((chunk, _), _))| self.begin_chunk(chunk, &mut out, *c * LANES));
@@ -415,6 +417,15 @@ impl Task<'_> {
             // The next chunk begins first: its envs' first cache misses of this step then
             // overlap this chunk's physics instead of stalling the next chunk.
             next = chunks.next();
+            for j in 0..LANES {
+                // The two cache lines a step touches per env (see `EnvSlot`'s layout); past the
+                // batch's end the hint is dropped.
+                let slot = ahead.start.wrapping_add((c + 2) * LANES + j);
+                if slot < ahead.end {
+                    prefetch(slot);
+                    prefetch(slot.cast::<u8>().wrapping_add(64));
+                }
+            }
             begun = next.as_mut().map(|(c, ((chunk, _), _))| self.begin_chunk(chunk, &mut out, *c * LANES));
             finals += self.step_chunk(chunk, cache, chunk_commands, &mut out, c * LANES, stepping);
         }

@@ -1,7 +1,7 @@
 //! CPU dispatch of the lane kernel: one control period for [`LANES`] envs, compiled twice
 //! (the baseline x86-64 build and an AVX2 build) and chosen at run time. Kept apart from the
-//! integrator so that the only `unsafe` of the crate, and the reason it is sound, sit in one
-//! small file.
+//! integrator so that the `unsafe` of the kernels, and the reason it is sound, sit in one
+//! small file (with the prefetch hint the batch uses).
 
 use crate::integrate::Stepper;
 use crate::kernel::lanes::{LaneState, PlantLanes};
@@ -40,6 +40,23 @@ unsafe fn advance_lanes_avx2(
     current: &[f64; LANES],
 ) -> LaneState<LANES> {
     stepper.advance_lanes(plants, state, current)
+}
+
+/// Asks the CPU to start loading the cache line that holds `address` (a hint only: nothing
+/// is read into the program, and any address is fine, even one past a slice's end). The
+/// batch uses it to fetch the envs it steps a little ahead, so that their first touch in a
+/// step does not stall on memory; elsewhere than on x86-64 it does nothing.
+#[inline(always)]
+pub fn prefetch<T>(address: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // SAFETY: a prefetch never faults and never dereferences in the program's sense (any
+        // address is allowed), and it needs only SSE, which every x86-64 CPU has.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(address.cast()) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = address;
 }
 
 #[cfg(test)]
