@@ -30,7 +30,20 @@ def test_quick_benchmark_prints_every_row_with_finite_positive_numbers(capsys):
     timed = [r for r in report.rows if r.value is None]
     assert {r.label for r in timed} >= {
         LABELS[k]
-        for k in ("vector", "cartpole_vector", "numpy", "sync", "single", "cartpole_single", "rollout", "dummy_vecenv")
+        for k in (
+            "vector",
+            "vector_nocopy",
+            "reset",
+            "cartpole_vector",
+            "numpy",
+            "sync",
+            "single",
+            "cartpole_single",
+            "rollout",
+            "simulate",
+            "simulate_tiny",
+            "dummy_vecenv",
+        )
     }
     for row in timed:
         assert math.isfinite(row.rate) and row.rate > 0, row
@@ -42,7 +55,7 @@ def test_quick_benchmark_prints_every_row_with_finite_positive_numbers(capsys):
     added = float(re.match(r"(-?[\d.]+) MB", memory.value).group(1))
     assert math.isfinite(added) and added > 0
 
-    assert len(report.checks) == 8
+    assert len(report.checks) == 12
     for check in report.checks:
         assert check.status in {"PASS", "MISS", "N/A"}
         assert f"{check.status:4}  {check.name}" in out

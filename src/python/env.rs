@@ -480,6 +480,9 @@ struct StepArraysPy {
 ///
 /// # Safety
 /// `array` must be C-contiguous and nothing else may access its buffer while the slice lives.
+// The mutable slice is of the NumPy buffer, not of the Python object borrowed: its exclusivity
+// is the caller's contract above, as for `PyArray::as_slice_mut`.
+#[allow(clippy::mut_from_ref)]
 unsafe fn uninit_slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     array: &'a Bound<'_, numpy::PyArray<T, D>>,
 ) -> &'a mut [MaybeUninit<T>] {
