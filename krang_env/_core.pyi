@@ -52,6 +52,9 @@ __all__ = [
     "DEFAULT_MAX_CURRENT",
     "DEFAULT_PHI_LIMIT",
     "DEFAULT_INITIAL_TILT",
+    "MAX_NUM_ENVS",
+    "MAX_NUM_THREADS",
+    "MAX_CONTROL_PERIOD",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -79,6 +82,17 @@ report's largest recoverable tilt of 21.8 deg, section 4.7)."""
 DEFAULT_INITIAL_TILT: Final[float]
 """Default half-width of the uniform starting tilt of the environments, rad: 0.05."""
 
+MAX_NUM_ENVS: Final[int]
+"""Most envs of one :class:`Batch` (and filters of one :class:`KalmanBank`, envs of one
+:func:`rollout`): 2**24 = 16777216."""
+
+MAX_NUM_THREADS: Final[int]
+"""Most threads one :class:`Batch` step or :func:`rollout` may use: 256."""
+
+MAX_CONTROL_PERIOD: Final[float]
+"""Longest control period accepted, s: 1.0 (twice the longest period of the reproduced
+sampling study)."""
+
 # ----------------------------------------------------------------------------------------------
 # Parameters
 # ----------------------------------------------------------------------------------------------
@@ -88,9 +102,14 @@ class KrangParams:
     """Physical parameters of Krang, SI units; immutable.
 
     Defaults are the values of the report's MATLAB listing (section 4). Construct with keyword
-    overrides, e.g. ``KrangParams(body_mass=120.0)``. Every field must be finite; masses,
-    inertias, lengths, ``torque_per_amp`` and ``gear_ratio`` must be > 0; ``viscous_friction``,
-    ``gravity``, ``coulomb_kinetic`` and ``coulomb_static`` must be >= 0.
+    overrides, e.g. ``KrangParams(body_mass=120.0)``. Each field must lie in its range:
+    ``wheel_mass`` [1e-3, 1e4] kg, ``body_mass`` [1e-3, 1e5] kg, ``viscous_friction``
+    [0, 1e4] N s, ``body_inertia`` [1e-6, 1e5] kg m^2, ``gravity`` [0, 100] m/s^2,
+    ``com_height`` [1e-3, 100] m, ``torque_per_amp`` [1e-3, 1e3] N m/A, ``wheel_radius``
+    [1e-3, 10] m, ``wheel_inertia`` [1e-6, 1e4] kg m^2, ``rotor_inertia`` [1e-9, 1] kg m^2,
+    ``gear_ratio`` [1e-2, 1e4], ``coulomb_kinetic`` and ``coulomb_static`` [0, 10]: about
+    three orders of magnitude either side of the listing, within which the equations of
+    motion stay finite.
 
     Raises:
         ValueError: an unknown field name (the message names it and lists the valid ones), or
@@ -204,7 +223,8 @@ def dynamics(
     """Time derivative of the state (eq. 19 with the friction torque of section 3.2.1).
 
     Args:
-        state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), finite.
+        state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), within
+            ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
         current: motor current ``u``, A, finite; applied as given (no saturation here).
         force: external force ``F``, N, at the centre of mass along the body's normal, finite.
         params: the plant; ``None`` for the defaults.
@@ -217,8 +237,8 @@ def dynamics(
     Coulomb term of eq. 23 (the wheel counts as stuck for ``|xdot| <= 1e-4`` m/s).
 
     Raises:
-        ValueError: ``state`` of the wrong shape or non-finite, non-finite ``current`` or
-            ``force``.
+        ValueError: ``state`` of the wrong shape or beyond its limits, non-finite ``current``
+            or ``force``.
     """
 
 def energy(state: ArrayLike, params: KrangParams | None = None) -> float:
@@ -230,7 +250,9 @@ def energy(state: ArrayLike, params: KrangParams | None = None) -> float:
     Conserved by ``dynamics`` when ``b``, ``mu_k``, ``mu_s``, the current and the force are all 0.
 
     Raises:
-        ValueError: ``state`` of the wrong shape or non-finite.
+        ValueError: ``state`` of the wrong shape, non-finite or beyond the state limits
+            (``|phi| <= 2 pi`` rad, ``|phidot| <= 100`` rad/s, ``|x| <= 1e6`` m,
+            ``|xdot| <= 100`` m/s).
     """
 
 def linearize(params: KrangParams | None = None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -297,20 +319,23 @@ def simulate(
 
     Args:
         initial_state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4),
-            finite.
+            within ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
         duration: simulated time, s, finite and >= 0; rounded up to whole control periods
             (``n = ceil(duration / control_period)``).
         gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:
             ``u = 0`` (the uncontrolled body of section 4.1).
-        control_period: ``T_s``, s, finite and > 0; default :data:`DEFAULT_CONTROL_PERIOD`.
+        control_period: ``T_s``, s, in (0, :data:`MAX_CONTROL_PERIOD`]; default
+            :data:`DEFAULT_CONTROL_PERIOD`.
         max_current: current limit, A, finite and > 0; ``None``: no saturation; default
             :data:`DEFAULT_MAX_CURRENT`.
         impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
-            ``[start, start + duration)``, all finite, duration >= 0. Periods are split at the
+            ``[start, start + duration)``, all finite, ``|force| <= 1e5`` N, duration >= 0.
+            Periods are split at the
             window's edges, so a window off the control grid is applied exactly.
         params: the plant; ``None`` for the defaults.
-        max_substep: longest RK4 substep, s, finite and > 0. Each period (or piece of one) is
-            split into equal substeps no longer than this.
+        max_substep: longest RK4 substep, s, in (0, 0.01], at least
+            ``control_period / 1e6``. Each period (or piece of one) is split into equal
+            substeps no longer than this.
 
     Returns:
         The trajectory. The simulation never stops on a fall: the uncontrolled body swings
@@ -320,6 +345,8 @@ def simulate(
     Raises:
         ValueError: an argument out of range or of the wrong shape (the message names it), or
             ``impulse`` a tuple of the wrong length.
+        MemoryError: the trajectory's arrays could not be allocated.
+        KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
         TypeError: an argument of the wrong type (e.g. ``impulse`` not a tuple of numbers,
             ``params`` not a :class:`KrangParams`).
     """
@@ -441,7 +468,7 @@ class KalmanBank:
     env, for policies that estimate ``[phi, phidot]`` across a batch.
 
     Args:
-        num_filters: N, >= 1.
+        num_filters: N, 1 to :data:`MAX_NUM_ENVS`.
         sample_time: ``T_s``, s, finite and > 0.
         process_noise: ``Q``, (2, 2), symmetric positive semidefinite; default ``1e-3 I``.
         measurement_noise: ``R``, (2, 2), symmetric positive definite; default ``I``.
@@ -496,8 +523,10 @@ class TaskConfig:
 
     Args:
         params: nominal plant; ``None`` for the defaults.
-        control_period: ``T_s``, s, > 0 (default :data:`DEFAULT_CONTROL_PERIOD`).
-        max_substep: longest RK4 substep, s, > 0 (default :data:`DEFAULT_MAX_SUBSTEP`).
+        control_period: ``T_s``, s, in (0, :data:`MAX_CONTROL_PERIOD`] (default
+            :data:`DEFAULT_CONTROL_PERIOD`).
+        max_substep: longest RK4 substep, s, in (0, 0.01], at least ``control_period / 1e6``
+            (default :data:`DEFAULT_MAX_SUBSTEP`).
         max_current: current limit, A, > 0; ``None``: no saturation (default
             :data:`DEFAULT_MAX_CURRENT`).
         phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0 (default
@@ -506,23 +535,25 @@ class TaskConfig:
         max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
             never.
         action_repeat: control periods each env step holds the commanded current for, an int
-            >= 1. The step's reward is the sum over those periods; termination is checked
+            >= 1, with at most 1e6 RK4 substeps per env step in all. The step's reward is the sum over those periods; termination is checked
             after every period and the step stops at the first that terminates; kicks act as
             if the current were commanded every period; the observation is measured (and its
             noise drawn) once, at the end of the step.
         initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
-            rad/s, m, m/s), >= 0; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
+            rad/s, m, m/s), each in ``[0, limit]`` with the state limits ``(2 pi, 100, 1e6,
+            100)``; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
         noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
-            >= 0; ``None``: zeros (section 4.9).
-        phi_bias: constant error added to the measured ``phi``, rad (section 4.8.4).
+            each in ``[0, limit]`` (the same limits); ``None``: zeros (section 4.9).
+        phi_bias: constant error added to the measured ``phi``, rad, in ``[-pi, pi]`` (section
+            4.8.4).
         kick_probability: chance of a kick per episode, in [0, 1]; 0 disables kicks.
         kick_magnitude: uniform range ``(low, high)`` of the kick force magnitude, N,
-            ``0 <= low <= high``; the sign is drawn at random.
+            ``0 <= low <= high <= 1e5``; the sign is drawn at random.
         kick_start: uniform range ``(low, high)`` of the kick start time, s, ``0 <= low <= high``.
         kick_duration: kick length, s, >= 0.
         param_ranges: ``{field: (low, high)}``: the true value of a :class:`KrangParams` field
             is the nominal one times a factor drawn uniformly from ``[low, high]`` each episode,
-            ``0 < low <= high`` (section 4.8).
+            ``0 < low <= high``, the resulting values within the field's range (section 4.8).
         reward_state_weights: diagonal of ``Q`` (4,), >= 0; ``None``: ones.
         reward_current_weight: ``R``, per A^2, >= 0.
         reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
@@ -635,16 +666,18 @@ class Batch:
 
     Args:
         config: the shared task.
-        num_envs: number of envs, >= 1.
+        num_envs: number of envs, 1 to :data:`MAX_NUM_ENVS`.
         autoreset: what happens to an env whose episode ended, by the names of Gymnasium's
             ``AutoresetMode`` values: ``"NextStep"`` (the following step resets it and returns
             its first observation, reward 0), ``"SameStep"`` (the ending step also resets it;
             the ending observation and info come back in ``final``), ``"Disabled"`` (reset it
             yourself with a mask).
-        num_threads: threads a step may use, >= 1.
+        num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS`. A process forked
+            after a threaded step starts its own threads at its first step.
 
     Raises:
         ValueError: an invalid argument (the message names it).
+        MemoryError: the envs could not be allocated.
     """
 
     def __new__(
@@ -835,8 +868,11 @@ def rollout(
             measurement.
         seed: env ``i``'s generator is seeded with ``seed + i``.
         record_every: keep every ``record_every``-th step; must divide ``steps``.
-        num_threads: threads, >= 1; results do not depend on it.
+        num_threads: threads, 1 to :data:`MAX_NUM_THREADS`; results do not depend on it.
 
     Raises:
-        ValueError: an invalid argument (the message names it).
+        ValueError: an invalid argument (the message names it), e.g. more than
+            :data:`MAX_NUM_ENVS` envs or more than 50,000,000 steps.
+        MemoryError: the recorded arrays could not be allocated.
+        KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
     """

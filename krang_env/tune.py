@@ -68,7 +68,7 @@ from typing import Any, Callable, Optional, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from krang_env._core import DEFAULT_CONTROL_PERIOD, KrangParams
+from krang_env._core import DEFAULT_CONTROL_PERIOD, MAX_NUM_THREADS, KrangParams
 from krang_env.policies import GainPolicy, LQRPolicy
 from krang_env.rollouts import rollout
 
@@ -310,7 +310,7 @@ class Objective:
     seed: int
     episodes: int
     groups: Sequence[TuningGroup] = TUNING_GROUPS
-    num_threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    num_threads: int = field(default_factory=lambda: min(os.cpu_count() or 1, MAX_NUM_THREADS))
 
     def __post_init__(self) -> None:
         self.seeds = episode_seeds(self.seed, self.episodes, self.groups)

@@ -6,11 +6,36 @@
 //! pushes the body back (toward negative φ); a positive external force acts at the centre of
 //! mass along the body's normal `i`, which points toward +x when the body is upright.
 
+use crate::error::{KrangError, Result};
 use crate::kernel::sincos::sin_cos;
 use crate::params::KrangParams;
 
 /// The plant state `[φ, φ̇, x, ẋ]` (the report's `x1..x4`): rad, rad/s, m, m/s.
 pub type State = [f64; 4];
+
+/// Largest magnitude accepted per component of a given state (an initial state, a reset's
+/// fixed state, a state passed to the dynamics): a full turn of tilt, 100 rad/s of tilt rate
+/// (about 16 turns a second), 1000 km of travel and 100 m/s of wheel speed. Far beyond
+/// anything the robot reaches, and small enough that every term of eq. 19 stays finite (and a
+/// float32 observation of the state exact to its precision) for any accepted parameters.
+pub const STATE_LIMITS: State = [std::f64::consts::TAU, 100.0, 1e6, 100.0];
+
+/// Checks that `state` is finite and within [`STATE_LIMITS`]; the error names `name`.
+pub fn check_state(name: &str, state: &State) -> Result<()> {
+    let within = state.iter().zip(STATE_LIMITS).all(|(v, limit)| v.abs() <= limit);
+    if within {
+        Ok(())
+    } else {
+        let [a, b, c, d] = STATE_LIMITS;
+        Err(KrangError::invalid(
+            name,
+            format!(
+                "must be 4 finite numbers [phi, phidot, x, xdot] with |phi| <= {a} rad, |phidot| <= {b} rad/s, \
+                 |x| <= {c} m, |xdot| <= {d} m/s, got {state:?}"
+            ),
+        ))
+    }
+}
 
 /// Below this wheel speed (m/s) the wheel counts as stuck for Coulomb friction.
 ///
@@ -255,6 +280,51 @@ pub fn energy(params: &KrangParams, state: &State) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::impulse::MAX_KICK_FORCE;
+    use crate::params::strategies::accepted_params;
+    use proptest::prelude::*;
+
+    /// States anywhere within [`STATE_LIMITS`], corners included.
+    fn accepted_state() -> impl Strategy<Value = State> {
+        let component = |limit: f64| prop_oneof![Just(-limit), Just(limit), -limit..=limit];
+        (component(STATE_LIMITS[0]), component(STATE_LIMITS[1]), component(STATE_LIMITS[2]), component(STATE_LIMITS[3]))
+            .prop_map(|(a, b, c, d)| [a, b, c, d])
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// 4000 cases: any accepted plant, state, current up to 10 kA and kick force gives
+        /// finite accelerations and energy.
+        #[test]
+        fn dynamics_are_finite_over_the_accepted_ranges(
+            p in accepted_params(),
+            s in accepted_state(),
+            u in -1e4..=1e4_f64,
+            f in -MAX_KICK_FORCE..=MAX_KICK_FORCE,
+        ) {
+            prop_assert!(p.validate().is_ok());
+            let d = derivative(&p, &s, u, f);
+            prop_assert!(d.iter().all(|v| v.is_finite()), "{p:?} {s:?} {u} {f}: {d:?}");
+            prop_assert!(Plant::new(&p).derivative(&s, u, f) == d);
+            prop_assert!(energy(&p, &s).is_finite());
+        }
+    }
+
+    #[test]
+    fn states_beyond_the_limits_are_refused_by_name() {
+        assert!(check_state("state", &STATE_LIMITS).is_ok());
+        for i in 0..4 {
+            for bad in [STATE_LIMITS[i] * 1.01, f64::NAN, -f64::INFINITY] {
+                let mut s = [0.0; 4];
+                s[i] = bad;
+                match check_state("initial_state", &s) {
+                    Err(KrangError::InvalidArgument { name, .. }) => assert_eq!(name, "initial_state"),
+                    other => panic!("{s:?}: {other:?}"),
+                }
+            }
+        }
+    }
 
     /// Eq. 19 must satisfy eq. 13 and 16 to rounding: residuals relative to the largest term.
     const EQUATION_TOL: f64 = 1e-12;

@@ -32,6 +32,13 @@ pub enum KrangError {
     /// Something the core needs from the system (threads) could not be had.
     #[error("{0}")]
     Resource(String),
+    /// A buffer whose size the caller chose could not be allocated; the message names the
+    /// argument that sized it.
+    #[error("{0}")]
+    OutOfMemory(String),
+    /// A long call stopped early because its caller asked it to (Ctrl-C in Python).
+    #[error("interrupted")]
+    Interrupted,
 }
 
 impl KrangError {

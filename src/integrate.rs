@@ -17,6 +17,22 @@ pub const DEFAULT_CONTROL_PERIOD: f64 = 0.002;
 /// reference (rtol 1e-10) to well under 1e-6 rad (tests/test_accuracy.py checks this).
 pub const DEFAULT_MAX_SUBSTEP: f64 = 0.001;
 
+/// Longest control period accepted, s: twice the longest period of the reproduced sampling
+/// study (500 ms, `krang_env/reproduce/response.py`), already far past any period at which a
+/// held current can balance the body; beyond it the discretised model's unstable mode grows
+/// by so much per period that the discrete Riccati equation loses its accuracy.
+pub const MAX_CONTROL_PERIOD: f64 = 1.0;
+
+/// Most RK4 substeps one env step may take (control periods × substeps per period): about
+/// 50 ms of work per env at ≈ 50 ns a substep. It bounds every step loop by validated inputs,
+/// so that a `max_substep` tiny against the period is refused instead of never returning.
+pub const MAX_SUBSTEPS_PER_STEP: u64 = 1_000_000;
+
+/// Longest RK4 substep accepted, s: ten times the default. The body falls with a time constant
+/// of about 0.2 s and swings faster still; a longer fixed step no longer resolves that motion
+/// and can turn a finite state into an overflowing one within a period.
+pub const MAX_SUBSTEP: f64 = 0.01;
+
 /// How one control period is integrated.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Stepper {
@@ -38,14 +54,44 @@ impl Default for Stepper {
 const SNAP_FRACTION: f64 = 1e-9;
 
 impl Stepper {
-    /// Validates both durations: finite and > 0.
+    /// Validates both durations: the period in (0, [`MAX_CONTROL_PERIOD`]] s, the substep in
+    /// (0, [`MAX_SUBSTEP`]] s and at least `control_period / MAX_SUBSTEPS_PER_STEP`.
     pub fn new(control_period: f64, max_substep: f64) -> Result<Self> {
-        for (name, value) in [("control_period", control_period), ("max_substep", max_substep)] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(KrangError::invalid(name, format!("must be a finite number of seconds > 0, got {value}")));
-            }
+        if !(control_period.is_finite() && control_period > 0.0 && control_period <= MAX_CONTROL_PERIOD) {
+            return Err(KrangError::invalid(
+                "control_period",
+                format!("must be a number of seconds in (0, {MAX_CONTROL_PERIOD}], got {control_period:?}"),
+            ));
         }
-        Ok(Stepper { control_period, max_substep })
+        if !(max_substep > 0.0 && max_substep <= MAX_SUBSTEP) {
+            return Err(KrangError::invalid(
+                "max_substep",
+                format!("must be a number of seconds in (0, {MAX_SUBSTEP}], got {max_substep:?}"),
+            ));
+        }
+        let stepper = Stepper { control_period, max_substep };
+        if stepper.substeps_per_period() > MAX_SUBSTEPS_PER_STEP {
+            return Err(KrangError::invalid(
+                "max_substep",
+                format!(
+                    "must be >= control_period / {MAX_SUBSTEPS_PER_STEP} = {:e} s (at most {MAX_SUBSTEPS_PER_STEP} \
+                     RK4 substeps per control period), got {max_substep:?}",
+                    control_period / MAX_SUBSTEPS_PER_STEP as f64
+                ),
+            ));
+        }
+        Ok(stepper)
+    }
+
+    /// Number of RK4 substeps of a kick-free control period (saturating: a count above
+    /// [`MAX_SUBSTEPS_PER_STEP`] is all that matters to the checks that read it).
+    pub fn substeps_per_period(&self) -> u64 {
+        let count = ((self.control_period / self.max_substep) - 1e-9).ceil().max(1.0);
+        if count.is_finite() && count < u64::MAX as f64 {
+            count as u64
+        } else {
+            u64::MAX
+        }
     }
 
     /// Advances `state` from `t0` over one control period under the held `current` (A) and
@@ -234,5 +280,16 @@ mod tests {
     fn invalid_stepper_is_rejected() {
         assert!(Stepper::new(0.0, 0.001).is_err());
         assert!(Stepper::new(0.002, f64::NAN).is_err());
+        assert!(Stepper::new(MAX_CONTROL_PERIOD * 2.0, 0.001).is_err());
+        assert!(Stepper::new(1e300, 1e300).is_err());
+        for tiny in [1e-300, 0.002 / (MAX_SUBSTEPS_PER_STEP as f64 * 2.0)] {
+            match Stepper::new(0.002, tiny) {
+                Err(KrangError::InvalidArgument { name, .. }) => assert_eq!(name, "max_substep"),
+                other => panic!("{tiny}: {other:?}"),
+            }
+        }
+        let finest = Stepper::new(0.002, 0.002 / MAX_SUBSTEPS_PER_STEP as f64).unwrap();
+        assert_eq!(finest.substeps_per_period(), MAX_SUBSTEPS_PER_STEP);
+        assert_eq!(Stepper::default().substeps_per_period(), 2);
     }
 }

@@ -2,6 +2,8 @@
 
 use nalgebra::{Matrix2, Vector2};
 
+use crate::alloc::try_filled;
+use crate::env::config::check_env_count;
 use crate::error::{KrangError, Result};
 use crate::kalman::KalmanFilter;
 
@@ -26,18 +28,17 @@ pub struct KalmanBank {
 }
 
 impl KalmanBank {
-    /// `num_filters` (≥ 1) filters, each `KalmanFilter::new(sample_time, Q, R)`.
+    /// `num_filters` filters (1 to [`MAX_NUM_ENVS`](crate::env::config::MAX_NUM_ENVS), one per
+    /// env), each `KalmanFilter::new(sample_time, Q, R)`.
     pub fn new(
         num_filters: usize,
         sample_time: f64,
         process_noise: Matrix2<f64>,
         measurement_noise: Matrix2<f64>,
     ) -> Result<Self> {
-        if num_filters == 0 {
-            return Err(KrangError::invalid("num_filters", "must be an integer >= 1, got 0"));
-        }
+        check_env_count("num_filters", num_filters)?;
         let filter = KalmanFilter::new(sample_time, process_noise, measurement_noise)?;
-        Ok(KalmanBank { filters: vec![filter; num_filters] })
+        Ok(KalmanBank { filters: try_filled("num_filters", num_filters, filter)? })
     }
 
     /// Number of filters.
@@ -84,5 +85,11 @@ mod tests {
             assert_eq!(out[1], [1.0, 1.0], "a restarted filter returns the measurement");
         }
         assert!(bank.track(&[[0.0, 0.0]], &[false]).is_err());
+        for huge in [0, usize::MAX, 1 << 62] {
+            match KalmanBank::new(huge, 0.002, q, r) {
+                Err(KrangError::InvalidArgument { name, .. }) => assert_eq!(name, "num_filters"),
+                other => panic!("{huge}: {:?}", other.map(|b| b.len())),
+            }
+        }
     }
 }

@@ -4,7 +4,7 @@
 //! Every module is pure Rust; the Python bindings live in `python` alone (feature `python`,
 //! turned on by maturin), which only converts arguments and results.
 //!
-//! * [`params`] — the physical parameters and their defaults.
+//! * [`params`] — the physical parameters, their defaults and their accepted ranges.
 //! * [`dynamics`] — eq. 13/16/19: the state derivative, friction, energy.
 //! * [`linearize`] — the analytic linearisation about upright.
 //! * [`integrate`] — one zero-order-hold control period, cut at kick edges into RK4 substeps.
@@ -18,9 +18,12 @@
 //! * [`kalman_bank`] — one filter per env, for batched estimation.
 //! * [`env`](mod@env) — the reinforcement-learning environment core, single and batched.
 //! * [`rollout`] — batched closed-loop rollouts of linear feedback.
+//! * [`pool`] — the worker threads of a batch or rollout: a bounded count, fork-safe.
+//! * [`alloc`] — fallible allocation of buffers sized by a caller.
 
 #![warn(missing_docs)]
 
+pub mod alloc;
 pub mod control;
 pub mod dynamics;
 pub mod env;
@@ -32,6 +35,7 @@ pub mod kalman_bank;
 pub mod kernel;
 pub mod linearize;
 pub mod params;
+pub mod pool;
 pub mod rollout;
 pub mod saturation;
 pub mod simulate;

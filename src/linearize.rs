@@ -64,6 +64,24 @@ pub fn linearize(params: &KrangParams) -> LinearModel {
 mod tests {
     use super::*;
     use crate::dynamics::derivative;
+    use crate::params::strategies::accepted_params;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        /// 4000 cases: the linearisation of any accepted plant is finite, and upright is
+        /// unstable whenever there is gravity (a positive eigenvalue of the tilt dynamics:
+        /// `A[1][0] > 0`).
+        #[test]
+        fn linearisation_is_finite_over_the_accepted_ranges(p in accepted_params()) {
+            let lin = linearize(&p);
+            prop_assert!(lin.a.iter().chain(lin.b_current.iter()).chain(lin.b_force.iter()).all(|v| v.is_finite()), "{p:?}");
+            if p.gravity > 0.0 {
+                prop_assert!(lin.a[(1, 0)] > 0.0, "{p:?}: {}", lin.a);
+            }
+        }
+    }
 
     /// Central differences with step 1e-6 have truncation error ~1e-12 times the third
     /// derivative and rounding error ~1e-16/1e-6; 1e-7 relative leaves a wide margin.

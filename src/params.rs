@@ -42,29 +42,31 @@ pub struct KrangParams {
     pub coulomb_static: f64,
 }
 
-/// How a field may be constrained.
-#[derive(Clone, Copy)]
-enum Bound {
-    Positive,
-    NonNegative,
-}
-
-/// Every field, in declaration order, with its constraint. Lookup by name, validation and the
-/// Python keyword interface all walk this one table.
-const FIELDS: [(&str, Bound); 13] = [
-    ("wheel_mass", Bound::Positive),
-    ("body_mass", Bound::Positive),
-    ("viscous_friction", Bound::NonNegative),
-    ("body_inertia", Bound::Positive),
-    ("gravity", Bound::NonNegative),
-    ("com_height", Bound::Positive),
-    ("torque_per_amp", Bound::Positive),
-    ("wheel_radius", Bound::Positive),
-    ("wheel_inertia", Bound::Positive),
-    ("rotor_inertia", Bound::Positive),
-    ("gear_ratio", Bound::Positive),
-    ("coulomb_kinetic", Bound::NonNegative),
-    ("coulomb_static", Bound::NonNegative),
+/// Every field, in declaration order, with its accepted range `[low, high]` (inclusive).
+/// Lookup by name, validation and the Python keyword interface all walk this one table.
+///
+/// The ranges span about three orders of magnitude either side of the listing's values, from
+/// a toy robot to a vehicle, and end where the equations stop being computable: with every
+/// field inside them the mass-matrix determinant `Δ` keeps at least eight correct digits
+/// (its worst cancellation, `M / m`, is 1e-8) and no term of eq. 19 overflows for states
+/// within [`crate::dynamics::STATE_LIMITS`], so the dynamics and their linearisation are finite
+/// (the property tests in `dynamics.rs` and `linearize.rs` check this over the whole box).
+/// Gravity may be 0 (no gravity) and the friction coefficients 0 (frictionless); every other
+/// quantity must be positive, since a massless or inertia-free part makes eq. 19 singular.
+const FIELDS: [(&str, f64, f64); 13] = [
+    ("wheel_mass", 1e-3, 1e4),
+    ("body_mass", 1e-3, 1e5),
+    ("viscous_friction", 0.0, 1e4),
+    ("body_inertia", 1e-6, 1e5),
+    ("gravity", 0.0, 100.0),
+    ("com_height", 1e-3, 100.0),
+    ("torque_per_amp", 1e-3, 1e3),
+    ("wheel_radius", 1e-3, 10.0),
+    ("wheel_inertia", 1e-6, 1e4),
+    ("rotor_inertia", 1e-9, 1.0),
+    ("gear_ratio", 1e-2, 1e4),
+    ("coulomb_kinetic", 0.0, 10.0),
+    ("coulomb_static", 0.0, 10.0),
 ];
 
 /// `match name { "wheel_mass" => Ok(&self.wheel_mass), … }` for every field, borrowed with
@@ -114,25 +116,29 @@ impl Default for KrangParams {
 impl KrangParams {
     /// Names of all fields, in declaration order.
     pub fn field_names() -> impl Iterator<Item = &'static str> {
-        FIELDS.iter().map(|(name, _)| *name)
+        FIELDS.iter().map(|(name, _, _)| *name)
     }
 
-    /// Checks every field: finite; masses, inertias, lengths, torque constant and gear ratio
-    /// positive; friction coefficients and gravity non-negative.
+    /// The accepted range `[low, high]` of the field called `name` (see [`KrangParams::validate`]).
+    pub fn field_range(name: &str) -> Result<(f64, f64)> {
+        FIELDS
+            .iter()
+            .find(|(field, _, _)| *field == name)
+            .map(|(_, low, high)| (*low, *high))
+            .ok_or_else(|| unknown_field(name))
+    }
+
+    /// Checks every field against its range; the ranges (masses, inertias, lengths, torque
+    /// constant and gear ratio positive, gravity and friction coefficients possibly 0, none
+    /// extreme) are those within which the equations of motion stay finite.
     pub fn validate(&self) -> Result<()> {
-        for (name, bound) in FIELDS {
+        for (name, low, high) in FIELDS {
             let value = self.get(name)?;
-            let ok = value.is_finite()
-                && match bound {
-                    Bound::Positive => value > 0.0,
-                    Bound::NonNegative => value >= 0.0,
-                };
-            if !ok {
-                let range = match bound {
-                    Bound::Positive => "a finite number > 0",
-                    Bound::NonNegative => "a finite number >= 0",
-                };
-                return Err(KrangError::invalid(name, format!("must be {range}, got {value}")));
+            if !(low..=high).contains(&value) {
+                return Err(KrangError::invalid(
+                    name,
+                    format!("must be a number in [{low:e}, {high:e}], got {value:?}"),
+                ));
             }
         }
         Ok(())
@@ -187,6 +193,31 @@ fn unknown_field(name: &str) -> KrangError {
     KrangError::invalid("params", format!("unknown field {name:?}; valid fields: {}", valid.join(", ")))
 }
 
+/// Plants drawn from the whole accepted box, for property tests elsewhere in the crate.
+#[cfg(test)]
+pub(crate) mod strategies {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Where in its range a field lies: at either end (the corners are where the equations
+    /// are hardest) or log-uniformly in between (uniformly where the range starts at 0).
+    fn position() -> impl Strategy<Value = f64> {
+        prop_oneof![1 => Just(0.0), 1 => Just(1.0), 4 => 0.0..=1.0]
+    }
+
+    /// Any plant [`KrangParams::validate`] accepts.
+    pub fn accepted_params() -> impl Strategy<Value = KrangParams> {
+        proptest::collection::vec(position(), FIELDS.len()).prop_map(|positions| {
+            let mut p = KrangParams::default();
+            for ((name, low, high), u) in FIELDS.iter().zip(positions) {
+                let value = if *low > 0.0 { low * (high / low).powf(u) } else { high * u };
+                p.set(name, value.clamp(*low, *high)).unwrap();
+            }
+            p
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,5 +257,15 @@ mod tests {
         }
         assert!(KrangParams { body_mass: 0.0, ..KrangParams::default() }.validate().is_err());
         assert!(KrangParams { viscous_friction: 0.0, ..KrangParams::default() }.validate().is_ok());
+        for name in KrangParams::field_names() {
+            let (low, high) = KrangParams::field_range(name).unwrap();
+            let nominal = KrangParams::default().get(name).unwrap();
+            assert!(low <= nominal && nominal <= high, "{name}: the listing value is accepted");
+            for bad in [high * 1.5, 1e300, low - high.max(1.0) * 1e-3] {
+                let mut p = KrangParams::default();
+                p.set(name, bad).unwrap();
+                assert!(p.validate().is_err(), "{name} = {bad} is outside [{low}, {high}]");
+            }
+        }
     }
 }

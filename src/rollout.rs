@@ -4,19 +4,23 @@
 //! Each env is an [`EnvSlot`](crate::env::slot::EnvSlot) stepped exactly as the environments step it, so a rollout and
 //! an env driven by the same gains produce the same trajectory.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use nalgebra::Matrix2;
 use rayon::prelude::*;
 
-use crate::dynamics::State;
+use crate::alloc::{checked_product, try_filled};
+use crate::dynamics::{check_state, State};
 use crate::env::batch::{AutoresetMode, Batch, StepArrays};
-use crate::env::config::EnvConfig;
+use crate::env::config::{check_env_count, EnvConfig};
 use crate::env::slot::ResetOverrides;
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::kalman::KalmanFilter;
 use crate::kalman_bank::track;
 use crate::params::KrangParams;
-use crate::simulate::dot;
+use crate::pool::WorkerPool;
+use crate::simulate::{dot, MAX_SIMULATION_STEPS};
 
 /// Noise covariances of the Kalman filter on `[φ, φ̇]` (section 4.9.1, eq. 28).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -78,6 +82,10 @@ pub struct RolloutResult {
 /// Longest rollout accepted, in recorded values per batch: bounds memory at about 8 GB.
 pub const MAX_RECORDED_VALUES: usize = 1 << 30;
 
+/// Steps between two looks at the stop flag of [`rollout_interruptible`]: about a
+/// millisecond of work for a group of envs.
+const STOP_CHECK_STEPS: usize = 1024;
+
 /// A per-env argument holds one entry for all envs or one per env (or none, where allowed).
 fn check_per_env<T>(name: &str, values: &[T], n: usize) -> Result<()> {
     if values.len() > 1 && values.len() != n {
@@ -100,9 +108,7 @@ impl RolloutSpec {
             ));
         }
         let n = self.initial_states.len();
-        if n == 0 {
-            return Err(KrangError::invalid("initial_states", "must hold at least one state"));
-        }
+        check_env_count("initial_states", n)?;
         if self.gains.is_empty() {
             return Err(KrangError::invalid("gains", "must hold one gain vector, or one per env"));
         }
@@ -112,8 +118,8 @@ impl RolloutSpec {
         if self.gains.iter().flatten().any(|k| !k.is_finite()) {
             return Err(KrangError::invalid("gains", "must be finite"));
         }
-        if self.initial_states.iter().flatten().any(|s| !s.is_finite()) {
-            return Err(KrangError::invalid("initial_states", "must be finite"));
+        for state in &self.initial_states {
+            check_state("initial_states", state)?;
         }
         for p in &self.plant_params {
             p.validate()?;
@@ -121,8 +127,11 @@ impl RolloutSpec {
         for k in self.impulses.iter().flatten() {
             k.validate()?;
         }
-        if self.steps == 0 {
-            return Err(KrangError::invalid("steps", "must be an integer >= 1, got 0"));
+        if !(1..=MAX_SIMULATION_STEPS).contains(&self.steps) {
+            return Err(KrangError::invalid(
+                "steps",
+                format!("must be an integer in [1, {MAX_SIMULATION_STEPS}], got {}", self.steps),
+            ));
         }
         if self.record_every == 0 || self.steps % self.record_every != 0 {
             return Err(KrangError::invalid(
@@ -131,7 +140,7 @@ impl RolloutSpec {
             ));
         }
         let records = self.steps / self.record_every;
-        if n.saturating_mul(records + 1).saturating_mul(13) > MAX_RECORDED_VALUES {
+        if checked_product("steps", &[n, records + 1, 13]).map_or(true, |values| values > MAX_RECORDED_VALUES) {
             return Err(KrangError::invalid(
                 "steps",
                 "N × steps / record_every is too large to record; raise record_every",
@@ -144,24 +153,30 @@ impl RolloutSpec {
     }
 }
 
-/// Runs the rollouts on `num_threads` threads (≥ 1); results do not depend on the count.
+/// Runs the rollouts on `num_threads` threads (1 to
+/// [`MAX_NUM_THREADS`](crate::pool::MAX_NUM_THREADS)); results do not depend on the count.
 pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> {
+    rollout_interruptible(spec, num_threads, &AtomicBool::new(false))
+}
+
+/// [`rollout`], stopping with [`KrangError::Interrupted`] soon after `stop` becomes true (set
+/// from another thread: the Python binding sets it on Ctrl-C).
+pub fn rollout_interruptible(spec: &RolloutSpec, num_threads: usize, stop: &AtomicBool) -> Result<RolloutResult> {
     spec.validate()?;
-    if num_threads == 0 {
-        return Err(KrangError::invalid("num_threads", "must be an integer >= 1, got 0"));
-    }
+    let mut pool = WorkerPool::new(num_threads)?;
     let n = spec.initial_states.len();
     let records = spec.steps / spec.record_every;
+    // validate() bounded n × (records + 1) × 13, so these products cannot overflow.
     let mut result = RolloutResult {
         num_envs: n,
         records,
-        states: vec![0.0; n * (records + 1) * 4],
-        measured: vec![0.0; n * records * 4],
-        estimated: vec![0.0; n * records * 4],
-        currents: vec![0.0; n * records],
-        fell: vec![false; n],
-        fall_step: vec![-1; n],
-        cost: vec![0.0; n],
+        states: try_filled("steps", n * (records + 1) * 4, 0.0)?,
+        measured: try_filled("steps", n * records * 4, 0.0)?,
+        estimated: try_filled("steps", n * records * 4, 0.0)?,
+        currents: try_filled("steps", n * records, 0.0)?,
+        fell: try_filled("initial_states", n, false)?,
+        fall_step: try_filled("initial_states", n, -1)?,
+        cost: try_filled("initial_states", n, 0.0)?,
     };
     let records: Vec<EnvRecord> = result
         .states
@@ -191,15 +206,10 @@ pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> 
             group.push(record);
         }
     }
-    let run = |(first, group): (usize, Vec<EnvRecord>)| run_group(spec, first, group);
-    if num_threads == 1 {
-        groups.into_iter().try_for_each(run)?;
-    } else {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(num_threads)
-            .build()
-            .map_err(|e| KrangError::Resource(format!("could not start {num_threads} threads: {e}")))?;
-        pool.install(|| groups.into_par_iter().with_min_len(2).try_for_each(run))?;
+    let run = |(first, group): (usize, Vec<EnvRecord>)| run_group(spec, first, group, stop);
+    match pool.get()? {
+        None => groups.into_iter().try_for_each(run)?,
+        Some(pool) => pool.install(|| groups.into_par_iter().with_min_len(2).try_for_each(run))?,
     }
     Ok(result)
 }
@@ -219,7 +229,7 @@ struct EnvRecord<'a> {
 const GROUP: usize = 8;
 
 /// Rolls out envs `first..first + out.len()` as one batch.
-fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Result<()> {
+fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &AtomicBool) -> Result<()> {
     let n = out.len();
     // One entry serves every env; otherwise env i takes entry i (lengths were validated).
     let at = |len: usize, i: usize| i.min(len.saturating_sub(1));
@@ -255,6 +265,9 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>) -> Resul
     let mut estimates = vec![[0.0; 4]; n];
     let mut arrays = StepArrays::zeros(n);
     for k in 0..spec.steps {
+        if k % STOP_CHECK_STEPS == 0 && stop.load(Ordering::Relaxed) {
+            return Err(KrangError::Interrupted);
+        }
         for j in 0..n {
             seen[j] = measured[j];
             estimates[j] = seen[j];

@@ -1,7 +1,10 @@
 //! The one-shot closed-loop simulation of the report's MATLAB script (section 4): a state
 //! feedback `u = −K s` on the true state, a current limit and one impulse.
 
-use crate::dynamics::{Plant, State};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::alloc::try_with_capacity;
+use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Stepper};
@@ -10,6 +13,9 @@ use crate::params::KrangParams;
 /// Longest simulation accepted, in control periods: beyond this the arrays would not fit in
 /// memory anyway.
 pub const MAX_SIMULATION_STEPS: usize = 50_000_000;
+
+/// Control periods between two looks at the stop flag of [`simulate_interruptible`].
+const STOP_CHECK_STEPS: usize = 4096;
 
 /// What to simulate besides the initial state and duration.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,14 +51,25 @@ pub struct Trajectory {
 /// Simulates `duration` seconds (rounded up to whole control periods). Never terminates on a
 /// fall: the uncontrolled body of section 4.1 swings through full turns.
 pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> Result<Trajectory> {
+    simulate_interruptible(initial_state, duration, spec, &AtomicBool::new(false))
+}
+
+/// [`simulate`], stopping with [`KrangError::Interrupted`] soon after `stop` becomes true (set
+/// from another thread: the Python binding sets it on Ctrl-C).
+pub fn simulate_interruptible(
+    initial_state: &State,
+    duration: f64,
+    spec: &SimulationSpec,
+    stop: &AtomicBool,
+) -> Result<Trajectory> {
     spec.params.validate()?;
-    if !initial_state.iter().all(|v| v.is_finite()) {
-        return Err(KrangError::invalid("initial_state", "must be 4 finite numbers [phi, phidot, x, xdot]"));
-    }
+    // The stepper's fields are public: check them as Stepper::new does.
+    Stepper::new(spec.stepper.control_period, spec.stepper.max_substep)?;
+    check_state("initial_state", initial_state)?;
     if !(duration.is_finite() && duration >= 0.0) {
         return Err(KrangError::invalid(
             "duration",
-            format!("must be a finite number of seconds >= 0, got {duration}"),
+            format!("must be a finite number of seconds >= 0, got {duration:?}"),
         ));
     }
     if let Some(gains) = &spec.gains {
@@ -64,7 +81,7 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
         if !(limit.is_finite() && limit > 0.0) {
             return Err(KrangError::invalid(
                 "max_current",
-                format!("must be a finite current > 0 A or None, got {limit}"),
+                format!("must be a finite current > 0 A or None, got {limit:?}"),
             ));
         }
     }
@@ -82,10 +99,10 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
     }
     let steps = steps_f as usize;
     let mut trajectory = Trajectory {
-        times: Vec::with_capacity(steps + 1),
-        states: Vec::with_capacity(steps + 1),
-        currents: Vec::with_capacity(steps),
-        forces: Vec::with_capacity(steps),
+        times: try_with_capacity("duration", steps + 1)?,
+        states: try_with_capacity("duration", steps + 1)?,
+        currents: try_with_capacity("duration", steps)?,
+        forces: try_with_capacity("duration", steps)?,
         diverged: false,
     };
     let plant = Plant::new(&spec.params);
@@ -93,6 +110,9 @@ pub fn simulate(initial_state: &State, duration: f64, spec: &SimulationSpec) -> 
     trajectory.times.push(0.0);
     trajectory.states.push(state);
     for k in 0..steps {
+        if k % STOP_CHECK_STEPS == 0 && stop.load(Ordering::Relaxed) {
+            return Err(KrangError::Interrupted);
+        }
         let command = spec.gains.map_or(0.0, |gains| -dot(&gains, &state));
         let t0 = k as f64 * period;
         let next = control_step(&plant, &spec.stepper, spec.max_current, &state, command, t0, spec.impulse.as_ref());

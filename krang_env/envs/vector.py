@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from krang_env._core import Batch
+from krang_env._core import MAX_NUM_THREADS, Batch
 from krang_env.envs.batch_slot import slot_frame, slot_seed
 from krang_env.envs.task import build_task_config, check_options, single_spaces
 
@@ -21,8 +21,9 @@ _INFO_KEYS = ("state", "current", "force", "time")
 
 
 def default_num_threads(num_envs: int) -> int:
-    """One thread per 4096 envs, at least one, at most the number of cores."""
-    return max(1, min(os.cpu_count() or 1, num_envs // ENVS_PER_THREAD))
+    """One thread per 4096 envs, at least one, at most the number of cores (and the core's
+    ``MAX_NUM_THREADS``)."""
+    return max(1, min(os.cpu_count() or 1, MAX_NUM_THREADS, num_envs // ENVS_PER_THREAD))
 
 
 class KrangBalanceVectorEnv(VectorEnv):

@@ -2,8 +2,8 @@
 
 use nalgebra::{Complex, DMatrix};
 
-use super::riccati::{continuous_gain, discrete_gain};
-use super::{solve_care, solve_dare, sorted_eigenvalues};
+use super::riccati::{check_hurwitz, check_schur, continuous_gain, discrete_gain};
+use super::{solve_care, solve_dare};
 use crate::error::{KrangError, Result};
 
 /// The result of [`lqr`] or [`dlqr`], as python-control's `K, S, E = lqr(A, B, Q, R)`.
@@ -40,7 +40,7 @@ pub struct LqrSolution {
 pub fn lqr(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<LqrSolution> {
     let s = solve_care(a, b, q, r)?;
     let gain = continuous_gain(b, r, &s).ok_or_else(singular_gain)?;
-    solution(a, b, gain, s)
+    solution(a, b, gain, s, check_hurwitz)
 }
 
 /// Discrete-time linear-quadratic regulator.
@@ -58,7 +58,7 @@ pub fn lqr(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64
 pub fn dlqr(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>) -> Result<LqrSolution> {
     let s = solve_dare(a, b, q, r)?;
     let gain = discrete_gain(a, b, r, &s).ok_or_else(singular_gain)?;
-    solution(a, b, gain, s)
+    solution(a, b, gain, s, check_schur)
 }
 
 /// Reached only if rounding destroys the positive definiteness the validation established.
@@ -66,9 +66,24 @@ fn singular_gain() -> KrangError {
     KrangError::Numerical("the gain's weight matrix lost positive definiteness".into())
 }
 
-/// Bundles gain and Riccati solution with the eigenvalues of `A − B K`.
-fn solution(a: &DMatrix<f64>, b: &DMatrix<f64>, gain: DMatrix<f64>, riccati: DMatrix<f64>) -> Result<LqrSolution> {
-    let closed_loop_eigenvalues = sorted_eigenvalues(&(a - b * &gain))?;
+/// Bundles gain and Riccati solution with `E`, the eigenvalues of `A − B K` for the gain
+/// returned, after `check` (Hurwitz or Schur, as the solvers check theirs) confirms that this
+/// gain stabilises: the solver verified its own closed loop, but the gain is computed from
+/// `S` once more, and on an ill-conditioned problem rounding alone could move an eigenvalue
+/// across the boundary.
+fn solution(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    gain: DMatrix<f64>,
+    riccati: DMatrix<f64>,
+    check: impl Fn(&DMatrix<f64>) -> std::result::Result<Vec<Complex<f64>>, String>,
+) -> Result<LqrSolution> {
+    let closed_loop_eigenvalues = check(&(a - b * &gain)).map_err(|why| {
+        KrangError::Numerical(format!(
+            "the gain computed from the Riccati solution does not stabilise A − BK ({why}); the problem is \
+             too ill-conditioned to solve in float64"
+        ))
+    })?;
     Ok(LqrSolution { gain, riccati, closed_loop_eigenvalues })
 }
 

@@ -56,6 +56,42 @@ const SMITH_MAX_SQUARINGS: usize = 100;
 /// `Δ` is itself at rounding level relative to `X`, so this is far more than enough.
 const SMITH_RTOL: f64 = 1e-14;
 
+/// Most Newton steps from a stabilising start (see [`stabilising_start`]). Newton's iteration
+/// from a stabilising start converges monotonically and, once close, quadratically; 60 steps
+/// cover a start many orders of magnitude away from the solution.
+const NEWTON_MAX_GLOBAL_STEPS: usize = 60;
+
+/// Smallest distance from the stability boundary a closed-loop eigenvalue must keep, relative
+/// to the closed loop's scale (`‖A_c‖_F` for the CARE, 1 for the DARE). An unweighted mode on
+/// the boundary has no stabilising solution, but iterations approach it and leave its
+/// eigenvalue at rounding distance inside: this margin, far above rounding (≈ 1e-16) and far
+/// below any eigenvalue a design means to have, tells the two apart.
+const STABILITY_MARGIN: f64 = 1e-9;
+
+/// Whether the continuous closed loop `closed_loop` is Hurwitz with [`STABILITY_MARGIN`];
+/// `Err` carries the reason.
+pub(super) fn check_hurwitz(closed_loop: &DMatrix<f64>) -> std::result::Result<Vec<nalgebra::Complex<f64>>, String> {
+    let eigenvalues = sorted_eigenvalues(closed_loop).map_err(|e| e.to_string())?;
+    let worst = eigenvalues.iter().fold(f64::NEG_INFINITY, |acc, z| acc.max(z.re));
+    if worst < -STABILITY_MARGIN * closed_loop.norm() {
+        Ok(eigenvalues)
+    } else {
+        Err(format!("closed loop is not stable (eigenvalue with real part {worst:e})"))
+    }
+}
+
+/// Whether the discrete closed loop `closed_loop` is Schur stable with [`STABILITY_MARGIN`];
+/// `Err` carries the reason.
+pub(super) fn check_schur(closed_loop: &DMatrix<f64>) -> std::result::Result<Vec<nalgebra::Complex<f64>>, String> {
+    let eigenvalues = sorted_eigenvalues(closed_loop).map_err(|e| e.to_string())?;
+    let worst = eigenvalues.iter().fold(0.0_f64, |acc, z| acc.max(z.norm()));
+    if worst < 1.0 - STABILITY_MARGIN {
+        Ok(eigenvalues)
+    } else {
+        Err(format!("closed loop is not stable (eigenvalue of modulus {worst})"))
+    }
+}
+
 /// Largest accepted 1-norm condition number of the matrix inverted by the Cayley transform;
 /// beyond it the transformed pencil would carry too few correct digits and another shift is
 /// tried.
@@ -88,15 +124,60 @@ pub fn solve_care(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMat
     validate_lq_problem(a, b, q, r)?;
     let g = input_weight(b, r)?;
     let q = symmetrize(q);
-    let base = cayley_base_shift(a, &g, &q);
+    let reason = match care_doubling(a, &g, &q) {
+        Ok(x) => return Ok(x),
+        Err(why) => why,
+    };
+    // An unstable mode that Q does not weight leaves doubling at a solution that does not
+    // stabilise it, while a stabilising solution may still exist (a = 1, q = 0: X = 2). Newton
+    // steps from a stabilising start converge to it when it exists (Kleinman's iteration).
+    care_doubling(a, &g, &stabilising_start(&q))
+        .and_then(|start| newton_from_start(start, |x| care_residual(a, &g, &q, x), |x| a - &g * x, solve_lyapunov))
+        .and_then(|x| verify_care(a, &g, &q, polish(x, |x| newton_step_care(a, &g, &q, x))))
+        .map_err(|why| failure("continuous", &format!("{reason}; from a stabilising start: {why}")))
+}
+
+/// The CARE by doubling after a Cayley transform, trying the shifts in turn.
+fn care_doubling(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> std::result::Result<DMatrix<f64>, String> {
+    let base = cayley_base_shift(a, g, q);
     let mut reason = String::new();
     for factor in CAYLEY_SHIFT_FACTORS {
-        match care_with_shift(a, &g, &q, base * factor) {
+        match care_with_shift(a, g, q, base * factor) {
             Ok(x) => return Ok(x),
             Err(why) => reason = why,
         }
     }
-    Err(failure("continuous", &reason))
+    Err(reason)
+}
+
+/// `Q + sI` with `s = max(‖Q‖_F, 1)`: a positive definite weight, which detects every mode, so
+/// the Riccati equation under it has a stabilising solution whenever `(A, B)` is
+/// stabilisable. That solution's gain stabilises the closed loop: a start for Newton's
+/// iteration on the equation under `Q` itself.
+fn stabilising_start(q: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = q.nrows();
+    q + DMatrix::<f64>::identity(n, n) * q.norm().max(1.0)
+}
+
+/// Newton's iteration `X ← X + Δ` from a stabilising `x`, `Δ` solving the linearised equation
+/// `solve(closed_loop(X), residual(X))` (Lyapunov for the CARE, Stein for the DARE), until
+/// the step is at rounding level.
+fn newton_from_start(
+    mut x: DMatrix<f64>,
+    residual: impl Fn(&DMatrix<f64>) -> Residual,
+    closed_loop: impl Fn(&DMatrix<f64>) -> DMatrix<f64>,
+    solve: impl Fn(&DMatrix<f64>, &DMatrix<f64>) -> Option<DMatrix<f64>>,
+) -> std::result::Result<DMatrix<f64>, String> {
+    for _ in 0..NEWTON_MAX_GLOBAL_STEPS {
+        let delta = solve(&closed_loop(&x), &residual(&x).matrix).ok_or("a Newton step lost closed-loop stability")?;
+        let next = symmetrize(&(&x + &delta));
+        let done = delta.norm() <= SDA_RTOL * next.norm().max(f64::MIN_POSITIVE);
+        x = next;
+        if done {
+            return Ok(x);
+        }
+    }
+    Err(format!("Newton's iteration did not converge in {NEWTON_MAX_GLOBAL_STEPS} steps"))
 }
 
 /// Stabilising solution `X` of the discrete algebraic Riccati equation
@@ -119,10 +200,29 @@ pub fn solve_dare(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMat
     let g = input_weight(b, r)?;
     let q_sym = symmetrize(q);
     let r_sym = symmetrize(r);
-    doubling(a.clone(), g, q_sym.clone())
+    let reason = match doubling(a.clone(), g.clone(), q_sym.clone())
         .map(|x| polish(x, |x| newton_step_dare(a, b, &q_sym, &r_sym, x)))
         .and_then(|x| verify_dare(a, b, &q_sym, &r_sym, x))
-        .map_err(|why| failure("discrete", &why))
+    {
+        Ok(x) => return Ok(x),
+        Err(why) => why,
+    };
+    // As for the CARE: an unweighted unstable mode needs Newton (Hewer's iteration) from a
+    // stabilising start.
+    let gain = |x: &DMatrix<f64>| discrete_gain(a, b, &r_sym, x);
+    let residual = |x: &DMatrix<f64>| {
+        dare_residual(a, b, &q_sym, &r_sym, x)
+            .unwrap_or(Residual { matrix: DMatrix::from_element(x.nrows(), x.ncols(), f64::NAN), bound: 1.0 })
+    };
+    let closed_loop = |x: &DMatrix<f64>| match gain(x) {
+        Some(k) => a - b * k,
+        None => DMatrix::from_element(a.nrows(), a.ncols(), f64::NAN),
+    };
+    doubling(a.clone(), g, stabilising_start(&q_sym))
+        .and_then(|start| newton_from_start(start, residual, closed_loop, |m, c| solve_stein(m.clone(), c.clone())))
+        .map(|x| polish(x, |x| newton_step_dare(a, b, &q_sym, &r_sym, x)))
+        .and_then(|x| verify_dare(a, b, &q_sym, &r_sym, x))
+        .map_err(|why| failure("discrete", &format!("{reason}; from a stabilising start: {why}")))
 }
 
 /// The continuous-time gain `K = R⁻¹BᵀX`, or `None` if `R` has no Cholesky factor.
@@ -394,7 +494,7 @@ fn solve_stein(mut m: DMatrix<f64>, c: DMatrix<f64>) -> Option<DMatrix<f64>> {
 }
 
 /// Accepts `x` as the CARE's stabilising solution if its residual is small and `A − GX` is
-/// Hurwitz.
+/// Hurwitz (with [`STABILITY_MARGIN`]).
 fn verify_care(
     a: &DMatrix<f64>,
     g: &DMatrix<f64>,
@@ -402,14 +502,7 @@ fn verify_care(
     x: DMatrix<f64>,
 ) -> std::result::Result<DMatrix<f64>, String> {
     check_residual(care_residual(a, g, q, &x).relative())?;
-    let closed_loop = a - g * &x;
-    let eigenvalues = sorted_eigenvalues(&closed_loop).map_err(|e| e.to_string())?;
-    let worst = eigenvalues.iter().fold(f64::NEG_INFINITY, |acc, z| acc.max(z.re));
-    if worst < 0.0 {
-        Ok(x)
-    } else {
-        Err(format!("closed loop is not stable (eigenvalue with real part {worst:e})"))
-    }
+    check_hurwitz(&(a - g * &x)).map(|_| x)
 }
 
 /// Accepts `x` as the DARE's stabilising solution if its residual is small and the closed loop
@@ -424,13 +517,7 @@ fn verify_dare(
     let residual = dare_residual(a, b, q, r, &x).ok_or("R + BᵀXB is not positive definite")?;
     check_residual(residual.relative())?;
     let k = discrete_gain(a, b, r, &x).ok_or("R + BᵀXB is not positive definite")?;
-    let eigenvalues = sorted_eigenvalues(&(a - b * k)).map_err(|e| e.to_string())?;
-    let worst = eigenvalues.iter().fold(0.0_f64, |acc, z| acc.max(z.norm()));
-    if worst < 1.0 {
-        Ok(x)
-    } else {
-        Err(format!("closed loop is not stable (eigenvalue of modulus {worst})"))
-    }
+    check_schur(&(a - b * k)).map(|_| x)
 }
 
 /// Rejects a relative residual above [`RESIDUAL_RTOL`] (or NaN).
@@ -518,6 +605,27 @@ mod tests {
     }
 
     #[test]
+    fn unweighted_unstable_mode_has_the_stabilising_solution() {
+        // a = 1, q = 0: 2x − x² = 0 has x = 0 (not stabilising) and x = 2 (closed loop −1).
+        let one = mat(1, 1, &[1.0]);
+        let zero = mat(1, 1, &[0.0]);
+        let x = solve_care(&one, &one, &zero, &one).unwrap();
+        assert_relative_eq!(x[(0, 0)], 2.0, max_relative = CLOSED_FORM_TOL);
+        // a = 2, q = 0: 3x − 4x²/(1 + x) = 0 has x = 3, gain 3/2, closed loop 1/2.
+        let x = solve_dare(&mat(1, 1, &[2.0]), &one, &zero, &one).unwrap();
+        assert_relative_eq!(x[(0, 0)], 3.0, max_relative = CLOSED_FORM_TOL);
+        // Two modes, only the stable one weighted: the unstable one is still moved.
+        let a = mat(2, 2, &[1.0, 0.0, 0.0, -1.0]);
+        let b = mat(2, 1, &[1.0, 1.0]);
+        let q = mat(2, 2, &[0.0, 0.0, 0.0, 1.0]);
+        let r = mat(1, 1, &[1.0]);
+        let x = solve_care(&a, &b, &q, &r).unwrap();
+        let g = input_weight(&b, &r).unwrap();
+        assert!(care_residual(&a, &g, &q, &x).relative() <= BOUND_RESIDUAL_TOL);
+        assert!(sorted_eigenvalues(&(&a - &g * &x)).unwrap().iter().all(|z| z.re < 0.0));
+    }
+
+    #[test]
     fn unstabilisable_pair_is_a_numerical_error() {
         // The mode at 2 (continuous) / 2 (discrete) is unstable and B does not reach it.
         let a = mat(2, 2, &[1.0, 0.0, 0.0, 2.0]);
@@ -533,15 +641,17 @@ mod tests {
     }
 
     #[test]
-    fn undetectable_unstable_mode_is_a_numerical_error() {
-        // Q does not see the unstable mode: the minimising X leaves it unstable.
-        let a = mat(2, 2, &[1.0, 0.0, 0.0, -1.0]);
+    fn unweighted_mode_on_the_stability_boundary_is_a_numerical_error() {
+        // Q does not see a mode on the imaginary axis (continuous) or the unit circle
+        // (discrete): every solution leaves it there, so none is stabilising.
+        let zero = mat(1, 1, &[0.0]);
+        let one = mat(1, 1, &[1.0]);
+        assert!(matches!(solve_care(&zero, &one, &zero, &one), Err(KrangError::Numerical(_))));
+        assert!(matches!(solve_dare(&one, &one, &zero, &one), Err(KrangError::Numerical(_))));
+        let a = mat(2, 2, &[0.0, 0.0, 0.0, -1.0]);
         let b = mat(2, 1, &[1.0, 1.0]);
         let q = mat(2, 2, &[0.0, 0.0, 0.0, 1.0]);
-        let r = mat(1, 1, &[1.0]);
-        assert!(matches!(solve_care(&a, &b, &q, &r), Err(KrangError::Numerical(_))));
-        let ad = mat(2, 2, &[1.5, 0.0, 0.0, 0.5]);
-        assert!(matches!(solve_dare(&ad, &b, &q, &r), Err(KrangError::Numerical(_))));
+        assert!(matches!(solve_care(&a, &b, &q, &one), Err(KrangError::Numerical(_))));
     }
 
     #[test]

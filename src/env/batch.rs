@@ -3,14 +3,16 @@
 //! Each env owns its random generator, so a batch's trajectories are the same whatever the
 //! thread count, and env `i` of a batch is bit-identical to a batch of one seeded the same.
 
-use super::config::EnvConfig;
+use super::config::{check_env_count, EnvConfig};
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
-use crate::dynamics::{Plant, State};
+use crate::alloc::{try_filled, try_with_capacity};
+use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::integrate::Transition;
 use crate::kernel::dispatch::{advance_lanes, LANES};
 use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::pool::WorkerPool;
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -22,32 +24,22 @@ pub struct Batch {
     /// The plant constants of each chunk of [`LANES`] envs, as the lane kernel reads them.
     plant_caches: Vec<PlantCache>,
     autoreset: AutoresetMode,
-    pool: Option<rayon::ThreadPool>,
+    pool: WorkerPool,
 }
 
 impl Batch {
-    /// `num_envs` envs (≥ 1) under `config`, stepped on `num_threads` threads (≥ 1). Env `i`'s
-    /// generator starts seeded with `i`; reseed with [`Batch::seed`].
+    /// `num_envs` envs (1 to [`MAX_NUM_ENVS`](super::config::MAX_NUM_ENVS)) under `config`,
+    /// stepped on `num_threads` threads (1 to [`MAX_NUM_THREADS`](crate::pool::MAX_NUM_THREADS)).
+    /// Env `i`'s generator starts seeded with `i`; reseed with [`Batch::seed`]. Memory that
+    /// cannot be had is [`KrangError::OutOfMemory`], never an abort.
     pub fn new(config: EnvConfig, num_envs: usize, autoreset: AutoresetMode, num_threads: usize) -> Result<Self> {
         config.validate()?;
-        if num_envs == 0 {
-            return Err(KrangError::invalid("num_envs", "must be an integer >= 1, got 0"));
-        }
-        if num_threads == 0 {
-            return Err(KrangError::invalid("num_threads", "must be an integer >= 1, got 0"));
-        }
-        let pool = if num_threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(num_threads)
-                .build()
-                .map_err(|e| KrangError::Resource(format!("could not start {num_threads} threads: {e}")))?;
-            Some(pool)
-        } else {
-            None
-        };
-        let slots = (0..num_envs as u64).map(EnvSlot::new).collect();
+        check_env_count("num_envs", num_envs)?;
+        let pool = WorkerPool::new(num_threads)?;
+        let mut slots = try_with_capacity("num_envs", num_envs)?;
+        slots.extend((0..num_envs as u64).map(EnvSlot::new));
         let cache = PlantCache { plants: PlantLanes::splat(&Plant::new(&config.params)), versions: [None; LANES] };
-        let plant_caches = vec![cache; num_envs.div_ceil(LANES)];
+        let plant_caches = try_filled("num_envs", num_envs.div_ceil(LANES), cache)?;
         Ok(Batch { config, slots, plant_caches, autoreset, pool })
     }
 
@@ -63,7 +55,7 @@ impl Batch {
 
     /// Number of threads a step may use.
     pub fn num_threads(&self) -> usize {
-        self.pool.as_ref().map_or(1, |p| p.current_num_threads())
+        self.pool.threads()
     }
 
     /// Env `index`, if it exists.
@@ -119,7 +111,7 @@ impl Batch {
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
         let caches = &mut self.plant_caches;
-        Ok(match &self.pool {
+        Ok(match self.pool.get()? {
             Some(pool) if self.slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
                 pool.install(|| task.step_range(&mut self.slots, caches, commands, out, true))
             }
@@ -174,8 +166,8 @@ pub fn check_reset(num_envs: usize, mask: Option<&[bool]>, overrides: &[ResetOve
         if let Some(Some(impulse)) = &o.impulse {
             impulse.validate()?;
         }
-        if o.initial_state.is_some_and(|s| !s.iter().all(|v| v.is_finite())) {
-            return Err(KrangError::invalid("initial_state", "must be 4 finite numbers [phi, phidot, x, xdot]"));
+        if let Some(state) = &o.initial_state {
+            check_state("initial_state", state)?;
         }
     }
     Ok(())

@@ -1,8 +1,10 @@
 //! The task an environment poses: plant, control period, limits, disturbances, noise, model
 //! randomisation and reward. One config is shared by every env of a batch.
 
+use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
-use crate::integrate::Stepper;
+use crate::impulse::MAX_KICK_FORCE;
+use crate::integrate::{Stepper, MAX_SUBSTEPS_PER_STEP};
 use crate::params::KrangParams;
 use crate::saturation::DEFAULT_MAX_CURRENT;
 
@@ -15,6 +17,20 @@ pub const DEFAULT_INITIAL_TILT: f64 = 0.05;
 
 /// Default control periods per env step: one, the report's 2 ms decision rate.
 pub const DEFAULT_ACTION_REPEAT: u64 = 1;
+
+/// Most envs of one batch (2²⁴ ≈ 16.8 million, the same bound for a Kalman bank's filters):
+/// their state and one step's outputs alone take several GB. Beyond it a request is refused
+/// by name instead of failing an allocation.
+pub const MAX_NUM_ENVS: usize = 1 << 24;
+
+/// Largest `|phi_bias|` accepted, rad: a half turn. The COM-estimation errors of section
+/// 4.8.4 are a few degrees; an angle error beyond a half turn is no longer an angle.
+pub const MAX_PHI_BIAS: f64 = std::f64::consts::PI;
+
+/// Checks an env count: 1 to [`MAX_NUM_ENVS`]; errors name `name`.
+pub fn check_env_count(name: &str, count: usize) -> Result<()> {
+    check((1..=MAX_NUM_ENVS).contains(&count), name, &format!("an integer in [1, {MAX_NUM_ENVS}]"), count)
+}
 
 /// A random kick per episode: a force at the centre of mass along the body's normal
 /// (section 4.2).
@@ -169,11 +185,13 @@ impl Default for EnvConfig {
     }
 }
 
-fn check(ok: bool, name: &str, range: &str, got: impl std::fmt::Display) -> Result<()> {
+/// `Ok` if `ok`, else an error naming `name` with its valid `range` and the value `got`
+/// (shown by `Debug`, which writes 1e300 as `1e300`; pass text as `format_args!`).
+fn check(ok: bool, name: &str, range: &str, got: impl std::fmt::Debug) -> Result<()> {
     if ok {
         Ok(())
     } else {
-        Err(KrangError::invalid(name, format!("must be {range}, got {got}")))
+        Err(KrangError::invalid(name, format!("must be {range}, got {got:?}")))
     }
 }
 
@@ -184,6 +202,16 @@ pub fn positive_count(name: &str, value: i64) -> Result<u64> {
         .ok()
         .filter(|&count| count >= 1)
         .ok_or_else(|| KrangError::invalid(name, format!("must be an integer >= 1, got {value}")))
+}
+
+/// Checks per-component magnitudes of the state (half-widths, standard deviations): each in
+/// `[0, STATE_LIMITS[i]]`, so that no drawn or measured state leaves the range a given state
+/// may have by more than a few of them.
+fn within_state_limits(name: &str, values: &[f64; 4]) -> Result<()> {
+    for (v, limit) in values.iter().zip(STATE_LIMITS) {
+        check((0.0..=limit).contains(v), name, &format!("4 numbers in [0, {STATE_LIMITS:?}] per component"), v)?;
+    }
+    Ok(())
 }
 
 fn finite_non_negative(name: &str, values: &[f64]) -> Result<()> {
@@ -214,12 +242,26 @@ impl EnvConfig {
             check(steps >= 1, "max_episode_steps", "an integer >= 1 or None", steps)?;
         }
         check(self.action_repeat >= 1, "action_repeat", "an integer >= 1", self.action_repeat)?;
+        // One env step integrates action_repeat periods: bound the step's work, not the
+        // period's alone.
+        let most = MAX_SUBSTEPS_PER_STEP / self.stepper.substeps_per_period();
+        check(
+            self.action_repeat <= most,
+            "action_repeat",
+            &format!("at most {most} (at most {MAX_SUBSTEPS_PER_STEP} RK4 substeps per env step)"),
+            self.action_repeat,
+        )?;
         if let Some(kick) = &self.kick {
             kick.validate()?;
         }
-        finite_non_negative("initial_state_range", &self.initial_state_range)?;
-        finite_non_negative("noise_std", &self.noise_std)?;
-        check(self.phi_bias.is_finite(), "phi_bias", "a finite angle in rad", self.phi_bias)?;
+        within_state_limits("initial_state_range", &self.initial_state_range)?;
+        within_state_limits("noise_std", &self.noise_std)?;
+        check(
+            self.phi_bias.abs() <= MAX_PHI_BIAS,
+            "phi_bias",
+            &format!("an angle in [-{MAX_PHI_BIAS}, {MAX_PHI_BIAS}] rad"),
+            self.phi_bias,
+        )?;
         for range in &self.param_ranges {
             if self.params.get(&range.field).is_err() {
                 let valid: Vec<&str> = KrangParams::field_names().collect();
@@ -233,8 +275,22 @@ impl EnvConfig {
                 ok,
                 "param_ranges",
                 "factor ranges with 0 < low <= high",
-                format!("{}: ({}, {})", range.field, range.low, range.high),
+                format_args!("{}: ({:?}, {:?})", range.field, range.low, range.high),
             )?;
+            // The true plant of an episode must itself be an accepted plant.
+            let nominal = self.params.get(&range.field)?;
+            let (low, high) = KrangParams::field_range(&range.field)?;
+            let (lowest, highest) = (nominal * range.low, nominal * range.high);
+            if !(low <= lowest && highest <= high) {
+                return Err(KrangError::invalid(
+                    "param_ranges",
+                    format!(
+                        "{}: factors ({}, {}) give values [{lowest:e}, {highest:e}] outside its range \
+                         [{low:e}, {high:e}]",
+                        range.field, range.low, range.high
+                    ),
+                ));
+            }
         }
         self.reward.validate()
     }
@@ -247,17 +303,17 @@ impl KickDistribution {
         check((0.0..=1.0).contains(&self.probability), "kick_probability", "in [0, 1]", self.probability)?;
         let (m0, m1) = self.magnitude;
         check(
-            m0.is_finite() && m1.is_finite() && 0.0 <= m0 && m0 <= m1,
+            0.0 <= m0 && m0 <= m1 && m1 <= MAX_KICK_FORCE,
             "kick_magnitude",
-            "a range 0 <= low <= high in N",
-            format!("({m0}, {m1})"),
+            &format!("a range 0 <= low <= high <= {MAX_KICK_FORCE:e} in N"),
+            format_args!("({m0:?}, {m1:?})"),
         )?;
         let (s0, s1) = self.start;
         check(
             s0.is_finite() && s1.is_finite() && 0.0 <= s0 && s0 <= s1,
             "kick_start",
             "a range 0 <= low <= high in s",
-            format!("({s0}, {s1})"),
+            format_args!("({s0:?}, {s1:?})"),
         )?;
         check(self.duration.is_finite() && self.duration >= 0.0, "kick_duration", "finite and >= 0 s", self.duration)
     }
@@ -266,6 +322,117 @@ impl KickDistribution {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::batch::{AutoresetMode, Batch, StepArrays};
+    use crate::env::slot::ResetOverrides;
+    use crate::integrate::MAX_SUBSTEP;
+    use proptest::prelude::*;
+
+    /// A value in `[0, limit]`, either end included.
+    fn up_to(limit: f64) -> impl Strategy<Value = f64> {
+        prop_oneof![Just(0.0), Just(limit), 0.0..=limit]
+    }
+
+    /// Configs anywhere in the accepted ranges of the task fields, on `plants`.
+    fn configs(plants: impl Strategy<Value = KrangParams>) -> impl Strategy<Value = EnvConfig> {
+        // Substeps of up to MAX_SUBSTEP, at most 200 a period (to keep the test short).
+        let stepper = (-4.0..=0.0_f64, 0.0..=1.0_f64).prop_map(|(log_period, u)| {
+            let control_period = 10_f64.powf(log_period);
+            let finest = control_period / 200.0;
+            let max_substep = if finest >= MAX_SUBSTEP { MAX_SUBSTEP } else { finest + u * (MAX_SUBSTEP - finest) };
+            Stepper { control_period, max_substep }
+        });
+        let kick = (up_to(1.0), up_to(MAX_KICK_FORCE), up_to(MAX_KICK_FORCE), up_to(2.0), up_to(1.0)).prop_map(
+            |(probability, a, b, start, duration)| KickDistribution {
+                probability,
+                magnitude: (a.min(b), a.max(b)),
+                start: (0.0, start),
+                duration,
+                random_sign: true,
+            },
+        );
+        let state_range =
+            |_| (up_to(STATE_LIMITS[0]), up_to(STATE_LIMITS[1]), up_to(STATE_LIMITS[2]), up_to(STATE_LIMITS[3]));
+        (
+            plants,
+            stepper,
+            prop::option::of(1.0..=1e3_f64),
+            1u64..=4,
+            state_range(()),
+            state_range(()),
+            -MAX_PHI_BIAS..=MAX_PHI_BIAS,
+            kick,
+            0.01..=10.0_f64,
+        )
+            .prop_map(
+                |(params, stepper, max_current, action_repeat, range, noise, phi_bias, kick, phi_limit)| EnvConfig {
+                    params,
+                    stepper,
+                    max_current,
+                    phi_limit,
+                    action_repeat,
+                    initial_state_range: [range.0, range.1, range.2, range.3],
+                    noise_std: [noise.0, noise.1, noise.2, noise.3],
+                    phi_bias,
+                    kick: Some(kick),
+                    max_episode_steps: Some(20),
+                    ..EnvConfig::default()
+                },
+            )
+    }
+
+    /// The listing's plant with field `i` scaled by `10^exponents[i]`; a friction coefficient
+    /// (nominally 0) becomes `exponent⁺`, gravity may drop to 0.
+    fn perturbed(exponents: Vec<f64>) -> KrangParams {
+        let mut p = KrangParams::default();
+        for (name, e) in KrangParams::field_names().zip(exponents) {
+            let nominal = p.get(name).unwrap();
+            let value = if nominal == 0.0 { e.max(0.0) } else { nominal * 10_f64.powf(e) };
+            let value = if name == "gravity" && e < -0.9 { 0.0 } else { value };
+            p.set(name, value).unwrap();
+        }
+        p
+    }
+
+    /// Steps 8 envs of `config` for 40 steps under currents of up to twice the limit (or
+    /// ±100 A unsaturated) and asserts that every output is finite.
+    fn assert_steps_finite(config: EnvConfig, seed: u64) -> std::result::Result<(), TestCaseError> {
+        prop_assert!(config.validate().is_ok(), "{config:?}: {:?}", config.validate());
+        let n = 8;
+        let mut batch = Batch::new(config.clone(), n, AutoresetMode::NextStep, 1).unwrap();
+        batch.seed(&(0..n).map(|i| (i, seed + i as u64)).collect::<Vec<_>>()).unwrap();
+        batch.reset(None, &[ResetOverrides::default()]).unwrap();
+        let scale = 2.0 * config.max_current.unwrap_or(50.0);
+        for k in 0..40 {
+            let commands: Vec<f64> = (0..n).map(|i| scale * ((k * n + i) as f64 * 0.37).sin()).collect();
+            let mut out = StepArrays::zeros(n);
+            batch.step(&commands, out.outputs()).unwrap();
+            prop_assert!(out.observation.iter().all(|v| v.is_finite()), "step {k}: {:?}\n{config:?}", out.observation);
+            prop_assert!(out.state.iter().chain(&out.reward).chain(&out.time).all(|v| v.is_finite()), "step {k}");
+        }
+        Ok(())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// 300 cases: any config within the accepted ranges (the nominal plant) steps to finite
+        /// observations, states and rewards, whatever the task fields.
+        #[test]
+        fn accepted_task_fields_give_finite_steps(config in configs(Just(KrangParams::default())), seed in 0u64..1000) {
+            assert_steps_finite(config, seed)?;
+        }
+
+        /// 300 cases: the same on plants whose every field is the listing's value times a
+        /// factor in [0.1, 10] (gravity and friction from 0), far wider than any modelling
+        /// error the tasks randomise (section 4.8).
+        #[test]
+        fn perturbed_plants_give_finite_steps(
+            config in configs(proptest::collection::vec(-1.0..=1.0_f64, 13).prop_map(perturbed)),
+            seed in 0u64..1000,
+        ) {
+            assert_steps_finite(config, seed)?;
+        }
+    }
 
     #[test]
     fn default_config_is_valid() {
@@ -296,6 +463,21 @@ mod tests {
             ("reward_state_weights", Box::new(|c| c.reward.state_weights[2] = -1.0)),
             ("reward_current_weight", Box::new(|c| c.reward.current_weight = f64::INFINITY)),
             ("reward_cost_scale", Box::new(|c| c.reward.cost_scale = 0.0)),
+            ("phi_bias", Box::new(|c| c.phi_bias = 1e300)),
+            ("initial_state_range", Box::new(|c| c.initial_state_range[2] = 1e39)),
+            ("noise_std", Box::new(|c| c.noise_std[1] = 1e300)),
+            (
+                "kick_magnitude",
+                Box::new(|c| c.kick = Some(KickDistribution { magnitude: (0.0, 1e12), ..Default::default() })),
+            ),
+            ("max_substep", Box::new(|c| c.stepper.max_substep = 1e-300)),
+            ("control_period", Box::new(|c| c.stepper.control_period = 1e300)),
+            ("action_repeat", Box::new(|c| c.action_repeat = u64::MAX)),
+            (
+                "param_ranges",
+                Box::new(|c| c.param_ranges = vec![ParamRange { field: "gear_ratio".into(), low: 1.0, high: 1e6 }]),
+            ),
+            ("body_mass", Box::new(|c| c.params.body_mass = 1e300)),
         ];
         for (name, mutate) in cases {
             let mut config = EnvConfig::default();

@@ -9,6 +9,8 @@ use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyInt, PyString};
 
+use crate::env::config::positive_count;
+
 /// The name of `obj`'s type, for error messages.
 pub fn type_name(obj: &Bound<'_, PyAny>) -> String {
     obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
@@ -67,6 +69,14 @@ impl Strict for i64 {
         let index = index.cast_into::<PyInt>().map_err(|_| not_an_int())?;
         Ok(index.extract::<i64>().unwrap_or_else(|_| if index.lt(0).unwrap_or(false) { i64::MIN } else { i64::MAX }))
     }
+}
+
+/// A size or count argument (envs, steps, threads, filters): an int of any size, at least 1,
+/// as a `usize`. An int beyond `usize` saturates, so that the core's upper bound (not an
+/// `OverflowError`) reports it by name.
+pub fn count(name: &str, value: Arg<i64>) -> PyResult<usize> {
+    let value = positive_count(name, value.get(name)?)?;
+    Ok(usize::try_from(value).unwrap_or(usize::MAX))
 }
 
 /// A `(low, high)` pair of real numbers: any sequence of exactly two but a string.

@@ -5,6 +5,7 @@ use numpy::ndarray::Array1;
 use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 
+use super::args::{count, Arg};
 use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use crate::control::LqrSolution;
 use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
@@ -210,7 +211,7 @@ impl PyKalmanFilter {
 /// env, for policies that estimate ``[phi, phidot]`` across a batch.
 ///
 /// Args:
-///     num_filters: N, >= 1.
+///     num_filters: N, 1 to :data:`MAX_NUM_ENVS`.
 ///     sample_time: ``T_s``, s, finite and > 0.
 ///     process_noise: ``Q``, (2, 2), symmetric positive semidefinite; default ``1e-3 I``.
 ///     measurement_noise: ``R``, (2, 2), symmetric positive definite; default ``I``.
@@ -227,13 +228,14 @@ impl PyKalmanBank {
     #[new]
     #[pyo3(signature = (num_filters, sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
     fn new(
-        num_filters: usize,
+        num_filters: Arg<i64>,
         sample_time: f64,
         process_noise: Option<ArrayArg<'_>>,
         measurement_noise: Option<ArrayArg<'_>>,
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
+        let num_filters = count("num_filters", num_filters)?;
         Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r)? })
     }
 

@@ -7,7 +7,7 @@ use pyo3::exceptions::{PyIndexError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyMapping, PyTuple};
 
-use super::args::{type_name, Arg, Strict};
+use super::args::{count, type_name, Arg, Strict};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::PyKrangParams;
 use crate::dynamics::State;
@@ -28,8 +28,10 @@ use crate::params::KrangParams;
 ///
 /// Args:
 ///     params: nominal plant; ``None`` for the defaults.
-///     control_period: ``T_s``, s, > 0 (default :data:`DEFAULT_CONTROL_PERIOD`).
-///     max_substep: longest RK4 substep, s, > 0 (default :data:`DEFAULT_MAX_SUBSTEP`).
+///     control_period: ``T_s``, s, in (0, :data:`MAX_CONTROL_PERIOD`] (default
+///         :data:`DEFAULT_CONTROL_PERIOD`).
+///     max_substep: longest RK4 substep, s, in (0, 0.01], at least ``control_period / 1e6`` (default
+///         :data:`DEFAULT_MAX_SUBSTEP`).
 ///     max_current: current limit, A, > 0; ``None``: no saturation (default
 ///         :data:`DEFAULT_MAX_CURRENT`).
 ///     phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0 (default
@@ -38,23 +40,25 @@ use crate::params::KrangParams;
 ///     max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
 ///         never.
 ///     action_repeat: control periods each env step holds the commanded current for, an int
-///         >= 1. The step's reward is the sum over those periods; termination is checked
+///         >= 1, with at most 1e6 RK4 substeps per env step in all. The step's reward is the sum over those periods; termination is checked
 ///         after every period and the step stops at the first that terminates; kicks act as
 ///         if the current were commanded every period; the observation is measured (and its
 ///         noise drawn) once, at the end of the step.
 ///     initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
-///         rad/s, m, m/s), >= 0; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
+///         rad/s, m, m/s), each in ``[0, limit]`` with the state limits ``(2 pi, 100, 1e6,
+///         100)``; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
 ///     noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
-///         >= 0; ``None``: zeros (section 4.9).
-///     phi_bias: constant error added to the measured ``phi``, rad (section 4.8.4).
+///         each in ``[0, limit]`` (the same limits); ``None``: zeros (section 4.9).
+///     phi_bias: constant error added to the measured ``phi``, rad, in ``[-pi, pi]`` (section
+///         4.8.4).
 ///     kick_probability: chance of a kick per episode, in [0, 1]; 0 disables kicks.
 ///     kick_magnitude: uniform range ``(low, high)`` of the kick force magnitude, N,
-///         ``0 <= low <= high``; the sign is drawn at random.
+///         ``0 <= low <= high <= 1e5``; the sign is drawn at random.
 ///     kick_start: uniform range ``(low, high)`` of the kick start time, s, ``0 <= low <= high``.
 ///     kick_duration: kick length, s, >= 0.
 ///     param_ranges: ``{field: (low, high)}``: the true value of a :class:`KrangParams` field
 ///         is the nominal one times a factor drawn uniformly from ``[low, high]`` each episode,
-///         ``0 < low <= high`` (section 4.8).
+///         ``0 < low <= high``, the resulting values within the field's range (section 4.8).
 ///     reward_state_weights: diagonal of ``Q`` (4,), >= 0; ``None``: ones.
 ///     reward_current_weight: ``R``, per A^2, >= 0.
 ///     reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
@@ -443,16 +447,18 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
 ///
 /// Args:
 ///     config: the shared task.
-///     num_envs: number of envs, >= 1.
+///     num_envs: number of envs, 1 to :data:`MAX_NUM_ENVS`.
 ///     autoreset: what happens to an env whose episode ended, by the names of Gymnasium's
 ///         ``AutoresetMode`` values: ``"NextStep"`` (the following step resets it and returns
 ///         its first observation, reward 0), ``"SameStep"`` (the ending step also resets it;
 ///         the ending observation and info come back in ``final``), ``"Disabled"`` (reset it
 ///         yourself with a mask).
-///     num_threads: threads a step may use, >= 1.
+///     num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS`. A process forked
+///         after a threaded step starts its own threads at its first step.
 ///
 /// Raises:
 ///     ValueError: an invalid argument (the message names it).
+///     MemoryError: the envs could not be allocated.
 #[pyclass(name = "Batch", module = "krang_env._core")]
 pub struct PyBatch {
     inner: Batch,
@@ -494,8 +500,14 @@ fn bool_out<'py>(py: Python<'py>, values: Vec<bool>) -> Bound<'py, PyArray1<bool
 #[pymethods]
 impl PyBatch {
     #[new]
-    #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=1))]
-    fn new(config: PyRef<'_, PyTaskConfig>, num_envs: usize, autoreset: &str, num_threads: usize) -> PyResult<Self> {
+    #[pyo3(signature = (config, num_envs, autoreset="NextStep", num_threads=Arg::of(1)))]
+    fn new(
+        config: PyRef<'_, PyTaskConfig>,
+        num_envs: Arg<i64>,
+        autoreset: &str,
+        num_threads: Arg<i64>,
+    ) -> PyResult<Self> {
+        let (num_envs, num_threads) = (count("num_envs", num_envs)?, count("num_threads", num_threads)?);
         let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads)?;
         Ok(PyBatch { inner: batch })
     }

@@ -3,7 +3,7 @@
 //! exceptions through the one mapping below.
 
 use pyo3::create_exception;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 use crate::error::KrangError;
@@ -12,6 +12,7 @@ mod args;
 mod arrays;
 mod control;
 mod env;
+mod interrupt;
 mod params;
 mod physics;
 mod rollout;
@@ -26,7 +27,8 @@ create_exception!(
 
 /// The one mapping of core errors: a bad value (out of range, wrong shape) is a `ValueError`
 /// naming the argument, a numerical failure a [`NumericalError`], a resource the core could
-/// not get (threads) a `RuntimeError`. Wrong types never reach the core: the argument
+/// not get (threads) a `RuntimeError`, memory it could not get a `MemoryError`, a call
+/// stopped by Ctrl-C a `KeyboardInterrupt`. Wrong types never reach the core: the argument
 /// conversions raise `TypeError` first.
 impl From<KrangError> for PyErr {
     fn from(err: KrangError) -> PyErr {
@@ -34,6 +36,8 @@ impl From<KrangError> for PyErr {
             KrangError::InvalidArgument { .. } | KrangError::Shape { .. } => PyValueError::new_err(err.to_string()),
             KrangError::Numerical(_) => NumericalError::new_err(err.to_string()),
             KrangError::Resource(_) => PyRuntimeError::new_err(err.to_string()),
+            KrangError::OutOfMemory(_) => PyMemoryError::new_err(err.to_string()),
+            KrangError::Interrupted => PyKeyboardInterrupt::new_err(err.to_string()),
         }
     }
 }
@@ -51,5 +55,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_MAX_CURRENT", crate::saturation::DEFAULT_MAX_CURRENT)?;
     m.add("DEFAULT_PHI_LIMIT", crate::env::config::DEFAULT_PHI_LIMIT)?;
     m.add("DEFAULT_INITIAL_TILT", crate::env::config::DEFAULT_INITIAL_TILT)?;
+    m.add("MAX_NUM_ENVS", crate::env::config::MAX_NUM_ENVS)?;
+    m.add("MAX_NUM_THREADS", crate::pool::MAX_NUM_THREADS)?;
+    m.add("MAX_CONTROL_PERIOD", crate::integrate::MAX_CONTROL_PERIOD)?;
     Ok(())
 }

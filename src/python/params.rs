@@ -10,9 +10,14 @@ use crate::params::KrangParams;
 /// Physical parameters of Krang, SI units; immutable.
 ///
 /// Defaults are the values of the report's MATLAB listing (section 4). Construct with keyword
-/// overrides, e.g. ``KrangParams(body_mass=120.0)``. Every field must be finite; masses,
-/// inertias, lengths, ``torque_per_amp`` and ``gear_ratio`` must be > 0; ``viscous_friction``,
-/// ``gravity``, ``coulomb_kinetic`` and ``coulomb_static`` must be >= 0.
+/// overrides, e.g. ``KrangParams(body_mass=120.0)``. Each field must lie in its range:
+/// ``wheel_mass`` [1e-3, 1e4] kg, ``body_mass`` [1e-3, 1e5] kg, ``viscous_friction``
+/// [0, 1e4] N s, ``body_inertia`` [1e-6, 1e5] kg m^2, ``gravity`` [0, 100] m/s^2,
+/// ``com_height`` [1e-3, 100] m, ``torque_per_amp`` [1e-3, 1e3] N m/A, ``wheel_radius``
+/// [1e-3, 10] m, ``wheel_inertia`` [1e-6, 1e4] kg m^2, ``rotor_inertia`` [1e-9, 1] kg m^2,
+/// ``gear_ratio`` [1e-2, 1e4], ``coulomb_kinetic`` and ``coulomb_static`` [0, 10]: about
+/// three orders of magnitude either side of the listing, within which the equations of
+/// motion stay finite.
 ///
 /// Raises:
 ///     ValueError: an unknown field name (the message names it and lists the valid ones), or

@@ -5,10 +5,12 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
+use super::interrupt::interruptible;
 use super::params::{params_or_default, PyKrangParams};
+use crate::dynamics::check_state;
 use crate::impulse::Impulse;
 use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_SUBSTEP};
-use crate::simulate::{simulate as simulate_core, SimulationSpec};
+use crate::simulate::{simulate_interruptible, SimulationSpec};
 use nalgebra::DMatrix;
 
 fn finite(name: &str, value: f64) -> PyResult<f64> {
@@ -32,7 +34,8 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
 /// Time derivative of the state (eq. 19 with the friction torque of section 3.2.1).
 ///
 /// Args:
-///     state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), finite.
+///     state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), within
+///         ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
 ///     current: motor current ``u``, A, finite; applied as given (no saturation here).
 ///     force: external force ``F``, N, at the centre of mass along the body's normal, finite.
 ///     params: the plant; ``None`` for the defaults.
@@ -45,8 +48,8 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
 /// Coulomb term of eq. 23 (the wheel counts as stuck for ``|xdot| <= 1e-4`` m/s).
 ///
 /// Raises:
-///     ValueError: ``state`` of the wrong shape or non-finite, non-finite ``current`` or
-///         ``force``.
+///     ValueError: ``state`` of the wrong shape or beyond its limits, non-finite ``current``
+///         or ``force``.
 #[pyfunction]
 #[pyo3(signature = (state, current, force=0.0, params=None))]
 fn dynamics<'py>(
@@ -57,6 +60,7 @@ fn dynamics<'py>(
     params: Option<PyRef<'py, PyKrangParams>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let state = vector::<4>("state", &state)?;
+    check_state("state", &state)?;
     let current = finite("current", current)?;
     let force = finite("force", force)?;
     let params = params_or_default(params.as_deref());
@@ -71,11 +75,14 @@ fn dynamics<'py>(
 /// Conserved by ``dynamics`` when ``b``, ``mu_k``, ``mu_s``, the current and the force are all 0.
 ///
 /// Raises:
-///     ValueError: ``state`` of the wrong shape or non-finite.
+///     ValueError: ``state`` of the wrong shape, non-finite or beyond the state limits
+///         (``|phi| <= 2 pi`` rad, ``|phidot| <= 100`` rad/s, ``|x| <= 1e6`` m,
+///         ``|xdot| <= 100`` m/s).
 #[pyfunction]
 #[pyo3(signature = (state, params=None))]
 fn energy<'py>(state: ArrayArg<'py>, params: Option<PyRef<'py, PyKrangParams>>) -> PyResult<f64> {
     let state = vector::<4>("state", &state)?;
+    check_state("state", &state)?;
     Ok(crate::dynamics::energy(&params_or_default(params.as_deref()), &state))
 }
 
@@ -149,20 +156,21 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
 ///
 /// Args:
 ///     initial_state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4),
-///         finite.
+///         within ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
 ///     duration: simulated time, s, finite and >= 0; rounded up to whole control periods
 ///         (``n = ceil(duration / control_period)``).
 ///     gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:
 ///         ``u = 0`` (the uncontrolled body of section 4.1).
-///     control_period: ``T_s``, s, finite and > 0; default :data:`DEFAULT_CONTROL_PERIOD`.
+///     control_period: ``T_s``, s, in (0, :data:`MAX_CONTROL_PERIOD`]; default
+///         :data:`DEFAULT_CONTROL_PERIOD`.
 ///     max_current: current limit, A, finite and > 0; ``None``: no saturation; default
 ///         :data:`DEFAULT_MAX_CURRENT`.
 ///     impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
-///         ``[start, start + duration)``, all finite, duration >= 0. Periods are split at the
+///         ``[start, start + duration)``, all finite, ``|force| <= 1e5`` N, duration >= 0. Periods are split at the
 ///         window's edges, so a window off the control grid is applied exactly.
 ///     params: the plant; ``None`` for the defaults.
-///     max_substep: longest RK4 substep, s, finite and > 0. Each period (or piece of one) is
-///         split into equal substeps no longer than this.
+///     max_substep: longest RK4 substep, s, in (0, 0.01], at least ``control_period / 1e6``.
+///         Each period (or piece of one) is split into equal substeps no longer than this.
 ///
 /// Returns:
 ///     The trajectory. The simulation never stops on a fall: the uncontrolled body swings
@@ -172,6 +180,8 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
 /// Raises:
 ///     ValueError: an argument out of range or of the wrong shape (the message names it), or
 ///         ``impulse`` a tuple of the wrong length.
+///     MemoryError: the trajectory's arrays could not be allocated.
+///     KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
 ///     TypeError: an argument of the wrong type (e.g. ``impulse`` not a tuple of numbers,
 ///         ``params`` not a :class:`KrangParams`).
 #[pyfunction]
@@ -196,7 +206,9 @@ fn simulate<'py>(
         gains: gains_arg(gains)?,
         impulse: impulse_from_tuple(impulse)?,
     };
-    let trajectory = py.detach(|| simulate_core(&initial_state, duration, &spec))?;
+    let periods = if duration.is_finite() { (duration / control_period).min(u64::MAX as f64) as u64 } else { 0 };
+    let work = periods.saturating_mul(spec.stepper.substeps_per_period());
+    let trajectory = interruptible(py, work, |stop| simulate_interruptible(&initial_state, duration, &spec, stop))?;
     let flat_states: Vec<f64> = trajectory.states.iter().flatten().copied().collect();
     Ok(PySimulation {
         t: vector_out(py, trajectory.times).unbind(),

@@ -6,12 +6,14 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::PyAny;
 
+use super::args::{count, Arg};
 use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::env::PyTaskConfig;
+use super::interrupt::interruptible;
 use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
 use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
-use crate::rollout::{rollout as rollout_core, KalmanSettings, RolloutSpec};
+use crate::rollout::{rollout_interruptible, KalmanSettings, RolloutSpec};
 
 /// Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
 /// constructible from Python).
@@ -96,26 +98,32 @@ fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate
 ///         measurement.
 ///     seed: env ``i``'s generator is seeded with ``seed + i``.
 ///     record_every: keep every ``record_every``-th step; must divide ``steps``.
-///     num_threads: threads, >= 1; results do not depend on it.
+///     num_threads: threads, 1 to :data:`MAX_NUM_THREADS`; results do not depend on it.
 ///
 /// Raises:
-///     ValueError: an invalid argument (the message names it).
+///     ValueError: an invalid argument (the message names it), e.g. more than
+///         :data:`MAX_NUM_ENVS` envs or more than 50,000,000 steps.
+///     MemoryError: the recorded arrays could not be allocated.
+///     KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
 #[pyfunction]
-#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=0, record_every=1, num_threads=1))]
+#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=0, record_every=Arg::of(1), num_threads=Arg::of(1)))]
 #[allow(clippy::too_many_arguments)]
 fn rollout<'py>(
     py: Python<'py>,
     gains: ArrayArg<'py>,
     initial_states: ArrayArg<'py>,
-    steps: usize,
+    steps: Arg<i64>,
     config: PyRef<'py, PyTaskConfig>,
     params: Option<&Bound<'py, PyAny>>,
     impulse: Option<&Bound<'py, PyAny>>,
     kalman: bool,
     seed: u64,
-    record_every: usize,
-    num_threads: usize,
+    record_every: Arg<i64>,
+    num_threads: Arg<i64>,
 ) -> PyResult<PyRolloutResult> {
+    let steps = count("steps", steps)?;
+    let record_every = count("record_every", record_every)?;
+    let num_threads = count("num_threads", num_threads)?;
     let spec = RolloutSpec {
         config: config.inner.clone(),
         gains: rows4("gains", &gains)?,
@@ -130,7 +138,10 @@ fn rollout<'py>(
         seed,
         record_every,
     };
-    let result = py.detach(|| rollout_core(&spec, num_threads))?;
+    let work = (spec.initial_states.len() as u64)
+        .saturating_mul(steps as u64)
+        .saturating_mul(spec.config.stepper.substeps_per_period());
+    let result = interruptible(py, work, |stop| rollout_interruptible(&spec, num_threads, stop))?;
     let (n, r) = (result.num_envs, result.records);
     Ok(PyRolloutResult {
         states: cube_out(py, result.states, n, r + 1, 4)?.unbind(),
