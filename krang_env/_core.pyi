@@ -224,7 +224,7 @@ def dynamics(
 
     Args:
         state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), within
-            ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
+            ``|phi| <= 1e5``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
         current: motor current ``u``, A, finite; applied as given (no saturation here).
         force: external force ``F``, N, at the centre of mass along the body's normal, finite.
         params: the plant; ``None`` for the defaults.
@@ -251,7 +251,7 @@ def energy(state: ArrayLike, params: KrangParams | None = None) -> float:
 
     Raises:
         ValueError: ``state`` of the wrong shape, non-finite or beyond the state limits
-            (``|phi| <= 2 pi`` rad, ``|phidot| <= 100`` rad/s, ``|x| <= 1e6`` m,
+            (``|phi| <= 1e5`` rad, ``|phidot| <= 100`` rad/s, ``|x| <= 1e6`` m,
             ``|xdot| <= 100`` m/s).
     """
 
@@ -319,7 +319,7 @@ def simulate(
 
     Args:
         initial_state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4),
-            within ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
+            within ``|phi| <= 1e5``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
         duration: simulated time, s, finite and >= 0; rounded up to whole control periods
             (``n = ceil(duration / control_period)``).
         gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:
@@ -535,12 +535,13 @@ class TaskConfig:
         max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
             never.
         action_repeat: control periods each env step holds the commanded current for, an int
-            >= 1, with at most 1e6 RK4 substeps per env step in all. The step's reward is the sum over those periods; termination is checked
-            after every period and the step stops at the first that terminates; kicks act as
-            if the current were commanded every period; the observation is measured (and its
-            noise drawn) once, at the end of the step.
+            >= 1, with at most 1e6 RK4 substeps per env step in all. The step's reward is the
+            sum over those periods; termination is checked after every period and the step
+            stops at the first that terminates; kicks act as if the current were commanded
+            every period; the observation is measured (and its noise drawn) once, at the end
+            of the step.
         initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
-            rad/s, m, m/s), each in ``[0, limit]`` with the state limits ``(2 pi, 100, 1e6,
+            rad/s, m, m/s), each in ``[0, limit]`` with the state limits ``(1e5, 100, 1e6,
             100)``; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
         noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
             each in ``[0, limit]`` (the same limits); ``None``: zeros (section 4.9).
@@ -672,8 +673,8 @@ class Batch:
             its first observation, reward 0), ``"SameStep"`` (the ending step also resets it;
             the ending observation and info come back in ``final``), ``"Disabled"`` (reset it
             yourself with a mask).
-        num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS`. A process forked
-            after a threaded step starts its own threads at its first step.
+        num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS` (default 1). A process
+            forked after a threaded step starts its own threads at its first step.
 
     Raises:
         ValueError: an invalid argument (the message names it).
@@ -685,7 +686,7 @@ class Batch:
         config: TaskConfig,
         num_envs: int,
         autoreset: Literal["NextStep", "SameStep", "Disabled"] = "NextStep",
-        num_threads: int = 1,
+        num_threads: int = ...,
     ) -> Self: ...
     @property
     def num_envs(self) -> int:
@@ -847,8 +848,8 @@ def rollout(
     impulse: tuple[float, float, float] | Sequence[tuple[float, float, float] | None] | None = None,
     kalman: bool = False,
     seed: int = 0,
-    record_every: int = 1,
-    num_threads: int = 1,
+    record_every: int = ...,
+    num_threads: int = ...,
 ) -> RolloutResult:
     """Closed-loop rollouts of ``u = -K s_hat`` for N envs x ``steps`` control periods, in Rust.
 
@@ -867,8 +868,8 @@ def rollout(
             (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
             measurement.
         seed: env ``i``'s generator is seeded with ``seed + i``.
-        record_every: keep every ``record_every``-th step; must divide ``steps``.
-        num_threads: threads, 1 to :data:`MAX_NUM_THREADS`; results do not depend on it.
+        record_every: keep every ``record_every``-th step (default 1); must divide ``steps``.
+        num_threads: threads, 1 to :data:`MAX_NUM_THREADS` (default 1); results do not depend on it.
 
     Raises:
         ValueError: an invalid argument (the message names it), e.g. more than

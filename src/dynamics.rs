@@ -14,11 +14,13 @@ use crate::params::KrangParams;
 pub type State = [f64; 4];
 
 /// Largest magnitude accepted per component of a given state (an initial state, a reset's
-/// fixed state, a state passed to the dynamics): a full turn of tilt, 100 rad/s of tilt rate
-/// (about 16 turns a second), 1000 km of travel and 100 m/s of wheel speed. Far beyond
-/// anything the robot reaches, and small enough that every term of eq. 19 stays finite (and a
-/// float32 observation of the state exact to its precision) for any accepted parameters.
-pub const STATE_LIMITS: State = [std::f64::consts::TAU, 100.0, 1e6, 100.0];
+/// fixed state, a state passed to the dynamics): 1e5 rad of tilt (about 16,000 turns, as far
+/// as the uncontrolled body of section 4.1 swings in a simulation and as far as
+/// [`sin_cos`]'s argument reduction is verified), 100 rad/s of tilt rate (about 16 turns a
+/// second), 1000 km of travel and 100 m/s of wheel speed. Far beyond anything the robot
+/// reaches, and small enough that every term of eq. 19 stays finite for any accepted
+/// parameters (the property test below checks this).
+pub const STATE_LIMITS: State = [1e5, 100.0, 1e6, 100.0];
 
 /// Checks that `state` is finite and within [`STATE_LIMITS`]; the error names `name`.
 pub fn check_state(name: &str, state: &State) -> Result<()> {

@@ -76,7 +76,8 @@ mod tests {
         #[test]
         fn linearisation_is_finite_over_the_accepted_ranges(p in accepted_params()) {
             let lin = linearize(&p);
-            prop_assert!(lin.a.iter().chain(lin.b_current.iter()).chain(lin.b_force.iter()).all(|v| v.is_finite()), "{p:?}");
+            let entries = lin.a.iter().chain(lin.b_current.iter()).chain(lin.b_force.iter());
+            prop_assert!(entries.copied().all(f64::is_finite), "{p:?}");
             if p.gravity > 0.0 {
                 prop_assert!(lin.a[(1, 0)] > 0.0, "{p:?}: {}", lin.a);
             }

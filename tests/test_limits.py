@@ -55,7 +55,10 @@ HUGE_SIZES = {
     "Batch 2**64 - 1": ("Batch(TaskConfig(), 2**64 - 1)", "num_envs"),
     "rollout steps 2**64 - 1": ("rollout(np.zeros(4), np.zeros(4), 2**64 - 1, TaskConfig())", "steps"),
     "rollout steps 2**62": ("rollout(np.zeros(4), np.zeros(4), 2**62, TaskConfig(), record_every=2**62)", "steps"),
-    "rollout record_every 2**64": ("rollout(np.zeros(4), np.zeros(4), 10, TaskConfig(), record_every=2**64)", "record_every"),
+    "rollout record_every 2**64": (
+        "rollout(np.zeros(4), np.zeros(4), 10, TaskConfig(), record_every=2**64)",
+        "record_every",
+    ),
     "Batch threads 10**4": ("Batch(TaskConfig(), 4, num_threads=10**4)", "num_threads"),
     "rollout threads 2**40": ("rollout(np.zeros(4), np.zeros(4), 10, TaskConfig(), num_threads=2**40)", "num_threads"),
 }
@@ -72,16 +75,19 @@ def test_huge_sizes_raise_a_named_value_error_instead_of_aborting():
 def test_sizes_that_cannot_be_allocated_raise_memory_error():
     # Under an address-space limit the largest accepted batch cannot be allocated: the core
     # must report that, not abort the interpreter.
-    code = PROBE + """
+    code = (
+        PROBE
+        + """
 import resource
 with open("/proc/self/status") as f:
     vm = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmSize:"))
 resource.setrlimit(resource.RLIMIT_AS, (vm + (1 << 30), resource.RLIM_INFINITY))
 probe("batch", lambda: Batch(TaskConfig(), 2**24))
 probe("kalman", lambda: KalmanBank(2**24))
-probe("rollout", lambda: rollout(np.zeros(4), np.zeros((2**18, 4)), 4000, TaskConfig(kick_probability=0.0)))
+probe("rollout", lambda: rollout(np.zeros(4), np.zeros((2**16, 4)), 1000, TaskConfig(kick_probability=0.0)))
 probe("still alive", lambda: Batch(TaskConfig(), 4).reset())
 """
+    )
     got = outcomes(run_child(code))
     assert got["batch"].startswith("MemoryError: num_envs"), got["batch"]
     assert got["kalman"].startswith("MemoryError: num_filters"), got["kalman"]
@@ -115,8 +121,7 @@ def test_hang_prone_inputs_are_refused_by_name_within_a_time_bound():
 INTERRUPTIBLE = {
     # About 1e10 RK4 substeps each: minutes of work, unless Ctrl-C stops it.
     "rollout": (
-        "rollout(np.zeros(4), np.zeros((64, 4)), 50_000_000, TaskConfig(kick_probability=0.0),"
-        " record_every=50_000_000)"
+        "rollout(np.zeros(4), np.zeros((64, 4)), 50_000_000, TaskConfig(kick_probability=0.0), record_every=50_000_000)"
     ),
     "rollout threads": (
         "rollout(np.zeros(4), np.zeros((64, 4)), 50_000_000, TaskConfig(kick_probability=0.0),"
@@ -255,8 +260,8 @@ def test_a_rejected_reset_state_leaves_the_env_unchanged():
 def test_the_edges_of_the_accepted_ranges_give_finite_physics():
     extreme = core.TaskConfig(
         phi_bias=np.pi,
-        initial_state_range=[2 * np.pi, 100.0, 1e6, 100.0],
-        noise_std=[2 * np.pi, 100.0, 1e6, 100.0],
+        initial_state_range=[1e5, 100.0, 1e6, 100.0],
+        noise_std=[1e5, 100.0, 1e6, 100.0],
         kick_magnitude=(1e5, 1e5),
         kick_start=(0.0, 0.0),
         max_current=None,

@@ -40,12 +40,13 @@ use crate::params::KrangParams;
 ///     max_episode_steps: truncation after this many env steps (decisions, >= 1); ``None``:
 ///         never.
 ///     action_repeat: control periods each env step holds the commanded current for, an int
-///         >= 1, with at most 1e6 RK4 substeps per env step in all. The step's reward is the sum over those periods; termination is checked
-///         after every period and the step stops at the first that terminates; kicks act as
-///         if the current were commanded every period; the observation is measured (and its
-///         noise drawn) once, at the end of the step.
+///         >= 1, with at most 1e6 RK4 substeps per env step in all. The step's reward is the
+///         sum over those periods; termination is checked after every period and the step
+///         stops at the first that terminates; kicks act as if the current were commanded
+///         every period; the observation is measured (and its noise drawn) once, at the end
+///         of the step.
 ///     initial_state_range: half-widths (4,) of the uniform starting state around 0 (rad,
-///         rad/s, m, m/s), each in ``[0, limit]`` with the state limits ``(2 pi, 100, 1e6,
+///         rad/s, m, m/s), each in ``[0, limit]`` with the state limits ``(1e5, 100, 1e6,
 ///         100)``; ``None``: ``[DEFAULT_INITIAL_TILT, 0, 0, 0]``.
 ///     noise_std: standard deviations (4,) of Gaussian measurement noise per state component,
 ///         each in ``[0, limit]`` (the same limits); ``None``: zeros (section 4.9).
@@ -453,8 +454,8 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
 ///         its first observation, reward 0), ``"SameStep"`` (the ending step also resets it;
 ///         the ending observation and info come back in ``final``), ``"Disabled"`` (reset it
 ///         yourself with a mask).
-///     num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS`. A process forked
-///         after a threaded step starts its own threads at its first step.
+///     num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS` (default 1). A process
+///         forked after a threaded step starts its own threads at its first step.
 ///
 /// Raises:
 ///     ValueError: an invalid argument (the message names it).

@@ -35,7 +35,7 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
 ///
 /// Args:
 ///     state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4), within
-///         ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
+///         ``|phi| <= 1e5``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
 ///     current: motor current ``u``, A, finite; applied as given (no saturation here).
 ///     force: external force ``F``, N, at the centre of mass along the body's normal, finite.
 ///     params: the plant; ``None`` for the defaults.
@@ -76,7 +76,7 @@ fn dynamics<'py>(
 ///
 /// Raises:
 ///     ValueError: ``state`` of the wrong shape, non-finite or beyond the state limits
-///         (``|phi| <= 2 pi`` rad, ``|phidot| <= 100`` rad/s, ``|x| <= 1e6`` m,
+///         (``|phi| <= 1e5`` rad, ``|phidot| <= 100`` rad/s, ``|x| <= 1e6`` m,
 ///         ``|xdot| <= 100`` m/s).
 #[pyfunction]
 #[pyo3(signature = (state, params=None))]
@@ -156,7 +156,7 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
 ///
 /// Args:
 ///     initial_state: ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), shape (4,) or (1, 4),
-///         within ``|phi| <= 2 pi``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
+///         within ``|phi| <= 1e5``, ``|phidot| <= 100``, ``|x| <= 1e6``, ``|xdot| <= 100``.
 ///     duration: simulated time, s, finite and >= 0; rounded up to whole control periods
 ///         (``n = ceil(duration / control_period)``).
 ///     gains: ``K``, shape (4,) or (1, 4) (as returned by :func:`lqr`), finite; ``None``:

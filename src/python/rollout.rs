@@ -97,8 +97,8 @@ fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate
 ///         (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
 ///         measurement.
 ///     seed: env ``i``'s generator is seeded with ``seed + i``.
-///     record_every: keep every ``record_every``-th step; must divide ``steps``.
-///     num_threads: threads, 1 to :data:`MAX_NUM_THREADS`; results do not depend on it.
+///     record_every: keep every ``record_every``-th step (default 1); must divide ``steps``.
+///     num_threads: threads, 1 to :data:`MAX_NUM_THREADS` (default 1); results do not depend on it.
 ///
 /// Raises:
 ///     ValueError: an invalid argument (the message names it), e.g. more than
