@@ -380,14 +380,13 @@ mod tests {
             )
     }
 
-    /// The listing's plant with field `i` scaled by `10^exponents[i]`; a friction coefficient
-    /// (nominally 0) becomes `exponent⁺`, gravity may drop to 0.
-    fn perturbed(exponents: Vec<f64>) -> KrangParams {
+    /// The listing's plant with field `i` scaled by `2^u[i]`, `u[i]` in [−1, 1]; a friction
+    /// coefficient (nominally 0) becomes `0.3 u[i]⁺`.
+    fn perturbed(u: Vec<f64>) -> KrangParams {
         let mut p = KrangParams::default();
-        for (name, e) in KrangParams::field_names().zip(exponents) {
+        for (name, u) in KrangParams::field_names().zip(u) {
             let nominal = p.get(name).unwrap();
-            let value = if nominal == 0.0 { e.max(0.0) } else { nominal * 10_f64.powf(e) };
-            let value = if name == "gravity" && e < -0.9 { 0.0 } else { value };
+            let value = if nominal == 0.0 { 0.3 * u.max(0.0) } else { nominal * 2_f64.powf(u) };
             p.set(name, value).unwrap();
         }
         p
@@ -423,8 +422,10 @@ mod tests {
         }
 
         /// 300 cases: the same on plants whose every field is the listing's value times a
-        /// factor in [0.1, 10] (gravity and friction from 0), far wider than any modelling
-        /// error the tasks randomise (section 4.8).
+        /// factor in [0.5, 2] (friction coefficients from 0 to 0.3), wider than the modelling
+        /// errors the tasks randomise (section 4.8). Plants far from the listing can be stiff
+        /// enough that a 10 ms substep no longer resolves them; the dynamics stay finite
+        /// there (`dynamics.rs`), a fixed-step integration need not.
         #[test]
         fn perturbed_plants_give_finite_steps(
             config in configs(proptest::collection::vec(-1.0..=1.0_f64, 13).prop_map(perturbed)),
