@@ -60,13 +60,13 @@ impl Stepper {
         if !(control_period.is_finite() && control_period > 0.0 && control_period <= MAX_CONTROL_PERIOD) {
             return Err(KrangError::invalid(
                 "control_period",
-                format!("must be a number of seconds in (0, {MAX_CONTROL_PERIOD}], got {control_period:?}"),
+                format!("must be a number of seconds > 0 and <= {MAX_CONTROL_PERIOD}, got {control_period:?}"),
             ));
         }
         if !(max_substep > 0.0 && max_substep <= MAX_SUBSTEP) {
             return Err(KrangError::invalid(
                 "max_substep",
-                format!("must be a number of seconds in (0, {MAX_SUBSTEP}], got {max_substep:?}"),
+                format!("must be a number of seconds > 0 and <= {MAX_SUBSTEP}, got {max_substep:?}"),
             ));
         }
         let stepper = Stepper { control_period, max_substep };
