@@ -5,15 +5,17 @@
 
 use std::mem::MaybeUninit;
 
-use super::config::EnvConfig;
+use super::config::{check_env_count, EnvConfig};
 use super::gymnasium_seed;
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
-use crate::dynamics::{Plant, State};
+use crate::alloc::{try_filled, try_with_capacity};
+use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::integrate::Transition;
 use crate::kernel::dispatch::{advance_lanes, prefetch, LANES};
 use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::pool::WorkerPool;
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -28,33 +30,23 @@ pub struct Batch {
     /// plant reads instead of its cache, so that the common case reads one copy from L1.
     nominal_plants: PlantLanes<LANES>,
     autoreset: AutoresetMode,
-    pool: Option<rayon::ThreadPool>,
+    pool: WorkerPool,
 }
 
 impl Batch {
-    /// `num_envs` envs (≥ 1) under `config`, stepped on `num_threads` threads (≥ 1). Env `i`'s
-    /// generator starts seeded with `i`; reseed with [`Batch::seed`].
+    /// `num_envs` envs (1 to [`MAX_NUM_ENVS`](super::config::MAX_NUM_ENVS)) under `config`,
+    /// stepped on `num_threads` threads (1 to [`MAX_NUM_THREADS`](crate::pool::MAX_NUM_THREADS)).
+    /// Env `i`'s generator starts seeded with `i`; reseed with [`Batch::seed`]. Memory that
+    /// cannot be had is [`KrangError::OutOfMemory`], never an abort.
     pub fn new(config: EnvConfig, num_envs: usize, autoreset: AutoresetMode, num_threads: usize) -> Result<Self> {
         config.validate()?;
-        if num_envs == 0 {
-            return Err(KrangError::invalid("num_envs", "must be an integer >= 1, got 0"));
-        }
-        if num_threads == 0 {
-            return Err(KrangError::invalid("num_threads", "must be an integer >= 1, got 0"));
-        }
-        let pool = if num_threads > 1 {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(num_threads)
-                .build()
-                .map_err(|e| KrangError::Resource(format!("could not start {num_threads} threads: {e}")))?;
-            Some(pool)
-        } else {
-            None
-        };
-        let slots = (0..num_envs as u64).map(EnvSlot::new).collect();
+        check_env_count("num_envs", num_envs)?;
+        let pool = WorkerPool::new(num_threads)?;
+        let mut slots = try_with_capacity("num_envs", num_envs)?;
+        slots.extend((0..num_envs as u64).map(EnvSlot::new));
         let nominal_plants = PlantLanes::splat(&Plant::new(&config.params));
         let cache = PlantCache { plants: nominal_plants, versions: [None; LANES] };
-        let plant_caches = vec![cache; num_envs.div_ceil(LANES)];
+        let plant_caches = try_filled("num_envs", num_envs.div_ceil(LANES), cache)?;
         Ok(Batch { config, slots, plant_caches, nominal_plants, autoreset, pool })
     }
 
@@ -70,7 +62,7 @@ impl Batch {
 
     /// Number of threads a step may use.
     pub fn num_threads(&self) -> usize {
-        self.pool.as_ref().map_or(1, |p| p.current_num_threads())
+        self.pool.threads()
     }
 
     /// Env `index`, if it exists.
@@ -142,7 +134,7 @@ impl Batch {
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
         let caches = &mut self.plant_caches;
-        Ok(match &self.pool {
+        Ok(match self.pool.get()? {
             Some(pool) if self.slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
                 pool.install(|| task.step_range(&mut self.slots, caches, commands, out, true))
             }
@@ -197,8 +189,8 @@ pub fn check_reset(num_envs: usize, mask: Option<&[bool]>, overrides: &[ResetOve
         if let Some(Some(impulse)) = &o.impulse {
             impulse.validate()?;
         }
-        if o.initial_state.is_some_and(|s| !s.iter().all(|v| v.is_finite())) {
-            return Err(KrangError::invalid("initial_state", "must be 4 finite numbers [phi, phidot, x, xdot]"));
+        if let Some(state) = &o.initial_state {
+            check_state("initial_state", state)?;
         }
     }
     Ok(())
