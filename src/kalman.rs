@@ -98,6 +98,28 @@ impl KalmanFilter {
         self.covariance = self.initial_covariance;
     }
 
+    /// Puts the filter at the estimate `x` with covariance `P` (a snapshot of
+    /// [`estimate`](Self::estimate) and [`covariance`](Self::covariance)), so that it continues
+    /// as the filter they were read from.
+    ///
+    /// # Errors
+    /// [`KrangError::InvalidArgument`] unless both are finite and `P` is symmetric with a
+    /// non-negative diagonal; the filter is unchanged then.
+    pub fn restore(&mut self, x: Vector2<f64>, p: Matrix2<f64>) -> Result<()> {
+        if !x.iter().all(|v| v.is_finite()) {
+            return Err(KrangError::invalid("estimate", format!("must be finite, got {x:?}")));
+        }
+        if !p.iter().all(|v| v.is_finite()) || p != p.transpose() || p[(0, 0)] < 0.0 || p[(1, 1)] < 0.0 {
+            return Err(KrangError::invalid(
+                "covariance",
+                format!("must be finite and symmetric with a non-negative diagonal, got {p:?}"),
+            ));
+        }
+        self.estimate = x;
+        self.covariance = p;
+        Ok(())
+    }
+
     /// Time update over one sample period: `x ← A x`, `P ← A P Aᵀ + Q`.
     pub fn predict(&mut self) {
         let a = &self.transition;

@@ -50,6 +50,26 @@ impl KalmanBank {
         self.filters.is_empty()
     }
 
+    /// The filters, in env order.
+    pub fn filters(&self) -> &[KalmanFilter] {
+        &self.filters
+    }
+
+    /// Puts filter `i` at `states[i]` = `(x, P)` ([`KalmanFilter::restore`]); every state is
+    /// checked before any filter changes.
+    pub fn restore(&mut self, states: &[(Vector2<f64>, Matrix2<f64>)]) -> Result<()> {
+        let n = self.filters.len();
+        if states.len() != n {
+            return Err(KrangError::shape("state", format!("{n} filter states"), states.len().to_string()));
+        }
+        let mut restored = self.filters.clone();
+        for (filter, (x, p)) in restored.iter_mut().zip(states) {
+            filter.restore(*x, *p)?;
+        }
+        self.filters = restored;
+        Ok(())
+    }
+
     /// Filters one measurement per env ([`track`]); `restart[i]` starts filter i afresh.
     pub fn track(&mut self, measurements: &[[f64; 2]], restart: &[bool]) -> Result<Vec<[f64; 2]>> {
         let n = self.filters.len();

@@ -76,6 +76,24 @@ impl Batch {
         &self.slots
     }
 
+    /// What happens to an env whose episode ended.
+    pub fn autoreset(&self) -> AutoresetMode {
+        self.autoreset
+    }
+
+    /// The snapshot of every env, a versioned byte string (see [`super::snapshot`]).
+    pub fn snapshot(&self) -> Vec<u8> {
+        super::snapshot::encode(self)
+    }
+
+    /// Puts every env where the snapshot `bytes` of a batch of as many envs was taken; a
+    /// corrupt or foreign snapshot is refused and nothing changes.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
+        let snapshots = super::snapshot::decode(bytes, self.slots.len())?;
+        self.slots.iter_mut().zip(&snapshots).for_each(|(slot, s)| slot.restore(s));
+        Ok(())
+    }
+
     /// Reseeds env `index` with `seed` for each pair; indices are checked before any change.
     pub fn seed(&mut self, seeds: &[(usize, u64)]) -> Result<()> {
         let n = self.slots.len();

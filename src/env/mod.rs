@@ -5,3 +5,4 @@
 pub mod batch;
 pub mod config;
 pub mod slot;
+pub mod snapshot;

@@ -7,6 +7,7 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::EnvConfig;
+use super::snapshot::SlotSnapshot;
 use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Transition};
@@ -331,4 +332,37 @@ impl EnvSlot {
 fn uniform(rng: &mut Xoshiro256PlusPlus, low: f64, high: f64) -> f64 {
     let unit: f64 = StandardUniform.sample(rng);
     low + (high - low) * unit
+}
+
+impl EnvSlot {
+    /// Everything this env carries from one step to the next (see [`super::snapshot`]).
+    pub fn snapshot(&self) -> SlotSnapshot {
+        SlotSnapshot {
+            rng: self.rng.state(),
+            params: *self.plant.params(),
+            state: self.state,
+            impulse: self.impulse,
+            steps: self.steps,
+            periods: self.periods,
+            done: self.done,
+            last: self.last,
+            final_transition: self.final_transition,
+        }
+    }
+
+    /// Puts this env where `snapshot` was taken: it then continues bit-identically.
+    pub fn restore(&mut self, snapshot: &SlotSnapshot) {
+        self.rng = Xoshiro256PlusPlus::from_seed(snapshot.rng);
+        self.plant = Plant::new(&snapshot.params);
+        // A new version, so that a batch recomputes its cached constants of this plant.
+        self.plant_version = self.plant_version.wrapping_add(1);
+        self.state = snapshot.state;
+        self.impulse = snapshot.impulse;
+        self.steps = snapshot.steps;
+        self.periods = snapshot.periods;
+        self.pending = PendingStep::default();
+        self.done = snapshot.done;
+        self.last = snapshot.last;
+        self.final_transition = snapshot.final_transition;
+    }
 }

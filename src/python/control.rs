@@ -4,6 +4,7 @@ use nalgebra::{DMatrix, Matrix2, Vector2};
 use numpy::ndarray::Array1;
 use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
 
 use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use crate::control::LqrSolution;
@@ -121,6 +122,36 @@ fn matrix2_out<'py>(py: Python<'py>, m: &Matrix2<f64>) -> Bound<'py, PyArray2<f6
     matrix_out(py, &DMatrix::from_fn(2, 2, |i, j| m[(i, j)]))
 }
 
+/// A filter's estimate `[phi, phidot]` and covariance rows, as pickled.
+type FilterState = ([f64; 2], [[f64; 2]; 2]);
+
+fn filter_state(filter: &KalmanFilter) -> FilterState {
+    let (x, p) = (filter.estimate(), filter.covariance());
+    ([x[0], x[1]], [[p[(0, 0)], p[(0, 1)]], [p[(1, 0)], p[(1, 1)]]])
+}
+
+fn filter_from_state((x, p): FilterState) -> (Vector2<f64>, Matrix2<f64>) {
+    (Vector2::new(x[0], x[1]), Matrix2::new(p[0][0], p[0][1], p[1][0], p[1][1]))
+}
+
+/// The constructor arguments of a filter like `filter` (of a bank of `num_filters`, if given),
+/// for pickling.
+fn constructor_args<'py>(
+    py: Python<'py>,
+    filter: &KalmanFilter,
+    num_filters: Option<usize>,
+) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+    let args = match num_filters {
+        Some(n) => PyTuple::new(py, [n])?,
+        None => PyTuple::empty(py),
+    };
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("sample_time", filter.sample_time())?;
+    kwargs.set_item("process_noise", matrix2_out(py, &filter.process_noise()))?;
+    kwargs.set_item("measurement_noise", matrix2_out(py, &filter.measurement_noise()))?;
+    Ok((args, kwargs))
+}
+
 /// The discrete Kalman filter of section 4.9.1 (eq. 28) on ``x = [phi, phidot]`` (rad,
 /// rad/s), both measured:
 ///
@@ -204,6 +235,19 @@ impl PyKalmanFilter {
     fn __repr__(&self) -> String {
         format!("KalmanFilter(sample_time={})", self.inner.sample_time())
     }
+
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        constructor_args(py, &self.inner, None)
+    }
+
+    fn __getstate__(&self) -> FilterState {
+        filter_state(&self.inner)
+    }
+
+    fn __setstate__(&mut self, state: FilterState) -> PyResult<()> {
+        let (x, p) = filter_from_state(state);
+        Ok(self.inner.restore(x, p)?)
+    }
 }
 
 /// ``num_filters`` independent :class:`KalmanFilter` s (same ``T_s``, ``Q``, ``R``), one per
@@ -262,6 +306,19 @@ impl PyKalmanBank {
     /// Number of filters.
     fn __len__(&self) -> usize {
         self.inner.len()
+    }
+
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        constructor_args(py, &self.inner.filters()[0], Some(self.inner.len()))
+    }
+
+    fn __getstate__(&self) -> Vec<FilterState> {
+        self.inner.filters().iter().map(filter_state).collect()
+    }
+
+    fn __setstate__(&mut self, state: Vec<FilterState>) -> PyResult<()> {
+        let states: Vec<_> = state.into_iter().map(filter_from_state).collect();
+        Ok(self.inner.restore(&states)?)
     }
 }
 

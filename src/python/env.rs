@@ -5,7 +5,7 @@ use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2};
 use pyo3::exceptions::{PyIndexError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyMapping, PyTuple};
+use pyo3::types::{PyBytes, PyDict, PyMapping, PyTuple};
 
 use super::args::{type_name, Arg, Strict};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
@@ -293,6 +293,10 @@ impl PyTaskConfig {
         Ok(dict)
     }
 
+    fn __getnewargs_ex__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        Ok((PyTuple::empty(slf.py()), Self::to_dict(slf)?))
+    }
+
     fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
         other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner)
     }
@@ -422,6 +426,14 @@ impl PyTaskConfig {
     #[getter]
     fn reward_cost_scale(&self) -> f64 {
         self.inner.reward.cost_scale
+    }
+}
+
+fn autoreset_name(mode: AutoresetMode) -> &'static str {
+    match mode {
+        AutoresetMode::NextStep => "NextStep",
+        AutoresetMode::SameStep => "SameStep",
+        AutoresetMode::Disabled => "Disabled",
     }
 }
 
@@ -637,6 +649,45 @@ impl PyBatch {
     /// Last info of env `index` as a dict.
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         info_dict(py, &self.slot(index)?.last().1)
+    }
+
+    /// A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
+    /// :meth:`set_state` on a batch of the same size and task puts it back, after which it
+    /// continues bit-identically.
+    fn get_state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.snapshot())
+    }
+
+    /// Restores a snapshot of :meth:`get_state`.
+    ///
+    /// Raises:
+    ///     ValueError: a corrupt or foreign snapshot, or one of a batch of another size;
+    ///         nothing changes then.
+    ///     TypeError: ``state`` is not bytes.
+    fn set_state(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let bytes = state.cast::<PyBytes>().map_err(|_| {
+            PyTypeError::new_err(format!("state must be bytes from Batch.get_state(), got {}", type_name(state)))
+        })?;
+        Ok(self.inner.restore(bytes.as_bytes())?)
+    }
+
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        let args = PyTuple::new(
+            py,
+            [Bound::new(py, self.config())?.into_any(), self.num_envs().into_pyobject(py)?.into_any()],
+        )?;
+        let kwargs = PyDict::new(py);
+        kwargs.set_item("autoreset", autoreset_name(self.inner.autoreset()))?;
+        kwargs.set_item("num_threads", self.inner.num_threads())?;
+        Ok((args, kwargs))
+    }
+
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        self.get_state(py)
+    }
+
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.set_state(state)
     }
 }
 

@@ -1,8 +1,9 @@
 //! Bindings of the plant: dynamics, energy, linearisation and the one-shot simulation.
 
-use numpy::{PyArray1, PyArray2};
+use numpy::{PyArray1, PyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
 use super::params::{params_or_default, PyKrangParams};
@@ -133,9 +134,39 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     fn __repr__(&self, py: Python<'_>) -> String {
-        let n = self.currents.bind(py).len().unwrap_or(0);
+        let n = self.currents.bind(py).len();
         format!("Simulation(steps={n}, diverged={})", if self.diverged { "True" } else { "False" })
     }
+
+    /// Pickles as its arrays, rebuilt by ``_simulation_from_parts``.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let rebuild = py.import("krang_env._core")?.getattr("_simulation_from_parts")?;
+        let parts = (&self.t, &self.states, &self.currents, &self.forces, self.diverged).into_pyobject(py)?;
+        Ok((rebuild, parts))
+    }
+}
+
+/// A :class:`Simulation` from the parts its ``__reduce__`` gives (for unpickling): ``t``
+/// (n + 1,), ``states`` (n + 1, 4), ``currents`` and ``forces`` (n,), float64.
+#[pyfunction]
+fn _simulation_from_parts(
+    py: Python<'_>,
+    t: Py<PyArray1<f64>>,
+    states: Py<PyArray2<f64>>,
+    currents: Py<PyArray1<f64>>,
+    forces: Py<PyArray1<f64>>,
+    diverged: bool,
+) -> PyResult<PySimulation> {
+    let records = t.bind(py).len();
+    let steps = records.saturating_sub(1);
+    let fits = records >= 1
+        && states.bind(py).shape() == [records, 4]
+        && currents.bind(py).len() == steps
+        && forces.bind(py).len() == steps;
+    if !fits {
+        return Err(PyValueError::new_err("the parts of a Simulation do not fit together (shapes differ)"));
+    }
+    Ok(PySimulation { t, states, currents, forces, diverged })
 }
 
 /// Gains given as (4,) or (1, 4).
@@ -214,5 +245,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(energy, m)?)?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(_simulation_from_parts, m)?)?;
     Ok(())
 }

@@ -4,7 +4,7 @@ use nalgebra::Matrix2;
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
-use pyo3::types::PyAny;
+use pyo3::types::{PyAny, PyTuple};
 
 use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::env::PyTaskConfig;
@@ -56,6 +56,53 @@ impl PyRolloutResult {
         let shape = self.states.bind(py).shape().to_vec();
         format!("RolloutResult(num_envs={}, records={})", shape[0], shape[1] - 1)
     }
+
+    /// Pickles as its arrays, rebuilt by ``_rollout_result_from_parts``.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let rebuild = py.import("krang_env._core")?.getattr("_rollout_result_from_parts")?;
+        let parts = (
+            &self.states,
+            &self.measured,
+            &self.estimated,
+            &self.currents,
+            &self.fell,
+            &self.fall_step,
+            &self.cost,
+            self.record_period,
+        )
+            .into_pyobject(py)?;
+        Ok((rebuild, parts))
+    }
+}
+
+/// A :class:`RolloutResult` from the parts its ``__reduce__`` gives (for unpickling).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn _rollout_result_from_parts(
+    py: Python<'_>,
+    states: Py<PyArray3<f64>>,
+    measured: Py<PyArray3<f64>>,
+    estimated: Py<PyArray3<f64>>,
+    currents: Py<PyArray2<f64>>,
+    fell: Py<PyArray1<bool>>,
+    fall_step: Py<PyArray1<i64>>,
+    cost: Py<PyArray1<f64>>,
+    record_period: f64,
+) -> PyResult<PyRolloutResult> {
+    let shape = states.bind(py).shape().to_vec();
+    let fits = shape.len() == 3 && shape[1] >= 1 && shape[2] == 4 && {
+        let (n, r) = (shape[0], shape[1] - 1);
+        measured.bind(py).shape() == [n, r, 4]
+            && estimated.bind(py).shape() == [n, r, 4]
+            && currents.bind(py).shape() == [n, r]
+            && [fell.bind(py).len(), fall_step.bind(py).len(), cost.bind(py).len()] == [n, n, n]
+    };
+    if !(fits && record_period.is_finite() && record_period > 0.0) {
+        return Err(pyo3::exceptions::PyValueError::new_err(
+            "the parts of a RolloutResult do not fit together (shapes differ or record_period <= 0)",
+        ));
+    }
+    Ok(PyRolloutResult { states, measured, estimated, currents, fell, fall_step, cost, record_period })
 }
 
 /// One `KrangParams` for all envs or a sequence of one per env.
@@ -151,5 +198,6 @@ fn rollout<'py>(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRolloutResult>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(_rollout_result_from_parts, m)?)?;
     Ok(())
 }

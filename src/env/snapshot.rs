@@ -1,0 +1,306 @@
+//! Snapshots of envs: everything a [`Batch`] needs to continue bit-identically (plant, state,
+//! clock, the episode's kick, the random stream), as a versioned byte string.
+//!
+//! The format is little-endian: a magic, a version, the env count, one fixed-size record per
+//! env, and an FNV-1a checksum of everything before it. A snapshot is checked whole before
+//! anything changes, so that a corrupt or foreign one is refused with the batch untouched.
+
+use super::batch::Batch;
+use super::slot::StepInfo;
+use crate::dynamics::State;
+use crate::error::{KrangError, Result};
+use crate::impulse::Impulse;
+use crate::params::KrangParams;
+
+/// First bytes of every snapshot.
+const MAGIC: &[u8; 8] = b"KRANGENV";
+
+/// Version of the format; bumped whenever a record changes.
+pub const SNAPSHOT_VERSION: u32 = 1;
+
+/// Bytes of the header: magic, version, env count.
+const HEADER_LEN: usize = 8 + 4 + 8;
+
+/// Bytes of the checksum at the end.
+const CHECKSUM_LEN: usize = 8;
+
+/// Everything an [`EnvSlot`](super::slot::EnvSlot) carries from one step to the next.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlotSnapshot {
+    /// The state of the env's xoshiro256++ generator, as `Xoshiro256PlusPlus::state` gives it.
+    pub rng: [u8; 32],
+    /// The true plant parameters of the episode.
+    pub params: KrangParams,
+    /// The true plant state `[φ, φ̇, x, ẋ]`.
+    pub state: State,
+    /// The episode's kick.
+    pub impulse: Option<Impulse>,
+    /// Env steps of the episode so far.
+    pub steps: u64,
+    /// Control periods of the episode so far.
+    pub periods: u64,
+    /// The episode has ended.
+    pub done: bool,
+    /// The last observation and info handed out.
+    pub last: (State, StepInfo),
+    /// The ending transition of the last step under same-step autoreset, if it ended one.
+    pub final_transition: Option<(State, StepInfo)>,
+}
+
+/// A writer of little-endian fields.
+struct Writer(Vec<u8>);
+
+impl Writer {
+    fn u64(&mut self, v: u64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+
+    fn f64(&mut self, v: f64) {
+        self.0.extend_from_slice(&v.to_le_bytes());
+    }
+
+    fn flag(&mut self, v: bool) {
+        self.0.push(u8::from(v));
+    }
+
+    fn floats(&mut self, values: &[f64]) {
+        values.iter().for_each(|&v| self.f64(v));
+    }
+
+    fn transition(&mut self, (observation, info): &(State, StepInfo)) {
+        self.floats(observation);
+        self.floats(&info.state);
+        self.floats(&[info.current, info.force, info.time]);
+    }
+}
+
+/// A reader of the fields [`Writer`] wrote; running out of bytes is a corrupt snapshot.
+struct Reader<'a>(&'a [u8]);
+
+fn corrupt(why: impl Into<String>) -> KrangError {
+    KrangError::invalid("state", format!("is not a valid env snapshot: {}", why.into()))
+}
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> Result<[u8; N]> {
+        if self.0.len() < N {
+            return Err(corrupt("it ends early"));
+        }
+        let (head, rest) = self.0.split_at(N);
+        self.0 = rest;
+        Ok(head.try_into().expect("split at N"))
+    }
+
+    fn u64(&mut self) -> Result<u64> {
+        self.take::<8>().map(u64::from_le_bytes)
+    }
+
+    /// A float that must be finite: no snapshot of a working env holds anything else.
+    fn f64(&mut self, what: &str) -> Result<f64> {
+        let v = f64::from_le_bytes(self.take::<8>()?);
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(corrupt(format!("its {what} is not finite")))
+        }
+    }
+
+    fn flag(&mut self) -> Result<bool> {
+        match self.take::<1>()? {
+            [0] => Ok(false),
+            [1] => Ok(true),
+            [b] => Err(corrupt(format!("a flag byte is {b}, not 0 or 1"))),
+        }
+    }
+
+    fn four(&mut self, what: &str) -> Result<State> {
+        Ok([self.f64(what)?, self.f64(what)?, self.f64(what)?, self.f64(what)?])
+    }
+
+    fn transition(&mut self) -> Result<(State, StepInfo)> {
+        let observation = self.four("observation")?;
+        let state = self.four("info state")?;
+        let (current, force, time) = (self.f64("current")?, self.f64("force")?, self.f64("time")?);
+        Ok((observation, StepInfo { state, current, force, time }))
+    }
+}
+
+impl SlotSnapshot {
+    fn write(&self, w: &mut Writer) {
+        w.0.extend_from_slice(&self.rng);
+        for name in KrangParams::field_names() {
+            w.f64(self.params.get(name).unwrap_or(f64::NAN));
+        }
+        w.floats(&self.state);
+        w.flag(self.impulse.is_some());
+        let kick = self.impulse.unwrap_or(Impulse { force: 0.0, start: 0.0, duration: 0.0 });
+        w.floats(&[kick.force, kick.start, kick.duration]);
+        w.u64(self.steps);
+        w.u64(self.periods);
+        w.flag(self.done);
+        w.transition(&self.last);
+        w.flag(self.final_transition.is_some());
+        w.transition(&self.final_transition.unwrap_or_default());
+    }
+
+    fn read(r: &mut Reader<'_>) -> Result<Self> {
+        let rng = r.take::<32>()?;
+        if rng.iter().all(|&b| b == 0) {
+            // xoshiro never reaches the all-zero state.
+            return Err(corrupt("its generator state is all zeros"));
+        }
+        let mut params = KrangParams::default();
+        for name in KrangParams::field_names() {
+            let value = r.f64("plant")?;
+            params.set(name, value)?;
+        }
+        params.validate().map_err(|e| corrupt(format!("its plant is invalid ({e})")))?;
+        let state = r.four("state")?;
+        let has_kick = r.flag()?;
+        let (force, start, duration) = (r.f64("kick")?, r.f64("kick")?, r.f64("kick")?);
+        if duration < 0.0 {
+            return Err(corrupt("its kick has a negative duration"));
+        }
+        let impulse = has_kick.then_some(Impulse { force, start, duration });
+        let steps = r.u64()?;
+        let periods = r.u64()?;
+        let done = r.flag()?;
+        let last = r.transition()?;
+        let has_final = r.flag()?;
+        let final_transition = r.transition()?;
+        Ok(SlotSnapshot {
+            rng,
+            params,
+            state,
+            impulse,
+            steps,
+            periods,
+            done,
+            last,
+            final_transition: has_final.then_some(final_transition),
+        })
+    }
+}
+
+/// FNV-1a, 64 bits: enough to tell a damaged snapshot from a good one.
+fn checksum(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |hash, &b| (hash ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// The snapshot of every env of `batch`.
+pub fn encode(batch: &Batch) -> Vec<u8> {
+    let mut w = Writer(Vec::new());
+    w.0.extend_from_slice(MAGIC);
+    w.0.extend_from_slice(&SNAPSHOT_VERSION.to_le_bytes());
+    w.u64(batch.num_envs() as u64);
+    for slot in batch.slots() {
+        slot.snapshot().write(&mut w);
+    }
+    let sum = checksum(&w.0);
+    w.u64(sum);
+    w.0
+}
+
+/// The env records of `bytes`, checked whole: the magic, the version, the checksum, the env
+/// count against `num_envs` and every field.
+pub fn decode(bytes: &[u8], num_envs: usize) -> Result<Vec<SlotSnapshot>> {
+    if bytes.len() < HEADER_LEN + CHECKSUM_LEN || &bytes[..8] != MAGIC {
+        return Err(corrupt("it does not start as one (wrong magic)"));
+    }
+    let (body, sum) = bytes.split_at(bytes.len() - CHECKSUM_LEN);
+    if checksum(body) != u64::from_le_bytes(sum.try_into().expect("8 bytes")) {
+        return Err(corrupt("its checksum does not match (damaged)"));
+    }
+    let mut r = Reader(&body[8..]);
+    let version = u32::from_le_bytes(r.take::<4>()?);
+    if version != SNAPSHOT_VERSION {
+        return Err(corrupt(format!("it has format version {version}, this build reads {SNAPSHOT_VERSION}")));
+    }
+    let count = r.u64()?;
+    if count != num_envs as u64 {
+        return Err(KrangError::invalid(
+            "state",
+            format!("holds {count} envs, this batch has {num_envs}: restore it into a batch of the same size"),
+        ));
+    }
+    let slots = (0..num_envs).map(|_| SlotSnapshot::read(&mut r)).collect::<Result<Vec<_>>>()?;
+    if !r.0.is_empty() {
+        return Err(corrupt(format!("{} bytes are left over", r.0.len())));
+    }
+    Ok(slots)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::config::EnvConfig;
+    use crate::env::slot::AutoresetMode;
+
+    fn stepped_batch(n: usize, steps: usize) -> Batch {
+        let config = EnvConfig { noise_std: [0.01, 0.0, 0.0, 0.0], ..EnvConfig::default() };
+        let mut batch = Batch::new(config, n, AutoresetMode::SameStep, 1).unwrap();
+        batch.seed(&(0..n).map(|i| (i, 7 + i as u64)).collect::<Vec<_>>()).unwrap();
+        batch.reset(None, &[Default::default()]).unwrap();
+        for k in 0..steps {
+            step(&mut batch, k);
+        }
+        batch
+    }
+
+    fn step(batch: &mut Batch, k: usize) -> Vec<f64> {
+        let n = batch.num_envs();
+        let commands: Vec<f64> = (0..n).map(|i| ((k * 7 + i) % 11) as f64 * 9.0 - 45.0).collect();
+        let mut out = crate::env::batch::StepArrays::zeros(n);
+        batch.step(&commands, out.outputs()).unwrap();
+        out.observation.iter().map(|&v| f64::from(v)).chain(out.reward.iter().copied()).collect()
+    }
+
+    #[test]
+    fn a_restored_batch_continues_bit_identically() {
+        let mut original = stepped_batch(5, 300);
+        let bytes = encode(&original);
+        let mut restored = Batch::new(original.config().clone(), 5, AutoresetMode::SameStep, 1).unwrap();
+        restored.restore(&bytes).unwrap();
+        assert_eq!(encode(&restored), bytes);
+        for k in 0..3000 {
+            let a = step(&mut original, k);
+            let b = step(&mut restored, k);
+            assert_eq!(
+                a.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                b.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+            );
+        }
+    }
+
+    #[test]
+    fn damaged_or_foreign_snapshots_are_refused_and_change_nothing() {
+        let mut batch = stepped_batch(2, 10);
+        let good = encode(&batch);
+        let mut bad = vec![good[..good.len() - 1].to_vec(), b"not a snapshot".to_vec(), Vec::new()];
+        for i in [0, 9, 13, 40, good.len() - 1] {
+            let mut flipped = good.clone();
+            flipped[i] ^= 0x10;
+            bad.push(flipped);
+        }
+        for bytes in &bad {
+            assert!(matches!(batch.restore(bytes), Err(KrangError::InvalidArgument { .. })), "{bytes:?}");
+            assert_eq!(encode(&batch), good);
+        }
+        let mut other = stepped_batch(3, 1);
+        assert!(other.restore(&good).is_err());
+    }
+
+    #[test]
+    fn a_snapshot_with_a_valid_checksum_but_bad_fields_is_refused() {
+        let mut batch = stepped_batch(1, 1);
+        let good = encode(&batch);
+        // The first float of the state: after the header, the generator and the plant.
+        let offset = HEADER_LEN + 32 + 8 * KrangParams::field_names().count();
+        let mut bytes = good[..good.len() - CHECKSUM_LEN].to_vec();
+        bytes[offset..offset + 8].copy_from_slice(&f64::NAN.to_le_bytes());
+        let sum = checksum(&bytes);
+        bytes.extend_from_slice(&sum.to_le_bytes());
+        assert!(batch.restore(&bytes).is_err());
+        assert_eq!(encode(&batch), good);
+    }
+}
