@@ -52,6 +52,7 @@ __all__ = [
     "DEFAULT_MAX_CURRENT",
     "DEFAULT_PHI_LIMIT",
     "DEFAULT_INITIAL_TILT",
+    "UNSATURATED_ACTION_LIMIT",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -77,6 +78,8 @@ DEFAULT_PHI_LIMIT: Final[float]
 report's largest recoverable tilt of 21.8 deg, section 4.7)."""
 
 DEFAULT_INITIAL_TILT: Final[float]
+#: Bound of the action space, A, without saturation; commands beyond it act as if clipped.
+UNSATURATED_ACTION_LIMIT: Final[float]
 """Default half-width of the uniform starting tilt of the environments, rad: 0.05."""
 
 # ----------------------------------------------------------------------------------------------

@@ -581,12 +581,14 @@ def test_x_limit_termination():
 
 @pytest.mark.parametrize("command", [1e30, -1e30, 1e300])
 def test_no_nan_reaches_the_user(command):
+    # Without saturation an out-of-space command acts as if clipped to the action Box
+    # (Gymnasium's convention), so even 1e300 A moves the plant by a finite amount.
     env = gym.make("KrangBalanceUnsaturated-v0")
     env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(np.array([command]))
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(info["state"]))
     assert np.all(np.isfinite(env.unwrapped.state))
-    assert terminated
+    assert info["current"] == np.sign(command) * env.action_space.high[0]
     assert np.isfinite(reward) and 0.0 <= reward <= 1.0
 
 

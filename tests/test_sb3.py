@@ -383,7 +383,9 @@ def test_invalid_actions_raise_and_leave_the_state_alone(bad):
     env.reset(), twin.reset()
     env.step(np.ones(2)), twin.step(np.ones(2))
     before = np.array(env.get_attr("state"))
-    with pytest.raises(ValueError):
+    # A bad value is a ValueError, a wrong type (no real numbers) a TypeError, as in Gymnasium.
+    wrong_type = isinstance(bad, (str, list))
+    with pytest.raises(TypeError if wrong_type else ValueError):
         env.step(bad)
     np.testing.assert_array_equal(np.array(env.get_attr("state")), before)
     a, b = env.step(np.ones(2)), twin.step(np.ones(2))

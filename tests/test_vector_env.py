@@ -443,7 +443,8 @@ def test_bad_actions_raise_and_leave_the_batch_unchanged(actions):
     venv.step(good)
     twin.step(good)
     before = [venv.batch.state(i) for i in range(n)]
-    with pytest.raises(ValueError):
+    # As SyncVectorEnv: a wrong type (no real numbers) is a TypeError, a bad value a ValueError.
+    with pytest.raises(TypeError if actions is None or isinstance(actions, str) else ValueError):
         venv.step(actions)
     assert all(np.array_equal(venv.batch.state(i), before[i]) for i in range(n))
     assert data_equivalence(venv.step(good), twin.step(good), exact=True)

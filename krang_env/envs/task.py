@@ -13,11 +13,13 @@ from typing import Any, Optional
 import numpy as np
 from gymnasium import spaces
 
+from krang_env._core import UNSATURATED_ACTION_LIMIT as _core_limit
 from krang_env._core import Batch, TaskConfig
 
 #: Action bound (A) when saturation is disabled: twice the ~100 A the report's 9000 N kick
-#: calls for without a limit (section 4.2), so the learner is never boxed in by the space.
-UNSATURATED_ACTION_LIMIT = 200.0
+#: calls for without a limit (section 4.2), so the learner is never boxed in by the space. The
+#: core clips commands beyond it, as Gymnasium's convention for out-of-space actions asks.
+UNSATURATED_ACTION_LIMIT: float = _core_limit
 
 #: The task arguments every Krang env takes (``max_episode_steps`` is the envs' own argument
 #: or the registration's): the core's constructor keywords.

@@ -16,6 +16,12 @@ pub const DEFAULT_INITIAL_TILT: f64 = 0.05;
 /// Default control periods per env step: one, the report's 2 ms decision rate.
 pub const DEFAULT_ACTION_REPEAT: u64 = 1;
 
+/// Bound of the action space, A, of a task without saturation (`max_current = None`): twice
+/// the ~100 A the report's 9000 N kick calls for without a limit (section 4.2), so that a
+/// learner is never boxed in. Commands beyond it act as if clipped to it (Gymnasium's
+/// convention for actions outside the space).
+pub const UNSATURATED_ACTION_LIMIT: f64 = 200.0;
+
 /// A random kick per episode: a force at the centre of mass along the body's normal
 /// (section 4.2).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -5,7 +5,7 @@
 //! keeps the value or the reason it is none, and [`Arg::get`] raises a `TypeError` that names
 //! the argument. The ranges are the core's to check.
 
-use pyo3::exceptions::PyTypeError;
+use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyInt, PyString};
 
@@ -44,13 +44,59 @@ impl<'a, 'py, T: Strict> FromPyObject<'a, 'py> for Arg<T> {
     }
 }
 
-/// A real number: a Python or NumPy int or float, never a bool.
+/// A real number: a Python or NumPy int or float (a `numbers.Real`), never a bool. Anything
+/// else that converts to float (a NumPy complex, dropping its imaginary part) is refused.
 impl Strict for f64 {
     fn parse(obj: &Bound<'_, PyAny>) -> Result<Self, String> {
         if obj.is_instance_of::<PyBool>() {
             return Err(format!("must be a real number, got {obj}"));
         }
-        obj.extract::<f64>().map_err(|_| format!("must be a real number, got {}", type_name(obj)))
+        let not_real = || format!("must be a real number, got {}", type_name(obj));
+        let real = obj.py().import("numbers").and_then(|m| m.getattr("Real")).map_err(|_| not_real())?;
+        if !obj.is_instance(&real).unwrap_or(false) {
+            return Err(not_real());
+        }
+        obj.extract::<f64>().map_err(|_| not_real())
+    }
+}
+
+/// `(force_N, start_s, duration_s)` of a kick: any sequence of exactly three real numbers but a
+/// string.
+impl Strict for (f64, f64, f64) {
+    fn parse(obj: &Bound<'_, PyAny>) -> Result<Self, String> {
+        let not_a_triple = || format!("must be (force_N, start_s, duration_s), three numbers, got {obj}");
+        if obj.is_instance_of::<PyString>() {
+            return Err(not_a_triple());
+        }
+        let items: Vec<Bound<'_, PyAny>> = obj.try_iter().and_then(|it| it.collect()).map_err(|_| not_a_triple())?;
+        match items.as_slice() {
+            [a, b, c] => Ok((
+                f64::parse(a).map_err(|_| not_a_triple())?,
+                f64::parse(b).map_err(|_| not_a_triple())?,
+                f64::parse(c).map_err(|_| not_a_triple())?,
+            )),
+            _ => Err(not_a_triple()),
+        }
+    }
+}
+
+/// A 64-bit seed: a Python or NumPy int (never a bool) in `[0, 2**64)`, such that the
+/// `count` seeds `seed + i` it stands for stay below 2**64. A `TypeError` for a value that is
+/// no integer, a `ValueError` naming `name` for one out of range.
+pub fn seed_arg(name: &str, obj: &Bound<'_, PyAny>, count: usize) -> PyResult<u64> {
+    let not_an_int =
+        || PyTypeError::new_err(format!("{name} must be an integer in [0, 2**64), got {}", type_name(obj)));
+    if obj.is_instance_of::<PyBool>() {
+        return Err(not_an_int());
+    }
+    let index = obj.call_method0("__index__").map_err(|_| not_an_int())?;
+    let last = count.saturating_sub(1) as u64;
+    match index.extract::<u64>() {
+        Ok(seed) if seed.checked_add(last).is_some() => Ok(seed),
+        _ => Err(PyValueError::new_err(format!(
+            "{name} must be an integer in [0, 2**64) with {name} + {last} < 2**64 (env i is seeded with {name} + i), \
+             got {index}"
+        ))),
     }
 }
 

@@ -4,12 +4,66 @@
 use nalgebra::DMatrix;
 use numpy::ndarray::{Array1, Array2, Array3};
 pub use numpy::PyUntypedArrayMethods;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayLikeDyn};
-use pyo3::exceptions::PyValueError;
-use pyo3::prelude::*;
+use std::ops::Deref;
 
-/// An array-like argument converted to float64 by NumPy.
-pub type ArrayArg<'py> = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
+use numpy::{
+    AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayLikeDyn, PyUntypedArray,
+};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyFloat, PyInt, PyString};
+
+/// An array-like argument of real numbers (bools, integers or floats of any width), converted
+/// to float64 by NumPy. Anything else is a `TypeError` before NumPy sees it: NumPy alone would
+/// read the string `"7"` as 7.0, drop an imaginary part, ignore a mask and read a date as a
+/// number.
+pub struct ArrayArg<'py>(PyArrayLikeDyn<'py, f64, AllowTypeChange>);
+
+impl<'py> Deref for ArrayArg<'py> {
+    type Target = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
+
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+/// NumPy dtype kinds of real numbers: bool, signed and unsigned integers, floats.
+const REAL_KINDS: &[u8] = b"biuf";
+
+fn not_real(why: String) -> PyErr {
+    PyTypeError::new_err(format!("must hold real numbers (bool, int or float), got {why}"))
+}
+
+impl<'a, 'py> FromPyObject<'a, 'py> for ArrayArg<'py> {
+    type Error = PyErr;
+
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let py = obj.py();
+        if obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyBytes>() {
+            return Err(not_real(format!("the string {}", obj.repr()?)));
+        }
+        let is_plain_number = obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>();
+        let array = if is_plain_number {
+            obj.to_owned()
+        } else {
+            let masked = py.import("numpy.ma")?.getattr("MaskedArray")?;
+            if obj.is_instance(&masked)? {
+                return Err(not_real("a masked array (fill it first: .filled())".into()));
+            }
+            let array = if obj.cast::<PyUntypedArray>().is_ok() {
+                obj.to_owned()
+            } else {
+                py.import("numpy")?.call_method1("asarray", (obj,))?
+            };
+            let kind = array.cast::<PyUntypedArray>()?.dtype().kind();
+            if !REAL_KINDS.contains(&kind) {
+                return Err(not_real(format!("dtype {}", array.cast::<PyUntypedArray>()?.dtype())));
+            }
+            array
+        };
+        Ok(ArrayArg(array.extract()?))
+    }
+}
 
 fn shape_of(array: &ArrayArg<'_>) -> Vec<usize> {
     array.shape().to_vec()

@@ -6,6 +6,7 @@ use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
+use super::args::Arg;
 use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use crate::control::LqrSolution;
 use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
@@ -95,7 +96,8 @@ fn dlqr_py<'py>(
 #[pyfunction]
 #[pyo3(name = "discretize", signature = (A, B, dt))]
 #[allow(non_snake_case)]
-fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: f64) -> PyResult<MatrixPair<'py>> {
+fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: Arg<f64>) -> PyResult<MatrixPair<'py>> {
+    let dt = dt.get("dt")?;
     let (a, b) = (matrix("A", &A)?, matrix("B", &B)?);
     let (ad, bd) = crate::control::discretize(&a, &b, dt)?;
     Ok((matrix_out(py, &ad), matrix_out(py, &bd)))
@@ -175,15 +177,15 @@ pub struct PyKalmanFilter {
 #[pymethods]
 impl PyKalmanFilter {
     #[new]
-    #[pyo3(signature = (sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
+    #[pyo3(signature = (sample_time=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
     fn new(
-        sample_time: f64,
+        sample_time: Arg<f64>,
         process_noise: Option<ArrayArg<'_>>,
         measurement_noise: Option<ArrayArg<'_>>,
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
-        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time, q, r)? })
+        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time.get("sample_time")?, q, r)? })
     }
 
     /// Restarts from the estimate `x0` (default zeros) with the initial covariance.
@@ -269,16 +271,16 @@ pub struct PyKalmanBank {
 #[pymethods]
 impl PyKalmanBank {
     #[new]
-    #[pyo3(signature = (num_filters, sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
+    #[pyo3(signature = (num_filters, sample_time=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
     fn new(
         num_filters: usize,
-        sample_time: f64,
+        sample_time: Arg<f64>,
         process_noise: Option<ArrayArg<'_>>,
         measurement_noise: Option<ArrayArg<'_>>,
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
-        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r)? })
+        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time.get("sample_time")?, q, r)? })
     }
 
     /// Filters `z` (N, 2) = measured `[phi, phidot]` per env; filters where `episode_start`

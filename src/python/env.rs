@@ -14,6 +14,7 @@ use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
+    UNSATURATED_ACTION_LIMIT,
 };
 use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::impulse::Impulse;
@@ -148,9 +149,8 @@ fn reset_overrides(
     let impulse = match impulse.filter(|v| !v.is_none()) {
         None => None,
         Some(value) => {
-            let (force, start, duration) = value.extract::<(f64, f64, f64)>().map_err(|_| {
-                PyTypeError::new_err(format!("impulse must be (force_N, start_s, duration_s) or None, got {value}"))
-            })?;
+            let (force, start, duration) = <(f64, f64, f64)>::parse(value)
+                .map_err(|why| PyTypeError::new_err(format!("impulse {why} or None")))?;
             Some(Impulse { force, start, duration })
         }
     };
@@ -612,7 +612,8 @@ impl PyBatch {
                 "action must be one current in A, shape (1,), got shape {shape:?}"
             )));
         }
-        let command: Vec<f64> = action.as_array().iter().copied().collect();
+        let mut command: Vec<f64> = action.as_array().iter().copied().collect();
+        self.clip_to_action_space(&mut command);
         let mut out = StepArrays::zeros(1);
         self.inner.step(&command, out.outputs())?;
         let info = StepInfo {
@@ -696,18 +697,29 @@ impl PyBatch {
     /// finite (checked by the core).
     fn commands(&self, actions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         let n = self.inner.num_envs();
-        let array: ArrayArg<'_> = actions.extract().map_err(|_| {
-            PyValueError::new_err(format!(
-                "actions must be numbers (currents in A) of shape ({n},) or ({n}, 1), got {actions}"
+        let array: ArrayArg<'_> = actions.extract().map_err(|why| {
+            PyTypeError::new_err(format!(
+                "actions must be real numbers (currents in A) of shape ({n},) or ({n}, 1), got {}: {why}",
+                type_name(actions)
             ))
         })?;
         let shape = array.shape().to_vec();
         if !(shape == [n] || shape == [n, 1]) {
             return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
         }
-        let commands: Vec<f64> = array.as_array().iter().copied().collect();
+        let mut commands: Vec<f64> = array.as_array().iter().copied().collect();
         self.inner.check_commands(&commands)?;
+        self.clip_to_action_space(&mut commands);
         Ok(commands)
+    }
+
+    /// Without saturation, clips commands to the action space's ±[`UNSATURATED_ACTION_LIMIT`]
+    /// (with it, saturation at `max_current`, the space's bound, already clips them).
+    fn clip_to_action_space(&self, commands: &mut [f64]) {
+        if self.inner.config().max_current.is_none() {
+            let limit = UNSATURATED_ACTION_LIMIT;
+            commands.iter_mut().for_each(|c| *c = c.clamp(-limit, limit));
+        }
     }
 
     /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.

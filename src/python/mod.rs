@@ -51,5 +51,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DEFAULT_MAX_CURRENT", crate::saturation::DEFAULT_MAX_CURRENT)?;
     m.add("DEFAULT_PHI_LIMIT", crate::env::config::DEFAULT_PHI_LIMIT)?;
     m.add("DEFAULT_INITIAL_TILT", crate::env::config::DEFAULT_INITIAL_TILT)?;
+    m.add("UNSATURATED_ACTION_LIMIT", crate::env::config::UNSATURATED_ACTION_LIMIT)?;
     Ok(())
 }

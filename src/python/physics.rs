@@ -5,6 +5,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
+use super::args::Arg;
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
 use super::params::{params_or_default, PyKrangParams};
 use crate::impulse::Impulse;
@@ -49,17 +50,17 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
 ///     ValueError: ``state`` of the wrong shape or non-finite, non-finite ``current`` or
 ///         ``force``.
 #[pyfunction]
-#[pyo3(signature = (state, current, force=0.0, params=None))]
+#[pyo3(signature = (state, current, force=Arg::of(0.0), params=None))]
 fn dynamics<'py>(
     py: Python<'py>,
     state: ArrayArg<'py>,
-    current: f64,
-    force: f64,
+    current: Arg<f64>,
+    force: Arg<f64>,
     params: Option<PyRef<'py, PyKrangParams>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let state = vector::<4>("state", &state)?;
-    let current = finite("current", current)?;
-    let force = finite("force", force)?;
+    let current = finite("current", current.get("current")?)?;
+    let force = finite("force", force.get("force")?)?;
     let params = params_or_default(params.as_deref());
     Ok(vector_out(py, crate::dynamics::derivative(&params, &state, current, force).to_vec()))
 }
@@ -206,20 +207,24 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
 ///     TypeError: an argument of the wrong type (e.g. ``impulse`` not a tuple of numbers,
 ///         ``params`` not a :class:`KrangParams`).
 #[pyfunction]
-#[pyo3(signature = (initial_state, duration, *, gains=None, control_period=DEFAULT_CONTROL_PERIOD, max_current=Some(50.0), impulse=None, params=None, max_substep=DEFAULT_MAX_SUBSTEP))]
+#[pyo3(signature = (initial_state, duration, *, gains=None, control_period=Arg::of(DEFAULT_CONTROL_PERIOD), max_current=Some(Arg::of(50.0)), impulse=None, params=None, max_substep=Arg::of(DEFAULT_MAX_SUBSTEP)))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
     initial_state: ArrayArg<'py>,
-    duration: f64,
+    duration: Arg<f64>,
     gains: Option<ArrayArg<'py>>,
-    control_period: f64,
-    max_current: Option<f64>,
-    impulse: Option<(f64, f64, f64)>,
+    control_period: Arg<f64>,
+    max_current: Option<Arg<f64>>,
+    impulse: Option<Arg<(f64, f64, f64)>>,
     params: Option<PyRef<'py, PyKrangParams>>,
-    max_substep: f64,
+    max_substep: Arg<f64>,
 ) -> PyResult<PySimulation> {
     let initial_state = vector::<4>("initial_state", &initial_state)?;
+    let duration = duration.get("duration")?;
+    let (control_period, max_substep) = (control_period.get("control_period")?, max_substep.get("max_substep")?);
+    let max_current = max_current.map(|m| m.get("max_current")).transpose()?;
+    let impulse = impulse.map(|i| i.get("impulse")).transpose()?;
     let spec = SimulationSpec {
         params: params_or_default(params.as_deref()),
         stepper: Stepper::new(control_period, max_substep)?,

@@ -6,12 +6,14 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::{PyAny, PyTuple};
 
+use super::args::{seed_arg, Strict};
 use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::env::PyTaskConfig;
 use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
 use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::rollout::{rollout as rollout_core, KalmanSettings, RolloutSpec};
+use pyo3::exceptions::PyTypeError;
 
 /// Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
 /// constructible from Python).
@@ -118,11 +120,27 @@ fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::params:
 /// One `(force, start, duration)` for all envs, or a sequence of one (or None) per env.
 fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::impulse::Impulse>>> {
     let Some(impulse) = impulse else { return Ok(Vec::new()) };
-    if let Ok(one) = impulse.extract::<(f64, f64, f64)>() {
+    if let Ok(one) = <(f64, f64, f64)>::parse(impulse) {
         return Ok(vec![impulse_from_tuple(Some(one))?]);
     }
-    let many: Vec<Option<(f64, f64, f64)>> = impulse.extract()?;
-    many.into_iter().map(impulse_from_tuple).collect()
+    let not_kicks = || {
+        PyTypeError::new_err(format!(
+            "impulse must be (force_N, start_s, duration_s) or a sequence of one (or None) per env, got {impulse}"
+        ))
+    };
+    let items: Vec<Bound<'_, PyAny>> = impulse.try_iter().and_then(|it| it.collect()).map_err(|_| not_kicks())?;
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, item)| {
+            if item.is_none() {
+                return Ok(None);
+            }
+            let kick =
+                <(f64, f64, f64)>::parse(item).map_err(|why| PyTypeError::new_err(format!("impulse[{i}] {why}")))?;
+            impulse_from_tuple(Some(kick))
+        })
+        .collect()
 }
 
 /// Closed-loop rollouts of ``u = -K s_hat`` for N envs x ``steps`` control periods, in Rust.
@@ -141,14 +159,15 @@ fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate
 ///     kalman: filter the measured ``[phi, phidot]`` with a :class:`KalmanFilter`
 ///         (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
 ///         measurement.
-///     seed: env ``i``'s generator is seeded with ``seed + i``.
+///     seed: env ``i``'s generator is seeded with ``seed + i``, an integer with
+///         ``0 <= seed`` and ``seed + N - 1 < 2**64``; ``None``: 0.
 ///     record_every: keep every ``record_every``-th step; must divide ``steps``.
 ///     num_threads: threads, >= 1; results do not depend on it.
 ///
 /// Raises:
 ///     ValueError: an invalid argument (the message names it).
 #[pyfunction]
-#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=0, record_every=1, num_threads=1))]
+#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=None, record_every=1, num_threads=1))]
 #[allow(clippy::too_many_arguments)]
 fn rollout<'py>(
     py: Python<'py>,
@@ -159,14 +178,16 @@ fn rollout<'py>(
     params: Option<&Bound<'py, PyAny>>,
     impulse: Option<&Bound<'py, PyAny>>,
     kalman: bool,
-    seed: u64,
+    seed: Option<&Bound<'py, PyAny>>,
     record_every: usize,
     num_threads: usize,
 ) -> PyResult<PyRolloutResult> {
+    let initial_states = rows4("initial_states", &initial_states)?;
+    let seed = seed.map(|s| seed_arg("seed", s, initial_states.len())).transpose()?.unwrap_or(0);
     let spec = RolloutSpec {
         config: config.inner.clone(),
         gains: rows4("gains", &gains)?,
-        initial_states: rows4("initial_states", &initial_states)?,
+        initial_states,
         plant_params: params_list(params)?,
         impulses: impulse_list(impulse)?,
         steps,
