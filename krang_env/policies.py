@@ -24,6 +24,7 @@ float32.
 
 from __future__ import annotations
 
+import threading
 from typing import Any, Optional
 
 import numpy as np
@@ -40,6 +41,7 @@ from krang_env._core import (
     linearize,
     lqr,
 )
+from krang_env.checks import flag, real_array
 from krang_env.learned import LearnedPolicy, load
 
 __all__ = ["GainPolicy", "KalmanObservationFilter", "LQGPolicy", "LQRPolicy", "LearnedPolicy", "load"]
@@ -48,7 +50,7 @@ __all__ = ["GainPolicy", "KalmanObservationFilter", "LQGPolicy", "LQRPolicy", "L
 def _weights(name: str, value: Optional[ArrayLike], size: int) -> NDArray[np.float64]:
     if value is None:
         return np.eye(size)
-    matrix = np.atleast_2d(np.asarray(value, dtype=np.float64))
+    matrix = np.atleast_2d(real_array(name, value))
     if matrix.shape != (size, size):
         raise ValueError(f"{name} must have shape ({size}, {size}), got {np.shape(value)}")
     if not np.all(np.isfinite(matrix)):
@@ -94,10 +96,7 @@ class _LinearFeedback:
         return type(self)(**{**self._init_kwargs, **overrides})
 
     def _observations(self, observation: Any) -> tuple[NDArray[np.float64], bool]:
-        try:
-            obs = np.asarray(observation, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"observation must be numeric [phi, phidot, x, xdot], got {observation!r}") from None
+        obs = real_array("observation", observation)
         single = obs.ndim == 1
         if obs.shape != (4,) and not (obs.ndim == 2 and obs.shape[1] == 4 and obs.shape[0] >= 1):
             raise ValueError(
@@ -200,8 +199,8 @@ class LQRPolicy(_LinearFeedback):
         # The task's own checks (and messages) for the two arguments the policy shares with it.
         task = TaskConfig(control_period=control_period, max_current=max_current)
         self.control_period = task.control_period
-        self.discrete = bool(discrete)
-        self.position_control = bool(position_control)
+        self.discrete = flag("discrete", discrete)
+        self.position_control = flag("position_control", position_control)
         self.max_current = task.max_current
         self._init_kwargs: dict[str, Any] = {
             "params": params,
@@ -334,18 +333,29 @@ class KalmanObservationFilter:
         KalmanBank(1, sample_time, process_noise, measurement_noise)
         self._bank: Optional[KalmanBank] = None
         self.estimates: Optional[NDArray[np.float64]] = None
+        # One call at a time: threads sharing a policy take turns with its filters.
+        self._lock = threading.Lock()
 
     def reset(self) -> None:
         """Forget the filters: the next call starts every filter from its measurement."""
-        self._bank = None
-        self.estimates = None
+        with self._lock:
+            self._bank = None
+            self.estimates = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A lock does not pickle; the filters' bank pickles itself.
+        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
 
     def _starts(self, episode_start: Any, n: int, new_bank: bool) -> list[bool]:
         if new_bank:
             return [True] * n
         if episode_start is None:
             return [False] * n
-        starts = np.asarray(episode_start)
+        starts = real_array("episode_start", episode_start) != 0
         if starts.ndim == 0:
             starts = np.full(n, bool(starts))
         starts = starts.reshape(-1)
@@ -364,13 +374,14 @@ class KalmanObservationFilter:
             ValueError: ``episode_start`` of the wrong length.
         """
         n = observations.shape[0]
-        new_bank = self._bank is None or len(self._bank) != n
-        starts = self._starts(episode_start, n, new_bank)
-        if new_bank:
-            self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
-        self.estimates = self._bank.track(np.ascontiguousarray(observations[:, :2]), starts)
+        with self._lock:
+            new_bank = self._bank is None or len(self._bank) != n
+            starts = self._starts(episode_start, n, new_bank)
+            if new_bank:
+                self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
+            self.estimates = estimates = self._bank.track(np.ascontiguousarray(observations[:, :2]), starts)
         filtered = observations.copy()
-        filtered[:, :2] = self.estimates
+        filtered[:, :2] = estimates
         return filtered
 
 

@@ -142,10 +142,17 @@ def test_predict_clips_at_the_current_limit(cls):
 
 @pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy, ReportGains])
 @pytest.mark.parametrize(
-    "bad", [np.zeros(3), np.zeros((2, 5)), np.zeros((2, 2, 4)), np.zeros((0, 4)), [0, 0, np.nan, 0], "abc"]
+    "bad", [np.zeros(3), np.zeros((2, 5)), np.zeros((2, 2, 4)), np.zeros((0, 4)), [0, 0, np.nan, 0]]
 )
 def test_predict_rejects_bad_observations(cls, bad):
     with pytest.raises(ValueError, match="observation"):
+        cls().predict(bad)
+
+
+@pytest.mark.parametrize("cls", [LQRPolicy, LQGPolicy, ReportGains])
+@pytest.mark.parametrize("bad", ["abc", ["0", "0", "0", "0"], np.zeros(4, complex), np.ma.masked_array(np.zeros(4))])
+def test_predict_rejects_observations_that_are_no_real_numbers(cls, bad):
+    with pytest.raises(TypeError, match="observation"):
         cls().predict(bad)
 
 

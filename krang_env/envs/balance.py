@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+import copy
+import importlib.util
 from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
 
 from krang_env._core import Batch
+from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame, slot_info
+from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
 from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
 from krang_env.rendering import HumanViewer
+
+#: The render modes this install can serve: "human" needs pygame (the ``human`` extra), and
+#: Gymnasium's checker opens every declared mode.
+RENDER_MODES = (["human"] if importlib.util.find_spec("pygame") is not None else []) + ["rgb_array"]
 
 
 class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -127,9 +135,11 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     * v0: Initial version.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 50}
 
     def __init__(self, render_mode: Optional[str] = None, **task: Any):
+        if render_mode == "human" and "human" not in self.metadata["render_modes"]:
+            HumanViewer()  # raises DependencyNotInstalled with the install hint
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
@@ -137,6 +147,8 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         self._batch = Batch(self._config, 1, autoreset="Disabled")
         self.observation_space, self.action_space = single_spaces(self._config)
         self._native_seeded = False
+        # Until the first reset, and once an episode has ended: stepping then is an error.
+        self._needs_reset = True
         self._viewer: Optional[HumanViewer] = None
 
     @property
@@ -165,18 +177,23 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
             # single env would otherwise reset regardless of the mask.
             raise ValueError("options['reset_mask'] is for vector envs; a single env always resets")
         native = check_options(options, num_envs=1)
-        super().reset(seed=seed)
+        check_seed(seed)
+        super().reset(seed=None if seed is None else int(seed))
         if seed is not None or not self._native_seeded:
             # The native generator's stream is drawn from np_random, so one seed fixes both.
             self._batch.seed([(0, native_seed(self.np_random))])
             self._native_seeded = True
         obs, info = self._batch.reset(**native)
+        self._needs_reset = False
         if self.render_mode == "human":
             self.render()
         return obs[0], slot_info(info, 0)
 
     def step(self, action):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step(): the env has not been reset, or its episode has ended")
         obs, reward, terminated, truncated, info = self._batch.step_single(action)
+        self._needs_reset = terminated or truncated
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
@@ -200,3 +217,35 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._viewer is not None:
             self._viewer.close()
             self._viewer = None
+
+    def get_state(self) -> dict[str, Any]:
+        """A snapshot of the env: the plant, its state, the clock, the episode's kick and both
+        random streams (the native generator and ``np_random``). :meth:`set_state` puts it
+        back, on this env or another of the same task, which then continues bit-identically
+        to the env it was taken from. The dict pickles; its ``"version"`` names the format."""
+        return snapshot(
+            "KrangBalanceEnv",
+            self._batch.get_state(),
+            native_seeded=self._native_seeded,
+            needs_reset=self._needs_reset,
+            np_random=np_random_state(self),
+        )
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restores a snapshot of :meth:`get_state`.
+
+        Raises:
+            ValueError: a snapshot that is corrupt, of another version, or of another kind of
+                env; the env is unchanged then.
+        """
+        flags = check_snapshot("KrangBalanceEnv", state, self._batch, native_seeded=None, needs_reset=None)
+        self._native_seeded, self._needs_reset = flags["native_seeded"], flags["needs_reset"]
+        restore_np_random(self, state["np_random"])
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A window does not travel: a copy opens its own on its first frame.
+        return {**self.__dict__, "_viewer": None}
+
+    def __copy__(self) -> KrangBalanceEnv:
+        # The native batch is the env's state: a shallow copy sharing it would step the original.
+        return copy.deepcopy(self)

@@ -29,9 +29,10 @@ TASK_ARGUMENTS: tuple[str, ...] = tuple(name for name in TaskConfig.argument_nam
 def build_task_config(owner: str, task: Mapping[str, Any], max_episode_steps: Optional[int] = None) -> TaskConfig:
     """The native task config of the keyword arguments ``task`` of the env class ``owner``.
 
-    An unknown keyword is a TypeError that names the class and lists the valid task
-    arguments; every value is checked by the core (``ValueError`` naming the argument and
-    its valid range, ``TypeError`` for a wrong type).
+    ``max_episode_steps=-1`` means no limit, as in ``gymnasium.make``. An unknown keyword is a
+    TypeError that names the class and lists the valid task arguments; every value is checked
+    by the core (``ValueError`` naming the argument and its valid range, ``TypeError`` for a
+    wrong type).
     """
     unknown = sorted(set(task) - set(TASK_ARGUMENTS))
     if unknown:
@@ -39,6 +40,9 @@ def build_task_config(owner: str, task: Mapping[str, Any], max_episode_steps: Op
             f"{owner} got unexpected keyword argument(s) {', '.join(map(repr, unknown))}; "
             f"valid task arguments: {', '.join(sorted(TASK_ARGUMENTS))}"
         )
+    if isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps == -1:
+        # Gymnasium's spelling of "no limit" (``gymnasium.make(id, max_episode_steps=-1)``).
+        max_episode_steps = None
     return TaskConfig(max_episode_steps=max_episode_steps, **task)
 
 

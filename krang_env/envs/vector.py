@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import os
+import threading
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -10,7 +12,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from krang_env._core import Batch
+from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame, slot_seed
+from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
 from krang_env.envs.task import build_task_config, check_options, single_spaces
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
@@ -76,6 +80,11 @@ class KrangBalanceVectorEnv(VectorEnv):
         self._all = np.ones(self.num_envs, dtype=bool)
         self._all.flags.writeable = False
         self._native_seeded = False
+        # Which envs have been reset at least once: stepping before all have is an error.
+        self._reset_once = np.zeros(self.num_envs, dtype=bool)
+        # One call at a time: a second thread waits for the first instead of finding the
+        # native batch borrowed.
+        self._lock = threading.Lock()
 
     @property
     def task_config(self):
@@ -100,33 +109,49 @@ class KrangBalanceVectorEnv(VectorEnv):
                 return []
             seeds: list = [None] * self.num_envs
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            check_seed(seed, self.num_envs)
             seeds = [int(seed) + i for i in range(self.num_envs)]
         elif isinstance(seed, (list, tuple)) and len(seed) == self.num_envs:
-            seeds = list(seed)
+            for i, s in enumerate(seed):
+                check_seed(s, name=f"seed[{i}]")
+            seeds = [None if s is None else int(s) for s in seed]
         else:
             raise ValueError(f"seed must be None, an int or a list of {self.num_envs} ints, got {seed!r}")
         return [(i, slot_seed(seeds[i])) for i in indices]
 
     def reset(self, *, seed: Union[int, list, None] = None, options: Optional[dict[str, Any]] = None):
+        with self._lock:
+            return self._reset(seed, options)
+
+    def _reset(self, seed: Union[int, list, None], options: Optional[dict[str, Any]]):
         native = check_options(options, num_envs=self.num_envs)
         mask = None
         if options and options.get("reset_mask") is not None:
             mask = np.asarray(options["reset_mask"])
-            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            if mask.dtype != np.bool_:
+                raise TypeError(f"options['reset_mask'] must be a bool array, got dtype {mask.dtype}")
+            if mask.shape != (self.num_envs,):
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},)")
             if not mask.any():
                 raise ValueError("options['reset_mask'] must select at least one env")
             native["mask"] = mask.tolist()
         seeds = self._native_seeds(seed, mask)
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        super().reset(seed=int(seed) if isinstance(seed, (int, np.integer)) else None)
         if seeds:
             self._batch.seed(seeds)
             self._native_seeded = True
         obs, info = self._batch.reset(**native)
+        self._reset_once[self._all if mask is None else mask] = True
         # As SyncVectorEnv: after a masked reset only the reset envs report an info.
         return obs, self._infos(info, mask)
 
     def step(self, actions):
+        with self._lock:
+            return self._step(actions)
+
+    def _step(self, actions):
+        if not self._reset_once.all():
+            raise RuntimeError("call reset() before step(): some envs have never been reset")
         obs, rewards, terminated, truncated, info, final = self._batch.step(actions)
         infos = self._infos(info)
         if final is not None:
@@ -154,3 +179,45 @@ class KrangBalanceVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release: the envs live in one Rust struct freed with this object."""
+
+    def get_state(self) -> dict[str, Any]:
+        """A snapshot of every env (plant, state, clock, kick, native random stream) and of
+        ``np_random``: :meth:`set_state` puts it back, on this vector env or another of the same
+        task and size, which then continues bit-identically. The dict pickles; its
+        ``"version"`` names the format."""
+        with self._lock:
+            return snapshot(
+                "KrangBalanceVectorEnv",
+                self._batch.get_state(),
+                native_seeded=self._native_seeded,
+                reset_once=self._reset_once.tolist(),
+                np_random=np_random_state(self),
+            )
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restores a snapshot of :meth:`get_state`.
+
+        Raises:
+            ValueError: a snapshot that is corrupt, of another version, of another kind of env
+                or of another number of envs; nothing changes then.
+        """
+        with self._lock:
+            flags = check_snapshot(
+                "KrangBalanceVectorEnv", state, self._batch, native_seeded=None, reset_once=self.num_envs
+            )
+            self._native_seeded = flags["native_seeded"]
+            self._reset_once = np.array(flags["reset_once"], dtype=bool)
+            restore_np_random(self, state["np_random"])
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A lock does not pickle; the native batch pickles itself (config, size, snapshot).
+        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._all.flags.writeable = False
+        self._lock = threading.Lock()
+
+    def __copy__(self) -> KrangBalanceVectorEnv:
+        # The native batch is the envs' state: a shallow copy sharing it would step the original.
+        return copy.deepcopy(self)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import threading
 from collections.abc import Sequence
 from typing import Any, Literal, Optional, Union
 
@@ -23,6 +24,7 @@ except ImportError as error:  # pragma: no cover - exercised in a subprocess by 
     raise ImportError(install_hint(error, "krang_env.sb3"), name=error.name) from error
 
 from krang_env._core import Batch, KrangParams
+from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame, slot_info, slot_seed
 from krang_env.envs.task import TASK_ARGUMENTS, build_task_config, check_options, single_spaces
 from krang_env.envs.vector import default_num_threads
@@ -48,7 +50,8 @@ class KrangVecEnv(VecEnv):
         env_id: a registered Krang id (e.g. ``"KrangBalanceNoisy-v0"``, see
             ``krang_env.registration.VARIANTS``) whose keyword arguments set the task; the
             ``task_kwargs`` given here override them. ``None``: the nominal task.
-        max_episode_steps: truncation after this many steps; ``None``: never truncate. It
+        max_episode_steps: truncation after this many steps; ``None`` (or ``-1``, as in
+            ``gymnasium.make``): never truncate. It
             counts env steps (decisions): a 10 s episode is 5000 at the 2 ms control period
             and 500 at ``action_repeat=10``. Default: the registered limit of ``env_id``
             (10 s for every Krang id), else 5000.
@@ -138,6 +141,9 @@ class KrangVecEnv(VecEnv):
         self._was_reset = False
         self._actions: Optional[np.ndarray] = None
         self._closed = False
+        # One call at a time: a second thread waits for the first instead of finding the
+        # native batch borrowed.
+        self._lock = threading.Lock()
         single_obs, single_act = single_spaces(self._config)
         super().__init__(n, single_obs, single_act)
         self.metadata = {**self.metadata, "render_fps": _ENV_METADATA["render_fps"]}
@@ -173,7 +179,8 @@ class KrangVecEnv(VecEnv):
         Returns:
             the observations, float32 (N, 4); :attr:`reset_infos` holds each env's info.
         """
-        obs, infos = self._reset_envs(list(range(self.num_envs)), list(self._seeds), list(self._options))
+        with self._lock:
+            obs, infos = self._reset_envs(list(range(self.num_envs)), list(self._seeds), list(self._options))
         self.reset_infos = infos
         self._reset_seeds()
         self._reset_options()
@@ -186,10 +193,15 @@ class KrangVecEnv(VecEnv):
             ValueError: wrong shape, not numbers, or not finite; nothing changes then.
         """
         self._actions = None
-        self._actions = self._batch.check_actions(actions)
+        with self._lock:
+            self._actions = self._batch.check_actions(actions)
 
     def step_wait(self) -> VecEnvStepReturn:
         """Steps every env one control period with the actions of :meth:`step_async`."""
+        with self._lock:
+            return self._step_wait()
+
+    def _step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
             raise RuntimeError("step_wait() needs a successful step_async(actions) first")
         if not self._was_reset:
@@ -258,8 +270,7 @@ class KrangVecEnv(VecEnv):
     def seed(self, seed: Optional[int] = None) -> Sequence[Optional[int]]:
         """Sets the seeds of the next :meth:`reset`: env i gets ``seed + i`` (a random base
         seed when ``None``, as SB3 does). Returns the seeds."""
-        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0):
-            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        check_seed(seed, self.num_envs)
         return super().seed(None if seed is None else int(seed))
 
     def get_images(self) -> Sequence[Optional[np.ndarray]]:
@@ -282,6 +293,18 @@ class KrangVecEnv(VecEnv):
     def close(self) -> None:
         """Nothing to release: the envs live in one native struct freed with this object."""
         self._closed = True
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A lock does not pickle; the native batch pickles itself (config, size, snapshot).
+        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
+    def __copy__(self) -> KrangVecEnv:
+        # The native batch is the envs' state: a shallow copy sharing it would step the original.
+        return copy.deepcopy(self)
 
     # ------------------------------------------------------------------------------------
     # Attributes and methods of the "sub-envs"
@@ -413,9 +436,9 @@ class _EnvView:
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Resets this env alone, with exactly this seed as ``Env.reset`` would; returns its
         ``(obs, info)`` and updates the VecEnv's ``reset_infos``."""
-        if seed is not None and (not isinstance(seed, (int, np.integer)) or isinstance(seed, bool)):
-            raise ValueError(f"seed must be None or an int, got {seed!r}")
-        obs, (info,) = self._vec._reset_envs([self.index], [seed], [options])
+        check_seed(seed)
+        with self._vec._lock:
+            obs, (info,) = self._vec._reset_envs([self.index], [seed], [options])
         self._vec.reset_infos[self.index] = info
         return obs[self.index].copy(), info
 
