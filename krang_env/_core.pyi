@@ -47,6 +47,8 @@ __all__ = [
     "Batch",
     "RolloutResult",
     "rollout",
+    "_simulation_from_parts",
+    "_rollout_result_from_parts",
     "DEFAULT_CONTROL_PERIOD",
     "DEFAULT_MAX_SUBSTEP",
     "DEFAULT_MAX_CURRENT",
@@ -201,7 +203,7 @@ class KrangParams:
 def dynamics(
     state: ArrayLike,
     current: float,
-    force: float = 0.0,
+    force: float = ...,
     params: KrangParams | None = None,
 ) -> NDArray[np.float64]:
     """Time derivative of the state (eq. 19 with the friction torque of section 3.2.1).
@@ -436,6 +438,9 @@ class KalmanFilter:
     @property
     def sample_time(self) -> float:
         """``T_s``, s."""
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
+    def __getstate__(self) -> tuple[list[float], list[list[float]]]: ...
+    def __setstate__(self, state: tuple[Sequence[float], Sequence[Sequence[float]]]) -> None: ...
     def __repr__(self) -> str: ...
 
 @final
@@ -475,6 +480,9 @@ class KalmanBank:
         Raises:
             ValueError: ``z`` not of shape (N, 2) or ``episode_start`` not of length N.
         """
+    def __getnewargs_ex__(self) -> tuple[tuple[int], dict[str, Any]]: ...
+    def __getstate__(self) -> list[tuple[list[float], list[list[float]]]]: ...
+    def __setstate__(self, state: Sequence[tuple[Sequence[float], Sequence[Sequence[float]]]]) -> None: ...
     def __len__(self) -> int:
         """N, the number of filters."""
 
@@ -570,6 +578,7 @@ class TaskConfig:
     def to_dict(self) -> dict[str, Any]:
         """Every task argument of this config, as a dict keyed by the argument names: passed
         back as keywords, it builds an equal config."""
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
     def __eq__(self, other: object, /) -> bool: ...
     @property
     def params(self) -> KrangParams:
@@ -762,6 +771,21 @@ class Batch:
     def impulse(self, index: int) -> tuple[float, float, float] | None:
         """Env ``index``'s kick ``(force_N, start_s, duration_s)``, or ``None``. ``IndexError``
         out of range."""
+    def get_state(self) -> bytes:
+        """A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
+        :meth:`set_state` on a batch of the same size and task puts it back, after which it
+        continues bit-identically."""
+    def set_state(self, state: bytes) -> None:
+        """Restores a snapshot of :meth:`get_state`.
+
+        Raises:
+            ValueError: a corrupt or foreign snapshot, or one of a batch of another size;
+                nothing changes then.
+            TypeError: ``state`` is not bytes.
+        """
+    def __getnewargs_ex__(self) -> tuple[tuple[TaskConfig, int], dict[str, Any]]: ...
+    def __getstate__(self) -> bytes: ...
+    def __setstate__(self, state: bytes) -> None: ...
     def last_info(self, index: int) -> dict[str, Any]:
         """Env ``index``'s last info ``{"state", "current", "force", "time"}``. ``IndexError``
         out of range."""
@@ -816,7 +840,7 @@ def rollout(
     params: KrangParams | Sequence[KrangParams] | None = None,
     impulse: tuple[float, float, float] | Sequence[tuple[float, float, float] | None] | None = None,
     kalman: bool = False,
-    seed: int = 0,
+    seed: int | None = None,
     record_every: int = 1,
     num_threads: int = 1,
 ) -> RolloutResult:
@@ -836,10 +860,32 @@ def rollout(
         kalman: filter the measured ``[phi, phidot]`` with a :class:`KalmanFilter`
             (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
             measurement.
-        seed: env ``i``'s generator is seeded with ``seed + i``.
+        seed: env ``i``'s generator is seeded with ``seed + i``, an integer with
+            ``0 <= seed`` and ``seed + N - 1 < 2**64``; ``None``: 0.
         record_every: keep every ``record_every``-th step; must divide ``steps``.
         num_threads: threads, >= 1; results do not depend on it.
 
     Raises:
         ValueError: an invalid argument (the message names it).
     """
+
+def _simulation_from_parts(
+    t: NDArray[np.float64],
+    states: NDArray[np.float64],
+    currents: NDArray[np.float64],
+    forces: NDArray[np.float64],
+    diverged: bool,
+) -> Simulation:
+    """A :class:`Simulation` from the parts its ``__reduce__`` gives (for unpickling)."""
+
+def _rollout_result_from_parts(
+    states: NDArray[np.float64],
+    measured: NDArray[np.float64],
+    estimated: NDArray[np.float64],
+    currents: NDArray[np.float64],
+    fell: NDArray[np.bool_],
+    fall_step: NDArray[np.int64],
+    cost: NDArray[np.float64],
+    record_period: float,
+) -> RolloutResult:
+    """A :class:`RolloutResult` from the parts its ``__reduce__`` gives (for unpickling)."""

@@ -10,10 +10,12 @@ import gymnasium
 MAX_EPISODE_STEPS = 5000
 
 #: id -> (keyword arguments, what the variant studies). The README's variants table lists these.
+#: The keyword arguments are JSON values (lists, not tuples), so that an id's spec survives
+#: Gymnasium's JSON round trip (``EnvSpec.to_json`` / ``from_json``) unchanged.
 VARIANTS: dict[str, tuple[dict, str]] = {
     "KrangBalance-v0": ({}, "the nominal task: ±50 A saturation, one kick of up to 2000 N, exact sensors"),
     "KrangBalanceNoisy-v0": (
-        {"noise_std": (math.radians(2.0), 0.0, 0.0, 0.0)},
+        {"noise_std": [math.radians(2.0), 0.0, 0.0, 0.0]},
         "2° Gaussian noise on the measured phi (section 4.9)",
     ),
     "KrangBalanceBiased-v0": (
@@ -21,7 +23,7 @@ VARIANTS: dict[str, tuple[dict, str]] = {
         "a 2° error in the estimated COM, i.e. a constant bias on phi (section 4.8.4)",
     ),
     "KrangBalanceRandomized-v0": (
-        {"param_ranges": {"body_mass": (0.8, 1.2), "body_inertia": (0.8, 1.2), "com_height": (0.8, 1.2)}},
+        {"param_ranges": {"body_mass": [0.8, 1.2], "body_inertia": [0.8, 1.2], "com_height": [0.8, 1.2]}},
         "true m, I and l drawn per episode within ±20 % of nominal (section 4.8)",
     ),
     "KrangBalanceUnsaturated-v0": (
@@ -29,7 +31,7 @@ VARIANTS: dict[str, tuple[dict, str]] = {
         "no current limit, actions in ±200 A (section 4.2 before 4.3)",
     ),
     "KrangBalanceHardKicks-v0": (
-        {"kick_magnitude": (2000.0, 9000.0)},
+        {"kick_magnitude": [2000.0, 9000.0]},
         "kicks of 2000–9000 N against the 50 A limit (section 4.3)",
     ),
     "KrangBalance20ms-v0": (
