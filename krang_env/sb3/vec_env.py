@@ -142,8 +142,8 @@ class KrangVecEnv(VecEnv):
         self._actions: Optional[np.ndarray] = None
         self._closed = False
         # One call at a time: a second thread waits for the first instead of finding the
-        # native batch borrowed.
-        self._lock = threading.Lock()
+        # native batch borrowed (re-entrant: step() holds it across step_async and step_wait).
+        self._lock = threading.RLock()
         single_obs, single_act = single_spaces(self._config)
         super().__init__(n, single_obs, single_act)
         self.metadata = {**self.metadata, "render_fps": _ENV_METADATA["render_fps"]}
@@ -185,6 +185,12 @@ class KrangVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         return obs
+
+    def step(self, actions: np.ndarray) -> VecEnvStepReturn:
+        """:meth:`step_async` then :meth:`step_wait`, as one call: threads sharing the env take
+        turns, each stepping with its own actions."""
+        with self._lock:
+            return super().step(actions)
 
     def step_async(self, actions: np.ndarray) -> None:
         """Checks and stores the commanded currents (A), shape (N,) or (N, 1), finite.
@@ -300,7 +306,7 @@ class KrangVecEnv(VecEnv):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
 
     def __copy__(self) -> KrangVecEnv:
         # The native batch is the envs' state: a shallow copy sharing it would step the original.
