@@ -192,8 +192,12 @@ pub fn check_reset(num_envs: usize, mask: Option<&[bool]>, overrides: &[ResetOve
         if let Some(Some(impulse)) = &o.impulse {
             impulse.validate()?;
         }
-        if o.initial_state.is_some_and(|s| !s.iter().all(|v| v.is_finite())) {
-            return Err(KrangError::invalid("initial_state", "must be 4 finite numbers [phi, phidot, x, xdot]"));
+        // Within float32's range too: the observation of the starting state is float32.
+        if o.initial_state.is_some_and(|s| !s.iter().all(|v| v.is_finite() && v.abs() <= f64::from(f32::MAX))) {
+            return Err(KrangError::invalid(
+                "initial_state",
+                "must be 4 finite numbers [phi, phidot, x, xdot], each within float32's range (|v| <= 3.4e38)",
+            ));
         }
     }
     Ok(())

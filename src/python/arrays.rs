@@ -4,8 +4,6 @@
 use nalgebra::DMatrix;
 use numpy::ndarray::{Array1, Array2, Array3};
 pub use numpy::PyUntypedArrayMethods;
-use std::ops::Deref;
-
 use numpy::{
     AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayLikeDyn, PyUntypedArray,
 };
@@ -13,59 +11,67 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyFloat, PyInt, PyString};
 
+use super::args::type_name;
+
 /// An array-like argument of real numbers (bools, integers or floats of any width), converted
-/// to float64 by NumPy. Anything else is a `TypeError` before NumPy sees it: NumPy alone would
-/// read the string `"7"` as 7.0, drop an imaginary part, ignore a mask and read a date as a
-/// number.
-pub struct ArrayArg<'py>(PyArrayLikeDyn<'py, f64, AllowTypeChange>);
-
-impl<'py> Deref for ArrayArg<'py> {
-    type Target = PyArrayLikeDyn<'py, f64, AllowTypeChange>;
-
-    fn deref(&self) -> &Self::Target {
-        &self.0
-    }
-}
+/// to float64 by NumPy. Anything else is refused before NumPy sees it: NumPy alone would read
+/// the string `"7"` as 7.0, drop an imaginary part, ignore a mask and read a date as a number.
+/// Like [`Arg`](super::args::Arg), it never fails to extract: [`ArrayArg::get`] raises the
+/// `TypeError`, naming the argument (PyO3 would name it only in a note that Python < 3.11
+/// drops).
+pub struct ArrayArg<'py>(Result<PyArrayLikeDyn<'py, f64, AllowTypeChange>, String>);
 
 /// NumPy dtype kinds of real numbers: bool, signed and unsigned integers, floats.
 const REAL_KINDS: &[u8] = b"biuf";
 
-fn not_real(why: String) -> PyErr {
-    PyTypeError::new_err(format!("must hold real numbers (bool, int or float), got {why}"))
+impl<'py> ArrayArg<'py> {
+    /// The float64 array, or a `TypeError` naming the argument `name`.
+    pub fn get(&self, name: &str) -> PyResult<&PyArrayLikeDyn<'py, f64, AllowTypeChange>> {
+        self.0.as_ref().map_err(|why| {
+            PyTypeError::new_err(format!("{name} must hold real numbers (bool, int or float), got {why}"))
+        })
+    }
+
+    fn parse(obj: &Bound<'py, PyAny>) -> PyResult<Result<PyArrayLikeDyn<'py, f64, AllowTypeChange>, String>> {
+        let py = obj.py();
+        if obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyBytes>() {
+            return Ok(Err(format!("the string {}", obj.repr()?)));
+        }
+        let is_plain_number = obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>();
+        let array = if is_plain_number {
+            obj.clone()
+        } else {
+            let masked = py.import("numpy.ma")?.getattr("MaskedArray")?;
+            if obj.is_instance(&masked)? {
+                return Ok(Err("a masked array (fill it first: .filled())".into()));
+            }
+            let array = if obj.cast::<PyUntypedArray>().is_ok() {
+                obj.clone()
+            } else {
+                match py.import("numpy")?.call_method1("asarray", (obj,)) {
+                    Ok(array) => array,
+                    Err(err) => return Ok(Err(format!("{} ({err})", type_name(obj)))),
+                }
+            };
+            let dtype = array.cast::<PyUntypedArray>()?.dtype();
+            if !REAL_KINDS.contains(&dtype.kind()) {
+                return Ok(Err(format!("dtype {dtype}")));
+            }
+            array
+        };
+        Ok(array.extract().map_err(|_| type_name(obj)))
+    }
 }
 
 impl<'a, 'py> FromPyObject<'a, 'py> for ArrayArg<'py> {
     type Error = PyErr;
 
     fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
-        let py = obj.py();
-        if obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyBytes>() {
-            return Err(not_real(format!("the string {}", obj.repr()?)));
-        }
-        let is_plain_number = obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>();
-        let array = if is_plain_number {
-            obj.to_owned()
-        } else {
-            let masked = py.import("numpy.ma")?.getattr("MaskedArray")?;
-            if obj.is_instance(&masked)? {
-                return Err(not_real("a masked array (fill it first: .filled())".into()));
-            }
-            let array = if obj.cast::<PyUntypedArray>().is_ok() {
-                obj.to_owned()
-            } else {
-                py.import("numpy")?.call_method1("asarray", (obj,))?
-            };
-            let kind = array.cast::<PyUntypedArray>()?.dtype().kind();
-            if !REAL_KINDS.contains(&kind) {
-                return Err(not_real(format!("dtype {}", array.cast::<PyUntypedArray>()?.dtype())));
-            }
-            array
-        };
-        Ok(ArrayArg(array.extract()?))
+        Ok(ArrayArg(Self::parse(&obj.to_owned())?))
     }
 }
 
-fn shape_of(array: &ArrayArg<'_>) -> Vec<usize> {
+fn shape_of(array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> Vec<usize> {
     array.shape().to_vec()
 }
 
@@ -77,12 +83,13 @@ fn all_finite(name: &str, values: &[f64]) -> PyResult<()> {
     }
 }
 
-fn flat(array: &ArrayArg<'_>) -> Vec<f64> {
+fn flat(array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> Vec<f64> {
     array.as_array().iter().copied().collect()
 }
 
 /// A vector of exactly `N` finite numbers, given as shape `(N,)` or `(1, N)`.
 pub fn vector<const N: usize>(name: &str, array: &ArrayArg<'_>) -> PyResult<[f64; N]> {
+    let array = array.get(name)?;
     let shape = shape_of(array);
     let ok = shape == [N] || shape == [1, N];
     if !ok {
@@ -97,6 +104,7 @@ pub fn vector<const N: usize>(name: &str, array: &ArrayArg<'_>) -> PyResult<[f64
 
 /// Rows of 4 finite numbers: shape `(4,)` (one row) or `(n, 4)`.
 pub fn rows4(name: &str, array: &ArrayArg<'_>) -> PyResult<Vec<[f64; 4]>> {
+    let array = array.get(name)?;
     let shape = shape_of(array);
     let rows = match shape.as_slice() {
         [4] => 1,
@@ -114,6 +122,7 @@ pub fn rows4(name: &str, array: &ArrayArg<'_>) -> PyResult<Vec<[f64; 4]>> {
 
 /// A finite 2-D matrix, python-control style: a scalar is 1×1 and a vector a single row.
 pub fn matrix(name: &str, array: &ArrayArg<'_>) -> PyResult<DMatrix<f64>> {
+    let array = array.get(name)?;
     let shape = shape_of(array);
     let (rows, cols) = match shape.as_slice() {
         [] => (1, 1),

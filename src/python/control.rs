@@ -292,6 +292,7 @@ impl PyKalmanBank {
         episode_start: Vec<bool>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let n = self.inner.len();
+        let z = z.get("z")?;
         let shape = z.shape().to_vec();
         if shape != [n, 2] {
             return Err(pyo3::exceptions::PyValueError::new_err(format!("z must have shape ({n}, 2), got {shape:?}")));

@@ -606,6 +606,7 @@ impl PyBatch {
         if self.inner.num_envs() != 1 {
             return Err(PyValueError::new_err("step_single needs a batch of one env"));
         }
+        let action = action.get("action")?;
         let shape = action.shape().to_vec();
         if shape.iter().product::<usize>() != 1 || shape.len() > 2 {
             return Err(PyValueError::new_err(format!(
@@ -697,12 +698,8 @@ impl PyBatch {
     /// finite (checked by the core).
     fn commands(&self, actions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         let n = self.inner.num_envs();
-        let array: ArrayArg<'_> = actions.extract().map_err(|why| {
-            PyTypeError::new_err(format!(
-                "actions must be real numbers (currents in A) of shape ({n},) or ({n}, 1), got {}: {why}",
-                type_name(actions)
-            ))
-        })?;
+        let array: ArrayArg<'_> = actions.extract()?;
+        let array = array.get("actions")?;
         let shape = array.shape().to_vec();
         if !(shape == [n] || shape == [n, 1]) {
             return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
