@@ -39,7 +39,7 @@ RUNNABLE = [(name, code) for name, code in README_BLOCKS + BASELINES_BLOCKS if T
 
 
 def test_the_blocks_are_found():
-    assert len(README_BLOCKS) == 6
+    assert len(README_BLOCKS) == 7
     assert len(BASELINES_BLOCKS) == 1 and TRAINED_MODEL not in BASELINES_BLOCKS[0][1]
 
 

@@ -134,7 +134,7 @@ def test_sb3_checks_actions_in_the_core():
     for bad, match in [(np.array([0.0, math.nan]), "finite"), (np.zeros(3), "shape")]:
         with pytest.raises(ValueError, match=match):
             env.step_async(bad)
-    with pytest.raises(TypeError, match="actions must be real numbers"):
+    with pytest.raises(TypeError, match="actions must hold real numbers"):
         env.step_async(["a", "b"])
     np.testing.assert_array_equal(env.batch.check_actions(np.array([[1.0], [2.0]], np.float32)), [1.0, 2.0])
 

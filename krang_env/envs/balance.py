@@ -87,6 +87,9 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
        registration. It counts env steps (decisions), as in Gymnasium: a 10 s episode at
        `action_repeat=10` is `max_episode_steps=500`.
 
+    Stepping before the first `reset()`, or after the episode terminated, raises a
+    `RuntimeError`: reset first (as Gymnasium's `OrderEnforcing` asks of a wrapped env).
+
     Under `action_repeat = k` the commanded current is held for k control periods; the
     termination conditions are checked after every period and the step stops at the first
     that terminates. Kicks act exactly as if the current had been commanded every period;
@@ -123,6 +126,13 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
     the step (N) and the `time` since the episode began (s).
+
+    ## Snapshots and copies
+
+    `get_state()` returns a versioned snapshot (plant, state, clock, the episode's kick, the
+    native random stream and `np_random`); `set_state(state)` restores it, after which the env
+    continues bit-identically to the one it was taken from. The env pickles and deep-copies,
+    and `copy.copy` is a full copy too (the native batch is the env's state).
 
     ## Vectorized environment
 
