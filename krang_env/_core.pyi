@@ -47,6 +47,8 @@ __all__ = [
     "Batch",
     "RolloutResult",
     "rollout",
+    "_simulation_from_parts",
+    "_rollout_result_from_parts",
     "DEFAULT_CONTROL_PERIOD",
     "DEFAULT_MAX_SUBSTEP",
     "DEFAULT_MAX_CURRENT",
@@ -55,6 +57,7 @@ __all__ = [
     "MAX_NUM_ENVS",
     "MAX_NUM_THREADS",
     "MAX_CONTROL_PERIOD",
+    "UNSATURATED_ACTION_LIMIT",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -81,6 +84,10 @@ report's largest recoverable tilt of 21.8 deg, section 4.7)."""
 
 DEFAULT_INITIAL_TILT: Final[float]
 """Default half-width of the uniform starting tilt of the environments, rad: 0.05."""
+
+UNSATURATED_ACTION_LIMIT: Final[float]
+"""Bound of the action space without saturation, A: 200.0; commands beyond it act as if
+clipped to it."""
 
 MAX_NUM_ENVS: Final[int]
 """Most envs of one :class:`Batch` (and filters of one :class:`KalmanBank`, envs of one
@@ -217,7 +224,7 @@ class KrangParams:
 def dynamics(
     state: ArrayLike,
     current: float,
-    force: float = 0.0,
+    force: float = ...,
     params: KrangParams | None = None,
 ) -> NDArray[np.float64]:
     """Time derivative of the state (eq. 19 with the friction torque of section 3.2.1).
@@ -460,6 +467,9 @@ class KalmanFilter:
     @property
     def sample_time(self) -> float:
         """``T_s``, s."""
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
+    def __getstate__(self) -> tuple[list[float], list[list[float]]]: ...
+    def __setstate__(self, state: tuple[Sequence[float], Sequence[Sequence[float]]]) -> None: ...
     def __repr__(self) -> str: ...
 
 @final
@@ -499,6 +509,9 @@ class KalmanBank:
         Raises:
             ValueError: ``z`` not of shape (N, 2) or ``episode_start`` not of length N.
         """
+    def __getnewargs_ex__(self) -> tuple[tuple[int], dict[str, Any]]: ...
+    def __getstate__(self) -> list[tuple[list[float], list[list[float]]]]: ...
+    def __setstate__(self, state: Sequence[tuple[Sequence[float], Sequence[Sequence[float]]]]) -> None: ...
     def __len__(self) -> int:
         """N, the number of filters."""
 
@@ -600,6 +613,7 @@ class TaskConfig:
     def to_dict(self) -> dict[str, Any]:
         """Every task argument of this config, as a dict keyed by the argument names: passed
         back as keywords, it builds an equal config."""
+    def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, Any]]: ...
     def __eq__(self, other: object, /) -> bool: ...
     @property
     def params(self) -> KrangParams:
@@ -802,6 +816,21 @@ class Batch:
     def impulse(self, index: int) -> tuple[float, float, float] | None:
         """Env ``index``'s kick ``(force_N, start_s, duration_s)``, or ``None``. ``IndexError``
         out of range."""
+    def get_state(self) -> bytes:
+        """A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
+        :meth:`set_state` on a batch of the same size and task puts it back, after which it
+        continues bit-identically."""
+    def set_state(self, state: bytes) -> None:
+        """Restores a snapshot of :meth:`get_state`.
+
+        Raises:
+            ValueError: a corrupt or foreign snapshot, or one of a batch of another size;
+                nothing changes then.
+            TypeError: ``state`` is not bytes.
+        """
+    def __getnewargs_ex__(self) -> tuple[tuple[TaskConfig, int], dict[str, Any]]: ...
+    def __getstate__(self) -> bytes: ...
+    def __setstate__(self, state: bytes) -> None: ...
     def last_info(self, index: int) -> dict[str, Any]:
         """Env ``index``'s last info ``{"state", "current", "force", "time", "diverged"}``.
         ``IndexError`` out of range."""
@@ -857,7 +886,7 @@ def rollout(
     params: KrangParams | Sequence[KrangParams] | None = None,
     impulse: tuple[float, float, float] | Sequence[tuple[float, float, float] | None] | None = None,
     kalman: bool = False,
-    seed: int = 0,
+    seed: int | None = None,
     record_every: int = ...,
     num_threads: int = ...,
 ) -> RolloutResult:
@@ -877,7 +906,8 @@ def rollout(
         kalman: filter the measured ``[phi, phidot]`` with a :class:`KalmanFilter`
             (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
             measurement.
-        seed: env ``i``'s generator is seeded with ``seed + i``.
+        seed: env ``i``'s generator is seeded with ``seed + i``, an integer with
+            ``0 <= seed`` and ``seed + N - 1 < 2**64``; ``None``: 0.
         record_every: keep every ``record_every``-th step (default 1); must divide ``steps``.
         num_threads: threads, 1 to :data:`MAX_NUM_THREADS` (default 1); results do not depend on it.
 
@@ -887,3 +917,24 @@ def rollout(
         MemoryError: the recorded arrays could not be allocated.
         KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
     """
+
+def _simulation_from_parts(
+    t: NDArray[np.float64],
+    states: NDArray[np.float64],
+    currents: NDArray[np.float64],
+    forces: NDArray[np.float64],
+    diverged: bool,
+) -> Simulation:
+    """A :class:`Simulation` from the parts its ``__reduce__`` gives (for unpickling)."""
+
+def _rollout_result_from_parts(
+    states: NDArray[np.float64],
+    measured: NDArray[np.float64],
+    estimated: NDArray[np.float64],
+    currents: NDArray[np.float64],
+    fell: NDArray[np.bool_],
+    fall_step: NDArray[np.int64],
+    cost: NDArray[np.float64],
+    record_period: float,
+) -> RolloutResult:
+    """A :class:`RolloutResult` from the parts its ``__reduce__`` gives (for unpickling)."""

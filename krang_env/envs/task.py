@@ -13,11 +13,13 @@ from typing import Any, Optional
 import numpy as np
 from gymnasium import spaces
 
+from krang_env._core import UNSATURATED_ACTION_LIMIT as _core_limit
 from krang_env._core import Batch, TaskConfig
 
 #: Action bound (A) when saturation is disabled: twice the ~100 A the report's 9000 N kick
-#: calls for without a limit (section 4.2), so the learner is never boxed in by the space.
-UNSATURATED_ACTION_LIMIT = 200.0
+#: calls for without a limit (section 4.2), so the learner is never boxed in by the space. The
+#: core clips commands beyond it, as Gymnasium's convention for out-of-space actions asks.
+UNSATURATED_ACTION_LIMIT: float = _core_limit
 
 #: The task arguments every Krang env takes (``max_episode_steps`` is the envs' own argument
 #: or the registration's): the core's constructor keywords.
@@ -27,9 +29,10 @@ TASK_ARGUMENTS: tuple[str, ...] = tuple(name for name in TaskConfig.argument_nam
 def build_task_config(owner: str, task: Mapping[str, Any], max_episode_steps: Optional[int] = None) -> TaskConfig:
     """The native task config of the keyword arguments ``task`` of the env class ``owner``.
 
-    An unknown keyword is a TypeError that names the class and lists the valid task
-    arguments; every value is checked by the core (``ValueError`` naming the argument and
-    its valid range, ``TypeError`` for a wrong type).
+    ``max_episode_steps=-1`` means no limit, as in ``gymnasium.make``. An unknown keyword is a
+    TypeError that names the class and lists the valid task arguments; every value is checked
+    by the core (``ValueError`` naming the argument and its valid range, ``TypeError`` for a
+    wrong type).
     """
     unknown = sorted(set(task) - set(TASK_ARGUMENTS))
     if unknown:
@@ -37,6 +40,9 @@ def build_task_config(owner: str, task: Mapping[str, Any], max_episode_steps: Op
             f"{owner} got unexpected keyword argument(s) {', '.join(map(repr, unknown))}; "
             f"valid task arguments: {', '.join(sorted(TASK_ARGUMENTS))}"
         )
+    if isinstance(max_episode_steps, (int, np.integer)) and max_episode_steps == -1:
+        # Gymnasium's spelling of "no limit" (``gymnasium.make(id, max_episode_steps=-1)``).
+        max_episode_steps = None
     return TaskConfig(max_episode_steps=max_episode_steps, **task)
 
 

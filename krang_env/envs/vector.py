@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import os
+import threading
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -10,7 +12,9 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from krang_env._core import MAX_NUM_THREADS, Batch
-from krang_env.envs.batch_slot import slot_frame, slot_seed
+from krang_env.checks import check_seed
+from krang_env.envs.batch_slot import slot_frame
+from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
 from krang_env.envs.task import build_task_config, check_options, single_spaces
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
@@ -18,9 +22,6 @@ from krang_env.envs.task import build_task_config, check_options, single_spaces
 ENVS_PER_THREAD = 4096
 
 _INFO_KEYS = ("state", "current", "force", "time", "diverged")
-
-#: Gymnasium seeds the native core maps to native seeds itself; larger ones go through NumPy.
-_NATIVE_SEED_LIMIT = 2**64
 
 
 def default_num_threads(num_envs: int) -> int:
@@ -96,6 +97,11 @@ class KrangBalanceVectorEnv(VectorEnv):
                 self._masks[key] = mask
         # The Gymnasium seed of each env's last seeding; None before any.
         self._env_seeds: Optional[np.ndarray] = None
+        # Which envs have been reset at least once: stepping before all have is an error.
+        self._reset_once = np.zeros(self.num_envs, dtype=bool)
+        # One call at a time: a second thread waits for the first instead of finding the
+        # native batch borrowed.
+        self._lock = threading.Lock()
 
     @property
     def task_config(self):
@@ -123,65 +129,65 @@ class KrangBalanceVectorEnv(VectorEnv):
         return tuple(int(s) for s in self._env_seeds)
 
     def _gymnasium_seeds(self, seed: Union[int, list, None]) -> Optional[np.ndarray]:
-        """Each env's Gymnasium seed for ``reset(seed=seed)`` (uint64, or object for seeds of
-        64 bits and more), or None when nothing is reseeded; checked before any change."""
+        """Each env's Gymnasium seed for ``reset(seed=seed)``, or None when nothing is reseeded;
+        checked before any change. ``None`` (or a ``None`` entry of a list) draws fresh entropy,
+        as ``np_random(None)`` would, as a seed, so that ``np_random_seed`` reproduces the env."""
         n = self.num_envs
         if seed is None:
             if self._env_seeds is not None:
                 return None
-            # Fresh entropy, as `np_random(None)` would give; drawn as seeds so that each env's
-            # stream can be reproduced from `np_random_seed`.
             return np.random.default_rng().integers(0, 2**63, size=n, dtype=np.uint64)
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            seed = int(seed)
-            if seed < 0:
-                raise ValueError(f"seed must be None, an int >= 0 or a list of {n} ints >= 0, got {seed!r}")
-            if seed + n <= _NATIVE_SEED_LIMIT:
-                return np.arange(n, dtype=np.uint64) + np.uint64(seed)
-            return np.arange(n, dtype=object) + seed
+            check_seed(seed, n)
+            return np.arange(n, dtype=np.uint64) + np.uint64(seed)
         if isinstance(seed, (list, tuple)) and len(seed) == n:
-            if all(isinstance(s, (int, np.integer)) and not isinstance(s, bool) and s >= 0 for s in seed):
-                seeds = [int(s) for s in seed]
-                return np.array(seeds, dtype=np.uint64 if max(seeds) < _NATIVE_SEED_LIMIT else object)
-        raise ValueError(f"seed must be None, an int >= 0 or a list of {n} ints >= 0, got {seed!r}")
+            for i, s in enumerate(seed):
+                check_seed(s, name=f"seed[{i}]")
+            fresh = np.random.default_rng().integers(0, 2**63, size=n, dtype=np.uint64)
+            return np.array([fresh[i] if s is None else int(s) for i, s in enumerate(seed)], dtype=np.uint64)
+        raise ValueError(f"seed must be None, an int or a list of {n} ints, got {seed!r}")
 
     def _apply_seeds(self, seeds: np.ndarray, mask: Optional[np.ndarray]) -> None:
         """Seeds the native generators of the masked envs (all when `mask` is None) from their
-        Gymnasium seeds, in Rust; seeds of 64 bits and more go through NumPy."""
-        selected = np.ones(self.num_envs, dtype=bool) if mask is None else mask
-        if seeds.dtype == object:
-            large = selected & np.array([s >= _NATIVE_SEED_LIMIT for s in seeds])
-            self._batch.seed([(int(i), slot_seed(int(seeds[i]))) for i in np.flatnonzero(large)])
-            selected_small = selected & ~large
-            small = np.array([s if s < _NATIVE_SEED_LIMIT else 0 for s in seeds], dtype=np.uint64)
-            self._batch.seed_gymnasium(small, mask=selected_small)
-        else:
-            self._batch.seed_gymnasium(seeds, mask=mask)
+        Gymnasium seeds, in Rust."""
+        self._batch.seed_gymnasium(seeds, mask=mask)
         if self._env_seeds is None:
             self._env_seeds = np.zeros(self.num_envs, dtype=np.uint64)
-        if seeds.dtype == object and self._env_seeds.dtype != object:
-            self._env_seeds = self._env_seeds.astype(object)
+        selected = slice(None) if mask is None else mask
         self._env_seeds[selected] = seeds[selected]
 
     def reset(self, *, seed: Union[int, list, None] = None, options: Optional[dict[str, Any]] = None):
+        with self._lock:
+            return self._reset(seed, options)
+
+    def _reset(self, seed: Union[int, list, None], options: Optional[dict[str, Any]]):
         native = check_options(options, num_envs=self.num_envs)
         mask = None
         if options and options.get("reset_mask") is not None:
             mask = np.asarray(options["reset_mask"])
-            if mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
+            if mask.dtype != np.bool_:
+                raise TypeError(f"options['reset_mask'] must be a bool array, got dtype {mask.dtype}")
+            if mask.shape != (self.num_envs,):
                 raise ValueError(f"options['reset_mask'] must be a bool array of shape ({self.num_envs},)")
             if not mask.any():
                 raise ValueError("options['reset_mask'] must select at least one env")
             native["mask"] = mask.tolist()
         seeds = self._gymnasium_seeds(seed)
-        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        super().reset(seed=int(seed) if isinstance(seed, (int, np.integer)) else None)
         if seeds is not None:
             self._apply_seeds(seeds, mask)
         obs, info = self._batch.reset(**native)
+        self._reset_once[slice(None) if mask is None else mask] = True
         # As SyncVectorEnv: after a masked reset only the reset envs report an info.
         return obs, self._infos(info, mask)
 
     def step(self, actions):
+        with self._lock:
+            return self._step(actions)
+
+    def _step(self, actions):
+        if not self._reset_once.all():
+            raise RuntimeError("call reset() before step(): some envs have never been reset")
         obs, rewards, terminated, truncated, info, final = self._batch.step(actions, copy=self.copy)
         infos = self._infos(info)
         if final is not None:
@@ -215,3 +221,52 @@ class KrangBalanceVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release: the envs live in one Rust struct freed with this object."""
+
+    def get_state(self) -> dict[str, Any]:
+        """A snapshot of every env (plant, state, clock, kick, native random stream) and of
+        ``np_random``: :meth:`set_state` puts it back, on this vector env or another of the same
+        task and size, which then continues bit-identically. The dict pickles; its
+        ``"version"`` names the format."""
+        with self._lock:
+            return snapshot(
+                "KrangBalanceVectorEnv",
+                self._batch.get_state(),
+                env_seeds=None if self._env_seeds is None else [int(s) for s in self._env_seeds],
+                reset_once=self._reset_once.tolist(),
+                np_random=np_random_state(self),
+            )
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restores a snapshot of :meth:`get_state`.
+
+        Raises:
+            ValueError: a snapshot that is corrupt, of another version, of another kind of env
+                or of another number of envs; nothing changes then.
+        """
+        with self._lock:
+            env_seeds = state.get("env_seeds") if isinstance(state, dict) else None
+            if env_seeds is not None and not (
+                isinstance(env_seeds, list)
+                and len(env_seeds) == self.num_envs
+                and all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s < 2**64 for s in env_seeds)
+            ):
+                raise ValueError(f"state['env_seeds'] must be None or a list of {self.num_envs} seeds in [0, 2**64)")
+            flags = check_snapshot("KrangBalanceVectorEnv", state, self._batch, reset_once=self.num_envs)
+            self._env_seeds = None if env_seeds is None else np.array(env_seeds, dtype=np.uint64)
+            self._reset_once = np.array(flags["reset_once"], dtype=bool)
+            restore_np_random(self, state["np_random"])
+
+    def __getstate__(self) -> dict[str, Any]:
+        # A lock does not pickle; the native batch pickles itself (config, size, snapshot).
+        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        # Unpickled arrays are writeable: the persistent masks of `copy=False` are read-only.
+        for mask in self._masks.values():
+            mask.flags.writeable = False
+        self._lock = threading.Lock()
+
+    def __copy__(self) -> KrangBalanceVectorEnv:
+        # The native batch is the envs' state: a shallow copy sharing it would step the original.
+        return copy.deepcopy(self)

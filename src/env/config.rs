@@ -31,6 +31,11 @@ pub const MAX_PHI_BIAS: f64 = std::f64::consts::PI;
 pub fn check_env_count(name: &str, count: usize) -> Result<()> {
     check((1..=MAX_NUM_ENVS).contains(&count), name, &format!("an integer in [1, {MAX_NUM_ENVS}]"), count)
 }
+/// Bound of the action space, A, of a task without saturation (`max_current = None`): twice
+/// the ~100 A the report's 9000 N kick calls for without a limit (section 4.2), so that a
+/// learner is never boxed in. Commands beyond it act as if clipped to it (Gymnasium's
+/// convention for actions outside the space).
+pub const UNSATURATED_ACTION_LIMIT: f64 = 200.0;
 
 /// A random kick per episode: a force at the centre of mass along the body's normal
 /// (section 4.2).

@@ -6,3 +6,4 @@ pub mod batch;
 pub mod config;
 pub mod gymnasium_seed;
 pub mod slot;
+pub mod snapshot;

@@ -4,6 +4,7 @@ use nalgebra::{DMatrix, Matrix2, Vector2};
 use numpy::ndarray::Array1;
 use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
 
 use super::args::{count, Arg};
 use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
@@ -95,7 +96,8 @@ fn dlqr_py<'py>(
 #[pyfunction]
 #[pyo3(name = "discretize", signature = (A, B, dt))]
 #[allow(non_snake_case)]
-fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: f64) -> PyResult<MatrixPair<'py>> {
+fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: Arg<f64>) -> PyResult<MatrixPair<'py>> {
+    let dt = dt.get("dt")?;
     let (a, b) = (matrix("A", &A)?, matrix("B", &B)?);
     let (ad, bd) = crate::control::discretize(&a, &b, dt)?;
     Ok((matrix_out(py, &ad), matrix_out(py, &bd)))
@@ -122,6 +124,36 @@ fn matrix2_out<'py>(py: Python<'py>, m: &Matrix2<f64>) -> Bound<'py, PyArray2<f6
     matrix_out(py, &DMatrix::from_fn(2, 2, |i, j| m[(i, j)]))
 }
 
+/// A filter's estimate `[phi, phidot]` and covariance rows, as pickled.
+type FilterState = ([f64; 2], [[f64; 2]; 2]);
+
+fn filter_state(filter: &KalmanFilter) -> FilterState {
+    let (x, p) = (filter.estimate(), filter.covariance());
+    ([x[0], x[1]], [[p[(0, 0)], p[(0, 1)]], [p[(1, 0)], p[(1, 1)]]])
+}
+
+fn filter_from_state((x, p): FilterState) -> (Vector2<f64>, Matrix2<f64>) {
+    (Vector2::new(x[0], x[1]), Matrix2::new(p[0][0], p[0][1], p[1][0], p[1][1]))
+}
+
+/// The constructor arguments of a filter like `filter` (of a bank of `num_filters`, if given),
+/// for pickling.
+fn constructor_args<'py>(
+    py: Python<'py>,
+    filter: &KalmanFilter,
+    num_filters: Option<usize>,
+) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+    let args = match num_filters {
+        Some(n) => PyTuple::new(py, [n])?,
+        None => PyTuple::empty(py),
+    };
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("sample_time", filter.sample_time())?;
+    kwargs.set_item("process_noise", matrix2_out(py, &filter.process_noise()))?;
+    kwargs.set_item("measurement_noise", matrix2_out(py, &filter.measurement_noise()))?;
+    Ok((args, kwargs))
+}
+
 /// The discrete Kalman filter of section 4.9.1 (eq. 28) on ``x = [phi, phidot]`` (rad,
 /// rad/s), both measured:
 ///
@@ -145,15 +177,15 @@ pub struct PyKalmanFilter {
 #[pymethods]
 impl PyKalmanFilter {
     #[new]
-    #[pyo3(signature = (sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
+    #[pyo3(signature = (sample_time=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
     fn new(
-        sample_time: f64,
+        sample_time: Arg<f64>,
         process_noise: Option<ArrayArg<'_>>,
         measurement_noise: Option<ArrayArg<'_>>,
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
-        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time, q, r)? })
+        Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time.get("sample_time")?, q, r)? })
     }
 
     /// Restarts from the estimate `x0` (default zeros) with the initial covariance.
@@ -205,6 +237,19 @@ impl PyKalmanFilter {
     fn __repr__(&self) -> String {
         format!("KalmanFilter(sample_time={})", self.inner.sample_time())
     }
+
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        constructor_args(py, &self.inner, None)
+    }
+
+    fn __getstate__(&self) -> FilterState {
+        filter_state(&self.inner)
+    }
+
+    fn __setstate__(&mut self, state: FilterState) -> PyResult<()> {
+        let (x, p) = filter_from_state(state);
+        Ok(self.inner.restore(x, p)?)
+    }
 }
 
 /// ``num_filters`` independent :class:`KalmanFilter` s (same ``T_s``, ``Q``, ``R``), one per
@@ -226,17 +271,17 @@ pub struct PyKalmanBank {
 #[pymethods]
 impl PyKalmanBank {
     #[new]
-    #[pyo3(signature = (num_filters, sample_time=crate::integrate::DEFAULT_CONTROL_PERIOD, process_noise=None, measurement_noise=None))]
+    #[pyo3(signature = (num_filters, sample_time=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
     fn new(
         num_filters: Arg<i64>,
-        sample_time: f64,
+        sample_time: Arg<f64>,
         process_noise: Option<ArrayArg<'_>>,
         measurement_noise: Option<ArrayArg<'_>>,
     ) -> PyResult<Self> {
         let q = matrix2("process_noise", process_noise, DEFAULT_PROCESS_NOISE)?;
         let r = matrix2("measurement_noise", measurement_noise, DEFAULT_MEASUREMENT_NOISE)?;
         let num_filters = count("num_filters", num_filters)?;
-        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time, q, r)? })
+        Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time.get("sample_time")?, q, r)? })
     }
 
     /// Filters `z` (N, 2) = measured `[phi, phidot]` per env; filters where `episode_start`
@@ -248,6 +293,7 @@ impl PyKalmanBank {
         episode_start: Vec<bool>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let n = self.inner.len();
+        let z = z.get("z")?;
         let shape = z.shape().to_vec();
         if shape != [n, 2] {
             return Err(pyo3::exceptions::PyValueError::new_err(format!("z must have shape ({n}, 2), got {shape:?}")));
@@ -264,6 +310,19 @@ impl PyKalmanBank {
     /// Number of filters.
     fn __len__(&self) -> usize {
         self.inner.len()
+    }
+
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        constructor_args(py, &self.inner.filters()[0], Some(self.inner.len()))
+    }
+
+    fn __getstate__(&self) -> Vec<FilterState> {
+        self.inner.filters().iter().map(filter_state).collect()
+    }
+
+    fn __setstate__(&mut self, state: Vec<FilterState>) -> PyResult<()> {
+        let states: Vec<_> = state.into_iter().map(filter_from_state).collect();
+        Ok(self.inner.restore(&states)?)
     }
 }
 

@@ -7,7 +7,7 @@ use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
 use pyo3::exceptions::{PyIndexError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyMapping, PyTuple};
+use pyo3::types::{PyBytes, PyDict, PyMapping, PyTuple};
 
 use super::args::{count, type_name, Arg, Strict};
 use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
@@ -16,6 +16,7 @@ use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays, StepOutputs};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
+    UNSATURATED_ACTION_LIMIT,
 };
 use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::impulse::Impulse;
@@ -155,9 +156,8 @@ fn reset_overrides(
     let impulse = match impulse.filter(|v| !v.is_none()) {
         None => None,
         Some(value) => {
-            let (force, start, duration) = value.extract::<(f64, f64, f64)>().map_err(|_| {
-                PyTypeError::new_err(format!("impulse must be (force_N, start_s, duration_s) or None, got {value}"))
-            })?;
+            let (force, start, duration) = <(f64, f64, f64)>::parse(value)
+                .map_err(|why| PyTypeError::new_err(format!("impulse {why} or None")))?;
             Some(Impulse { force, start, duration })
         }
     };
@@ -300,6 +300,10 @@ impl PyTaskConfig {
         Ok(dict)
     }
 
+    fn __getnewargs_ex__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        Ok((PyTuple::empty(slf.py()), Self::to_dict(slf)?))
+    }
+
     fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
         other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner)
     }
@@ -429,6 +433,14 @@ impl PyTaskConfig {
     #[getter]
     fn reward_cost_scale(&self) -> f64 {
         self.inner.reward.cost_scale
+    }
+}
+
+fn autoreset_name(mode: AutoresetMode) -> &'static str {
+    match mode {
+        AutoresetMode::NextStep => "NextStep",
+        AutoresetMode::SameStep => "SameStep",
+        AutoresetMode::Disabled => "Disabled",
     }
 }
 
@@ -720,13 +732,15 @@ impl PyBatch {
         if self.inner.num_envs() != 1 {
             return Err(PyValueError::new_err("step_single needs a batch of one env"));
         }
+        let action = action.get("action")?;
         let shape = action.shape().to_vec();
         if shape.iter().product::<usize>() != 1 || shape.len() > 2 {
             return Err(PyValueError::new_err(format!(
                 "action must be one current in A, shape (1,), got shape {shape:?}"
             )));
         }
-        let command: Vec<f64> = action.as_array().iter().copied().collect();
+        let mut command: Vec<f64> = action.as_array().iter().copied().collect();
+        self.clip_to_action_space(&mut command);
         let mut out = StepArrays::zeros(1);
         self.inner.step(&command, out.outputs())?;
         let info = StepInfo {
@@ -765,6 +779,45 @@ impl PyBatch {
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         info_dict(py, &self.slot(index)?.last(self.inner.config()).1)
     }
+
+    /// A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
+    /// :meth:`set_state` on a batch of the same size and task puts it back, after which it
+    /// continues bit-identically.
+    fn get_state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        PyBytes::new(py, &self.inner.snapshot())
+    }
+
+    /// Restores a snapshot of :meth:`get_state`.
+    ///
+    /// Raises:
+    ///     ValueError: a corrupt or foreign snapshot, or one of a batch of another size;
+    ///         nothing changes then.
+    ///     TypeError: ``state`` is not bytes.
+    fn set_state(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let bytes = state.cast::<PyBytes>().map_err(|_| {
+            PyTypeError::new_err(format!("state must be bytes from Batch.get_state(), got {}", type_name(state)))
+        })?;
+        Ok(self.inner.restore(bytes.as_bytes())?)
+    }
+
+    fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
+        let args = PyTuple::new(
+            py,
+            [Bound::new(py, self.config())?.into_any(), self.num_envs().into_pyobject(py)?.into_any()],
+        )?;
+        let kwargs = PyDict::new(py);
+        kwargs.set_item("autoreset", autoreset_name(self.inner.autoreset()))?;
+        kwargs.set_item("num_threads", self.inner.num_threads())?;
+        Ok((args, kwargs))
+    }
+
+    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+        self.get_state(py)
+    }
+
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.set_state(state)
+    }
 }
 
 impl PyBatch {
@@ -772,18 +825,25 @@ impl PyBatch {
     /// finite (checked by the core).
     fn commands(&self, actions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         let n = self.inner.num_envs();
-        let array: ArrayArg<'_> = actions.extract().map_err(|_| {
-            PyValueError::new_err(format!(
-                "actions must be numbers (currents in A) of shape ({n},) or ({n}, 1), got {actions}"
-            ))
-        })?;
+        let array: ArrayArg<'_> = actions.extract()?;
+        let array = array.get("actions")?;
         let shape = array.shape().to_vec();
         if !(shape == [n] || shape == [n, 1]) {
             return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
         }
-        let commands: Vec<f64> = array.as_array().iter().copied().collect();
+        let mut commands: Vec<f64> = array.as_array().iter().copied().collect();
         self.inner.check_commands(&commands)?;
+        self.clip_to_action_space(&mut commands);
         Ok(commands)
+    }
+
+    /// Without saturation, clips commands to the action space's ±[`UNSATURATED_ACTION_LIMIT`]
+    /// (with it, saturation at `max_current`, the space's bound, already clips them).
+    fn clip_to_action_space(&self, commands: &mut [f64]) {
+        if self.inner.config().max_current.is_none() {
+            let limit = UNSATURATED_ACTION_LIMIT;
+            commands.iter_mut().for_each(|c| *c = c.clamp(-limit, limit));
+        }
     }
 
     /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.

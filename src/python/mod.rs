@@ -58,5 +58,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_NUM_ENVS", crate::env::config::MAX_NUM_ENVS)?;
     m.add("MAX_NUM_THREADS", crate::pool::MAX_NUM_THREADS)?;
     m.add("MAX_CONTROL_PERIOD", crate::integrate::MAX_CONTROL_PERIOD)?;
+    m.add("UNSATURATED_ACTION_LIMIT", crate::env::config::UNSATURATED_ACTION_LIMIT)?;
     Ok(())
 }

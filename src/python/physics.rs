@@ -1,9 +1,11 @@
 //! Bindings of the plant: dynamics, energy, linearisation and the one-shot simulation.
 
-use numpy::{PyArray1, PyArray2};
+use numpy::{PyArray1, PyArray2, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+use pyo3::types::PyTuple;
 
+use super::args::Arg;
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
 use super::interrupt::interruptible;
 use super::params::{params_or_default, PyKrangParams};
@@ -51,18 +53,18 @@ pub fn impulse_from_tuple(value: Option<(f64, f64, f64)>) -> PyResult<Option<Imp
 ///     ValueError: ``state`` of the wrong shape or beyond its limits, non-finite ``current``
 ///         or ``force``.
 #[pyfunction]
-#[pyo3(signature = (state, current, force=0.0, params=None))]
+#[pyo3(signature = (state, current, force=Arg::of(0.0), params=None))]
 fn dynamics<'py>(
     py: Python<'py>,
     state: ArrayArg<'py>,
-    current: f64,
-    force: f64,
+    current: Arg<f64>,
+    force: Arg<f64>,
     params: Option<PyRef<'py, PyKrangParams>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let state = vector::<4>("state", &state)?;
     check_state("state", &state)?;
-    let current = finite("current", current)?;
-    let force = finite("force", force)?;
+    let current = finite("current", current.get("current")?)?;
+    let force = finite("force", force.get("force")?)?;
     let params = params_or_default(params.as_deref());
     Ok(vector_out(py, crate::dynamics::derivative(&params, &state, current, force).to_vec()))
 }
@@ -140,9 +142,39 @@ pub struct PySimulation {
 #[pymethods]
 impl PySimulation {
     fn __repr__(&self, py: Python<'_>) -> String {
-        let n = self.currents.bind(py).len().unwrap_or(0);
+        let n = self.currents.bind(py).len();
         format!("Simulation(steps={n}, diverged={})", if self.diverged { "True" } else { "False" })
     }
+
+    /// Pickles as its arrays, rebuilt by ``_simulation_from_parts``.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let rebuild = py.import("krang_env._core")?.getattr("_simulation_from_parts")?;
+        let parts = (&self.t, &self.states, &self.currents, &self.forces, self.diverged).into_pyobject(py)?;
+        Ok((rebuild, parts))
+    }
+}
+
+/// A :class:`Simulation` from the parts its ``__reduce__`` gives (for unpickling): ``t``
+/// (n + 1,), ``states`` (n + 1, 4), ``currents`` and ``forces`` (n,), float64.
+#[pyfunction]
+fn _simulation_from_parts(
+    py: Python<'_>,
+    t: Py<PyArray1<f64>>,
+    states: Py<PyArray2<f64>>,
+    currents: Py<PyArray1<f64>>,
+    forces: Py<PyArray1<f64>>,
+    diverged: bool,
+) -> PyResult<PySimulation> {
+    let records = t.bind(py).len();
+    let steps = records.saturating_sub(1);
+    let fits = records >= 1
+        && states.bind(py).shape() == [records, 4]
+        && currents.bind(py).len() == steps
+        && forces.bind(py).len() == steps;
+    if !fits {
+        return Err(PyValueError::new_err("the parts of a Simulation do not fit together (shapes differ)"));
+    }
+    Ok(PySimulation { t, states, currents, forces, diverged })
 }
 
 /// Gains given as (4,) or (1, 4).
@@ -185,20 +217,24 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
 ///     TypeError: an argument of the wrong type (e.g. ``impulse`` not a tuple of numbers,
 ///         ``params`` not a :class:`KrangParams`).
 #[pyfunction]
-#[pyo3(signature = (initial_state, duration, *, gains=None, control_period=DEFAULT_CONTROL_PERIOD, max_current=Some(50.0), impulse=None, params=None, max_substep=DEFAULT_MAX_SUBSTEP))]
+#[pyo3(signature = (initial_state, duration, *, gains=None, control_period=Arg::of(DEFAULT_CONTROL_PERIOD), max_current=Some(Arg::of(50.0)), impulse=None, params=None, max_substep=Arg::of(DEFAULT_MAX_SUBSTEP)))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
     initial_state: ArrayArg<'py>,
-    duration: f64,
+    duration: Arg<f64>,
     gains: Option<ArrayArg<'py>>,
-    control_period: f64,
-    max_current: Option<f64>,
-    impulse: Option<(f64, f64, f64)>,
+    control_period: Arg<f64>,
+    max_current: Option<Arg<f64>>,
+    impulse: Option<Arg<(f64, f64, f64)>>,
     params: Option<PyRef<'py, PyKrangParams>>,
-    max_substep: f64,
+    max_substep: Arg<f64>,
 ) -> PyResult<PySimulation> {
     let initial_state = vector::<4>("initial_state", &initial_state)?;
+    let duration = duration.get("duration")?;
+    let (control_period, max_substep) = (control_period.get("control_period")?, max_substep.get("max_substep")?);
+    let max_current = max_current.map(|m| m.get("max_current")).transpose()?;
+    let impulse = impulse.map(|i| i.get("impulse")).transpose()?;
     let spec = SimulationSpec {
         params: params_or_default(params.as_deref()),
         stepper: Stepper::new(control_period, max_substep)?,
@@ -226,5 +262,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(energy, m)?)?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(_simulation_from_parts, m)?)?;
     Ok(())
 }

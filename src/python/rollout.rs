@@ -4,9 +4,9 @@ use nalgebra::Matrix2;
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
-use pyo3::types::PyAny;
+use pyo3::types::{PyAny, PyTuple};
 
-use super::args::{count, Arg};
+use super::args::{count, seed_arg, Arg};
 use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::env::PyTaskConfig;
 use super::interrupt::interruptible;
@@ -14,6 +14,7 @@ use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
 use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::rollout::{rollout_interruptible, KalmanSettings, RolloutSpec};
+use pyo3::exceptions::PyTypeError;
 
 /// Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
 /// constructible from Python).
@@ -58,6 +59,53 @@ impl PyRolloutResult {
         let shape = self.states.bind(py).shape().to_vec();
         format!("RolloutResult(num_envs={}, records={})", shape[0], shape[1] - 1)
     }
+
+    /// Pickles as its arrays, rebuilt by ``_rollout_result_from_parts``.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let rebuild = py.import("krang_env._core")?.getattr("_rollout_result_from_parts")?;
+        let parts = (
+            &self.states,
+            &self.measured,
+            &self.estimated,
+            &self.currents,
+            &self.fell,
+            &self.fall_step,
+            &self.cost,
+            self.record_period,
+        )
+            .into_pyobject(py)?;
+        Ok((rebuild, parts))
+    }
+}
+
+/// A :class:`RolloutResult` from the parts its ``__reduce__`` gives (for unpickling).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn _rollout_result_from_parts(
+    py: Python<'_>,
+    states: Py<PyArray3<f64>>,
+    measured: Py<PyArray3<f64>>,
+    estimated: Py<PyArray3<f64>>,
+    currents: Py<PyArray2<f64>>,
+    fell: Py<PyArray1<bool>>,
+    fall_step: Py<PyArray1<i64>>,
+    cost: Py<PyArray1<f64>>,
+    record_period: f64,
+) -> PyResult<PyRolloutResult> {
+    let shape = states.bind(py).shape().to_vec();
+    let fits = shape.len() == 3 && shape[1] >= 1 && shape[2] == 4 && {
+        let (n, r) = (shape[0], shape[1] - 1);
+        measured.bind(py).shape() == [n, r, 4]
+            && estimated.bind(py).shape() == [n, r, 4]
+            && currents.bind(py).shape() == [n, r]
+            && [fell.bind(py).len(), fall_step.bind(py).len(), cost.bind(py).len()] == [n, n, n]
+    };
+    if !(fits && record_period.is_finite() && record_period > 0.0) {
+        return Err(pyo3::exceptions::PyValueError::new_err(
+            "the parts of a RolloutResult do not fit together (shapes differ or record_period <= 0)",
+        ));
+    }
+    Ok(PyRolloutResult { states, measured, estimated, currents, fell, fall_step, cost, record_period })
 }
 
 /// One `KrangParams` for all envs or a sequence of one per env.
@@ -73,11 +121,27 @@ fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::params:
 /// One `(force, start, duration)` for all envs, or a sequence of one (or None) per env.
 fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::impulse::Impulse>>> {
     let Some(impulse) = impulse else { return Ok(Vec::new()) };
-    if let Ok(one) = impulse.extract::<(f64, f64, f64)>() {
+    if let Ok(one) = <(f64, f64, f64)>::parse(impulse) {
         return Ok(vec![impulse_from_tuple(Some(one))?]);
     }
-    let many: Vec<Option<(f64, f64, f64)>> = impulse.extract()?;
-    many.into_iter().map(impulse_from_tuple).collect()
+    let not_kicks = || {
+        PyTypeError::new_err(format!(
+            "impulse must be (force_N, start_s, duration_s) or a sequence of one (or None) per env, got {impulse}"
+        ))
+    };
+    let items: Vec<Bound<'_, PyAny>> = impulse.try_iter().and_then(|it| it.collect()).map_err(|_| not_kicks())?;
+    items
+        .iter()
+        .enumerate()
+        .map(|(i, item)| {
+            if item.is_none() {
+                return Ok(None);
+            }
+            let kick =
+                <(f64, f64, f64)>::parse(item).map_err(|why| PyTypeError::new_err(format!("impulse[{i}] {why}")))?;
+            impulse_from_tuple(Some(kick))
+        })
+        .collect()
 }
 
 /// Closed-loop rollouts of ``u = -K s_hat`` for N envs x ``steps`` control periods, in Rust.
@@ -96,7 +160,8 @@ fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate
 ///     kalman: filter the measured ``[phi, phidot]`` with a :class:`KalmanFilter`
 ///         (``T_s = control_period``, ``Q = 1e-3 I``, ``R = I``) initialised at the first
 ///         measurement.
-///     seed: env ``i``'s generator is seeded with ``seed + i``.
+///     seed: env ``i``'s generator is seeded with ``seed + i``, an integer with
+///         ``0 <= seed`` and ``seed + N - 1 < 2**64``; ``None``: 0.
 ///     record_every: keep every ``record_every``-th step (default 1); must divide ``steps``.
 ///     num_threads: threads, 1 to :data:`MAX_NUM_THREADS` (default 1); results do not depend on it.
 ///
@@ -106,7 +171,7 @@ fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate
 ///     MemoryError: the recorded arrays could not be allocated.
 ///     KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
 #[pyfunction]
-#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=0, record_every=Arg::of(1), num_threads=Arg::of(1)))]
+#[pyo3(signature = (gains, initial_states, steps, config, *, params=None, impulse=None, kalman=false, seed=None, record_every=Arg::of(1), num_threads=Arg::of(1)))]
 #[allow(clippy::too_many_arguments)]
 fn rollout<'py>(
     py: Python<'py>,
@@ -117,17 +182,19 @@ fn rollout<'py>(
     params: Option<&Bound<'py, PyAny>>,
     impulse: Option<&Bound<'py, PyAny>>,
     kalman: bool,
-    seed: u64,
+    seed: Option<&Bound<'py, PyAny>>,
     record_every: Arg<i64>,
     num_threads: Arg<i64>,
 ) -> PyResult<PyRolloutResult> {
     let steps = count("steps", steps)?;
     let record_every = count("record_every", record_every)?;
     let num_threads = count("num_threads", num_threads)?;
+    let initial_states = rows4("initial_states", &initial_states)?;
+    let seed = seed.map(|s| seed_arg("seed", s, initial_states.len())).transpose()?.unwrap_or(0);
     let spec = RolloutSpec {
         config: config.inner.clone(),
         gains: rows4("gains", &gains)?,
-        initial_states: rows4("initial_states", &initial_states)?,
+        initial_states,
         plant_params: params_list(params)?,
         impulses: impulse_list(impulse)?,
         steps,
@@ -162,5 +229,6 @@ fn rollout<'py>(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRolloutResult>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(_rollout_result_from_parts, m)?)?;
     Ok(())
 }
