@@ -15,6 +15,7 @@ EXTRAS = {
     "pygame": "human",
     "stable_baselines3": "sb3",
     "torch": "sb3",
+    "ray": "rllib",
 }
 
 

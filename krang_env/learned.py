@@ -1,4 +1,5 @@
-"""Learned balancers: Stable-Baselines3 models that carry the settings they were trained on.
+"""Learned balancers: Stable-Baselines3 or RLlib models that carry the settings they were
+trained on.
 
 A trained balancer is a folder with two files, written by ``baselines/train_sb3.py``:
 
@@ -9,6 +10,11 @@ A trained balancer is a folder with two files, written by ``baselines/train_sb3.
   trained on (``action_repeat`` among them), the observation statistics of its
   ``VecNormalize``, the current that an action of 1 stands for, and a record of the training
   run (seed, steps, wall time, hyperparameters).
+
+``baselines/train_rllib.py`` writes the same ``krang.json`` (with ``"library": "rllib"``) beside
+``actor.npz``, the deterministic actor of its RLlib module as NumPy layers
+(:meth:`NumpyActor.save`), exported at the end of training so that loading it needs neither
+Ray nor torch.
 
 ::
 
@@ -25,8 +31,8 @@ raw observations ``(N, 4)`` and returns currents ``(N, 1)`` in A. A model traine
 held currents and the countdown in SB3's recurrent ``state`` slot; pass ``state`` and
 ``episode_start`` back in, as SB3's ``evaluate_policy`` does.
 
-Loading needs Stable-Baselines3 (``pip install "krang-env[sb3]"``); reading a model's settings
-(:func:`read_settings`) does not.
+Loading an SB3 model needs Stable-Baselines3 (``pip install "krang-env[sb3]"``); reading a
+model's settings (:func:`read_settings`) and loading an RLlib export do not.
 """
 
 from __future__ import annotations
@@ -47,6 +53,8 @@ from numpy.typing import ArrayLike, NDArray
 from krang_env.extras import install_hint
 
 __all__ = [
+    "ACTOR_FILE",
+    "LIBRARIES",
     "MODEL_FILE",
     "SETTINGS_FILE",
     "SHIPPED_MODELS",
@@ -61,6 +69,7 @@ __all__ = [
     "load",
     "read_settings",
     "shipped_model_path",
+    "torch_layer",
 ]
 
 #: The SB3 model in a trained balancer's folder.
@@ -68,6 +77,12 @@ MODEL_FILE = "model.zip"
 
 #: The settings in a trained balancer's folder.
 SETTINGS_FILE = "krang.json"
+
+#: The NumPy actor in the folder of a balancer exported from RLlib.
+ACTOR_FILE = "actor.npz"
+
+#: The libraries a balancer may come from (``krang.json``'s ``library``; ``sb3`` when absent).
+LIBRARIES = ("sb3", "rllib")
 
 #: Version of the ``krang.json`` layout; a newer one is refused rather than misread.
 SETTINGS_VERSION = 1
@@ -99,6 +114,8 @@ class Settings:
             ``None`` when observations were not normalised.
         clip_obs, epsilon: ``VecNormalize``'s clip and epsilon.
         training: the record of the training run (free-form, for people).
+        library: ``"sb3"`` (``model.zip``) or ``"rllib"`` (``actor.npz``, exported from an
+            RLlib checkpoint).
     """
 
     algo: str
@@ -111,11 +128,19 @@ class Settings:
     clip_obs: float
     epsilon: float
     training: dict[str, Any]
+    library: str = "sb3"
+
+    @property
+    def family(self) -> str:
+        """How tables call the design: ``"PPO"`` for an SB3 model, ``"RLlib PPO"`` for RLlib's."""
+        return self.algo.upper() if self.library == "sb3" else f"RLlib {self.algo.upper()}"
 
     def to_json(self) -> dict[str, Any]:
-        """The ``krang.json`` document."""
+        """The ``krang.json`` document (``library`` only when it is not the default ``sb3``)."""
+        library = {} if self.library == "sb3" else {"library": self.library}
         return {
             "version": SETTINGS_VERSION,
+            **library,
             "algo": self.algo,
             "env_id": self.env_id,
             "env_kwargs": self.env_kwargs,
@@ -161,6 +186,9 @@ class Settings:
                 if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v >= 0 for v in var):
                     raise ValueError("observation statistics must be finite (variances >= 0)")
                 clip_obs, epsilon = float(norm["clip_obs"]), float(norm["epsilon"])
+            library = str(document.get("library", "sb3"))
+            if library not in LIBRARIES:
+                raise ValueError(f"library {library!r} is none of {', '.join(LIBRARIES)}")
             kwargs = document.get("env_kwargs") or {}
             if not isinstance(kwargs, dict):
                 raise ValueError("env_kwargs must be a JSON object")
@@ -175,6 +203,7 @@ class Settings:
                 clip_obs=clip_obs,
                 epsilon=epsilon,
                 training=dict(document.get("training") or {}),
+                library=library,
             )
         except (KeyError, TypeError, ValueError) as exc:
             detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
@@ -366,6 +395,27 @@ class HeldPolicy(HoldingPolicy):
 Layer = tuple[Any, ...]
 
 
+def torch_layer(module: Any) -> Optional[Layer]:
+    """The NumPy layer of a torch leaf module (float32 weights, ``W`` transposed to act on
+    rows): a :data:`Layer`, ``()`` for one that passes its input on (``Identity``), ``None``
+    for one the NumPy actor cannot run."""
+    import torch.nn as nn
+
+    if isinstance(module, nn.Linear):
+        weight = module.weight.detach().cpu().numpy().astype(np.float32).T.copy()
+        bias = module.bias.detach().cpu().numpy().astype(np.float32).copy()
+        return ("linear", weight, bias)
+    if isinstance(module, nn.Tanh):
+        return ("tanh",)
+    if isinstance(module, nn.ReLU):
+        return ("relu",)
+    if isinstance(module, nn.Hardtanh):
+        return ("clip", float(module.min_val), float(module.max_val))
+    if isinstance(module, nn.Identity):
+        return ()
+    return None
+
+
 class NumpyActor:
     """The deterministic action of an SB3 ``MlpPolicy`` (PPO, SAC, TD3), as NumPy layers.
 
@@ -408,18 +458,11 @@ class NumpyActor:
         def walk(module: Any) -> bool:
             if isinstance(module, nn.Sequential):
                 return all(walk(m) for m in module)
-            if isinstance(module, nn.Linear):
-                weight = module.weight.detach().cpu().numpy().astype(np.float32).T.copy()
-                bias = module.bias.detach().cpu().numpy().astype(np.float32).copy()
-                layers.append(("linear", weight, bias))
-            elif isinstance(module, nn.Tanh):
-                layers.append(("tanh",))
-            elif isinstance(module, nn.ReLU):
-                layers.append(("relu",))
-            elif isinstance(module, nn.Hardtanh):
-                layers.append(("clip", float(module.min_val), float(module.max_val)))
-            elif not isinstance(module, nn.Identity):
+            layer = torch_layer(module)
+            if layer is None:
                 return False
+            if layer:
+                layers.append(layer)
             return True
 
         if not all(walk(m) for m in modules):
@@ -427,6 +470,52 @@ class NumpyActor:
         if squash:
             layers.append(("tanh",))
         return cls(layers)
+
+    def save(self, path: Union[str, os.PathLike]) -> None:
+        """Write the layers to an ``.npz`` file (``kinds``, then ``w<i>``/``b<i>`` for a linear
+        layer ``i`` and ``low<i>``/``high<i>`` for a clip), readable by :meth:`read`."""
+        arrays: dict[str, Any] = {"kinds": np.array([layer[0] for layer in self.layers])}
+        for i, (kind, *args) in enumerate(self.layers):
+            if kind == "linear":
+                arrays[f"w{i}"], arrays[f"b{i}"] = args
+            elif kind == "clip":
+                arrays[f"low{i}"], arrays[f"high{i}"] = np.float32(args[0]), np.float32(args[1])
+        with open(path, "wb") as f:
+            np.savez(f, **arrays)
+
+    @classmethod
+    def read(cls, path: Union[str, os.PathLike]) -> NumpyActor:
+        """The actor :meth:`save` wrote.
+
+        Raises:
+            ModelError: a missing, unreadable or inconsistent file (named in the message).
+        """
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                layers: list[Layer] = []
+                for i, kind in enumerate(str(k) for k in data["kinds"]):
+                    if kind == "linear":
+                        layers.append((kind, data[f"w{i}"].astype(np.float32), data[f"b{i}"].astype(np.float32)))
+                    elif kind == "clip":
+                        layers.append((kind, float(data[f"low{i}"]), float(data[f"high{i}"])))
+                    elif kind in ("tanh", "relu"):
+                        layers.append((kind,))
+                    else:
+                        raise ValueError(f"unknown layer {kind!r}")
+        except FileNotFoundError:
+            raise ModelError(f"{path}: no such actor file") from None
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+            raise ModelError(f"{path}: not a valid actor file ({exc})") from None
+        actor = cls(layers)
+        try:
+            out = actor(np.zeros((1, 4), dtype=np.float32))
+        except ValueError as exc:  # shapes that do not chain
+            raise ModelError(f"{path}: not a valid actor file ({exc})") from None
+        if out.shape != (1, 1):
+            raise ModelError(
+                f"{path}: an actor for other spaces (1 observation -> {out.shape[1:]} actions, expected 1)"
+            )
+        return actor
 
     def __call__(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
         """Actions in ``[-1, 1]`` for normalised observations ``(N, 4)``."""
@@ -448,22 +537,26 @@ class LearnedPolicy(HoldingPolicy):
     held for the model's ``action_repeat`` control periods.
 
     Args:
-        model: anything with SB3's ``predict`` acting in ``[-1, 1]``.
+        model: anything with SB3's ``predict`` acting in ``[-1, 1]``; ``None`` with ``actor``.
         settings: the model's :class:`Settings`.
-        name: how tables and plots call it (default: the algorithm in capitals).
+        name: how tables and plots call it (default: :attr:`Settings.family`).
+        actor: the deterministic actor as NumPy layers (default: translated from ``model``
+            where :meth:`NumpyActor.from_model` can).
     """
 
-    def __init__(self, model: Any, settings: Settings, name: Optional[str] = None):
+    def __init__(self, model: Any, settings: Settings, name: Optional[str] = None, actor: Optional[NumpyActor] = None):
+        if model is None and actor is None:
+            raise ValueError("LearnedPolicy needs a model or an actor")
         self.model = model
         self.settings = settings
-        self.name = name or settings.algo.upper()
+        self.name = name or settings.family
         self._mean = None if settings.obs_mean is None else np.asarray(settings.obs_mean, dtype=np.float64)
         self._std = (
             None
             if settings.obs_var is None
             else np.sqrt(np.asarray(settings.obs_var, dtype=np.float64) + settings.epsilon)
         )
-        self._actor = NumpyActor.from_model(model)
+        self._actor = actor if actor is not None else NumpyActor.from_model(model)
 
     @property
     def action_repeat(self) -> int:
@@ -488,7 +581,7 @@ class LearnedPolicy(HoldingPolicy):
     def __repr__(self) -> str:
         s = self.settings
         return (
-            f"LearnedPolicy({self.name}: {s.algo.upper()} trained on {s.env_id}, deciding every "
+            f"LearnedPolicy({self.name}: {s.family} trained on {s.env_id}, deciding every "
             f"{s.decision_period * 1e3:g} ms, actions scaled to ±{s.action_scale:g} A)"
         )
 
@@ -509,7 +602,8 @@ def _check_zip(path: Path) -> None:
 
 def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optional[str] = None) -> LearnedPolicy:
     """Load a trained balancer: a shipped model by name (``"ppo"``, ``"sac"``, ``"td3"``) or a
-    folder written by ``baselines/train_sb3.py``.
+    folder written by ``baselines/train_sb3.py`` or ``baselines/train_rllib.py`` (an RLlib
+    export loads without Ray or torch).
 
     Raises:
         ModelError: a missing or corrupt file, an unknown name, or a model whose spaces are
@@ -518,6 +612,10 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
     """
     folder = _folder(name_or_path)
     settings = read_settings(folder)
+    shipped = folder.parent == shipped_model_path(SHIPPED_MODELS[0]).parent
+    if settings.library == "rllib":
+        actor = NumpyActor.read(folder / ACTOR_FILE)
+        return LearnedPolicy(None, settings, name=name or f"{settings.family} ({folder.name})", actor=actor)
     path = folder / MODEL_FILE
     _check_zip(path)
     try:
@@ -539,6 +637,5 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
             f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
             "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
         )
-    shipped = folder.parent == shipped_model_path(SHIPPED_MODELS[0]).parent
     label = name or (settings.algo.upper() if shipped else f"{settings.algo.upper()} ({folder.name})")
     return LearnedPolicy(model, settings, name=label)

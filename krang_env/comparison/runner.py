@@ -242,7 +242,7 @@ def learned_controllers(models: Sequence[Union[str, os.PathLike]]) -> list[Contr
     for model in models:
         policy = load(model)
         s = policy.settings
-        family = s.algo.upper()
+        family = s.family
         if s.action_repeat > 1:
             family += f" ({s.decision_period * 1e3:g} ms)"
         if _task_of(s.env_id):

@@ -22,7 +22,7 @@ def _parser() -> argparse.ArgumentParser:
         "--policy",
         default="lqr",
         help="lqr, lqg, a shipped learned balancer (ppo, sac, td3), a folder written by "
-        "baselines/train_sb3.py, or an SB3 model .zip (default: lqr)",
+        "baselines/train_sb3.py or train_rllib.py, an RLlib checkpoint, or an SB3 model .zip (default: lqr)",
     )
     parser.add_argument(
         "--vecnormalize",
@@ -43,6 +43,15 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--episodes", type=int, default=8, help="episodes per scenario (default: 8)")
     parser.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
     parser.add_argument("--num-threads", type=int, default=None, help="native threads (default: automatic)")
+    parser.add_argument(
+        "--ray",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="ADDRESS",
+        help="run one Ray task per scenario: on a local Ray without ADDRESS, else on the cluster at "
+        "ADDRESS (auto, HOST:6379 or ray://HOST:10001); needs krang-env[rllib]",
+    )
     parser.add_argument("--csv", metavar="PATH", help="also write the results as CSV")
     parser.add_argument(
         "--progress",
@@ -80,9 +89,15 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
             else (sys.stderr.isatty() and len(selected if selected is not None else SCENARIOS) > 4)
         )
         results = evaluate(
-            policy, selected, episodes=args.episodes, seed=args.seed, num_threads=args.num_threads, progress=progress
+            policy,
+            selected,
+            episodes=args.episodes,
+            seed=args.seed,
+            num_threads=args.num_threads,
+            progress=progress,
+            ray=args.ray,
         )
-    except (KeyError, ValueError, TypeError, FileNotFoundError) as err:
+    except (KeyError, ValueError, TypeError, FileNotFoundError, ImportError) as err:
         message = err.args[0] if isinstance(err, KeyError) and err.args else err
         print(f"krang-env evaluate: error: {message}", file=sys.stderr)
         return 2

@@ -8,6 +8,7 @@ import os
 import sys
 import time
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -37,7 +38,9 @@ def make_policy(
     * a shipped learned balancer (``"ppo"``, ``"sac"``, ``"td3"``), a folder written by
       ``baselines/train_sb3.py``, or a ``model.zip`` with a ``krang.json`` beside it ->
       :func:`krang_env.policies.load`, which applies the model's own scaling and decision
-      period;
+      period (a folder written by ``baselines/train_rllib.py`` too);
+    * an RLlib checkpoint folder -> :func:`krang_env.rllib.load_checkpoint` (needs Ray and
+      torch);
     * any other SB3 ``.zip`` -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize``
       and ``action_bound``): a bare model says nothing of its decision period, so it decides
       every control period.
@@ -52,6 +55,10 @@ def make_policy(
     folder = balancer_folder(text)
     if folder is not None:
         return load(folder)
+    if (Path(text) / "rllib_checkpoint.json").is_file():
+        from krang_env.rllib import load_checkpoint
+
+        return load_checkpoint(text)
     from krang_env.sb3.models import load_sb3_policy
 
     return load_sb3_policy(spec, vecnormalize=vecnormalize, action_bound=action_bound)
@@ -269,6 +276,7 @@ def evaluate(
     seed: int = 0,
     num_threads: Optional[int] = None,
     progress: bool = False,
+    ray: Union[bool, str, None] = None,
 ) -> EvaluationResults:
     """Run ``policy`` on each scenario (see :mod:`krang_env.evaluation` for the protocol and
     the metrics).
@@ -282,7 +290,13 @@ def evaluate(
         seed: episode ``i`` of a scenario is seeded with ``seed + scenario.seed + i``. Results
             are deterministic for a fixed seed (and do not depend on ``num_threads``).
         num_threads: threads of the native env; ``None``: its default.
-        progress: show a tqdm progress bar (a line per scenario on stderr without tqdm).
+        progress: show a tqdm progress bar (a line per scenario on stderr without tqdm; a
+            line per finished scenario on Ray).
+        ray: ``None`` or ``False``: run here. ``True``: one Ray task per scenario on a local
+            Ray; ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:10001"``: on that cluster
+            (:mod:`krang_env.evaluation.on_ray`; needs ``pip install "krang-env[rllib]"``).
+            The episodes are identical to the local run's for the same seeds; only the wall
+            times differ.
 
     Returns:
         :class:`EvaluationResults`.
@@ -297,6 +311,25 @@ def evaluate(
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     todo = _scenario_list(scenarios)
     start = time.perf_counter()
+    if ray is not None and ray is not False:
+        from krang_env.evaluation.on_ray import run_scenarios_on_ray
+
+        results = run_scenarios_on_ray(policy, todo, int(episodes), int(seed), num_threads, ray, progress)
+    else:
+        results = _run_here(policy, todo, int(episodes), int(seed), num_threads, progress)
+    return EvaluationResults(
+        policy=repr(policy),
+        seed=int(seed),
+        episodes=int(episodes),
+        results=tuple(results),
+        wall_s=time.perf_counter() - start,
+    )
+
+
+def _run_here(
+    policy: Any, todo: Sequence[Scenario], episodes: int, seed: int, num_threads: Optional[int], progress: bool
+) -> list[ScenarioResult]:
+    """The scenarios one after the other in this process, with the progress bar."""
     bar = None
     if progress:
         try:
@@ -310,7 +343,7 @@ def evaluate(
         for scenario in todo:
             if bar is not None:
                 bar.set_postfix_str(scenario.name)
-            result = _run_scenario(policy, scenario, int(episodes), int(seed), num_threads)
+            result = _run_scenario(policy, scenario, episodes, seed, num_threads)
             results.append(result)
             if bar is not None:
                 bar.update(1)
@@ -319,10 +352,4 @@ def evaluate(
     finally:
         if bar is not None:
             bar.close()
-    return EvaluationResults(
-        policy=repr(policy),
-        seed=int(seed),
-        episodes=int(episodes),
-        results=tuple(results),
-        wall_s=time.perf_counter() - start,
-    )
+    return results
