@@ -42,11 +42,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from gymnasium.vector import AutoresetMode
-
 from krang_env._core import KrangParams, TaskConfig
 from krang_env.envs.task import TASK_ARGUMENTS
 from krang_env.envs.vector import KrangBalanceVectorEnv
+from krang_env.gymnasium_compat import AutoresetMode
 
 __all__ = [
     "OBSERVATION_FILTERS",

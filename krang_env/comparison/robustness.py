@@ -26,11 +26,11 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
-from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
 
 from krang_env.envs.task import make_task_config
 from krang_env.envs.vector import KrangBalanceVectorEnv
+from krang_env.gymnasium_compat import AutoresetMode
 
 __all__ = ["Trajectory", "largest_kick", "largest_noise", "largest_tilt", "survives", "trajectory"]
 

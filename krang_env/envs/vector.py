@@ -6,12 +6,13 @@ import os
 from typing import Any, Optional, Union
 
 import numpy as np
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from krang_env._core import Batch
 from krang_env.envs.batch_slot import slot_frame, slot_seed
 from krang_env.envs.task import build_task_config, check_options, single_spaces
+from krang_env.gymnasium_compat import AutoresetMode
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
 #: short for a second thread to pay for its hand-off.
