@@ -13,10 +13,11 @@ observations normalised by RLlib's ``MeanStdFilter`` and actions by RLlib's own 
 scaling. Without ``--address`` a local Ray starts on this machine (``--num-cpus``); with it, the
 run joins that cluster (every node needs krang-env installed).
 
-``--out`` receives ``checkpoint/`` (RLlib's, to resume or inspect with RLlib), ``krang.json`` and
-``actor.npz`` (the deterministic actor, loadable by :func:`krang_env.policies.load` without Ray
-or torch), ``progress.json`` (return and throughput per iteration) and ``eval.json`` (the saved
-policy and LQR on the same seeded nominal episodes).
+``--out`` receives ``checkpoint/`` (RLlib's, saved every ``--checkpoint-every`` iterations and
+at the end), ``krang.json`` and ``actor.npz`` (the deterministic actor, loadable by
+:func:`krang_env.policies.load` without Ray or torch), ``progress.json`` (return and throughput
+per iteration) and ``eval.json`` (the saved policy and LQR on the same seeded nominal
+episodes). Ctrl-C stops the run early and keeps the last completed iteration.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     )
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray [default: all]")
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/rllib_<algo>_<env>_s<seed>]")
+    p.add_argument("--checkpoint-every", type=int, default=10, help="save the checkpoint every N iterations")
     p.add_argument("--eval-episodes", type=int, default=20, help="seeded nominal episodes for eval.json")
     p.add_argument("--eval-seed", type=int, default=1_000_000, help="evaluation episode i is seeded eval-seed + i")
     args = p.parse_args(argv)
@@ -63,7 +65,7 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     args.algo = args.algo.lower()
     if args.env not in VARIANTS:
         sys.exit(f"train_rllib.py: unknown env {args.env!r}; choose one of {', '.join(VARIANTS)}")
-    for name in ("num_env_runners", "timesteps", "eval_episodes"):
+    for name in ("num_env_runners", "timesteps", "eval_episodes", "checkpoint_every"):
         if getattr(args, name) < (0 if name == "num_env_runners" else 1):
             p.error(f"--{name.replace('_', '-')} must be >= {0 if name == 'num_env_runners' else 1}")
     if args.num_envs_per_env_runner < 1:
@@ -90,14 +92,20 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         seed=args.seed,
     )
     algo = config.build_algo()
+    args.out.mkdir(parents=True, exist_ok=True)
     try:
         holds = sorted(set(env_classes(algo)))
         print(f"train_rllib.py: {args.num_env_runners} env runners, each holding {', '.join(holds)}", flush=True)
         progress = []
         start = time.perf_counter()
         iteration = 0
+        checkpoint_dir = str((args.out / "checkpoint").resolve())
         while True:
-            result = algo.train()
+            try:
+                result = algo.train()
+            except KeyboardInterrupt:  # stop early, keeping what was learned so far
+                print("train_rllib.py: interrupted; saving the last completed iteration", flush=True)
+                break
             iteration += 1
             runners = result.get("env_runners", {})
             point = {
@@ -109,13 +117,16 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             }
             progress.append(point)
             print(json.dumps(point), flush=True)
+            if iteration % args.checkpoint_every == 0:
+                algo.save_to_path(checkpoint_dir)
             if args.iterations is not None and iteration >= args.iterations:
                 break
             if args.iterations is None and point["timesteps"] >= args.timesteps:
                 break
+        if not progress:
+            sys.exit("train_rllib.py: interrupted before the first iteration completed; nothing saved")
         wall_s = time.perf_counter() - start
-        args.out.mkdir(parents=True, exist_ok=True)
-        checkpoint = algo.save_to_path(str((args.out / "checkpoint").resolve()))
+        checkpoint = algo.save_to_path(checkpoint_dir)
     finally:
         algo.stop()
     return {

@@ -34,7 +34,7 @@ MODES = {NATIVE: "KrangBalanceVectorEnv (native)", SYNC: "SyncVectorEnv of Krang
 
 def _steps(n: int, quick: bool) -> int:
     """Env steps each runner samples in the timed call: at least 16 vector steps."""
-    return max(16 * n, 512 if quick else 8192)
+    return max(16 * n, 512 if quick else 4096)
 
 
 def measure(ray, mode: str, runners: int, n: int, quick: bool) -> float:
