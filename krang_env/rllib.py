@@ -301,7 +301,7 @@ def _module_actor(module: Any, algo: str) -> NumpyActor:
     # The head gives the mean (then, unless the log std is a free parameter, the log std) per
     # action dimension; the deterministic action is the mean.
     layers[-1] = (kind, weight[:, :1].copy(), bias[:1].copy())
-    if algo == "sac":
+    if algo == "sac":  # the squashed Gaussian's mode
         layers.append(("tanh",))
     return NumpyActor(layers)
 
@@ -311,12 +311,18 @@ def _rllib_actions(module: Any, normalized: np.ndarray) -> np.ndarray:
     inference, for checking the export)."""
     import torch
     from ray.rllib.core.columns import Columns
+    from ray.rllib.core.distribution.torch.torch_distribution import TorchSquashedGaussian
 
     with torch.no_grad():
         out = module.forward_inference({Columns.OBS: torch.from_numpy(normalized)})
         dist = module.get_inference_action_dist_cls().from_logits(out[Columns.ACTION_DIST_INPUTS])
-        actions = dist.to_deterministic().sample().cpu().numpy()
-    return np.clip(actions.astype(np.float64), -1.0, 1.0)
+        actions = dist.to_deterministic().sample()
+        if isinstance(dist, TorchSquashedGaussian):
+            # RLlib's deterministic SAC action is the Gaussian's mean before the squashing
+            # (clipped to the range on the env side); the policy SAC learned acts through the
+            # tanh, as SB3's SAC and the export do.
+            actions = torch.tanh(actions)
+    return np.clip(actions.cpu().numpy().astype(np.float64), -1.0, 1.0)
 
 
 def _filter_statistics(path: Path) -> Optional[tuple[tuple[float, ...], tuple[float, ...], float]]:
