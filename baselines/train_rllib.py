@@ -17,7 +17,8 @@ run joins that cluster (every node needs krang-env installed).
 at the end), ``krang.json`` and ``actor.npz`` (the deterministic actor, loadable by
 :func:`krang_env.policies.load` without Ray or torch), ``progress.json`` (return and throughput
 per iteration) and ``eval.json`` (the saved policy and LQR on the same seeded nominal
-episodes). Ctrl-C stops the run early and keeps the last completed iteration.
+episodes). Ctrl-C stops the run early and saves the algorithm as it stands (the record counts
+the completed iterations).
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             try:
                 result = algo.train()
             except KeyboardInterrupt:  # stop early, keeping what was learned so far
-                print("train_rllib.py: interrupted; saving the last completed iteration", flush=True)
+                print("train_rllib.py: interrupted; saving the algorithm as it stands", flush=True)
                 break
             iteration += 1
             runners = result.get("env_runners", {})
