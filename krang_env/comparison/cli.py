@@ -32,7 +32,8 @@ def parser(
         "--models",
         nargs="*",
         default=list(models),
-        help="learned balancers: shipped names (ppo, sac, td3) or folders written by baselines/train_sb3.py",
+        help="learned balancers: shipped names (ppo, sac, td3) or folders written by baselines/train_sb3.py "
+        "or baselines/train_rllib.py",
     )
     p.add_argument(
         "--suite",
