@@ -89,7 +89,8 @@ impl Batch {
     /// corrupt or foreign snapshot is refused and nothing changes.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let snapshots = super::snapshot::decode(bytes, self.slots.len())?;
-        self.slots.iter_mut().zip(&snapshots).for_each(|(slot, s)| slot.restore(s));
+        let config = &self.config;
+        self.slots.iter_mut().zip(&snapshots).for_each(|(slot, s)| slot.restore(config, s));
         Ok(())
     }
 

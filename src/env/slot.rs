@@ -415,7 +415,7 @@ fn uniform(rng: &mut Xoshiro256PlusPlus, low: f64, high: f64) -> f64 {
 
 impl EnvSlot {
     /// Everything this env carries from one step to the next (see [`super::snapshot`]).
-    pub fn snapshot(&self) -> SlotSnapshot {
+    pub fn snapshot(&self, config: &EnvConfig) -> SlotSnapshot {
         SlotSnapshot {
             rng: self.rng.state(),
             params: *self.plant.params(),
@@ -424,24 +424,31 @@ impl EnvSlot {
             steps: self.steps,
             periods: self.periods,
             done: self.done,
-            last: self.last,
-            final_transition: self.final_transition,
+            last: self.last(config),
+            final_transition: self.final_transition().copied(),
         }
     }
 
-    /// Puts this env where `snapshot` was taken: it then continues bit-identically.
-    pub fn restore(&mut self, snapshot: &SlotSnapshot) {
+    /// Puts this env where `snapshot` was taken under `config`: it then continues
+    /// bit-identically.
+    pub fn restore(&mut self, config: &EnvConfig, snapshot: &SlotSnapshot) {
         self.rng = Xoshiro256PlusPlus::from_seed(snapshot.rng);
-        self.plant = Plant::new(&snapshot.params);
+        self.plant = Box::new(Plant::new(&snapshot.params));
+        self.nominal_plant = snapshot.params == config.params;
         // A new version, so that a batch recomputes its cached constants of this plant.
         self.plant_version = self.plant_version.wrapping_add(1);
         self.state = snapshot.state;
         self.impulse = snapshot.impulse;
         self.steps = snapshot.steps;
         self.periods = snapshot.periods;
-        self.pending = PendingStep::default();
+        // What `last` reads back: the last period's current, force and divergence (the
+        // reward and termination of a step are summed afresh by the next one).
+        let (observation, info) = snapshot.last;
+        self.pending =
+            PendingStep { current: info.current, force: info.force, diverged: info.diverged, ..Default::default() };
+        self.last_observation = observation;
         self.done = snapshot.done;
-        self.last = snapshot.last;
-        self.final_transition = snapshot.final_transition;
+        self.has_final = snapshot.final_transition.is_some();
+        self.final_transition = snapshot.final_transition.unwrap_or(([0.0; 4], StepInfo::default()));
     }
 }

@@ -71,6 +71,7 @@ impl Writer {
         self.floats(observation);
         self.floats(&info.state);
         self.floats(&[info.current, info.force, info.time]);
+        self.flag(info.diverged);
     }
 }
 
@@ -121,7 +122,8 @@ impl Reader<'_> {
         let observation = self.four("observation")?;
         let state = self.four("info state")?;
         let (current, force, time) = (self.f64("current")?, self.f64("force")?, self.f64("time")?);
-        Ok((observation, StepInfo { state, current, force, time }))
+        let diverged = self.flag()?;
+        Ok((observation, StepInfo { state, current, force, time, diverged }))
     }
 }
 
@@ -194,7 +196,7 @@ pub fn encode(batch: &Batch) -> Vec<u8> {
     w.0.extend_from_slice(&SNAPSHOT_VERSION.to_le_bytes());
     w.u64(batch.num_envs() as u64);
     for slot in batch.slots() {
-        slot.snapshot().write(&mut w);
+        slot.snapshot(batch.config()).write(&mut w);
     }
     let sum = checksum(&w.0);
     w.u64(sum);

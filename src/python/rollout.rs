@@ -6,7 +6,7 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::{PyAny, PyTuple};
 
-use super::args::{count, seed_arg, Arg};
+use super::args::{count, seed_arg, Arg, Strict};
 use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::env::PyTaskConfig;
 use super::interrupt::interruptible;
