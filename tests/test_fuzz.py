@@ -237,11 +237,13 @@ def test_params(field, value):
 @FUZZ
 @given(field=st.sampled_from(KrangParams.fields), factor=st.floats(min_value=1e-3, max_value=1e3))
 def test_linearize(field, factor):
-    # Within three decades of the nominal plant; far outside (a 1e18 kg body) the model's
-    # constants overflow, which the range checks of KrangParams are to refuse.
+    # Up to three decades either side of the nominal plant: a plant KrangParams accepts
+    # linearises to finite matrices, and one beyond a field's range is refused by name.
     nominal = KrangParams().to_dict()[field]
-    a, b = linearize(KrangParams(**{field: nominal * factor}))
-    assert finite(a, b)
+    params = outcome(lambda: KrangParams(**{field: nominal * factor}), field)
+    if not isinstance(params, Exception):
+        a, b = linearize(params)
+        assert finite(a, b)
 
 
 @FUZZ

@@ -270,7 +270,7 @@ def test_the_edges_of_the_accepted_ranges_give_finite_physics():
     batch.seed([(i, i) for i in range(16)])
     obs, (state, *_rest) = batch.reset()
     for _ in range(20):
-        obs, reward, *_rest, (state, current, force, time), _final = batch.step(np.zeros(16))
+        obs, reward, *_rest, (state, current, force, time, _diverged), _final = batch.step(np.zeros(16))
         assert np.isfinite(obs).all() and np.isfinite(state).all() and np.isfinite(reward).all()
 
 

@@ -59,9 +59,9 @@ def test_seed_gymnasium_checks_lengths_before_any_change():
     assert batch.reset()[0].tobytes() == before.tobytes()
 
 
-@pytest.mark.parametrize("seed", [0, 123, 2**64 - 3, 2**64 + 5, 10**30])
+@pytest.mark.parametrize("seed", [0, 123, 2**64 - 3])
 def test_vector_env_reset_seed_matches_single_envs_for_any_int_seed(seed):
-    """Seeds past 64 bits take the NumPy route, and still agree with the single env."""
+    """Up to the last seed whose env seeds all fit 64 bits, env i is the single env of s + i."""
     n = 3
     venv = KrangBalanceVectorEnv(n, noise_std=(0.01, 0.0, 0.0, 0.0))
     obs, infos = venv.reset(seed=seed)
@@ -70,6 +70,17 @@ def test_vector_env_reset_seed_matches_single_envs_for_any_int_seed(seed):
         assert obs[i].tobytes() == o.tobytes()
         assert infos["state"][i].tobytes() == info["state"].tobytes()
     assert venv.np_random_seed == tuple(seed + i for i in range(n))
+
+
+@pytest.mark.parametrize("seed", [2**64 - 2, 2**64 + 5, 10**30])
+def test_vector_env_refuses_seeds_whose_env_seeds_would_pass_64_bits(seed):
+    venv = KrangBalanceVectorEnv(3)
+    venv.reset(seed=0)
+    before = venv.get_state()
+    with pytest.raises(ValueError, match="seed"):
+        venv.reset(seed=seed)
+    assert venv.np_random_seed == (0, 1, 2)
+    assert venv.get_state()["native"] == before["native"]
 
 
 def test_np_random_seed_is_the_per_env_tuple_and_follows_seed_lists():
@@ -182,20 +193,25 @@ def test_copy_false_through_make_vec():
 # ----------------------------------------------------------------------------------------------
 
 
+# No accepted env input reaches a divergence any more (states, plants, kicks and periods are
+# range-checked, and unsaturated commands act as if clipped to the action space); the
+# divergence itself is tested on the batch in Rust (`batch.rs`) and below through `rollout`,
+# whose gains are not bounded. The envs' side: absurd commands stay finite and undiverged.
+
+
 @pytest.mark.parametrize("current", [1e36, 1e300])
-def test_single_env_divergence_terminates_with_reward_zero_and_a_finite_observation(current):
-    """Without saturation an absurd current drives the state past 1e30 (1e36 A) or to inf/NaN
-    (1e300 A): the step terminates, says why, pays nothing and keeps the last state."""
+def test_single_env_absurd_unsaturated_commands_act_as_clipped_and_stay_finite(current):
     env = KrangBalanceEnv(max_current=None, kick_probability=0.0)
-    obs, info = env.reset(seed=0)
+    clipped = KrangBalanceEnv(max_current=None, kick_probability=0.0)
+    env.reset(seed=0)
+    clipped.reset(seed=0)
+    high = float(env.action_space.high[0])
+    a = env.step(np.array([current]))
+    b = clipped.step(np.array([high]))
+    assert data_equivalence(a, b, exact=True)
+    obs, _, _, _, info = a
     assert info["diverged"] is False
-    before = env.state.copy()
-    obs, reward, terminated, truncated, info = env.step(np.array([current]))
-    assert terminated and not truncated
-    assert info["diverged"] is True
-    assert reward == 0.0
     assert obs.dtype == np.float32 and np.all(np.isfinite(obs))
-    assert np.array_equal(info["state"], before), "the state reported is the last one within bounds"
 
 
 def test_a_normal_fall_is_not_a_divergence():
@@ -209,37 +225,29 @@ def test_a_normal_fall_is_not_a_divergence():
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
-def test_vector_env_reports_divergence_per_env_like_sync_vector_env(mode):
+def test_vector_env_reports_diverged_per_env_like_sync_vector_env(mode):
     n = 4
     kwargs = {"max_current": None, "kick_probability": 0.0}
     native = KrangBalanceVectorEnv(n, autoreset_mode=mode, **kwargs)
     sync = SyncVectorEnv([lambda: KrangBalanceEnv(**kwargs) for _ in range(n)], autoreset_mode=mode)
     assert data_equivalence(native.reset(seed=1), sync.reset(seed=1), exact=True)
-    actions = np.array([[0.0], [1e36], [5.0], [1e300]])
+    actions = np.array([[0.0], [1e36], [5.0], [-1e300]])
     a, b = native.step(actions), sync.step(actions)
     assert data_equivalence(a, b, exact=True)
-    obs, rewards, terminated, _, infos = a
+    obs, _, _, _, infos = a
     assert np.all(np.isfinite(obs)) and obs.dtype == np.float32
-    expected = np.array([False, True, False, True])
-    if mode == AutoresetMode.SAME_STEP:
-        assert np.array_equal(infos["final_info"]["diverged"], expected)
-        assert np.all(np.isfinite(np.stack([o for o in infos["final_obs"] if o is not None])))
-    else:
-        assert np.array_equal(infos["diverged"], expected) and infos["_diverged"].all()
-    assert np.array_equal(terminated, expected)
-    assert np.all(rewards[expected] == 0.0) and np.all(rewards[~expected] > 0.0)
+    assert infos["diverged"].dtype == np.bool_ and not infos["diverged"].any() and infos["_diverged"].all()
 
 
-def test_sb3_vec_env_reports_divergence_in_each_info():
+def test_sb3_vec_env_reports_diverged_in_each_info():
     pytest.importorskip("stable_baselines3")
     from krang_env.sb3 import KrangVecEnv
 
     env = KrangVecEnv(2, max_current=None, kick_probability=0.0, seed=0)
     env.reset()
-    obs, rewards, dones, infos = env.step(np.array([[1e36], [0.0]], np.float32))
-    assert [info["diverged"] for info in infos] == [True, False]
-    assert dones.tolist() == [True, False] and rewards[0] == 0.0
-    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(infos[0]["terminal_observation"]))
+    obs, _, _, infos = env.step(np.array([[1e36], [0.0]], np.float32))
+    assert [info["diverged"] for info in infos] == [False, False]
+    assert np.all(np.isfinite(obs))
 
 
 def test_rollout_reports_a_diverged_env_as_fallen_without_nan():
