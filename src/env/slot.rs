@@ -433,7 +433,7 @@ impl EnvSlot {
     /// bit-identically.
     pub fn restore(&mut self, config: &EnvConfig, snapshot: &SlotSnapshot) {
         self.rng = Xoshiro256PlusPlus::from_seed(snapshot.rng);
-        self.plant = Box::new(Plant::new(&snapshot.params));
+        *self.plant = Plant::new(&snapshot.params);
         self.nominal_plant = snapshot.params == config.params;
         // A new version, so that a batch recomputes its cached constants of this plant.
         self.plant_version = self.plant_version.wrapping_add(1);
