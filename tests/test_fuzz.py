@@ -294,27 +294,8 @@ def test_policies(observation, discrete):
 
 @FUZZ
 @given(
-    name=st.sampled_from(
-        [
-            "control_period",
-            "max_substep",
-            "max_current",
-            "phi_limit",
-            "x_limit",
-            "max_episode_steps",
-            "action_repeat",
-            "initial_state_range",
-            "noise_std",
-            "phi_bias",
-            "kick_probability",
-            "kick_magnitude",
-            "kick_start",
-            "kick_duration",
-            "reward_state_weights",
-            "reward_current_weight",
-            "reward_cost_scale",
-        ]
-    ),
+    # Every task keyword but the two that take objects (a KrangParams, a dict of ranges).
+    name=st.sampled_from([n for n in TaskConfig.argument_names() if n not in ("params", "param_ranges")]),
     value=garbage([(4,), (2,), (3,)]),
 )
 def test_task_config_keywords(name, value):
