@@ -49,8 +49,12 @@ impl WorkerPool {
 
     /// The pool to run on (`None` for one thread), with threads of this process.
     pub fn get(&mut self) -> Result<Option<&rayon::ThreadPool>> {
+        if self.pool.is_none() {
+            return Ok(None);
+        }
+        // `getpid` is a system call: asked only where there are threads to lose.
         let here = std::process::id();
-        if self.pool.is_some() && self.owner != here {
+        if self.owner != here {
             // The inherited pool's threads do not exist here, and dropping it would signal
             // them through locks that may have been held at the fork: it is leaked instead
             // (a few kilobytes, once per child).
