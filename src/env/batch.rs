@@ -149,7 +149,12 @@ impl Batch {
     pub fn step(&mut self, commands: &[f64], out: StepOutputs<'_>) -> Result<usize> {
         self.check_commands(commands)?;
         self.check_len("outputs", out.len())?;
-        let task = Task { config: &self.config, mode: self.autoreset, nominal_plants: &self.nominal_plants };
+        let task = Task {
+            config: &self.config,
+            mode: self.autoreset,
+            nominal_plants: &self.nominal_plants,
+            noisy: super::slot::noisy(&self.config),
+        };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
         let caches = &mut self.plant_caches;
@@ -390,6 +395,8 @@ struct Task<'a> {
     config: &'a EnvConfig,
     mode: AutoresetMode,
     nominal_plants: &'a PlantLanes<LANES>,
+    /// The config measures with noise: worked out once per step, not once per env.
+    noisy: bool,
 }
 
 impl Task<'_> {
@@ -483,7 +490,7 @@ impl Task<'_> {
         let mut finals = 0;
         for (j, slot) in chunk.iter_mut().enumerate() {
             if stepping[j] {
-                let step = slot.finish_step(config, self.mode);
+                let step = slot.finish_step_measured(config, self.mode, self.noisy);
                 finals += usize::from(slot.final_transition().is_some());
                 out.write(base + j, &step);
             }

@@ -207,8 +207,10 @@ impl EnvSlot {
 
     /// Time since the episode started, s.
     pub fn time(&self, config: &EnvConfig) -> f64 {
-        // A multiple of the period, not a running sum, so that the time never drifts.
-        self.periods as f64 * config.stepper.control_period
+        // A multiple of the period, not a running sum, so that the time never drifts. Through
+        // i64, which x86-64 converts in one instruction (u64 takes a branchy sequence): the
+        // same value, as the count stays far below 2⁶³.
+        (self.periods as i64) as f64 * config.stepper.control_period
     }
 
     /// Starts a new episode and returns its first observation and info.
@@ -274,7 +276,7 @@ impl EnvSlot {
     /// several envs at once through the lane kernel (see [`EnvSlot::lane_inputs`]).
     #[inline(always)]
     pub(crate) fn period_is_kick_free(&self, config: &EnvConfig) -> bool {
-        config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
+        self.impulse.is_none() || config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
     }
 
     /// The state and applied current of the next control period under `command`; the plant
@@ -341,14 +343,26 @@ impl EnvSlot {
     /// ended (keeping the ending transition in [`EnvSlot::final_transition`]).
     #[inline(always)]
     pub(crate) fn finish_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> EnvStep {
-        let PendingStep { reward, current, force, terminated, diverged } = self.pending;
+        self.finish_step_measured(config, mode, noisy(config))
+    }
+
+    /// [`EnvSlot::finish_step`] with `noisy(config)` worked out by the caller, once for a
+    /// whole batch instead of once per env.
+    #[inline(always)]
+    pub(crate) fn finish_step_measured(&mut self, config: &EnvConfig, mode: AutoresetMode, noisy: bool) -> EnvStep {
+        // Field by field: a copy of the whole struct reads it in 16-byte loads across the
+        // 8-byte stores `end_period` just made, which the CPU cannot forward (a stall that
+        // cost a tenth of a batch step's bookkeeping).
+        let pending = &self.pending;
+        let (reward, current, force) = (pending.reward, pending.current, pending.force);
+        let (terminated, diverged) = (pending.terminated, pending.diverged);
         let state = self.state;
         self.steps += 1;
         let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
         self.done = terminated || truncated;
         let info = StepInfo { state, current, force, time: self.time(config), diverged };
-        let observation = self.measure(config, state);
-        if noisy(config) {
+        let observation = if noisy { self.measure(config, state) } else { biased(config, state) };
+        if noisy {
             self.last_observation = observation;
         }
         let mut result = EnvStep { observation, reward, terminated, truncated, info };
@@ -395,7 +409,7 @@ impl EnvSlot {
 
 /// Whether the config measures with noise (then an observation must be stored, not recomputed).
 #[inline(always)]
-fn noisy(config: &EnvConfig) -> bool {
+pub(crate) fn noisy(config: &EnvConfig) -> bool {
     config.noise_std.iter().any(|&std| std > 0.0)
 }
 

@@ -9,7 +9,8 @@ use numpy::{
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyFloat, PyInt, PyString};
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyBytes, PyFloat, PyInt, PyString, PyType};
 
 use super::args::type_name;
 
@@ -41,8 +42,10 @@ impl<'py> ArrayArg<'py> {
         let array = if is_plain_number {
             obj.clone()
         } else {
-            let masked = py.import("numpy.ma")?.getattr("MaskedArray")?;
-            if obj.is_instance(&masked)? {
+            // Looked up once per interpreter: the import costs a dict walk on every call.
+            static MASKED_ARRAY: PyOnceLock<Py<PyType>> = PyOnceLock::new();
+            let masked = MASKED_ARRAY.import(py, "numpy.ma", "MaskedArray")?;
+            if obj.is_instance(masked)? {
                 return Ok(Err("a masked array (fill it first: .filled())".into()));
             }
             let array = if obj.cast::<PyUntypedArray>().is_ok() {
@@ -83,8 +86,13 @@ fn all_finite(name: &str, values: &[f64]) -> PyResult<()> {
     }
 }
 
-fn flat(array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> Vec<f64> {
-    array.as_array().iter().copied().collect()
+/// The values of `array` in row-major order: one copy of the buffer where it is contiguous
+/// (every array NumPy converted), an element walk otherwise.
+pub fn flat(array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> Vec<f64> {
+    match array.as_slice() {
+        Ok(values) => values.to_vec(),
+        Err(_) => array.as_array().iter().copied().collect(),
+    }
 }
 
 /// A vector of exactly `N` finite numbers, given as shape `(N,)` or `(1, N)`.

@@ -10,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyMapping, PyTuple};
 
 use super::args::{count, type_name, Arg, Strict};
-use super::arrays::{rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
+use super::arrays::{flat, rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::PyKrangParams;
 use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays, StepOutputs};
@@ -739,7 +739,7 @@ impl PyBatch {
                 "action must be one current in A, shape (1,), got shape {shape:?}"
             )));
         }
-        let mut command: Vec<f64> = action.as_array().iter().copied().collect();
+        let mut command = flat(action);
         self.clip_to_action_space(&mut command);
         let mut out = StepArrays::zeros(1);
         self.inner.step(&command, out.outputs())?;
@@ -831,7 +831,7 @@ impl PyBatch {
         if !(shape == [n] || shape == [n, 1]) {
             return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
         }
-        let mut commands: Vec<f64> = array.as_array().iter().copied().collect();
+        let mut commands = flat(array);
         self.inner.check_commands(&commands)?;
         self.clip_to_action_space(&mut commands);
         Ok(commands)
