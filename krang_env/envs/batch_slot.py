@@ -1,26 +1,17 @@
 """One env (a slot) of a native :class:`krang_env._core.Batch` as the Python envs see it: its
-native seed from a Gymnasium seed, its info dict, its frame. :class:`KrangBalanceEnv`,
-:class:`KrangBalanceVectorEnv` and the SB3 ``KrangVecEnv`` share these."""
+info dict and its frame. :class:`KrangBalanceEnv`, :class:`KrangBalanceVectorEnv` and the SB3
+``KrangVecEnv`` share these."""
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
-from gymnasium.utils import seeding
 
 from krang_env._core import Batch
-from krang_env.envs.task import native_seed
 from krang_env.rendering import render_frame
 
-__all__ = ["slot_frame", "slot_info", "slot_seed"]
-
-
-def slot_seed(seed: Optional[int]) -> int:
-    """The native seed of an env reset with the Gymnasium seed ``seed`` (``None``: fresh
-    entropy): drawn from the ``np_random`` that seed makes, as :class:`KrangBalanceEnv` draws
-    it from its own, so that one seed fixes both."""
-    return native_seed(seeding.np_random(seed)[0])
+__all__ = ["slot_frame", "slot_info"]
 
 
 def slot_info(arrays: tuple[Any, Any, Any, Any, Any], index: int) -> dict[str, Any]:

@@ -100,6 +100,9 @@ class KrangBalanceVectorEnv(VectorEnv):
         self._env_seeds: Optional[np.ndarray] = None
         # Which envs have been reset at least once: stepping before all have is an error.
         self._reset_once = np.zeros(self.num_envs, dtype=bool)
+        # `_reset_once.all()`, kept up to date by reset and set_state so that a step does not
+        # reduce N flags.
+        self._all_reset = False
         # One call at a time: a second thread waits for the first instead of finding the
         # native batch borrowed.
         self._lock = threading.Lock()
@@ -179,6 +182,7 @@ class KrangBalanceVectorEnv(VectorEnv):
             self._apply_seeds(seeds, mask)
         obs, info = self._batch.reset(**native)
         self._reset_once[slice(None) if mask is None else mask] = True
+        self._all_reset = bool(self._reset_once.all())
         # As SyncVectorEnv: after a masked reset only the reset envs report an info.
         return obs, self._infos(info, mask)
 
@@ -187,7 +191,7 @@ class KrangBalanceVectorEnv(VectorEnv):
             return self._step(actions)
 
     def _step(self, actions):
-        if not self._reset_once.all():
+        if not self._all_reset:
             raise RuntimeError("call reset() before step(): some envs have never been reset")
         obs, rewards, terminated, truncated, info, final = self._batch.step(actions, copy=self.copy)
         infos = self._infos(info)
@@ -255,6 +259,7 @@ class KrangBalanceVectorEnv(VectorEnv):
             flags = check_snapshot("KrangBalanceVectorEnv", state, self._batch, reset_once=self.num_envs)
             self._env_seeds = None if env_seeds is None else np.array(env_seeds, dtype=np.uint64)
             self._reset_once = np.array(flags["reset_once"], dtype=bool)
+            self._all_reset = bool(self._reset_once.all())
             restore_np_random(self, state["np_random"])
 
     def __getstate__(self) -> dict[str, Any]:

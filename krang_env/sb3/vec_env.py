@@ -25,7 +25,7 @@ except ImportError as error:  # pragma: no cover - exercised in a subprocess by 
 
 from krang_env._core import Batch, KrangParams
 from krang_env.checks import check_seed
-from krang_env.envs.batch_slot import slot_frame, slot_info, slot_seed
+from krang_env.envs.batch_slot import slot_frame, slot_info
 from krang_env.envs.task import TASK_ARGUMENTS, build_task_config, check_options, single_spaces
 from krang_env.envs.vector import default_num_threads
 from krang_env.registration import MAX_EPISODE_STEPS
@@ -248,14 +248,22 @@ class KrangVecEnv(VecEnv):
             if opts and "reset_mask" in opts:
                 raise ValueError("options['reset_mask'] is not supported by KrangVecEnv: reset() resets every env")
             native_options.append(check_options(opts, num_envs=1))
-        reseed = []
-        for i, seed in zip(indices, seeds):
-            if seed is not None or not self._native_seeded[i]:
-                reseed.append((i, slot_seed(None if seed is None else int(seed))))
-        if reseed:
-            self._batch.seed(reseed)
-            self._native_seeded[[i for i, _ in reseed]] = True
         n = self.num_envs
+        # Env i is reseeded where it has a seed or was never seeded; the native generators
+        # are seeded from the Gymnasium seeds in Rust, as the single env seeds its own (an
+        # env never seeded and given no seed draws a fresh random Gymnasium seed).
+        where = np.asarray(indices, dtype=np.intp)
+        given = np.array([s is not None for s in seeds], dtype=bool)
+        reseed = given | ~self._native_seeded[where]
+        if reseed.any():
+            values = np.random.default_rng().integers(0, 2**63, size=len(where), dtype=np.uint64)
+            values[given] = np.array([int(s) for s in seeds if s is not None], dtype=np.uint64)
+            gymnasium_seeds = np.zeros(n, dtype=np.uint64)
+            gymnasium_seeds[where[reseed]] = values[reseed]
+            mask = np.zeros(n, dtype=bool)
+            mask[where[reseed]] = True
+            self._batch.seed_gymnasium(gymnasium_seeds, mask=mask)
+            self._native_seeded |= mask
         if all(not o for o in native_options):
             mask = None if len(indices) == n else _mask(n, indices)
             obs, info = self._batch.reset(mask=mask)
