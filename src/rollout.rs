@@ -1,8 +1,10 @@
 //! Closed-loop rollouts of a linear state-feedback policy `u = −K ŝ` for N envs × T steps,
 //! entirely in Rust: the engine of gain, period and region-of-attraction sweeps.
 //!
-//! Each env is an [`EnvSlot`](crate::env::slot::EnvSlot) stepped exactly as the environments step it, so a rollout and
-//! an env driven by the same gains produce the same trajectory.
+//! Each env is an [`EnvSlot`](crate::env::slot::EnvSlot) reset as the environments reset it
+//! and stepped through the same kernel, period rule and measurement as they step it, so a
+//! rollout and an env driven by the same gains produce the same trajectory, bit for bit; its
+//! states stay in the kernel's lanes from one step to the next.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -10,17 +12,21 @@ use nalgebra::Matrix2;
 use rayon::prelude::*;
 
 use crate::alloc::{checked_product, try_filled};
+use crate::dynamics::Plant;
 use crate::dynamics::{check_state, State};
-use crate::env::batch::{AutoresetMode, Batch, StepArrays};
 use crate::env::config::{check_env_count, EnvConfig};
-use crate::env::slot::ResetOverrides;
+use crate::env::slot::{self, period_end, EnvSlot, ResetOverrides};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
+use crate::integrate::control_step;
 use crate::kalman::KalmanFilter;
 use crate::kalman_bank::track;
+use crate::kernel::dispatch::{advance_lanes, LANES};
+use crate::kernel::lanes::{LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
-use crate::simulate::{dot, MAX_SIMULATION_STEPS};
+use crate::saturation::saturate;
+use crate::simulate::MAX_SIMULATION_STEPS;
 
 /// Noise covariances of the Kalman filter on `[φ, φ̇]` (section 4.9.1, eq. 28).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,9 +88,9 @@ pub struct RolloutResult {
 /// Longest rollout accepted, in recorded values per batch: bounds memory at about 8 GB.
 pub const MAX_RECORDED_VALUES: usize = 1 << 30;
 
-/// Steps between two looks at the stop flag of [`rollout_interruptible`]: about a
-/// millisecond of work for a group of envs.
-const STOP_CHECK_STEPS: usize = 1024;
+/// RK4 substeps (over a group's envs) between two looks at the stop flag of
+/// [`rollout_interruptible`]: a millisecond or two of work, whatever the substeps per period.
+const STOP_CHECK_SUBSTEPS: u64 = 1 << 17;
 
 /// A per-env argument holds one entry for all envs or one per env (or none, where allowed).
 fn check_per_env<T>(name: &str, values: &[T], n: usize) -> Result<()> {
@@ -225,32 +231,107 @@ struct EnvRecord<'a> {
     cost: &'a mut f64,
 }
 
-/// Envs rolled out together, as one [`Batch`]: eight chunks of the lane kernel. Enough that
-/// a batch step's fixed costs (its checks, its setup) spread over many envs, few enough that
-/// the group's envs and records stay in the L1 and L2 caches over all the steps. Measured at
-/// N = 4096: 64 envs step about 1.25× faster than 8, and 256 no faster than 64.
+/// Envs rolled out together: eight chunks of the lane kernel. Enough that a group's fixed
+/// costs spread over many envs, few enough that its states, plants and records stay in the
+/// L1 and L2 caches over all the steps. Measured at N = 4096: 64 envs step about 1.25× faster
+/// than 8, and 256 no faster than 64.
 const GROUP: usize = 64;
 
-/// Rolls out envs `first..first + out.len()` as one batch.
+/// Up to [`LANES`] envs of a group, held in lanes (component-major, as the lane kernel reads
+/// them) from one step to the next.
+struct Chunk {
+    /// Index of its first env in the group.
+    base: usize,
+    /// Number of envs (the lanes past it run at rest with zero gains and are dropped).
+    len: usize,
+    /// The true states as integrated.
+    states: LaneState<LANES>,
+    /// What each env's controller sees at the next step.
+    observed: LaneState<LANES>,
+    /// The true states as recorded: where each env fell, from then on.
+    held: LaneState<LANES>,
+    /// `K` of each env.
+    gains: LaneState<LANES>,
+    plants: PlantLanes<LANES>,
+    /// Some env of the chunk has a kick (otherwise no period of it can be kicked).
+    kicks: bool,
+    fell: [bool; LANES],
+    fall_step: [i64; LANES],
+    cost: [f64; LANES],
+}
+
+/// Lane `l` of `lanes` as a state.
+#[inline(always)]
+fn column(lanes: &LaneState<LANES>, l: usize) -> State {
+    [lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]]
+}
+
+/// Puts `state` into lane `l` of `lanes`.
+#[inline(always)]
+fn set_column(lanes: &mut LaneState<LANES>, l: usize, state: &State) {
+    for (lane, v) in lanes.iter_mut().zip(state) {
+        lane[l] = *v;
+    }
+}
+
+/// Rolls out envs `first..first + out.len()` together.
+///
+/// Each env is an [`EnvSlot`] reset exactly as an env resets it, and then stepped as
+/// [`Batch::step`](crate::env::batch::Batch::step) steps it, through the same code: a
+/// kick-free period of a chunk's envs through the lane kernel, a kicked one through
+/// [`control_step`] (the two give the same numbers), the period's end by [`period_end`] and
+/// the measurement by the slot's own generator. What a batch also does and a rollout does not
+/// need (rewards, truncation, output arrays, a fallen env's measurements) is left out, and the
+/// states stay in lanes between steps instead of going back to the slots.
 fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &AtomicBool) -> Result<()> {
     let n = out.len();
     // One entry serves every env; otherwise env i takes entry i (lengths were validated).
     let at = |len: usize, i: usize| i.min(len.saturating_sub(1));
     let config = &spec.config;
-    let mut batch = Batch::new(config.clone(), n, AutoresetMode::Disabled, 1)?;
-    let seeds: Vec<(usize, u64)> = (0..n).map(|j| (j, spec.seed.wrapping_add((first + j) as u64))).collect();
-    batch.seed(&seeds)?;
-    let overrides: Vec<ResetOverrides> = (first..first + n)
-        .map(|i| ResetOverrides {
+    let mut slots: Vec<EnvSlot> = Vec::with_capacity(n);
+    let mut observed: Vec<State> = Vec::with_capacity(n);
+    for i in first..first + n {
+        let overrides = ResetOverrides {
             initial_state: Some(spec.initial_states[i]),
             impulse: (!spec.impulses.is_empty()).then(|| spec.impulses[at(spec.impulses.len(), i)]),
             params: (!spec.plant_params.is_empty()).then(|| spec.plant_params[at(spec.plant_params.len(), i)]),
+        };
+        let mut slot = EnvSlot::new(spec.seed.wrapping_add(i as u64));
+        observed.push(slot.reset(config, &overrides).0);
+        slots.push(slot);
+    }
+    let nominal = PlantLanes::splat(&Plant::new(&config.params));
+    let zeros = [[0.0; LANES]; 4];
+    let mut chunks: Vec<Chunk> = (0..n)
+        .step_by(LANES)
+        .map(|base| {
+            let len = LANES.min(n - base);
+            let mut chunk = Chunk {
+                base,
+                len,
+                states: zeros,
+                observed: zeros,
+                held: zeros,
+                gains: zeros,
+                plants: nominal,
+                kicks: false,
+                fell: [false; LANES],
+                fall_step: [-1; LANES],
+                cost: [0.0; LANES],
+            };
+            for (l, slot) in slots[base..base + len].iter().enumerate() {
+                set_column(&mut chunk.states, l, slot.state());
+                set_column(&mut chunk.held, l, slot.state());
+                set_column(&mut chunk.observed, l, &observed[base + l]);
+                set_column(&mut chunk.gains, l, &spec.gains[at(spec.gains.len(), first + base + l)]);
+                if !slot.has_nominal_plant() {
+                    chunk.plants.set(l, slot.plant().0);
+                }
+                chunk.kicks |= slot.impulse().is_some();
+            }
+            chunk
         })
         .collect();
-    let gains: Vec<[f64; 4]> = (first..first + n).map(|i| spec.gains[at(spec.gains.len(), i)]).collect();
-    let mut measured: Vec<State> = batch.reset(None, &overrides)?.into_iter().map(|(o, _)| o).collect();
-    // A fallen env is held where it fell: its later steps (with zero current) are not looked at.
-    let mut held: Vec<State> = batch.slots().iter().map(|s| *s.state()).collect();
     let mut filters: Vec<Option<KalmanFilter>> = (0..n)
         .map(|_| {
             spec.kalman.as_ref().and_then(|k| {
@@ -260,71 +341,112 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
         .collect();
     let dt = config.stepper.control_period;
     let every = spec.record_every;
-    for (record, state) in out.iter_mut().zip(&held) {
-        record.states[..4].copy_from_slice(state);
+    let noisy = slot::noisy(config);
+    for chunk in &chunks {
+        for l in 0..chunk.len {
+            out[chunk.base + l].states[..4].copy_from_slice(&column(&chunk.held, l));
+        }
     }
-    let mut commands = vec![0.0; n];
-    let mut seen = vec![[0.0; 4]; n];
-    let mut estimates = vec![[0.0; 4]; n];
-    let mut arrays = StepArrays::zeros(n);
-    // Accumulated here and written once at the end: neighbouring groups share cache lines of
-    // the result arrays and may run on other threads.
-    let mut fell = vec![false; n];
-    let mut cost = vec![0.0; n];
-    let mut fall_step = vec![-1_i64; n];
+    let substeps_per_step = (n as u64).saturating_mul(config.stepper.substeps_per_period()).max(1);
+    let check_every = (STOP_CHECK_SUBSTEPS / substeps_per_step).max(1) as usize;
     for k in 0..spec.steps {
-        if k % STOP_CHECK_STEPS == 0 && stop.load(Ordering::Relaxed) {
+        if k % check_every == 0 && stop.load(Ordering::Relaxed) {
             return Err(KrangError::Interrupted);
         }
-        // Values are worked on in locals and stored once: reading back a state just stored
-        // piecewise stalls the CPU's store forwarding, which cost a quarter of this loop.
-        for j in 0..n {
-            let seen_now = measured[j];
-            let mut estimate = seen_now;
-            if let Some(f) = filters[j].as_mut() {
-                let [phi, phi_rate] = track(f, [seen_now[0], seen_now[1]], k == 0);
-                estimate[0] = phi;
-                estimate[1] = phi_rate;
-            }
-            commands[j] = if fell[j] { 0.0 } else { -dot(&gains[j], &estimate) };
-            (seen[j], estimates[j]) = (seen_now, estimate);
-        }
-        batch.step(&commands, arrays.outputs())?;
+        // The envs' clock at the period's start, as `EnvSlot::time` computes it (every env of
+        // a rollout has run k periods).
+        let t0 = k as f64 * dt;
         // Once per step, not per env: a 64-bit division costs tens of cycles.
         let (record_inputs, record_state) = (k % every == 0, (k + 1) % every == 0);
         let (input_record, state_record) = (k / every, (k + 1) / every);
-        for (j, (record, slot)) in out.iter_mut().zip(batch.slots()).enumerate() {
-            let mut applied = 0.0;
-            if !fell[j] {
-                let state = *slot.state();
-                measured[j] = slot.observation(config);
-                held[j] = state;
-                applied = arrays.current[j];
+        for chunk in &mut chunks {
+            let (base, len) = (chunk.base, chunk.len);
+            let seen = chunk.observed;
+            let mut estimates = seen;
+            for (l, filter) in filters[base..base + len].iter_mut().enumerate() {
+                if let Some(f) = filter {
+                    let [phi, phi_rate] = track(f, [seen[0][l], seen[1][l]], k == 0);
+                    (estimates[0][l], estimates[1][l]) = (phi, phi_rate);
+                }
+            }
+            // `u = −K ŝ`, lane by lane in the order of `dot`; a fallen env gets no current.
+            let mut currents = [0.0; LANES];
+            for (l, current) in currents.iter_mut().enumerate() {
+                let (g, e) = (&chunk.gains, &estimates);
+                let command = -(g[0][l] * e[0][l] + g[1][l] * e[1][l] + g[2][l] * e[2][l] + g[3][l] * e[3][l]);
+                *current = saturate(if chunk.fell[l] { 0.0 } else { command }, config.max_current);
+            }
+            let mut kicked = [false; LANES];
+            if chunk.kicks {
+                for (l, slot) in slots[base..base + len].iter().enumerate() {
+                    kicked[l] = config.stepper.active_kick(t0, slot.impulse()).is_some();
+                }
+            }
+            // As in a batch: a chunk of one or two envs is cheaper one by one, and both ways
+            // give the same numbers.
+            let lanes = len > 2 && kicked[..len].iter().any(|k| !k);
+            let mut reached = if lanes {
+                advance_lanes(&config.stepper, &chunk.plants, &chunk.states, &currents)
+            } else {
+                chunk.states
+            };
+            for (l, slot) in slots[base..base + len].iter().enumerate() {
+                if !lanes || kicked[l] {
+                    let previous = column(&chunk.states, l);
+                    // The current is already saturated: saturating it again changes nothing.
+                    let step = control_step(
+                        slot.plant().0,
+                        &config.stepper,
+                        config.max_current,
+                        &previous,
+                        currents[l],
+                        t0,
+                        slot.impulse(),
+                    );
+                    set_column(&mut reached, l, &step.state);
+                }
+            }
+            for (l, slot) in slots[base..base + len].iter_mut().enumerate() {
+                let end = period_end(config, &column(&chunk.states, l), &column(&reached, l));
+                set_column(&mut chunk.states, l, &end.state);
+                if chunk.fell[l] {
+                    continue;
+                }
+                let measured = if noisy { slot.measure(config, end.state) } else { slot::biased(config, end.state) };
+                set_column(&mut chunk.observed, l, &measured);
+                set_column(&mut chunk.held, l, &end.state);
                 // A diverged period is not kept (the env holds its last state), and costs
                 // nothing, as it pays no reward: the cost stays finite.
-                if !arrays.diverged[j] {
-                    cost[j] +=
-                        dt * (quadratic_state_cost(config, &state) + config.reward.current_weight * applied * applied);
+                if !end.diverged {
+                    let applied = currents[l];
+                    chunk.cost[l] += dt
+                        * (quadratic_state_cost(config, &end.state) + config.reward.current_weight * applied * applied);
                 }
-                if arrays.terminated[j] {
-                    fell[j] = true;
-                    fall_step[j] = k as i64 + 1;
+                if end.terminated {
+                    chunk.fell[l] = true;
+                    chunk.fall_step[l] = k as i64 + 1;
                 }
             }
             if record_inputs {
                 let r = input_record;
-                record.measured[4 * r..4 * r + 4].copy_from_slice(&seen[j]);
-                record.estimated[4 * r..4 * r + 4].copy_from_slice(&estimates[j]);
-                record.currents[r] = applied;
+                for (l, record) in out[base..base + len].iter_mut().enumerate() {
+                    record.measured[4 * r..4 * r + 4].copy_from_slice(&column(&seen, l));
+                    record.estimated[4 * r..4 * r + 4].copy_from_slice(&column(&estimates, l));
+                    record.currents[r] = currents[l];
+                }
             }
             if record_state {
                 let r = state_record;
-                record.states[4 * r..4 * r + 4].copy_from_slice(&held[j]);
+                for (l, record) in out[base..base + len].iter_mut().enumerate() {
+                    record.states[4 * r..4 * r + 4].copy_from_slice(&column(&chunk.held, l));
+                }
             }
         }
     }
-    for (j, record) in out.iter_mut().enumerate() {
-        (*record.fell, *record.fall_step, *record.cost) = (fell[j], fall_step[j], cost[j]);
+    for chunk in &chunks {
+        for (l, record) in out[chunk.base..chunk.base + chunk.len].iter_mut().enumerate() {
+            (*record.fell, *record.fall_step, *record.cost) = (chunk.fell[l], chunk.fall_step[l], chunk.cost[l]);
+        }
     }
     Ok(())
 }

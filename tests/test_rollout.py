@@ -37,6 +37,50 @@ def test_rollout_matches_the_single_env_bit_for_bit():
     assert np.array_equal(result.states[0, 600], state)
 
 
+def test_a_rollout_of_many_envs_matches_the_vector_env_env_by_env():
+    """The rollout keeps a chunk's states in the lane kernel between steps; the vector env
+    gathers and scatters them every step. With kicks in some envs (each at its own time), plants
+    of their own in some, measurement noise, a COM bias and envs that fall, every env's
+    states, measurements, currents, falls and cost agree exactly."""
+    n, steps = 21, 400
+    rng = np.random.default_rng(3)
+    s0 = np.zeros((n, 4))
+    s0[:, 0] = rng.uniform(-0.1, 0.1, n)
+    s0[::5, 0] = 0.45  # past what the gain recovers within phi_limit: these fall
+    kicks = [None if i % 3 else (800.0 + 100.0 * i, 0.05 + 0.01 * i, 0.1) for i in range(n)]
+    params = [
+        krang_env.KrangParams(body_mass=krang_env.KrangParams().body_mass * (0.8 + 0.02 * i))
+        if i % 4 == 1
+        else krang_env.KrangParams()
+        for i in range(n)
+    ]
+    task = dict(kick_probability=0.0, noise_std=(0.002, 0.01, 0.0, 0.0), phi_bias=0.01, phi_limit=0.5)
+    result = rollout(K, s0, steps, make_task_config(**task), impulse=kicks, params=params, seed=11)
+    assert result.fell.any() and not result.fell.all()
+    # The vector env, each env seeded as a rollout seeds it (seed + i) and fed the rollout's
+    # commands: the same physics gives the same states, and its float32 observations are the
+    # rollout's measurements.
+    env = krang_env.envs.KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task)
+    env.reset(seed=0)
+    batch = env.batch
+    batch.seed([(i, 11 + i) for i in range(n)])
+    for i in range(n):  # one kick and plant per env: one masked reset each
+        mask = [j == i for j in range(n)]
+        obs, info = batch.reset(mask=mask, initial_state=s0[i], impulse=kicks[i], fix_impulse=True, params=params[i])
+    fell = np.zeros(n, dtype=bool)
+    for k in range(steps):
+        up = ~fell
+        assert np.array_equal(result.states[up, k], info[0][up]), k
+        assert np.array_equal(result.measured[up, k].astype(np.float32), obs[up]), k
+        commands = np.array([0.0 if fell[i] else feedback(K, result.measured[i, k]) for i in range(n)])
+        obs, _, terminated, _, info, _ = batch.step(commands)
+        assert np.array_equal(result.currents[up, k], info[1][up]), k
+        assert np.array_equal(np.flatnonzero(terminated & up), np.flatnonzero(result.fall_step == k + 1)), k
+        fell |= terminated
+    assert np.array_equal(result.fell, fell)
+    assert np.array_equal(result.states[~fell, steps], info[0][~fell])
+
+
 def test_rollout_matches_simulate():
     """Without noise, a rollout is the report's one-shot simulation."""
     s0 = [0.0, 0.0, 0.0, 0.0]

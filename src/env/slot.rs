@@ -56,6 +56,31 @@ pub fn diverged(state: &State) -> bool {
     !state.iter().all(|v| v.abs() <= DIVERGENCE_BOUND)
 }
 
+/// How a control period ends: see [`period_end`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct PeriodEnd {
+    /// The state kept: the one reached, or the one before where the reached one diverged.
+    pub state: State,
+    /// The period ends the episode: the body fell, the base left the track, or the physics
+    /// diverged.
+    pub terminated: bool,
+    /// The reached state has [`diverged`].
+    pub diverged: bool,
+}
+
+/// The end of a control period from `previous` to `reached`, the one rule of every path (the
+/// envs' and the rollout's): a state that has [`diverged`] is not kept, so that the env holds
+/// its last state within bounds and no NaN or infinity reaches a user; the episode terminates
+/// past `phi_limit`, past `x_limit`, or on divergence.
+#[inline(always)]
+pub(crate) fn period_end(config: &EnvConfig, previous: &State, reached: &State) -> PeriodEnd {
+    let diverged = diverged(reached);
+    let state = if diverged { *previous } else { *reached };
+    let [phi, _, x, _] = state;
+    let terminated = diverged || phi.abs() > config.phi_limit || config.x_limit.is_some_and(|limit| x.abs() > limit);
+    PeriodEnd { state, terminated, diverged }
+}
+
 /// One env's transition.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct EnvStep {
@@ -320,14 +345,9 @@ impl EnvSlot {
     /// episode terminates with `diverged` set, so that no NaN or infinity reaches a user.
     #[inline(always)]
     pub(crate) fn end_period(&mut self, config: &EnvConfig, transition: Transition) -> bool {
-        let diverged = diverged(&transition.state);
-        // Kept in a local (not re-read from `self`) to spare the hot batch loop the reloads.
-        let state = if diverged { self.state } else { transition.state };
+        let PeriodEnd { state, terminated, diverged } = period_end(config, &self.state, &transition.state);
         self.state = state;
         self.periods += 1;
-        let [phi, _, x, _] = state;
-        let terminated =
-            diverged || phi.abs() > config.phi_limit || config.x_limit.is_some_and(|limit| x.abs() > limit);
         let pending = &mut self.pending;
         let reward = config.reward.reward(&state, transition.current);
         pending.reward += if diverged { 0.0 } else { reward };
@@ -395,7 +415,7 @@ impl EnvSlot {
     /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in
     /// index order) plus the bias on φ.
     #[inline(always)]
-    fn measure(&mut self, config: &EnvConfig, state: State) -> State {
+    pub(crate) fn measure(&mut self, config: &EnvConfig, state: State) -> State {
         let mut measured = state;
         for (m, std) in measured.iter_mut().zip(config.noise_std) {
             if std > 0.0 {
@@ -415,7 +435,7 @@ pub(crate) fn noisy(config: &EnvConfig) -> bool {
 
 /// `state` with the bias on φ added: the whole measurement without noise.
 #[inline(always)]
-fn biased(config: &EnvConfig, mut state: State) -> State {
+pub(crate) fn biased(config: &EnvConfig, mut state: State) -> State {
     state[0] += config.phi_bias;
     state
 }
