@@ -6,7 +6,7 @@
 //! anything changes, so that a corrupt or foreign one is refused with the batch untouched.
 
 use super::batch::Batch;
-use super::slot::StepInfo;
+use super::slot::{diverged, StepInfo, DIVERGENCE_BOUND};
 use crate::dynamics::State;
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
@@ -23,6 +23,10 @@ const HEADER_LEN: usize = 8 + 4 + 8;
 
 /// Bytes of the checksum at the end.
 const CHECKSUM_LEN: usize = 8;
+
+/// Period counts from here on are refused: 2⁵³ periods is far past any episode, and below it
+/// the counts can be incremented without overflow and the time is exact.
+const MAX_PERIODS: u64 = 1 << 53;
 
 /// Everything an [`EnvSlot`](super::slot::EnvSlot) carries from one step to the next.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -114,8 +118,14 @@ impl Reader<'_> {
         }
     }
 
+    /// A state or observation within [`DIVERGENCE_BOUND`]: a batch never keeps one beyond it
+    /// (see [`diverged`]), and one beyond it would reach a user as an infinite float32.
     fn four(&mut self, what: &str) -> Result<State> {
-        Ok([self.f64(what)?, self.f64(what)?, self.f64(what)?, self.f64(what)?])
+        let values = [self.f64(what)?, self.f64(what)?, self.f64(what)?, self.f64(what)?];
+        if diverged(&values) {
+            return Err(corrupt(format!("its {what} {values:?} is beyond {DIVERGENCE_BOUND:e}")));
+        }
+        Ok(values)
     }
 
     fn transition(&mut self) -> Result<(State, StepInfo)> {
@@ -164,8 +174,15 @@ impl SlotSnapshot {
             return Err(corrupt("its kick has a negative duration"));
         }
         let impulse = has_kick.then_some(Impulse { force, start, duration });
+        if let Some(kick) = &impulse {
+            kick.validate().map_err(|e| corrupt(format!("its kick is invalid ({e})")))?;
+        }
         let steps = r.u64()?;
         let periods = r.u64()?;
+        // Every step runs at least one period.
+        if steps > periods || periods >= MAX_PERIODS {
+            return Err(corrupt(format!("its counts ({steps} steps, {periods} periods) are no episode's")));
+        }
         let done = r.flag()?;
         let last = r.transition()?;
         let has_final = r.flag()?;
@@ -290,6 +307,52 @@ mod tests {
         }
         let mut other = stepped_batch(3, 1);
         assert!(other.restore(&good).is_err());
+    }
+
+    /// `good` with the 8 bytes at `offset` replaced by `value` and the checksum redone.
+    fn patched(good: &[u8], offset: usize, value: [u8; 8]) -> Vec<u8> {
+        let mut bytes = good[..good.len() - CHECKSUM_LEN].to_vec();
+        bytes[offset..offset + 8].copy_from_slice(&value);
+        let sum = checksum(&bytes);
+        bytes.extend_from_slice(&sum.to_le_bytes());
+        bytes
+    }
+
+    /// Found by `cargo fuzz` (fuzz/): a snapshot with a valid checksum and a finite state far
+    /// beyond the divergence bound was accepted, and the next step reported that state as an
+    /// infinite float32 observation; a huge kick or exhausted counts were accepted too.
+    #[test]
+    fn a_snapshot_with_finite_but_impossible_fields_is_refused() {
+        let mut batch = stepped_batch(1, 1);
+        let good = encode(&batch);
+        let state = HEADER_LEN + 32 + 8 * KrangParams::field_names().count();
+        let kick = state + 4 * 8 + 1;
+        let steps = kick + 3 * 8;
+        let periods = steps + 8;
+        let observation = periods + 8 + 1;
+        let info_state = observation + 4 * 8;
+        let mut bad = Vec::new();
+        for i in 0..4 {
+            for at in [state, observation, info_state] {
+                bad.push(patched(&good, at + 8 * i, 1e300_f64.to_le_bytes()));
+            }
+        }
+        bad.push(patched(&good, kick, 1e300_f64.to_le_bytes()));
+        bad.push(patched(&good, steps, u64::MAX.to_le_bytes()));
+        bad.push(patched(&good, periods, u64::MAX.to_le_bytes()));
+        for bytes in &bad {
+            assert!(matches!(batch.restore(bytes), Err(KrangError::InvalidArgument { .. })));
+            assert_eq!(encode(&batch), good);
+        }
+        // The same fields at values a batch can reach are accepted.
+        let reachable = [(state + 16, 1e29_f64.to_le_bytes()), (kick, 1e4_f64.to_le_bytes())];
+        for (at, value) in reachable {
+            let mut other = stepped_batch(1, 1);
+            other.restore(&patched(&good, at, value)).unwrap();
+            let mut out = crate::env::batch::StepArrays::zeros(1);
+            other.step(&[0.0], out.outputs()).unwrap();
+            assert!(out.observation.iter().all(|v| v.is_finite()), "{:?}", out.observation);
+        }
     }
 
     #[test]
