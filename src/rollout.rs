@@ -361,20 +361,33 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
         let (input_record, state_record) = (k / every, (k + 1) / every);
         for chunk in &mut chunks {
             let (base, len) = (chunk.base, chunk.len);
-            let seen = chunk.observed;
-            let mut estimates = seen;
-            for (l, filter) in filters[base..base + len].iter_mut().enumerate() {
-                if let Some(f) = filter {
-                    let [phi, phi_rate] = track(f, [seen[0][l], seen[1][l]], k == 0);
-                    (estimates[0][l], estimates[1][l]) = (phi, phi_rate);
+            // The controller's input: the measurement, or its Kalman estimate (a copy only then).
+            let filtered = spec.kalman.is_some().then(|| {
+                let mut estimates = chunk.observed;
+                for (l, filter) in filters[base..base + len].iter_mut().enumerate() {
+                    if let Some(f) = filter {
+                        let [phi, phi_rate] = track(f, [estimates[0][l], estimates[1][l]], k == 0);
+                        (estimates[0][l], estimates[1][l]) = (phi, phi_rate);
+                    }
                 }
-            }
+                estimates
+            });
+            let estimates = filtered.as_ref().unwrap_or(&chunk.observed);
             // `u = −K ŝ`, lane by lane in the order of `dot`; a fallen env gets no current.
             let mut currents = [0.0; LANES];
             for (l, current) in currents.iter_mut().enumerate() {
-                let (g, e) = (&chunk.gains, &estimates);
+                let (g, e) = (&chunk.gains, estimates);
                 let command = -(g[0][l] * e[0][l] + g[1][l] * e[1][l] + g[2][l] * e[2][l] + g[3][l] * e[3][l]);
                 *current = saturate(if chunk.fell[l] { 0.0 } else { command }, config.max_current);
+            }
+            // The inputs are recorded now, before the period overwrites the measurements.
+            if record_inputs {
+                let r = input_record;
+                for (l, record) in out[base..base + len].iter_mut().enumerate() {
+                    record.measured[4 * r..4 * r + 4].copy_from_slice(&column(&chunk.observed, l));
+                    record.estimated[4 * r..4 * r + 4].copy_from_slice(&column(estimates, l));
+                    record.currents[r] = currents[l];
+                }
             }
             let mut kicked = [false; LANES];
             if chunk.kicks {
@@ -425,14 +438,6 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 if end.terminated {
                     chunk.fell[l] = true;
                     chunk.fall_step[l] = k as i64 + 1;
-                }
-            }
-            if record_inputs {
-                let r = input_record;
-                for (l, record) in out[base..base + len].iter_mut().enumerate() {
-                    record.measured[4 * r..4 * r + 4].copy_from_slice(&column(&seen, l));
-                    record.estimated[4 * r..4 * r + 4].copy_from_slice(&column(&estimates, l));
-                    record.currents[r] = currents[l];
                 }
             }
             if record_state {
