@@ -318,9 +318,10 @@ mod tests {
         bytes
     }
 
-    /// Found by `cargo fuzz` (fuzz/): a snapshot with a valid checksum and a finite state far
-    /// beyond the divergence bound was accepted, and the next step reported that state as an
-    /// infinite float32 observation; a huge kick or exhausted counts were accepted too.
+    /// Found while writing the `cargo fuzz` targets (fuzz/): a snapshot with a valid checksum
+    /// and a finite state far beyond the divergence bound was accepted, and the next step
+    /// reported that state as an infinite float32 observation; a huge kick or exhausted counts
+    /// were accepted too.
     #[test]
     fn a_snapshot_with_finite_but_impossible_fields_is_refused() {
         let mut batch = stepped_batch(1, 1);
