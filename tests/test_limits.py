@@ -136,7 +136,10 @@ def test_ctrl_c_stops_a_long_native_call_with_keyboard_interrupt(label):
     code = (
         PROBE
         + f"""
-import sys, time
+import signal, sys, time
+# Python ignores Ctrl-C in a process started with SIGINT ignored (a shell's background job
+# without job control hands that on): restore the handler, so that the probe tests the core.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 print("ready", flush=True)
 start = time.monotonic()
 try:
