@@ -26,7 +26,7 @@ use crate::kernel::lanes::{LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
 use crate::saturation::saturate;
-use crate::simulate::MAX_SIMULATION_STEPS;
+use crate::simulate::{dot, MAX_SIMULATION_STEPS};
 
 /// Noise covariances of the Kalman filter on `[φ, φ̇]` (section 4.9.1, eq. 28).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -373,11 +373,10 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 estimates
             });
             let estimates = filtered.as_ref().unwrap_or(&chunk.observed);
-            // `u = −K ŝ`, lane by lane in the order of `dot`; a fallen env gets no current.
+            // `u = −K ŝ`, lane by lane; a fallen env gets no current.
             let mut currents = [0.0; LANES];
             for (l, current) in currents.iter_mut().enumerate() {
-                let (g, e) = (&chunk.gains, estimates);
-                let command = -(g[0][l] * e[0][l] + g[1][l] * e[1][l] + g[2][l] * e[2][l] + g[3][l] * e[3][l]);
+                let command = -dot(&column(&chunk.gains, l), &column(estimates, l));
                 *current = saturate(if chunk.fell[l] { 0.0 } else { command }, config.max_current);
             }
             // The inputs are recorded now, before the period overwrites the measurements.

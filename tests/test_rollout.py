@@ -41,7 +41,7 @@ def test_a_rollout_of_many_envs_matches_the_vector_env_env_by_env():
     """The rollout keeps a chunk's states in the lane kernel between steps; the vector env
     gathers and scatters them every step. With kicks in some envs (each at its own time), plants
     of their own in some, measurement noise, a COM bias and envs that fall, every env's
-    states, measurements, currents, falls and cost agree exactly."""
+    states, float32 observations, currents and falls agree exactly."""
     n, steps = 21, 400
     rng = np.random.default_rng(3)
     s0 = np.zeros((n, 4))

@@ -74,6 +74,13 @@ def native_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**64, dtype=np.uint64))
 
 
+def fresh_gymnasium_seeds(n: int) -> np.ndarray:
+    """``n`` Gymnasium seeds (uint64) drawn from fresh entropy: what a batch env seeds an env
+    with where it is given no seed, as ``np_random(None)`` would, so that the seed it reports
+    reproduces the env."""
+    return np.random.default_rng().integers(0, 2**63, size=n, dtype=np.uint64)
+
+
 def check_options(options: Optional[Mapping[str, Any]], num_envs: int) -> dict[str, Any]:
     """Check ``reset(options=...)`` before anything changes; returns native reset kwargs.
 

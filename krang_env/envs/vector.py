@@ -15,7 +15,7 @@ from krang_env._core import MAX_NUM_THREADS, Batch
 from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame
 from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
-from krang_env.envs.task import build_task_config, check_options, single_spaces
+from krang_env.envs.task import build_task_config, check_options, fresh_gymnasium_seeds, single_spaces
 from krang_env.gymnasium_compat import AutoresetMode
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
@@ -140,14 +140,14 @@ class KrangBalanceVectorEnv(VectorEnv):
         if seed is None:
             if self._env_seeds is not None:
                 return None
-            return np.random.default_rng().integers(0, 2**63, size=n, dtype=np.uint64)
+            return fresh_gymnasium_seeds(n)
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             check_seed(seed, n)
             return np.arange(n, dtype=np.uint64) + np.uint64(seed)
         if isinstance(seed, (list, tuple)) and len(seed) == n:
             for i, s in enumerate(seed):
                 check_seed(s, name=f"seed[{i}]")
-            fresh = np.random.default_rng().integers(0, 2**63, size=n, dtype=np.uint64)
+            fresh = fresh_gymnasium_seeds(n)
             return np.array([fresh[i] if s is None else int(s) for i, s in enumerate(seed)], dtype=np.uint64)
         raise ValueError(f"seed must be None, an int or a list of {n} ints, got {seed!r}")
 

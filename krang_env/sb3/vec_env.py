@@ -26,7 +26,7 @@ except ImportError as error:  # pragma: no cover - exercised in a subprocess by 
 from krang_env._core import Batch, KrangParams
 from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame, slot_info
-from krang_env.envs.task import TASK_ARGUMENTS, build_task_config, check_options, single_spaces
+from krang_env.envs.task import TASK_ARGUMENTS, build_task_config, check_options, fresh_gymnasium_seeds, single_spaces
 from krang_env.envs.vector import default_num_threads
 from krang_env.registration import MAX_EPISODE_STEPS
 
@@ -256,7 +256,7 @@ class KrangVecEnv(VecEnv):
         given = np.array([s is not None for s in seeds], dtype=bool)
         reseed = given | ~self._native_seeded[where]
         if reseed.any():
-            values = np.random.default_rng().integers(0, 2**63, size=len(where), dtype=np.uint64)
+            values = fresh_gymnasium_seeds(len(where))
             values[given] = np.array([int(s) for s in seeds if s is not None], dtype=np.uint64)
             gymnasium_seeds = np.zeros(n, dtype=np.uint64)
             gymnasium_seeds[where[reseed]] = values[reseed]

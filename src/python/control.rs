@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use super::args::{count, Arg};
-use super::arrays::{matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
+use super::arrays::{flat, matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use crate::control::LqrSolution;
 use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::kalman_bank::KalmanBank;
@@ -298,11 +298,11 @@ impl PyKalmanBank {
         if shape != [n, 2] {
             return Err(pyo3::exceptions::PyValueError::new_err(format!("z must have shape ({n}, 2), got {shape:?}")));
         }
-        let values: Vec<f64> = z.as_array().iter().copied().collect();
+        let values = flat(z);
         let measurements: Vec<[f64; 2]> = values.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
         let estimates = self.inner.track(&measurements, &episode_start)?;
-        let flat: Vec<f64> = estimates.into_iter().flatten().collect();
-        numpy::ndarray::Array2::from_shape_vec((n, 2), flat)
+        let rows: Vec<f64> = estimates.into_iter().flatten().collect();
+        numpy::ndarray::Array2::from_shape_vec((n, 2), rows)
             .map(|a| a.into_pyarray(py))
             .map_err(|e| pyo3::exceptions::PyValueError::new_err(e.to_string()))
     }
