@@ -15,7 +15,7 @@ use crate::alloc::{checked_product, try_filled};
 use crate::dynamics::Plant;
 use crate::dynamics::{check_state, State};
 use crate::env::config::{check_env_count, EnvConfig};
-use crate::env::slot::{self, period_end, EnvSlot, ResetOverrides};
+use crate::env::slot::{self, period_end, EnvSlot, Episode, ResetOverrides};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::integrate::control_step;
@@ -289,6 +289,8 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     let at = |len: usize, i: usize| i.min(len.saturating_sub(1));
     let config = &spec.config;
     let mut slots: Vec<EnvSlot> = Vec::with_capacity(n);
+    // Each env's episode as its reset leaves it; from there on the chunks' lanes hold it.
+    let mut episodes: Vec<Episode> = Vec::with_capacity(n);
     let mut observed: Vec<State> = Vec::with_capacity(n);
     for i in first..first + n {
         let overrides = ResetOverrides {
@@ -297,8 +299,10 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
             params: (!spec.plant_params.is_empty()).then(|| spec.plant_params[at(spec.plant_params.len(), i)]),
         };
         let mut slot = EnvSlot::new(spec.seed.wrapping_add(i as u64));
-        observed.push(slot.reset(config, &overrides).0);
+        let mut episode = Episode::default();
+        observed.push(slot.reset(config, &mut episode, &overrides).0);
         slots.push(slot);
+        episodes.push(episode);
     }
     let nominal = PlantLanes::splat(&Plant::new(&config.params));
     let zeros = [[0.0; LANES]; 4];
@@ -319,12 +323,12 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 fall_step: [-1; LANES],
                 cost: [0.0; LANES],
             };
-            for (l, slot) in slots[base..base + len].iter().enumerate() {
-                set_column(&mut chunk.states, l, slot.state());
-                set_column(&mut chunk.held, l, slot.state());
+            for (l, (slot, episode)) in slots[base..base + len].iter().zip(&episodes[base..]).enumerate() {
+                set_column(&mut chunk.states, l, episode.state());
+                set_column(&mut chunk.held, l, episode.state());
                 set_column(&mut chunk.observed, l, &observed[base + l]);
                 set_column(&mut chunk.gains, l, &spec.gains[at(spec.gains.len(), first + base + l)]);
-                if !slot.has_nominal_plant() {
+                if !episode.nominal_plant {
                     chunk.plants.set(l, slot.plant().0);
                 }
                 chunk.kicks |= slot.impulse().is_some();

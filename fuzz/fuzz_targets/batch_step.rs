@@ -122,9 +122,9 @@ fn assert_outputs(out: &StepArrays) {
 }
 
 fn assert_finals(batch: &Batch) {
-    for slot in batch.slots() {
-        if let Some(t) = slot.final_transition() {
-            assert_transition("final transition", t);
+    for env in batch.envs() {
+        if let Some(t) = env.final_transition() {
+            assert_transition("final transition", &t);
         }
     }
 }

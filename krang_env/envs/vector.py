@@ -91,6 +91,8 @@ class KrangBalanceVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.copy = bool(copy)
         self._masks = {}
+        # What each fresh `_key` mask copies: a copy costs a fraction of `np.ones`.
+        self._all_envs = np.ones(self.num_envs, dtype=bool)
         if not self.copy:
             for key in _INFO_KEYS:
                 mask = np.ones(self.num_envs, dtype=bool)
@@ -215,7 +217,7 @@ class KrangBalanceVectorEnv(VectorEnv):
             elif self._masks:
                 infos[f"_{key}"] = self._masks[key]
             else:
-                infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
+                infos[f"_{key}"] = self._all_envs.copy()
         return infos
 
     def render(self):

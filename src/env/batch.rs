@@ -7,23 +7,33 @@ use std::mem::MaybeUninit;
 
 use super::config::{check_env_count, EnvConfig};
 use super::gymnasium_seed;
+use super::lanes::{all, any, EpisodeLanes};
 pub use super::slot::AutoresetMode;
-use super::slot::{EnvSlot, EnvStep, ResetOverrides, StepInfo};
+use super::slot::{period_time, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
+use super::snapshot::SlotSnapshot;
 use crate::alloc::{try_filled, try_with_capacity};
 use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
-use crate::integrate::Transition;
-use crate::kernel::dispatch::{advance_lanes, prefetch, LANES};
+use crate::impulse::Impulse;
+use crate::kernel::dispatch::{advance_lanes, LANES};
 use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::params::KrangParams;
 use crate::pool::WorkerPool;
+use crate::saturation::saturate;
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
 
 /// N environments sharing one [`EnvConfig`].
+///
+/// Env `i` is `slots[i]` (its generator, plant and kick) with lane `i % LANES` of
+/// `episodes[i / LANES]` (its state, clocks and step totals): what a step touches lies in
+/// contiguous arrays in the lane kernel's layout, and the slots are read only where an env
+/// needs them (resets, kicks, noise, changed plants).
 pub struct Batch {
     config: EnvConfig,
     slots: Vec<EnvSlot>,
+    episodes: Vec<EpisodeLanes>,
     /// The plant constants of each chunk of [`LANES`] envs, as the lane kernel reads them.
     plant_caches: Vec<PlantCache>,
     /// The config's nominal plant in every lane: what a chunk whose envs all have the nominal
@@ -31,6 +41,51 @@ pub struct Batch {
     nominal_plants: PlantLanes<LANES>,
     autoreset: AutoresetMode,
     pool: WorkerPool,
+}
+
+/// One env of a batch, read-only: its slot and its episode.
+#[derive(Clone, Copy)]
+pub struct EnvView<'a> {
+    slot: &'a EnvSlot,
+    episode: Episode,
+}
+
+impl EnvView<'_> {
+    /// The true plant state `[φ, φ̇, x, ẋ]`.
+    pub fn state(&self) -> &State {
+        self.episode.state()
+    }
+
+    /// The true parameters of the current episode.
+    pub fn params(&self) -> &KrangParams {
+        self.slot.params()
+    }
+
+    /// The current episode's kick, if any.
+    pub fn impulse(&self) -> Option<&Impulse> {
+        self.slot.impulse()
+    }
+
+    /// Time since the episode started, s.
+    pub fn time(&self, config: &EnvConfig) -> f64 {
+        self.episode.time(config)
+    }
+
+    /// The last observation and info this env handed out.
+    pub fn last(&self, config: &EnvConfig) -> (State, StepInfo) {
+        self.slot.last(config, &self.episode)
+    }
+
+    /// Under same-step autoreset: the ending observation and info, if the last step ended an
+    /// episode.
+    pub fn final_transition(&self) -> Option<(State, StepInfo)> {
+        self.slot.final_transition(&self.episode).copied()
+    }
+
+    /// Everything this env carries from one step to the next (see [`super::snapshot`]).
+    pub fn snapshot(&self, config: &EnvConfig) -> SlotSnapshot {
+        self.slot.snapshot(config, &self.episode)
+    }
 }
 
 impl Batch {
@@ -44,10 +99,12 @@ impl Batch {
         let pool = WorkerPool::new(num_threads)?;
         let mut slots = try_with_capacity("num_envs", num_envs)?;
         slots.extend((0..num_envs as u64).map(EnvSlot::new));
+        let chunks = num_envs.div_ceil(LANES);
+        let episodes = try_filled("num_envs", chunks, EpisodeLanes::default())?;
         let nominal_plants = PlantLanes::splat(&Plant::new(&config.params));
         let cache = PlantCache { plants: nominal_plants, versions: [None; LANES] };
-        let plant_caches = try_filled("num_envs", num_envs.div_ceil(LANES), cache)?;
-        Ok(Batch { config, slots, plant_caches, nominal_plants, autoreset, pool })
+        let plant_caches = try_filled("num_envs", chunks, cache)?;
+        Ok(Batch { config, slots, episodes, plant_caches, nominal_plants, autoreset, pool })
     }
 
     /// Number of envs.
@@ -66,13 +123,17 @@ impl Batch {
     }
 
     /// Env `index`, if it exists.
-    pub fn slot(&self, index: usize) -> Option<&EnvSlot> {
-        self.slots.get(index)
+    pub fn env(&self, index: usize) -> Option<EnvView<'_>> {
+        let slot = self.slots.get(index)?;
+        Some(EnvView { slot, episode: self.episodes[index / LANES].get(index % LANES) })
     }
 
-    /// All envs.
-    pub fn slots(&self) -> &[EnvSlot] {
-        &self.slots
+    /// Every env, in order.
+    pub fn envs(&self) -> impl ExactSizeIterator<Item = EnvView<'_>> + '_ {
+        self.slots
+            .iter()
+            .enumerate()
+            .map(|(i, slot)| EnvView { slot, episode: self.episodes[i / LANES].get(i % LANES) })
     }
 
     /// What happens to an env whose episode ended.
@@ -90,7 +151,9 @@ impl Batch {
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let snapshots = super::snapshot::decode(bytes, self.slots.len())?;
         let config = &self.config;
-        self.slots.iter_mut().zip(&snapshots).for_each(|(slot, s)| slot.restore(config, s));
+        for (i, (slot, s)) in self.slots.iter_mut().zip(&snapshots).enumerate() {
+            self.episodes[i / LANES].with_episode(i % LANES, slot, |slot, episode| slot.restore(config, episode, s));
+        }
         Ok(())
     }
 
@@ -128,15 +191,18 @@ impl Batch {
     pub fn reset(&mut self, mask: Option<&[bool]>, overrides: &[ResetOverrides]) -> Result<Vec<(State, StepInfo)>> {
         self.check_reset(mask, overrides)?;
         let config = &self.config;
+        let episodes = &mut self.episodes;
         Ok(self
             .slots
             .iter_mut()
             .enumerate()
             .map(|(i, slot)| {
+                let lanes = &mut episodes[i / LANES];
                 if mask.is_none_or(|m| m[i]) {
-                    slot.reset(config, &overrides[i.min(overrides.len() - 1)])
+                    let o = &overrides[i.min(overrides.len() - 1)];
+                    lanes.with_episode(i % LANES, slot, |slot, episode| slot.reset(config, episode, o))
                 } else {
-                    slot.last(config)
+                    slot.last(config, &lanes.get(i % LANES))
                 }
             })
             .collect())
@@ -157,12 +223,12 @@ impl Batch {
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
-        let caches = &mut self.plant_caches;
+        let (slots, episodes, caches) = (&mut self.slots, &mut self.episodes, &mut self.plant_caches);
         Ok(match self.pool.get()? {
-            Some(pool) if self.slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
-                pool.install(|| task.step_range(&mut self.slots, caches, commands, out, true))
+            Some(pool) if slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
+                pool.install(|| task.step_range(slots, episodes, caches, commands, out, true))
             }
-            _ => task.step_range(&mut self.slots, caches, commands, out, false),
+            _ => task.step_range(slots, episodes, caches, commands, out, false),
         })
     }
 
@@ -308,22 +374,67 @@ impl<'a> StepOutputs<'a> {
         )
     }
 
+    /// Env `i`'s transition.
     #[inline(always)]
     fn write(&mut self, i: usize, step: &EnvStep) {
-        for (j, v) in step.observation.iter().enumerate() {
-            // The plant runs in float64; observations are float32 by the Gymnasium convention.
-            self.observation[4 * i + j].write(*v as f32);
-        }
-        for (j, v) in step.info.state.iter().enumerate() {
-            self.state[4 * i + j].write(*v);
-        }
+        self.write_start(i, &step.observation, &step.info);
         self.reward[i].write(step.reward);
         self.terminated[i].write(step.terminated);
         self.truncated[i].write(step.truncated);
-        self.current[i].write(step.info.current);
-        self.force[i].write(step.info.force);
-        self.time[i].write(step.info.time);
-        self.diverged[i].write(step.info.diverged);
+    }
+
+    /// Env `i`'s observation and info (all of a transition but its reward, termination and
+    /// truncation): what same-step autoreset replaces with the new episode's.
+    #[inline(always)]
+    fn write_start(&mut self, i: usize, observation: &State, info: &StepInfo) {
+        for (j, v) in observation.iter().enumerate() {
+            // The plant runs in float64; observations are float32 by the Gymnasium convention.
+            self.observation[4 * i + j].write(*v as f32);
+        }
+        for (j, v) in info.state.iter().enumerate() {
+            self.state[4 * i + j].write(*v);
+        }
+        self.current[i].write(info.current);
+        self.force[i].write(info.force);
+        self.time[i].write(info.time);
+        self.diverged[i].write(info.diverged);
+    }
+
+    /// The transitions of a whole chunk of [`LANES`] envs from env `base` on, all stepped:
+    /// what [`StepOutputs::write`] writes env by env, array by array.
+    #[inline(always)]
+    fn write_lanes(
+        &mut self,
+        base: usize,
+        lanes: &EpisodeLanes,
+        observation: &LaneState<LANES>,
+        truncated: &[bool; LANES],
+        time: &[f64; LANES],
+    ) {
+        let rows = 4 * base..4 * (base + LANES);
+        let (observations, states) = (&mut self.observation[rows.clone()], &mut self.state[rows]);
+        for l in 0..LANES {
+            for j in 0..4 {
+                observations[4 * l + j].write(observation[j][l] as f32);
+                states[4 * l + j].write(lanes.state[j][l]);
+            }
+        }
+        let envs = base..base + LANES;
+        write_all(&mut self.reward[envs.clone()], &lanes.reward);
+        write_all(&mut self.terminated[envs.clone()], &lanes.terminated);
+        write_all(&mut self.truncated[envs.clone()], truncated);
+        write_all(&mut self.current[envs.clone()], &lanes.current);
+        write_all(&mut self.force[envs.clone()], &lanes.force);
+        write_all(&mut self.time[envs.clone()], time);
+        write_all(&mut self.diverged[envs], &lanes.diverged);
+    }
+}
+
+/// Writes `values` to `out`, of the same length.
+#[inline(always)]
+fn write_all<T: Copy>(out: &mut [MaybeUninit<T>], values: &[T; LANES]) {
+    for (o, v) in out.iter_mut().zip(values) {
+        o.write(*v);
     }
 }
 
@@ -400,167 +511,259 @@ struct Task<'a> {
 }
 
 impl Task<'_> {
-    /// Steps `slots`, writing to `out`; when `parallel`, halves are stepped on the pool's
-    /// threads down to `MIN_ENVS_PER_THREAD` envs, so results are written in place by
-    /// whichever thread steps the env and never depend on the thread count.
+    /// Steps `slots` (with their `episodes`, a chunk of [`LANES`] each), writing to `out`;
+    /// when `parallel`, halves are stepped on the pool's threads down to
+    /// `MIN_ENVS_PER_THREAD` envs, so results are written in place by whichever thread steps
+    /// the env and never depend on the thread count.
     fn step_range(
         self,
         slots: &mut [EnvSlot],
+        episodes: &mut [EpisodeLanes],
         caches: &mut [PlantCache],
         commands: &[f64],
         out: StepOutputs<'_>,
         parallel: bool,
     ) -> usize {
         if parallel && slots.len() >= 2 * MIN_ENVS_PER_THREAD {
-            // Split on a chunk boundary, so that each chunk keeps its plant cache.
+            // Split on a chunk boundary, so that each chunk keeps its lanes and plant cache.
             let mid = slots.len() / 2 / LANES * LANES;
             let (left, right) = slots.split_at_mut(mid);
+            let (episodes_left, episodes_right) = episodes.split_at_mut(mid / LANES);
             let (caches_left, caches_right) = caches.split_at_mut(mid / LANES);
             let (commands_left, commands_right) = commands.split_at(mid);
             let (out_left, out_right) = out.split_at(mid);
             let (a, b) = rayon::join(
-                || self.step_range(left, caches_left, commands_left, out_left, true),
-                || self.step_range(right, caches_right, commands_right, out_right, true),
+                || self.step_range(left, episodes_left, caches_left, commands_left, out_left, true),
+                || self.step_range(right, episodes_right, caches_right, commands_right, out_right, true),
             );
             return a + b;
         }
         let mut out = out;
         let mut finals = 0;
-        // Where the envs two chunks ahead start: they are prefetched while this chunk steps.
-        let ahead = slots.as_ptr_range();
-        let mut chunks = slots.chunks_mut(LANES).zip(caches.iter_mut()).zip(commands.chunks(LANES)).enumerate();
-        let mut next = chunks.next();
-        let mut begun = next.as_mut().map(|(c, ((chunk, _), _))| self.begin_chunk(chunk, &mut out, *c * LANES));
-        while let (Some((c, ((chunk, cache), chunk_commands))), Some(stepping)) = (next, begun) {
-            // The next chunk begins first: its envs' first cache misses of this step then
-            // overlap this chunk's physics instead of stalling the next chunk.
-            next = chunks.next();
-            for j in 0..LANES {
-                // The two cache lines a step touches per env (see `EnvSlot`'s layout); past the
-                // batch's end the hint is dropped.
-                let slot = ahead.start.wrapping_add((c + 2) * LANES + j);
-                if slot < ahead.end {
-                    prefetch(slot);
-                    prefetch(slot.cast::<u8>().wrapping_add(64));
-                }
-            }
-            begun = next.as_mut().map(|(c, ((chunk, _), _))| self.begin_chunk(chunk, &mut out, *c * LANES));
-            finals += self.step_chunk(chunk, cache, chunk_commands, &mut out, c * LANES, stepping);
+        let chunks = slots.chunks_mut(LANES).zip(episodes.iter_mut()).zip(caches.iter_mut());
+        for (c, ((chunk, lanes), cache)) in chunks.enumerate() {
+            let base = c * LANES;
+            let chunk_commands = &commands[base..base + chunk.len()];
+            finals += self.step_chunk(chunk, lanes, cache, chunk_commands, &mut out, base);
         }
         finals
     }
 
-    /// Begins the step of up to [`LANES`] envs: an env reset instead of stepped (next-step
-    /// autoreset) writes its reset to `out`; returns which envs step.
-    #[inline(always)]
-    fn begin_chunk(self, chunk: &mut [EnvSlot], out: &mut StepOutputs<'_>, base: usize) -> [bool; LANES] {
-        let mut stepping = [false; LANES];
-        for (j, slot) in chunk.iter_mut().enumerate() {
-            match slot.begin_step(self.config, self.mode) {
-                Some(reset) => out.write(base + j, &reset),
-                None => stepping[j] = true,
-            }
-        }
-        stepping
-    }
-
-    /// Steps the `stepping` envs of a begun chunk through `action_repeat` control periods
-    /// each: per period, the envs on a kick-free period together through the lane kernel, the
-    /// others (kicked during this period) one by one; an env whose period terminates stops
-    /// there.
+    /// Steps up to [`LANES`] envs (`slots` with `lanes`) through `action_repeat` control
+    /// periods each and writes their transitions to `out` from env `base` on; returns how
+    /// many ended an episode under same-step autoreset.
     #[inline(always)]
     fn step_chunk(
         self,
-        chunk: &mut [EnvSlot],
+        slots: &mut [EnvSlot],
+        lanes: &mut EpisodeLanes,
         cache: &mut PlantCache,
         commands: &[f64],
         out: &mut StepOutputs<'_>,
         base: usize,
-        stepping: [bool; LANES],
     ) -> usize {
         let config = self.config;
-        // The envs still running.
+        let len = slots.len();
+        // Every step's totals start afresh, and no ending is reported until one happens.
+        (lanes.reward, lanes.current, lanes.force) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        (lanes.terminated, lanes.diverged, lanes.has_final) = ([false; LANES], [false; LANES], [false; LANES]);
+        let mut stepping = [false; LANES];
+        stepping[..len].fill(true);
+        if self.mode == AutoresetMode::NextStep && any(&lanes.done) {
+            // An env whose episode ended on the last step is reset instead of stepped, and
+            // its reset is its transition (reward 0).
+            for (l, slot) in slots.iter_mut().enumerate() {
+                if lanes.done[l] {
+                    let (observation, info) =
+                        lanes.with_episode(l, slot, |slot, e| slot.reset(config, e, &ResetOverrides::default()));
+                    out.write(base + l, &EnvStep { observation, info, ..EnvStep::default() });
+                    stepping[l] = false;
+                }
+            }
+        }
+        // The envs still running: a period that terminates the episode ends the env's step.
         let mut running = stepping;
         for _ in 0..config.action_repeat {
             if !running.iter().any(|&r| r) {
                 break;
             }
-            self.chunk_period(chunk, cache, commands, &mut running);
+            self.chunk_period(slots, lanes, cache, commands, &mut running);
         }
-        let mut finals = 0;
-        for (j, slot) in chunk.iter_mut().enumerate() {
-            if stepping[j] {
-                let step = slot.finish_step_measured(config, self.mode, self.noisy);
-                finals += usize::from(slot.final_transition().is_some());
-                out.write(base + j, &step);
-            }
-        }
-        finals
+        self.finish_chunk(slots, lanes, out, base, &stepping)
     }
 
-    /// One control period of the chunk's `running` envs; clears `running` for those whose
-    /// period terminates the episode.
+    /// One control period of the chunk's `running` envs: those whose period is kick-free
+    /// together through the lane kernel, the others (kicked during this period) one by one;
+    /// clears `running` for those whose period terminates the episode.
     #[inline(always)]
     fn chunk_period(
         self,
-        chunk: &mut [EnvSlot],
+        slots: &mut [EnvSlot],
+        lanes: &mut EpisodeLanes,
         cache: &mut PlantCache,
         commands: &[f64],
         running: &mut [bool; LANES],
     ) {
         let config = self.config;
+        let len = slots.len();
         let mut ready = [false; LANES];
-        let mut any = false;
         // A chunk of one or two envs (a single env, a batch's tail) is cheaper one by one;
         // both ways give the same results.
-        if chunk.len() > 2 {
-            for (j, slot) in chunk.iter().enumerate() {
-                ready[j] = running[j] && slot.period_is_kick_free(config);
-                any |= ready[j];
+        if len > 2 {
+            let kick_free = lanes.kick_free(config);
+            for l in 0..LANES {
+                ready[l] = running[l] & kick_free[l];
             }
         }
-        if any {
-            // Every lane of the chunk runs its own plant and state; lanes that are not ready
-            // (and those past the chunk's end, on the cache's initial plant at rest) are
-            // integrated too and their results dropped.
-            let mut states: LaneState<LANES> = [[0.0; LANES]; 4];
+        let all_ready = all(&ready);
+        if all_ready || any(&ready) {
+            // Every lane runs its own plant and state; lanes that are not ready (and those
+            // past the chunk's end, at rest on the cache's initial plant) are integrated too
+            // and their results dropped.
             let mut currents = [0.0; LANES];
-            let mut nominal = true;
-            for (j, slot) in chunk.iter().enumerate() {
-                let (state, current) = slot.lane_inputs(config, commands[j]);
-                for i in 0..4 {
-                    states[i][j] = state[i];
+            if let (true, Ok(commands)) = (all_ready, <&[f64; LANES]>::try_from(commands)) {
+                currents = saturate_lanes(commands, config.max_current);
+            } else {
+                for l in 0..len {
+                    if ready[l] {
+                        currents[l] = saturate(commands[l], config.max_current);
+                    }
                 }
-                if ready[j] {
-                    currents[j] = current;
-                }
-                nominal &= slot.has_nominal_plant();
             }
-            let plants = if nominal {
+            let plants = if lanes.nominal_plant[..len].iter().all(|&n| n) {
                 self.nominal_plants
             } else {
-                for (j, slot) in chunk.iter().enumerate() {
+                for (l, slot) in slots.iter().enumerate() {
                     let (plant, version) = slot.plant();
-                    if cache.versions[j] != Some(version) {
-                        cache.plants.set(j, plant);
-                        cache.versions[j] = Some(version);
+                    if cache.versions[l] != Some(version) {
+                        cache.plants.set(l, plant);
+                        cache.versions[l] = Some(version);
                     }
                 }
                 &cache.plants
             };
-            let next = advance_lanes(&config.stepper, plants, &states, &currents);
-            for (j, slot) in chunk.iter_mut().enumerate() {
-                if ready[j] {
-                    let state = [next[0][j], next[1][j], next[2][j], next[3][j]];
-                    running[j] = slot.end_period(config, Transition { state, current: currents[j], force: 0.0 });
+            let reached = advance_lanes(&config.stepper, plants, &lanes.state, &currents);
+            lanes.end_period(config, &reached, &currents, &ready, running);
+            if all_ready {
+                return;
+            }
+        }
+        for (l, slot) in slots.iter_mut().enumerate() {
+            if running[l] && !ready[l] {
+                running[l] = lanes.with_episode(l, slot, |slot, e| slot.advance_period(config, e, commands[l]));
+            }
+        }
+    }
+
+    /// Ends the step of the chunk's `stepping` envs, whose control periods have run: counts
+    /// the decision, checks truncation, measures the state once (with noise, from the env's
+    /// own generator), writes the transitions to `out` and, under same-step autoreset,
+    /// resets the envs whose episode ended (keeping the ending transition for
+    /// [`EnvView::final_transition`]). Returns how many did.
+    #[inline(always)]
+    fn finish_chunk(
+        self,
+        slots: &mut [EnvSlot],
+        lanes: &mut EpisodeLanes,
+        out: &mut StepOutputs<'_>,
+        base: usize,
+        stepping: &[bool; LANES],
+    ) -> usize {
+        let config = self.config;
+        // No limit is one that no count reaches: the counts stay below 2⁵³.
+        let limit = config.max_episode_steps.unwrap_or(u64::MAX);
+        let mut truncated = [false; LANES];
+        let mut time = [0.0; LANES];
+        let all_stepping = all(stepping);
+        for l in 0..LANES {
+            lanes.steps[l] += u64::from(stepping[l]);
+            truncated[l] = stepping[l] & (lanes.steps[l] >= limit);
+            time[l] = period_time(lanes.periods[l], config);
+        }
+        if all_stepping {
+            for ((done, terminated), truncated) in lanes.done.iter_mut().zip(&lanes.terminated).zip(&truncated) {
+                *done = terminated | truncated;
+            }
+        } else {
+            for l in 0..LANES {
+                if stepping[l] {
+                    lanes.done[l] = lanes.terminated[l] | truncated[l];
                 }
             }
         }
-        for (j, slot) in chunk.iter_mut().enumerate() {
-            if running[j] && !ready[j] {
-                running[j] = slot.advance_period(config, commands[j]);
+        let mut observation = lanes.state;
+        if self.noisy {
+            for (l, slot) in slots.iter_mut().enumerate() {
+                if stepping[l] {
+                    let measured = slot.measure(config, column(&lanes.state, l));
+                    slot.set_last_observation(measured);
+                    set_column(&mut observation, l, &measured);
+                }
+            }
+        } else {
+            // `biased`, lane by lane.
+            for value in observation[0].iter_mut() {
+                *value += config.phi_bias;
             }
         }
+        let info = |lanes: &EpisodeLanes, l: usize| StepInfo {
+            state: column(&lanes.state, l),
+            current: lanes.current[l],
+            force: lanes.force[l],
+            time: time[l],
+            diverged: lanes.diverged[l],
+        };
+        if all_stepping {
+            out.write_lanes(base, lanes, &observation, &truncated, &time);
+        } else {
+            for l in 0..slots.len() {
+                if stepping[l] {
+                    let step = EnvStep {
+                        observation: column(&observation, l),
+                        reward: lanes.reward[l],
+                        terminated: lanes.terminated[l],
+                        truncated: truncated[l],
+                        info: info(lanes, l),
+                    };
+                    out.write(base + l, &step);
+                }
+            }
+        }
+        let mut finals = 0;
+        if self.mode == AutoresetMode::SameStep {
+            for (l, slot) in slots.iter_mut().enumerate() {
+                if stepping[l] && lanes.done[l] {
+                    let ending = (column(&observation, l), info(lanes, l));
+                    let (observation, info) =
+                        lanes.with_episode(l, slot, |slot, e| slot.end_episode(config, e, ending));
+                    out.write_start(base + l, &observation, &info);
+                    finals += 1;
+                }
+            }
+        }
+        finals
+    }
+}
+
+/// [`saturate`] lane by lane.
+#[inline(always)]
+fn saturate_lanes(commands: &[f64; LANES], max_current: Option<f64>) -> [f64; LANES] {
+    match max_current {
+        Some(limit) => commands.map(|c| c.clamp(-limit, limit)),
+        None => *commands,
+    }
+}
+
+/// Lane `l`'s state of `lanes`.
+#[inline(always)]
+fn column(lanes: &LaneState<LANES>, l: usize) -> State {
+    [lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]]
+}
+
+#[inline(always)]
+fn set_column(lanes: &mut LaneState<LANES>, l: usize, state: &State) {
+    for j in 0..4 {
+        lanes[j][l] = state[j];
     }
 }
 
@@ -629,12 +832,12 @@ mod tests {
         let steps = run(&mut batch, 5);
         let last = &steps[4];
         assert!(last.truncated[0]);
-        let (_, final_info) = batch.slot(0).and_then(|s| s.final_transition()).copied().unwrap();
+        let (_, final_info) = batch.env(0).and_then(|e| e.final_transition()).unwrap();
         assert_eq!(last.time[0], 0.0, "the returned observation belongs to the new episode");
         assert!((final_info.time - 0.01).abs() < 1e-15);
         let mut out = StepArrays::zeros(2);
         assert_eq!(batch.step(&[0.0, 0.0], out.outputs()).unwrap(), 0);
-        assert!(batch.slot(0).unwrap().final_transition().is_none(), "cleared on the next step");
+        assert!(batch.env(0).unwrap().final_transition().is_none(), "cleared on the next step");
     }
 
     /// `n` envs under `config` (kicks fixed at 20 ms so that some periods are kicked), reset
@@ -678,7 +881,7 @@ mod tests {
             assert_eq!(out.reward, reward, "step {step}");
             assert!(out.terminated.iter().all(|t| !t), "step {step}");
         }
-        assert!((repeated.slot(0).unwrap().time(repeated.config()) - 10.0 * 7.0 * 0.002).abs() < 1e-12);
+        assert!((repeated.env(0).unwrap().time(repeated.config()) - 10.0 * 7.0 * 0.002).abs() < 1e-12);
     }
 
     #[test]
@@ -709,7 +912,7 @@ mod tests {
         let config = EnvConfig { kick: None, max_current: None, action_repeat: 3, ..EnvConfig::default() };
         let mut batch = Batch::new(config, 3, AutoresetMode::SameStep, 1).unwrap();
         batch.reset(None, &[ResetOverrides::default()]).unwrap();
-        let before: Vec<State> = batch.slots().iter().map(|s| *s.state()).collect();
+        let before: Vec<State> = batch.envs().map(|e| *e.state()).collect();
         let mut out = StepArrays::zeros(3);
         batch.step(&[1e36, 1e300, 10.0], out.outputs()).unwrap();
         assert_eq!(out.diverged, [false, false, false], "the new episodes have not diverged");
@@ -717,26 +920,26 @@ mod tests {
         assert_eq!(out.reward[..2], [0.0, 0.0]);
         assert!(out.reward[2] > 2.0);
         for (i, state) in before.iter().enumerate().take(2) {
-            let (observation, info) = batch.slot(i).and_then(|s| s.final_transition()).copied().unwrap();
+            let (observation, info) = batch.env(i).and_then(|e| e.final_transition()).unwrap();
             assert!(info.diverged);
             assert_eq!(info.state, *state, "env {i} keeps its last state within bounds");
             assert!(observation.iter().all(|v| (*v as f32).is_finite()));
             assert!((info.time - 0.002).abs() < 1e-15, "env {i} stopped at the first period");
         }
-        assert!(batch.slot(2).unwrap().final_transition().is_none());
+        assert!(batch.env(2).unwrap().final_transition().is_none());
     }
 
     #[test]
     fn bad_commands_leave_the_batch_untouched() {
         let mut batch = Batch::new(EnvConfig::default(), 2, AutoresetMode::Disabled, 1).unwrap();
         batch.reset(None, &[ResetOverrides::default()]).unwrap();
-        let before: Vec<_> = batch.slots().iter().map(|s| *s.state()).collect();
+        let before: Vec<_> = batch.envs().map(|e| *e.state()).collect();
         let mut out = StepArrays::zeros(2);
         assert!(batch.step(&[0.0, f64::NAN], out.outputs()).is_err());
         assert!(batch.step(&[0.0], out.outputs()).is_err());
         let mut short = StepArrays::zeros(1);
         assert!(batch.step(&[0.0, 0.0], short.outputs()).is_err());
-        let after: Vec<_> = batch.slots().iter().map(|s| *s.state()).collect();
+        let after: Vec<_> = batch.envs().map(|e| *e.state()).collect();
         assert_eq!(before, after);
     }
 }

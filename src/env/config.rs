@@ -5,6 +5,7 @@ use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
 use crate::impulse::MAX_KICK_FORCE;
 use crate::integrate::{Stepper, MAX_SUBSTEPS_PER_STEP};
+use crate::kernel::lanes::LaneState;
 use crate::params::KrangParams;
 use crate::saturation::DEFAULT_MAX_CURRENT;
 
@@ -120,12 +121,36 @@ impl RewardWeights {
     }
 
     /// The reward for the state reached and the current applied.
+    #[inline(always)]
     pub fn reward(&self, state: &[f64; 4], current: f64) -> f64 {
         let mut cost = self.current_weight * current * current;
         for (weight, s) in self.state_weights.iter().zip(state) {
             cost += weight * s * s;
         }
         1.0 - (cost / self.cost_scale).min(1.0)
+    }
+
+    /// [`RewardWeights::reward`] for `L` envs at once (states component-major, as the lane
+    /// kernel returns them): lane `l` gets exactly the reward of its state and current, the
+    /// lanes' divisions side by side instead of one after another.
+    #[inline(always)]
+    pub fn reward_lanes<const L: usize>(&self, state: &LaneState<L>, current: &[f64; L]) -> [f64; L] {
+        // Component by component over all lanes (so that each line is one vector operation),
+        // in the order `reward` adds them.
+        let mut cost = [0.0; L];
+        for l in 0..L {
+            cost[l] = self.current_weight * current[l] * current[l];
+        }
+        for (weight, s) in self.state_weights.iter().zip(state) {
+            for l in 0..L {
+                cost[l] += weight * s[l] * s[l];
+            }
+        }
+        let mut reward = [0.0; L];
+        for l in 0..L {
+            reward[l] = 1.0 - (cost[l] / self.cost_scale).min(1.0);
+        }
+        reward
     }
 }
 

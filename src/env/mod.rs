@@ -5,5 +5,6 @@
 pub mod batch;
 pub mod config;
 pub mod gymnasium_seed;
+pub(crate) mod lanes;
 pub mod slot;
 pub mod snapshot;

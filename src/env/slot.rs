@@ -1,5 +1,6 @@
-//! One environment: its random generator, its episode and its plant state. The batch holds a
-//! vector of these; the single env is a batch of one.
+//! One environment: its [`Episode`] (plant state, clocks, step totals), which a batch keeps
+//! lane by lane, and its [`EnvSlot`] (random generator, plant, kick), which a batch keeps in
+//! a vector; the rules of a step for one env at a time. The single env is a batch of one.
 
 use rand::distr::{Distribution, StandardUniform};
 use rand::SeedableRng;
@@ -12,7 +13,6 @@ use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Transition};
 use crate::params::KrangParams;
-use crate::saturation::saturate;
 
 /// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -109,230 +109,72 @@ pub enum AutoresetMode {
 }
 
 /// The running totals of a step over its control periods.
-#[derive(Debug, Clone, Copy, Default)]
-#[repr(C)]
-struct PendingStep {
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct PendingStep {
     /// Sum of the periods' rewards.
-    reward: f64,
+    pub reward: f64,
     /// The applied current of the last period, A.
-    current: f64,
+    pub current: f64,
     /// The mean external force of the last period, N.
-    force: f64,
+    pub force: f64,
     /// The last period terminated the episode.
-    terminated: bool,
+    pub terminated: bool,
     /// The last period diverged (and so terminated the episode).
-    diverged: bool,
+    pub diverged: bool,
 }
 
-/// One environment.
+/// The part of an env that every step reads and writes: the plant state, the episode's
+/// clocks, the running totals of the step and a few flags.
 ///
-/// `repr(C)`, aligned to a cache line, with everything a noise-free step reads or writes in
-/// its first two lines and the rest (the last noisy observation, the generator, the plant,
-/// the ending transition) after them: a batch steps thousands of these per call, so the cache
-/// lines a step touches per env bound its speed.
-#[derive(Debug, Clone)]
-#[repr(C, align(64))]
-pub struct EnvSlot {
-    state: State,
+/// A batch keeps these lane by lane, in the layout the lane kernel reads
+/// (`EpisodeLanes`), so that a step streams through contiguous
+/// arrays; this is one env's, for the paths that handle one env at a time (resets, kicked
+/// periods, snapshots, a single env).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    /// The true plant state `[φ, φ̇, x, ẋ]`.
+    pub(crate) state: State,
     /// Control periods of the episode so far, for the time.
-    periods: u64,
+    pub(crate) periods: u64,
     /// Env steps (decisions) of the episode so far, for truncation.
-    steps: u64,
+    pub(crate) steps: u64,
     /// What the current or last step accumulated over its control periods: with `state` and
     /// `periods`, the last info handed out.
-    pending: PendingStep,
+    pub(crate) pending: PendingStep,
     /// The episode ended on the last step; under next-step autoreset the next step resets.
-    done: bool,
+    pub(crate) done: bool,
     /// Under same-step autoreset, whether the last step ended an episode (then its last
-    /// observation and info are in `final_transition`).
-    has_final: bool,
+    /// observation and info are in the slot's final transition).
+    pub(crate) has_final: bool,
     /// The plant is the config's nominal one (no randomisation, no override), so that a batch
     /// may use one shared copy of its constants.
-    nominal_plant: bool,
-    impulse: Option<Impulse>,
-    /// Bumped whenever `plant` changes, so that a batch can cache the plant's constants.
-    plant_version: u64,
-    /// The last observation handed out, kept only under measurement noise (without it the
-    /// observation is recomputed from the state: see [`EnvSlot::observation`]).
-    last_observation: State,
-    rng: Xoshiro256PlusPlus,
-    /// The true plant of the current episode.
-    plant: Box<Plant>,
-    /// See `has_final`.
-    final_transition: (State, StepInfo),
+    pub(crate) nominal_plant: bool,
 }
 
-impl EnvSlot {
-    /// A fresh env whose generator is seeded with `seed`; call [`EnvSlot::reset`] before use.
-    pub fn new(seed: u64) -> Self {
-        EnvSlot {
+impl Default for Episode {
+    /// Before the first reset: ended, so that next-step autoreset resets it on a first step.
+    fn default() -> Self {
+        Episode {
             state: [0.0; 4],
             periods: 0,
             steps: 0,
-            plant_version: 0,
+            pending: PendingStep::default(),
             done: true,
             has_final: false,
             nominal_plant: false,
-            pending: PendingStep::default(),
-            impulse: None,
-            last_observation: [0.0; 4],
-            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
-            plant: Box::new(Plant::new(&KrangParams::default())),
-            final_transition: ([0.0; 4], StepInfo::default()),
         }
     }
+}
 
-    /// Reseeds the generator; the next reset draws from the new stream.
-    pub fn seed(&mut self, seed: u64) {
-        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-    }
-
-    /// The true parameters of the current episode.
-    pub fn params(&self) -> &KrangParams {
-        self.plant.params()
-    }
-
-    /// The current episode's kick, if any.
-    pub fn impulse(&self) -> Option<&Impulse> {
-        self.impulse.as_ref()
-    }
-
+impl Episode {
     /// The true plant state.
     pub fn state(&self) -> &State {
         &self.state
     }
 
-    /// The last observation this env handed out.
-    pub fn observation(&self, config: &EnvConfig) -> State {
-        if noisy(config) {
-            self.last_observation
-        } else {
-            biased(config, self.state)
-        }
-    }
-
-    /// The last observation and info this env handed out.
-    pub fn last(&self, config: &EnvConfig) -> (State, StepInfo) {
-        let PendingStep { current, force, diverged, .. } = self.pending;
-        let info = StepInfo { state: self.state, current, force, time: self.time(config), diverged };
-        (self.observation(config), info)
-    }
-
-    /// Under same-step autoreset: the ending observation and info, if the last step ended an
-    /// episode.
-    pub fn final_transition(&self) -> Option<&(State, StepInfo)> {
-        self.has_final.then_some(&self.final_transition)
-    }
-
-    /// Whether the plant is the config's nominal one (see [`EnvSlot::lane_inputs`]).
-    #[inline(always)]
-    pub(crate) fn has_nominal_plant(&self) -> bool {
-        self.nominal_plant
-    }
-
     /// Time since the episode started, s.
     pub fn time(&self, config: &EnvConfig) -> f64 {
-        // A multiple of the period, not a running sum, so that the time never drifts. Through
-        // i64, which x86-64 converts in one instruction (u64 takes a branchy sequence): the
-        // same value, as the count stays far below 2⁶³.
-        (self.periods as i64) as f64 * config.stepper.control_period
-    }
-
-    /// Starts a new episode and returns its first observation and info.
-    ///
-    /// The draws always happen in the same order and number (parameters, starting state,
-    /// kick), whatever the overrides fix, so that an override never shifts the random stream
-    /// of later episodes.
-    pub fn reset(&mut self, config: &EnvConfig, overrides: &ResetOverrides) -> (State, StepInfo) {
-        let mut params = config.params;
-        for range in &config.param_ranges {
-            let factor = uniform(&mut self.rng, range.low, range.high);
-            if let Ok(nominal) = params.get(&range.field) {
-                // The field name was checked when the config was validated.
-                let _ = params.set(&range.field, nominal * factor);
-            }
-        }
-        let mut state = [0.0; 4];
-        for (s, half_width) in state.iter_mut().zip(config.initial_state_range) {
-            *s = uniform(&mut self.rng, -half_width, half_width);
-        }
-        let drawn_kick = self.draw_kick(config);
-        *self.plant = Plant::new(&overrides.params.unwrap_or(params));
-        self.plant_version = self.plant_version.wrapping_add(1);
-        self.nominal_plant = overrides.params.is_none() && config.param_ranges.is_empty();
-        self.state = overrides.initial_state.unwrap_or(state);
-        self.impulse = overrides.impulse.unwrap_or(drawn_kick);
-        self.steps = 0;
-        self.periods = 0;
-        self.done = false;
-        self.pending = PendingStep::default();
-        self.last_observation = self.measure(config, self.state);
-        self.last(config)
-    }
-
-    fn draw_kick(&mut self, config: &EnvConfig) -> Option<Impulse> {
-        let kick = config.kick?;
-        let happens = uniform(&mut self.rng, 0.0, 1.0) < kick.probability;
-        let magnitude = uniform(&mut self.rng, kick.magnitude.0, kick.magnitude.1);
-        let negative = kick.random_sign && uniform(&mut self.rng, 0.0, 1.0) < 0.5;
-        let start = uniform(&mut self.rng, kick.start.0, kick.start.1);
-        happens.then_some(Impulse {
-            force: if negative { -magnitude } else { magnitude },
-            start,
-            duration: kick.duration,
-        })
-    }
-
-    /// Starts a step of a batch under `mode`: an env that ended under next-step autoreset is
-    /// reset instead, and that reset's transition (reward 0) is returned; otherwise `None`,
-    /// and the step runs through [`EnvSlot::advance_period`] and [`EnvSlot::finish_step`].
-    #[inline(always)]
-    pub(crate) fn begin_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> Option<EnvStep> {
-        self.has_final = false;
-        self.pending = PendingStep::default();
-        if mode == AutoresetMode::NextStep && self.done {
-            let (observation, info) = self.reset(config, &ResetOverrides::default());
-            return Some(EnvStep { observation, info, ..EnvStep::default() });
-        }
-        None
-    }
-
-    /// Whether the coming control period is kick-free, so that a batch may integrate it for
-    /// several envs at once through the lane kernel (see [`EnvSlot::lane_inputs`]).
-    #[inline(always)]
-    pub(crate) fn period_is_kick_free(&self, config: &EnvConfig) -> bool {
-        self.impulse.is_none() || config.stepper.active_kick(self.time(config), self.impulse.as_ref()).is_none()
-    }
-
-    /// The state and applied current of the next control period under `command`; the plant
-    /// is [`EnvSlot::plant`], or the config's nominal one where [`EnvSlot::has_nominal_plant`].
-    #[inline(always)]
-    pub(crate) fn lane_inputs(&self, config: &EnvConfig, command: f64) -> (&State, f64) {
-        (&self.state, saturate(command, config.max_current))
-    }
-
-    /// The plant and its version (bumped whenever the plant changes, so that a batch can
-    /// cache its constants).
-    #[inline(always)]
-    pub(crate) fn plant(&self) -> (&Plant, u64) {
-        (&self.plant, self.plant_version)
-    }
-
-    /// Integrates one control period here (kick windows included) under `command`; returns
-    /// whether the step goes on (see [`EnvSlot::end_period`]).
-    #[inline(always)]
-    pub(crate) fn advance_period(&mut self, config: &EnvConfig, command: f64) -> bool {
-        let t0 = self.time(config);
-        let transition = control_step(
-            &self.plant,
-            &config.stepper,
-            config.max_current,
-            &self.state,
-            command,
-            t0,
-            self.impulse.as_ref(),
-        );
-        self.end_period(config, transition)
+        period_time(self.periods, config)
     }
 
     /// The bookkeeping of one control period once the plant has moved (here, or lane by lane
@@ -357,59 +199,175 @@ impl EnvSlot {
         pending.diverged = diverged;
         !terminated
     }
+}
 
-    /// Ends a step whose control periods have run: counts the decision, checks truncation,
-    /// measures the state once and, under same-step autoreset, resets an env whose episode
-    /// ended (keeping the ending transition in [`EnvSlot::final_transition`]).
-    #[inline(always)]
-    pub(crate) fn finish_step(&mut self, config: &EnvConfig, mode: AutoresetMode) -> EnvStep {
-        self.finish_step_measured(config, mode, noisy(config))
+/// The time after `periods` control periods, s: a multiple of the period, not a running sum,
+/// so that the time never drifts. Through i64, which x86-64 converts in one instruction (u64
+/// takes a branchy sequence): the same value, as the count stays far below 2⁶³.
+#[inline(always)]
+pub(crate) fn period_time(periods: u64, config: &EnvConfig) -> f64 {
+    (periods as i64) as f64 * config.stepper.control_period
+}
+
+/// What one env keeps besides its [`Episode`]: the random generator, the plant, the kick,
+/// the last noisy observation and the ending transition of same-step autoreset.
+///
+/// A batch holds a vector of these beside its episode lanes; a step reads one only where
+/// an env needs more than the lanes (a reset, a kicked period, a noisy measurement, a plant
+/// that changed).
+#[derive(Debug, Clone)]
+pub struct EnvSlot {
+    rng: Xoshiro256PlusPlus,
+    /// The true plant of the current episode.
+    plant: Box<Plant>,
+    /// Bumped whenever `plant` changes, so that a batch can cache the plant's constants.
+    plant_version: u64,
+    impulse: Option<Impulse>,
+    /// The last observation handed out, kept only under measurement noise (without it the
+    /// observation is recomputed from the state: see [`EnvSlot::observation`]).
+    last_observation: State,
+    /// The ending transition, valid where the episode's `has_final` is set.
+    final_transition: (State, StepInfo),
+}
+
+impl EnvSlot {
+    /// A fresh env whose generator is seeded with `seed`, with [`Episode::default`] as its
+    /// episode; call [`EnvSlot::reset`] before use.
+    pub fn new(seed: u64) -> Self {
+        EnvSlot {
+            plant_version: 0,
+            impulse: None,
+            last_observation: [0.0; 4],
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            plant: Box::new(Plant::new(&KrangParams::default())),
+            final_transition: ([0.0; 4], StepInfo::default()),
+        }
     }
 
-    /// [`EnvSlot::finish_step`] with `noisy(config)` worked out by the caller, once for a
-    /// whole batch instead of once per env.
-    #[inline(always)]
-    pub(crate) fn finish_step_measured(&mut self, config: &EnvConfig, mode: AutoresetMode, noisy: bool) -> EnvStep {
-        // Field by field: a copy of the whole struct reads it in 16-byte loads across the
-        // 8-byte stores `end_period` just made, which the CPU cannot forward (a stall that
-        // cost a tenth of a batch step's bookkeeping).
-        let pending = &self.pending;
-        let (reward, current, force) = (pending.reward, pending.current, pending.force);
-        let (terminated, diverged) = (pending.terminated, pending.diverged);
-        let state = self.state;
-        self.steps += 1;
-        let truncated = config.max_episode_steps.is_some_and(|limit| self.steps >= limit);
-        self.done = terminated || truncated;
-        let info = StepInfo { state, current, force, time: self.time(config), diverged };
-        let observation = if noisy { self.measure(config, state) } else { biased(config, state) };
-        if noisy {
-            self.last_observation = observation;
-        }
-        let mut result = EnvStep { observation, reward, terminated, truncated, info };
-        if mode == AutoresetMode::SameStep && self.done {
-            self.has_final = true;
-            self.final_transition = (observation, info);
-            let (observation, info) = self.reset(config, &ResetOverrides::default());
-            result.observation = observation;
-            result.info = info;
-        }
-        result
+    /// Reseeds the generator; the next reset draws from the new stream.
+    pub fn seed(&mut self, seed: u64) {
+        self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     }
 
-    /// One step of this env alone under `mode`: the commanded current (A, saturated here) held
-    /// for `action_repeat` control periods, stopping at the first that terminates. An env
-    /// that ended is reset on the next step (next-step), on the same step (same-step, keeping
-    /// the ending transition) or never.
-    pub fn step_autoreset(&mut self, config: &EnvConfig, mode: AutoresetMode, command: f64) -> EnvStep {
-        if let Some(reset) = self.begin_step(config, mode) {
-            return reset;
+    /// The true parameters of the current episode.
+    pub fn params(&self) -> &KrangParams {
+        self.plant.params()
+    }
+
+    /// The current episode's kick, if any.
+    pub fn impulse(&self) -> Option<&Impulse> {
+        self.impulse.as_ref()
+    }
+
+    /// The last observation this env handed out, in `episode`.
+    pub fn observation(&self, config: &EnvConfig, episode: &Episode) -> State {
+        if noisy(config) {
+            self.last_observation
+        } else {
+            biased(config, episode.state)
         }
-        for _ in 0..config.action_repeat {
-            if !self.advance_period(config, command) {
-                break;
+    }
+
+    /// The last observation and info this env handed out, in `episode`.
+    pub fn last(&self, config: &EnvConfig, episode: &Episode) -> (State, StepInfo) {
+        let PendingStep { current, force, diverged, .. } = episode.pending;
+        let info = StepInfo { state: episode.state, current, force, time: episode.time(config), diverged };
+        (self.observation(config, episode), info)
+    }
+
+    /// Under same-step autoreset: the ending observation and info, if the last step of
+    /// `episode` ended one.
+    pub fn final_transition(&self, episode: &Episode) -> Option<&(State, StepInfo)> {
+        episode.has_final.then_some(&self.final_transition)
+    }
+
+    /// Starts a new episode in `episode` and returns its first observation and info.
+    ///
+    /// The draws always happen in the same order and number (parameters, starting state,
+    /// kick), whatever the overrides fix, so that an override never shifts the random stream
+    /// of later episodes.
+    pub fn reset(
+        &mut self,
+        config: &EnvConfig,
+        episode: &mut Episode,
+        overrides: &ResetOverrides,
+    ) -> (State, StepInfo) {
+        let mut params = config.params;
+        for range in &config.param_ranges {
+            let factor = uniform(&mut self.rng, range.low, range.high);
+            if let Ok(nominal) = params.get(&range.field) {
+                // The field name was checked when the config was validated.
+                let _ = params.set(&range.field, nominal * factor);
             }
         }
-        self.finish_step(config, mode)
+        let mut state = [0.0; 4];
+        for (s, half_width) in state.iter_mut().zip(config.initial_state_range) {
+            *s = uniform(&mut self.rng, -half_width, half_width);
+        }
+        let drawn_kick = self.draw_kick(config);
+        *self.plant = Plant::new(&overrides.params.unwrap_or(params));
+        self.plant_version = self.plant_version.wrapping_add(1);
+        self.impulse = overrides.impulse.unwrap_or(drawn_kick);
+        *episode = Episode {
+            state: overrides.initial_state.unwrap_or(state),
+            periods: 0,
+            steps: 0,
+            pending: PendingStep::default(),
+            done: false,
+            has_final: episode.has_final,
+            nominal_plant: overrides.params.is_none() && config.param_ranges.is_empty(),
+        };
+        self.last_observation = self.measure(config, episode.state);
+        self.last(config, episode)
+    }
+
+    fn draw_kick(&mut self, config: &EnvConfig) -> Option<Impulse> {
+        let kick = config.kick?;
+        let happens = uniform(&mut self.rng, 0.0, 1.0) < kick.probability;
+        let magnitude = uniform(&mut self.rng, kick.magnitude.0, kick.magnitude.1);
+        let negative = kick.random_sign && uniform(&mut self.rng, 0.0, 1.0) < 0.5;
+        let start = uniform(&mut self.rng, kick.start.0, kick.start.1);
+        happens.then_some(Impulse {
+            force: if negative { -magnitude } else { magnitude },
+            start,
+            duration: kick.duration,
+        })
+    }
+
+    /// The plant and its version (bumped whenever the plant changes, so that a batch can
+    /// cache its constants).
+    #[inline(always)]
+    pub(crate) fn plant(&self) -> (&Plant, u64) {
+        (&self.plant, self.plant_version)
+    }
+
+    /// Integrates one control period of `episode` here (kick windows included) under
+    /// `command`; returns whether the step goes on (see [`Episode::end_period`]).
+    pub(crate) fn advance_period(&self, config: &EnvConfig, episode: &mut Episode, command: f64) -> bool {
+        let transition = control_step(
+            &self.plant,
+            &config.stepper,
+            config.max_current,
+            &episode.state,
+            command,
+            episode.time(config),
+            self.impulse.as_ref(),
+        );
+        episode.end_period(config, transition)
+    }
+
+    /// Same-step autoreset of an env whose step just ended its episode with `ending` (the
+    /// observation and info it would have returned): keeps `ending` for
+    /// [`EnvSlot::final_transition`], resets, and returns the new episode's observation and info.
+    pub(crate) fn end_episode(
+        &mut self,
+        config: &EnvConfig,
+        episode: &mut Episode,
+        ending: (State, StepInfo),
+    ) -> (State, StepInfo) {
+        self.final_transition = ending;
+        episode.has_final = true;
+        self.reset(config, episode, &ResetOverrides::default())
     }
 
     /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in
@@ -424,6 +382,13 @@ impl EnvSlot {
             }
         }
         biased(config, measured)
+    }
+
+    /// Under measurement noise, records `observation` as the last one handed out (a batch that
+    /// measured it itself).
+    #[inline(always)]
+    pub(crate) fn set_last_observation(&mut self, observation: State) {
+        self.last_observation = observation;
     }
 }
 
@@ -448,41 +413,48 @@ fn uniform(rng: &mut Xoshiro256PlusPlus, low: f64, high: f64) -> f64 {
 }
 
 impl EnvSlot {
-    /// Everything this env carries from one step to the next (see [`super::snapshot`]).
-    pub fn snapshot(&self, config: &EnvConfig) -> SlotSnapshot {
+    /// Everything this env carries from one step to the next, with its `episode` (see
+    /// [`super::snapshot`]).
+    pub fn snapshot(&self, config: &EnvConfig, episode: &Episode) -> SlotSnapshot {
         SlotSnapshot {
             rng: self.rng.state(),
             params: *self.plant.params(),
-            state: self.state,
+            state: episode.state,
             impulse: self.impulse,
-            steps: self.steps,
-            periods: self.periods,
-            done: self.done,
-            last: self.last(config),
-            final_transition: self.final_transition().copied(),
+            steps: episode.steps,
+            periods: episode.periods,
+            done: episode.done,
+            last: self.last(config, episode),
+            final_transition: self.final_transition(episode).copied(),
         }
     }
 
-    /// Puts this env where `snapshot` was taken under `config`: it then continues
-    /// bit-identically.
-    pub fn restore(&mut self, config: &EnvConfig, snapshot: &SlotSnapshot) {
+    /// Puts this env and its `episode` where `snapshot` was taken under `config`: they then
+    /// continue bit-identically.
+    pub fn restore(&mut self, config: &EnvConfig, episode: &mut Episode, snapshot: &SlotSnapshot) {
         self.rng = Xoshiro256PlusPlus::from_seed(snapshot.rng);
         *self.plant = Plant::new(&snapshot.params);
-        self.nominal_plant = snapshot.params == config.params;
         // A new version, so that a batch recomputes its cached constants of this plant.
         self.plant_version = self.plant_version.wrapping_add(1);
-        self.state = snapshot.state;
         self.impulse = snapshot.impulse;
-        self.steps = snapshot.steps;
-        self.periods = snapshot.periods;
         // What `last` reads back: the last period's current, force and divergence (the
         // reward and termination of a step are summed afresh by the next one).
         let (observation, info) = snapshot.last;
-        self.pending =
-            PendingStep { current: info.current, force: info.force, diverged: info.diverged, ..Default::default() };
         self.last_observation = observation;
-        self.done = snapshot.done;
-        self.has_final = snapshot.final_transition.is_some();
         self.final_transition = snapshot.final_transition.unwrap_or(([0.0; 4], StepInfo::default()));
+        *episode = Episode {
+            state: snapshot.state,
+            periods: snapshot.periods,
+            steps: snapshot.steps,
+            pending: PendingStep {
+                current: info.current,
+                force: info.force,
+                diverged: info.diverged,
+                ..Default::default()
+            },
+            done: snapshot.done,
+            has_final: snapshot.final_transition.is_some(),
+            nominal_plant: snapshot.params == config.params,
+        };
     }
 }

@@ -28,7 +28,8 @@ const CHECKSUM_LEN: usize = 8;
 /// the counts can be incremented without overflow and the time is exact.
 const MAX_PERIODS: u64 = 1 << 53;
 
-/// Everything an [`EnvSlot`](super::slot::EnvSlot) carries from one step to the next.
+/// Everything an env (its [`EnvSlot`](super::slot::EnvSlot) and its
+/// [`Episode`](super::slot::Episode)) carries from one step to the next.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SlotSnapshot {
     /// The state of the env's xoshiro256++ generator, as `Xoshiro256PlusPlus::state` gives it.
@@ -212,8 +213,8 @@ pub fn encode(batch: &Batch) -> Vec<u8> {
     w.0.extend_from_slice(MAGIC);
     w.0.extend_from_slice(&SNAPSHOT_VERSION.to_le_bytes());
     w.u64(batch.num_envs() as u64);
-    for slot in batch.slots() {
-        slot.snapshot(batch.config()).write(&mut w);
+    for env in batch.envs() {
+        env.snapshot(batch.config()).write(&mut w);
     }
     let sum = checksum(&w.0);
     w.u64(sum);

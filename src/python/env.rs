@@ -13,7 +13,7 @@ use super::args::{count, type_name, Arg, Strict};
 use super::arrays::{flat, rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::PyKrangParams;
 use crate::dynamics::State;
-use crate::env::batch::{check_reset, AutoresetMode, Batch, StepArrays, StepOutputs};
+use crate::env::batch::{check_reset, AutoresetMode, Batch, EnvView, StepArrays, StepOutputs};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
     UNSATURATED_ACTION_LIMIT,
@@ -762,22 +762,22 @@ impl PyBatch {
 
     /// True state of env `index`.
     fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        Ok(vector_out(py, self.slot(index)?.state().to_vec()))
+        Ok(vector_out(py, self.env(index)?.state().to_vec()))
     }
 
     /// True parameters of env `index`'s current episode.
     fn params(&self, index: usize) -> PyResult<PyKrangParams> {
-        Ok(PyKrangParams { inner: *self.slot(index)?.params() })
+        Ok(PyKrangParams { inner: *self.env(index)?.params() })
     }
 
     /// Env `index`'s kick `(force, start, duration)`, or None.
     fn impulse(&self, index: usize) -> PyResult<Option<(f64, f64, f64)>> {
-        Ok(self.slot(index)?.impulse().map(|k| (k.force, k.start, k.duration)))
+        Ok(self.env(index)?.impulse().map(|k| (k.force, k.start, k.duration)))
     }
 
     /// Last info of env `index` as a dict.
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        info_dict(py, &self.slot(index)?.last(self.inner.config()).1)
+        info_dict(py, &self.env(index)?.last(self.inner.config()).1)
     }
 
     /// A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
@@ -848,15 +848,15 @@ impl PyBatch {
 
     /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.
     fn final_transitions<'py>(&self, py: Python<'py>) -> PyResult<FinalArrays<'py>> {
-        let finals: Vec<Option<&(State, StepInfo)>> = self.inner.slots().iter().map(|s| s.final_transition()).collect();
+        let finals: Vec<Option<(State, StepInfo)>> = self.inner.envs().map(|env| env.final_transition()).collect();
         let mask = bool_out(py, finals.iter().map(Option::is_some).collect());
-        let observations = observation_f32(finals.iter().map(|f| f.map_or([0.0; 4], |(o, _)| *o)));
-        let infos: Vec<StepInfo> = finals.iter().map(|f| f.map_or_else(StepInfo::default, |(_, i)| *i)).collect();
+        let observations = observation_f32(finals.iter().map(|f| f.map_or([0.0; 4], |(o, _)| o)));
+        let infos: Vec<StepInfo> = finals.iter().map(|f| f.map_or_else(StepInfo::default, |(_, i)| i)).collect();
         Ok((mask, rows4_out(py, observations)?, info_arrays(py, &infos)?))
     }
 
-    fn slot(&self, index: usize) -> PyResult<&crate::env::slot::EnvSlot> {
-        self.inner.slot(index).ok_or_else(|| {
+    fn env(&self, index: usize) -> PyResult<EnvView<'_>> {
+        self.inner.env(index).ok_or_else(|| {
             PyIndexError::new_err(format!("env index must be in 0..{}, got {index}", self.inner.num_envs()))
         })
     }
