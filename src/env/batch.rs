@@ -240,8 +240,12 @@ impl Batch {
     /// Checks commanded currents as [`Batch::step`] does: one per env, all finite.
     pub fn check_commands(&self, commands: &[f64]) -> Result<()> {
         self.check_len("actions", commands.len())?;
-        if let Some((i, bad)) = commands.iter().enumerate().find(|(_, c)| !c.is_finite()) {
-            return Err(KrangError::invalid("actions", format!("must be finite currents in A; env {i} got {bad}")));
+        // One pass without an early exit (so that it vectorises), then the search for the
+        // culprit only where there is one.
+        if !commands.iter().fold(true, |finite, c| finite & c.is_finite()) {
+            if let Some((i, bad)) = commands.iter().enumerate().find(|(_, c)| !c.is_finite()) {
+                return Err(KrangError::invalid("actions", format!("must be finite currents in A; env {i} got {bad}")));
+            }
         }
         Ok(())
     }
@@ -670,14 +674,15 @@ impl Task<'_> {
         stepping: &[bool; LANES],
     ) -> usize {
         let config = self.config;
-        // No limit is one that no count reaches: the counts stay below 2⁵³.
-        let limit = config.max_episode_steps.unwrap_or(u64::MAX);
+        // No limit is one that no count reaches; compared as i64 (a vector instruction, where
+        // u64 has none), which keeps every order as the counts stay below 2⁵³.
+        let limit = config.max_episode_steps.map_or(i64::MAX, |m| m.min(i64::MAX as u64) as i64);
         let mut truncated = [false; LANES];
         let mut time = [0.0; LANES];
         let all_stepping = all(stepping);
         for l in 0..LANES {
             lanes.steps[l] += u64::from(stepping[l]);
-            truncated[l] = stepping[l] & (lanes.steps[l] >= limit);
+            truncated[l] = stepping[l] & (lanes.steps[l] as i64 >= limit);
             time[l] = period_time(lanes.periods[l], config);
         }
         if all_stepping {

@@ -147,22 +147,26 @@ impl EpisodeLanes {
         ready: &[bool; LANES],
         running: &mut [bool; LANES],
     ) {
-        let end = period_end_lanes(config, &self.state, reached);
-        let rewards = config.reward.reward_lanes(&end.state, currents);
-        if all(ready) && !end.any_diverged {
-            // The common case, whole arrays at a time: no lane to skip, no reward to drop.
-            self.state = end.state;
+        let diverged = diverged_lanes(reached);
+        if all(ready) && !any(&diverged) {
+            // The common case, whole arrays at a time: every lane keeps the state it reached,
+            // none is skipped, no reward is dropped.
+            self.state = *reached;
+            let terminated = terminated_lanes(config, &self.state, &diverged);
+            let rewards = config.reward.reward_lanes(&self.state, currents);
             for l in 0..LANES {
                 self.periods[l] += 1;
                 self.reward[l] += rewards[l];
-                running[l] = !end.terminated[l];
+                running[l] = !terminated[l];
             }
             self.current = *currents;
             self.force = [0.0; LANES];
-            self.terminated = end.terminated;
-            self.diverged = [false; LANES];
+            self.terminated = terminated;
+            self.diverged = diverged;
             return;
         }
+        let end = period_end_lanes(config, &self.state, reached);
+        let rewards = config.reward.reward_lanes(&end.state, currents);
         for l in 0..LANES {
             if ready[l] {
                 for j in 0..4 {
@@ -197,8 +201,6 @@ pub(crate) struct PeriodEndLanes<const L: usize> {
     pub state: LaneState<L>,
     pub terminated: [bool; L],
     pub diverged: [bool; L],
-    /// Some lane diverged (its `state` is then the one before).
-    pub any_diverged: bool,
 }
 
 /// [`period_end`](super::slot::period_end) for `L` envs at once: lane `l` ends exactly as
@@ -209,6 +211,24 @@ pub(crate) fn period_end_lanes<const L: usize>(
     previous: &LaneState<L>,
     reached: &LaneState<L>,
 ) -> PeriodEndLanes<L> {
+    let diverged = diverged_lanes(reached);
+    let mut state = *reached;
+    if diverged.iter().fold(false, |acc, &d| acc | d) {
+        for (kept, before) in state.iter_mut().zip(previous) {
+            for l in 0..L {
+                if diverged[l] {
+                    kept[l] = before[l];
+                }
+            }
+        }
+    }
+    let terminated = terminated_lanes(config, &state, &diverged);
+    PeriodEndLanes { state, terminated, diverged }
+}
+
+/// [`diverged`](super::slot::diverged) lane by lane.
+#[inline(always)]
+fn diverged_lanes<const L: usize>(reached: &LaneState<L>) -> [bool; L] {
     let mut diverged = [false; L];
     for (l, d) in diverged.iter_mut().enumerate() {
         // `&`, not `&&`: every lane checks every component, so that the loop has no branch;
@@ -218,24 +238,20 @@ pub(crate) fn period_end_lanes<const L: usize>(
             & (reached[2][l].abs() <= DIVERGENCE_BOUND)
             & (reached[3][l].abs() <= DIVERGENCE_BOUND));
     }
-    let any_diverged = diverged.iter().fold(false, |acc, &d| acc | d);
-    let mut state = *reached;
-    if any_diverged {
-        for (kept, before) in state.iter_mut().zip(previous) {
-            for l in 0..L {
-                if diverged[l] {
-                    kept[l] = before[l];
-                }
-            }
-        }
-    }
+    diverged
+}
+
+/// `period_end`'s termination lane by lane: diverged, past `phi_limit` or past `x_limit`,
+/// for the `state` kept.
+#[inline(always)]
+fn terminated_lanes<const L: usize>(config: &EnvConfig, state: &LaneState<L>, diverged: &[bool; L]) -> [bool; L] {
     // No limit is one that no kept state exceeds: a kept state is finite.
     let x_limit = config.x_limit.unwrap_or(f64::INFINITY);
     let mut terminated = [false; L];
     for l in 0..L {
         terminated[l] = diverged[l] | (state[0][l].abs() > config.phi_limit) | (state[2][l].abs() > x_limit);
     }
-    PeriodEndLanes { state, terminated, diverged, any_diverged }
+    terminated
 }
 
 #[cfg(test)]
@@ -316,5 +332,27 @@ mod tests {
         }
         assert_eq!(free, [true, false, false, true, true, false, true, true]);
         assert_eq!(running, [true, false, false, true, false, false, false, true]);
+
+        // A period where no lane diverges (the path without selects), one lane skipped, and
+        // then every lane ready.
+        for ready in [[true, true, true, false, true, true, true, true], [true; LANES]] {
+            let before: Vec<Episode> = (0..LANES).map(|l| lanes.get(l)).collect();
+            let mut next = lanes.state;
+            next[0] = [0.03, -0.2, 0.55, 0.0, 0.1, -0.01, 0.2, 0.0];
+            next[2] = [0.2, 0.0, 0.0, -1.2, 0.0, 0.0, 0.0, 0.5];
+            let mut running = [true; LANES];
+            lanes.end_period(&config, &next, &currents, &ready, &mut running);
+            for (l, mut episode) in before.into_iter().enumerate() {
+                let mut goes_on = true;
+                if ready[l] {
+                    let state = [next[0][l], next[1][l], next[2][l], next[3][l]];
+                    goes_on = episode.end_period(&config, Transition { state, current: currents[l], force: 0.0 });
+                }
+                let got = lanes.get(l);
+                assert_eq!(running[l], goes_on, "lane {l}");
+                assert_eq!(got.pending.reward.to_bits(), episode.pending.reward.to_bits(), "lane {l}");
+                assert_eq!(got, episode, "lane {l}");
+            }
+        }
     }
 }
