@@ -15,6 +15,7 @@ use crate::alloc::{checked_product, try_filled};
 use crate::dynamics::Plant;
 use crate::dynamics::{check_state, State};
 use crate::env::config::{check_env_count, EnvConfig};
+use crate::env::lanes::period_end_lanes;
 use crate::env::slot::{self, period_end, EnvSlot, Episode, ResetOverrides};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
@@ -25,8 +26,8 @@ use crate::kernel::dispatch::{advance_lanes, LANES};
 use crate::kernel::lanes::{LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
-use crate::saturation::saturate;
-use crate::simulate::{dot, MAX_SIMULATION_STEPS};
+use crate::saturation::saturate_lanes;
+use crate::simulate::{dot_lanes, MAX_SIMULATION_STEPS};
 
 /// Noise covariances of the Kalman filter on `[φ, φ̇]` (section 4.9.1, eq. 28).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -377,12 +378,10 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 estimates
             });
             let estimates = filtered.as_ref().unwrap_or(&chunk.observed);
-            // `u = −K ŝ`, lane by lane; a fallen env gets no current.
-            let mut currents = [0.0; LANES];
-            for (l, current) in currents.iter_mut().enumerate() {
-                let command = -dot(&column(&chunk.gains, l), &column(estimates, l));
-                *current = saturate(if chunk.fell[l] { 0.0 } else { command }, config.max_current);
-            }
+            // `u = −K ŝ` (the operations of `dot`), lane by lane; a fallen env gets no current.
+            let feedback = dot_lanes(&chunk.gains, estimates);
+            let commands: [f64; LANES] = std::array::from_fn(|l| if chunk.fell[l] { 0.0 } else { -feedback[l] });
+            let currents = saturate_lanes(&commands, config.max_current);
             // The inputs are recorded now, before the period overwrites the measurements.
             if record_inputs {
                 let r = input_record;
@@ -422,26 +421,10 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                     set_column(&mut reached, l, &step.state);
                 }
             }
-            for (l, slot) in slots[base..base + len].iter_mut().enumerate() {
-                let end = period_end(config, &column(&chunk.states, l), &column(&reached, l));
-                set_column(&mut chunk.states, l, &end.state);
-                if chunk.fell[l] {
-                    continue;
-                }
-                let measured = if noisy { slot.measure(config, end.state) } else { slot::biased(config, end.state) };
-                set_column(&mut chunk.observed, l, &measured);
-                set_column(&mut chunk.held, l, &end.state);
-                // A diverged period is not kept (the env holds its last state), and costs
-                // nothing, as it pays no reward: the cost stays finite.
-                if !end.diverged {
-                    let applied = currents[l];
-                    chunk.cost[l] += dt
-                        * (quadratic_state_cost(config, &end.state) + config.reward.current_weight * applied * applied);
-                }
-                if end.terminated {
-                    chunk.fell[l] = true;
-                    chunk.fall_step[l] = k as i64 + 1;
-                }
+            if noisy || chunk.fell.iter().any(|&f| f) {
+                chunk.end_period(config, &mut slots[base..base + len], &reached, &currents, noisy, k);
+            } else {
+                chunk.end_period_lanes(config, &reached, &currents, k);
             }
             if record_state {
                 let r = state_record;
@@ -459,6 +442,79 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     Ok(())
 }
 
+impl Chunk {
+    /// The end of period `k` for the chunk's envs (`slots`), which reached `reached` under
+    /// `currents`, env by env: the period rule ([`period_end`]), the measurement (with the
+    /// env's own generator under noise), the cost and the fall.
+    fn end_period(
+        &mut self,
+        config: &EnvConfig,
+        slots: &mut [EnvSlot],
+        reached: &LaneState<LANES>,
+        currents: &[f64; LANES],
+        noisy: bool,
+        k: usize,
+    ) {
+        let dt = config.stepper.control_period;
+        for (l, slot) in slots.iter_mut().enumerate() {
+            let end = period_end(config, &column(&self.states, l), &column(reached, l));
+            set_column(&mut self.states, l, &end.state);
+            if self.fell[l] {
+                continue;
+            }
+            let measured = if noisy { slot.measure(config, end.state) } else { slot::biased(config, end.state) };
+            set_column(&mut self.observed, l, &measured);
+            set_column(&mut self.held, l, &end.state);
+            // A diverged period is not kept (the env holds its last state), and costs
+            // nothing, as it pays no reward: the cost stays finite.
+            if !end.diverged {
+                let applied = currents[l];
+                self.cost[l] +=
+                    dt * (quadratic_state_cost(config, &end.state) + config.reward.current_weight * applied * applied);
+            }
+            if end.terminated {
+                self.fell[l] = true;
+                self.fall_step[l] = k as i64 + 1;
+            }
+        }
+    }
+
+    /// [`Chunk::end_period`] where no env of the chunk has fallen and the measurement has no
+    /// noise: the same values for all lanes at once (the lanes past `len` rest at zero, never
+    /// falling).
+    fn end_period_lanes(&mut self, config: &EnvConfig, reached: &LaneState<LANES>, currents: &[f64; LANES], k: usize) {
+        let dt = config.stepper.control_period;
+        let end = period_end_lanes(config, &self.states, reached);
+        self.states = end.state;
+        self.held = end.state;
+        self.observed = end.state;
+        // `biased`, lane by lane.
+        for value in self.observed[0].iter_mut() {
+            *value += config.phi_bias;
+        }
+        let (w, s) = (&config.reward.state_weights, &end.state);
+        for l in 0..LANES {
+            let state_cost = w[0] * s[0][l] * s[0][l]
+                + w[1] * s[1][l] * s[1][l]
+                + w[2] * s[2][l] * s[2][l]
+                + w[3] * s[3][l] * s[3][l];
+            let applied = currents[l];
+            let cost = dt * (state_cost + config.reward.current_weight * applied * applied);
+            // As env by env: a diverged period costs nothing (`+ 0.0` leaves a cost ≥ 0 as is).
+            self.cost[l] += if end.diverged[l] { 0.0 } else { cost };
+            self.fell[l] = end.terminated[l];
+        }
+        for l in 0..LANES {
+            if end.terminated[l] {
+                self.fall_step[l] = k as i64 + 1;
+            }
+        }
+    }
+}
+
+/// `Σ_j w_j s_j²` with the reward's state weights, in index order (as
+/// [`Chunk::end_period_lanes`] sums it lane by lane).
 fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
-    (0..4).map(|j| config.reward.state_weights[j] * s[j] * s[j]).sum()
+    let w = &config.reward.state_weights;
+    w[0] * s[0] * s[0] + w[1] * s[1] * s[1] + w[2] * s[2] * s[2] + w[3] * s[3] * s[3]
 }

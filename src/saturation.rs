@@ -14,6 +14,15 @@ pub fn saturate(current: f64, max_current: Option<f64>) -> f64 {
     }
 }
 
+/// [`saturate`] for `L` commands at once.
+#[inline(always)]
+pub fn saturate_lanes<const L: usize>(commands: &[f64; L], max_current: Option<f64>) -> [f64; L] {
+    match max_current {
+        Some(limit) => commands.map(|c| c.clamp(-limit, limit)),
+        None => *commands,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

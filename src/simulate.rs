@@ -8,6 +8,7 @@ use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Stepper};
+use crate::kernel::lanes::LaneState;
 use crate::params::KrangParams;
 
 /// Longest simulation accepted, in control periods: beyond this the arrays would not fit in
@@ -132,6 +133,14 @@ pub fn simulate_interruptible(
 /// `K · s`.
 pub fn dot(gains: &[f64; 4], state: &State) -> f64 {
     gains[0] * state[0] + gains[1] * state[1] + gains[2] * state[2] + gains[3] * state[3]
+}
+
+/// [`dot`] for `L` gains and states at once (component-major, as the lane kernel holds
+/// states): lane `l` gets exactly `dot` of its gains and state.
+#[inline(always)]
+pub fn dot_lanes<const L: usize>(gains: &LaneState<L>, states: &LaneState<L>) -> [f64; L] {
+    let (g, s) = (gains, states);
+    std::array::from_fn(|l| g[0][l] * s[0][l] + g[1][l] * s[1][l] + g[2][l] * s[2][l] + g[3][l] * s[3][l])
 }
 
 #[cfg(test)]

@@ -19,7 +19,7 @@ use crate::kernel::dispatch::{advance_lanes, LANES};
 use crate::kernel::lanes::{LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
-use crate::saturation::saturate;
+use crate::saturation::{saturate, saturate_lanes};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -747,15 +747,6 @@ impl Task<'_> {
             }
         }
         finals
-    }
-}
-
-/// [`saturate`] lane by lane.
-#[inline(always)]
-fn saturate_lanes(commands: &[f64; LANES], max_current: Option<f64>) -> [f64; LANES] {
-    match max_current {
-        Some(limit) => commands.map(|c| c.clamp(-limit, limit)),
-        None => *commands,
     }
 }
 
