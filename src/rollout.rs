@@ -23,7 +23,7 @@ use crate::integrate::control_step;
 use crate::kalman::KalmanFilter;
 use crate::kalman_bank::track;
 use crate::kernel::dispatch::{advance_lanes, LANES};
-use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
 use crate::saturation::saturate_lanes;
@@ -261,20 +261,6 @@ struct Chunk {
     cost: [f64; LANES],
 }
 
-/// Lane `l` of `lanes` as a state.
-#[inline(always)]
-fn column(lanes: &LaneState<LANES>, l: usize) -> State {
-    [lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]]
-}
-
-/// Puts `state` into lane `l` of `lanes`.
-#[inline(always)]
-fn set_column(lanes: &mut LaneState<LANES>, l: usize, state: &State) {
-    for (lane, v) in lanes.iter_mut().zip(state) {
-        lane[l] = *v;
-    }
-}
-
 /// Rolls out envs `first..first + out.len()` together.
 ///
 /// Each env is an [`EnvSlot`] reset exactly as an env resets it, and then stepped as
@@ -488,10 +474,7 @@ impl Chunk {
         self.states = end.state;
         self.held = end.state;
         self.observed = end.state;
-        // `biased`, lane by lane.
-        for value in self.observed[0].iter_mut() {
-            *value += config.phi_bias;
-        }
+        slot::biased_lanes(config, &mut self.observed);
         let (w, s) = (&config.reward.state_weights, &end.state);
         for l in 0..LANES {
             let state_cost = w[0] * s[0][l] * s[0][l]

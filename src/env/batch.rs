@@ -9,14 +9,14 @@ use super::config::{check_env_count, EnvConfig};
 use super::gymnasium_seed;
 use super::lanes::{all, any, EpisodeLanes};
 pub use super::slot::AutoresetMode;
-use super::slot::{period_time, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
+use super::slot::{biased_lanes, period_time, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
 use super::snapshot::SlotSnapshot;
 use crate::alloc::{try_filled, try_with_capacity};
 use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::kernel::dispatch::{advance_lanes, LANES};
-use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
 use crate::saturation::{saturate, saturate_lanes};
@@ -690,6 +690,7 @@ impl Task<'_> {
                 *done = terminated | truncated;
             }
         } else {
+            // A lane that did not step (reset, or past the chunk's end) keeps its flag.
             for l in 0..LANES {
                 if stepping[l] {
                     lanes.done[l] = lanes.terminated[l] | truncated[l];
@@ -706,10 +707,7 @@ impl Task<'_> {
                 }
             }
         } else {
-            // `biased`, lane by lane.
-            for value in observation[0].iter_mut() {
-                *value += config.phi_bias;
-            }
+            biased_lanes(config, &mut observation);
         }
         let info = |lanes: &EpisodeLanes, l: usize| StepInfo {
             state: column(&lanes.state, l),
@@ -747,19 +745,6 @@ impl Task<'_> {
             }
         }
         finals
-    }
-}
-
-/// Lane `l`'s state of `lanes`.
-#[inline(always)]
-fn column(lanes: &LaneState<LANES>, l: usize) -> State {
-    [lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]]
-}
-
-#[inline(always)]
-fn set_column(lanes: &mut LaneState<LANES>, l: usize, state: &State) {
-    for j in 0..4 {
-        lanes[j][l] = state[j];
     }
 }
 

@@ -12,7 +12,7 @@ use super::config::EnvConfig;
 use super::slot::{period_time, EnvSlot, Episode, PendingStep, DIVERGENCE_BOUND};
 use crate::impulse::Impulse;
 use crate::kernel::dispatch::LANES;
-use crate::kernel::lanes::LaneState;
+use crate::kernel::lanes::{column, set_column, LaneState};
 
 /// The [`Episode`]s of up to [`LANES`] envs, one array per field. Lanes past a batch's end
 /// hold an env at rest that never steps.
@@ -67,7 +67,7 @@ impl EpisodeLanes {
     #[inline(always)]
     pub fn get(&self, l: usize) -> Episode {
         Episode {
-            state: [self.state[0][l], self.state[1][l], self.state[2][l], self.state[3][l]],
+            state: column(&self.state, l),
             periods: self.periods[l],
             steps: self.steps[l],
             pending: PendingStep {
@@ -86,9 +86,7 @@ impl EpisodeLanes {
     /// Puts `episode` in lane `l`, with its env's kick `impulse`.
     #[inline(always)]
     pub fn set(&mut self, l: usize, episode: &Episode, impulse: Option<&Impulse>) {
-        for j in 0..4 {
-            self.state[j][l] = episode.state[j];
-        }
+        set_column(&mut self.state, l, &episode.state);
         self.periods[l] = episode.periods;
         self.steps[l] = episode.steps;
         let p = &episode.pending;
@@ -184,15 +182,15 @@ impl EpisodeLanes {
     }
 }
 
-/// Whether every lane's flag is set.
+/// Whether every lane's flag is set (a fold without an early exit, so that it vectorises).
 #[inline(always)]
-pub(crate) fn all(flags: &[bool; LANES]) -> bool {
+pub(crate) fn all<const L: usize>(flags: &[bool; L]) -> bool {
     flags.iter().fold(true, |acc, &f| acc & f)
 }
 
-/// Whether some lane's flag is set.
+/// Whether some lane's flag is set (a fold without an early exit, so that it vectorises).
 #[inline(always)]
-pub(crate) fn any(flags: &[bool; LANES]) -> bool {
+pub(crate) fn any<const L: usize>(flags: &[bool; L]) -> bool {
     flags.iter().fold(false, |acc, &f| acc | f)
 }
 
@@ -213,7 +211,7 @@ pub(crate) fn period_end_lanes<const L: usize>(
 ) -> PeriodEndLanes<L> {
     let diverged = diverged_lanes(reached);
     let mut state = *reached;
-    if diverged.iter().fold(false, |acc, &d| acc | d) {
+    if any(&diverged) {
         for (kept, before) in state.iter_mut().zip(previous) {
             for l in 0..L {
                 if diverged[l] {
@@ -307,7 +305,7 @@ mod tests {
             let mut episode = Episode::default();
             let overrides = ResetOverrides { impulse: Some(impulse), ..ResetOverrides::default() };
             slot.reset(&config, &mut episode, &overrides);
-            episode.state = [previous[0][l], previous[1][l], previous[2][l], previous[3][l]];
+            episode.state = column(&previous, l);
             episode.periods = 1;
             lanes.set(l, &episode, slot.impulse());
             slots.push((slot, episode));
@@ -318,7 +316,7 @@ mod tests {
         for (l, (slot, episode)) in slots.iter_mut().enumerate() {
             let t0 = episode.time(&config);
             assert_eq!(free[l], config.stepper.active_kick(t0, slot.impulse()).is_none(), "lane {l}");
-            let state = [reached[0][l], reached[1][l], reached[2][l], reached[3][l]];
+            let state = column(&reached, l);
             let goes_on = episode.end_period(&config, Transition { state, current: currents[l], force: 0.0 });
             let got = lanes.get(l);
             assert_eq!(running[l], goes_on, "lane {l}");
@@ -327,7 +325,7 @@ mod tests {
             }
             assert_eq!(got.pending.reward.to_bits(), episode.pending.reward.to_bits(), "lane {l}");
             assert_eq!((got.periods, got.pending), (episode.periods, episode.pending), "lane {l}");
-            let end = period_end(&config, &[previous[0][l], previous[1][l], previous[2][l], previous[3][l]], &state);
+            let end = period_end(&config, &column(&previous, l), &state);
             assert_eq!(end.terminated, !goes_on);
         }
         assert_eq!(free, [true, false, false, true, true, false, true, true]);
@@ -345,7 +343,7 @@ mod tests {
             for (l, mut episode) in before.into_iter().enumerate() {
                 let mut goes_on = true;
                 if ready[l] {
-                    let state = [next[0][l], next[1][l], next[2][l], next[3][l]];
+                    let state = column(&next, l);
                     goes_on = episode.end_period(&config, Transition { state, current: currents[l], force: 0.0 });
                 }
                 let got = lanes.get(l);

@@ -12,6 +12,7 @@ use super::snapshot::SlotSnapshot;
 use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Transition};
+use crate::kernel::lanes::LaneState;
 use crate::params::KrangParams;
 
 /// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
@@ -403,6 +404,14 @@ pub(crate) fn noisy(config: &EnvConfig) -> bool {
 pub(crate) fn biased(config: &EnvConfig, mut state: State) -> State {
     state[0] += config.phi_bias;
     state
+}
+
+/// [`biased`] for the states of `L` envs at once, in place.
+#[inline(always)]
+pub(crate) fn biased_lanes<const L: usize>(config: &EnvConfig, states: &mut LaneState<L>) {
+    for phi in states[0].iter_mut() {
+        *phi += config.phi_bias;
+    }
 }
 
 /// A uniform draw on `[low, high]`; a degenerate range still consumes one draw so that the

@@ -2,7 +2,7 @@
 //! state component, so that a loop over the lanes loads each quantity as a vector register.
 //! [`derivative_lanes`] is [`Plant::derivative`] lane by lane, with the same operations.
 
-use crate::dynamics::{Coefficients, Plant};
+use crate::dynamics::{Coefficients, Plant, State};
 use crate::kernel::sincos::sin_cos_lanes;
 
 /// Declares [`PlantLanes`] with one `[f64; L]` per field of [`Coefficients`].
@@ -58,6 +58,20 @@ plant_lanes!(
 
 /// A state per lane, component-major: `s[j][l]` is component `j` of lane `l`.
 pub type LaneState<const L: usize> = [[f64; L]; 4];
+
+/// Lane `l` of `lanes` as a state.
+#[inline(always)]
+pub fn column<const L: usize>(lanes: &LaneState<L>, l: usize) -> State {
+    [lanes[0][l], lanes[1][l], lanes[2][l], lanes[3][l]]
+}
+
+/// Puts `state` into lane `l` of `lanes`.
+#[inline(always)]
+pub fn set_column<const L: usize>(lanes: &mut LaneState<L>, l: usize, state: &State) {
+    for (lane, v) in lanes.iter_mut().zip(state) {
+        lane[l] = *v;
+    }
+}
 
 /// [`Plant::derivative`] for `L` plants at once: lane `l` gets exactly the value
 /// `Plant::derivative` gives its plant, state, current and force.
