@@ -102,13 +102,16 @@ impl Plant {
     /// `m*I^2` is a typo for `m l²`). `Δ > 0` for any positive masses and inertias because it
     /// is `r` times the determinant of the (positive definite) mass matrix.
     ///
-    /// The same operations as one lane of [`crate::kernel::lanes::derivative_lanes`] (sin and cos from
+    /// A zero `force` drops the force terms (the common, kick-free case, and the only one of
+    /// the lane kernel). Under that rule this performs the same operations as one lane of
+    /// [`crate::kernel::lanes::accelerations_lanes`] (sin and cos from
     /// [`crate::kernel::sincos::sin_cos`]), so a single env and a batch lane agree bit for bit.
     #[inline(always)]
     pub fn derivative(&self, state: &State, current: f64, force: f64) -> State {
         let [phi, phi_rate, _, x_rate] = *state;
         let (sin_phi, cos_phi) = sin_cos(phi);
         let k = self.coefficients();
+        let force = (force != 0.0).then_some(force);
         let (phi_acc, x_acc) = k.accelerations(sin_phi, cos_phi, phi_rate, x_rate, current, force);
         [phi_rate, phi_acc, x_rate, x_acc]
     }
@@ -160,9 +163,10 @@ impl Coefficients {
     }
 
     /// `(φ̈, ẍ)` of eq. 19 given `sin φ`, `cos φ`: straight-line code (the friction cases are
-    /// selects), so that a loop over lanes vectorises. With `coulomb == false` the Coulomb
-    /// cases are skipped; that is only allowed when this plant has no Coulomb friction (both
-    /// ways give the same value then).
+    /// selects), so that a loop over lanes vectorises. `force` is the external force, N, or
+    /// `None` for none (its terms are then left out rather than added as zeros). With
+    /// `coulomb == false` the Coulomb cases are skipped; that is only allowed when this plant
+    /// has no Coulomb friction (both ways give the same value then).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn accelerations_with(
@@ -172,7 +176,7 @@ impl Coefficients {
         phi_rate: f64,
         x_rate: f64,
         current: f64,
-        force: f64,
+        force: Option<f64>,
         coulomb: bool,
     ) -> (f64, f64) {
         let r = self.wheel_radius;
@@ -181,8 +185,13 @@ impl Coefficients {
         let c = self.body_moment * cos_phi - self.reflected_rotor_inertia;
         let drive = self.torque_per_amp * current;
         let centrifugal = self.body_moment * phi_rate * phi_rate * sin_phi;
-        let wheel_rhs_free = drive + force * r * cos_phi + centrifugal;
-        let body_rhs_free = -drive + force * self.com_height + self.gravity_moment * sin_phi;
+        let (wheel_rhs_free, body_rhs_free) = match force {
+            None => (drive + centrifugal, -drive + self.gravity_moment * sin_phi),
+            Some(force) => (
+                drive + force * r * cos_phi + centrifugal,
+                -drive + force * self.com_height + self.gravity_moment * sin_phi,
+            ),
+        };
         let viscous = self.viscous_friction * x_rate;
         let friction =
             if coulomb { self.friction_torque(viscous, a, c, x_rate, wheel_rhs_free, body_rhs_free) } else { viscous };
@@ -205,7 +214,7 @@ impl Coefficients {
         phi_rate: f64,
         x_rate: f64,
         current: f64,
-        force: f64,
+        force: Option<f64>,
     ) -> (f64, f64) {
         self.accelerations_with(sin_phi, cos_phi, phi_rate, x_rate, current, force, !self.coulomb_free())
     }

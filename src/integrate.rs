@@ -197,10 +197,9 @@ impl Stepper {
         current: &[f64; L],
     ) -> LaneState<L> {
         let (substeps, h) = self.substeps(self.control_period);
-        let force = [0.0; L];
         let mut s = *state;
         for _ in 0..substeps {
-            s = rk4_lanes(plants, &s, current, &force, h);
+            s = rk4_lanes(plants, &s, current, h);
         }
         for component in s.iter_mut() {
             for value in component.iter_mut() {

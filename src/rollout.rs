@@ -1,7 +1,7 @@
 //! Closed-loop rollouts of a linear state-feedback policy `u = −K ŝ` for N envs × T steps,
 //! entirely in Rust: the engine of gain, period and region-of-attraction sweeps.
 //!
-//! Each env is an [`EnvSlot`](crate::env::slot::EnvSlot) reset as the environments reset it
+//! Each env is an [`EnvSlot`] reset as the environments reset it
 //! and stepped through the same kernel, period rule and measurement as they step it, so a
 //! rollout and an env driven by the same gains produce the same trajectory, bit for bit; its
 //! states stay in the kernel's lanes from one step to the next.
@@ -22,7 +22,7 @@ use crate::impulse::Impulse;
 use crate::integrate::control_step;
 use crate::kalman::KalmanFilter;
 use crate::kalman_bank::track;
-use crate::kernel::dispatch::{advance_lanes, LANES};
+use crate::kernel::dispatch::{advance_lanes, with_avx2, LANES};
 use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
@@ -340,86 +340,94 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     }
     let substeps_per_step = (n as u64).saturating_mul(config.stepper.substeps_per_period()).max(1);
     let check_every = (STOP_CHECK_SUBSTEPS / substeps_per_step).max(1) as usize;
-    for k in 0..spec.steps {
-        if k % check_every == 0 && stop.load(Ordering::Relaxed) {
-            return Err(KrangError::Interrupted);
-        }
-        // The envs' clock at the period's start, as `EnvSlot::time` computes it (every env of
-        // a rollout has run k periods).
-        let t0 = k as f64 * dt;
-        // Once per step, not per env: a 64-bit division costs tens of cycles.
-        let (record_inputs, record_state) = (k % every == 0, (k + 1) % every == 0);
-        let (input_record, state_record) = (k / every, (k + 1) / every);
-        for chunk in &mut chunks {
-            let (base, len) = (chunk.base, chunk.len);
-            // The controller's input: the measurement, or its Kalman estimate (a copy only then).
-            let filtered = spec.kalman.is_some().then(|| {
-                let mut estimates = chunk.observed;
-                for (l, filter) in filters[base..base + len].iter_mut().enumerate() {
-                    if let Some(f) = filter {
-                        let [phi, phi_rate] = track(f, [estimates[0][l], estimates[1][l]], k == 0);
-                        (estimates[0][l], estimates[1][l]) = (phi, phi_rate);
+    // The steps compiled for AVX2 where the CPU has it, like the kernel (the same numbers).
+    with_avx2(
+        #[inline(always)]
+        || {
+            for k in 0..spec.steps {
+                if k % check_every == 0 && stop.load(Ordering::Relaxed) {
+                    return Err(KrangError::Interrupted);
+                }
+                // The envs' clock at the period's start, as `EnvSlot::time` computes it (every env of
+                // a rollout has run k periods).
+                let t0 = k as f64 * dt;
+                // Once per step, not per env: a 64-bit division costs tens of cycles.
+                let (record_inputs, record_state) = (k % every == 0, (k + 1) % every == 0);
+                let (input_record, state_record) = (k / every, (k + 1) / every);
+                for chunk in &mut chunks {
+                    let (base, len) = (chunk.base, chunk.len);
+                    // The controller's input: the measurement, or its Kalman estimate (a copy only then).
+                    let filtered = spec.kalman.is_some().then(|| {
+                        let mut estimates = chunk.observed;
+                        for (l, filter) in filters[base..base + len].iter_mut().enumerate() {
+                            if let Some(f) = filter {
+                                let [phi, phi_rate] = track(f, [estimates[0][l], estimates[1][l]], k == 0);
+                                (estimates[0][l], estimates[1][l]) = (phi, phi_rate);
+                            }
+                        }
+                        estimates
+                    });
+                    let estimates = filtered.as_ref().unwrap_or(&chunk.observed);
+                    // `u = −K ŝ` (the operations of `dot`), lane by lane; a fallen env gets no current.
+                    let feedback = dot_lanes(&chunk.gains, estimates);
+                    let commands: [f64; LANES] =
+                        std::array::from_fn(|l| if chunk.fell[l] { 0.0 } else { -feedback[l] });
+                    let currents = saturate_lanes(&commands, config.max_current);
+                    // The inputs are recorded now, before the period overwrites the measurements.
+                    if record_inputs {
+                        let r = input_record;
+                        for (l, record) in out[base..base + len].iter_mut().enumerate() {
+                            record.measured[4 * r..4 * r + 4].copy_from_slice(&column(&chunk.observed, l));
+                            record.estimated[4 * r..4 * r + 4].copy_from_slice(&column(estimates, l));
+                            record.currents[r] = currents[l];
+                        }
+                    }
+                    let mut kicked = [false; LANES];
+                    if chunk.kicks {
+                        for (l, slot) in slots[base..base + len].iter().enumerate() {
+                            kicked[l] = config.stepper.active_kick(t0, slot.impulse()).is_some();
+                        }
+                    }
+                    // As in a batch: a chunk of one or two envs is cheaper one by one, and both ways
+                    // give the same numbers.
+                    let lanes = len > 2 && kicked[..len].iter().any(|k| !k);
+                    let mut reached = if lanes {
+                        advance_lanes(&config.stepper, &chunk.plants, &chunk.states, &currents)
+                    } else {
+                        chunk.states
+                    };
+                    for (l, slot) in slots[base..base + len].iter().enumerate() {
+                        if !lanes || kicked[l] {
+                            let previous = column(&chunk.states, l);
+                            // The current is already saturated: saturating it again changes nothing.
+                            let step = control_step(
+                                slot.plant().0,
+                                &config.stepper,
+                                config.max_current,
+                                &previous,
+                                currents[l],
+                                t0,
+                                slot.impulse(),
+                            );
+                            set_column(&mut reached, l, &step.state);
+                        }
+                    }
+                    if noisy || chunk.fell.iter().any(|&f| f) {
+                        chunk.end_period(config, &mut slots[base..base + len], &reached, &currents, noisy, k);
+                    } else {
+                        chunk.end_period_lanes(config, &reached, &currents, k);
+                    }
+                    if record_state {
+                        let r = state_record;
+                        for (l, record) in out[base..base + len].iter_mut().enumerate() {
+                            record.states[4 * r..4 * r + 4].copy_from_slice(&column(&chunk.held, l));
+                        }
                     }
                 }
-                estimates
-            });
-            let estimates = filtered.as_ref().unwrap_or(&chunk.observed);
-            // `u = −K ŝ` (the operations of `dot`), lane by lane; a fallen env gets no current.
-            let feedback = dot_lanes(&chunk.gains, estimates);
-            let commands: [f64; LANES] = std::array::from_fn(|l| if chunk.fell[l] { 0.0 } else { -feedback[l] });
-            let currents = saturate_lanes(&commands, config.max_current);
-            // The inputs are recorded now, before the period overwrites the measurements.
-            if record_inputs {
-                let r = input_record;
-                for (l, record) in out[base..base + len].iter_mut().enumerate() {
-                    record.measured[4 * r..4 * r + 4].copy_from_slice(&column(&chunk.observed, l));
-                    record.estimated[4 * r..4 * r + 4].copy_from_slice(&column(estimates, l));
-                    record.currents[r] = currents[l];
-                }
             }
-            let mut kicked = [false; LANES];
-            if chunk.kicks {
-                for (l, slot) in slots[base..base + len].iter().enumerate() {
-                    kicked[l] = config.stepper.active_kick(t0, slot.impulse()).is_some();
-                }
-            }
-            // As in a batch: a chunk of one or two envs is cheaper one by one, and both ways
-            // give the same numbers.
-            let lanes = len > 2 && kicked[..len].iter().any(|k| !k);
-            let mut reached = if lanes {
-                advance_lanes(&config.stepper, &chunk.plants, &chunk.states, &currents)
-            } else {
-                chunk.states
-            };
-            for (l, slot) in slots[base..base + len].iter().enumerate() {
-                if !lanes || kicked[l] {
-                    let previous = column(&chunk.states, l);
-                    // The current is already saturated: saturating it again changes nothing.
-                    let step = control_step(
-                        slot.plant().0,
-                        &config.stepper,
-                        config.max_current,
-                        &previous,
-                        currents[l],
-                        t0,
-                        slot.impulse(),
-                    );
-                    set_column(&mut reached, l, &step.state);
-                }
-            }
-            if noisy || chunk.fell.iter().any(|&f| f) {
-                chunk.end_period(config, &mut slots[base..base + len], &reached, &currents, noisy, k);
-            } else {
-                chunk.end_period_lanes(config, &reached, &currents, k);
-            }
-            if record_state {
-                let r = state_record;
-                for (l, record) in out[base..base + len].iter_mut().enumerate() {
-                    record.states[4 * r..4 * r + 4].copy_from_slice(&column(&chunk.held, l));
-                }
-            }
-        }
-    }
+            Ok(())
+        },
+    )?;
     for chunk in &chunks {
         for (l, record) in out[chunk.base..chunk.base + chunk.len].iter_mut().enumerate() {
             (*record.fell, *record.fall_step, *record.cost) = (chunk.fell[l], chunk.fall_step[l], chunk.cost[l]);
@@ -500,4 +508,57 @@ impl Chunk {
 fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
     let w = &config.reward.state_weights;
     w[0] * s[0] * s[0] + w[1] * s[1] * s[1] + w[2] * s[2] * s[2] + w[3] * s[3] * s[3]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::config::KickDistribution;
+    use crate::kernel::dispatch::tests::on_baseline;
+
+    /// `K` of `u = −K s`: the continuous LQR gain of the default plant (Q = I, R = 1).
+    const GAIN: [f64; 4] = [-225.871_480_02, -70.530_136_83, -1.0, -7.831_002_9];
+
+    fn spec(config: EnvConfig, kalman: Option<KalmanSettings>) -> RolloutSpec {
+        let n = 37;
+        RolloutSpec {
+            config,
+            gains: vec![GAIN],
+            initial_states: (0..n).map(|i| [0.55 * (i as f64 / n as f64) - 0.1, 0.2, 0.0, 0.0]).collect(),
+            plant_params: Vec::new(),
+            impulses: Vec::new(),
+            steps: 400,
+            kalman,
+            seed: 5,
+            record_every: 4,
+        }
+    }
+
+    #[test]
+    fn the_baseline_and_the_avx2_builds_give_the_same_rollout() {
+        // Kicks that start inside the run, falls (the widest starting tilts and the largest
+        // kicks), with and without noise and a Kalman filter: the chunk-wise and the
+        // env-wise period ends, the lane kernel and the kicked periods.
+        let kicks =
+            Some(KickDistribution { start: (0.05, 0.5), magnitude: (0.0, 3000.0), ..KickDistribution::default() });
+        let quiet = EnvConfig { kick: kicks, ..EnvConfig::default() };
+        let noisy = EnvConfig { noise_std: [0.002, 0.01, 0.0, 0.0], phi_bias: 0.001, ..quiet.clone() };
+        let kalman = KalmanSettings {
+            process_noise: Matrix2::identity() * 1e-4,
+            measurement_noise: Matrix2::from_diagonal(&nalgebra::Vector2::new(4e-6, 1e-4)),
+        };
+        for spec in [spec(quiet, None), spec(noisy.clone(), None), spec(noisy, Some(kalman))] {
+            let picked = rollout(&spec, 1).unwrap();
+            let baseline = on_baseline(|| rollout(&spec, 1).unwrap());
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&picked.states), bits(&baseline.states));
+            assert_eq!(bits(&picked.measured), bits(&baseline.measured));
+            assert_eq!(bits(&picked.estimated), bits(&baseline.estimated));
+            assert_eq!(bits(&picked.currents), bits(&baseline.currents));
+            assert_eq!((&picked.fell, &picked.fall_step), (&baseline.fell, &baseline.fall_step));
+            assert_eq!(bits(&picked.cost), bits(&baseline.cost));
+            let fell = picked.fell.iter().filter(|&&f| f).count();
+            assert!(fell > 0 && fell < spec.initial_states.len(), "{fell} of the envs fell");
+        }
+    }
 }

@@ -23,6 +23,7 @@ from krang_env.gymnasium_compat import AutoresetMode
 ENVS_PER_THREAD = 4096
 
 _INFO_KEYS = ("state", "current", "force", "time", "diverged")
+_MASK_KEYS = tuple(f"_{key}" for key in _INFO_KEYS)
 
 
 def default_num_threads(num_envs: int) -> int:
@@ -91,8 +92,10 @@ class KrangBalanceVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.copy = bool(copy)
         self._masks = {}
-        # What each fresh `_key` mask copies: a copy costs a fraction of `np.ones`.
-        self._all_envs = np.ones(self.num_envs, dtype=bool)
+        # What the fresh `_key` masks copy, one all-true row per info key: a step's masks are
+        # the rows of one copy (separate arrays in one allocation; a copy costs a fraction of
+        # `np.ones`).
+        self._all_envs = np.ones((len(_INFO_KEYS), self.num_envs), dtype=bool)
         if not self.copy:
             for key in _INFO_KEYS:
                 mask = np.ones(self.num_envs, dtype=bool)
@@ -209,15 +212,16 @@ class KrangBalanceVectorEnv(VectorEnv):
     def _infos(self, arrays, mask: Optional[np.ndarray] = None) -> dict[str, Any]:
         """The info dict of the native info arrays: each key with its own `_key` mask, a new
         array on every call (the persistent read-only masks under `copy=False`)."""
+        if mask is not None:
+            masks = [mask.copy() for _ in _INFO_KEYS]
+        elif self._masks:
+            masks = [self._masks[key] for key in _INFO_KEYS]
+        else:
+            masks = self._all_envs.copy()
         infos: dict[str, Any] = {}
-        for key, value in zip(_INFO_KEYS, arrays):
+        for key, mask_key, value, key_mask in zip(_INFO_KEYS, _MASK_KEYS, arrays, masks):
             infos[key] = value
-            if mask is not None:
-                infos[f"_{key}"] = mask.copy()
-            elif self._masks:
-                infos[f"_{key}"] = self._masks[key]
-            else:
-                infos[f"_{key}"] = self._all_envs.copy()
+            infos[mask_key] = key_mask
         return infos
 
     def render(self):

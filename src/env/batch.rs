@@ -9,13 +9,13 @@ use super::config::{check_env_count, EnvConfig};
 use super::gymnasium_seed;
 use super::lanes::{all, any, EpisodeLanes};
 pub use super::slot::AutoresetMode;
-use super::slot::{biased_lanes, period_time, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
+use super::slot::{biased_lanes, period_time_lanes, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
 use super::snapshot::SlotSnapshot;
 use crate::alloc::{try_filled, try_with_capacity};
 use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
-use crate::kernel::dispatch::{advance_lanes, LANES};
+use crate::kernel::dispatch::{advance_lanes, with_avx2, LANES};
 use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
 use crate::params::KrangParams;
 use crate::pool::WorkerPool;
@@ -416,13 +416,18 @@ impl<'a> StepOutputs<'a> {
         time: &[f64; LANES],
     ) {
         let rows = 4 * base..4 * (base + LANES);
-        let (observations, states) = (&mut self.observation[rows.clone()], &mut self.state[rows]);
+        // Transposed (component-major to row-major) in registers, then stored whole: fixed
+        // sizes, so that the compiler emits vector shuffles and stores without bounds checks.
+        let mut observation_rows = [0.0f32; 4 * LANES];
+        let mut state_rows = [0.0f64; 4 * LANES];
         for l in 0..LANES {
             for j in 0..4 {
-                observations[4 * l + j].write(observation[j][l] as f32);
-                states[4 * l + j].write(lanes.state[j][l]);
+                observation_rows[4 * l + j] = observation[j][l] as f32;
+                state_rows[4 * l + j] = lanes.state[j][l];
             }
         }
+        write_all(&mut self.observation[rows.clone()], &observation_rows);
+        write_all(&mut self.state[rows], &state_rows);
         let envs = base..base + LANES;
         write_all(&mut self.reward[envs.clone()], &lanes.reward);
         write_all(&mut self.terminated[envs.clone()], &lanes.terminated);
@@ -436,7 +441,8 @@ impl<'a> StepOutputs<'a> {
 
 /// Writes `values` to `out`, of the same length.
 #[inline(always)]
-fn write_all<T: Copy>(out: &mut [MaybeUninit<T>], values: &[T; LANES]) {
+fn write_all<T: Copy, const K: usize>(out: &mut [MaybeUninit<T>], values: &[T; K]) {
+    let out: &mut [MaybeUninit<T>; K] = out.try_into().expect("an output range of the chunk's size");
     for (o, v) in out.iter_mut().zip(values) {
         o.write(*v);
     }
@@ -542,15 +548,20 @@ impl Task<'_> {
             );
             return a + b;
         }
-        let mut out = out;
-        let mut finals = 0;
-        let chunks = slots.chunks_mut(LANES).zip(episodes.iter_mut()).zip(caches.iter_mut());
-        for (c, ((chunk, lanes), cache)) in chunks.enumerate() {
-            let base = c * LANES;
-            let chunk_commands = &commands[base..base + chunk.len()];
-            finals += self.step_chunk(chunk, lanes, cache, chunk_commands, &mut out, base);
-        }
-        finals
+        with_avx2(
+            #[inline(always)]
+            || {
+                let mut out = out;
+                let mut finals = 0;
+                let chunks = slots.chunks_mut(LANES).zip(episodes.iter_mut()).zip(caches.iter_mut());
+                for (c, ((chunk, lanes), cache)) in chunks.enumerate() {
+                    let base = c * LANES;
+                    let chunk_commands = &commands[base..base + chunk.len()];
+                    finals += self.step_chunk(chunk, lanes, cache, chunk_commands, &mut out, base);
+                }
+                finals
+            },
+        )
     }
 
     /// Steps up to [`LANES`] envs (`slots` with `lanes`) through `action_repeat` control
@@ -678,13 +689,12 @@ impl Task<'_> {
         // u64 has none), which keeps every order as the counts stay below 2⁵³.
         let limit = config.max_episode_steps.map_or(i64::MAX, |m| m.min(i64::MAX as u64) as i64);
         let mut truncated = [false; LANES];
-        let mut time = [0.0; LANES];
         let all_stepping = all(stepping);
         for l in 0..LANES {
             lanes.steps[l] += u64::from(stepping[l]);
             truncated[l] = stepping[l] & (lanes.steps[l] as i64 >= limit);
-            time[l] = period_time(lanes.periods[l], config);
         }
+        let time = period_time_lanes(&lanes.periods, config);
         if all_stepping {
             for ((done, terminated), truncated) in lanes.done.iter_mut().zip(&lanes.terminated).zip(&truncated) {
                 *done = terminated | truncated;
@@ -759,6 +769,7 @@ struct PlantCache {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::env::config::{KickDistribution, ParamRange};
     use crate::impulse::Impulse;
 
     fn noisy_config() -> EnvConfig {
@@ -819,6 +830,64 @@ mod tests {
         let mut out = StepArrays::zeros(2);
         assert_eq!(batch.step(&[0.0, 0.0], out.outputs()).unwrap(), 0);
         assert!(batch.env(0).unwrap().final_transition().is_none(), "cleared on the next step");
+    }
+
+    #[test]
+    fn the_baseline_and_the_avx2_builds_step_a_batch_identically() {
+        // Noise, random kicks, randomised plants with Coulomb friction in some episodes,
+        // repeated periods, falls, truncations and both kinds of autoreset: every path of
+        // the step, once compiled for the baseline x86-64 and once as the CPU picks.
+        let config = EnvConfig {
+            noise_std: [0.01, 0.02, 0.001, 0.0],
+            phi_bias: 0.003,
+            max_episode_steps: Some(150),
+            action_repeat: 2,
+            initial_state_range: [0.4, 0.5, 0.0, 0.1],
+            kick: Some(KickDistribution { start: (0.0, 0.3), ..KickDistribution::default() }),
+            param_ranges: vec![ParamRange { field: "body_mass".into(), low: 0.7, high: 1.3 }],
+            ..EnvConfig::default()
+        };
+        let params = KrangParams { coulomb_kinetic: 0.02, coulomb_static: 0.03, ..config.params };
+        let coulomb = EnvConfig {
+            params,
+            param_ranges: vec![ParamRange { field: "coulomb_kinetic".into(), low: 0.5, high: 1.5 }],
+            ..config.clone()
+        };
+        let cases = [
+            (&config, AutoresetMode::NextStep),
+            (&config, AutoresetMode::SameStep),
+            (&coulomb, AutoresetMode::NextStep),
+        ];
+        for (config, mode) in cases {
+            let n = 203;
+            let seeds: Vec<(usize, u64)> = (0..n).map(|i| (i, 77 + i as u64)).collect();
+            let batches = [0, 1].map(|_| {
+                let mut b = Batch::new(config.clone(), n, mode, 1).unwrap();
+                b.seed(&seeds).unwrap();
+                b.reset(None, &[ResetOverrides::default()]).unwrap();
+                b
+            });
+            let [mut picked, mut baseline] = batches;
+            let a = run(&mut picked, 300);
+            let b = crate::kernel::dispatch::tests::on_baseline(|| run(&mut baseline, 300));
+            for (step, (a, b)) in a.iter().zip(&b).enumerate() {
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                let obs_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&a.state), bits(&b.state), "{mode:?} step {step}");
+                assert_eq!(obs_bits(&a.observation), obs_bits(&b.observation), "{mode:?} step {step}");
+                assert_eq!(bits(&a.reward), bits(&b.reward), "{mode:?} step {step}");
+                assert_eq!((&a.terminated, &a.truncated), (&b.terminated, &b.truncated), "{mode:?} step {step}");
+                assert_eq!(
+                    (bits(&a.current), bits(&a.force)),
+                    (bits(&b.current), bits(&b.force)),
+                    "{mode:?} step {step}"
+                );
+            }
+            let ended =
+                a.iter().map(|s| s.terminated.iter().chain(&s.truncated).filter(|&&d| d).count()).sum::<usize>();
+            let kicked = a.iter().map(|s| s.force.iter().filter(|&&f| f != 0.0).count()).sum::<usize>();
+            assert!(ended > 100 && kicked > 100, "{mode:?}: {ended} endings, {kicked} kicked steps");
+        }
     }
 
     /// `n` envs under `config` (kicks fixed at 20 ms so that some periods are kicked), reset

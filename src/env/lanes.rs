@@ -9,7 +9,7 @@
 //! same bits.
 
 use super::config::EnvConfig;
-use super::slot::{period_time, EnvSlot, Episode, PendingStep, DIVERGENCE_BOUND};
+use super::slot::{period_time_lanes, EnvSlot, Episode, PendingStep, DIVERGENCE_BOUND};
 use crate::impulse::Impulse;
 use crate::kernel::dispatch::LANES;
 use crate::kernel::lanes::{column, set_column, LaneState};
@@ -123,11 +123,11 @@ impl EpisodeLanes {
     #[inline(always)]
     pub fn kick_free(&self, config: &EnvConfig) -> [bool; LANES] {
         let period = config.stepper.control_period;
+        let start = period_time_lanes(&self.periods, config);
         let mut free = [true; LANES];
-        for (l, free) in free.iter_mut().enumerate() {
-            let t0 = period_time(self.periods[l], config);
-            let t1 = t0 + period;
-            *free = !((self.kick_start[l] < t1) & (self.kick_end[l] > t0));
+        for l in 0..LANES {
+            let (t0, t1) = (start[l], start[l] + period);
+            free[l] = !((self.kick_start[l] < t1) & (self.kick_end[l] > t0));
         }
         free
     }
@@ -257,6 +257,26 @@ mod tests {
     use super::*;
     use crate::env::slot::{period_end, ResetOverrides};
     use crate::integrate::Transition;
+
+    #[test]
+    fn period_time_lanes_gives_the_values_of_period_time() {
+        use crate::env::slot::period_time;
+        let config = EnvConfig::default();
+        let edge = 1u64 << 52;
+        let counts = [0, 1, 2, 3, 1000, 123_456_789, edge - 2, edge - 1, edge, edge + 1, u64::MAX / 3, u64::MAX];
+        // Chunks below 2^52 (the vector path) and chunks reaching past it (the cast).
+        for chunk in counts.windows(4) {
+            let periods: [u64; 4] = chunk.try_into().unwrap();
+            let lanes = period_time_lanes(&periods, &config);
+            for (p, t) in periods.iter().zip(lanes) {
+                assert_eq!(t.to_bits(), period_time(*p, &config).to_bits(), "{p} periods");
+            }
+        }
+        let periods: [u64; 8] = std::array::from_fn(|l| (l as u64 + 1) * 7_919_113 + 3);
+        let config = EnvConfig { stepper: crate::integrate::Stepper::new(0.0013, 0.0005).unwrap(), ..config };
+        let lanes = period_time_lanes(&periods, &config);
+        assert!(periods.iter().zip(lanes).all(|(p, t)| t.to_bits() == period_time(*p, &config).to_bits()));
+    }
 
     #[test]
     fn a_lane_round_trips_its_episode() {

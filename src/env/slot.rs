@@ -210,6 +210,26 @@ pub(crate) fn period_time(periods: u64, config: &EnvConfig) -> f64 {
     (periods as i64) as f64 * config.stepper.control_period
 }
 
+/// [`period_time`] lane by lane, with the same values. x86-64 before AVX-512 has no vector
+/// conversion of 64-bit integers, so a count below 2⁵² (every count a run reaches: 2⁵²
+/// periods of 2 ms are 285,000 years) is converted exactly by placing it in the mantissa of
+/// 2⁵² and subtracting 2⁵², which vectorises; larger counts take the cast.
+#[inline(always)]
+pub(crate) fn period_time_lanes<const L: usize>(periods: &[u64; L], config: &EnvConfig) -> [f64; L] {
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    let mut time = [0.0; L];
+    if periods.iter().fold(true, |small, &p| small & (p < 1 << 52)) {
+        for l in 0..L {
+            time[l] = (f64::from_bits(TWO_52.to_bits() | periods[l]) - TWO_52) * config.stepper.control_period;
+        }
+    } else {
+        for l in 0..L {
+            time[l] = period_time(periods[l], config);
+        }
+    }
+    time
+}
+
 /// What one env keeps besides its [`Episode`]: the random generator, the plant, the kick,
 /// the last noisy observation and the ending transition of same-step autoreset.
 ///

@@ -1,6 +1,7 @@
 //! CPU dispatch of the lane kernel: one control period for [`LANES`] envs, compiled twice
-//! (the baseline x86-64 build and an AVX2 build) and chosen at run time. Kept apart from the
-//! integrator so that the `unsafe` of the kernels, and the reason it is sound, sit in one
+//! (the baseline x86-64 build and an AVX2 build) and chosen at run time; [`with_avx2`] does
+//! the same for the loops around it (a batch step's, a rollout's). Kept apart from the
+//! integrator so that the `unsafe` of these builds, and the reason it is sound, sit in one
 //! small file (with the prefetch hint the batch uses).
 
 use crate::integrate::Stepper;
@@ -21,12 +22,24 @@ pub fn advance_lanes(
 ) -> LaneState<LANES> {
     #[cfg(target_arch = "x86_64")]
     {
-        if is_x86_feature_detected!("avx2") {
+        if avx2() {
             // SAFETY: the CPU supports AVX2, checked just above.
             return unsafe { advance_lanes_avx2(stepper, plants, state, current) };
         }
     }
     stepper.advance_lanes(plants, state, current)
+}
+
+/// Whether to take the AVX2 builds: the CPU has AVX2 (and, in the unit tests, this thread
+/// has not asked for the baseline build through `tests::on_baseline`).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn avx2() -> bool {
+    #[cfg(test)]
+    if tests::BASELINE.get() {
+        return false;
+    }
+    is_x86_feature_detected!("avx2")
 }
 
 /// # Safety
@@ -40,6 +53,32 @@ unsafe fn advance_lanes_avx2(
     current: &[f64; LANES],
 ) -> LaneState<LANES> {
     stepper.advance_lanes(plants, state, current)
+}
+
+/// Runs `f` compiled for AVX2 when the CPU has it, else as built (baseline x86-64): for the
+/// bookkeeping around the kernel (a batch step's, a rollout's), whose lane loops then take
+/// four lanes per instruction. Only code inlined into this call is compiled for AVX2, so pass a closure
+/// marked `#[inline(always)]` (without it the closure stays a baseline function that this
+/// merely jumps to). Both builds perform the same IEEE operations, so the results do not
+/// depend on which one runs.
+#[inline(always)]
+pub fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx2() {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { call_with_avx2(f) };
+        }
+    }
+    f()
+}
+
+/// # Safety
+/// Only call on a CPU with AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn call_with_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
 }
 
 /// Asks the CPU to start loading the cache line that holds `address` (a hint only: nothing
@@ -60,10 +99,32 @@ pub fn prefetch<T>(address: *const T) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::dynamics::Plant;
     use crate::params::KrangParams;
+    use std::cell::Cell;
+
+    thread_local! {
+        /// Set while [`on_baseline`] runs: this thread then takes the baseline builds.
+        pub(super) static BASELINE: Cell<bool> = const { Cell::new(false) };
+    }
+
+    /// Runs `f` with the AVX2 builds switched off on this thread, so that a test can compare
+    /// the baseline x86-64 build of any code path with the one the CPU picks.
+    pub(crate) fn on_baseline<R>(f: impl FnOnce() -> R) -> R {
+        BASELINE.set(true);
+        let result = f();
+        BASELINE.set(false);
+        result
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn on_baseline_switches_the_avx2_builds_off_for_its_duration() {
+        assert!(on_baseline(|| !avx2()));
+        assert_eq!(avx2(), is_x86_feature_detected!("avx2"));
+    }
 
     #[test]
     fn lane_kernel_matches_the_scalar_step_on_every_code_path() {

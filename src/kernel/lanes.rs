@@ -1,6 +1,6 @@
 //! `L` plants side by side, structure of arrays: one `[f64; L]` per plant constant and per
 //! state component, so that a loop over the lanes loads each quantity as a vector register.
-//! [`derivative_lanes`] is [`Plant::derivative`] lane by lane, with the same operations.
+//! [`accelerations_lanes`] is [`Plant::derivative`] lane by lane, with the same operations.
 
 use crate::dynamics::{Coefficients, Plant, State};
 use crate::kernel::sincos::sin_cos_lanes;
@@ -73,31 +73,46 @@ pub fn set_column<const L: usize>(lanes: &mut LaneState<L>, l: usize, state: &St
     }
 }
 
-/// [`Plant::derivative`] for `L` plants at once: lane `l` gets exactly the value
-/// `Plant::derivative` gives its plant, state, current and force.
+/// The accelerations `(φ̈, ẍ)` of [`Plant::derivative`] for `L` plants at once under no
+/// external force (the lane kernel integrates kick-free periods only), from the tilts `phi`,
+/// tilt rates `phi_rate` and wheel speeds `x_rate` (the position does not enter eq. 19):
+/// lane `l` gets exactly the values `Plant::derivative` gives its plant, state, current and
+/// a zero force.
 #[inline(always)]
-pub fn derivative_lanes<const L: usize>(
+pub fn accelerations_lanes<const L: usize>(
     plants: &PlantLanes<L>,
-    s: &LaneState<L>,
+    phi: &[f64; L],
+    phi_rate: &[f64; L],
+    x_rate: &[f64; L],
     current: &[f64; L],
-    force: &[f64; L],
-) -> LaneState<L> {
-    let (sin_phi, cos_phi) = sin_cos_lanes(&s[0]);
-    let mut phi_acc = [0.0; L];
-    let mut x_acc = [0.0; L];
-    // Two loops so that the common case (no Coulomb friction in any lane) has no dead work;
-    // a lane without Coulomb friction gets the same value from either.
+) -> ([f64; L], [f64; L]) {
+    let (sin_phi, cos_phi) = sin_cos_lanes(phi);
+    let each = |coulomb| each_lane(plants, &sin_phi, &cos_phi, phi_rate, x_rate, current, coulomb);
+    // Two instances of the loop so that the common case (no Coulomb friction in any lane)
+    // has no dead work; a lane without Coulomb friction gets the same value from either.
     if plants.coulomb {
-        for l in 0..L {
-            (phi_acc[l], x_acc[l]) =
-                plants.lane(l).accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], true);
-        }
+        each(true)
     } else {
-        for l in 0..L {
-            (phi_acc[l], x_acc[l]) = plants
-                .lane(l)
-                .accelerations_with(sin_phi[l], cos_phi[l], s[1][l], s[3][l], current[l], force[l], false);
-        }
+        each(false)
     }
-    [s[1], phi_acc, s[3], x_acc]
+}
+
+/// [`Coefficients::accelerations_with`] lane by lane, under no external force.
+#[inline(always)]
+fn each_lane<const L: usize>(
+    plants: &PlantLanes<L>,
+    sin_phi: &[f64; L],
+    cos_phi: &[f64; L],
+    phi_rate: &[f64; L],
+    x_rate: &[f64; L],
+    current: &[f64; L],
+    coulomb: bool,
+) -> ([f64; L], [f64; L]) {
+    let (mut phi_acc, mut x_acc) = ([0.0; L], [0.0; L]);
+    for l in 0..L {
+        let k = plants.lane(l);
+        (phi_acc[l], x_acc[l]) =
+            k.accelerations_with(sin_phi[l], cos_phi[l], phi_rate[l], x_rate[l], current[l], None, coulomb);
+    }
+    (phi_acc, x_acc)
 }

@@ -4,7 +4,7 @@
 //! kicked period use, and the equivalence tests demand that they agree bit for bit.
 
 use crate::dynamics::{Plant, State};
-use crate::kernel::lanes::{derivative_lanes, LaneState, PlantLanes};
+use crate::kernel::lanes::{accelerations_lanes, LaneState, PlantLanes};
 
 /// One classical Runge–Kutta step of length `h`: one lane of [`rk4_lanes`].
 #[inline(always)]
@@ -27,38 +27,57 @@ fn axpy(s: &State, h: f64, k: &State) -> State {
     [s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3]]
 }
 
-/// [`rk4`] for `L` plants at once (the same operations, lane by lane).
+/// [`rk4`] for `L` plants at once under no external force (the same operations, lane by
+/// lane, as `rk4` with a zero force).
+///
+/// Written out per state component, each a `[f64; L]`, so that every operation is one
+/// vector operation along the lanes: `f(s) = [φ̇, φ̈, ẋ, ẍ]` hands its first and third
+/// components straight through, and the stage positions `x + c h ẋ`, which no derivative
+/// reads, are never formed. (As loops over a `[[f64; L]; 4]` the compiler packed unlike
+/// components into one register and shuffled them back: a tenth of the kernel's
+/// instructions, gone in this form.)
 #[inline(always)]
-pub fn rk4_lanes<const L: usize>(
-    plants: &PlantLanes<L>,
-    s: &LaneState<L>,
-    current: &[f64; L],
-    force: &[f64; L],
-    h: f64,
-) -> LaneState<L> {
-    let f = |x: &LaneState<L>| derivative_lanes(plants, x, current, force);
-    let k1 = f(s);
-    let k2 = f(&axpy_lanes(s, 0.5 * h, &k1));
-    let k3 = f(&axpy_lanes(s, 0.5 * h, &k2));
-    let k4 = f(&axpy_lanes(s, h, &k3));
-    let mut out = *s;
+pub fn rk4_lanes<const L: usize>(plants: &PlantLanes<L>, s: &LaneState<L>, current: &[f64; L], h: f64) -> LaneState<L> {
+    let [phi, phi_rate, x, x_rate] = s;
+    let f = |phi: &[f64; L], phi_rate: &[f64; L], x_rate: &[f64; L]| {
+        accelerations_lanes(plants, phi, phi_rate, x_rate, current)
+    };
+    let half = 0.5 * h;
+    let (phi_acc1, x_acc1) = f(phi, phi_rate, x_rate);
+    let (phi2, phi_rate2, x_rate2) =
+        (lane_axpy(phi, half, phi_rate), lane_axpy(phi_rate, half, &phi_acc1), lane_axpy(x_rate, half, &x_acc1));
+    let (phi_acc2, x_acc2) = f(&phi2, &phi_rate2, &x_rate2);
+    let (phi3, phi_rate3, x_rate3) =
+        (lane_axpy(phi, half, &phi_rate2), lane_axpy(phi_rate, half, &phi_acc2), lane_axpy(x_rate, half, &x_acc2));
+    let (phi_acc3, x_acc3) = f(&phi3, &phi_rate3, &x_rate3);
+    let (phi4, phi_rate4, x_rate4) =
+        (lane_axpy(phi, h, &phi_rate3), lane_axpy(phi_rate, h, &phi_acc3), lane_axpy(x_rate, h, &x_acc3));
+    let (phi_acc4, x_acc4) = f(&phi4, &phi_rate4, &x_rate4);
     let w = h / 6.0;
-    for i in 0..4 {
-        for l in 0..L {
-            out[i][l] += w * (k1[i][l] + 2.0 * k2[i][l] + 2.0 * k3[i][l] + k4[i][l]);
-        }
+    [
+        combine(phi, w, [phi_rate, &phi_rate2, &phi_rate3, &phi_rate4]),
+        combine(phi_rate, w, [&phi_acc1, &phi_acc2, &phi_acc3, &phi_acc4]),
+        combine(x, w, [x_rate, &x_rate2, &x_rate3, &x_rate4]),
+        combine(x_rate, w, [&x_acc1, &x_acc2, &x_acc3, &x_acc4]),
+    ]
+}
+
+/// `s + h k`, lane by lane: one component of a stage state.
+#[inline(always)]
+fn lane_axpy<const L: usize>(s: &[f64; L], h: f64, k: &[f64; L]) -> [f64; L] {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        out[l] = s[l] + h * k[l];
     }
     out
 }
 
-/// `s + h k`, componentwise, per lane.
+/// `s + w (k₁ + 2 k₂ + 2 k₃ + k₄)`, lane by lane: one component of the step's result.
 #[inline(always)]
-fn axpy_lanes<const L: usize>(s: &LaneState<L>, h: f64, k: &LaneState<L>) -> LaneState<L> {
-    let mut out = *s;
-    for i in 0..4 {
-        for l in 0..L {
-            out[i][l] = s[i][l] + h * k[i][l];
-        }
+fn combine<const L: usize>(s: &[f64; L], w: f64, [k1, k2, k3, k4]: [&[f64; L]; 4]) -> [f64; L] {
+    let mut out = [0.0; L];
+    for l in 0..L {
+        out[l] = s[l] + w * (k1[l] + 2.0 * k2[l] + 2.0 * k3[l] + k4[l]);
     }
     out
 }

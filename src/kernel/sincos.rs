@@ -2,12 +2,14 @@
 //! dynamics (single env, batch lanes, rollouts, `simulate`), so that all of them execute the
 //! same floating-point operations.
 //!
-//! Method: Cody–Waite reduction `x = n π/2 + r` with `π/2` split into four parts (three of
-//! 33 bits, so that `n · part` is exact for `|n| < 2²⁰`, and a tail), the two lower
+//! Method: for `|x| < π/4` (up to rounding: where the reduction below finds `n = 0`), the
+//! fdlibm/FreeBSD kernels `__kernel_sin(x, 0, 0)` and `__kernel_cos(x, 0)` on `x` itself.
+//! Elsewhere a Cody–Waite reduction `x = n π/2 + r` with `π/2` split into four parts (three
+//! of 33 bits, so that `n · part` is exact for `|n| < 2²⁰`, and a tail), the two lower
 //! subtractions kept exactly with TwoSum, giving `r` as a double-double `y₀ + y₁`; then the
-//! fdlibm/FreeBSD kernels `__kernel_sin` / `__kernel_cos` on `|r| ≲ π/4` and a quadrant
-//! swap/sign by bit operations. Only `+ − ×` and bit operations (no FMA, no `mul_add`), so
-//! results are identical on SSE2 and AVX2 code paths and on every CPU.
+//! same kernels with the tail (`__kernel_sin(y₀, y₁, 1)`, `__kernel_cos(y₀, y₁)`) and a
+//! quadrant swap/sign by bit operations. Only `+ − ×` and bit operations (no FMA, no
+//! `mul_add`), so results are identical on SSE2 and AVX2 code paths and on every CPU.
 //!
 //! Accuracy: ≤ 2 ulp against the correctly rounded result on `|x| ≤ 1e5` (the unit tests
 //! measure it over a dense sweep and random points against `f64::sin_cos`; the measured
@@ -56,10 +58,11 @@ fn two_diff(a: f64, b: f64) -> (f64, f64) {
     (s, err)
 }
 
-/// The polynomial core for `|x| ≤` [`REDUCTION_LIMIT`] (finite): no branches, so a loop over
-/// lanes vectorises. Non-finite inputs give NaN.
+/// `(sin x, cos x)` through the reduction, for `|x| ≤` [`REDUCTION_LIMIT`] outside the first
+/// quadrant (finite): no branches, so a loop over lanes vectorises. Non-finite inputs give
+/// NaN.
 #[inline(always)]
-pub fn sin_cos_reduced(x: f64) -> (f64, f64) {
+fn sin_cos_reduced(x: f64) -> (f64, f64) {
     let (q, y0, y1) = reduce(x);
     sin_cos_kernel(q, y0, y1)
 }
@@ -81,21 +84,29 @@ fn reduce(x: f64) -> (u64, f64, f64) {
     (q, y0, y1)
 }
 
-/// What [`reduce`] returns when `n = 0` (`|x| < π/4` up to rounding; finite), in fewer
-/// operations: with `n = +0` every product above is `+0`, `a = x`, both TwoSum errors and the
-/// tail are `+0`, so `y₀ = x + 0` and `y₁ = (x − y₀) + 0`, bit for bit (the `+ 0` keeps
-/// `−0 ↦ +0` as the full path does).
-#[inline(always)]
-fn reduce_first_quadrant(x: f64) -> (u64, f64, f64) {
-    let y0 = x + 0.0;
-    let y1 = (x - y0) + 0.0;
-    (ROUNDER.to_bits(), y0, y1)
-}
-
-/// Whether [`reduce`] finds `n = +0` for `x`.
+/// Whether `x` is in the first quadrant: `|x| < π/4` up to rounding, where [`reduce`] would
+/// find `n = 0` (false for NaN and ±∞).
 #[inline(always)]
 fn in_first_quadrant(x: f64) -> bool {
     (x * FRAC_2_PI + ROUNDER) == ROUNDER
+}
+
+/// `(sin x, cos x)` for `x` in the first quadrant (see [`in_first_quadrant`]): fdlibm's
+/// kernels without a tail, `sin x = x + v (S1 + z r)` with `z = x²`, `v = z x`, and
+/// `cos x = w + (((1 − w) − z/2) + z r_c)` with `w = 1 − z/2`, so that a balancing body,
+/// which never leaves this quadrant, costs no reduction and no tail terms.
+#[inline(always)]
+fn sin_cos_first_quadrant(x: f64) -> (f64, f64) {
+    let z = x * x;
+    let w = z * z;
+    let rs = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    let v = z * x;
+    let sin_x = x + v * (S1 + z * rs);
+    let rc = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let wc = 1.0 - hz;
+    let cos_x = wc + (((1.0 - wc) - hz) + z * rc);
+    (sin_x, cos_x)
 }
 
 #[inline(always)]
@@ -123,7 +134,9 @@ fn sin_cos_kernel(q: u64, y0: f64, y1: f64) -> (f64, f64) {
 /// `(sin x, cos x)` for one value: the same operations as one lane of [`sin_cos_lanes`].
 #[inline(always)]
 pub fn sin_cos(x: f64) -> (f64, f64) {
-    if x.abs() > REDUCTION_LIMIT {
+    if in_first_quadrant(x) {
+        sin_cos_first_quadrant(x)
+    } else if x.abs() > REDUCTION_LIMIT {
         x.sin_cos()
     } else {
         sin_cos_reduced(x)
@@ -135,23 +148,26 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 pub fn sin_cos_lanes<const L: usize>(x: &[f64; L]) -> ([f64; L], [f64; L]) {
     let mut s = [0.0; L];
     let mut c = [0.0; L];
-    let mut big = 0u64;
     let mut outside = 0u64;
     for &v in x {
-        big |= u64::from(v.abs() > REDUCTION_LIMIT);
         outside |= u64::from(!in_first_quadrant(v));
     }
-    // The common case of a balancing body, |φ| < π/4 in every lane, skips the reduction's
-    // work; the results are the same either way (see `reduce_first_quadrant`).
+    // The common case of a balancing body, |φ| < π/4 in every lane, needs only the short
+    // form; otherwise both forms are computed and each lane keeps the one `sin_cos` takes.
     if outside == 0 {
         for l in 0..L {
-            let (q, y0, y1) = reduce_first_quadrant(x[l]);
-            (s[l], c[l]) = sin_cos_kernel(q, y0, y1);
+            (s[l], c[l]) = sin_cos_first_quadrant(x[l]);
         }
-    } else {
-        for l in 0..L {
-            (s[l], c[l]) = sin_cos_reduced(x[l]);
-        }
+        return (s, c);
+    }
+    let mut big = 0u64;
+    for l in 0..L {
+        let (fs, fc) = sin_cos_first_quadrant(x[l]);
+        let (rs, rc) = sin_cos_reduced(x[l]);
+        let keep = u64::from(in_first_quadrant(x[l])).wrapping_neg();
+        s[l] = f64::from_bits((fs.to_bits() & keep) | (rs.to_bits() & !keep));
+        c[l] = f64::from_bits((fc.to_bits() & keep) | (rc.to_bits() & !keep));
+        big |= u64::from(x[l].abs() > REDUCTION_LIMIT);
     }
     if big != 0 {
         for l in 0..L {
@@ -216,16 +232,32 @@ mod tests {
     }
 
     #[test]
-    fn the_first_quadrant_shortcut_matches_the_full_reduction() {
+    fn every_lane_gets_what_the_scalar_form_gives_it() {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
-        let xs = (0..200_000).map(|_| rng.random_range(-0.8..0.8)).chain([0.0, -0.0, 1e-300, -1e-310, 0.785, -0.785]);
-        for x in xs {
-            if in_first_quadrant(x) {
-                let (fq, fy0, fy1) = reduce_first_quadrant(x);
-                let (q, y0, y1) = reduce(x);
-                assert_eq!((fq, fy0.to_bits(), fy1.to_bits()), (q, y0.to_bits(), y1.to_bits()), "x = {x:e}");
+        let boundary = std::f64::consts::FRAC_PI_4;
+        let mut xs: Vec<f64> = (0..200_000).map(|_| rng.random_range(-3.0..3.0)).collect();
+        // Tiny and subnormal magnitudes (where x² underflows), both zeros, and the first
+        // quadrant's edge, where the lanes switch forms.
+        xs.extend((0..2_000).map(|_| 10f64.powf(rng.random_range(-320.0..-1.0))));
+        xs.extend([0.0, -0.0, 1e-300, -1e-310, 5e-324, -5e-324, 1e-162, -1.5e-154, 2.0e6, f64::NAN]);
+        for k in -2_000i64..=2_000 {
+            let edge = f64::from_bits((boundary.to_bits() as i64 + k) as u64);
+            xs.extend([edge, -edge]);
+        }
+        // Chunks of eight that are all in the first quadrant, and chunks that mix.
+        let (mut inside, mut outside): (Vec<f64>, Vec<f64>) = xs.iter().partition(|&&x| in_first_quadrant(x));
+        assert!(inside.len() > 50_000 && outside.len() > 50_000);
+        inside.truncate(inside.len() / 8 * 8);
+        outside.truncate(outside.len() / 8 * 8);
+        for chunk in inside.chunks(8).chain(xs.chunks_exact(8)).chain(outside.chunks(8)) {
+            let lanes: [f64; 8] = chunk.try_into().unwrap();
+            let (s, c) = sin_cos_lanes(&lanes);
+            for l in 0..8 {
+                let (es, ec) = sin_cos(lanes[l]);
+                assert_eq!((s[l].to_bits(), c[l].to_bits()), (es.to_bits(), ec.to_bits()), "x = {:e}", lanes[l]);
             }
         }
+        assert!(!in_first_quadrant(0.79) && !in_first_quadrant(f64::NAN) && !in_first_quadrant(f64::INFINITY));
     }
 
     #[test]
