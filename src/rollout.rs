@@ -1,10 +1,10 @@
 //! Closed-loop rollouts of a linear state-feedback policy `u = −K ŝ` for N envs × T steps,
 //! entirely in Rust: the engine of gain, period and region-of-attraction sweeps.
 //!
-//! Each env is an [`EnvSlot`] reset as the environments reset it
-//! and stepped through the same kernel, period rule and measurement as they step it, so a
-//! rollout and an env driven by the same gains produce the same trajectory, bit for bit; its
-//! states stay in the kernel's lanes from one step to the next.
+//! Each env is an [`EnvSlot`] reset as the environments reset it and stepped through the
+//! same kernel, period rule and measurement as they step it, so a rollout and an env driven
+//! by the same gains produce the same trajectory, bit for bit; its states stay in the
+//! kernel's lanes from one step to the next.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -348,8 +348,8 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 if k % check_every == 0 && stop.load(Ordering::Relaxed) {
                     return Err(KrangError::Interrupted);
                 }
-                // The envs' clock at the period's start, as `EnvSlot::time` computes it (every env of
-                // a rollout has run k periods).
+                // The envs' clock at the period's start, as `Episode::time` computes it (every env
+                // of a rollout has run k periods).
                 let t0 = k as f64 * dt;
                 // Once per step, not per env: a 64-bit division costs tens of cycles.
                 let (record_inputs, record_state) = (k % every == 0, (k + 1) % every == 0);
@@ -483,13 +483,8 @@ impl Chunk {
         self.held = end.state;
         self.observed = end.state;
         slot::biased_lanes(config, &mut self.observed);
-        let (w, s) = (&config.reward.state_weights, &end.state);
-        for l in 0..LANES {
-            let state_cost = w[0] * s[0][l] * s[0][l]
-                + w[1] * s[1][l] * s[1][l]
-                + w[2] * s[2][l] * s[2][l]
-                + w[3] * s[3][l] * s[3][l];
-            let applied = currents[l];
+        for (l, &applied) in currents.iter().enumerate() {
+            let state_cost = quadratic_state_cost(config, &column(&end.state, l));
             let cost = dt * (state_cost + config.reward.current_weight * applied * applied);
             // As env by env: a diverged period costs nothing (`+ 0.0` leaves a cost ≥ 0 as is).
             self.cost[l] += if end.diverged[l] { 0.0 } else { cost };
@@ -503,8 +498,8 @@ impl Chunk {
     }
 }
 
-/// `Σ_j w_j s_j²` with the reward's state weights, in index order (as
-/// [`Chunk::end_period_lanes`] sums it lane by lane).
+/// `Σ_j w_j s_j²` with the reward's state weights, in index order.
+#[inline(always)]
 fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
     let w = &config.reward.state_weights;
     w[0] * s[0] * s[0] + w[1] * s[1] * s[1] + w[2] * s[2] * s[2] + w[3] * s[3] * s[3]

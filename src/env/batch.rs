@@ -124,16 +124,17 @@ impl Batch {
 
     /// Env `index`, if it exists.
     pub fn env(&self, index: usize) -> Option<EnvView<'_>> {
-        let slot = self.slots.get(index)?;
-        Some(EnvView { slot, episode: self.episodes[index / LANES].get(index % LANES) })
+        (index < self.slots.len()).then(|| self.view(index))
     }
 
     /// Every env, in order.
     pub fn envs(&self) -> impl ExactSizeIterator<Item = EnvView<'_>> + '_ {
-        self.slots
-            .iter()
-            .enumerate()
-            .map(|(i, slot)| EnvView { slot, episode: self.episodes[i / LANES].get(i % LANES) })
+        (0..self.slots.len()).map(|i| self.view(i))
+    }
+
+    /// Env `i` (< N): its slot with its lane's episode.
+    fn view(&self, i: usize) -> EnvView<'_> {
+        EnvView { slot: &self.slots[i], episode: self.episodes[i / LANES].get(i % LANES) }
     }
 
     /// What happens to an env whose episode ended.

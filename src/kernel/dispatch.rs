@@ -1,8 +1,7 @@
-//! CPU dispatch of the lane kernel: one control period for [`LANES`] envs, compiled twice
-//! (the baseline x86-64 build and an AVX2 build) and chosen at run time; [`with_avx2`] does
-//! the same for the loops around it (a batch step's, a rollout's). Kept apart from the
-//! integrator so that the `unsafe` of these builds, and the reason it is sound, sit in one
-//! small file (with the prefetch hint the batch uses).
+//! CPU dispatch: the lane kernel (one control period for [`LANES`] envs) and the loops around
+//! it (a batch step's, a rollout's) are compiled twice, for the baseline x86-64 and for AVX2,
+//! and the build is chosen at run time by [`with_avx2`]. Kept apart from the integrator so
+//! that the `unsafe` of these builds, and the reason it is sound, sit in one small file.
 
 use crate::integrate::Stepper;
 use crate::kernel::lanes::{LaneState, PlantLanes};
@@ -11,23 +10,18 @@ use crate::kernel::lanes::{LaneState, PlantLanes};
 /// quantity.
 pub const LANES: usize = 8;
 
-/// [`Stepper::advance_lanes`] over [`LANES`] envs, compiled for AVX2 when the CPU has it. Both builds perform the
-/// same IEEE operations in the same order (no FMA: Rust never contracts `a * b + c`), so the
-/// results do not depend on which one runs.
+/// [`Stepper::advance_lanes`] over [`LANES`] envs, compiled for AVX2 when the CPU has it
+/// (see [`with_avx2`]).
 pub fn advance_lanes(
     stepper: &Stepper,
     plants: &PlantLanes<LANES>,
     state: &LaneState<LANES>,
     current: &[f64; LANES],
 ) -> LaneState<LANES> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if avx2() {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { advance_lanes_avx2(stepper, plants, state, current) };
-        }
-    }
-    stepper.advance_lanes(plants, state, current)
+    with_avx2(
+        #[inline(always)]
+        || stepper.advance_lanes(plants, state, current),
+    )
 }
 
 /// Whether to take the AVX2 builds: the CPU has AVX2 (and, in the unit tests, this thread
@@ -42,25 +36,12 @@ fn avx2() -> bool {
     is_x86_feature_detected!("avx2")
 }
 
-/// # Safety
-/// Only call on a CPU with AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn advance_lanes_avx2(
-    stepper: &Stepper,
-    plants: &PlantLanes<LANES>,
-    state: &LaneState<LANES>,
-    current: &[f64; LANES],
-) -> LaneState<LANES> {
-    stepper.advance_lanes(plants, state, current)
-}
-
-/// Runs `f` compiled for AVX2 when the CPU has it, else as built (baseline x86-64): for the
-/// bookkeeping around the kernel (a batch step's, a rollout's), whose lane loops then take
-/// four lanes per instruction. Only code inlined into this call is compiled for AVX2, so pass a closure
-/// marked `#[inline(always)]` (without it the closure stays a baseline function that this
-/// merely jumps to). Both builds perform the same IEEE operations, so the results do not
-/// depend on which one runs.
+/// Runs `f` compiled for AVX2 when the CPU has it, else as built (baseline x86-64), so that
+/// its lane loops take four lanes per instruction where they can. Only code inlined into this
+/// call is compiled for AVX2, so pass a closure marked `#[inline(always)]` (without it the
+/// closure stays a baseline function that this merely jumps to). Both builds perform the same
+/// IEEE operations in the same order (no FMA: Rust never contracts `a * b + c`), so the
+/// results do not depend on which one runs.
 #[inline(always)]
 pub fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
     #[cfg(target_arch = "x86_64")]
@@ -79,23 +60,6 @@ pub fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
 #[target_feature(enable = "avx2")]
 unsafe fn call_with_avx2<R>(f: impl FnOnce() -> R) -> R {
     f()
-}
-
-/// Asks the CPU to start loading the cache line that holds `address` (a hint only: nothing
-/// is read into the program, and any address is fine, even one past a slice's end). The
-/// batch uses it to fetch the envs it steps a little ahead, so that their first touch in a
-/// step does not stall on memory; elsewhere than on x86-64 it does nothing.
-#[inline(always)]
-pub fn prefetch<T>(address: *const T) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        // SAFETY: a prefetch never faults and never dereferences in the program's sense (any
-        // address is allowed), and it needs only SSE, which every x86-64 CPU has.
-        unsafe { _mm_prefetch::<_MM_HINT_T0>(address.cast()) }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = address;
 }
 
 #[cfg(test)]
