@@ -10,7 +10,14 @@ report's controller for that study. :func:`krang_env.evaluation.evaluate` runs t
     scenarios.names("4.3")              # ['impulse_500N_saturated', ...]
     s = scenarios.get("impulse_9000N_saturated")
     env = s.make_env(num_envs=8)        # native vector env, autoreset disabled
-    obs, info = env.reset(seed=0, options=s.reset_options)
+    obs, info = env.reset(seed=0, options=s.episode_options(0, 8))
+
+Every episode of a scenario is its own: the study's variable (the kick's force, the tilt, the
+plant, the bias, the noise level, the period) stays at its value, and the nuisance variables
+around it are drawn per episode under the episode's seed (:class:`Nuisance`: a small box
+around the start state, the kick's start time and sign, the noise realisation), so that no two
+episodes of a scenario are copies and an interval over them means something.
+``docs/scenarios.md`` states every range.
 
 Conventions:
 
@@ -38,9 +45,12 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Optional
+
+import numpy as np
+from numpy.typing import NDArray
 
 from krang_env._core import KrangParams, TaskConfig
 from krang_env.envs.task import TASK_ARGUMENTS
@@ -48,6 +58,8 @@ from krang_env.envs.vector import KrangBalanceVectorEnv
 from krang_env.gymnasium_compat import AutoresetMode
 
 __all__ = [
+    "NO_NUISANCE",
+    "Nuisance",
     "OBSERVATION_FILTERS",
     "SCENARIOS",
     "STUDIES",
@@ -78,10 +90,72 @@ STUDIES: dict[str, str] = {
     "4.9.1": "Kalman filtering of the noisy phi",
 }
 
+#: Half-widths of the box around a study's start state that each episode's start is drawn from
+#: (phi rad, phidot rad/s, x m, xdot m/s): a tenth of the nominal task's ±0.05 rad start tilt,
+#: and rates and a position of the size that a robot "at rest" shows; small enough that no
+#: study's outcome hinges on it, large enough that no two episodes are the same.
+START_BOX = (0.005, 0.02, 0.02, 0.02)
+
+#: Uniform range of the start time of a study's kick, s: over 0.5 s the kick lands at every
+#: phase of every control period the studies use up to 500 ms, instead of on the grid at t = 0.
+KICK_WINDOW = (0.0, 0.5)
+
+#: The stream of the nuisance draws: the episode seed selects the episode, this constant keeps
+#: the draws apart from every other use of the seed (the core's own generator is seeded from
+#: the same number through NumPy's SeedSequence, with no such key).
+_NUISANCE_STREAM = 0x6B72616E67
+
 _TASK_KWARGS = frozenset(TASK_ARGUMENTS)
 #: The task's defaults, as the core sets them.
 _TASK_DEFAULTS = TaskConfig.defaults()
 _RESET_KEYS = frozenset({"initial_state", "impulse", "params"})
+
+
+@dataclass(frozen=True)
+class Nuisance:
+    """What changes from one episode of a scenario to the next, around the study's values.
+
+    Attributes:
+        start_box: half-widths of the uniform box around the scenario's start state
+            (``reset_options["initial_state"]``, rest by default) that each episode's start is
+            drawn from: ``(phi rad, phidot rad/s, x m, xdot m/s)``. A component that is the
+            study's variable (the tilt of section 4.7) has half-width 0.
+        mirror_start: the start's centre is mirrored, ``s -> -s``, with probability 1/2 (the
+            tilt studies: a tilt forward and one backward are the same study).
+        kick_window: uniform range of the start time of the scenario's kick, s (its force and
+            duration stay the study's); the kick's sign is drawn at random. ``None``: the kick,
+            if any, is applied as ``reset_options["impulse"]`` gives it.
+
+    The start is drawn in NumPy from ``SeedSequence([stream, episode_seed])``, one generator
+    per episode, so an episode's start does not depend on how many episodes run beside it;
+    the kick's time and sign are the core's own per-episode kick draw (the task's
+    ``kick_start`` range, a single ``kick_magnitude``), seeded by the episode's seed like the
+    noise realisation, so that every front end gets them bit for bit.
+    """
+
+    start_box: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    mirror_start: bool = False
+    kick_window: Optional[tuple[float, float]] = None
+
+    def __post_init__(self) -> None:
+        box = tuple(float(v) for v in self.start_box)
+        if len(box) != 4 or not all(math.isfinite(v) and v >= 0.0 for v in box):
+            raise ValueError(f"start_box must be 4 finite half-widths >= 0, got {self.start_box!r}")
+        object.__setattr__(self, "start_box", box)
+        if self.kick_window is not None:
+            low, high = (float(v) for v in self.kick_window)
+            if not (math.isfinite(low) and math.isfinite(high) and 0.0 <= low <= high):
+                raise ValueError(f"kick_window must be (low, high) s with 0 <= low <= high, got {self.kick_window!r}")
+            object.__setattr__(self, "kick_window", (low, high))
+
+    @property
+    def varies(self) -> bool:
+        """Whether anything is drawn per episode."""
+        return any(self.start_box) or self.mirror_start or self.kick_window is not None
+
+
+#: A scenario whose episodes take the task's own draws only (``nominal``).
+NO_NUISANCE = Nuisance()
 
 
 @dataclass(frozen=True)
@@ -109,6 +183,8 @@ class Scenario:
             (LQR-type); other policies run unchanged and the result records it.
         seed: offset added to the evaluation seed: episode ``i`` is seeded with
             ``seed + scenario.seed + i``.
+        nuisance: what is drawn per episode around the study's values (:class:`Nuisance`);
+            :meth:`episode_options` and :meth:`make_env` apply it.
     """
 
     name: str
@@ -120,6 +196,7 @@ class Scenario:
     observation_filter: Optional[str] = None
     policy_overrides: Mapping[str, Any] = field(default_factory=dict)
     seed: int = 0
+    nuisance: Nuisance = NO_NUISANCE
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -138,6 +215,10 @@ class Scenario:
             )
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if not isinstance(self.nuisance, Nuisance):
+            raise TypeError(f"nuisance must be a Nuisance, got {type(self.nuisance).__name__}")
+        if self.nuisance.kick_window is not None and self.reset_options.get("impulse") is None:
+            raise ValueError("nuisance.kick_window needs a kick: reset_options['impulse'] is missing")
         # Own copies, so that changing the caller's dicts later changes nothing here.
         for name in ("env_kwargs", "reset_options", "policy_overrides"):
             object.__setattr__(self, name, dict(getattr(self, name)))
@@ -162,17 +243,59 @@ class Scenario:
         """``round(duration / control_period)``."""
         return int(round(self.duration / self.control_period))
 
+    @property
+    def episode_env_kwargs(self) -> dict[str, Any]:
+        """The task keywords of this scenario's episodes: :attr:`env_kwargs`, and with a
+        ``kick_window`` the study's kick as the task's kick draw (its force, its duration, a
+        start in the window, a random sign)."""
+        kwargs = dict(self.env_kwargs)
+        window = self.nuisance.kick_window
+        if window is not None:
+            force, _, duration = self.reset_options["impulse"]
+            kwargs.update(
+                kick_probability=1.0,
+                kick_magnitude=(float(force), float(force)),
+                kick_start=window,
+                kick_duration=float(duration),
+            )
+        return kwargs
+
+    def initial_states(self, seeds: Sequence[int]) -> NDArray[np.float64]:
+        """The start states ``(len(seeds), 4)`` of the episodes with these seeds: the
+        scenario's start (rest by default), mirrored and boxed as :attr:`nuisance` says."""
+        centre = np.asarray(self.reset_options.get("initial_state", (0.0, 0.0, 0.0, 0.0)), dtype=np.float64)
+        box = np.asarray(self.nuisance.start_box)
+        out = np.empty((len(seeds), 4))
+        for i, seed in enumerate(seeds):
+            rng = np.random.default_rng(np.random.SeedSequence([_NUISANCE_STREAM, int(seed)]))
+            sign = -1.0 if self.nuisance.mirror_start and rng.random() < 0.5 else 1.0
+            out[i] = sign * centre + rng.uniform(-box, box)
+        return out
+
+    def episode_options(self, first_seed: int, num_envs: int) -> Optional[dict[str, Any]]:
+        """``reset(seed=first_seed, options=...)`` of :meth:`make_env`'s envs for the
+        episodes seeded ``first_seed + i``: per-episode starts, the study's true plant, and
+        the study's kick unless the task draws it (``None``: the task draws everything)."""
+        if not self.nuisance.varies:
+            return dict(self.reset_options) or None
+        options = {k: v for k, v in self.reset_options.items() if k != "initial_state"}
+        if self.nuisance.kick_window is not None:
+            options.pop("impulse", None)
+        options["initial_state"] = self.initial_states(range(first_seed, first_seed + num_envs))
+        return options
+
     def make_env(self, num_envs: int = 1, *, num_threads: Optional[int] = None, **kwargs: Any) -> KrangBalanceVectorEnv:
         """The native vector env of this scenario: ``num_envs`` envs, autoreset disabled,
-        truncated after :attr:`max_episode_steps`. Reset it with
-        ``reset(seed=..., options=scenario.reset_options)``. ``kwargs`` go to the env (e.g.
-        ``render_mode``)."""
+        truncated after :attr:`max_episode_steps`, with the task of
+        :attr:`episode_env_kwargs`. Reset it with
+        ``reset(seed=s, options=scenario.episode_options(s, num_envs))``. ``kwargs`` go to the
+        env (e.g. ``render_mode``)."""
         return KrangBalanceVectorEnv(
             num_envs,
             max_episode_steps=self.max_episode_steps,
             autoreset_mode=AutoresetMode.DISABLED,
             num_threads=num_threads,
-            **{**self.env_kwargs, **kwargs},
+            **{**self.episode_env_kwargs, **kwargs},
         )
 
 
@@ -185,6 +308,9 @@ def _build() -> dict[str, Scenario]:
     zero = (0.0, 0.0, 0.0, 0.0)
     still = {"kick_probability": 0.0}
     no_x = {"position_control": False}
+    kicked = Nuisance(START_BOX, kick_window=KICK_WINDOW)
+    boxed = Nuisance(START_BOX)
+    tilted = Nuisance((0.0, *START_BOX[1:]), mirror_start=True)
     out: list[Scenario] = [
         Scenario(
             "nominal",
@@ -203,10 +329,12 @@ def _build() -> dict[str, Scenario]:
                 Scenario(
                     f"impulse_{force}N" + ("_saturated" if saturated else ""),
                     "4.3" if saturated else "4.2",
-                    f"{force} N on the COM over 0.1 s from rest at t = 0, {limit}, no position control.",
+                    f"{force} N on the COM over 0.1 s, either sign, starting at 0–0.5 s near rest, {limit}, "
+                    "no position control.",
                     env_kwargs=env,
                     reset_options={"initial_state": zero, "impulse": (float(force), 0.0, 0.1)},
                     policy_overrides=overrides,
+                    nuisance=kicked,
                 )
             )
     # 4.4: the 2000 N kick with the loop run at T_s (gains unchanged).
@@ -215,11 +343,13 @@ def _build() -> dict[str, Scenario]:
             Scenario(
                 f"period_{ms}ms",
                 "4.4",
-                f"The 2000 N, 0.1 s kick from rest with the current held {ms} ms (gains as designed), "
+                f"The 2000 N, 0.1 s kick (either sign, at 0–0.5 s) near rest with the current held {ms} ms "
+                "(gains as designed), "
                 "50 A limit, no position control.",
                 env_kwargs={**still, "control_period": ms / 1000.0},
                 reset_options={"initial_state": zero, "impulse": (2000.0, 0.0, 0.1)},
                 policy_overrides=dict(no_x),
+                nuisance=kicked,
             )
         )
     # 4.7: the initial tilt.
@@ -228,10 +358,11 @@ def _build() -> dict[str, Scenario]:
             Scenario(
                 f"tilt_{_deg(deg)}",
                 "4.7",
-                f"Start from rest tilted {deg}° (no kick), 50 A limit, no position control.",
+                f"Start tilted {deg}° forward or backward, rates near 0 (no kick), 50 A limit, no position control.",
                 env_kwargs=dict(still),
                 reset_options={"initial_state": (math.radians(deg), 0.0, 0.0, 0.0), "impulse": None},
                 policy_overrides=dict(no_x),
+                nuisance=tilted,
             )
         )
     # 4.8.1-4.8.3: gains from a model with m, I or l at a fraction of the truth.
@@ -248,10 +379,11 @@ def _build() -> dict[str, Scenario]:
                     f"model_{fieldname}_{pct}pct",
                     section,
                     f"Gains computed with {label} at {pct} % of the truth ({truth * pct / 100.0:g} vs {truth:g}); "
-                    "nominal plant, the 2000 N, 0.1 s kick from rest, no position control.",
+                    "nominal plant, the 2000 N, 0.1 s kick (either sign, at 0–0.5 s) near rest, no position control.",
                     env_kwargs=dict(still),
                     reset_options={"initial_state": zero, "impulse": (2000.0, 0.0, 0.1), "params": nominal},
                     policy_overrides={**no_x, "model_params": model},
+                    nuisance=kicked,
                 )
             )
     # 4.8.4: a constant bias on the measured phi, from rest, with and without the x gain.
@@ -261,7 +393,7 @@ def _build() -> dict[str, Scenario]:
                 Scenario(
                     f"com_bias_{_deg(deg)}" + ("_position_control" if position else ""),
                     "4.8.4",
-                    f"The measured phi is {deg}° off (COM misestimated), from rest, no kick, "
+                    f"The measured phi is {deg}° off (COM misestimated), near rest, no kick, "
                     + (
                         "with position control (Fig. 17): x settles."
                         if position
@@ -271,6 +403,7 @@ def _build() -> dict[str, Scenario]:
                     reset_options={"initial_state": zero, "impulse": None},
                     duration=20.0,
                     policy_overrides={"position_control": position},
+                    nuisance=boxed,
                 )
             )
     # 4.9 / 4.9.1: Gaussian noise on the measured phi, raw and Kalman-filtered.
@@ -280,7 +413,8 @@ def _build() -> dict[str, Scenario]:
                 Scenario(
                     f"noise_{_deg(deg)}" + ("_kalman" if kalman else ""),
                     "4.9.1" if kalman else "4.9",
-                    f"Gaussian noise of std {deg}° on the measured phi, a 500 N, 0.1 s kick from rest, "
+                    f"Gaussian noise of std {deg}° on the measured phi, a 500 N, 0.1 s kick (either sign, at 0–0.5 s) "
+                    "near rest, "
                     "no position control"
                     + ("; phi/phidot Kalman-filtered (eq. 28)." if kalman else "; raw measurements."),
                     env_kwargs={**still, "noise_std": (math.radians(deg), 0.0, 0.0, 0.0)},
@@ -288,6 +422,7 @@ def _build() -> dict[str, Scenario]:
                     duration=20.0,
                     observation_filter="kalman" if kalman else None,
                     policy_overrides=dict(no_x),
+                    nuisance=kicked,
                 )
             )
     registry = {s.name: s for s in out}
@@ -363,12 +498,28 @@ def as_plant_error(scenario: Scenario) -> Scenario:
     )
 
 
+def _describe_nuisance(scenario: Scenario) -> str:
+    nuisance = scenario.nuisance
+    if not nuisance.varies:
+        return "the task's own draws" if not scenario.reset_options else "—"
+    parts = []
+    if any(nuisance.start_box):
+        names = ("φ", "φ̇", "x", "ẋ")
+        parts.append("start " + ", ".join(f"{n} ±{w:g}" for n, w in zip(names, nuisance.start_box) if w))
+    if nuisance.mirror_start:
+        parts.append("sign of the start")
+    if nuisance.kick_window is not None:
+        low, high = nuisance.kick_window
+        parts.append(f"kick start U({low:g}, {high:g}) s and sign")
+    return "; ".join(parts)
+
+
 def markdown_table(scenarios: Optional[Mapping[str, Scenario]] = None) -> str:
     """A markdown table of the scenarios: name, section, duration, filter, what it tests."""
     scenarios = SCENARIOS if scenarios is None else scenarios
     lines = [
-        "| Scenario | Section | Duration | Filter | Policy overrides | What it tests |",
-        "|---|---|---|---|---|---|",
+        "| Scenario | Section | Duration | Filter | Policy overrides | Drawn per episode | What it tests |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in scenarios.values():
         overrides = ", ".join(
@@ -376,6 +527,6 @@ def markdown_table(scenarios: Optional[Mapping[str, Scenario]] = None) -> str:
         )
         lines.append(
             f"| `{s.name}` | {s.section} | {s.duration:g} s | {s.observation_filter or '—'} | "
-            f"{overrides or '—'} | {s.description} |"
+            f"{overrides or '—'} | {_describe_nuisance(s)} | {s.description} |"
         )
     return "\n".join(lines)

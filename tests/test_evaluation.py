@@ -11,6 +11,7 @@ import pytest
 
 from krang_env import KrangParams, scenarios
 from krang_env._core import rollout
+from krang_env.envs.task import native_seed
 from krang_env.evaluation import COLUMNS, NormalizedPolicy, cli, evaluate, load_sb3_policy
 from krang_env.policies import LQGPolicy, LQRPolicy
 from krang_env.settling import settling_time
@@ -89,6 +90,57 @@ def test_every_scenario_builds_a_valid_env():
         env.close()
 
 
+def _kick_histories(s, first_seed, n, steps):
+    """The per-period mean force of each of ``n`` episodes of ``s`` under zero current."""
+    env = s.make_env(n)
+    _, info = env.reset(seed=first_seed, options=s.episode_options(first_seed, n))
+    starts = np.asarray(info["state"], dtype=np.float64)
+    forces = []
+    for _ in range(min(steps, s.max_episode_steps)):
+        _, _, _, _, info = env.step(np.zeros((n, 1), np.float32))
+        forces.append(np.asarray(info["force"], dtype=np.float64))
+    env.close()
+    return starts, np.array(forces).T
+
+
+@pytest.mark.parametrize("name", list(scenarios.SCENARIOS))
+def test_no_two_episodes_of_a_scenario_are_alike(name):
+    s = scenarios.get(name)
+    n = 6
+    kick_steps = int(math.ceil(0.65 / s.control_period))
+    starts, forces = _kick_histories(s, 3, n, kick_steps)
+    for i in range(n):
+        for j in range(i + 1, n):
+            assert not np.array_equal(starts[i], starts[j]) or not np.array_equal(forces[i], forces[j]), (i, j)
+    if name == "nominal":
+        return
+    box = np.asarray(s.nuisance.start_box)
+    centre = np.asarray(s.reset_options.get("initial_state", np.zeros(4)))
+    # The study's variable stays at its value: the start within the box around the study's
+    # start (mirrored for the tilts), the tilt exact.
+    mirrored = np.where((np.sign(starts[:, :1]) == -np.sign(centre[0])) & s.nuisance.mirror_start, -1.0, 1.0)
+    assert np.all(np.abs(starts - mirrored * centre) <= box + 1e-12)
+    if s.nuisance.mirror_start:
+        np.testing.assert_array_equal(np.abs(starts[:, 0]), abs(centre[0]))
+    if s.nuisance.kick_window is not None:
+        force, _, duration = s.reset_options["impulse"]
+        # Each kick delivers the study's impulse F * duration, of either sign, within the window.
+        impulses = forces.sum(axis=1) * s.control_period
+        np.testing.assert_allclose(np.abs(impulses), force * duration, rtol=1e-9)
+        assert len({round(i / (force * duration)) for i in impulses}) == 2 or n < 4
+        # The episodes' starts are the same whatever the number of episodes beside them.
+        np.testing.assert_array_equal(s.initial_states([3, 4]), s.initial_states(range(3, 3 + n))[:2])
+
+
+def test_nuisance_rejects_bad_ranges():
+    with pytest.raises(ValueError, match="start_box"):
+        scenarios.Nuisance((0.1, -1.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="kick_window"):
+        scenarios.Nuisance(kick_window=(0.5, 0.1))
+    with pytest.raises(ValueError, match="needs a kick"):
+        scenarios.Scenario("bad", "4", "", nuisance=scenarios.Nuisance(kick_window=(0.0, 0.5)))
+
+
 def test_registry_helpers():
     assert scenarios.names() == list(scenarios.SCENARIOS)
     assert scenarios.names("4.8") == [n for n, s in scenarios.SCENARIOS.items() if s.section.startswith("4.8.")]
@@ -154,14 +206,16 @@ def test_cost_matches_the_native_rollout():
     policy = LQRPolicy(position_control=False)
     result = evaluate(LQRPolicy(), [s], episodes=1)[0]
     config = s.make_env(1).task_config
-    native = rollout(policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"])
+    # The episode's start and its kick (the task's draw under the episode seed) are the
+    # rollout's under the native seed that the env's reset(seed=0) gives its generator.
+    start = s.initial_states([0])
+    seed = native_seed(np.random.default_rng(0))
+    native = rollout(policy.gains, start, s.max_episode_steps, config, seed=seed)
     assert result.episodes[0].cost == pytest.approx(native.cost[0], rel=1e-9)
     # The harness's Kalman filter is the rollout's (started at the first measurement).
     filtered = dataclasses.replace(s, name="kalman_2000N", observation_filter="kalman")
     result = evaluate(LQRPolicy(), [filtered], episodes=1)[0]
-    native = rollout(
-        policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"], kalman=True
-    )
+    native = rollout(policy.gains, start, s.max_episode_steps, config, seed=seed, kalman=True)
     assert result.episodes[0].cost == pytest.approx(native.cost[0], rel=1e-9)
     # LQG filters itself, identically, and is not filtered twice.
     lqg = evaluate(LQGPolicy(), [filtered], episodes=1)[0]
@@ -189,8 +243,11 @@ def test_cost_takes_the_tasks_weights_as_the_native_rollout_does():
     config = s.make_env(1).task_config
     assert list(config.reward_state_weights) == [2.0, 0.5, 3.0, 1.5] and config.reward_current_weight == 0.25
     policy = LQRPolicy(position_control=False)
-    native = rollout(policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"])
-    assert result.episodes[0].cost == pytest.approx(native.cost[0], rel=1e-9)
+    seed = native_seed(np.random.default_rng(0))
+    native = rollout(policy.gains, s.initial_states([0]), s.max_episode_steps, config, seed=seed)
+    # The harness's policy sees float32 observations, the rollout's feedback float64 ones: the
+    # costs part in the ninth digit (here about 1.1e-9 relative, with x weighted 3).
+    assert result.episodes[0].cost == pytest.approx(native.cost[0], rel=1e-8)
     unweighted = evaluate(LQRPolicy(), [base], episodes=1)[0]
     assert result.episodes[0].cost != pytest.approx(unweighted.episodes[0].cost, rel=1e-3)
 
@@ -200,7 +257,8 @@ def test_settling_time_is_the_shared_definition_on_the_true_states():
     result = evaluate(LQRPolicy(), [s], episodes=1)[0]
     config = s.make_env(1).task_config
     policy = LQRPolicy(position_control=False)
-    native = rollout(policy.gains, np.zeros(4), s.max_episode_steps, config, impulse=s.reset_options["impulse"])
+    seed = native_seed(np.random.default_rng(0))
+    native = rollout(policy.gains, s.initial_states([0]), s.max_episode_steps, config, seed=seed)
     expected = settling_time(native.t, native.states[0])
     assert 10.0 < expected < 20.0
     assert result.episodes[0].settling_time == expected

@@ -25,7 +25,9 @@ returning ``(N, 1)`` currents (A): :class:`krang_env.policies.LQRPolicy`,
 
 How a scenario runs (:func:`evaluate`): the scenario's native vector env holds
 ``num_envs = episodes`` envs with autoreset disabled, reset with seeds
-``seed + scenario.seed + i`` and the scenario's reset options; the policy (with the scenario's
+``seed + scenario.seed + i`` and the scenario's per-episode options
+(:meth:`~krang_env.scenarios.Scenario.episode_options`: the study's values, with the nuisance
+variables drawn per episode under its seed); the policy (with the scenario's
 ``policy_overrides`` applied through ``policy.with_overrides(**overrides)`` where it has that
 method) gets the whole batch each control period, with ``episode_start`` true on the first
 call only, until every episode has ended (fallen, or reached the scenario's duration).
@@ -58,6 +60,16 @@ state and the *applied* (saturated) current, sampled at the control instants
 * ``x_wander_rms``: RMS of ``x`` about its mean over the samples with ``t >= duration / 2``
   while alive, m (``nan`` if the episode fell before). Aggregate: mean over the episodes that
   have it.
+* ``cost_no_x``: ``cost`` with the x term out (``Q = diag(q_phi, q_phidot, 0, q_xdot)``), so
+  that a controller without an x loop (the report's references) and one with it are costed
+  alike. Aggregate: mean.
+* ``current_squared``: ``sum_k T_s u_k^2``, A² s (the effort). Aggregate: mean.
+* ``chatter``: the mean of ``|u_k - u_{k-1}|`` over the episode's periods, A. Aggregate: mean.
+* ``max_abs_x``: max ``|x|``, m. Aggregate: max.
+* ``x_return_time``: the time from which ``|x|`` stays within 0.1 m to the end, s (0 when it
+  never leaves; ``inf`` when outside at the end; ``nan`` for a fallen episode).
+* ``success_within_travel``: kept up with ``max_abs_x`` within the report's 7 m travel limit
+  (section 4.7). Aggregate: ``success_within_travel_rate``.
 
 The package's modules: :mod:`~krang_env.evaluation.results` (the result types and their
 writers), :mod:`~krang_env.evaluation.harness` (:func:`evaluate`) and

@@ -25,6 +25,15 @@ __all__ = ["evaluate", "make_policy"]
 #: A current within this of the limit counts as saturated, A.
 _SATURATION_TOLERANCE = 1e-9
 
+#: The band that "x has returned" means, m: :attr:`EpisodeResult.x_return_time` is the time
+#: from which ``|x|`` stays within it.
+X_RETURN_BAND = 0.1
+
+#: The report's practical limit on wheel travel, m (section 4.7: "we don't want the distance
+#: to be traveled beyond a maximum of 7 meters"): an episode kept up with ``max |x|`` within
+#: it is a success under the travel limit too (:attr:`EpisodeResult.success_within_travel`).
+TRAVEL_LIMIT = 7.0
+
 
 def make_policy(
     spec: Union[str, os.PathLike],
@@ -78,12 +87,24 @@ class _Tally:
         # The cost's weights are the task's reward weights, as in the native rollout's cost.
         self.state_weights = np.asarray(config.reward_state_weights, dtype=np.float64)
         self.current_weight = float(config.reward_current_weight)
+        # The same cost with the x term out, so that controllers with and without an x loop
+        # are costed on the same footing (the report's references run without one).
+        self.state_weights_no_x = self.state_weights * np.array([1.0, 1.0, 0.0, 1.0])
         self.dt = scenario.control_period
         self.half = scenario.duration / 2.0 - 1e-9 * self.dt
         self.limit = scenario.max_current
         phi0 = np.abs(initial_states[:, 0])
         self.initial_states = initial_states.copy()
         self.cost = np.zeros(n)
+        self.cost_no_x = np.zeros(n)
+        self.current_squared = np.zeros(n)
+        self.max_x = np.abs(initial_states[:, 2])
+        # The time of the last period that ended with |x| outside the band (0: never).
+        self.last_out = np.zeros(n)
+        # Chatter: sum and count of |u_k - u_{k-1}| over the periods alive.
+        self.du_sum = np.zeros(n)
+        self.du_count = np.zeros(n, dtype=np.int64)
+        self.last_u = np.zeros(n)
         self.max_phi = phi0.copy()
         self.peak_u = np.zeros(n)
         self.saturated = np.zeros(n, dtype=np.int64)
@@ -123,8 +144,21 @@ class _Tally:
         s, u, t = self._states[:k], self._currents[:k], self._times[:k]
         phi = np.abs(s[:, :, 0])
         abs_u = np.abs(u)
-        quadratic = np.einsum("kij,kij->ki", s * self.state_weights, s) + u * u * self.current_weight
+        u2 = u * u
+        quadratic = np.einsum("kij,kij->ki", s * self.state_weights, s) + u2 * self.current_weight
         self.cost += self.dt * np.where(mask, quadratic, 0.0).sum(axis=0)
+        quadratic = np.einsum("kij,kij->ki", s * self.state_weights_no_x, s) + u2 * self.current_weight
+        self.cost_no_x += self.dt * np.where(mask, quadratic, 0.0).sum(axis=0)
+        self.current_squared += self.dt * np.where(mask, u2, 0.0).sum(axis=0)
+        abs_x = np.abs(s[:, :, 2])
+        self.max_x = np.maximum(self.max_x, np.where(mask, abs_x, 0.0).max(axis=0))
+        self.last_out = np.maximum(self.last_out, np.where(mask & (abs_x > X_RETURN_BAND), t, 0.0).max(axis=0))
+        # The first period of an episode has no predecessor; later ones follow the last
+        # current of the previous chunk, or the one before them in this chunk.
+        previous = np.vstack([self.last_u[None, :], u[:-1]])
+        has_previous = mask & np.vstack([(self.steps > 0)[None, :], mask[:-1]])
+        self.du_sum += np.where(has_previous, np.abs(u - previous), 0.0).sum(axis=0)
+        self.du_count += has_previous.sum(axis=0)
         self.max_phi = np.maximum(self.max_phi, np.where(mask, phi, 0.0).max(axis=0))
         self.peak_u = np.maximum(self.peak_u, np.where(mask, abs_u, 0.0).max(axis=0))
         if self.limit is not None:
@@ -138,6 +172,7 @@ class _Tally:
         last = alive_steps[some] - 1
         self.time_alive[cols] = t[last, cols]
         self.final_x[cols] = s[last, cols, 2]
+        self.last_u[cols] = u[last, cols]
         late = mask & (t >= self.half)
         count = late.sum(axis=0).astype(np.float64)
         if count.any():
@@ -170,6 +205,11 @@ class _Tally:
                     np.vstack([self.initial_states[i], states[:alive, i]]),
                 )
             wander = math.sqrt(self.m2[i] / self.count2[i]) if self.count2[i] > 0 else math.nan
+            x_return = math.nan
+            if success:
+                # Still outside the band at the end: it never returned.
+                x_return = math.inf if abs(self.final_x[i]) > X_RETURN_BAND else float(self.last_out[i])
+            chatter = self.du_sum[i] / self.du_count[i] if self.du_count[i] else 0.0
             out.append(
                 EpisodeResult(
                     seed=int(seed),
@@ -183,6 +223,12 @@ class _Tally:
                     settling_time=settling,
                     final_x=float(self.final_x[i]),
                     x_wander_rms=wander,
+                    cost_no_x=float(self.cost_no_x[i]),
+                    current_squared=float(self.current_squared[i]),
+                    chatter=float(chatter),
+                    max_abs_x=float(self.max_x[i]),
+                    x_return_time=x_return,
+                    success_within_travel=bool(success and self.max_x[i] <= TRAVEL_LIMIT),
                 )
             )
         return tuple(out)
@@ -223,7 +269,7 @@ def _run_scenario(
             kalman = KalmanObservationFilter(scenario.control_period)
     env = scenario.make_env(episodes, num_threads=num_threads)
     first_seed = seed + scenario.seed
-    obs, info = env.reset(seed=first_seed, options=dict(scenario.reset_options) or None)
+    obs, info = env.reset(seed=first_seed, options=scenario.episode_options(first_seed, episodes))
     tally = _Tally(np.asarray(info["state"], dtype=np.float64), scenario, env.task_config)
     alive = np.ones(episodes, dtype=bool)
     episode_start = np.ones(episodes, dtype=bool)

@@ -31,6 +31,11 @@ COLUMNS = (
     "settling_time_s",
     "final_x_m",
     "x_wander_rms_m",
+    "success_within_travel_rate",
+    "cost_no_x_mean",
+    "current_squared_A2s",
+    "chatter_A",
+    "max_abs_x_m",
     "observation_filter",
     "policy_overrides",
     "wall_s",
@@ -52,6 +57,20 @@ class EpisodeResult:
     settling_time: float
     final_x: float
     x_wander_rms: float
+    #: The cost with the x term out (Q = diag(1, 1, 0, 1) of the task's weights), on the same
+    #: footing for controllers with and without an x loop.
+    cost_no_x: float = math.nan
+    #: ∫u² dt over the episode, A² s.
+    current_squared: float = math.nan
+    #: Mean |u_k − u_{k−1}| over the episode's periods, A: how much the command chatters.
+    chatter: float = math.nan
+    #: max |x| over the episode, m.
+    max_abs_x: float = math.nan
+    #: The time from which |x| stays within 0.1 m to the end, s (0: it never left; ``inf``:
+    #: outside at the end; ``nan``: the episode fell).
+    x_return_time: float = math.nan
+    #: Kept up with max |x| within the report's 7 m travel limit (section 4.7).
+    success_within_travel: bool = False
 
 
 @dataclass(frozen=True)
@@ -119,6 +138,30 @@ class ScenarioResult:
         values = [e.x_wander_rms for e in self.episodes if not math.isnan(e.x_wander_rms)]
         return float(np.mean(values)) if values else math.nan
 
+    @property
+    def success_within_travel_rate(self) -> float:
+        """The share of episodes kept up within the 7 m travel limit."""
+        return float(np.mean([e.success_within_travel for e in self.episodes]))
+
+    @property
+    def cost_no_x_mean(self) -> float:
+        return float(np.mean([e.cost_no_x for e in self.episodes]))
+
+    @property
+    def current_squared(self) -> float:
+        """A² s, mean over the episodes."""
+        return float(np.mean([e.current_squared for e in self.episodes]))
+
+    @property
+    def chatter(self) -> float:
+        """A per period, mean over the episodes."""
+        return float(np.mean([e.chatter for e in self.episodes]))
+
+    @property
+    def max_abs_x(self) -> float:
+        """m, the largest over the episodes."""
+        return float(np.max([e.max_abs_x for e in self.episodes]))
+
     def row(self) -> dict[str, Any]:
         """The scenario as one row, keyed by :data:`COLUMNS`."""
         overrides = self.policy_overrides
@@ -142,6 +185,11 @@ class ScenarioResult:
             "settling_time_s": self.settling_time,
             "final_x_m": self.final_x,
             "x_wander_rms_m": self.x_wander_rms,
+            "success_within_travel_rate": self.success_within_travel_rate,
+            "cost_no_x_mean": self.cost_no_x_mean,
+            "current_squared_A2s": self.current_squared,
+            "chatter_A": self.chatter,
+            "max_abs_x_m": self.max_abs_x,
             "observation_filter": self.observation_filter or "",
             "policy_overrides": overrides,
             "wall_s": self.wall_s,
