@@ -28,7 +28,16 @@ from krang_env.comparison.runner import (
     learned_controllers,
     reference_controllers,
 )
-from krang_env.comparison.stats import Estimate, bootstrap_ci, estimate, iqm
+from krang_env.comparison.stats import (
+    Estimate,
+    Profile,
+    bootstrap_ci,
+    estimate,
+    iqm,
+    performance_profile,
+    probability_of_improvement,
+    stratified_estimate,
+)
 from krang_env.comparison.suite import GROUPS, SUITES, suite
 
 __all__ = [
@@ -37,6 +46,7 @@ __all__ = [
     "Comparison",
     "Controller",
     "Estimate",
+    "Profile",
     "Run",
     "Trajectory",
     "bootstrap_ci",
@@ -47,7 +57,10 @@ __all__ = [
     "largest_noise",
     "largest_tilt",
     "learned_controllers",
+    "performance_profile",
+    "probability_of_improvement",
     "reference_controllers",
+    "stratified_estimate",
     "suite",
     "survives",
     "trajectory",
