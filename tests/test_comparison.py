@@ -14,6 +14,7 @@ import pytest
 from krang_env.comparison import (
     GROUPS,
     SUITES,
+    Comparison,
     Controller,
     compare,
     estimate,
@@ -25,6 +26,7 @@ from krang_env.comparison import (
     survives,
 )
 from krang_env.comparison.cli import main as compare_main
+from krang_env.comparison.runner import FALL_COST_RATE, REFERENCE_FAMILY, Run
 from krang_env.comparison.stats import bootstrap_ci
 from krang_env.policies import LQRPolicy
 from krang_env.scenarios import get
@@ -108,19 +110,65 @@ def test_compare_pools_members_and_writes_tables(tmp_path):
     assert result.families == ("twin", "LQR (Q = I)", "LQR (tuned)", "LQG")
     runs = [r for r in result.runs if r.family == "twin"]
     assert len(runs) == 2 * 2 * 3
-    success, cost = result.summary("twin", "kicks")
-    lqr_success, lqr_cost = result.summary("LQR (Q = I)", "kicks")
+    twin = result.summary("twin", "kicks")
+    lqr = result.summary("LQR (Q = I)", "kicks")
     # Two members of the same policy pool to the policy's own figures, with twice the runs.
-    assert success.runs == 2 * lqr_success.runs and success.value == lqr_success.value
-    assert cost.value == pytest.approx(lqr_cost.value)
+    assert twin.extent == (2, 2, 3) and lqr.extent == (1, 2, 3)
+    assert twin.success.runs == 2 * lqr.success.runs and twin.success.value == lqr.success.value
+    # The twins are the reference itself, episode by episode.
+    assert twin.paired_cost.value == 1.0 and twin.penalised_cost.value == 1.0
+    assert twin.chatter.value == pytest.approx(lqr.chatter.value)
+    assert "2 training seeds × 2 scenarios × 3 episodes" in twin.success.over
     paths = result.write(tmp_path)
     with open(paths["summary"]) as f:
         rows = list(csv.DictReader(f))
     assert {r["controller"] for r in rows} == {"twin", "LQR (Q = I)", "LQR (tuned)", "LQG"}
-    assert all(math.isfinite(float(r["success_rate"])) for r in rows)
+    assert all(math.isfinite(float(r["success"])) for r in rows)
+    assert {r["members_scenarios_episodes"] for r in rows if r["controller"] == "twin"} == {"2x2x3"}
     assert "| kicks |" in Path(paths["markdown"]).read_text()
     with pytest.raises(ValueError, match="labels must be unique"):
         compare([controllers[0], controllers[0]], suite={"g": ["nominal"]})
+
+
+def _run(family, scenario, seed, success, cost, time_alive=10.0):
+    return Run(
+        family=family,
+        label=family,
+        training_seed=None,
+        group="g",
+        scenario=scenario,
+        episode_seed=seed,
+        success=success,
+        cost=cost,
+        time_alive=time_alive,
+        duration=10.0,
+        cost_no_x=cost,
+    )
+
+
+def test_falling_on_the_hard_episodes_never_lowers_a_cost():
+    """A controller that drops the hard episodes (which cost the reference most) and matches
+    the reference elsewhere: the cost over its own survivors would flatter it; the paired cost
+    says it is the reference's equal where both stood, the penalised one that it is worse."""
+    runs = []
+    for seed in range(6):
+        runs.append(_run(REFERENCE_FAMILY, "easy", seed, True, 10.0 + seed))
+        runs.append(_run(REFERENCE_FAMILY, "hard", seed, True, 400.0 + seed))
+        runs.append(_run("dropper", "easy", seed, True, 10.0 + seed))
+        runs.append(_run("dropper", "hard", seed, seed % 2 == 0, 400.0 + seed if seed % 2 == 0 else 50.0, 2.0))
+    controllers = tuple(Controller(f, f, LQRPolicy()) for f in (REFERENCE_FAMILY, "dropper"))
+    result = Comparison(suite="custom", episodes=6, seed=0, controllers=controllers, groups=("g",), runs=runs)
+    dropper = result.summary("dropper", "g")
+    # The naive figure: the mean cost over its own survivors is below the reference's.
+    own = np.mean([r.cost_no_x for r in runs if r.family == "dropper" and r.success])
+    ref = np.mean([r.cost_no_x for r in runs if r.family == REFERENCE_FAMILY])
+    assert own < ref
+    assert dropper.paired_cost.value == pytest.approx(1.0)
+    assert dropper.paired_cost.runs == 9  # the 6 easy and the 3 hard episodes both kept up
+    assert dropper.penalised_cost.value > 1.0
+    assert dropper.success.value == pytest.approx(0.75)
+    fallen = [r for r in runs if not r.success][0]
+    assert fallen.penalised_cost == pytest.approx(50.0 + FALL_COST_RATE * 8.0)
 
 
 def test_held_reference_for_a_slower_decision_period():
@@ -175,7 +223,7 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))
     assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQR (tuned)", "LQG", "PPO", "SAC", "TD3"}
-    assert all(math.isfinite(float(r["success_rate"])) for r in rows)
+    assert all(math.isfinite(float(r["success"])) for r in rows)
     with open(out / "robustness.csv") as f:
         for row in csv.DictReader(f):
             assert math.isfinite(float(row["largest_kick_N"])) and math.isfinite(float(row["largest_tilt_rad"]))
@@ -196,7 +244,7 @@ def test_noise_enters_the_robustness_rows_table_and_frontier(tmp_path):
     assert row["largest_noise_rad"] == 0.35 and row["largest_noise_deg"] == pytest.approx(math.degrees(0.35))
     assert "| largest phi noise (deg std) |" in result.to_markdown()
     assert f"| {math.degrees(0.35):.1f} |" in result.to_markdown()
-    costs = [r.cost for r in result.runs if r.success]
+    costs = [r.cost_no_x for r in result.runs if r.success]
     assert nominal_cost(result, lqr.label) == pytest.approx(np.mean(costs))  # IQM of two is their mean
     assert math.isnan(nominal_cost(result, "nobody"))
     plot_frontier(result, tmp_path / "frontier.png")

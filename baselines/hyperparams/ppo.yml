@@ -61,10 +61,12 @@ KrangBalance20ms-v0:
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
 # The report's harder conditions (kicks of 2-9 kN, 2 degrees of phi noise), to train for what
-# LQR's assumptions do not cover, with the same settings. From scratch on HardKicks, seed 0 kept
-# 87 % of the nominal evaluation episodes up after 400k steps and collapsed to 1 % by 1M; the
-# committed variant models are fine-tuned from the nominal ones instead, for these 400k steps:
+# LQR's assumptions do not cover, with the same settings. No model of these is committed: from
+# scratch on HardKicks, seed 0 kept 87 % of the nominal evaluation episodes up after 400k steps
+# and collapsed to 1 % by 1M; fine-tuned from the nominal ones for these 400k steps,
 #   python baselines/train_sb3.py --algo ppo --env KrangBalanceHardKicks-v0 --init-from DIR
+# seeds 0 and 1 held 100 % for 300k and 100k steps and then collapsed to 0 % and 22 %
+# (baselines/README.md, "Harder variants").
 KrangBalanceHardKicks-v0:
   n_envs: 16
   n_timesteps: !!float 4e5

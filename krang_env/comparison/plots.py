@@ -22,7 +22,7 @@ from typing import Any, Union
 import numpy as np
 
 from krang_env.comparison.robustness import trajectory
-from krang_env.comparison.runner import Comparison, Controller
+from krang_env.comparison.runner import Comparison, Controller, physical_limits
 from krang_env.comparison.stats import iqm
 from krang_env.scenarios import get
 
@@ -54,7 +54,7 @@ def plot_success(comparison: Comparison, path: Union[str, os.PathLike]) -> None:
     fig, ax = plt.subplots(figsize=(max(8.0, 1.3 * len(groups)) + 2.5, 4.2))
     x = np.arange(len(groups))
     for i, family in enumerate(families):
-        estimates = [comparison.summary(family, g)[0] for g in groups]
+        estimates = [comparison.summary(family, g).success for g in groups]
         values = np.array([e.value for e in estimates])
         low = np.array([e.value - e.low for e in estimates])
         high = np.array([e.high - e.value for e in estimates])
@@ -78,6 +78,9 @@ def plot_robustness(comparison: Comparison, path: Union[str, os.PathLike]) -> No
         kicks = [comparison.robustness[c.label][0] / 1e3 for c in members]
         tilts = [math.degrees(comparison.robustness[c.label][1]) for c in members]
         ax.scatter(tilts, kicks, label=family, s=40, alpha=0.8)
+    kick_limit, tilt_limit = physical_limits()
+    ax.axhline(kick_limit / 1e3, color="k", ls="--", lw=1, label=f"physical limit ({kick_limit / 1e3:.1f} kN)")
+    ax.axvline(math.degrees(tilt_limit), color="k", ls=":", lw=1, label=f"tilt limit ({math.degrees(tilt_limit):.1f}°)")
     ax.set_xlabel("largest recoverable initial tilt (deg)")
     ax.set_ylabel("largest kick survived from rest (kN, 0.1 s)")
     ax.set_title("What each controller survives, with the 50 A limit")
@@ -89,9 +92,9 @@ def plot_robustness(comparison: Comparison, path: Union[str, os.PathLike]) -> No
 
 
 def nominal_cost(comparison: Comparison, label: str) -> float:
-    """The IQM cost of member ``label`` over its episodes of the ``nominal`` scenario that
-    stayed up; NaN without such episodes."""
-    costs = [r.cost for r in comparison.runs if r.label == label and r.scenario == "nominal" and r.success]
+    """The IQM cost (x term out, as the tables cost) of member ``label`` over its episodes of
+    the ``nominal`` scenario that stayed up; NaN without such episodes."""
+    costs = [r.cost_no_x for r in comparison.runs if r.label == label and r.scenario == "nominal" and r.success]
     return float(iqm(costs)) if costs else math.nan
 
 
@@ -107,9 +110,12 @@ def plot_frontier(comparison: Comparison, path: Union[str, os.PathLike]) -> None
         costs = [nominal_cost(comparison, c.label) for c in members]
         noise_ax.scatter(noises, kicks, label=family, s=40, alpha=0.8)
         cost_ax.scatter(costs, kicks, label=family, s=40, alpha=0.8)
+    kick_limit, _ = physical_limits()
+    for ax in (noise_ax, cost_ax):
+        ax.axhline(kick_limit / 1e3, color="k", ls="--", lw=1, label=f"physical limit ({kick_limit / 1e3:.1f} kN)")
     noise_ax.set_xlabel("largest phi noise kept up (deg std, 10 s from rest)")
     noise_ax.set_ylabel("largest kick survived from rest (kN, 0.1 s)")
-    cost_ax.set_xlabel("nominal cost (IQM over the episodes kept up)")
+    cost_ax.set_xlabel("nominal cost without the x term (IQM over the episodes kept up)")
     if not any(r.scenario == "nominal" for r in comparison.runs):
         cost_ax.text(0.5, 0.5, "no nominal runs in this comparison", ha="center", transform=cost_ax.transAxes)
     for ax in (noise_ax, cost_ax):

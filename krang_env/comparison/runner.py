@@ -1,13 +1,29 @@
 """Run controllers over the same scenarios and seeds and aggregate them with intervals.
 
 Every controller sees the same episodes: episode ``i`` of a scenario is seeded
-``seed + scenario.seed + i`` (:func:`krang_env.evaluation.evaluate`), so a learned policy and
-LQR meet the same starts, kicks and noise. A *family* is one controller design (``"SAC"``,
-``"LQR (Q = I)"``); its members are the training seeds of a learned design. A family's result
-in a group pools its members' episodes over the group's scenarios: the success rate is their
-mean, the cost the interquartile mean over the episodes that stayed up (a fallen episode's
-cost stops at the fall, so it would flatter a controller that falls), each with a 95 %
-percentile bootstrap interval (:mod:`krang_env.comparison.stats`).
+``seed + scenario.seed + i`` (:func:`krang_env.evaluation.evaluate`), and the scenario draws
+that episode's start and kick from the seed, so a learned policy and LQR meet the same starts,
+kicks and noise, and every episode of a scenario is its own. A *family* is one controller
+design (``"SAC"``, ``"LQR (Q = I)"``); its members are the training seeds of a learned design.
+
+A family's result in a group is over its data of shape (members, scenarios, episodes):
+
+* the success rate (and the success rate within the report's 7 m travel limit) is the mean
+  over the (member, scenario) cells of each cell's share kept up;
+* the **paired cost** compares the costs of the episodes that both the family's member and the
+  reference family (:data:`REFERENCE_FAMILY`) kept up, episode by episode: the IQM over the
+  cells of the mean ratio ``cost / reference cost``, with the cost's x term out
+  (``Q = diag(1, 1, 0, 1)``, ``R = 1``), so that a reference run without its x loop and a
+  policy with one are costed alike, and so that falling on the hard episodes never lowers a
+  cost;
+* the **penalised cost** counts every episode: a fall costs, for every second the episode had
+  left, :data:`FALL_COST_RATE` (what 0.5 rad of tilt and 50 A of current cost for a second),
+  and the IQM over the cells of the per-episode ratio to the reference's penalised cost is one
+  normalised score per group (1: as the reference; lower is better);
+
+each with a 95 % interval of the seeds-first, scenario-stratified bootstrap of
+:mod:`krang_env.comparison.stats` (members resampled, then each scenario's episodes), whose
+extent the tables state.
 """
 
 from __future__ import annotations
@@ -21,13 +37,36 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Optional, Union
 
+import numpy as np
+from numpy.typing import NDArray
+
+from krang_env.comparison.linearization import Linearization, linearize_policy
 from krang_env.comparison.robustness import largest_kick, largest_noise, largest_tilt
-from krang_env.comparison.stats import Estimate, estimate
+from krang_env.comparison.stats import Estimate, probability_of_improvement, stratified_estimate
 from krang_env.comparison.suite import suite as named_suite
 from krang_env.evaluation import evaluate
 from krang_env.scenarios import Scenario, get
 
-__all__ = ["Comparison", "Controller", "Run", "compare", "learned_controllers", "reference_controllers"]
+__all__ = [
+    "FALL_COST_RATE",
+    "REFERENCE_FAMILY",
+    "Comparison",
+    "Controller",
+    "GroupSummary",
+    "Run",
+    "compare",
+    "learned_controllers",
+    "reference_controllers",
+]
+
+#: The family that paired and penalised costs are relative to.
+REFERENCE_FAMILY = "LQR (Q = I)"
+
+#: What a fall costs per second of the episode it cut short: 0.5 rad (the fall threshold) and
+#: 50 A (the current limit) held for a second under Q = I, R = 1, i.e. 0.25 + 2500. Far above
+#: what any controller pays while balancing (a 9 kN kick costs LQR a few hundred per second at
+#: its worst), so that no fall can pay.
+FALL_COST_RATE = 0.5**2 + 50.0**2
 
 
 @dataclass(frozen=True)
@@ -49,7 +88,8 @@ class Controller:
 
 @dataclass(frozen=True)
 class Run:
-    """One episode of one controller."""
+    """One episode of one controller (the metrics are those of
+    :class:`krang_env.evaluation.EpisodeResult`)."""
 
     family: str
     label: str
@@ -60,6 +100,40 @@ class Run:
     success: bool
     cost: float
     time_alive: float
+    duration: float = math.nan
+    cost_no_x: float = math.nan
+    current_squared: float = math.nan
+    chatter: float = math.nan
+    max_abs_x: float = math.nan
+    x_return_time: float = math.nan
+    success_within_travel: bool = False
+
+    @property
+    def penalised_cost(self) -> float:
+        """:attr:`cost_no_x`, plus :data:`FALL_COST_RATE` for each second a fall cut off."""
+        return self.cost_no_x + FALL_COST_RATE * max(self.duration - self.time_alive, 0.0) * (not self.success)
+
+
+@dataclass(frozen=True)
+class GroupSummary:
+    """A family's figures in one group (see the module docstring)."""
+
+    success: Estimate
+    success_within_travel: Estimate
+    paired_cost: Estimate
+    penalised_cost: Estimate
+    #: Mean |Δu| per control period, A; ∫u² dt, A² s; max |x|, m: IQMs over the cells.
+    chatter: Estimate
+    effort: Estimate
+    max_abs_x: Estimate
+    #: Share of the episodes kept up whose x is back within 0.1 m at the end.
+    x_returned: Estimate
+    #: rliable's probability of improvement over the reference on the penalised cost: the
+    #: chance that a (member, scenario) of this family costs less than one of the reference
+    #: in the same scenario (0.5: alike).
+    improvement: Estimate = Estimate(math.nan, math.nan, math.nan, 0)
+    #: (members, scenarios, episodes) behind the figures.
+    extent: tuple[int, int, int] = (0, 0, 0)
 
 
 @dataclass
@@ -75,7 +149,10 @@ class Comparison:
     #: label -> (largest kick N, largest tilt rad, largest phi noise std rad), with the 50 A
     #: limit, from rest.
     robustness: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    #: label -> the policy's linearisation at upright (as given, no scenario's overrides).
+    linearizations: dict[str, Linearization] = field(default_factory=dict)
     wall_s: float = 0.0
+    _summaries: dict[tuple[str, str, int], GroupSummary] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def families(self) -> tuple[str, ...]:
@@ -86,34 +163,88 @@ class Comparison:
         """The controllers of ``family``."""
         return tuple(c for c in self.controllers if c.family == family)
 
-    def summary(self, family: str, group: str) -> tuple[Estimate, Estimate]:
-        """``(success rate, cost IQM over the successful runs)`` of ``family`` in ``group``."""
+    def _cube(self, family: str, group: str, value: Any) -> NDArray[np.float64]:
+        """``value(run)`` of ``family``'s runs in ``group`` as (members, scenarios, episodes),
+        scenarios and episodes in a fixed order shared by every family."""
         runs = [r for r in self.runs if r.family == family and r.group == group]
-        success = estimate([r.success for r in runs], "mean")
-        cost = estimate([r.cost for r in runs if r.success], "iqm")
-        return success, cost
+        members = list(dict.fromkeys(r.label for r in runs))
+        scenarios = list(dict.fromkeys(r.scenario for r in runs))
+        seeds = sorted({r.episode_seed for r in runs})
+        cube = np.full((len(members), len(scenarios), len(seeds)), np.nan)
+        m = {k: i for i, k in enumerate(members)}
+        c = {k: i for i, k in enumerate(scenarios)}
+        e = {k: i for i, k in enumerate(seeds)}
+        for r in runs:
+            cube[m[r.label], c[r.scenario], e[r.episode_seed]] = value(r)
+        return cube
+
+    def summary(self, family: str, group: str) -> GroupSummary:
+        """``family``'s :class:`GroupSummary` in ``group`` (computed once per run count: the
+        bootstraps take a fraction of a second each)."""
+        key = (family, group, len(self.runs))
+        cached = self._summaries.get(key)
+        if cached is None:
+            cached = self._summaries[key] = self._summary(family, group)
+        return cached
+
+    def _summary(self, family: str, group: str) -> GroupSummary:
+        cube = lambda value: self._cube(family, group, value)  # noqa: E731
+        successes = cube(lambda r: float(r.success))
+        success = stratified_estimate(successes)
+        travel = stratified_estimate(cube(lambda r: float(r.success_within_travel)))
+        reference = self._reference_runs(group)
+        if reference is None:
+            paired = penalised = improvement = Estimate(math.nan, math.nan, math.nan, 0)
+        else:
+
+            def ratio(r: Run) -> float:
+                ref = reference[(r.scenario, r.episode_seed)]
+                both = r.success and ref.success and ref.cost_no_x > 0.0
+                return r.cost_no_x / ref.cost_no_x if both else math.nan
+
+            paired = stratified_estimate(cube(ratio), "iqm")
+            penalised = stratified_estimate(
+                cube(lambda r: r.penalised_cost / reference[(r.scenario, r.episode_seed)].penalised_cost), "iqm"
+            )
+            # Lower cost is better: the scores are the negated penalised costs.
+            improvement = probability_of_improvement(
+                cube(lambda r: -r.penalised_cost), self._cube(REFERENCE_FAMILY, group, lambda r: -r.penalised_cost)
+            )
+        kept = lambda value: cube(lambda r: value(r) if r.success else math.nan)  # noqa: E731
+        return GroupSummary(
+            success=success,
+            success_within_travel=travel,
+            paired_cost=paired,
+            penalised_cost=penalised,
+            chatter=stratified_estimate(kept(lambda r: r.chatter), "iqm"),
+            effort=stratified_estimate(kept(lambda r: r.current_squared), "iqm"),
+            max_abs_x=stratified_estimate(kept(lambda r: r.max_abs_x), "iqm"),
+            x_returned=stratified_estimate(kept(lambda r: float(math.isfinite(r.x_return_time)))),
+            improvement=improvement,
+            extent=successes.shape,
+        )
+
+    def _reference_runs(self, group: str) -> Optional[dict[tuple[str, int], Run]]:
+        runs = {(r.scenario, r.episode_seed): r for r in self.runs if r.family == REFERENCE_FAMILY and r.group == group}
+        return runs or None
 
     def summary_rows(self) -> list[dict[str, Any]]:
         """One row per group and family: the CSV of the summary."""
         rows = []
         for group in self.groups:
             for family in self.families:
-                success, cost = self.summary(family, group)
-                rows.append(
-                    {
-                        "group": group,
-                        "controller": family,
-                        "members": len(self.members(family)),
-                        "runs": success.runs,
-                        "success_rate": success.value,
-                        "success_ci_low": success.low,
-                        "success_ci_high": success.high,
-                        "cost_iqm": cost.value,
-                        "cost_ci_low": cost.low,
-                        "cost_ci_high": cost.high,
-                        "cost_runs": cost.runs,
-                    }
-                )
+                summary = self.summary(family, group)
+                row: dict[str, Any] = {"group": group, "controller": family, "members": len(self.members(family))}
+                for name, est in vars(summary).items():
+                    if not isinstance(est, Estimate):
+                        continue
+                    row[name] = est.value
+                    row[f"{name}_ci_low"] = est.low
+                    row[f"{name}_ci_high"] = est.high
+                    row[f"{name}_runs"] = est.runs
+                row["members_scenarios_episodes"] = "x".join(map(str, summary.extent))
+                row["interval_over"] = summary.success.over
+                rows.append(row)
         return rows
 
     def robustness_rows(self) -> list[dict[str, Any]]:
@@ -121,13 +252,18 @@ class Comparison:
         training seed: its largest survivable kick, initial tilt and phi noise."""
         order = {family: i for i, family in enumerate(self.families)}
         members = sorted(self.controllers, key=lambda c: (order[c.family], -1 if c.seed is None else c.seed))
+        kick_limit, tilt_limit = physical_limits()
         return [
             {
                 "controller": c.family,
                 "member": c.label,
                 "largest_kick_N": self.robustness[c.label][0],
+                "kick_bound_N": kick_limit,
+                "kick_share_of_bound": self.robustness[c.label][0] / kick_limit,
                 "largest_tilt_rad": self.robustness[c.label][1],
                 "largest_tilt_deg": math.degrees(self.robustness[c.label][1]),
+                "tilt_bound_rad": tilt_limit,
+                "tilt_share_of_bound": self.robustness[c.label][1] / tilt_limit,
                 "largest_noise_rad": self.robustness[c.label][2],
                 "largest_noise_deg": math.degrees(self.robustness[c.label][2]),
             }
@@ -136,59 +272,141 @@ class Comparison:
         ]
 
     def to_markdown(self) -> str:
-        """The success pivot, the per-group table with intervals, and the robustness table."""
+        """The success pivot, the per-group table with intervals, paired and penalised costs,
+        the behaviour metrics, and the robustness table."""
         families = self.families
+        summaries = {(g, f): self.summary(f, g) for g in self.groups for f in families}
         lines = [
-            f"Suite `{self.suite}`: {self.episodes} episodes per scenario and member (seeds from {self.seed}); "
-            "success rate [95 % bootstrap CI]; cost = IQM over the episodes that stayed up of "
-            "sum T_s (s'Qs + R u^2), Q = I, R = 1.",
+            f"Suite `{self.suite}`: {self.episodes} independent episodes per scenario and member (seeds from "
+            f"{self.seed}). Share of episodes kept up:",
             "",
             "| group | " + " | ".join(families) + " |",
             "|---|" + "---|" * len(families),
         ]
         for group in self.groups:
             cells = [
-                f"{self.summary(f, group)[0].value:.0%}" if self.summary(f, group)[0].runs else "–" for f in families
+                f"{summaries[group, f].success.value:.0%}" if summaries[group, f].success.runs else "–"
+                for f in families
             ]
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
-        lines += ["", "| group | controller | runs | success [95 % CI] | cost IQM [95 % CI] |", "|---|---|---|---|---|"]
-        for row in self.summary_rows():
-            success = Estimate(row["success_rate"], row["success_ci_low"], row["success_ci_high"], row["runs"])
-            cost = Estimate(row["cost_iqm"], row["cost_ci_low"], row["cost_ci_high"], row["cost_runs"])
-            lines.append(
-                f"| {row['group']} | {row['controller']} | {row['runs']} | {success.format('.2f')} "
-                f"| {cost.format('.3g')} |"
-            )
+        lines += [
+            "",
+            "Success, success within the report's 7 m travel limit, and costs relative to "
+            f"{REFERENCE_FAMILY}: *paired* over the episodes both kept up (IQM of per-episode ratios), "
+            f"*penalised* over all episodes with a fall costing {FALL_COST_RATE:g} per second it cut off; "
+            "P(cheaper): rliable's probability of improvement on the penalised cost; "
+            "cost = sum T_s (s'Qs + R u^2), Q = diag(1, 1, 0, 1) (x out), R = 1. "
+            "[95 % CI]: seeds-first, scenario-stratified bootstrap.",
+            "",
+            "| group | controller | members × scenarios × episodes | success | within 7 m | paired cost | "
+            f"penalised cost | P(cheaper than {REFERENCE_FAMILY}) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for group in self.groups:
+            for family in families:
+                g = summaries[group, family]
+                lines.append(
+                    f"| {group} | {family} | {' × '.join(map(str, g.extent))} | {g.success.format('.2f')} | "
+                    f"{g.success_within_travel.format('.2f')} | {g.paired_cost.format('.3g')} | "
+                    f"{g.penalised_cost.format('.3g')} | {g.improvement.format('.2f')} |"
+                )
+        lines += [
+            "",
+            "Behaviour over the episodes kept up (IQM [95 % CI]): chatter = mean |Δu| per control period; "
+            "effort = ∫u² dt; x returned = share back within 0.1 m at the end.",
+            "",
+            "| group | controller | chatter (A) | effort (A² s) | max \\|x\\| (m) | x returned |",
+            "|---|---|---|---|---|---|",
+        ]
+        for group in self.groups:
+            for family in families:
+                g = summaries[group, family]
+                lines.append(
+                    f"| {group} | {family} | {g.chatter.format('.3g')} | {g.effort.format('.3g')} | "
+                    f"{g.max_abs_x.format('.3g')} | {g.x_returned.format('.2f')} |"
+                )
         if self.robustness:
+            kick_limit, tilt_limit = physical_limits()
             lines += [
                 "",
-                "| controller | member | largest kick from rest (kN, 0.1 s, 50 A) | largest initial tilt (deg) "
-                "| largest phi noise (deg std) |",
-                "|---|---|---|---|---|",
+                "What each controller survives from rest, with the 50 A limit, and as a share of the physical "
+                f"limit (`krang_env.kick_bound`: {kick_limit / 1e3:.2f} kN for a 0.1 s kick at a 2 ms period; "
+                f"`krang_env.tilt_bound`: {math.degrees(tilt_limit):.1f}°); a kick or tilt counts when every "
+                "smaller one of both signs on the search's grid is survived too.",
+                "",
+                "| controller | member | largest kick (kN, 0.1 s) | share of bound | largest initial tilt (deg) "
+                "| share of bound | largest phi noise (deg std) |",
+                "|---|---|---|---|---|---|---|",
             ]
             for row in self.robustness_rows():
                 lines.append(
                     f"| {row['controller']} | {row['member']} | {row['largest_kick_N'] / 1e3:.2f} "
-                    f"| {row['largest_tilt_deg']:.1f} | {row['largest_noise_deg']:.1f} |"
+                    f"| {row['kick_share_of_bound']:.0%} | {row['largest_tilt_deg']:.1f} "
+                    f"| {row['tilt_share_of_bound']:.0%} | {row['largest_noise_deg']:.1f} |"
+                )
+        if self.linearizations:
+            lines += [
+                "",
+                "Each policy linearised at upright as given (`krang_env.comparison.linearization`): the effective "
+                "gain K (u ≈ offset − K s, by central differences of `predict`) and the slowest rate of the closed "
+                "loop A_d − B_d K at its decision period (negative: the loop is stable).",
+                "",
+                "| controller | member | K (A/rad, A s/rad, A/m, A s/m) | offset (A) | slowest rate (1/s) | stable |",
+                "|---|---|---|---|---|---|",
+            ]
+            for row in self.linearization_rows():
+                gains = ", ".join(f"{row[f'k_{n}']:.4g}" for n in ("phi", "phidot", "x", "xdot"))
+                lines.append(
+                    f"| {row['controller']} | {row['member']} | {gains} | {row['offset_A']:.3g} | "
+                    f"{row['slowest_rate_per_s']:.3g} | {'yes' if row['stable'] else 'no'} |"
                 )
         return "\n".join(lines)
 
+    def linearization_rows(self) -> list[dict[str, Any]]:
+        """One row per controller with a linearisation: its effective gain, offset, slowest
+        closed-loop rate and stability."""
+        rows = []
+        for c in self.controllers:
+            lin = self.linearizations.get(c.label)
+            if lin is None:
+                continue
+            row: dict[str, Any] = {"controller": c.family, "member": c.label}
+            row.update({f"k_{n}": float(k) for n, k in zip(("phi", "phidot", "x", "xdot"), lin.gains)})
+            row.update(offset_A=lin.offset, period_s=lin.period, slowest_rate_per_s=lin.slowest_rate, stable=lin.stable)
+            rows.append(row)
+        return rows
+
     def write(self, out: Union[str, os.PathLike]) -> dict[str, str]:
-        """Writes ``comparison.md``, ``summary.csv``, ``runs.csv`` and ``robustness.csv`` into
-        ``out``; returns the paths by kind."""
+        """Writes ``comparison.md``, ``summary.csv``, ``runs.csv``, ``robustness.csv`` and
+        ``linearization.csv`` into ``out``; returns the paths by kind."""
         os.makedirs(out, exist_ok=True)
         paths = {
             "markdown": os.path.join(out, "comparison.md"),
             "summary": os.path.join(out, "summary.csv"),
             "runs": os.path.join(out, "runs.csv"),
             "robustness": os.path.join(out, "robustness.csv"),
+            "linearization": os.path.join(out, "linearization.csv"),
         }
         with open(paths["markdown"], "w", encoding="utf-8") as f:
             f.write(self.to_markdown() + "\n")
         _write_csv(paths["summary"], self.summary_rows())
         _write_csv(paths["runs"], [vars(r) for r in self.runs])
         _write_csv(paths["robustness"], self.robustness_rows())
+        _write_csv(paths["linearization"], self.linearization_rows())
         return paths
+
+
+def physical_limits(kick_duration: float = 0.1) -> tuple[float, float]:
+    """The null-controllable bounds that the robustness searches are measured against: the
+    largest kick of ``kick_duration`` s from rest (N) and the largest tilt from rest (rad) from
+    which any controller holding at most 50 A over the 2 ms period can recover the linearised
+    nominal plant."""
+    from krang_env._core import DEFAULT_CONTROL_PERIOD, kick_bound, tilt_bound
+
+    return (
+        kick_bound(kick_duration, control_period=DEFAULT_CONTROL_PERIOD, max_current=50.0),
+        tilt_bound(max_current=50.0),
+    )
 
 
 def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
@@ -285,6 +503,7 @@ def compare(
     noise_scenario = get("noise_5deg")  # its overrides (no x gain); largest_noise sets the level
     for controller in controllers:
         t0 = time.perf_counter()
+        result.linearizations[controller.label] = linearize_policy(controller.policy)
         for group, scenarios in groups.items():
             evaluation = evaluate(controller.policy, list(scenarios), episodes=episodes, seed=seed)
             for scenario_result in evaluation.results:
@@ -300,6 +519,13 @@ def compare(
                             success=bool(episode.success),
                             cost=float(episode.cost),
                             time_alive=float(episode.time_alive),
+                            duration=float(scenario_result.scenario.duration),
+                            cost_no_x=float(episode.cost_no_x),
+                            current_squared=float(episode.current_squared),
+                            chatter=float(episode.chatter),
+                            max_abs_x=float(episode.max_abs_x),
+                            x_return_time=float(episode.x_return_time),
+                            success_within_travel=bool(episode.success_within_travel),
                         )
                     )
         if robustness:
