@@ -145,9 +145,13 @@ def test_vector_env_equals_single_envs_next_step(env_id):
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
-@pytest.mark.parametrize("env_id", ["KrangBalance-v0", "KrangBalanceNoisy-v0", "KrangBalanceRandomized-v0"])
+@pytest.mark.parametrize(
+    "env_id", ["KrangBalance-v0", "KrangBalanceNoisy-v0", "KrangBalanceRandomized-v0", "KrangBalance20ms-v0"]
+)
 def test_vector_env_equals_sync_vector_env(env_id, mode):
-    """Everything, infos, final_obs and final_info included, equals Gymnasium's SyncVectorEnv."""
+    """Everything, infos, final_obs and final_info included, equals Gymnasium's SyncVectorEnv,
+    also after masked resets of envs whose episodes ended at different times (the info rows
+    under a False mask hold zeros there, as Gymnasium fills them)."""
     n, seed = 4, 9
     native = KrangBalanceVectorEnv(n, max_episode_steps=T, autoreset_mode=mode, **task_kwargs(env_id, **SHORT))
     sync = SyncVectorEnv(
@@ -167,9 +171,9 @@ def test_vector_env_equals_sync_vector_env(env_id, mode):
         ends += ended.sum()
         if mode == AutoresetMode.DISABLED and ended.any():
             mask = ended.copy()
-            obs_a, _ = native.reset(options={"reset_mask": mask})
-            obs_b, _ = sync.reset(options={"reset_mask": mask.copy()})
-            assert np.array_equal(obs_a, obs_b)
+            reset_a = native.reset(options={"reset_mask": mask})
+            reset_b = sync.reset(options={"reset_mask": mask.copy()})
+            assert data_equivalence(reset_a, reset_b, exact=True)
     assert ends > 0
 
 
@@ -271,7 +275,8 @@ def test_disabled_reset_mask_resets_only_the_masked_envs():
             assert np.array_equal(new_obs[i], obs[i])
             assert np.array_equal(venv.batch.state(i), states[i])
             assert venv.batch.params(i) == params[i]
-            assert new_infos["time"][i] == infos["time"][i]
+            # No info for an env that was not reset: its row holds zeros, as in SyncVectorEnv.
+            assert not new_infos["_time"][i] and new_infos["time"][i] == 0.0 and infos["time"][i] > 0.0
     # A seed given with a mask reseeds only the masked envs (env i with seed + i).
     mask = np.array([False, True, False, True])
     kept = [venv.batch.state(i) for i in range(n)]
@@ -431,8 +436,10 @@ def test_reset_options_apply_to_every_env():
         np.array([0.0, 0.0, np.inf]),
         "abc",
         None,
+        0.0,
+        np.float32(1.0),
     ],
-    ids=["3x2", "4", "2x1", "1x3", "3x1x1", "nan", "inf", "str", "None"],
+    ids=["3x2", "4", "2x1", "1x3", "3x1x1", "nan", "inf", "str", "None", "scalar", "numpy scalar"],
 )
 def test_bad_actions_raise_and_leave_the_batch_unchanged(actions):
     n = 3
@@ -443,8 +450,9 @@ def test_bad_actions_raise_and_leave_the_batch_unchanged(actions):
     venv.step(good)
     twin.step(good)
     before = [venv.batch.state(i) for i in range(n)]
-    # As SyncVectorEnv: a wrong type (no real numbers) is a TypeError, a bad value a ValueError.
-    with pytest.raises(TypeError if actions is None or isinstance(actions, str) else ValueError):
+    # As SyncVectorEnv: a wrong type (no real numbers, or a scalar, which it cannot iterate
+    # over) is a TypeError, a bad value a ValueError.
+    with pytest.raises(TypeError if actions is None or np.ndim(actions) == 0 else ValueError):
         venv.step(actions)
     assert all(np.array_equal(venv.batch.state(i), before[i]) for i in range(n))
     assert data_equivalence(venv.step(good), twin.step(good), exact=True)
@@ -536,7 +544,9 @@ def test_masked_reset_reports_infos_only_for_the_reset_envs_and_needs_one_env():
     mask = np.array([False, True, False])
     _, infos = env.reset(options={"reset_mask": mask})
     assert np.array_equal(infos["_state"], mask)
-    assert infos["time"][1] == 0.0 and infos["time"][0] > 0.0
+    assert infos["time"][1] == 0.0 and env.batch.state(0)[0] != 0.0
+    # The rows of the envs not reset hold zeros, not their live values (as SyncVectorEnv).
+    assert np.all(infos["state"][[0, 2]] == 0.0) and np.all(infos["time"][[0, 2]] == 0.0)
     with pytest.raises(ValueError, match="reset_mask"):
         env.reset(options={"reset_mask": np.zeros(3, dtype=bool)})
 

@@ -198,6 +198,12 @@ class KrangBalanceVectorEnv(VectorEnv):
     def _step(self, actions):
         if not self._all_reset:
             raise RuntimeError("call reset() before step(): some envs have never been reset")
+        if np.ndim(actions) == 0 and actions is not None and not isinstance(actions, str):
+            # As SyncVectorEnv, which cannot iterate over a scalar: a wrong type, not a bad value.
+            raise TypeError(
+                f"actions must be an array of shape ({self.num_envs},) or ({self.num_envs}, 1), "
+                f"got the scalar {actions!r}"
+            )
         obs, rewards, terminated, truncated, info, final = self._batch.step(actions, copy=self.copy)
         infos = self._infos(info)
         if final is not None:
@@ -220,6 +226,10 @@ class KrangBalanceVectorEnv(VectorEnv):
             masks = self._all_envs.copy()
         infos: dict[str, Any] = {}
         for key, mask_key, value, key_mask in zip(_INFO_KEYS, _MASK_KEYS, arrays, masks):
+            if mask is not None:
+                # The rows of the envs without an info hold zeros, as Gymnasium's vector envs
+                # fill them, not the live values of envs that were not reset.
+                value = np.where(mask.reshape((-1,) + (1,) * (np.ndim(value) - 1)), value, np.zeros_like(value))
             infos[key] = value
             infos[mask_key] = key_mask
         return infos
