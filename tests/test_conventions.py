@@ -207,6 +207,40 @@ def test_corrupt_or_foreign_snapshots_are_refused_and_change_nothing():
         KrangBalanceVectorEnv(3).set_state(KrangBalanceVectorEnv(2).get_state())
 
 
+@pytest.mark.parametrize(
+    "other", [{"control_period": 0.01}, {"max_current": 30.0}, {"noise_std": (0.01, 0.0, 0.0, 0.0)}, {"phi_bias": 0.01}]
+)
+def test_a_snapshot_of_another_task_is_refused(other):
+    """A snapshot restored into an env of another task (period, limit, noise, bias) would make
+    its clock jump and its physics change; it names the task mismatch and changes nothing."""
+    source = KrangBalanceEnv(**other)
+    source.reset(seed=2)
+    source.step(np.ones(1, np.float32))
+    env = KrangBalanceEnv()
+    env.reset(seed=1)
+    before = pickle.dumps(env.get_state())
+    with pytest.raises(ValueError, match="another task"):
+        env.set_state(source.get_state())
+    assert pickle.dumps(env.get_state()) == before
+    venv = KrangBalanceVectorEnv(2)
+    with pytest.raises(ValueError, match="another task"):
+        venv.set_state(KrangBalanceVectorEnv(2, **other).get_state())
+
+
+def test_a_rejected_snapshot_does_not_touch_numpys_global_generator():
+    env = KrangBalanceEnv()
+    env.reset(seed=1)
+    good = env.get_state()
+    # A snapshot naming np.random.seed as its bit generator used to call it.
+    bad = {**good, "np_random": {"bit_generator": {"bit_generator": "seed"}, "seed": None}}
+    np.random.seed(123)
+    expected = np.random.random()
+    np.random.seed(123)
+    with pytest.raises(ValueError, match="bit generator"):
+        env.set_state(bad)
+    assert np.random.random() == expected
+
+
 def test_native_objects_pickle_and_continue():
     config = TaskConfig(noise_std=[0.01, 0, 0, 0], param_ranges={"com_height": [0.9, 1.1]})
     assert pickle.loads(pickle.dumps(config)) == config == copy.deepcopy(config)

@@ -134,8 +134,16 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
 
     `get_state()` returns a versioned snapshot (plant, state, clock, the episode's kick, the
     native random stream and `np_random`); `set_state(state)` restores it, after which the env
-    continues bit-identically to the one it was taken from. The env pickles and deep-copies,
+    continues bit-identically to the one it was taken from. A snapshot names its task (a
+    fingerprint of every task argument): restoring it into an env of another task (another
+    period, current limit, noise, ...) is a `ValueError`. The env pickles and deep-copies,
     and `copy.copy` is a full copy too (the native batch is the env's state).
+
+    Under `gymnasium.make`, the `TimeLimit` wrapper counts the episode's steps outside the env,
+    so its counter is not in the snapshot of `env.unwrapped.get_state()`: a restored episode is
+    truncated by the wrapper `max_episode_steps` after the restore, not after its start. Carry
+    the wrapper's count yourself (its `_elapsed_steps`), or use the native vector env, whose
+    `max_episode_steps` truncates in the core, where the count is part of the snapshot.
 
     ## Vectorized environment
 
@@ -238,7 +246,7 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         to the env it was taken from. The dict pickles; its ``"version"`` names the format."""
         return snapshot(
             "KrangBalanceEnv",
-            self._batch.get_state(),
+            self._batch,
             native_seeded=self._native_seeded,
             needs_reset=self._needs_reset,
             np_random=np_random_state(self),

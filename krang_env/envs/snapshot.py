@@ -2,25 +2,47 @@
 versioned snapshot (plant, state, clock, kick, native random stream) plus what the Python
 side keeps (its ``np_random`` and its reset bookkeeping), in one dict that pickles.
 
-A snapshot is checked whole before anything changes: a corrupt, foreign or newer one is a
-``ValueError`` and leaves the env as it was.
+A snapshot is checked whole before anything changes: a corrupt, foreign or newer one, or one
+of another task (its ``"task"`` fingerprint: another control period, current limit, plant or
+any other task argument), is a ``ValueError`` and leaves the env as it was, with no side
+effect anywhere (NumPy's global generator included).
 """
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any, Optional
 
 import numpy as np
 
-from krang_env._core import Batch
+from krang_env._core import Batch, TaskConfig
 
-__all__ = ["SNAPSHOT_FORMAT", "SNAPSHOT_VERSION", "check_snapshot", "np_random_state", "restore_np_random", "snapshot"]
+__all__ = [
+    "SNAPSHOT_FORMAT",
+    "SNAPSHOT_VERSION",
+    "check_snapshot",
+    "np_random_state",
+    "restore_np_random",
+    "snapshot",
+    "task_fingerprint",
+]
 
 #: What a snapshot says it is.
 SNAPSHOT_FORMAT = "krang_env.env_state"
 
-#: The version of the dict's layout (the native part carries its own).
-SNAPSHOT_VERSION = 1
+#: The version of the dict's layout (the native part carries its own). 2: with the task's
+#: fingerprint.
+SNAPSHOT_VERSION = 2
+
+#: The bit generators a snapshot's ``np_random`` may name: NumPy's own. Any other name (a
+#: function of ``np.random`` such as ``seed``) is refused before it is called.
+_BIT_GENERATORS = frozenset({"PCG64", "PCG64DXSM", "MT19937", "Philox", "SFC64"})
+
+
+def task_fingerprint(config: TaskConfig) -> str:
+    """A short digest of every task argument of ``config`` (its ``repr`` lists them all, floats
+    exactly): two tasks share it only when they are the same task."""
+    return hashlib.sha256(repr(config).encode("utf-8")).hexdigest()[:16]
 
 
 def np_random_state(env: Any) -> Optional[dict[str, Any]]:
@@ -35,7 +57,10 @@ def _rebuild_np_random(state: Optional[dict[str, Any]]) -> Optional[np.random.Ge
     if state is None:
         return None
     try:
-        bit_generator = getattr(np.random, state["bit_generator"]["bit_generator"])()
+        name = state["bit_generator"]["bit_generator"]
+        if name not in _BIT_GENERATORS:
+            raise ValueError(f"unknown bit generator {name!r}")
+        bit_generator = getattr(np.random, name)()
         bit_generator.state = state["bit_generator"]
     except (KeyError, TypeError, AttributeError, ValueError) as error:
         raise ValueError(f"state['np_random'] is not the state of a NumPy generator ({error!r})") from None
@@ -48,14 +73,15 @@ def restore_np_random(env: Any, state: Optional[dict[str, Any]]) -> None:
     env._np_random_seed = None if state is None else state["seed"]
 
 
-def snapshot(kind: str, native: bytes, *, np_random: Optional[dict[str, Any]], **flags: Any) -> dict[str, Any]:
-    """The snapshot of an env of class ``kind``: the native batch's bytes and the env's
-    ``np_random`` state and bookkeeping ``flags``."""
+def snapshot(kind: str, batch: Batch, *, np_random: Optional[dict[str, Any]], **flags: Any) -> dict[str, Any]:
+    """The snapshot of an env of class ``kind`` over ``batch``: the task's fingerprint, the
+    native batch's bytes and the env's ``np_random`` state and bookkeeping ``flags``."""
     return {
         "format": SNAPSHOT_FORMAT,
         "version": SNAPSHOT_VERSION,
         "kind": kind,
-        "native": native,
+        "task": task_fingerprint(batch.config),
+        "native": batch.get_state(),
         "np_random": np_random,
         **flags,
     }
@@ -77,6 +103,11 @@ def check_snapshot(kind: str, state: Any, batch: Batch, **flag_shapes: Optional[
         )
     if state.get("kind") != kind:
         raise ValueError(f"state is a snapshot of a {state.get('kind')!r}, not of a {kind}")
+    if state.get("task") != task_fingerprint(batch.config):
+        raise ValueError(
+            f"state is a snapshot of another task (fingerprint {state.get('task')!r}, this env's "
+            f"{task_fingerprint(batch.config)!r}): restore it into an env made with the same task arguments"
+        )
     flags: dict[str, Any] = {}
     for name, length in flag_shapes.items():
         value = state.get(name)

@@ -251,7 +251,7 @@ class KrangBalanceVectorEnv(VectorEnv):
         with self._lock:
             return snapshot(
                 "KrangBalanceVectorEnv",
-                self._batch.get_state(),
+                self._batch,
                 env_seeds=None if self._env_seeds is None else [int(s) for s in self._env_seeds],
                 reset_once=self._reset_once.tolist(),
                 np_random=np_random_state(self),
