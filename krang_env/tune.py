@@ -103,6 +103,14 @@ HELD_OUT_SEED = 0
 #: Seed offset between groups, and so the most episodes a group may have.
 MAX_EPISODES = 1000
 
+#: The most generations a search may run: 160 times the default, far past convergence.
+MAX_GENERATIONS = 10_000
+
+#: The largest ``popsize`` (``popsize * 4`` candidates a generation): each candidate's episodes
+#: are envs of one native rollout, and 4000 candidates of 64 episodes in 4 groups already make
+#: a million envs.
+MAX_POPSIZE = 1000
+
 #: The search spaces of :func:`tune`.
 SPACES = ("lqr", "gains")
 
@@ -482,8 +490,8 @@ def tune(
         episodes: episodes per group, 1 to :data:`MAX_EPISODES`.
         seed: first episode seed; must be at least :data:`MAX_EPISODES` x groups away from
             :data:`HELD_OUT_SEED` so that the held-out report is on other episodes.
-        maxiter: the most generations, >= 1.
-        popsize: candidates per generation are ``popsize * 4``, >= 2.
+        maxiter: the most generations, 1 to :data:`MAX_GENERATIONS`.
+        popsize: candidates per generation are ``popsize * 4``; 2 to :data:`MAX_POPSIZE`.
         tol: SciPy's relative convergence tolerance, > 0.
         optimizer_seed: the optimiser's seed.
         progress: a tqdm bar per generation (silently none without tqdm).
@@ -494,8 +502,8 @@ def tune(
     """
     if space not in SPACES:
         raise ValueError(f"space must be one of {SPACES}, got {space!r}")
-    _check_int("maxiter", maxiter, 1)
-    _check_int("popsize", popsize, 2)
+    _check_int("maxiter", maxiter, 1, MAX_GENERATIONS)
+    _check_int("popsize", popsize, 2, MAX_POPSIZE)
     _check_int("optimizer_seed", optimizer_seed, 0)
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a finite number > 0, got {tol!r}")

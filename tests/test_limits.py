@@ -95,6 +95,37 @@ probe("still alive", lambda: Batch(TaskConfig(), 4).reset())
     assert got["still alive"] == "returned"
 
 
+#: Array arguments that cost NumPy no memory (broadcast views) but stand for more elements
+#: than the machine can hold, or more rows than there can be envs: each is refused by name
+#: before any copy (the conversion used to copy first and abort the interpreter).
+HUGE_ARRAYS = {
+    "rollout initial_states 2**31 rows": (
+        "rollout(np.zeros(4), np.broadcast_to(np.zeros(4), (2**31, 4)), 1, TaskConfig())",
+        "ValueError: initial_states has 2147483648 rows",
+    ),
+    "rollout initial_states 2**24 + 1 rows": (
+        "rollout(np.zeros(4), np.zeros((2**24 + 1, 4)), 1, TaskConfig())",
+        "ValueError: initial_states has 16777217 rows",
+    ),
+    "rollout gains 2**31 rows": (
+        "rollout(np.broadcast_to(np.zeros(4), (2**31, 4)), np.zeros(4), 1, TaskConfig())",
+        "ValueError: gains has 2147483648 rows",
+    ),
+    "lqr A of 2**40 elements": (
+        "krang_env.lqr(np.broadcast_to(np.zeros(1), (2**20, 2**20)), np.zeros((2**20, 1)), np.eye(1), 1.0)",
+        "ValueError: A has shape [1048576, 1048576]",
+    ),
+}
+
+
+def test_huge_array_arguments_are_refused_by_name_before_any_copy():
+    calls = "\n".join(f"probe({label!r}, lambda: {call})" for label, (call, _) in HUGE_ARRAYS.items())
+    got = outcomes(run_child(PROBE + calls + "\nprobe('still alive', lambda: Batch(TaskConfig(), 4).reset())"))
+    for label, (_, expected) in HUGE_ARRAYS.items():
+        assert got[label].startswith(expected), (label, got[label])
+    assert got["still alive"] == "returned"
+
+
 HANG_PRONE = {
     "max_substep 1e-300": "TaskConfig(max_substep=1e-300)",
     "control_period 1e300": "TaskConfig(control_period=1e300, max_substep=1e300)",

@@ -92,6 +92,8 @@ def test_every_design_of_the_record_loads_as_its_own_policy():
         ({"space": "pid"}, "space"),
         ({"maxiter": 0}, "maxiter"),
         ({"popsize": 1}, "popsize"),
+        ({"popsize": 2**40}, "popsize"),
+        ({"maxiter": 2**62}, "maxiter"),
         ({"tol": 0.0}, "tol"),
         ({"tol": float("nan")}, "tol"),
         ({"episodes": 0}, "episodes"),

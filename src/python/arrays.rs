@@ -7,12 +7,13 @@ pub use numpy::PyUntypedArrayMethods;
 use numpy::{
     AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayDescrMethods, PyArrayLikeDyn, PyUntypedArray,
 };
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyBytes, PyFloat, PyInt, PyString, PyType};
 
 use super::args::type_name;
+use crate::env::config::MAX_NUM_ENVS;
 
 /// An array-like argument of real numbers (bools, integers or floats of any width), converted
 /// to float64 by NumPy. Anything else is refused before NumPy sees it: NumPy alone would read
@@ -87,13 +88,26 @@ fn all_finite(name: &str, values: &[f64]) -> PyResult<()> {
 }
 
 /// The values of `array` in row-major order: one copy of the buffer where it is contiguous
-/// (every array NumPy converted), an element walk otherwise.
-pub fn flat(array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> Vec<f64> {
+/// (every array NumPy converted), an element walk otherwise. The copy is reserved fallibly: a
+/// view that costs NumPy no memory (`np.broadcast_to`) can stand for more elements than the
+/// machine can hold, and an infallible allocation would abort the interpreter instead of
+/// raising `MemoryError`.
+pub fn flat(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyResult<Vec<f64>> {
+    let len = array.len();
+    let mut values = Vec::new();
+    values.try_reserve_exact(len).map_err(|_| {
+        PyMemoryError::new_err(format!("{name}: no memory for a copy of its {len} elements ({} bytes)", len * 8))
+    })?;
     match array.as_slice() {
-        Ok(values) => values.to_vec(),
-        Err(_) => array.as_array().iter().copied().collect(),
+        Ok(slice) => values.extend_from_slice(slice),
+        Err(_) => values.extend(array.as_array().iter().copied()),
     }
+    Ok(values)
 }
+
+/// The most elements a matrix argument may hold: a 1024 × 1024 state-space matrix, far beyond
+/// any model of a balancer, and small enough that its copies never strain memory.
+pub const MAX_MATRIX_ELEMENTS: usize = 1 << 20;
 
 /// A vector of exactly `N` finite numbers, given as shape `(N,)` or `(1, N)`.
 pub fn vector<const N: usize>(name: &str, array: &ArrayArg<'_>) -> PyResult<[f64; N]> {
@@ -103,7 +117,7 @@ pub fn vector<const N: usize>(name: &str, array: &ArrayArg<'_>) -> PyResult<[f64
     if !ok {
         return Err(PyValueError::new_err(format!("{name} must have shape ({N},), got {shape:?}")));
     }
-    let values = flat(array);
+    let values = flat(name, array)?;
     all_finite(name, &values)?;
     let mut out = [0.0; N];
     out.copy_from_slice(&values);
@@ -116,14 +130,19 @@ pub fn rows4(name: &str, array: &ArrayArg<'_>) -> PyResult<Vec<[f64; 4]>> {
     let shape = shape_of(array);
     let rows = match shape.as_slice() {
         [4] => 1,
-        [n, 4] if *n >= 1 => *n,
+        [n, 4] if (1..=MAX_NUM_ENVS).contains(n) => *n,
+        [n, 4] if *n > MAX_NUM_ENVS => {
+            return Err(PyValueError::new_err(format!(
+                "{name} has {n} rows; it holds one row per env, at most {MAX_NUM_ENVS}"
+            )))
+        }
         _ => {
             return Err(PyValueError::new_err(format!(
                 "{name} must have shape (4,) or (n, 4) with n >= 1, got {shape:?}"
             )))
         }
     };
-    let values = flat(array);
+    let values = flat(name, array)?;
     all_finite(name, &values)?;
     Ok((0..rows).map(|i| [values[4 * i], values[4 * i + 1], values[4 * i + 2], values[4 * i + 3]]).collect())
 }
@@ -138,7 +157,12 @@ pub fn matrix(name: &str, array: &ArrayArg<'_>) -> PyResult<DMatrix<f64>> {
         [r, c] => (*r, *c),
         _ => return Err(PyValueError::new_err(format!("{name} must be 2-D, got shape {shape:?}"))),
     };
-    let values = flat(array);
+    if rows.saturating_mul(cols) > MAX_MATRIX_ELEMENTS {
+        return Err(PyValueError::new_err(format!(
+            "{name} has shape {shape:?}: at most {MAX_MATRIX_ELEMENTS} elements (1024 x 1024)"
+        )));
+    }
+    let values = flat(name, array)?;
     all_finite(name, &values)?;
     Ok(DMatrix::from_row_slice(rows, cols, &values))
 }

@@ -298,7 +298,7 @@ impl PyKalmanBank {
         if shape != [n, 2] {
             return Err(pyo3::exceptions::PyValueError::new_err(format!("z must have shape ({n}, 2), got {shape:?}")));
         }
-        let values = flat(z);
+        let values = flat("z", z)?;
         let measurements: Vec<[f64; 2]> = values.chunks_exact(2).map(|c| [c[0], c[1]]).collect();
         let estimates = self.inner.track(&measurements, &episode_start)?;
         let rows: Vec<f64> = estimates.into_iter().flatten().collect();

@@ -739,7 +739,7 @@ impl PyBatch {
                 "action must be one current in A, shape (1,), got shape {shape:?}"
             )));
         }
-        let mut command = flat(action);
+        let mut command = flat("action", action)?;
         self.clip_to_action_space(&mut command);
         let mut out = StepArrays::zeros(1);
         self.inner.step(&command, out.outputs())?;
@@ -831,7 +831,7 @@ impl PyBatch {
         if !(shape == [n] || shape == [n, 1]) {
             return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
         }
-        let mut commands = flat(array);
+        let mut commands = flat("actions", array)?;
         self.inner.check_commands(&commands)?;
         self.clip_to_action_space(&mut commands);
         Ok(commands)
