@@ -17,9 +17,11 @@ from krang_env._core import (
     dlqr,
     dynamics,
     energy,
+    kick_bound,
     linearize,
     lqr,
     simulate,
+    tilt_bound,
 )
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
 from krang_env.evaluation import evaluate
@@ -49,9 +51,11 @@ __all__ = [
     "dynamics",
     "energy",
     "evaluate",
+    "kick_bound",
     "linearize",
     "lqr",
     "register_envs",
     "rollout",
     "simulate",
+    "tilt_bound",
 ]

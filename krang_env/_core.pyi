@@ -43,6 +43,8 @@ __all__ = [
     "lqr",
     "dlqr",
     "discretize",
+    "kick_bound",
+    "tilt_bound",
     "TaskConfig",
     "Batch",
     "RolloutResult",
@@ -411,6 +413,62 @@ def discretize(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray[np.float6
     Raises:
         ValueError: ``A`` not square, ``B`` without n rows, a non-finite entry, ``dt`` not finite
             and > 0 (the message names the argument), or overflow of the exponential.
+    """
+
+def kick_bound(
+    duration: float,
+    *,
+    control_period: float | None = None,
+    max_current: float = ...,
+    params: KrangParams | None = None,
+) -> float:
+    """The largest kick, N, that a current-limited controller can recover the linearised plant
+    from: a force of either sign at the centre of mass over ``duration`` s, from rest at upright
+    (the null-controllable bound).
+
+    With ``lam`` the unstable eigenvalue of ``A`` (:func:`linearize`), ``w`` its left
+    eigenvector, ``b = w^T B`` and ``e = w^T E`` (``E`` the force column), the mode
+    ``z = w^T s`` is recoverable while ``|z| < |b| u_max / lam``, and a kick opposed at full
+    current from its first instant stays inside while
+    ``F < |b| u_max / |e| * e^(lam T) / (e^(lam T) - 1)`` (22.24 kN for 0.1 s, 50 A, the
+    nominal plant; ``|b| u_max / |e|`` = 6.21 kN for a force held for ever).
+
+    Args:
+        duration: the kick's length ``T``, s, finite and > 0.
+        control_period: ``None``: the bound above, for a controller that acts continuously.
+            A period ``h``, s, in (0, :data:`MAX_CONTROL_PERIOD`]: the bound for a controller
+            that holds its current over each period (zero-order hold) and first sees a kick
+            starting at a period boundary one period later (its first command was chosen at
+            rest), as in the envs: the bound above times ``e^(-lam h)`` (22.10 kN at 2 ms).
+        max_current: the current limit ``u_max``, A, finite and > 0.
+        params: the plant; ``None`` for the defaults.
+
+    Returns:
+        The bound, N; ``inf`` for a plant without an unstable mode (no gravity).
+
+    Raises:
+        ValueError: an argument out of range (the message names it and its range).
+        NumericalError: the plant has no single real unstable mode.
+    """
+
+def tilt_bound(*, max_current: float = ..., params: KrangParams | None = None) -> float:
+    """The largest tilt ``|phi0|``, rad, from rest (``phidot = x = xdot = 0``) that a
+    current-limited controller can recover the linearised plant from:
+    ``|b| u_max / (lam |w_phi|)``, the unstable mode's recoverable strip
+    ``|w^T s| < |b| u_max / lam`` (see :func:`kick_bound`) at ``s = [phi0, 0, 0, 0]``; 0.483 rad
+    (27.7 degrees) for 50 A and the nominal plant. A controller holding its current over a
+    period has the same strip, so the period does not enter.
+
+    Args:
+        max_current: the current limit ``u_max``, A, finite and > 0.
+        params: the plant; ``None`` for the defaults.
+
+    Returns:
+        The bound, rad; ``inf`` for a plant without an unstable mode (no gravity).
+
+    Raises:
+        ValueError: an argument out of range (the message names it and its range).
+        NumericalError: the plant has no single real unstable mode.
     """
 
 # ----------------------------------------------------------------------------------------------

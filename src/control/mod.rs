@@ -4,6 +4,8 @@
 //!   `(A, B, dt) → (Ad, Bd)` and the matrix exponential [`expm`] it is built on.
 //! * [`riccati`](mod@riccati) — stabilising solutions of the continuous ([`solve_care`]) and
 //!   discrete ([`solve_dare`]) algebraic Riccati equations.
+//! * [`limits`] — the null-controllable bounds of the current-limited plant at upright: the
+//!   largest kick ([`kick_bound`]) and tilt from rest ([`tilt_bound`]) it can recover from.
 //! * [`lqr`](mod@lqr) — continuous ([`lqr()`]) and discrete ([`dlqr`]) linear-quadratic
 //!   regulators with the python-control conventions: the control law is `u = −K x`, and the
 //!   solution carries the gain `K`, the Riccati solution `S` and the closed-loop eigenvalues `E`
@@ -13,10 +15,12 @@
 //! panics on any input.
 
 pub mod discretize;
+pub mod limits;
 pub mod lqr;
 pub mod riccati;
 
 pub use discretize::{discretize, expm};
+pub use limits::{kick_bound, tilt_bound, unstable_mode, UnstableMode};
 pub use lqr::{dlqr, lqr, LqrSolution};
 pub use riccati::{solve_care, solve_dare};
 

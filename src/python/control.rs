@@ -1,4 +1,4 @@
-//! Bindings of the LQR tools and the Kalman filter.
+//! Bindings of the LQR tools, the physical limits and the Kalman filter.
 
 use nalgebra::{DMatrix, Matrix2, Vector2};
 use numpy::ndarray::Array1;
@@ -8,6 +8,7 @@ use pyo3::types::{PyDict, PyTuple};
 
 use super::args::{count, Arg};
 use super::arrays::{flat, matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
+use super::params::{params_or_default, PyKrangParams};
 use crate::control::LqrSolution;
 use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::kalman_bank::KalmanBank;
@@ -101,6 +102,73 @@ fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: A
     let (a, b) = (matrix("A", &A)?, matrix("B", &B)?);
     let (ad, bd) = crate::control::discretize(&a, &b, dt)?;
     Ok((matrix_out(py, &ad), matrix_out(py, &bd)))
+}
+
+/// The largest kick, N, that a current-limited controller can recover the linearised plant from:
+/// a force of either sign at the centre of mass over ``duration`` s, from rest at upright (the
+/// null-controllable bound).
+///
+/// With ``lam`` the unstable eigenvalue of ``A`` (:func:`linearize`), ``w`` its left
+/// eigenvector, ``b = w^T B`` and ``e = w^T E`` (``E`` the force column), the mode
+/// ``z = w^T s`` is recoverable while ``|z| < |b| u_max / lam``, and a kick opposed at full
+/// current from its first instant stays inside while
+/// ``F < |b| u_max / |e| * e^(lam T) / (e^(lam T) - 1)`` (22.24 kN for 0.1 s, 50 A, the
+/// nominal plant; ``|b| u_max / |e|`` = 6.21 kN for a force held for ever).
+///
+/// Args:
+///     duration: the kick's length ``T``, s, finite and > 0.
+///     control_period: ``None``: the bound above, for a controller that acts continuously.
+///         A period ``h``, s, in (0, :data:`MAX_CONTROL_PERIOD`]: the bound for a controller
+///         that holds its current over each period (zero-order hold) and first sees a kick
+///         starting at a period boundary one period later (its first command was chosen at
+///         rest), as in the envs: the bound above times ``e^(-lam h)`` (22.10 kN at 2 ms).
+///     max_current: the current limit ``u_max``, A, finite and > 0.
+///     params: the plant; ``None`` for the defaults.
+///
+/// Returns:
+///     The bound, N; ``inf`` for a plant without an unstable mode (no gravity).
+///
+/// Raises:
+///     ValueError: an argument out of range (the message names it and its range).
+///     NumericalError: the plant has no single real unstable mode.
+#[pyfunction]
+#[pyo3(signature = (duration, *, control_period=None, max_current=Arg::of(crate::saturation::DEFAULT_MAX_CURRENT), params=None))]
+fn kick_bound(
+    duration: Arg<f64>,
+    control_period: Option<Arg<f64>>,
+    max_current: Arg<f64>,
+    params: Option<PyRef<'_, PyKrangParams>>,
+) -> PyResult<f64> {
+    let duration = duration.get("duration")?;
+    let control_period = control_period.map(|h| h.get("control_period")).transpose()?;
+    let max_current = max_current.get("max_current")?;
+    let params = params_or_default(params.as_deref());
+    Ok(crate::control::kick_bound(&params, duration, max_current, control_period)?)
+}
+
+/// The largest tilt ``|phi0|``, rad, from rest (``phidot = x = xdot = 0``) that a
+/// current-limited controller can recover the linearised plant from:
+/// ``|b| u_max / (lam |w_phi|)``, the unstable mode's recoverable strip
+/// ``|w^T s| < |b| u_max / lam`` (see :func:`kick_bound`) at ``s = [phi0, 0, 0, 0]``; 0.483 rad
+/// (27.7 degrees) for 50 A and the nominal plant. A controller holding its current over a
+/// period has the same strip, so the period does not enter.
+///
+/// Args:
+///     max_current: the current limit ``u_max``, A, finite and > 0.
+///     params: the plant; ``None`` for the defaults.
+///
+/// Returns:
+///     The bound, rad; ``inf`` for a plant without an unstable mode (no gravity).
+///
+/// Raises:
+///     ValueError: an argument out of range (the message names it and its range).
+///     NumericalError: the plant has no single real unstable mode.
+#[pyfunction]
+#[pyo3(signature = (*, max_current=Arg::of(crate::saturation::DEFAULT_MAX_CURRENT), params=None))]
+fn tilt_bound(max_current: Arg<f64>, params: Option<PyRef<'_, PyKrangParams>>) -> PyResult<f64> {
+    let max_current = max_current.get("max_current")?;
+    let params = params_or_default(params.as_deref());
+    Ok(crate::control::tilt_bound(&params, max_current)?)
 }
 
 fn matrix2(name: &str, value: Option<ArrayArg<'_>>, default_diagonal: f64) -> PyResult<Matrix2<f64>> {
@@ -333,5 +401,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(lqr_py, m)?)?;
     m.add_function(wrap_pyfunction!(dlqr_py, m)?)?;
     m.add_function(wrap_pyfunction!(discretize_py, m)?)?;
+    m.add_function(wrap_pyfunction!(kick_bound, m)?)?;
+    m.add_function(wrap_pyfunction!(tilt_bound, m)?)?;
     Ok(())
 }
