@@ -6,6 +6,7 @@ Gymnasium environments, the LQR reference policies and the evaluation tools.
 
 from krang_env._core import (
     DEFAULT_CONTROL_PERIOD,
+    VERSION,
     DEFAULT_MAX_CURRENT,
     KalmanBank,
     KalmanFilter,
@@ -29,7 +30,7 @@ from krang_env.policies import LQGPolicy, LQRPolicy
 from krang_env.registration import register_envs
 from krang_env.rollouts import rollout
 
-__version__ = "0.1.0"
+__version__ = VERSION
 
 register_envs()
 

@@ -51,6 +51,7 @@ __all__ = [
     "rollout",
     "_simulation_from_parts",
     "_rollout_result_from_parts",
+    "VERSION",
     "DEFAULT_CONTROL_PERIOD",
     "DEFAULT_MAX_SUBSTEP",
     "DEFAULT_MAX_CURRENT",
@@ -70,6 +71,9 @@ class NumericalError(ValueError):
     """A numerical procedure of the core (a Riccati solve, a matrix inverse or exponential)
     failed on the problem given. A ValueError: the problem posed was one the core cannot
     solve."""
+
+VERSION: Final[str]
+"""The package's version (``Cargo.toml``'s, the one source of it): ``krang_env.__version__``."""
 
 DEFAULT_CONTROL_PERIOD: Final[float]
 """Control period ``T_s``, s: 0.002 (report section 4.4, "currently 2 ms")."""

@@ -50,6 +50,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     control::register(m)?;
     env::register(m)?;
     rollout::register(m)?;
+    // The crate's version is the package's one version: maturin takes it from Cargo.toml too.
+    m.add("VERSION", env!("CARGO_PKG_VERSION"))?;
     m.add("DEFAULT_CONTROL_PERIOD", crate::integrate::DEFAULT_CONTROL_PERIOD)?;
     m.add("DEFAULT_MAX_SUBSTEP", crate::integrate::DEFAULT_MAX_SUBSTEP)?;
     m.add("DEFAULT_MAX_CURRENT", crate::saturation::DEFAULT_MAX_CURRENT)?;
