@@ -6,8 +6,8 @@ Gymnasium environments, the LQR reference policies and the evaluation tools.
 
 from krang_env._core import (
     DEFAULT_CONTROL_PERIOD,
-    VERSION,
     DEFAULT_MAX_CURRENT,
+    VERSION,
     KalmanBank,
     KalmanFilter,
     KrangParams,

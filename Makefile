@@ -1,0 +1,51 @@
+# The project's one task runner: the README's test command and CI (.ci/run) are both `make ci`,
+# so what is documented and what is checked cannot drift apart.
+#
+#   make ci        install the test dependencies into .venv, then every gate and every test
+#   make check     the gates and tests without the install (an existing .venv)
+#   make fast      the everyday subset: lints, the Rust unit tests, pytest without the tests
+#                  marked slow (about a minute on two cores)
+#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check
+#   make test      cargo test, pytest, then the RLlib tests in their own virtualenv
+
+VENV ?= .venv
+BIN := $(VENV)/bin
+PYTHON := $(BIN)/python
+
+.PHONY: ci check fast install lint test test-rust test-python test-rllib
+
+ci: install check
+
+check: lint test
+
+install:
+	python3 -m venv $(VENV)
+	$(PYTHON) -m pip install -q --upgrade pip
+	$(PYTHON) -m pip install -q -e ".[test]"
+
+lint:
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	cargo fmt --check
+	cargo clippy -q --all-targets -- -D warnings
+	cargo clippy -q --all-targets --features python -- -D warnings
+	$(PYTHON) -m mypy.stubtest krang_env._core
+
+test: test-rust test-python test-rllib
+
+test-rust:
+	cargo test -q
+
+test-python:
+	$(PYTHON) -m pytest -q
+
+# RLlib pins its own Gymnasium and brings torch: its tests run in a virtualenv of their own.
+test-rllib:
+	bash tests/rllib/run
+
+fast:
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	cargo fmt --check
+	cargo test -q
+	$(PYTHON) -m pytest -q -m "not slow"
