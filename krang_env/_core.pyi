@@ -561,6 +561,14 @@ class TaskConfig:
             each in ``[0, limit]`` (the same limits); ``None``: zeros (section 4.9).
         phi_bias: constant error added to the measured ``phi``, rad, in ``[-pi, pi]`` (section
             4.8.4).
+        noise_std_range: per-episode noise std instead of ``noise_std``: shape (4, 2), a
+            ``(low, high)`` per component of ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s),
+            ``0 <= low <= high <= limit`` (the state limits); each reset draws every
+            component's std uniformly from its range. ``None`` (default): ``noise_std`` applies.
+            Exclusive of a non-zero ``noise_std``.
+        phi_bias_range: per-episode bias on the measured ``phi`` instead of ``phi_bias``:
+            ``(low, high)`` rad, ``-pi <= low <= high <= pi``, drawn uniformly at each reset.
+            ``None`` (default): ``phi_bias`` applies. Exclusive of a non-zero ``phi_bias``.
         kick_probability: chance of a kick per episode, in [0, 1]; 0 disables kicks.
         kick_magnitude: uniform range ``(low, high)`` of the kick force magnitude, N,
             ``0 <= low <= high <= 1e5``; the sign is drawn at random.
@@ -595,6 +603,8 @@ class TaskConfig:
         initial_state_range: ArrayLike | None = None,
         noise_std: ArrayLike | None = None,
         phi_bias: float = ...,
+        noise_std_range: ArrayLike | None = None,
+        phi_bias_range: tuple[float, float] | None = None,
         kick_probability: float = ...,
         kick_magnitude: tuple[float, float] = ...,
         kick_start: tuple[float, float] = ...,
@@ -648,6 +658,12 @@ class TaskConfig:
     @property
     def phi_bias(self) -> float:
         """Constant error added to the measured phi, rad."""
+    @property
+    def noise_std_range(self) -> list[tuple[float, float]] | None:
+        """Per-episode ranges ``(low, high)`` of the noise std per state component, or ``None``."""
+    @property
+    def phi_bias_range(self) -> tuple[float, float] | None:
+        """Per-episode range ``(low, high)`` of the bias on phi, rad, or ``None``."""
     @property
     def kick_probability(self) -> float:
         """Chance of a kick per episode."""
@@ -816,8 +832,17 @@ class Batch:
     def impulse(self, index: int) -> tuple[float, float, float] | None:
         """Env ``index``'s kick ``(force_N, start_s, duration_s)``, or ``None``. ``IndexError``
         out of range."""
+    def noise_std(self, index: int) -> NDArray[np.float64]:
+        """Env ``index``'s noise std per component in its current episode, (4,): the task's
+        ``noise_std``, or the one drawn from ``noise_std_range`` at its reset. ``IndexError``
+        out of range."""
+    def phi_bias(self, index: int) -> float:
+        """Env ``index``'s bias on the measured phi in its current episode, rad: the task's
+        ``phi_bias``, or the one drawn from ``phi_bias_range`` at its reset. ``IndexError``
+        out of range."""
     def get_state(self) -> bytes:
-        """A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
+        """A snapshot of every env (plant, state, clock, kick, measurement errors, random
+        stream) as versioned bytes:
         :meth:`set_state` on a batch of the same size and task puts it back, after which it
         continues bit-identically."""
     def set_state(self, state: bytes) -> None:

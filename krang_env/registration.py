@@ -38,6 +38,18 @@ VARIANTS: dict[str, tuple[dict, str]] = {
         {"action_repeat": 10},
         "the nominal task deciding every 20 ms: each action is held for 10 control periods of 2 ms (500 steps)",
     ),
+    "KrangBalanceRobust-v0": (
+        {
+            "kick_magnitude": [0.0, 20000.0],
+            "initial_state_range": [0.4, 0.0, 0.0, 0.0],
+            "param_ranges": {"body_mass": [0.5, 2.0], "body_inertia": [0.5, 2.0], "com_height": [0.5, 2.0]},
+            "noise_std_range": [[0.0, math.radians(5.0)], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]],
+            "phi_bias_range": [-math.radians(3.0), math.radians(3.0)],
+        },
+        "a training distribution covering the evaluation suite: per episode a kick of up to 20 kN (time in "
+        "1–8 s, either sign), a start tilt of up to 0.4 rad, m, I and l × U(0.5, 2), a phi noise std of "
+        "0–5° and a COM bias of ±3°, all drawn under the episode's seed",
+    ),
 }
 
 

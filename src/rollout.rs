@@ -333,6 +333,8 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     let dt = config.stepper.control_period;
     let every = spec.record_every;
     let noisy = slot::noisy(config);
+    // Measured env by env where each env has its own episode's bias (as it has its own noise).
+    let per_env_measurement = noisy || config.phi_bias_range.is_some();
     for chunk in &chunks {
         for l in 0..chunk.len {
             out[chunk.base + l].states[..4].copy_from_slice(&column(&chunk.held, l));
@@ -412,7 +414,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                             set_column(&mut reached, l, &step.state);
                         }
                     }
-                    if noisy || chunk.fell.iter().any(|&f| f) {
+                    if per_env_measurement || chunk.fell.iter().any(|&f| f) {
                         chunk.end_period(config, &mut slots[base..base + len], &reached, &currents, noisy, k);
                     } else {
                         chunk.end_period_lanes(config, &reached, &currents, k);
@@ -456,7 +458,7 @@ impl Chunk {
             if self.fell[l] {
                 continue;
             }
-            let measured = if noisy { slot.measure(config, end.state) } else { slot::biased(config, end.state) };
+            let measured = if noisy { slot.measure(config, end.state) } else { slot.biased(config, end.state) };
             set_column(&mut self.observed, l, &measured);
             set_column(&mut self.held, l, &end.state);
             // A diverged period is not kept (the env holds its last state), and costs
@@ -474,7 +476,7 @@ impl Chunk {
     }
 
     /// [`Chunk::end_period`] where no env of the chunk has fallen and the measurement has no
-    /// noise: the same values for all lanes at once (the lanes past `len` rest at zero, never
+    /// noise and the config's fixed bias: the same values for all lanes at once (the lanes past `len` rest at zero, never
     /// falling).
     fn end_period_lanes(&mut self, config: &EnvConfig, reached: &LaneState<LANES>, currents: &[f64; LANES], k: usize) {
         let dt = config.stepper.control_period;
@@ -542,7 +544,21 @@ mod tests {
             process_noise: Matrix2::identity() * 1e-4,
             measurement_noise: Matrix2::from_diagonal(&nalgebra::Vector2::new(4e-6, 1e-4)),
         };
-        for spec in [spec(quiet, None), spec(noisy.clone(), None), spec(noisy, Some(kalman))] {
+        let drawn = EnvConfig {
+            noise_std_range: Some([(0.0, 0.004), (0.0, 0.02), (0.0, 0.0), (0.0, 0.0)]),
+            phi_bias_range: Some((-0.002, 0.002)),
+            ..quiet.clone()
+        };
+        let drawn_bias = EnvConfig { noise_std_range: None, ..drawn.clone() };
+        let specs = [
+            spec(quiet, None),
+            spec(noisy.clone(), None),
+            spec(noisy, Some(kalman)),
+            spec(drawn.clone(), None),
+            spec(drawn, Some(kalman)),
+            spec(drawn_bias, None),
+        ];
+        for spec in specs {
             let picked = rollout(&spec, 1).unwrap();
             let baseline = on_baseline(|| rollout(&spec, 1).unwrap());
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

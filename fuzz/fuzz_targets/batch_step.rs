@@ -77,6 +77,8 @@ fn config(u: &mut Unstructured<'_>) -> Result<EnvConfig> {
         initial_state_range: four(u, [0.05, 0.1, 0.1, 0.1])?,
         noise_std: if u.arbitrary()? { four(u, [0.01, 0.01, 0.01, 0.01])? } else { [0.0; 4] },
         phi_bias: if u.arbitrary()? { num(u, 0.02)? } else { 0.0 },
+        noise_std_range: None,
+        phi_bias_range: None,
         kick,
         param_ranges,
         reward: RewardWeights {

@@ -43,7 +43,11 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Observation Space
 
     A `Box(-inf, inf, (4,), float32)`: the *measured* state, i.e. the true state plus
-    Gaussian noise of std `noise_std` per component, plus `phi_bias` on phi.
+    Gaussian noise of std `noise_std` per component, plus `phi_bias` on phi. With
+    `noise_std_range` (a `(low, high)` per component, instead of `noise_std`) and
+    `phi_bias_range` (`(low, high)` in rad, instead of `phi_bias`) each episode draws its own
+    std and bias uniformly at reset (seeded, like the plant and the kick); `env.noise_std`
+    and `env.phi_bias` give the current episode's values.
 
     | Num | Observation                 | Unit  | Min  | Max |
     |-----|-----------------------------|-------|------|-----|
@@ -115,6 +119,8 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `initial_state_range`   | 4 floats           | (0.05, 0, 0, 0) | uniform half-widths of the start state |
     | `noise_std`             | 4 floats           | (0, 0, 0, 0)    | measurement noise std per component (4.9) |
     | `phi_bias`              | float (rad)        | 0.0             | COM-estimation error on phi (section 4.8.4) |
+    | `noise_std_range`       | (4, 2) floats      | None            | per-episode std, (low, high) per component |
+    | `phi_bias_range`        | (float, float) (rad) | None          | per-episode bias on phi, in (low, high) |
     | `kick_probability`      | float              | 1.0             | chance of a kick per episode; 0 disables kicks |
     | `kick_magnitude`        | (float, float) (N) | (0, 2000)       | kick force range |
     | `kick_start`            | (float, float) (s) | (1, 8)          | kick start range |
@@ -183,6 +189,19 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     def impulse(self) -> Optional[tuple[float, float, float]]:
         """The current episode's kick `(force_N, start_s, duration_s)`, or None."""
         return self._batch.impulse(0)
+
+    @property
+    def noise_std(self) -> np.ndarray:
+        """The current episode's measurement noise std per component `[phi, phidot, x, xdot]`
+        (float64 (4,), SI units): the task's `noise_std`, or the one drawn from
+        `noise_std_range` at reset."""
+        return self._batch.noise_std(0)
+
+    @property
+    def phi_bias(self) -> float:
+        """The current episode's bias on the measured phi, rad: the task's `phi_bias`, or the
+        one drawn from `phi_bias_range` at reset."""
+        return self._batch.phi_bias(0)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         if options and "reset_mask" in options:

@@ -48,7 +48,9 @@ class KrangBalanceVectorEnv(VectorEnv):
     `infos` is a dict of arrays (`state` (N, 4) float64, `current` (A), `force` (N), `time`
     (s), `diverged` (bool: the episode ended because the physics diverged), each with its
     `_key` mask); under SAME_STEP it also carries `final_obs` and `final_info` with their
-    masks.
+    masks. Env i's per-episode draws read from the native batch: `batch.params(i)`,
+    `batch.impulse(i)`, and its measurement errors `batch.noise_std(i)` and `batch.phi_bias(i)`
+    (drawn at reset under `noise_std_range` / `phi_bias_range`).
 
     `copy` (Gymnasium's vector-env argument): True (default) returns new arrays from every
     `step`. False returns the same arrays every step — observations, rewards, terminations,

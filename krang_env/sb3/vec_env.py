@@ -95,7 +95,8 @@ class KrangVecEnv(VecEnv):
     env, as ``DummyVecEnv``'s act on its envs. A view reads ``render_mode``, ``params`` (the
     true plant of the current episode, a ``KrangParams``), ``state`` (true state, float64
     (4,)), ``impulse`` (the episode's kick ``(force_N, start_s, duration_s)`` or ``None``),
-    ``last_info``, ``task_config`` (shared), ``max_episode_steps``, ``observation_space`` and
+    ``noise_std`` and ``phi_bias`` (the episode's measurement errors), ``last_info``,
+    ``task_config`` (shared), ``max_episode_steps``, ``observation_space`` and
     ``action_space`` (of one env), ``metadata`` and ``spec`` from the batch; those are
     read-only, and so are the task's and the plant's names (the task is one config shared by
     the batch, fixed at construction: build a new ``KrangVecEnv`` to change it, or fix a
@@ -416,6 +417,18 @@ class _EnvView:
     def impulse(self) -> Optional[tuple[float, float, float]]:
         """The episode's kick ``(force_N, start_s, duration_s)``, or ``None``."""
         return self._vec.batch.impulse(self.index)
+
+    @property
+    def noise_std(self) -> np.ndarray:
+        """The episode's measurement noise std per component, float64 (4,): the task's, or the
+        one drawn from ``noise_std_range`` at reset."""
+        return self._vec.batch.noise_std(self.index)
+
+    @property
+    def phi_bias(self) -> float:
+        """The episode's bias on the measured phi, rad: the task's, or the one drawn from
+        ``phi_bias_range`` at reset."""
+        return self._vec.batch.phi_bias(self.index)
 
     @property
     def last_info(self) -> dict[str, Any]:

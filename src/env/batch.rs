@@ -9,7 +9,7 @@ use super::config::{check_env_count, EnvConfig};
 use super::gymnasium_seed;
 use super::lanes::{all, any, EpisodeLanes};
 pub use super::slot::AutoresetMode;
-use super::slot::{biased_lanes, period_time_lanes, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
+use super::slot::{biased_lanes, biased_slots, period_time_lanes, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
 use super::snapshot::SlotSnapshot;
 use crate::alloc::{try_filled, try_with_capacity};
 use crate::dynamics::{check_state, Plant, State};
@@ -69,6 +69,16 @@ impl EnvView<'_> {
     /// Time since the episode started, s.
     pub fn time(&self, config: &EnvConfig) -> f64 {
         self.episode.time(config)
+    }
+
+    /// The current episode's noise std per component (see [`EnvSlot::noise_std`]).
+    pub fn noise_std(&self, config: &EnvConfig) -> State {
+        self.slot.noise_std(config)
+    }
+
+    /// The current episode's bias on the measured φ, rad (see [`EnvSlot::phi_bias`]).
+    pub fn phi_bias(&self, config: &EnvConfig) -> f64 {
+        self.slot.phi_bias(config)
     }
 
     /// The last observation and info this env handed out.
@@ -221,6 +231,7 @@ impl Batch {
             mode: self.autoreset,
             nominal_plants: &self.nominal_plants,
             noisy: super::slot::noisy(&self.config),
+            drawn_bias: self.config.phi_bias_range.is_some(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -519,6 +530,8 @@ struct Task<'a> {
     nominal_plants: &'a PlantLanes<LANES>,
     /// The config measures with noise: worked out once per step, not once per env.
     noisy: bool,
+    /// Each env's bias on φ is its episode's own (a `phi_bias_range`), not the config's.
+    drawn_bias: bool,
 }
 
 impl Task<'_> {
@@ -717,6 +730,8 @@ impl Task<'_> {
                     set_column(&mut observation, l, &measured);
                 }
             }
+        } else if self.drawn_bias {
+            biased_slots(config, slots, &mut observation);
         } else {
             biased_lanes(config, &mut observation);
         }
@@ -817,6 +832,119 @@ mod tests {
         assert!(a.iter().any(|s| s.truncated[i] || s.terminated[i]), "an episode must end");
     }
 
+    /// Per-episode noise std and bias drawn from their ranges, with kicks and falls.
+    fn drawn_config() -> EnvConfig {
+        EnvConfig {
+            noise_std_range: Some([(0.0, 0.05), (0.0, 0.1), (0.001, 0.002), (0.0, 0.0)]),
+            phi_bias_range: Some((-0.05, 0.05)),
+            initial_state_range: [0.4, 0.0, 0.0, 0.0],
+            max_episode_steps: Some(200),
+            ..EnvConfig::default()
+        }
+    }
+
+    #[test]
+    fn drawn_noise_and_bias_agree_across_batch_sizes_and_threads() {
+        // Both ranges, and a bias range alone (measured lane-wise with each env's own bias).
+        let bias_only = EnvConfig { noise_std_range: None, ..drawn_config() };
+        for config in [drawn_config(), bias_only] {
+            let n = 600;
+            let seeds: Vec<(usize, u64)> = (0..n).map(|i| (i, 3000 + i as u64)).collect();
+            let mut one_thread = Batch::new(config.clone(), n, AutoresetMode::NextStep, 1).unwrap();
+            let mut two_threads = Batch::new(config.clone(), n, AutoresetMode::NextStep, 2).unwrap();
+            for b in [&mut one_thread, &mut two_threads] {
+                b.seed(&seeds).unwrap();
+                b.reset(None, &[ResetOverrides::default()]).unwrap();
+            }
+            let a = run(&mut one_thread, 450);
+            assert_eq!(a, run(&mut two_threads, 450));
+            for i in [0, 37, 599] {
+                let mut single = Batch::new(config.clone(), 1, AutoresetMode::NextStep, 1).unwrap();
+                single.seed(&[(0, seeds[i].1)]).unwrap();
+                single.reset(None, &[ResetOverrides::default()]).unwrap();
+                let command = (i as f64 * 0.7).sin() * 20.0;
+                for (k, step) in a.iter().enumerate() {
+                    let mut out = StepArrays::zeros(1);
+                    single.step(&[command], out.outputs()).unwrap();
+                    assert_eq!(out.observation[..], step.observation[4 * i..4 * i + 4], "env {i} step {k}");
+                    assert_eq!(out.state[..], step.state[4 * i..4 * i + 4], "env {i} step {k}");
+                }
+                let (view, alone) = (one_thread.env(i).unwrap(), single.env(0).unwrap());
+                assert_eq!(view.noise_std(&config), alone.noise_std(&config));
+                assert_eq!(view.phi_bias(&config), alone.phi_bias(&config));
+            }
+            let ended =
+                a.iter().map(|s| s.terminated.iter().chain(&s.truncated).filter(|&&d| d).count()).sum::<usize>();
+            assert!(ended > n, "{ended} endings: the draws of later episodes are compared too");
+        }
+    }
+
+    #[test]
+    fn drawn_noise_and_bias_lie_in_their_ranges_and_change_per_episode() {
+        let config = drawn_config();
+        let ranges = config.noise_std_range.unwrap();
+        let (bias_low, bias_high) = config.phi_bias_range.unwrap();
+        let mut batch = Batch::new(config.clone(), 1, AutoresetMode::Disabled, 1).unwrap();
+        batch.seed(&[(0, 11)]).unwrap();
+        let mut draws = Vec::new();
+        for _ in 0..400 {
+            batch.reset(None, &[ResetOverrides::default()]).unwrap();
+            let env = batch.env(0).unwrap();
+            draws.push((env.noise_std(&config), env.phi_bias(&config)));
+        }
+        for (std, bias) in &draws {
+            for (s, (low, high)) in std.iter().zip(ranges) {
+                assert!((low..=high).contains(s), "{s} outside [{low}, {high}]");
+            }
+            assert!((bias_low..=bias_high).contains(bias), "{bias}");
+        }
+        // Uniform over each range: 400 draws cover it to within a few percent of either end.
+        let phi_stds: Vec<f64> = draws.iter().map(|(s, _)| s[0]).collect();
+        let biases: Vec<f64> = draws.iter().map(|(_, b)| *b).collect();
+        let spread = |v: &[f64]| {
+            (v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+        };
+        let (lo, hi) = spread(&phi_stds);
+        assert!(lo < 0.05 * 0.05 && hi > 0.95 * 0.05, "phi std spans [{lo}, {hi}]");
+        let (lo, hi) = spread(&biases);
+        assert!(lo < -0.045 && hi > 0.045, "bias spans [{lo}, {hi}]");
+        let mut distinct = biases.clone();
+        distinct.sort_by(f64::total_cmp);
+        distinct.dedup();
+        assert_eq!(distinct.len(), draws.len(), "every episode draws its own bias");
+        assert!(draws.iter().all(|(s, _)| s[3] == 0.0), "a (0, 0) range draws 0");
+    }
+
+    #[test]
+    fn the_measurement_draws_come_after_the_others_and_only_with_a_range() {
+        // The plant, the start and the kick of an episode are those of the same task without
+        // the ranges: their draws come first, and a task without ranges draws nothing more.
+        let ranged = EnvConfig {
+            param_ranges: vec![ParamRange { field: "body_mass".into(), low: 0.5, high: 2.0 }],
+            ..drawn_config()
+        };
+        let plain = EnvConfig { noise_std_range: None, phi_bias_range: None, ..ranged.clone() };
+        let mut batches = [&ranged, &plain].map(|c| Batch::new(c.clone(), 1, AutoresetMode::Disabled, 1).unwrap());
+        let mut biases = Vec::new();
+        for episode in 0..20 {
+            let seed = 90 + episode;
+            let starts: Vec<_> = batches
+                .iter_mut()
+                .map(|b| {
+                    b.seed(&[(0, seed)]).unwrap();
+                    b.reset(None, &[ResetOverrides::default()]).unwrap();
+                    let env = b.env(0).unwrap();
+                    (*env.state(), *env.params(), env.impulse().copied())
+                })
+                .collect();
+            assert_eq!(starts[0], starts[1], "episode {episode}");
+            biases.push(batches[0].env(0).unwrap().phi_bias(&ranged));
+            let plain_env = batches[1].env(0).unwrap();
+            assert_eq!((plain_env.noise_std(&plain), plain_env.phi_bias(&plain)), ([0.0; 4], 0.0));
+        }
+        assert!(biases.iter().any(|&b| b != biases[0]));
+    }
+
     #[test]
     fn same_step_autoreset_reports_the_final_observation() {
         let config = EnvConfig { max_episode_steps: Some(5), kick: None, ..EnvConfig::default() };
@@ -854,10 +982,22 @@ mod tests {
             param_ranges: vec![ParamRange { field: "coulomb_kinetic".into(), low: 0.5, high: 1.5 }],
             ..config.clone()
         };
+        // Per-episode noise and bias (the env-by-env measurement), and a drawn bias alone
+        // (the lane-wise measurement with each env's own bias).
+        let drawn = EnvConfig {
+            noise_std: [0.0; 4],
+            phi_bias: 0.0,
+            noise_std_range: Some([(0.0, 0.05), (0.01, 0.02), (0.0, 0.0), (0.0, 0.1)]),
+            phi_bias_range: Some((-0.05, 0.05)),
+            ..config.clone()
+        };
+        let drawn_bias = EnvConfig { noise_std_range: None, ..drawn.clone() };
         let cases = [
             (&config, AutoresetMode::NextStep),
             (&config, AutoresetMode::SameStep),
             (&coulomb, AutoresetMode::NextStep),
+            (&drawn, AutoresetMode::SameStep),
+            (&drawn_bias, AutoresetMode::NextStep),
         ];
         for (config, mode) in cases {
             let n = 203;

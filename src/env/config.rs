@@ -187,6 +187,12 @@ pub struct EnvConfig {
     pub noise_std: [f64; 4],
     /// Constant error added to the measured φ, rad: the COM-estimation error of section 4.8.4.
     pub phi_bias: f64,
+    /// Per-episode noise std instead of the fixed `noise_std`: each component's std is drawn
+    /// uniformly from its `(low, high)` at every reset; `None`: `noise_std` applies.
+    pub noise_std_range: Option<[(f64, f64); 4]>,
+    /// Per-episode bias on the measured φ instead of the fixed `phi_bias`: drawn uniformly
+    /// from `(low, high)` rad at every reset; `None`: `phi_bias` applies.
+    pub phi_bias_range: Option<(f64, f64)>,
     /// Random kicks (`kick_*`); `None`: no kicks and no kick draws.
     pub kick: Option<KickDistribution>,
     /// Per-episode randomisation of the true parameters.
@@ -208,6 +214,8 @@ impl Default for EnvConfig {
             initial_state_range: [DEFAULT_INITIAL_TILT, 0.0, 0.0, 0.0],
             noise_std: [0.0; 4],
             phi_bias: 0.0,
+            noise_std_range: None,
+            phi_bias_range: None,
             kick: Some(KickDistribution::default()),
             param_ranges: Vec::new(),
             reward: RewardWeights::default(),
@@ -292,6 +300,7 @@ impl EnvConfig {
             &format!("an angle in [-{MAX_PHI_BIAS}, {MAX_PHI_BIAS}] rad"),
             self.phi_bias,
         )?;
+        self.validate_measurement_ranges()?;
         for range in &self.param_ranges {
             if self.params.get(&range.field).is_err() {
                 let valid: Vec<&str> = KrangParams::field_names().collect();
@@ -323,6 +332,52 @@ impl EnvConfig {
             }
         }
         self.reward.validate()
+    }
+}
+
+impl EnvConfig {
+    /// Checks `noise_std_range` and `phi_bias_range`: finite, `low <= high`, within the limits
+    /// of `noise_std` and `phi_bias`, and each exclusive of the fixed value it replaces (so
+    /// that a task never silently ignores one of the two).
+    fn validate_measurement_ranges(&self) -> Result<()> {
+        if let Some(ranges) = &self.noise_std_range {
+            for (&(low, high), limit) in ranges.iter().zip(STATE_LIMITS) {
+                check(
+                    0.0 <= low && low <= high && high <= limit,
+                    "noise_std_range",
+                    &format!("4 ranges (low, high) with 0 <= low <= high <= {STATE_LIMITS:?} per component"),
+                    format_args!("({low:?}, {high:?})"),
+                )?;
+            }
+            check(
+                self.noise_std == [0.0; 4],
+                "noise_std_range",
+                "None when noise_std is set (it replaces the fixed std)",
+                format_args!("a range with noise_std = {:?}", self.noise_std),
+            )?;
+        }
+        if let Some((low, high)) = self.phi_bias_range {
+            check(
+                -MAX_PHI_BIAS <= low && low <= high && high <= MAX_PHI_BIAS,
+                "phi_bias_range",
+                &format!("a range -{MAX_PHI_BIAS} <= low <= high <= {MAX_PHI_BIAS} in rad"),
+                format_args!("({low:?}, {high:?})"),
+            )?;
+            check(
+                self.phi_bias == 0.0,
+                "phi_bias_range",
+                "None when phi_bias is set (it replaces the fixed bias)",
+                format_args!("a range with phi_bias = {:?}", self.phi_bias),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Whether a reset draws the episode's noise std or bias, so that the measurement of an
+    /// env reads its own values rather than the config's.
+    #[inline(always)]
+    pub fn draws_measurement(&self) -> bool {
+        self.noise_std_range.is_some() || self.phi_bias_range.is_some()
     }
 }
 
@@ -509,6 +564,39 @@ mod tests {
                 Box::new(|c| c.param_ranges = vec![ParamRange { field: "gear_ratio".into(), low: 1.0, high: 1e6 }]),
             ),
             ("body_mass", Box::new(|c| c.params.body_mass = 1e300)),
+            (
+                "noise_std_range",
+                Box::new(|c| c.noise_std_range = Some([(0.2, 0.1), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)])),
+            ),
+            (
+                "noise_std_range",
+                Box::new(|c| c.noise_std_range = Some([(-0.1, 0.1), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)])),
+            ),
+            (
+                "noise_std_range",
+                Box::new(|c| c.noise_std_range = Some([(0.0, f64::NAN), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)])),
+            ),
+            (
+                "noise_std_range",
+                Box::new(|c| c.noise_std_range = Some([(0.0, 0.1), (0.0, 1e300), (0.0, 0.0), (0.0, 0.0)])),
+            ),
+            (
+                "noise_std_range",
+                Box::new(|c| {
+                    c.noise_std = [0.01, 0.0, 0.0, 0.0];
+                    c.noise_std_range = Some([(0.0, 0.1); 4]);
+                }),
+            ),
+            ("phi_bias_range", Box::new(|c| c.phi_bias_range = Some((0.1, -0.1)))),
+            ("phi_bias_range", Box::new(|c| c.phi_bias_range = Some((0.0, 4.0)))),
+            ("phi_bias_range", Box::new(|c| c.phi_bias_range = Some((f64::NEG_INFINITY, 0.0)))),
+            (
+                "phi_bias_range",
+                Box::new(|c| {
+                    c.phi_bias = 0.01;
+                    c.phi_bias_range = Some((-0.05, 0.05));
+                }),
+            ),
         ];
         for (name, mutate) in cases {
             let mut config = EnvConfig::default();

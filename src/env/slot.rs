@@ -249,6 +249,12 @@ pub struct EnvSlot {
     last_observation: State,
     /// The ending transition, valid where the episode's `has_final` is set.
     final_transition: (State, StepInfo),
+    /// The episode's noise std per component, drawn at reset; read only where the config
+    /// has a `noise_std_range` (see [`EnvSlot::noise_std`]).
+    noise_std: State,
+    /// The episode's bias on φ, rad, drawn at reset; read only where the config has a
+    /// `phi_bias_range` (see [`EnvSlot::phi_bias`]).
+    phi_bias: f64,
 }
 
 impl EnvSlot {
@@ -262,6 +268,8 @@ impl EnvSlot {
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             plant: Box::new(Plant::new(&KrangParams::default())),
             final_transition: ([0.0; 4], StepInfo::default()),
+            noise_std: [0.0; 4],
+            phi_bias: 0.0,
         }
     }
 
@@ -280,12 +288,41 @@ impl EnvSlot {
         self.impulse.as_ref()
     }
 
+    /// The current episode's standard deviation of the measurement noise per component:
+    /// the config's `noise_std`, or the one drawn at reset from its `noise_std_range`.
+    #[inline(always)]
+    pub fn noise_std(&self, config: &EnvConfig) -> State {
+        if config.noise_std_range.is_some() {
+            self.noise_std
+        } else {
+            config.noise_std
+        }
+    }
+
+    /// The current episode's bias on the measured φ, rad: the config's `phi_bias`, or the one
+    /// drawn at reset from its `phi_bias_range`.
+    #[inline(always)]
+    pub fn phi_bias(&self, config: &EnvConfig) -> f64 {
+        if config.phi_bias_range.is_some() {
+            self.phi_bias
+        } else {
+            config.phi_bias
+        }
+    }
+
+    /// `state` with this episode's bias on φ added: the whole measurement without noise.
+    #[inline(always)]
+    pub(crate) fn biased(&self, config: &EnvConfig, mut state: State) -> State {
+        state[0] += self.phi_bias(config);
+        state
+    }
+
     /// The last observation this env handed out, in `episode`.
     pub fn observation(&self, config: &EnvConfig, episode: &Episode) -> State {
         if noisy(config) {
             self.last_observation
         } else {
-            biased(config, episode.state)
+            self.biased(config, episode.state)
         }
     }
 
@@ -305,8 +342,10 @@ impl EnvSlot {
     /// Starts a new episode in `episode` and returns its first observation and info.
     ///
     /// The draws always happen in the same order and number (parameters, starting state,
-    /// kick), whatever the overrides fix, so that an override never shifts the random stream
-    /// of later episodes.
+    /// kick, then the noise stds and the bias where the config has their ranges), whatever
+    /// the overrides fix, so that an override never shifts the random stream of later
+    /// episodes. A config without those ranges draws nothing more than before they existed,
+    /// so its streams are unchanged.
     pub fn reset(
         &mut self,
         config: &EnvConfig,
@@ -326,6 +365,14 @@ impl EnvSlot {
             *s = uniform(&mut self.rng, -half_width, half_width);
         }
         let drawn_kick = self.draw_kick(config);
+        if let Some(ranges) = &config.noise_std_range {
+            for (std, &(low, high)) in self.noise_std.iter_mut().zip(ranges) {
+                *std = uniform(&mut self.rng, low, high);
+            }
+        }
+        if let Some((low, high)) = config.phi_bias_range {
+            self.phi_bias = uniform(&mut self.rng, low, high);
+        }
         *self.plant = Plant::new(&overrides.params.unwrap_or(params));
         self.plant_version = self.plant_version.wrapping_add(1);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
@@ -392,17 +439,17 @@ impl EnvSlot {
     }
 
     /// The measured state: truth plus Gaussian noise (components with a non-zero std only, in
-    /// index order) plus the bias on φ.
+    /// index order) plus the bias on φ, with this episode's std and bias.
     #[inline(always)]
     pub(crate) fn measure(&mut self, config: &EnvConfig, state: State) -> State {
         let mut measured = state;
-        for (m, std) in measured.iter_mut().zip(config.noise_std) {
+        for (m, std) in measured.iter_mut().zip(self.noise_std(config)) {
             if std > 0.0 {
                 let z: f64 = StandardNormal.sample(&mut self.rng);
                 *m += std * z;
             }
         }
-        biased(config, measured)
+        self.biased(config, measured)
     }
 
     /// Under measurement noise, records `observation` as the last one handed out (a batch that
@@ -413,24 +460,29 @@ impl EnvSlot {
     }
 }
 
-/// Whether the config measures with noise (then an observation must be stored, not recomputed).
+/// Whether the config measures with noise (then an observation must be stored, not
+/// recomputed): a non-zero `noise_std`, or a `noise_std_range` that can draw one.
 #[inline(always)]
 pub(crate) fn noisy(config: &EnvConfig) -> bool {
     config.noise_std.iter().any(|&std| std > 0.0)
+        || config.noise_std_range.is_some_and(|ranges| ranges.iter().any(|&(_, high)| high > 0.0))
 }
 
-/// `state` with the bias on φ added: the whole measurement without noise.
-#[inline(always)]
-pub(crate) fn biased(config: &EnvConfig, mut state: State) -> State {
-    state[0] += config.phi_bias;
-    state
-}
-
-/// [`biased`] for the states of `L` envs at once, in place.
+/// [`EnvSlot::biased`] for the states of `L` envs at once, in place, where the config fixes
+/// the bias (no `phi_bias_range`): one value for every lane.
 #[inline(always)]
 pub(crate) fn biased_lanes<const L: usize>(config: &EnvConfig, states: &mut LaneState<L>) {
     for phi in states[0].iter_mut() {
         *phi += config.phi_bias;
+    }
+}
+
+/// [`EnvSlot::biased`] for the states of `slots` (lanes `0..slots.len()`), in place, each
+/// with its own episode's bias: the measurement without noise under a `phi_bias_range`.
+#[inline(always)]
+pub(crate) fn biased_slots<const L: usize>(config: &EnvConfig, slots: &[EnvSlot], states: &mut LaneState<L>) {
+    for (phi, slot) in states[0].iter_mut().zip(slots) {
+        *phi += slot.phi_bias(config);
     }
 }
 
@@ -455,6 +507,8 @@ impl EnvSlot {
             done: episode.done,
             last: self.last(config, episode),
             final_transition: self.final_transition(episode).copied(),
+            noise_std: self.noise_std(config),
+            phi_bias: self.phi_bias(config),
         }
     }
 
@@ -466,6 +520,7 @@ impl EnvSlot {
         // A new version, so that a batch recomputes its cached constants of this plant.
         self.plant_version = self.plant_version.wrapping_add(1);
         self.impulse = snapshot.impulse;
+        (self.noise_std, self.phi_bias) = (snapshot.noise_std, snapshot.phi_bias);
         // What `last` reads back: the last period's current, force and divergence (the
         // reward and termination of a step are summed afresh by the next one).
         let (observation, info) = snapshot.last;

@@ -1,13 +1,16 @@
 //! Snapshots of envs: everything a [`Batch`] needs to continue bit-identically (plant, state,
-//! clock, the episode's kick, the random stream), as a versioned byte string.
+//! clock, the episode's kick and measurement errors, the random stream), as a versioned byte
+//! string.
 //!
 //! The format is little-endian: a magic, a version, the env count, one fixed-size record per
 //! env, and an FNV-1a checksum of everything before it. A snapshot is checked whole before
 //! anything changes, so that a corrupt or foreign one is refused with the batch untouched.
 
 use super::batch::Batch;
+use super::config::MAX_PHI_BIAS;
 use super::slot::{diverged, StepInfo, DIVERGENCE_BOUND};
 use crate::dynamics::State;
+use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::params::KrangParams;
@@ -15,8 +18,9 @@ use crate::params::KrangParams;
 /// First bytes of every snapshot.
 const MAGIC: &[u8; 8] = b"KRANGENV";
 
-/// Version of the format; bumped whenever a record changes.
-pub const SNAPSHOT_VERSION: u32 = 1;
+/// Version of the format; bumped whenever a record changes (2: the episode's noise std and
+/// bias on φ, which a reset may draw, end each record).
+pub const SNAPSHOT_VERSION: u32 = 2;
 
 /// Bytes of the header: magic, version, env count.
 const HEADER_LEN: usize = 8 + 4 + 8;
@@ -50,6 +54,10 @@ pub struct SlotSnapshot {
     pub last: (State, StepInfo),
     /// The ending transition of the last step under same-step autoreset, if it ended one.
     pub final_transition: Option<(State, StepInfo)>,
+    /// The episode's noise std per component (the config's, or the one its reset drew).
+    pub noise_std: State,
+    /// The episode's bias on the measured φ, rad (the config's, or the one its reset drew).
+    pub phi_bias: f64,
 }
 
 /// A writer of little-endian fields.
@@ -154,6 +162,8 @@ impl SlotSnapshot {
         w.transition(&self.last);
         w.flag(self.final_transition.is_some());
         w.transition(&self.final_transition.unwrap_or_default());
+        w.floats(&self.noise_std);
+        w.f64(self.phi_bias);
     }
 
     fn read(r: &mut Reader<'_>) -> Result<Self> {
@@ -188,6 +198,16 @@ impl SlotSnapshot {
         let last = r.transition()?;
         let has_final = r.flag()?;
         let final_transition = r.transition()?;
+        // Within the ranges a config accepts, so that a restored episode measures as one of
+        // them would.
+        let noise_std = [r.f64("noise std")?, r.f64("noise std")?, r.f64("noise std")?, r.f64("noise std")?];
+        if !noise_std.iter().zip(STATE_LIMITS).all(|(std, limit)| (0.0..=limit).contains(std)) {
+            return Err(corrupt(format!("its noise std {noise_std:?} is outside [0, {STATE_LIMITS:?}]")));
+        }
+        let phi_bias = r.f64("phi bias")?;
+        if phi_bias.abs() > MAX_PHI_BIAS {
+            return Err(corrupt(format!("its phi bias {phi_bias:?} is beyond {MAX_PHI_BIAS} rad")));
+        }
         Ok(SlotSnapshot {
             rng,
             params,
@@ -198,6 +218,8 @@ impl SlotSnapshot {
             done,
             last,
             final_transition: has_final.then_some(final_transition),
+            noise_std,
+            phi_bias,
         })
     }
 }
@@ -293,6 +315,34 @@ mod tests {
     }
 
     #[test]
+    fn a_restored_batch_keeps_its_episodes_drawn_noise_and_bias() {
+        let config = EnvConfig {
+            noise_std_range: Some([(0.0, 0.02), (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)]),
+            phi_bias_range: Some((-0.05, 0.05)),
+            max_episode_steps: Some(100),
+            ..EnvConfig::default()
+        };
+        let n = 4;
+        let mut original = Batch::new(config.clone(), n, AutoresetMode::SameStep, 1).unwrap();
+        original.seed(&(0..n).map(|i| (i, 70 + i as u64)).collect::<Vec<_>>()).unwrap();
+        original.reset(None, &[Default::default()]).unwrap();
+        for k in 0..150 {
+            step(&mut original, k);
+        }
+        let bytes = encode(&original);
+        // A fresh batch, whose own episodes drew other values.
+        let mut restored = Batch::new(config.clone(), n, AutoresetMode::SameStep, 1).unwrap();
+        restored.reset(None, &[Default::default()]).unwrap();
+        restored.restore(&bytes).unwrap();
+        for (a, b) in original.envs().zip(restored.envs()) {
+            assert_eq!((a.noise_std(&config), a.phi_bias(&config)), (b.noise_std(&config), b.phi_bias(&config)));
+        }
+        for k in 0..300 {
+            assert_eq!(step(&mut original, k), step(&mut restored, k), "step {k}");
+        }
+    }
+
+    #[test]
     fn damaged_or_foreign_snapshots_are_refused_and_change_nothing() {
         let mut batch = stepped_batch(2, 10);
         let good = encode(&batch);
@@ -342,6 +392,12 @@ mod tests {
         bad.push(patched(&good, kick, 1e300_f64.to_le_bytes()));
         bad.push(patched(&good, steps, u64::MAX.to_le_bytes()));
         bad.push(patched(&good, periods, u64::MAX.to_le_bytes()));
+        // The record's last fields: the episode's noise std per component, then its bias.
+        let bias = good.len() - CHECKSUM_LEN - 8;
+        let noise_std = bias - 4 * 8;
+        bad.push(patched(&good, noise_std, (-0.1_f64).to_le_bytes()));
+        bad.push(patched(&good, noise_std + 8, 1e300_f64.to_le_bytes()));
+        bad.push(patched(&good, bias, 4.0_f64.to_le_bytes()));
         for bytes in &bad {
             assert!(matches!(batch.restore(bytes), Err(KrangError::InvalidArgument { .. })));
             assert_eq!(encode(&batch), good);

@@ -55,6 +55,14 @@ use crate::params::KrangParams;
 ///         each in ``[0, limit]`` (the same limits); ``None``: zeros (section 4.9).
 ///     phi_bias: constant error added to the measured ``phi``, rad, in ``[-pi, pi]`` (section
 ///         4.8.4).
+///     noise_std_range: per-episode noise std instead of ``noise_std``: shape (4, 2), a
+///         ``(low, high)`` per component of ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s),
+///         ``0 <= low <= high <= limit`` (the state limits); each reset draws every
+///         component's std uniformly from its range. ``None`` (default): ``noise_std`` applies.
+///         Exclusive of a non-zero ``noise_std``.
+///     phi_bias_range: per-episode bias on the measured ``phi`` instead of ``phi_bias``:
+///         ``(low, high)`` rad, ``-pi <= low <= high <= pi``, drawn uniformly at each reset.
+///         ``None`` (default): ``phi_bias`` applies. Exclusive of a non-zero ``phi_bias``.
 ///     kick_probability: chance of a kick per episode, in [0, 1]; 0 disables kicks.
 ///     kick_magnitude: uniform range ``(low, high)`` of the kick force magnitude, N,
 ///         ``0 <= low <= high <= 1e5``; the sign is drawn at random.
@@ -83,6 +91,23 @@ pub struct PyTaskConfig {
 /// Defaults of the task, for the constructor's signature: one source, the core's.
 fn defaults() -> EnvConfig {
     EnvConfig::default()
+}
+
+/// `noise_std_range`: shape (4, 2), a `(low, high)` per state component; `None` when `None`.
+/// The values are checked by the core.
+fn std_ranges(value: Option<&Bound<'_, PyAny>>) -> PyResult<Option<[(f64, f64); 4]>> {
+    let Some(value) = value.filter(|v| !v.is_none()) else { return Ok(None) };
+    let array: ArrayArg<'_> = value.extract()?;
+    let array = array.get("noise_std_range")?;
+    let shape = array.shape().to_vec();
+    if shape != [4, 2] {
+        return Err(PyValueError::new_err(format!(
+            "noise_std_range must have shape (4, 2), a (low, high) per component of [phi, phidot, x, xdot], \
+             got {shape:?}"
+        )));
+    }
+    let v = flat(array);
+    Ok(Some([(v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7])]))
 }
 
 /// The kick distribution of `config`; a config without kicks reads as probability 0.
@@ -170,7 +195,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 19] = [
+const ARGUMENTS: [&str; 21] = [
     "params",
     "control_period",
     "max_substep",
@@ -182,6 +207,8 @@ const ARGUMENTS: [&str; 19] = [
     "initial_state_range",
     "noise_std",
     "phi_bias",
+    "noise_std_range",
+    "phi_bias_range",
     "kick_probability",
     "kick_magnitude",
     "kick_start",
@@ -208,6 +235,8 @@ impl PyTaskConfig {
         initial_state_range=None,
         noise_std=None,
         phi_bias=Arg::of(defaults().phi_bias),
+        noise_std_range=None,
+        phi_bias_range=None,
         kick_probability=Arg::of(kick_of(&defaults()).probability),
         kick_magnitude=Arg::of(kick_of(&defaults()).magnitude),
         kick_start=Arg::of(kick_of(&defaults()).start),
@@ -230,6 +259,8 @@ impl PyTaskConfig {
         initial_state_range: Option<&Bound<'_, PyAny>>,
         noise_std: Option<&Bound<'_, PyAny>>,
         phi_bias: Arg<f64>,
+        noise_std_range: Option<&Bound<'_, PyAny>>,
+        phi_bias_range: Option<Arg<(f64, f64)>>,
         kick_probability: Arg<f64>,
         kick_magnitude: Arg<(f64, f64)>,
         kick_start: Arg<(f64, f64)>,
@@ -255,6 +286,8 @@ impl PyTaskConfig {
             initial_state_range: four("initial_state_range", initial_state_range, base.initial_state_range)?,
             noise_std: four("noise_std", noise_std, base.noise_std)?,
             phi_bias: phi_bias.get("phi_bias")?,
+            noise_std_range: std_ranges(noise_std_range)?,
+            phi_bias_range: phi_bias_range.map(|r| r.get("phi_bias_range")).transpose()?,
             // The kick is always kept, even at probability 0, so that its draws (and so every
             // later draw of an episode) do not depend on the probability.
             kick: Some(KickDistribution {
@@ -381,6 +414,18 @@ impl PyTaskConfig {
     #[getter]
     fn phi_bias(&self) -> f64 {
         self.inner.phi_bias
+    }
+
+    /// Per-episode ranges `(low, high)` of the noise std per state component, or None.
+    #[getter]
+    fn noise_std_range(&self) -> Option<[(f64, f64); 4]> {
+        self.inner.noise_std_range
+    }
+
+    /// Per-episode range `(low, high)` of the bias on phi, rad, or None.
+    #[getter]
+    fn phi_bias_range(&self) -> Option<(f64, f64)> {
+        self.inner.phi_bias_range
     }
 
     /// Chance of a kick per episode.
@@ -775,12 +820,24 @@ impl PyBatch {
         Ok(self.env(index)?.impulse().map(|k| (k.force, k.start, k.duration)))
     }
 
+    /// Env `index`'s noise std per component in its current episode (the task's
+    /// ``noise_std``, or the one drawn from ``noise_std_range`` at its reset), float64 (4,).
+    fn noise_std<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(vector_out(py, self.env(index)?.noise_std(self.inner.config()).to_vec()))
+    }
+
+    /// Env `index`'s bias on the measured phi in its current episode, rad (the task's
+    /// ``phi_bias``, or the one drawn from ``phi_bias_range`` at its reset).
+    fn phi_bias(&self, index: usize) -> PyResult<f64> {
+        Ok(self.env(index)?.phi_bias(self.inner.config()))
+    }
+
     /// Last info of env `index` as a dict.
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         info_dict(py, &self.env(index)?.last(self.inner.config()).1)
     }
 
-    /// A snapshot of every env (plant, state, clock, kick, random stream) as versioned bytes:
+    /// A snapshot of every env (plant, state, clock, kick, measurement errors, random stream) as
     /// :meth:`set_state` on a batch of the same size and task puts it back, after which it
     /// continues bit-identically.
     fn get_state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
