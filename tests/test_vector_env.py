@@ -145,7 +145,9 @@ def test_vector_env_equals_single_envs_next_step(env_id):
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
-@pytest.mark.parametrize("env_id", ["KrangBalance-v0", "KrangBalanceNoisy-v0", "KrangBalanceRandomized-v0"])
+@pytest.mark.parametrize(
+    "env_id", ["KrangBalance-v0", "KrangBalanceNoisy-v0", "KrangBalanceRandomized-v0", "KrangBalanceRobust-v0"]
+)
 def test_vector_env_equals_sync_vector_env(env_id, mode):
     """Everything, infos, final_obs and final_info included, equals Gymnasium's SyncVectorEnv."""
     n, seed = 4, 9
