@@ -146,7 +146,14 @@ def test_vector_env_equals_single_envs_next_step(env_id):
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
 @pytest.mark.parametrize(
-    "env_id", ["KrangBalance-v0", "KrangBalanceNoisy-v0", "KrangBalanceRandomized-v0", "KrangBalance20ms-v0"]
+    "env_id",
+    [
+        "KrangBalance-v0",
+        "KrangBalanceNoisy-v0",
+        "KrangBalanceRandomized-v0",
+        "KrangBalance20ms-v0",
+        "KrangBalanceRobust-v0",
+    ],
 )
 def test_vector_env_equals_sync_vector_env(env_id, mode):
     """Everything, infos, final_obs and final_info included, equals Gymnasium's SyncVectorEnv,
