@@ -15,10 +15,13 @@ Gymnasium envs::
 ``NormalizeActions`` is the zoo file's ``RescaleAction`` wrapper for a VecEnv: the policy acts in
 ``[-1, 1]``, an action of 1 is the task's current limit.
 
-``--out`` receives ``model.zip``, ``vecnormalize.pkl`` (to resume training with SB3) and
-``krang.json``: the algorithm, the env id and keywords, the observation statistics, the action
-scale and a record of the run, so that :func:`krang_env.policies.load` can never apply the
-wrong scaling or decision period. ``eval.json`` then holds the saved policy's result on
+``--out`` receives ``krang.json`` (the algorithm, the env id and keywords, the observation
+statistics, the action scale and a record of the run, so that :func:`krang_env.policies.load`
+can never apply the wrong scaling or decision period) and ``actor.npz`` (the deterministic
+actor as NumPy layers, checked against SB3's ``predict``): what ``load`` reads, with nothing
+unpickled. ``model.zip`` and ``vecnormalize.pkl`` are there to resume training with SB3
+(``--init-from``); they are pickles, which run code when loaded, so resume only from a folder
+from a source you trust. ``eval.json`` then holds the saved policy's result on
 ``--eval-episodes`` seeded nominal episodes of the task, beside LQR's on the same episodes.
 """
 
@@ -46,8 +49,10 @@ except ImportError:  # pragma: no cover - the message is the point
 from gymnasium import spaces
 
 import krang_env
-from krang_env.learned import MODEL_FILE, SETTINGS_FILE, LearnedPolicy, Settings, read_settings
+from krang_env.learned import ACTOR_FILE, MODEL_FILE, SETTINGS_FILE, LearnedPolicy, Settings, read_settings
+from krang_env.outputs import atomic_file
 from krang_env.sb3 import KrangVecEnv
+from krang_env.sb3.export import VECNORMALIZE_FILE, actor_of
 
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -165,14 +170,16 @@ def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Na
 def resume(args: argparse.Namespace, env: VecEnv, params: dict[str, Any]):
     """The model and observation statistics of ``--init-from`` on the new ``env``, training
     on with the hyperparameters it was trained with (a fine-tune: the file's entry for the
-    new env only sets the env, its timesteps and its wrappers)."""
+    new env only sets the env, its timesteps and its wrappers). This unpickles the folder's
+    ``model.zip`` and ``vecnormalize.pkl``, which runs code from them: ``--init-from`` is the
+    request to, for a folder the user trusts."""
     folder = args.init_from
     settings = read_settings(folder)
     if settings.algo != args.algo:
         raise SystemExit(
             f"train_sb3.py: --init-from {folder} holds a {settings.algo.upper()} model, not {args.algo.upper()}"
         )
-    env = VecNormalize.load(str(folder / "vecnormalize.pkl"), env)
+    env = VecNormalize.load(str(folder / VECNORMALIZE_FILE), env)
     env.training = True
     algorithm = getattr(sb3, args.algo.upper())
     model = algorithm.load(folder / MODEL_FILE, env=env, device=args.device, tensorboard_log=args.tensorboard_log)
@@ -293,7 +300,9 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         "--init-from",
         type=Path,
         default=None,
-        help="start from a trained balancer's folder (its weights and observation statistics) instead of from scratch",
+        help="start from a trained balancer's folder (its weights and observation statistics) instead of from "
+        "scratch; this unpickles its model.zip and vecnormalize.pkl, which runs code from them: only for a folder "
+        "from a source you trust",
     )
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
     p.add_argument(
@@ -371,7 +380,7 @@ def main(argv: Optional[list[str]] = None) -> None:
     model.learn(timesteps, callback=callbacks or None, progress_bar=not args.no_progress)
     train_s = time.perf_counter() - start
     model.save(args.out / MODEL_FILE)
-    env.save(str(args.out / "vecnormalize.pkl"))
+    env.save(str(args.out / VECNORMALIZE_FILE))
     episodes = list(model.ep_info_buffer)
     training = {
         "seed": args.seed,
@@ -394,8 +403,11 @@ def main(argv: Optional[list[str]] = None) -> None:
             "python": platform.python_version(),
         },
     }
-    with open(args.out / SETTINGS_FILE, "w", encoding="utf-8") as f:
-        json.dump(settings_of(args, env, params, training).to_json(), f, indent=2)
+    settings = settings_of(args, env, params, training)
+    # What load() reads: the settings as JSON and the actor as arrays, no pickle.
+    actor_of(model, settings, args.out / MODEL_FILE).save(args.out / ACTOR_FILE)
+    with atomic_file(args.out / SETTINGS_FILE) as f:
+        json.dump(settings.to_json(), f, indent=2)
     env.close()
     print(
         f"Trained {model.num_timesteps} steps in {train_s:.1f} s ({model.num_timesteps / train_s:.0f} steps/s)",
@@ -406,7 +418,7 @@ def main(argv: Optional[list[str]] = None) -> None:
         if curve is not None:
             result["learning_curve"] = curve.points
             result["first_full_success"] = curve.first_full_success()
-        with open(args.out / "eval.json", "w", encoding="utf-8") as f:
+        with atomic_file(args.out / "eval.json") as f:
             json.dump(result, f, indent=2)
         for label in ("policy", "LQR"):
             r = result[label]

@@ -1,20 +1,28 @@
 """Learned balancers: Stable-Baselines3 or RLlib models that carry the settings they were
 trained on.
 
-A trained balancer is a folder with two files, written by ``baselines/train_sb3.py``:
+A trained balancer is a folder written by ``baselines/train_sb3.py`` or
+``baselines/train_rllib.py``; loading it reads two files, neither of them a pickle:
 
-* ``model.zip``: the SB3 model (PPO, SAC or TD3), acting in ``[-1, 1]`` on normalised
-  observations;
 * ``krang.json``: everything needed to run it on the task, so that loading it can never apply
   the wrong scaling or decision period: the algorithm, the env id and keyword arguments it was
   trained on (``action_repeat`` among them), the observation statistics of its
-  ``VecNormalize``, the current that an action of 1 stands for, and a record of the training
-  run (seed, steps, wall time, hyperparameters).
+  ``VecNormalize`` (or RLlib's ``MeanStdFilter``), the current that an action of 1 stands
+  for, and a record of the training run (seed, steps, wall time, hyperparameters);
+* ``actor.npz``: the deterministic actor as NumPy layers (:class:`NumpyActor`), read with
+  ``allow_pickle=False``, so that loading it needs neither torch nor Ray nor SB3 and runs no
+  code from the folder.
 
-``baselines/train_rllib.py`` writes the same ``krang.json`` (with ``"library": "rllib"``) beside
-``actor.npz``, the deterministic actor of its RLlib module as NumPy layers
-(:meth:`NumpyActor.save`), exported at the end of training so that loading it needs neither
-Ray nor torch.
+An SB3 folder also holds ``model.zip`` and ``vecnormalize.pkl``, kept to resume training. Both
+are pickles (SB3 decodes the ``data`` entry of ``model.zip`` with cloudpickle): **loading them
+runs code, so load them only from a source you trust**, as PyTorch and SB3 warn for their own
+files. :func:`load` reads them only when asked with ``trust_pickle=True``, for a folder that
+has no ``actor.npz`` (written before the actor was exported);
+:func:`krang_env.sb3.export.export_actor` (``baselines/export_actors.py``) writes the missing
+``actor.npz`` of a folder you trust once.
+
+A shipped name (``"ppo"``, ``"sac"``, ``"td3"``, in any case) always means the model shipped
+inside the package; a folder of that name is loaded when given as a path (``"./ppo"``).
 
 ::
 
@@ -31,8 +39,8 @@ raw observations ``(N, 4)`` and returns currents ``(N, 1)`` in A. A model traine
 held currents and the countdown in SB3's recurrent ``state`` slot; pass ``state`` and
 ``episode_start`` back in, as SB3's ``evaluate_policy`` does.
 
-Loading an SB3 model needs Stable-Baselines3 (``pip install "krang-env[sb3]"``); reading a
-model's settings (:func:`read_settings`) and loading an RLlib export do not.
+Loading a folder needs nothing but NumPy; only ``load(..., trust_pickle=True)`` of a folder
+without ``actor.npz`` needs Stable-Baselines3 (``pip install "krang-env[sb3]"``).
 """
 
 from __future__ import annotations
@@ -65,8 +73,10 @@ __all__ = [
     "NumpyActor",
     "Settings",
     "balancer_folder",
+    "check_spaces",
     "hold_actions",
     "load",
+    "load_sb3_model",
     "read_settings",
     "shipped_model_path",
     "torch_layer",
@@ -422,7 +432,7 @@ class NumpyActor:
     SB3's ``predict`` costs a fraction of a millisecond per call in torch overhead, which at
     one call per 2 ms control period dominates an evaluation; the same float32 layers in NumPy
     cost microseconds. The result equals ``model.predict(obs, deterministic=True)`` to float32
-    rounding (tested to 1e-5). :meth:`from_model` returns ``None`` for a policy it cannot
+    rounding (tested to 5e-5 over the whole clip range). :meth:`from_model` returns ``None`` for a policy it cannot
     translate (other layers or feature extractors), and the caller keeps SB3's ``predict``.
     """
 
@@ -473,14 +483,17 @@ class NumpyActor:
 
     def save(self, path: Union[str, os.PathLike]) -> None:
         """Write the layers to an ``.npz`` file (``kinds``, then ``w<i>``/``b<i>`` for a linear
-        layer ``i`` and ``low<i>``/``high<i>`` for a clip), readable by :meth:`read`."""
+        layer ``i`` and ``low<i>``/``high<i>`` for a clip), readable by :meth:`read`; written
+        under a temporary name and renamed, so a failed write leaves no partial file."""
         arrays: dict[str, Any] = {"kinds": np.array([layer[0] for layer in self.layers])}
         for i, (kind, *args) in enumerate(self.layers):
             if kind == "linear":
                 arrays[f"w{i}"], arrays[f"b{i}"] = args
             elif kind == "clip":
                 arrays[f"low{i}"], arrays[f"high{i}"] = np.float32(args[0]), np.float32(args[1])
-        with open(path, "wb") as f:
+        from krang_env.outputs import atomic_file
+
+        with atomic_file(path, "wb") as f:
             np.savez(f, **arrays)
 
     @classmethod
@@ -600,22 +613,61 @@ def _check_zip(path: Path) -> None:
         raise ModelError(f"{path}: corrupt model file ({bad} fails its checksum)")
 
 
-def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optional[str] = None) -> LearnedPolicy:
+def load(
+    name_or_path: Union[str, os.PathLike],
+    device: str = "cpu",
+    name: Optional[str] = None,
+    *,
+    trust_pickle: bool = False,
+) -> LearnedPolicy:
     """Load a trained balancer: a shipped model by name (``"ppo"``, ``"sac"``, ``"td3"``) or a
-    folder written by ``baselines/train_sb3.py`` or ``baselines/train_rllib.py`` (an RLlib
-    export loads without Ray or torch).
+    folder written by ``baselines/train_sb3.py`` or ``baselines/train_rllib.py``.
+
+    By default only ``krang.json`` and ``actor.npz`` are read (JSON and arrays, nothing
+    unpickled, no torch needed), and a folder without ``actor.npz`` is refused.
+
+    Args:
+        name_or_path: a shipped name, or the path of a folder (or of its ``krang.json``).
+        device: torch device, for ``trust_pickle=True`` only.
+        name: how tables call it (default: the algorithm, with the folder's name unless shipped).
+        trust_pickle: for a folder without ``actor.npz``, load its ``model.zip`` through
+            Stable-Baselines3, which unpickles it: **that runs code from the file, so pass
+            True only for a folder from a source you trust.**
 
     Raises:
         ModelError: a missing or corrupt file, an unknown name, or a model whose spaces are
             not the task's (4 observations, 1 action in ``[-1, 1]``).
-        ImportError: Stable-Baselines3 is not installed (with the install hint).
+        ImportError: ``trust_pickle=True`` without Stable-Baselines3 (with the install hint).
     """
     folder = _folder(name_or_path)
     settings = read_settings(folder)
     shipped = folder.parent == shipped_model_path(SHIPPED_MODELS[0]).parent
-    if settings.library == "rllib":
+    default_label = settings.family if shipped else f"{settings.family} ({folder.name})"
+    if (folder / ACTOR_FILE).exists() or settings.library == "rllib":
         actor = NumpyActor.read(folder / ACTOR_FILE)
-        return LearnedPolicy(None, settings, name=name or f"{settings.family} ({folder.name})", actor=actor)
+        return LearnedPolicy(None, settings, name=name or default_label, actor=actor)
+    if not trust_pickle:
+        raise ModelError(
+            f"{folder}: no {ACTOR_FILE}; its {MODEL_FILE} is a pickle, which runs code when loaded: "
+            "if you trust its source, load it with trust_pickle=True or write its actor once with "
+            "baselines/export_actors.py"
+        )
+    model = load_sb3_model(folder, settings, device=device, trust_pickle=trust_pickle)
+    return LearnedPolicy(model, settings, name=name or default_label)
+
+
+def load_sb3_model(folder: Path, settings: Settings, device: str = "cpu", *, trust_pickle: bool = False) -> Any:
+    """The SB3 model in ``folder``'s ``model.zip``, loaded by Stable-Baselines3, which
+    unpickles it: **that runs code from the file, so only for a folder from a source you
+    trust**; ``trust_pickle=True`` says you do.
+
+    Raises:
+        ValueError: ``trust_pickle`` is not True.
+        ModelError: a missing, corrupt or foreign model file.
+        ImportError: no Stable-Baselines3 (with the install hint).
+    """
+    if trust_pickle is not True:
+        raise ValueError(f"loading {MODEL_FILE} runs code from it; pass trust_pickle=True only for a trusted source")
     path = folder / MODEL_FILE
     _check_zip(path)
     try:
@@ -627,6 +679,16 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
         model = algorithm.load(path, device=device)
     except Exception as exc:  # SB3 raises whatever torch or pickle raise on a damaged file
         raise ModelError(f"{path}: cannot be loaded as {settings.algo.upper()} ({type(exc).__name__}: {exc})") from None
+    check_spaces(model, path)
+    return model
+
+
+def check_spaces(model: Any, path: Union[str, os.PathLike]) -> None:
+    """Refuse an SB3 model whose spaces are not a Krang balancer's (``path`` names it).
+
+    Raises:
+        ModelError: observations other than (4,), or actions other than ``Box(-1, 1, (1,))``.
+    """
     obs_shape = getattr(model.observation_space, "shape", None)
     act_space = model.action_space
     unit_box = (
@@ -637,5 +699,3 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
             f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
             "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
         )
-    label = name or (settings.algo.upper() if shipped else f"{settings.algo.upper()} ({folder.name})")
-    return LearnedPolicy(model, settings, name=label)

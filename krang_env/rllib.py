@@ -354,6 +354,10 @@ def load_checkpoint(path: Union[str, os.PathLike], name: Optional[str] = None) -
     actions of 1 scaled to the env's current limit, decisions held for the id's
     ``action_repeat``. Needs Ray and torch, but no running Ray.
 
+    A checkpoint is pickles, and this unpickles them, **which runs code from them: load only a
+    checkpoint from a source you trust.** Its export (:func:`export_checkpoint`) loads
+    without any.
+
     Raises:
         ModelError: not an RLlib checkpoint, a checkpoint of another env or algorithm, or a
             module the export cannot translate (the message names the path).

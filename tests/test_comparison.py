@@ -153,6 +153,7 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
         assert settings["algo"] == algo and settings["action_repeat"] == 1 and settings["action_scale"] == 50.0
         assert settings["env_kwargs"]["reward_current_weight"] == 0.1
         assert len(settings["observation_normalization"]["mean"]) == 4
+        assert (out / "actor.npz").is_file()  # what load() reads, so that nothing is unpickled
         evaluation = json.loads((out / "eval.json").read_text())
         assert evaluation["LQR"]["success_rate"] == 1.0 and 0.0 <= evaluation["policy"]["success_rate"] <= 1.0
         models.append(str(out))

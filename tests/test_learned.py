@@ -102,15 +102,17 @@ def test_unknown_names_and_paths():
 
 def test_missing_and_corrupt_model_files(tmp_path):
     folder = write_settings(tmp_path / "m", SETTINGS.to_json())
-    with pytest.raises(ModelError, match=r"model\.zip: no such model file"):
+    with pytest.raises(ModelError, match=r"no actor\.npz"):
         load(folder)
+    with pytest.raises(ModelError, match=r"model\.zip: no such model file"):
+        load(folder, trust_pickle=True)
     (folder / "model.zip").write_bytes(b"garbage")
     with pytest.raises(ModelError, match="corrupt model file"):
-        load(folder)
+        load(folder, trust_pickle=True)
     with zipfile.ZipFile(folder / "model.zip", "w") as archive:
         archive.writestr("something", "else")
     with pytest.raises(ModelError, match="not a Stable-Baselines3 model"):
-        load(folder)
+        load(folder, trust_pickle=True)
 
 
 def test_hold_decides_every_k_calls_and_on_episode_start():
@@ -219,18 +221,17 @@ def test_a_model_for_other_spaces_is_refused(tmp_path):
     folder = write_settings(tmp_path / "pendulum", {**SETTINGS.to_json(), "algo": "ppo"})
     model.save(folder / "model.zip")
     with pytest.raises(ModelError, match=r"a model for other spaces \(observations \(3,\)"):
-        load(folder)
+        load(folder, trust_pickle=True)
     folder = write_settings(tmp_path / "wrong_algo", SETTINGS.to_json())  # says SAC, holds PPO
     model.save(folder / "model.zip")
     with pytest.raises(ModelError, match="cannot be loaded as SAC"):
-        load(folder)
+        load(folder, trust_pickle=True)
 
 
 @pytest.mark.parametrize("name", SHIPPED_MODELS)
 def test_shipped_model_keeps_the_nominal_task_up(name):
     """Every shipped balancer loads by name and keeps 20 seeded nominal episodes of
     KrangBalance-v0 up, deciding every 2 ms (a stale or broken model fails here)."""
-    pytest.importorskip("stable_baselines3")
     policy = load(name)
     s = policy.settings
     assert (s.algo, s.env_id, s.action_repeat) == (name, "KrangBalance-v0", 1)
@@ -254,7 +255,6 @@ def test_balancer_folder_names_shipped_models_and_trained_folders(tmp_path):
 
 
 def test_a_committed_seed_is_labelled_by_its_folder():
-    pytest.importorskip("stable_baselines3")
     root = Path(__file__).resolve().parent.parent
     assert load("ppo").name == "PPO"
     assert load(root / "baselines" / "models" / "ppo_s1").name == "PPO (ppo_s1)"

@@ -79,7 +79,7 @@ def test_loading_a_learned_balancer_without_sb3_gives_the_install_hint(tmp_path)
     code = (
         "import sys; sys.modules['stable_baselines3'] = None\n"
         "from krang_env.learned import load\n"
-        f"load({str(tmp_path)!r})\n"
+        f"load({str(tmp_path)!r}, trust_pickle=True)\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode != 0
@@ -89,9 +89,21 @@ def test_loading_a_learned_balancer_without_sb3_gives_the_install_hint(tmp_path)
     )
 
 
-def test_bare_command_is_the_comparison_and_says_what_it_needs():
-    """`krang-env` alone runs `krang-env compare`; without Stable-Baselines3 it says, in one line,
-    which extra brings it."""
-    bare = _cli_without("stable_baselines3")
-    assert bare.returncode != 0
-    assert bare.stderr.strip().splitlines()[-1].endswith('pip install "krang-env[sb3]"')
+def test_bare_command_is_the_comparison_and_needs_neither_sb3_nor_torch(tmp_path, monkeypatch):
+    """`krang-env` alone runs `krang-env compare`, which loads the shipped balancers from their
+    arrays: it runs with Stable-Baselines3 and torch missing."""
+    import krang_env.comparison.cli as compare_cli
+    from krang_env.cli import main
+
+    seen = []
+    monkeypatch.setattr(compare_cli, "main", lambda args: seen.append(args) or 0)
+    assert main([]) == 0 and seen == [[]]
+    code = (
+        "import sys; sys.modules['stable_baselines3'] = sys.modules['torch'] = None\n"
+        "from krang_env.cli import main\n"
+        "raise SystemExit(main(['compare', '--scenarios', 'nominal', '--episodes', '1', '--no-robustness', "
+        f"'--no-plots', '--out', {str(tmp_path / 'out')!r}]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "| PPO | SAC | TD3 |" in done.stdout

@@ -22,12 +22,20 @@ def _parser() -> argparse.ArgumentParser:
         "--policy",
         default="lqr",
         help="lqr, lqg, a shipped learned balancer (ppo, sac, td3), a folder written by "
-        "baselines/train_sb3.py or train_rllib.py, an RLlib checkpoint, or an SB3 model .zip (default: lqr)",
+        "baselines/train_sb3.py or train_rllib.py (./ppo for a local folder of a shipped name), or, with "
+        "--trust-pickle, an RLlib checkpoint or an SB3 model .zip (default: lqr)",
+    )
+    parser.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="allow loading an RLlib checkpoint or a bare SB3 .zip and its VecNormalize pickle: these are "
+        "pickles, which run code when loaded, so use this only for files from a source you trust",
     )
     parser.add_argument(
         "--vecnormalize",
         default=None,
-        help="VecNormalize pickle of an SB3 model (default: vecnormalize.pkl beside the .zip, if any)",
+        help="VecNormalize pickle of a bare SB3 model, with --trust-pickle (default: vecnormalize.pkl beside "
+        "the .zip, if any)",
     )
     parser.add_argument(
         "--action-bound",
@@ -81,7 +89,9 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
     try:
         selected = names(args.group) if args.group else (args.scenarios or None)
         bound = "auto" if args.action_bound is None else args.action_bound
-        policy = make_policy(args.policy, vecnormalize=args.vecnormalize, action_bound=bound)
+        policy = make_policy(
+            args.policy, vecnormalize=args.vecnormalize, action_bound=bound, trust_pickle=args.trust_pickle
+        )
         # Long runs show their progress on a terminal unless asked not to.
         progress = (
             args.progress

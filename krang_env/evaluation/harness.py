@@ -30,20 +30,26 @@ def make_policy(
     spec: Union[str, os.PathLike],
     vecnormalize: Union[str, os.PathLike, bool, None] = None,
     action_bound: Union[float, str, None] = "auto",
+    *,
+    trust_pickle: bool = False,
 ) -> Any:
     """A policy from its name or path:
 
     * ``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
       :class:`~krang_env.policies.LQGPolicy` (defaults);
     * a shipped learned balancer (``"ppo"``, ``"sac"``, ``"td3"``), a folder written by
-      ``baselines/train_sb3.py``, or a ``model.zip`` with a ``krang.json`` beside it ->
-      :func:`krang_env.policies.load`, which applies the model's own scaling and decision
-      period (a folder written by ``baselines/train_rllib.py`` too);
-    * an RLlib checkpoint folder -> :func:`krang_env.rllib.load_checkpoint` (needs Ray and
-      torch);
-    * any other SB3 ``.zip`` -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize``
-      and ``action_bound``): a bare model says nothing of its decision period, so it decides
-      every control period.
+      ``baselines/train_sb3.py`` or ``baselines/train_rllib.py``, or the ``model.zip`` or
+      ``krang.json`` inside one -> :func:`krang_env.policies.load`, which applies the model's
+      own scaling and decision period and reads no pickle;
+    * with ``trust_pickle=True`` only: an RLlib checkpoint folder ->
+      :func:`krang_env.rllib.load_checkpoint` (needs Ray and torch), and any other SB3 ``.zip``
+      -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize`` and ``action_bound``; a
+      bare model says nothing of its decision period, so it decides every control period).
+      Both unpickle the files, **which runs code from them: pass True only for files from a
+      source you trust.**
+
+    Raises:
+        ValueError: a pickle without ``trust_pickle``.
     """
     from krang_env.learned import balancer_folder, load
 
@@ -54,8 +60,15 @@ def make_policy(
         return LQGPolicy()
     folder = balancer_folder(text)
     if folder is not None:
-        return load(folder)
-    if (Path(text) / "rllib_checkpoint.json").is_file():
+        return load(folder, trust_pickle=trust_pickle)
+    checkpoint = (Path(text) / "rllib_checkpoint.json").is_file()
+    if not trust_pickle:
+        what = "an RLlib checkpoint" if checkpoint else "an SB3 model without krang.json"
+        raise ValueError(
+            f"{text}: {what} is loaded by unpickling it, which runs code from its files; "
+            "pass trust_pickle=True (krang-env evaluate --trust-pickle) only for files from a source you trust"
+        )
+    if checkpoint:
         from krang_env.rllib import load_checkpoint
 
         return load_checkpoint(text)
@@ -283,7 +296,8 @@ def evaluate(
 
     Args:
         policy: an object with SB3's ``predict`` (batched, ``(N, 4) -> (N, 1)``), or a spec for
-            :func:`make_policy` (``"lqr"``, ``"lqg"``, the path of an SB3 ``.zip``).
+            :func:`make_policy` (``"lqr"``, ``"lqg"``, a shipped name or a trained balancer's
+            folder; nothing that needs unpickling).
         scenarios: scenario names or :class:`~krang_env.scenarios.Scenario` objects (one or
             several); ``None``: every registered scenario.
         episodes: episodes per scenario (the envs of one batch), >= 1.

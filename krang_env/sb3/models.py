@@ -1,6 +1,10 @@
 """Stable-Baselines3 models as policies for :func:`krang_env.evaluation.evaluate`: loading a
 saved model with its ``VecNormalize`` statistics, and feeding it what it was trained on.
 
+A saved SB3 model (its ``data`` entry is decoded with cloudpickle) and a ``VecNormalize`` file
+are pickles: **loading one runs code from it, so load them only from a source you trust**.
+A trained balancer's folder loads without either through :func:`krang_env.policies.load`.
+
 Importing this module imports the package :mod:`krang_env.sb3`, and so Stable-Baselines3;
 :class:`NormalizedPolicy` itself needs nothing but NumPy.
 """
@@ -76,7 +80,8 @@ class NormalizedPolicy:
     ) -> NormalizedPolicy:
         """Wrap ``model`` with the observation statistics of a ``VecNormalize`` (the object,
         or the path of its pickle; none if it does not normalise observations) and optional
-        action bounds."""
+        action bounds. A path is unpickled, which runs code from the file: only for a file
+        from a source you trust."""
         if isinstance(vecnormalize, (str, os.PathLike)):
             with open(vecnormalize, "rb") as f:
                 vecnormalize = pickle.load(f)
@@ -155,6 +160,10 @@ def load_sb3_policy(
     device: str = "cpu",
 ) -> Any:
     """Load a Stable-Baselines3 model for :func:`krang_env.evaluation.evaluate`.
+
+    This unpickles the model and its ``VecNormalize`` file, **which runs code from them: load
+    only files from a source you trust.** (:func:`krang_env.evaluation.make_policy` and
+    ``krang-env evaluate`` come here only with ``trust_pickle=True`` / ``--trust-pickle``.)
 
     Args:
         path: the model's ``.zip`` (the suffix may be left out).

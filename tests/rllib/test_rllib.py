@@ -93,8 +93,11 @@ def test_checkpoint_loads_as_a_policy_and_its_export_loads_without_ray(trained, 
     exported = load(tmp_path / "export")
     np.testing.assert_array_equal(exported.predict(obs)[0], actions)
     assert exported.settings.training["note"] == "test"
-    # make_policy (krang-env evaluate --policy) takes the checkpoint itself, and the export.
-    spec_actions = make_policy(str(checkpoint)).predict(obs)[0]
+    # make_policy (krang-env evaluate --policy) takes the checkpoint itself when trusted (it
+    # unpickles), and the export.
+    with pytest.raises(ValueError, match="trust_pickle"):
+        make_policy(str(checkpoint))
+    spec_actions = make_policy(str(checkpoint), trust_pickle=True).predict(obs)[0]
     np.testing.assert_array_equal(spec_actions, actions)
 
     code = (
