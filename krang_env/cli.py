@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import runpy
 import sys
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Optional
 
@@ -37,6 +40,19 @@ def run_bench(args: list[str]) -> int:
     return runpy.run_path(str(script), run_name="krang_bench")["main"](args)
 
 
+@contextlib.contextmanager
+def one_line_warnings(prog: str = "krang-env") -> Iterator[None]:
+    """Within the block, a warning prints as one line, ``<prog>: warning: <message>``, on
+    stderr (not Python's two lines with the file and the source line); restored after."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        print(f"{prog}: warning: {message}", file=sys.stderr if file is None else file)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(
@@ -49,7 +65,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     parser.add_argument("args", nargs=argparse.REMAINDER, help="arguments of the command")
     ns = parser.parse_args(argv)
     try:
-        return _run(ns.command, ns.args)
+        with one_line_warnings():
+            return _run(ns.command, ns.args)
     except ImportError as err:
         hint = install_hint(err, f"krang-env {ns.command}")
         if hint is None:

@@ -29,7 +29,8 @@ inside the package; a folder of that name is loaded when given as a path (``"./p
     from krang_env.policies import load
 
     policy = load("sac")                      # a model shipped inside the package
-    policy = load("runs/sac_s0")              # or a training run's folder
+    policy = load("runs/sac_s0")              # or a training run's folder (a path: "./sac" for
+                                              # a local folder of a shipped name)
     actions, state = policy.predict(obs, state=state, episode_start=starts)
 
 :class:`LearnedPolicy` follows the contract of :func:`krang_env.evaluate` and of
@@ -234,18 +235,43 @@ class Settings:
 
 
 def shipped_model_path(name: str) -> Path:
-    """The folder of a model shipped inside the package (one of :data:`SHIPPED_MODELS`)."""
-    if name not in SHIPPED_MODELS:
+    """The folder of a model shipped inside the package (one of :data:`SHIPPED_MODELS`, in
+    any case)."""
+    key = name.lower() if isinstance(name, str) else name
+    if key not in SHIPPED_MODELS:
         raise ModelError(f"unknown shipped model {name!r}; shipped: {', '.join(SHIPPED_MODELS)}")
-    return Path(str(resources.files("krang_env") / "models" / name))
+    return Path(str(resources.files("krang_env") / "models" / key))
+
+
+def _is_bare_name(spec: Union[str, os.PathLike]) -> bool:
+    """A string with no path separator: a name, not a path (``"ppo"``, not ``"./ppo"``)."""
+    if not isinstance(spec, str):
+        return False  # a Path object is a path
+    separators = [os.sep] + ([os.altsep] if os.altsep else [])
+    return not any(sep in spec for sep in separators)
 
 
 def balancer_folder(name_or_path: Union[str, os.PathLike]) -> Optional[Path]:
-    """The folder a spec names, or ``None``: a shipped model's name (unless a path of that name
-    exists), a folder holding a ``krang.json``, or the ``model.zip``/``krang.json`` inside one."""
+    """The folder a spec names, or ``None``: a shipped model's name (a string without a path
+    separator, in any case), a folder holding a ``krang.json``, or the ``model.zip``/
+    ``krang.json`` inside one.
+
+    A shipped name always means the shipped model, so that a folder of that name in the
+    working directory (an untrusted checkout, say) cannot stand in for it; where such a path
+    exists, a :class:`UserWarning` says that it is ignored and how to load it (``./ppo``).
+    """
     text = os.fspath(name_or_path)
-    if text.lower() in SHIPPED_MODELS and not Path(text).exists():
-        return shipped_model_path(text.lower())
+    if _is_bare_name(name_or_path) and text.lower() in SHIPPED_MODELS:
+        local = Path(text)
+        if local.exists() or local.is_symlink():
+            kind = "folder" if local.is_dir() else "file"
+            warnings.warn(
+                f"{text!r} names the shipped {text.lower().upper()} model; the local {kind} {text!r} is ignored "
+                f"(give it as a path, ./{text}, to load it)",
+                UserWarning,
+                stacklevel=4,  # the caller of load()
+            )
+        return shipped_model_path(text)
     path = Path(text)
     folder = path.parent if path.name in (MODEL_FILE, SETTINGS_FILE) else path
     return folder if (folder / SETTINGS_FILE).is_file() else None

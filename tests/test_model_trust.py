@@ -151,3 +151,69 @@ def test_every_committed_folder_has_its_actor():
         policy = load(folder)
         assert policy.model is None and policy._actor is not None, folder
         assert np.all(np.abs(policy.decide(np.zeros((1, 4)))) <= policy.settings.action_scale)
+
+
+def _local_folder(cwd: Path, name: str) -> Path:
+    """A folder ``name`` in ``cwd`` holding another algorithm's balancer (the shipped SAC)."""
+    folder = cwd / name
+    shutil.copytree(shipped_model_path("sac"), folder)
+    return folder
+
+
+@pytest.mark.parametrize("name", ["ppo", "PPO", "Ppo"])
+def test_a_shipped_name_always_means_the_shipped_model(tmp_path, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    _local_folder(tmp_path, name)
+    with pytest.warns(UserWarning) as record:
+        policy = load(name)
+    assert policy.settings.algo == "ppo" and policy.name == "PPO"
+    assert len(record) == 1
+    message = str(record[0].message)
+    assert "\n" not in message and f"./{name}" in message and "shipped" in message
+    # Given as a path, the local folder loads.
+    for spec in (f"./{name}", str(tmp_path / name), f"{name}/", Path(name)):
+        assert load(spec).settings.algo == "sac", spec
+
+
+def test_shipped_names_ignore_case_consistently():
+    from krang_env.learned import balancer_folder
+
+    for name in SHIPPED_MODELS:
+        for spelling in (name, name.upper(), name.capitalize()):
+            assert balancer_folder(spelling) == shipped_model_path(name) == shipped_model_path(spelling)
+            assert load(spelling).settings == load(name).settings
+
+
+def test_a_stray_file_of_a_shipped_name_is_ignored_with_one_warning(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "td3").write_text("not a model")
+    with pytest.warns(UserWarning, match=r"local file 'td3' is ignored"):
+        assert load("td3").settings.algo == "td3"
+    with pytest.raises(ModelError, match="neither a shipped model"):
+        load("./td3")
+
+
+def test_the_default_comparison_ignores_local_folders_of_shipped_names(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    for name in SHIPPED_MODELS:
+        _local_folder(tmp_path, name)
+    with pytest.warns(UserWarning, match="is ignored"):
+        status = compare_cli(["--scenarios", "nominal", "--episodes", "1", "--no-robustness", "--no-plots"])
+    assert status == 0
+    captured = capsys.readouterr()
+    assert "| PPO | SAC | TD3 |" in captured.out
+    from krang_env.comparison.runner import learned_controllers
+
+    with pytest.warns(UserWarning):
+        families = [c.family for c in learned_controllers(SHIPPED_MODELS)]
+    assert families == ["PPO", "SAC", "TD3"]
+
+
+def test_the_command_line_warns_in_one_line(tmp_path, monkeypatch, capsys):
+    from krang_env.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    _local_folder(tmp_path, "sac")
+    assert main(["evaluate", "--policy", "sac", "--scenarios", "nominal", "--episodes", "1"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("krang-env: warning: ") and "./sac" in err[0]

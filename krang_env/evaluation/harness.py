@@ -58,7 +58,7 @@ def make_policy(
         return LQRPolicy()
     if text.lower() == "lqg":
         return LQGPolicy()
-    folder = balancer_folder(text)
+    folder = balancer_folder(spec)
     if folder is not None:
         return load(folder, trust_pickle=trust_pickle)
     checkpoint = (Path(text) / "rllib_checkpoint.json").is_file()
