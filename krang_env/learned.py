@@ -46,7 +46,6 @@ without ``actor.npz`` needs Stable-Baselines3 (``pip install "krang-env[sb3]"``)
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import warnings
@@ -60,6 +59,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env.extras import install_hint
+from krang_env.model_files import (
+    MAX_ACTOR_BYTES,
+    MAX_SETTINGS_BYTES,
+    actor_layers,
+    finite_number,
+    integer,
+    parse_json,
+    read_regular_file,
+)
 
 __all__ = [
     "ACTOR_FILE",
@@ -170,55 +178,80 @@ class Settings:
 
     @classmethod
     def from_json(cls, document: Any, source: str) -> Settings:
-        """Parse a ``krang.json`` document; ``source`` names it in errors."""
+        """Parse a ``krang.json`` document, checking every field (type, range, finiteness,
+        and the task it names through the task's own checks); ``source`` names it in errors.
+
+        Raises:
+            ModelError: naming ``source`` and the field.
+        """
         try:
-            if not isinstance(document, dict):
-                raise TypeError("not a JSON object")
-            version = document.get("version")
-            if version != SETTINGS_VERSION:
-                raise ValueError(f"settings version {version!r}, this krang-env reads version {SETTINGS_VERSION}")
-            algo = str(document["algo"]).lower()
-            if algo not in _ALGORITHMS:
-                raise ValueError(f"algo {algo!r} is none of {', '.join(_ALGORITHMS)}")
-            repeat = document["action_repeat"]
-            if not isinstance(repeat, int) or isinstance(repeat, bool) or repeat < 1:
-                raise ValueError(f"action_repeat must be an integer >= 1, got {repeat!r}")
-            scale = float(document["action_scale"])
-            if not (math.isfinite(scale) and scale > 0):
-                raise ValueError(f"action_scale must be a current > 0 A, got {scale!r}")
-            norm = document.get("observation_normalization")
-            mean = var = None
-            clip_obs, epsilon = 10.0, 1e-8
-            if norm is not None:
-                mean = tuple(float(v) for v in norm["mean"])
-                var = tuple(float(v) for v in norm["var"])
-                if len(mean) != 4 or len(var) != 4:
-                    raise ValueError("observation statistics must hold 4 values each")
-                if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v >= 0 for v in var):
-                    raise ValueError("observation statistics must be finite (variances >= 0)")
-                clip_obs, epsilon = float(norm["clip_obs"]), float(norm["epsilon"])
-            library = str(document.get("library", "sb3"))
-            if library not in LIBRARIES:
-                raise ValueError(f"library {library!r} is none of {', '.join(LIBRARIES)}")
-            kwargs = document.get("env_kwargs") or {}
-            if not isinstance(kwargs, dict):
-                raise ValueError("env_kwargs must be a JSON object")
-            return cls(
-                algo=algo,
-                env_id=str(document["env_id"]),
-                env_kwargs=dict(kwargs),
-                action_repeat=repeat,
-                action_scale=scale,
-                obs_mean=mean,
-                obs_var=var,
-                clip_obs=clip_obs,
-                epsilon=epsilon,
-                training=dict(document.get("training") or {}),
-                library=library,
-            )
+            return cls._parse(document)
         except (KeyError, TypeError, ValueError) as exc:
             detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
             raise ModelError(f"{source}: not a valid trained-balancer settings file ({detail})") from None
+
+    @classmethod
+    def _parse(cls, document: Any) -> Settings:
+        from krang_env.envs.task import action_limit, build_task_config
+        from krang_env.registration import VARIANTS
+
+        if not isinstance(document, dict):
+            raise TypeError("not a JSON object")
+        unknown = sorted(set(document) - set(_SETTINGS_KEYS))
+        if unknown:
+            raise ValueError(f"unknown keys {', '.join(map(repr, unknown))}; valid: {', '.join(_SETTINGS_KEYS)}")
+        version = document.get("version")
+        if not isinstance(version, int) or isinstance(version, bool) or version != SETTINGS_VERSION:
+            raise ValueError(f"settings version {version!r}, this krang-env reads version {SETTINGS_VERSION}")
+        library = document.get("library", "sb3")
+        if library not in LIBRARIES:
+            raise ValueError(f"library {library!r} is none of {', '.join(LIBRARIES)}")
+        algo = document["algo"]
+        if not isinstance(algo, str) or algo.lower() not in _ALGORITHMS:
+            raise ValueError(f"algo {algo!r} is none of {', '.join(_ALGORITHMS)}")
+        env_id = document["env_id"]
+        if not isinstance(env_id, str) or env_id not in VARIANTS:
+            raise ValueError(f"env_id {env_id!r} is not a Krang id ({', '.join(VARIANTS)})")
+        kwargs = document.get("env_kwargs")
+        kwargs = {} if kwargs is None else kwargs
+        if not isinstance(kwargs, dict):
+            raise ValueError("env_kwargs must be a JSON object")
+        try:
+            task = build_task_config(f"{SETTINGS_FILE} env_kwargs", {**VARIANTS[env_id][0], **kwargs})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"env_kwargs: {exc}") from None
+        repeat = integer("action_repeat", document["action_repeat"], 1)
+        if repeat != task.action_repeat:
+            raise ValueError(
+                f"action_repeat {repeat} is not the {task.action_repeat} of its task ({env_id} with its env_kwargs)"
+            )
+        limit = action_limit(task)
+        scale = document["action_scale"]
+        if isinstance(scale, (int, float)) and not isinstance(scale, bool) and not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"action_scale must be a current > 0 A, got {scale!r}")
+        scale = finite_number("action_scale", scale, 0.0, limit, low_open=True, unit=" A (the task's action bound)")
+        norm = document.get("observation_normalization")
+        mean = var = None
+        clip_obs, epsilon = 10.0, 1e-8
+        if norm is not None:
+            mean, var, clip_obs, epsilon = _normalization(norm)
+        training = document.get("training")
+        training = {} if training is None else training
+        if not isinstance(training, dict):
+            raise ValueError("training must be a JSON object")
+        return cls(
+            algo=algo.lower(),
+            env_id=env_id,
+            env_kwargs=dict(kwargs),
+            action_repeat=repeat,
+            action_scale=scale,
+            obs_mean=mean,
+            obs_var=var,
+            clip_obs=clip_obs,
+            epsilon=epsilon,
+            training=dict(training),
+            library=library,
+        )
 
     @property
     def control_period(self) -> float:
@@ -232,6 +265,51 @@ class Settings:
     def decision_period(self) -> float:
         """Time between two decisions, s: ``action_repeat`` control periods."""
         return self.action_repeat * self.control_period
+
+
+#: The keys of a ``krang.json`` (``library``, ``env_kwargs``, ``observation_normalization``
+#: and ``training`` may be left out).
+_SETTINGS_KEYS = (
+    "version",
+    "library",
+    "algo",
+    "env_id",
+    "env_kwargs",
+    "action_repeat",
+    "action_scale",
+    "observation_normalization",
+    "training",
+)
+
+#: Bounds of the observation normalisation: a clip below one standard deviation, or an
+#: epsilon that outweighs the variances it guards, is no setting a model was trained with
+#: (VecNormalize's defaults are 10 and 1e-8, RLlib's MeanStdFilter's 10 and 0), and either
+#: makes the observations the model sees nearly constant.
+_CLIP_OBS_RANGE = (1.0, 1e3)
+_EPSILON_MAX = 1e-3
+
+
+def _normalization(norm: Any) -> tuple[tuple[float, ...], tuple[float, ...], float, float]:
+    """The checked ``observation_normalization`` of a ``krang.json``."""
+    field = "observation_normalization"
+    if not isinstance(norm, dict):
+        raise ValueError(f"{field} must be a JSON object or null")
+    unknown = sorted(set(norm) - {"mean", "var", "clip_obs", "epsilon"})
+    if unknown:
+        raise ValueError(f"{field}: unknown keys {', '.join(map(repr, unknown))}")
+    stats = []
+    for key in ("mean", "var"):
+        values = norm[key]
+        if not isinstance(values, list) or len(values) != 4:
+            raise ValueError("observation statistics must hold 4 values each")
+        low = 0.0 if key == "var" else -math.inf
+        stats.append(tuple(finite_number(f"{field}.{key}[{i}]", v, low, math.inf) for i, v in enumerate(values)))
+    mean, var = stats
+    clip_obs = finite_number(f"{field}.clip_obs", norm["clip_obs"], *_CLIP_OBS_RANGE)
+    epsilon = finite_number(f"{field}.epsilon", norm["epsilon"], 0.0, _EPSILON_MAX)
+    if any(v + epsilon <= 0.0 for v in var):
+        raise ValueError(f"{field}: a variance of 0 needs an epsilon > 0 (the normalisation divides by it)")
+    return mean, var, clip_obs, epsilon
 
 
 def shipped_model_path(name: str) -> Path:
@@ -296,13 +374,12 @@ def read_settings(name_or_path: Union[str, os.PathLike]) -> Settings:
     folder = _folder(name_or_path)
     path = folder / SETTINGS_FILE
     try:
-        with open(path, encoding="utf-8") as f:
-            document = json.load(f)
+        document = parse_json(read_regular_file(path, MAX_SETTINGS_BYTES))
     except FileNotFoundError:
         raise ModelError(
-            f"{path}: no such settings file (a trained balancer's folder holds {MODEL_FILE} and {SETTINGS_FILE})"
+            f"{path}: no such settings file (a trained balancer's folder holds {SETTINGS_FILE} and {ACTOR_FILE})"
         ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:
         raise ModelError(f"{path}: unreadable settings file ({exc})") from None
     return Settings.from_json(document, str(path))
 
@@ -530,34 +607,28 @@ class NumpyActor:
             ModelError: a missing, unreadable or inconsistent file (named in the message).
         """
         try:
-            with np.load(path, allow_pickle=False) as data:
-                layers: list[Layer] = []
-                for i, kind in enumerate(str(k) for k in data["kinds"]):
-                    if kind == "linear":
-                        layers.append((kind, data[f"w{i}"].astype(np.float32), data[f"b{i}"].astype(np.float32)))
-                    elif kind == "clip":
-                        layers.append((kind, float(data[f"low{i}"]), float(data[f"high{i}"])))
-                    elif kind in ("tanh", "relu"):
-                        layers.append((kind,))
-                    else:
-                        raise ValueError(f"unknown layer {kind!r}")
+            layers = actor_layers(read_regular_file(path, MAX_ACTOR_BYTES))
         except FileNotFoundError:
             raise ModelError(f"{path}: no such actor file") from None
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise ModelError(f"{path}: not a valid actor file ({exc})") from None
         actor = cls(layers)
-        try:
-            out = actor(np.zeros((1, 4), dtype=np.float32))
-        except ValueError as exc:  # shapes that do not chain
-            raise ModelError(f"{path}: not a valid actor file ({exc})") from None
-        if out.shape != (1, 1):
-            raise ModelError(
-                f"{path}: an actor for other spaces (1 observation -> {out.shape[1:]} actions, expected 1)"
-            )
+        # Finite weights can still overflow float32 on the way; probe the corners of the
+        # normalised range (a clip of up to 1e3) and the origin.
+        corners = np.array(np.meshgrid(*[[-1e3, 0.0, 1e3]] * 4)).reshape(4, -1).T.astype(np.float32)
+        with np.errstate(all="ignore"):
+            out = actor.forward(corners)
+        if not np.all(np.isfinite(out)):
+            raise ModelError(f"{path}: not a valid actor file (its actions are not finite for some observations)")
         return actor
 
     def __call__(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
         """Actions in ``[-1, 1]`` for normalised observations ``(N, 4)``."""
+        return np.clip(self.forward(observation), np.float32(-1.0), np.float32(1.0))
+
+    def forward(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The layers' output for normalised observations ``(N, 4)``, before the clip to
+        ``[-1, 1]`` (which would hide an overflow to infinity)."""
         x = np.asarray(observation, dtype=np.float32)
         for kind, *args in self.layers:
             if kind == "linear":
@@ -568,7 +639,7 @@ class NumpyActor:
                 x = np.maximum(x, np.float32(0.0))
             else:
                 x = np.clip(x, np.float32(args[0]), np.float32(args[1]))
-        return np.clip(x, np.float32(-1.0), np.float32(1.0))
+        return x
 
 
 class LearnedPolicy(HoldingPolicy):

@@ -258,3 +258,181 @@ def test_a_committed_seed_is_labelled_by_its_folder():
     root = Path(__file__).resolve().parent.parent
     assert load("ppo").name == "PPO"
     assert load(root / "baselines" / "models" / "ppo_s1").name == "PPO (ppo_s1)"
+
+
+# ------------------------------------------------------------------------------------------
+# Every field of the settings and every array of the actor checked on load
+# ------------------------------------------------------------------------------------------
+
+NORM = SETTINGS.to_json()["observation_normalization"]
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        ({"version": True}, "settings version True"),
+        ({"version": 1.0}, "settings version 1.0"),
+        ({"version": "1"}, "settings version '1'"),
+        ({"library": 3}, "library 3"),
+        ({"algo": ["sac"]}, r"algo \['sac'\]"),
+        ({"env_id": "CartPole-v1"}, "env_id 'CartPole-v1' is not a Krang id"),
+        ({"env_id": 7}, "env_id 7"),
+        ({"env_kwargs": {"control_period": -0.002}}, "env_kwargs: .*control_period"),
+        ({"env_kwargs": {"control_period": 1e9}}, "env_kwargs: .*control_period"),
+        ({"env_kwargs": {"control_period": "fast"}}, "env_kwargs: .*control_period"),
+        ({"env_kwargs": {"not_a_knob": 1}}, "env_kwargs: .*not_a_knob"),
+        ({"action_repeat": 10}, "action_repeat 10 is not the 1 of its task"),
+        ({"action_repeat": 2.0}, "action_repeat must be an integer"),
+        ({"action_repeat": 10**12, "env_id": "KrangBalance20ms-v0"}, "action_repeat"),
+        ({"action_scale": float("nan")}, "not standard JSON"),
+        ({"action_scale": float("inf")}, "not standard JSON"),
+        ({"action_scale": 0}, "action_scale must be a current > 0 A"),
+        ({"action_scale": "50"}, "action_scale must be a number"),
+        ({"action_scale": True}, "action_scale must be a number"),
+        ({"action_scale": 1e6}, r"action_scale must be a finite number in \(0, 50\] A"),
+        ({"observation_normalization": [1, 2]}, "observation_normalization must be a JSON object"),
+        ({"observation_normalization": {**NORM, "mean": [0, 0, 0, "x"]}}, r"observation_normalization\.mean\[3\]"),
+        ({"observation_normalization": {**NORM, "mean": [0, 0, 0, True]}}, r"observation_normalization\.mean\[3\]"),
+        ({"observation_normalization": {**NORM, "var": [1, 1, 1, 1e400]}}, "not standard JSON"),
+        ({"observation_normalization": {**NORM, "clip_obs": 0}}, r"observation_normalization\.clip_obs"),
+        ({"observation_normalization": {**NORM, "clip_obs": -10}}, r"observation_normalization\.clip_obs"),
+        ({"observation_normalization": {**NORM, "clip_obs": 1e300}}, r"observation_normalization\.clip_obs"),
+        ({"observation_normalization": {**NORM, "epsilon": -1e-8}}, r"observation_normalization\.epsilon"),
+        ({"observation_normalization": {**NORM, "epsilon": 1e300}}, r"observation_normalization\.epsilon"),
+        ({"observation_normalization": {**NORM, "epsilon": "1e-8"}}, r"observation_normalization\.epsilon"),
+        (
+            {"observation_normalization": {**NORM, "var": [0, 1, 1, 1], "epsilon": 0}},
+            "a variance of 0 needs an epsilon > 0",
+        ),
+        ({"observation_normalization": {**NORM, "extra": 1}}, "observation_normalization: unknown keys 'extra'"),
+        ({"training": [1]}, "training must be a JSON object"),
+        ({"action_scal": 50}, "unknown keys 'action_scal'"),
+    ],
+)
+def test_every_settings_field_is_checked(tmp_path, change, field):
+    folder = write_settings(tmp_path / "m", {**SETTINGS.to_json(), **change})
+    with pytest.raises(ModelError, match=field) as info:
+        read_settings(folder)
+    assert str(folder / SETTINGS_FILE) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_committed_settings_pass_the_checks():
+    root = Path(__file__).resolve().parent.parent
+    for path in [*root.glob("krang_env/models/*/krang.json"), *root.glob("baselines/models/*/krang.json")]:
+        assert read_settings(path.parent).to_json()["version"] == 1
+
+
+def test_deeply_nested_and_oversized_settings_are_refused(tmp_path):
+    folder = write_settings(tmp_path / "deep", "[" * 100_000 + "]" * 100_000)
+    with pytest.raises(ModelError, match="unreadable settings file"):
+        read_settings(folder)
+    folder = write_settings(tmp_path / "big", json.dumps({**SETTINGS.to_json(), "training": {"x": "y" * (2 << 20)}}))
+    with pytest.raises(ModelError, match="larger than the"):
+        read_settings(folder)
+
+
+def test_a_fifo_or_an_endless_device_is_refused_at_once(tmp_path):
+    import os
+    import threading
+
+    fifo = tmp_path / "fifo"
+    fifo.mkdir()
+    os.mkfifo(fifo / SETTINGS_FILE)
+    zero = tmp_path / "zero"
+    zero.mkdir()
+    (zero / SETTINGS_FILE).symlink_to("/dev/zero")
+    actor = write_settings(tmp_path / "actor", SETTINGS.to_json())
+    os.mkfifo(actor / "actor.npz")
+    outcome = {}
+
+    def attempt():
+        for folder, call in ((fifo, read_settings), (zero, read_settings), (actor, load)):
+            try:
+                call(folder)
+            except ModelError as exc:
+                outcome[folder.name] = str(exc)
+
+    worker = threading.Thread(target=attempt, daemon=True)
+    worker.start()
+    worker.join(timeout=20)
+    assert not worker.is_alive(), "reading a FIFO or /dev/zero hung"
+    assert "not a regular file (a FIFO)" in outcome["fifo"]
+    assert "not a regular file (a device or socket)" in outcome["zero"]
+    assert "not a regular file (a FIFO)" in outcome["actor"]
+
+
+def _actor_file(path: Path, **arrays) -> Path:
+    base = {
+        "kinds": np.array(["linear", "tanh", "linear"]),
+        "w0": np.full((4, 3), 0.1, np.float32),
+        "b0": np.zeros(3, np.float32),
+        "w2": np.full((3, 1), 0.1, np.float32),
+        "b2": np.zeros(1, np.float32),
+    }
+    base.update(arrays)
+    np.savez(path, **{k: v for k, v in base.items() if v is not None})
+    return path
+
+
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        ({"w0": np.full((4, 3), np.nan, np.float32)}, "w0 must be finite"),
+        ({"w0": np.full((4, 3), 1e30)}, "w0 must be finite with magnitudes"),
+        ({"b2": np.array([np.inf], np.float32)}, "b2 must be finite"),
+        ({"w0": np.ones((4, 3), np.int64)}, "w0 must be a 2-d float array"),
+        ({"w0": np.ones((4, 3), bool)}, "w0 must be a 2-d float array"),
+        ({"b0": np.zeros((3, 1), np.float32)}, "b0 must be a 1-d float array"),
+        ({"w0": np.ones((5, 3), np.float32)}, r"do not follow 4 inputs"),
+        ({"w2": np.ones((3, 2), np.float32), "b2": np.zeros(2, np.float32)}, "4 observations -> 2 actions"),
+        ({"w2": None}, "no w2 array"),
+        ({"kinds": np.array(["linear", "sigmoid", "linear"])}, r"kinds\[1\]: unknown layer 'sigmoid'"),
+        ({"kinds": np.array([1, 2, 3])}, "kinds must be 1 to 64 layer names"),
+        ({"kinds": np.array([], dtype=str)}, "kinds must be 1 to 64 layer names"),
+        ({"extra": np.zeros(2)}, "arrays extra belong to no layer"),
+        (
+            {"kinds": np.array(["linear", "clip", "linear"]), "low1": np.float32(1), "high1": np.float32(-1)},
+            "low1 must be < high1",
+        ),
+        (
+            {"kinds": np.array(["linear", "clip", "linear"]), "low1": np.float32(np.nan), "high1": np.float32(1)},
+            "low1 must be finite",
+        ),
+        ({"kinds": np.array(["tanh"]), "w0": None, "b0": None, "w2": None, "b2": None}, "no linear layer"),
+    ],
+)
+def test_every_actor_array_is_checked(tmp_path, arrays, message):
+    from krang_env.learned import NumpyActor
+
+    path = _actor_file(tmp_path / "actor.npz", **arrays)
+    with pytest.raises(ModelError, match=message) as info:
+        NumpyActor.read(path)
+    assert str(path) in str(info.value)
+
+
+def test_an_actor_that_overflows_is_refused_and_a_good_one_loads(tmp_path):
+    from krang_env.learned import NumpyActor
+
+    good = NumpyActor.read(_actor_file(tmp_path / "good.npz"))
+    assert good(np.zeros((2, 4), np.float32)).shape == (2, 1)
+    deep = {"kinds": np.array(["linear"] * 8)}
+    for i in range(8):
+        deep[f"w{i}"] = np.full((4, 4) if i < 7 else (4, 1), 1e4, np.float32)
+        deep[f"b{i}"] = np.zeros(4 if i < 7 else 1, np.float32)
+    np.savez(tmp_path / "deep.npz", **deep)
+    with pytest.raises(ModelError, match="actions are not finite"):
+        NumpyActor.read(tmp_path / "deep.npz")
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(ModelError, match="not a valid actor file"):
+        NumpyActor.read(tmp_path / "empty.npz")
+
+
+def test_a_bad_model_stops_the_comparison_before_any_episode(tmp_path, capsys):
+    from krang_env.comparison.cli import main as compare_main
+
+    folder = write_settings(tmp_path / "bad", {**SETTINGS.to_json(), "action_scale": -1})
+    _actor_file(folder / "actor.npz")
+    assert compare_main(["--models", str(folder), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "action_scale" in err[0] and str(folder) in err[0]
+    assert not (tmp_path / "out").exists()
