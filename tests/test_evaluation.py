@@ -313,3 +313,49 @@ def test_sb3_model_with_vecnormalize(tmp_path):
     actions, _ = scaled.predict(obs)
     np.testing.assert_allclose(actions, 50.0 * raw_actions, rtol=1e-6)
     assert not isinstance(load_sb3_policy(tmp_path / "unit" / "model.zip", action_bound=None), NormalizedPolicy)
+
+
+def test_a_filtering_policy_shared_by_two_threads_gives_each_the_solo_result():
+    """One LQGPolicy (its Kalman filters are its memory) in two threads' evaluate calls, with
+    batches of different sizes: each call gets the result it gets alone."""
+    import threading
+
+    from krang_env.policies import LQGPolicy
+
+    scenarios = ["nominal"]  # the scenario without policy overrides (those get a new policy)
+    solo = {n: evaluate(LQGPolicy(), scenarios, episodes=n, seed=3).rows() for n in (3, 5)}
+    shared = LQGPolicy()
+    together = {}
+
+    def run(n):
+        for _ in range(3):
+            together.setdefault(n, []).append(evaluate(shared, scenarios, episodes=n, seed=3).rows())
+
+    threads = [threading.Thread(target=run, args=(n,)) for n in (3, 5)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for n in (3, 5):
+        for rows in together[n]:
+            assert _without_wall_times(rows) == _without_wall_times(solo[n])
+    assert shared.estimates is None  # the caller's policy is left as it was
+
+
+def _without_wall_times(rows):
+    return [{k: repr(v) for k, v in row.items() if "wall" not in k} for row in rows]  # repr: nan == nan
+
+
+def test_a_filtering_policy_that_cannot_be_copied_is_refused():
+    import threading
+
+    from krang_env.policies import LQGPolicy
+
+    class Unshareable(LQGPolicy):
+        def __deepcopy__(self, memo):
+            raise TypeError("no copies")
+
+    policy = Unshareable()
+    policy.lock = threading.Lock()
+    with pytest.raises(TypeError, match="filters its observations.*cannot be copied"):
+        evaluate(policy, ["nominal"], episodes=1)

@@ -3,6 +3,7 @@ the metrics (the protocol and the metrics are described in :mod:`krang_env.evalu
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import sys
@@ -213,11 +214,31 @@ def _actions(actions: Any, n: int) -> NDArray[np.float64]:
 
 def _policy_for(policy: Any, scenario: Scenario) -> tuple[Any, str]:
     if not scenario.policy_overrides:
-        return policy, "none"
+        return _own_copy(policy), "none"
     with_overrides = getattr(policy, "with_overrides", None)
     if callable(with_overrides):
         return with_overrides(**scenario.policy_overrides), "applied"
     return policy, "not applicable"
+
+
+def _own_copy(policy: Any) -> Any:
+    """A policy that filters its observations keeps state across calls (its filters), so each
+    scenario of each call runs a copy of its own: another thread's evaluation, or the
+    previous scenario, cannot advance its filters, and the caller's policy is left as it was.
+    A stateless policy is shared as it is.
+
+    Raises:
+        TypeError: a filtering policy that cannot be copied (it cannot be evaluated safely).
+    """
+    if not getattr(policy, "filters_observations", False):
+        return policy
+    try:
+        return copy.deepcopy(policy)
+    except Exception as exc:  # whatever the policy's own copying raises
+        raise TypeError(
+            f"policy {type(policy).__name__} filters its observations (it keeps state across calls) and cannot be "
+            f"copied ({type(exc).__name__}: {exc}); evaluate runs a copy per scenario so that calls do not share it"
+        ) from None
 
 
 def _run_scenario(
@@ -297,7 +318,10 @@ def evaluate(
     Args:
         policy: an object with SB3's ``predict`` (batched, ``(N, 4) -> (N, 1)``), or a spec for
             :func:`make_policy` (``"lqr"``, ``"lqg"``, a shipped name or a trained balancer's
-            folder; nothing that needs unpickling).
+            folder; nothing that needs unpickling). A policy that filters its observations
+            (``filters_observations``, e.g. :class:`~krang_env.policies.LQGPolicy`) runs as a
+            copy per scenario, so that concurrent calls sharing it get the results each gets
+            alone and the policy itself is left as it was.
         scenarios: scenario names or :class:`~krang_env.scenarios.Scenario` objects (one or
             several); ``None``: every registered scenario.
         episodes: episodes per scenario (the envs of one batch), >= 1.
