@@ -24,6 +24,20 @@ COMMANDS = {
 }
 
 
+#: What a command reports as one line on stderr and exit status 2: a bad argument, input file
+#: or output path (``ModelError`` and ``OutputError`` are ValueErrors). Every command catches
+#: exactly these, through :func:`user_error`; anything else is a bug and keeps its traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (KeyError, ValueError, TypeError, OSError)
+
+
+def user_error(prog: str, err: BaseException) -> int:
+    """Print ``err`` as one line, ``<prog>: error: <message>``, on stderr; returns 2."""
+    message = err.args[0] if isinstance(err, KeyError) and err.args else err
+    text = " ".join(str(message).split("\n"))
+    print(f"{prog}: error: {text}", file=sys.stderr)
+    return 2
+
+
 def run_bench(args: list[str]) -> int:
     """Runs benches/bench.py of the checkout the package was installed from (editable installs
     keep the package in it); the benchmark is not part of the installed package."""

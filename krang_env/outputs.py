@@ -5,8 +5,8 @@ written, and an interrupted or failed write must not leave a half-written file, 
 folder or stale results beside new ones. So the commands check their output paths first
 (:func:`check_file`, :func:`check_folder`), write each file under a temporary name in the same
 folder and rename it into place (:func:`atomic_file`; a rename within one file system is
-atomic), and build a folder of results as a temporary sibling that replaces the old folder
-in one rename (:func:`atomic_folder`).
+atomic), and build a folder of results in a temporary sibling whose files then move into
+place, the stale ones of an earlier run removed (:func:`staged_outputs`).
 """
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any, Union
 
-__all__ = ["OutputError", "atomic_file", "atomic_folder", "check_file", "check_folder"]
+__all__ = ["OutputError", "atomic_file", "check_file", "check_folder", "staged_outputs"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -55,9 +55,9 @@ def check_file(path: PathLike, what: str = "output file") -> Path:
 
 
 def check_folder(path: PathLike, what: str = "output folder") -> Path:
-    """``path`` as a :class:`~pathlib.Path` if a folder of results can be built there: it is
-    a folder or does not exist yet, and its parent exists and is writable (the new folder is
-    built beside it and renamed into place).
+    """``path`` as a :class:`~pathlib.Path` if a folder of results can be written there: it
+    is a writable folder or does not exist yet, and its parent exists and is writable (the
+    results are staged beside it).
 
     Raises:
         OutputError: it cannot (the message names ``what``, the path and the reason).
@@ -66,6 +66,8 @@ def check_folder(path: PathLike, what: str = "output folder") -> Path:
     if out.exists() and not out.is_dir():
         raise OutputError(f"{what} {out}: is a file, not a folder")
     _writable_parent(out.absolute(), what)
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise OutputError(f"{what} {out}: cannot write into it (permission denied)")
     return out
 
 
@@ -99,29 +101,25 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_folder(path: PathLike) -> Iterator[Path]:
-    """A new empty folder beside ``path`` to write results into; when the block ends without
-    an exception it replaces ``path`` (an old folder of that name is removed, so nothing stale
-    stays beside the new results), otherwise it is removed and ``path`` is left as it was."""
+def staged_outputs(path: PathLike, known: Iterable[str]) -> Iterator[Path]:
+    """A new empty folder beside the folder ``path``, to write a command's files into. When
+    the block ends without an exception, each file moves into ``path`` (created if need be)
+    by one rename, and each name in ``known`` (the files the command can write) that was not
+    written this time is removed from ``path``, so that no stale result stays beside the new
+    ones; other files in ``path`` are left alone. Otherwise the new folder is removed and
+    ``path`` is left as it was."""
     out = Path(os.fspath(path))
     parent = out.absolute().parent
     temp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=parent))
     try:
         yield temp
-        os.chmod(temp, 0o777 & ~_umask())
-        old = None
-        if out.exists():
-            # Move the old folder aside first: a rename cannot replace a non-empty folder.
-            old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old", dir=parent))
-            os.replace(out, old / out.name)
-        try:
-            os.replace(temp, out)
-        except OSError:
-            if old is not None:
-                os.replace(old / out.name, out)
-            raise
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
+        out.mkdir(exist_ok=True)
+        written = {item.name for item in temp.iterdir()}
+        for name in sorted(written):
+            os.chmod(temp / name, 0o666 & ~_umask())
+            os.replace(temp / name, out / name)
+        for name in sorted(set(known) - written):
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()
+    finally:
         shutil.rmtree(temp, ignore_errors=True)
-        raise

@@ -135,7 +135,7 @@ def test_cli_bad_model_and_scenario_are_one_line(capsys):
     assert len(err) == 1 and "'nope' is neither a shipped model" in err[0]
     assert compare_main(["--models", "--scenarios", "zzz", "--no-plots"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["krang-env compare: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
+    assert err == ["krang-env compare: error: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
 
 
 def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script):

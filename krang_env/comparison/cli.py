@@ -8,10 +8,12 @@ import time
 from collections.abc import Sequence
 from typing import Optional
 
-from krang_env.comparison.runner import compare, learned_controllers, reference_controllers
+from krang_env.checks import check_seed
+from krang_env.comparison.runner import OUTPUT_FILES, compare, learned_controllers, reference_controllers
 from krang_env.comparison.suite import SUITES
 from krang_env.comparison.suite import suite as suite_check
-from krang_env.learned import SHIPPED_MODELS, ModelError
+from krang_env.learned import SHIPPED_MODELS
+from krang_env.outputs import check_folder, staged_outputs
 
 
 def parser(
@@ -53,7 +55,10 @@ def parser(
 
 
 def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
-    """Runs the command; returns the exit status (errors are one line on stderr)."""
+    """Runs the command; returns the exit status (errors are one line on stderr, exit 2,
+    and the output folder is checked before anything runs)."""
+    from krang_env.cli import USER_ERRORS, user_error
+
     p = parser(**defaults)
     args = p.parse_args(argv)
     if args.episodes < 1:
@@ -61,38 +66,44 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     if args.seed < 0:
         p.error(f"--seed must be >= 0, got {args.seed}")
     try:
+        out = check_folder(args.out, "--out")
         learned = learned_controllers(args.models)
-    except (ModelError, ImportError) as exc:
+        suite = {name: (name,) for name in args.scenarios} if args.scenarios else args.suite
+        suite_check(suite)
+        # The episode seeds must fit the native seeds, as evaluate checks them, before anything runs.
+        check_seed(args.seed, args.episodes, "--seed")
+    except ImportError as exc:
         print(f"{p.prog}: {exc}", file=sys.stderr)
         return 2
+    except USER_ERRORS as exc:
+        return user_error(p.prog, exc)
     periods = {c.policy.action_repeat for c in learned}
     controllers = reference_controllers(periods) + learned
     start = time.perf_counter()
-    suite = {name: (name,) for name in args.scenarios} if args.scenarios else args.suite
     try:
-        suite_check(suite)
-    except (KeyError, ValueError) as exc:
-        print(f"{p.prog}: {exc.args[0] if exc.args else exc}", file=sys.stderr)
-        return 2
-    result = compare(
-        controllers,
-        suite=suite,
-        episodes=args.episodes,
-        seed=args.seed,
-        robustness=not args.no_robustness,
-        progress=True,
-    )
-    paths = result.write(args.out)
-    if not args.no_plots:
-        try:
-            from krang_env.comparison.plots import plot_all
+        result = compare(
+            controllers,
+            suite=suite,
+            episodes=args.episodes,
+            seed=args.seed,
+            robustness=not args.no_robustness,
+            progress=True,
+        )
+        with staged_outputs(out, OUTPUT_FILES) as staging:
+            result.write(staging)
+            if not args.no_plots:
+                try:
+                    from krang_env.comparison.plots import plot_all
 
-            paths.update(plot_all(result, args.out))
-        except ImportError as exc:
-            print(f"{p.prog}: no plots: {exc}", file=sys.stderr)
+                    plot_all(result, staging)
+                except ImportError as exc:
+                    print(f"{p.prog}: no plots: {exc}", file=sys.stderr)
+            names = sorted(item.name for item in staging.iterdir())
+    except USER_ERRORS as exc:
+        return user_error(p.prog, exc)
     print(result.to_markdown())
     print(
         f"\n{len(controllers)} controllers in {time.perf_counter() - start:.1f} s; "
-        f"wrote {', '.join(sorted(paths.values()))}"
+        f"wrote {', '.join(str(out / name) for name in names)}"
     )
     return 0

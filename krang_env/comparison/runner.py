@@ -25,9 +25,22 @@ from krang_env.comparison.robustness import largest_kick, largest_noise, largest
 from krang_env.comparison.stats import Estimate, estimate
 from krang_env.comparison.suite import suite as named_suite
 from krang_env.evaluation import evaluate
+from krang_env.outputs import atomic_file
 from krang_env.scenarios import Scenario, get
 
-__all__ = ["Comparison", "Controller", "Run", "compare", "learned_controllers", "reference_controllers"]
+#: Every file ``krang-env compare`` may write into its folder (tables and figures).
+OUTPUT_FILES = (
+    "comparison.md",
+    "summary.csv",
+    "runs.csv",
+    "robustness.csv",
+    "success.png",
+    "robustness.png",
+    "frontier.png",
+    "kicks.png",
+)
+
+__all__ = ["OUTPUT_FILES", "Comparison", "Controller", "Run", "compare", "learned_controllers", "reference_controllers"]
 
 
 @dataclass(frozen=True)
@@ -174,25 +187,27 @@ class Comparison:
         return "\n".join(lines)
 
     def write(self, out: Union[str, os.PathLike]) -> dict[str, str]:
-        """Writes ``comparison.md``, ``summary.csv``, ``runs.csv`` and ``robustness.csv`` into
-        ``out``; returns the paths by kind."""
+        """Writes ``comparison.md``, ``summary.csv``, ``runs.csv`` and (with robustness
+        results) ``robustness.csv`` into ``out``, each written whole or not at all; returns
+        the paths by kind."""
         os.makedirs(out, exist_ok=True)
         paths = {
             "markdown": os.path.join(out, "comparison.md"),
             "summary": os.path.join(out, "summary.csv"),
             "runs": os.path.join(out, "runs.csv"),
-            "robustness": os.path.join(out, "robustness.csv"),
         }
-        with open(paths["markdown"], "w", encoding="utf-8") as f:
+        with atomic_file(paths["markdown"]) as f:
             f.write(self.to_markdown() + "\n")
         _write_csv(paths["summary"], self.summary_rows())
         _write_csv(paths["runs"], [vars(r) for r in self.runs])
-        _write_csv(paths["robustness"], self.robustness_rows())
+        if self.robustness:
+            paths["robustness"] = os.path.join(out, "robustness.csv")
+            _write_csv(paths["robustness"], self.robustness_rows())
         return paths
 
 
 def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as f:
+    with atomic_file(path, newline="") as f:
         if not rows:
             return
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -286,7 +301,10 @@ def compare(
     for controller in controllers:
         t0 = time.perf_counter()
         for group, scenarios in groups.items():
-            evaluation = evaluate(controller.policy, list(scenarios), episodes=episodes, seed=seed)
+            try:
+                evaluation = evaluate(controller.policy, list(scenarios), episodes=episodes, seed=seed)
+            except ValueError as exc:  # e.g. non-finite actions: say whose
+                raise ValueError(f"{controller.label}: {exc}") from None
             for scenario_result in evaluation.results:
                 for episode in scenario_result.episodes:
                     result.runs.append(

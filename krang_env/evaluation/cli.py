@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 from typing import Optional
 
 from krang_env.evaluation.harness import evaluate, make_policy
+from krang_env.outputs import check_file
 from krang_env.scenarios import SCENARIOS, names
 
 __all__ = ["cli"]
@@ -71,6 +73,16 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _names_a_balancer(spec: str) -> bool:
+    """Whether ``spec`` is a trained balancer (whose loading warns once, later, of a local
+    path a shipped name shadows)."""
+    from krang_env.learned import balancer_folder
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return balancer_folder(spec) is not None
+
+
 def cli(argv: Optional[Sequence[str]] = None) -> int:
     """``krang-env evaluate --policy lqr|lqg|PATH.zip [--scenarios NAME ...|--group 4.2]
     [--episodes 8] [--seed 0] [--csv out.csv]``: prints the markdown table; returns the exit
@@ -86,8 +98,21 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
 
         print(markdown_table())
         return 0
+    from krang_env.cli import USER_ERRORS, user_error
+
+    prog = "krang-env evaluate"
     try:
-        selected = names(args.group) if args.group else (args.scenarios or None)
+        if args.num_threads is not None and args.num_threads < 1:
+            raise ValueError(f"--num-threads must be >= 1, got {args.num_threads}")
+        if args.group is not None and not args.group.strip(". "):
+            raise ValueError("--group is empty; give a section such as 4.2 (or leave --group out for all)")
+        csv_path = None if args.csv is None else check_file(args.csv, "--csv")
+        selected = names(args.group) if args.group is not None else (args.scenarios or None)
+        if (args.action_bound is not None or args.vecnormalize) and _names_a_balancer(args.policy):
+            raise ValueError(
+                f"--action-bound and --vecnormalize are for a bare SB3 model; {args.policy} carries its own "
+                "action scale and observation statistics in its krang.json"
+            )
         bound = "auto" if args.action_bound is None else args.action_bound
         policy = make_policy(
             args.policy, vecnormalize=args.vecnormalize, action_bound=bound, trust_pickle=args.trust_pickle
@@ -107,12 +132,13 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
             progress=progress,
             ray=args.ray,
         )
-    except (KeyError, ValueError, TypeError, FileNotFoundError, ImportError) as err:
-        message = err.args[0] if isinstance(err, KeyError) and err.args else err
-        print(f"krang-env evaluate: error: {message}", file=sys.stderr)
+        if csv_path is not None:
+            results.to_csv(csv_path)
+    except ImportError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
+    except USER_ERRORS as err:
+        return user_error(prog, err)
     print(results.to_markdown())
     print(f"\n{len(results)} scenarios x {results.episodes} episodes, seed {results.seed}, {results.wall_s:.1f} s")
-    if args.csv:
-        results.to_csv(args.csv)
     return 0

@@ -191,8 +191,10 @@ class EvaluationResults:
 
     def to_csv(self, path: Union[str, os.PathLike]) -> None:
         """Write :meth:`rows` as CSV with a header of :data:`COLUMNS` (floats in full
-        precision)."""
-        with open(path, "w", newline="", encoding="utf-8") as f:
+        precision), under a temporary name renamed into place (whole or not at all)."""
+        from krang_env.outputs import atomic_file
+
+        with atomic_file(path, newline="") as f:
             writer = csv.DictWriter(f, fieldnames=COLUMNS)
             writer.writeheader()
             for row in self.rows():
