@@ -1,27 +1,36 @@
 """Learned balancers: Stable-Baselines3 or RLlib models that carry the settings they were
 trained on.
 
-A trained balancer is a folder with two files, written by ``baselines/train_sb3.py``:
+A trained balancer is a folder written by ``baselines/train_sb3.py`` or
+``baselines/train_rllib.py``; loading it reads two files, neither of them a pickle:
 
-* ``model.zip``: the SB3 model (PPO, SAC or TD3), acting in ``[-1, 1]`` on normalised
-  observations;
 * ``krang.json``: everything needed to run it on the task, so that loading it can never apply
   the wrong scaling or decision period: the algorithm, the env id and keyword arguments it was
   trained on (``action_repeat`` among them), the observation statistics of its
-  ``VecNormalize``, the current that an action of 1 stands for, and a record of the training
-  run (seed, steps, wall time, hyperparameters).
+  ``VecNormalize`` (or RLlib's ``MeanStdFilter``), the current that an action of 1 stands
+  for, and a record of the training run (seed, steps, wall time, hyperparameters);
+* ``actor.npz``: the deterministic actor as NumPy layers (:class:`NumpyActor`), read with
+  ``allow_pickle=False``, so that loading it needs neither torch nor Ray nor SB3 and runs no
+  code from the folder.
 
-``baselines/train_rllib.py`` writes the same ``krang.json`` (with ``"library": "rllib"``) beside
-``actor.npz``, the deterministic actor of its RLlib module as NumPy layers
-(:meth:`NumpyActor.save`), exported at the end of training so that loading it needs neither
-Ray nor torch.
+An SB3 folder also holds ``model.zip`` and ``vecnormalize.pkl``, kept to resume training. Both
+are pickles (SB3 decodes the ``data`` entry of ``model.zip`` with cloudpickle): **loading them
+runs code, so load them only from a source you trust**, as PyTorch and SB3 warn for their own
+files. :func:`load` reads them only when asked with ``trust_pickle=True``, for a folder that
+has no ``actor.npz`` (written before the actor was exported);
+:func:`krang_env.sb3.export.export_actor` (``baselines/export_actors.py``) writes the missing
+``actor.npz`` of a folder you trust once.
+
+A shipped name (``"ppo"``, ``"sac"``, ``"td3"``, in any case) always means the model shipped
+inside the package; a folder of that name is loaded when given as a path (``"./ppo"``).
 
 ::
 
     from krang_env.policies import load
 
     policy = load("sac")                      # a model shipped inside the package
-    policy = load("runs/sac_s0")              # or a training run's folder
+    policy = load("runs/sac_s0")              # or a training run's folder (a path: "./sac" for
+                                              # a local folder of a shipped name)
     actions, state = policy.predict(obs, state=state, episode_start=starts)
 
 :class:`LearnedPolicy` follows the contract of :func:`krang_env.evaluate` and of
@@ -31,13 +40,12 @@ raw observations ``(N, 4)`` and returns currents ``(N, 1)`` in A. A model traine
 held currents and the countdown in SB3's recurrent ``state`` slot; pass ``state`` and
 ``episode_start`` back in, as SB3's ``evaluate_policy`` does.
 
-Loading an SB3 model needs Stable-Baselines3 (``pip install "krang-env[sb3]"``); reading a
-model's settings (:func:`read_settings`) and loading an RLlib export do not.
+Loading a folder needs nothing but NumPy; only ``load(..., trust_pickle=True)`` of a folder
+without ``actor.npz`` needs Stable-Baselines3 (``pip install "krang-env[sb3]"``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import warnings
@@ -51,6 +59,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env.extras import install_hint
+from krang_env.model_files import (
+    MAX_ACTOR_BYTES,
+    MAX_SETTINGS_BYTES,
+    actor_layers,
+    finite_number,
+    integer,
+    parse_json,
+    read_regular_file,
+)
 
 __all__ = [
     "ACTOR_FILE",
@@ -65,8 +82,10 @@ __all__ = [
     "NumpyActor",
     "Settings",
     "balancer_folder",
+    "check_spaces",
     "hold_actions",
     "load",
+    "load_sb3_model",
     "read_settings",
     "shipped_model_path",
     "torch_layer",
@@ -159,55 +178,80 @@ class Settings:
 
     @classmethod
     def from_json(cls, document: Any, source: str) -> Settings:
-        """Parse a ``krang.json`` document; ``source`` names it in errors."""
+        """Parse a ``krang.json`` document, checking every field (type, range, finiteness,
+        and the task it names through the task's own checks); ``source`` names it in errors.
+
+        Raises:
+            ModelError: naming ``source`` and the field.
+        """
         try:
-            if not isinstance(document, dict):
-                raise TypeError("not a JSON object")
-            version = document.get("version")
-            if version != SETTINGS_VERSION:
-                raise ValueError(f"settings version {version!r}, this krang-env reads version {SETTINGS_VERSION}")
-            algo = str(document["algo"]).lower()
-            if algo not in _ALGORITHMS:
-                raise ValueError(f"algo {algo!r} is none of {', '.join(_ALGORITHMS)}")
-            repeat = document["action_repeat"]
-            if not isinstance(repeat, int) or isinstance(repeat, bool) or repeat < 1:
-                raise ValueError(f"action_repeat must be an integer >= 1, got {repeat!r}")
-            scale = float(document["action_scale"])
-            if not (math.isfinite(scale) and scale > 0):
-                raise ValueError(f"action_scale must be a current > 0 A, got {scale!r}")
-            norm = document.get("observation_normalization")
-            mean = var = None
-            clip_obs, epsilon = 10.0, 1e-8
-            if norm is not None:
-                mean = tuple(float(v) for v in norm["mean"])
-                var = tuple(float(v) for v in norm["var"])
-                if len(mean) != 4 or len(var) != 4:
-                    raise ValueError("observation statistics must hold 4 values each")
-                if not all(math.isfinite(v) for v in mean) or not all(math.isfinite(v) and v >= 0 for v in var):
-                    raise ValueError("observation statistics must be finite (variances >= 0)")
-                clip_obs, epsilon = float(norm["clip_obs"]), float(norm["epsilon"])
-            library = str(document.get("library", "sb3"))
-            if library not in LIBRARIES:
-                raise ValueError(f"library {library!r} is none of {', '.join(LIBRARIES)}")
-            kwargs = document.get("env_kwargs") or {}
-            if not isinstance(kwargs, dict):
-                raise ValueError("env_kwargs must be a JSON object")
-            return cls(
-                algo=algo,
-                env_id=str(document["env_id"]),
-                env_kwargs=dict(kwargs),
-                action_repeat=repeat,
-                action_scale=scale,
-                obs_mean=mean,
-                obs_var=var,
-                clip_obs=clip_obs,
-                epsilon=epsilon,
-                training=dict(document.get("training") or {}),
-                library=library,
-            )
+            return cls._parse(document)
         except (KeyError, TypeError, ValueError) as exc:
             detail = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
             raise ModelError(f"{source}: not a valid trained-balancer settings file ({detail})") from None
+
+    @classmethod
+    def _parse(cls, document: Any) -> Settings:
+        from krang_env.envs.task import action_limit, build_task_config
+        from krang_env.registration import VARIANTS
+
+        if not isinstance(document, dict):
+            raise TypeError("not a JSON object")
+        unknown = sorted(set(document) - set(_SETTINGS_KEYS))
+        if unknown:
+            raise ValueError(f"unknown keys {', '.join(map(repr, unknown))}; valid: {', '.join(_SETTINGS_KEYS)}")
+        version = document.get("version")
+        if not isinstance(version, int) or isinstance(version, bool) or version != SETTINGS_VERSION:
+            raise ValueError(f"settings version {version!r}, this krang-env reads version {SETTINGS_VERSION}")
+        library = document.get("library", "sb3")
+        if library not in LIBRARIES:
+            raise ValueError(f"library {library!r} is none of {', '.join(LIBRARIES)}")
+        algo = document["algo"]
+        if not isinstance(algo, str) or algo.lower() not in _ALGORITHMS:
+            raise ValueError(f"algo {algo!r} is none of {', '.join(_ALGORITHMS)}")
+        env_id = document["env_id"]
+        if not isinstance(env_id, str) or env_id not in VARIANTS:
+            raise ValueError(f"env_id {env_id!r} is not a Krang id ({', '.join(VARIANTS)})")
+        kwargs = document.get("env_kwargs")
+        kwargs = {} if kwargs is None else kwargs
+        if not isinstance(kwargs, dict):
+            raise ValueError("env_kwargs must be a JSON object")
+        try:
+            task = build_task_config(f"{SETTINGS_FILE} env_kwargs", {**VARIANTS[env_id][0], **kwargs})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"env_kwargs: {exc}") from None
+        repeat = integer("action_repeat", document["action_repeat"], 1)
+        if repeat != task.action_repeat:
+            raise ValueError(
+                f"action_repeat {repeat} is not the {task.action_repeat} of its task ({env_id} with its env_kwargs)"
+            )
+        limit = action_limit(task)
+        scale = document["action_scale"]
+        if isinstance(scale, (int, float)) and not isinstance(scale, bool) and not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"action_scale must be a current > 0 A, got {scale!r}")
+        scale = finite_number("action_scale", scale, 0.0, limit, low_open=True, unit=" A (the task's action bound)")
+        norm = document.get("observation_normalization")
+        mean = var = None
+        clip_obs, epsilon = 10.0, 1e-8
+        if norm is not None:
+            mean, var, clip_obs, epsilon = _normalization(norm)
+        training = document.get("training")
+        training = {} if training is None else training
+        if not isinstance(training, dict):
+            raise ValueError("training must be a JSON object")
+        return cls(
+            algo=algo.lower(),
+            env_id=env_id,
+            env_kwargs=dict(kwargs),
+            action_repeat=repeat,
+            action_scale=scale,
+            obs_mean=mean,
+            obs_var=var,
+            clip_obs=clip_obs,
+            epsilon=epsilon,
+            training=dict(training),
+            library=library,
+        )
 
     @property
     def control_period(self) -> float:
@@ -223,19 +267,89 @@ class Settings:
         return self.action_repeat * self.control_period
 
 
+#: The keys of a ``krang.json`` (``library``, ``env_kwargs``, ``observation_normalization``
+#: and ``training`` may be left out).
+_SETTINGS_KEYS = (
+    "version",
+    "library",
+    "algo",
+    "env_id",
+    "env_kwargs",
+    "action_repeat",
+    "action_scale",
+    "observation_normalization",
+    "training",
+)
+
+#: Bounds of the observation normalisation: a clip below one standard deviation, or an
+#: epsilon that outweighs the variances it guards, is no setting a model was trained with
+#: (VecNormalize's defaults are 10 and 1e-8, RLlib's MeanStdFilter's 10 and 0), and either
+#: makes the observations the model sees nearly constant.
+_CLIP_OBS_RANGE = (1.0, 1e3)
+_EPSILON_MAX = 1e-3
+
+
+def _normalization(norm: Any) -> tuple[tuple[float, ...], tuple[float, ...], float, float]:
+    """The checked ``observation_normalization`` of a ``krang.json``."""
+    field = "observation_normalization"
+    if not isinstance(norm, dict):
+        raise ValueError(f"{field} must be a JSON object or null")
+    unknown = sorted(set(norm) - {"mean", "var", "clip_obs", "epsilon"})
+    if unknown:
+        raise ValueError(f"{field}: unknown keys {', '.join(map(repr, unknown))}")
+    stats = []
+    for key in ("mean", "var"):
+        values = norm[key]
+        if not isinstance(values, list) or len(values) != 4:
+            raise ValueError("observation statistics must hold 4 values each")
+        low = 0.0 if key == "var" else -math.inf
+        stats.append(tuple(finite_number(f"{field}.{key}[{i}]", v, low, math.inf) for i, v in enumerate(values)))
+    mean, var = stats
+    clip_obs = finite_number(f"{field}.clip_obs", norm["clip_obs"], *_CLIP_OBS_RANGE)
+    epsilon = finite_number(f"{field}.epsilon", norm["epsilon"], 0.0, _EPSILON_MAX)
+    if any(v + epsilon <= 0.0 for v in var):
+        raise ValueError(f"{field}: a variance of 0 needs an epsilon > 0 (the normalisation divides by it)")
+    return mean, var, clip_obs, epsilon
+
+
 def shipped_model_path(name: str) -> Path:
-    """The folder of a model shipped inside the package (one of :data:`SHIPPED_MODELS`)."""
-    if name not in SHIPPED_MODELS:
+    """The folder of a model shipped inside the package (one of :data:`SHIPPED_MODELS`, in
+    any case)."""
+    key = name.lower() if isinstance(name, str) else name
+    if key not in SHIPPED_MODELS:
         raise ModelError(f"unknown shipped model {name!r}; shipped: {', '.join(SHIPPED_MODELS)}")
-    return Path(str(resources.files("krang_env") / "models" / name))
+    return Path(str(resources.files("krang_env") / "models" / key))
+
+
+def _is_bare_name(spec: Union[str, os.PathLike]) -> bool:
+    """A string with no path separator: a name, not a path (``"ppo"``, not ``"./ppo"``)."""
+    if not isinstance(spec, str):
+        return False  # a Path object is a path
+    separators = [os.sep] + ([os.altsep] if os.altsep else [])
+    return not any(sep in spec for sep in separators)
 
 
 def balancer_folder(name_or_path: Union[str, os.PathLike]) -> Optional[Path]:
-    """The folder a spec names, or ``None``: a shipped model's name (unless a path of that name
-    exists), a folder holding a ``krang.json``, or the ``model.zip``/``krang.json`` inside one."""
+    """The folder a spec names, or ``None``: a shipped model's name (a string without a path
+    separator, in any case), a folder holding a ``krang.json``, or the ``model.zip``/
+    ``krang.json`` inside one.
+
+    A shipped name always means the shipped model, so that a folder of that name in the
+    working directory (an untrusted checkout, say) cannot stand in for it; where such a path
+    exists, a :class:`UserWarning` says that it is ignored and how to load it (``./ppo``).
+    """
     text = os.fspath(name_or_path)
-    if text.lower() in SHIPPED_MODELS and not Path(text).exists():
-        return shipped_model_path(text.lower())
+    if _is_bare_name(name_or_path) and text.lower() in SHIPPED_MODELS:
+        local = Path(text)
+        if local.exists() or local.is_symlink():
+            kind = "folder" if local.is_dir() else "file"
+            warnings.warn(
+                f"{text!r} names the shipped {text.lower().upper()} model; the local {kind} {text!r} is ignored "
+                f"(give it as a path, ./{text}, to load it)",
+                UserWarning,
+                stacklevel=4,  # the caller of load()
+            )
+        return shipped_model_path(text)
     path = Path(text)
     folder = path.parent if path.name in (MODEL_FILE, SETTINGS_FILE) else path
     return folder if (folder / SETTINGS_FILE).is_file() else None
@@ -260,13 +374,12 @@ def read_settings(name_or_path: Union[str, os.PathLike]) -> Settings:
     folder = _folder(name_or_path)
     path = folder / SETTINGS_FILE
     try:
-        with open(path, encoding="utf-8") as f:
-            document = json.load(f)
+        document = parse_json(read_regular_file(path, MAX_SETTINGS_BYTES))
     except FileNotFoundError:
         raise ModelError(
-            f"{path}: no such settings file (a trained balancer's folder holds {MODEL_FILE} and {SETTINGS_FILE})"
+            f"{path}: no such settings file (a trained balancer's folder holds {SETTINGS_FILE} and {ACTOR_FILE})"
         ) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:
         raise ModelError(f"{path}: unreadable settings file ({exc})") from None
     return Settings.from_json(document, str(path))
 
@@ -422,7 +535,7 @@ class NumpyActor:
     SB3's ``predict`` costs a fraction of a millisecond per call in torch overhead, which at
     one call per 2 ms control period dominates an evaluation; the same float32 layers in NumPy
     cost microseconds. The result equals ``model.predict(obs, deterministic=True)`` to float32
-    rounding (tested to 1e-5). :meth:`from_model` returns ``None`` for a policy it cannot
+    rounding (tested to 5e-5 over the whole clip range). :meth:`from_model` returns ``None`` for a policy it cannot
     translate (other layers or feature extractors), and the caller keeps SB3's ``predict``.
     """
 
@@ -473,14 +586,17 @@ class NumpyActor:
 
     def save(self, path: Union[str, os.PathLike]) -> None:
         """Write the layers to an ``.npz`` file (``kinds``, then ``w<i>``/``b<i>`` for a linear
-        layer ``i`` and ``low<i>``/``high<i>`` for a clip), readable by :meth:`read`."""
+        layer ``i`` and ``low<i>``/``high<i>`` for a clip), readable by :meth:`read`; written
+        under a temporary name and renamed, so a failed write leaves no partial file."""
         arrays: dict[str, Any] = {"kinds": np.array([layer[0] for layer in self.layers])}
         for i, (kind, *args) in enumerate(self.layers):
             if kind == "linear":
                 arrays[f"w{i}"], arrays[f"b{i}"] = args
             elif kind == "clip":
                 arrays[f"low{i}"], arrays[f"high{i}"] = np.float32(args[0]), np.float32(args[1])
-        with open(path, "wb") as f:
+        from krang_env.outputs import atomic_file
+
+        with atomic_file(path, "wb") as f:
             np.savez(f, **arrays)
 
     @classmethod
@@ -491,34 +607,28 @@ class NumpyActor:
             ModelError: a missing, unreadable or inconsistent file (named in the message).
         """
         try:
-            with np.load(path, allow_pickle=False) as data:
-                layers: list[Layer] = []
-                for i, kind in enumerate(str(k) for k in data["kinds"]):
-                    if kind == "linear":
-                        layers.append((kind, data[f"w{i}"].astype(np.float32), data[f"b{i}"].astype(np.float32)))
-                    elif kind == "clip":
-                        layers.append((kind, float(data[f"low{i}"]), float(data[f"high{i}"])))
-                    elif kind in ("tanh", "relu"):
-                        layers.append((kind,))
-                    else:
-                        raise ValueError(f"unknown layer {kind!r}")
+            layers = actor_layers(read_regular_file(path, MAX_ACTOR_BYTES))
         except FileNotFoundError:
             raise ModelError(f"{path}: no such actor file") from None
-        except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise ModelError(f"{path}: not a valid actor file ({exc})") from None
         actor = cls(layers)
-        try:
-            out = actor(np.zeros((1, 4), dtype=np.float32))
-        except ValueError as exc:  # shapes that do not chain
-            raise ModelError(f"{path}: not a valid actor file ({exc})") from None
-        if out.shape != (1, 1):
-            raise ModelError(
-                f"{path}: an actor for other spaces (1 observation -> {out.shape[1:]} actions, expected 1)"
-            )
+        # Finite weights can still overflow float32 on the way; probe the corners of the
+        # normalised range (a clip of up to 1e3) and the origin.
+        corners = np.array(np.meshgrid(*[[-1e3, 0.0, 1e3]] * 4)).reshape(4, -1).T.astype(np.float32)
+        with np.errstate(all="ignore"):
+            out = actor.forward(corners)
+        if not np.all(np.isfinite(out)):
+            raise ModelError(f"{path}: not a valid actor file (its actions are not finite for some observations)")
         return actor
 
     def __call__(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
         """Actions in ``[-1, 1]`` for normalised observations ``(N, 4)``."""
+        return np.clip(self.forward(observation), np.float32(-1.0), np.float32(1.0))
+
+    def forward(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The layers' output for normalised observations ``(N, 4)``, before the clip to
+        ``[-1, 1]`` (which would hide an overflow to infinity)."""
         x = np.asarray(observation, dtype=np.float32)
         for kind, *args in self.layers:
             if kind == "linear":
@@ -529,7 +639,7 @@ class NumpyActor:
                 x = np.maximum(x, np.float32(0.0))
             else:
                 x = np.clip(x, np.float32(args[0]), np.float32(args[1]))
-        return np.clip(x, np.float32(-1.0), np.float32(1.0))
+        return x
 
 
 class LearnedPolicy(HoldingPolicy):
@@ -600,22 +710,61 @@ def _check_zip(path: Path) -> None:
         raise ModelError(f"{path}: corrupt model file ({bad} fails its checksum)")
 
 
-def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optional[str] = None) -> LearnedPolicy:
+def load(
+    name_or_path: Union[str, os.PathLike],
+    device: str = "cpu",
+    name: Optional[str] = None,
+    *,
+    trust_pickle: bool = False,
+) -> LearnedPolicy:
     """Load a trained balancer: a shipped model by name (``"ppo"``, ``"sac"``, ``"td3"``) or a
-    folder written by ``baselines/train_sb3.py`` or ``baselines/train_rllib.py`` (an RLlib
-    export loads without Ray or torch).
+    folder written by ``baselines/train_sb3.py`` or ``baselines/train_rllib.py``.
+
+    By default only ``krang.json`` and ``actor.npz`` are read (JSON and arrays, nothing
+    unpickled, no torch needed), and a folder without ``actor.npz`` is refused.
+
+    Args:
+        name_or_path: a shipped name, or the path of a folder (or of its ``krang.json``).
+        device: torch device, for ``trust_pickle=True`` only.
+        name: how tables call it (default: the algorithm, with the folder's name unless shipped).
+        trust_pickle: for a folder without ``actor.npz``, load its ``model.zip`` through
+            Stable-Baselines3, which unpickles it: **that runs code from the file, so pass
+            True only for a folder from a source you trust.**
 
     Raises:
         ModelError: a missing or corrupt file, an unknown name, or a model whose spaces are
             not the task's (4 observations, 1 action in ``[-1, 1]``).
-        ImportError: Stable-Baselines3 is not installed (with the install hint).
+        ImportError: ``trust_pickle=True`` without Stable-Baselines3 (with the install hint).
     """
     folder = _folder(name_or_path)
     settings = read_settings(folder)
     shipped = folder.parent == shipped_model_path(SHIPPED_MODELS[0]).parent
-    if settings.library == "rllib":
+    default_label = settings.family if shipped else f"{settings.family} ({folder.name})"
+    if (folder / ACTOR_FILE).exists() or settings.library == "rllib":
         actor = NumpyActor.read(folder / ACTOR_FILE)
-        return LearnedPolicy(None, settings, name=name or f"{settings.family} ({folder.name})", actor=actor)
+        return LearnedPolicy(None, settings, name=name or default_label, actor=actor)
+    if not trust_pickle:
+        raise ModelError(
+            f"{folder}: no {ACTOR_FILE}; its {MODEL_FILE} is a pickle, which runs code when loaded: "
+            "if you trust its source, load it with trust_pickle=True or write its actor once with "
+            "baselines/export_actors.py"
+        )
+    model = load_sb3_model(folder, settings, device=device, trust_pickle=trust_pickle)
+    return LearnedPolicy(model, settings, name=name or default_label)
+
+
+def load_sb3_model(folder: Path, settings: Settings, device: str = "cpu", *, trust_pickle: bool = False) -> Any:
+    """The SB3 model in ``folder``'s ``model.zip``, loaded by Stable-Baselines3, which
+    unpickles it: **that runs code from the file, so only for a folder from a source you
+    trust**; ``trust_pickle=True`` says you do.
+
+    Raises:
+        ValueError: ``trust_pickle`` is not True.
+        ModelError: a missing, corrupt or foreign model file.
+        ImportError: no Stable-Baselines3 (with the install hint).
+    """
+    if trust_pickle is not True:
+        raise ValueError(f"loading {MODEL_FILE} runs code from it; pass trust_pickle=True only for a trusted source")
     path = folder / MODEL_FILE
     _check_zip(path)
     try:
@@ -627,6 +776,16 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
         model = algorithm.load(path, device=device)
     except Exception as exc:  # SB3 raises whatever torch or pickle raise on a damaged file
         raise ModelError(f"{path}: cannot be loaded as {settings.algo.upper()} ({type(exc).__name__}: {exc})") from None
+    check_spaces(model, path)
+    return model
+
+
+def check_spaces(model: Any, path: Union[str, os.PathLike]) -> None:
+    """Refuse an SB3 model whose spaces are not a Krang balancer's (``path`` names it).
+
+    Raises:
+        ModelError: observations other than (4,), or actions other than ``Box(-1, 1, (1,))``.
+    """
     obs_shape = getattr(model.observation_space, "shape", None)
     act_space = model.action_space
     unit_box = (
@@ -637,5 +796,3 @@ def load(name_or_path: Union[str, os.PathLike], device: str = "cpu", name: Optio
             f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
             "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
         )
-    label = name or (settings.algo.upper() if shipped else f"{settings.algo.upper()} ({folder.name})")
-    return LearnedPolicy(model, settings, name=label)

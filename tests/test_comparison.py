@@ -183,7 +183,7 @@ def test_cli_bad_model_and_scenario_are_one_line(capsys):
     assert len(err) == 1 and "'nope' is neither a shipped model" in err[0]
     assert compare_main(["--models", "--scenarios", "zzz", "--no-plots"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["krang-env compare: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
+    assert err == ["krang-env compare: error: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
 
 
 def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script):
@@ -201,6 +201,7 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
         assert settings["algo"] == algo and settings["action_repeat"] == 1 and settings["action_scale"] == 50.0
         assert settings["env_kwargs"]["reward_current_weight"] == 0.1
         assert len(settings["observation_normalization"]["mean"]) == 4
+        assert (out / "actor.npz").is_file()  # what load() reads, so that nothing is unpickled
         evaluation = json.loads((out / "eval.json").read_text())
         assert evaluation["LQR"]["success_rate"] == 1.0 and 0.0 <= evaluation["policy"]["success_rate"] <= 1.0
         models.append(str(out))

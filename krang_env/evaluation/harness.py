@@ -3,6 +3,7 @@ the metrics (the protocol and the metrics are described in :mod:`krang_env.evalu
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import sys
@@ -39,20 +40,26 @@ def make_policy(
     spec: Union[str, os.PathLike],
     vecnormalize: Union[str, os.PathLike, bool, None] = None,
     action_bound: Union[float, str, None] = "auto",
+    *,
+    trust_pickle: bool = False,
 ) -> Any:
     """A policy from its name or path:
 
     * ``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
       :class:`~krang_env.policies.LQGPolicy` (defaults);
     * a shipped learned balancer (``"ppo"``, ``"sac"``, ``"td3"``), a folder written by
-      ``baselines/train_sb3.py``, or a ``model.zip`` with a ``krang.json`` beside it ->
-      :func:`krang_env.policies.load`, which applies the model's own scaling and decision
-      period (a folder written by ``baselines/train_rllib.py`` too);
-    * an RLlib checkpoint folder -> :func:`krang_env.rllib.load_checkpoint` (needs Ray and
-      torch);
-    * any other SB3 ``.zip`` -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize``
-      and ``action_bound``): a bare model says nothing of its decision period, so it decides
-      every control period.
+      ``baselines/train_sb3.py`` or ``baselines/train_rllib.py``, or the ``model.zip`` or
+      ``krang.json`` inside one -> :func:`krang_env.policies.load`, which applies the model's
+      own scaling and decision period and reads no pickle;
+    * with ``trust_pickle=True`` only: an RLlib checkpoint folder ->
+      :func:`krang_env.rllib.load_checkpoint` (needs Ray and torch), and any other SB3 ``.zip``
+      -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize`` and ``action_bound``; a
+      bare model says nothing of its decision period, so it decides every control period).
+      Both unpickle the files, **which runs code from them: pass True only for files from a
+      source you trust.**
+
+    Raises:
+        ValueError: a pickle without ``trust_pickle``.
     """
     from krang_env.learned import balancer_folder, load
 
@@ -61,10 +68,17 @@ def make_policy(
         return LQRPolicy()
     if text.lower() == "lqg":
         return LQGPolicy()
-    folder = balancer_folder(text)
+    folder = balancer_folder(spec)
     if folder is not None:
-        return load(folder)
-    if (Path(text) / "rllib_checkpoint.json").is_file():
+        return load(folder, trust_pickle=trust_pickle)
+    checkpoint = (Path(text) / "rllib_checkpoint.json").is_file()
+    if not trust_pickle:
+        what = "an RLlib checkpoint" if checkpoint else "an SB3 model without krang.json"
+        raise ValueError(
+            f"{text}: {what} is loaded by unpickling it, which runs code from its files; "
+            "pass trust_pickle=True (krang-env evaluate --trust-pickle) only for files from a source you trust"
+        )
+    if checkpoint:
         from krang_env.rllib import load_checkpoint
 
         return load_checkpoint(text)
@@ -246,11 +260,31 @@ def _actions(actions: Any, n: int) -> NDArray[np.float64]:
 
 def _policy_for(policy: Any, scenario: Scenario) -> tuple[Any, str]:
     if not scenario.policy_overrides:
-        return policy, "none"
+        return _own_copy(policy), "none"
     with_overrides = getattr(policy, "with_overrides", None)
     if callable(with_overrides):
         return with_overrides(**scenario.policy_overrides), "applied"
     return policy, "not applicable"
+
+
+def _own_copy(policy: Any) -> Any:
+    """A policy that filters its observations keeps state across calls (its filters), so each
+    scenario of each call runs a copy of its own: another thread's evaluation, or the
+    previous scenario, cannot advance its filters, and the caller's policy is left as it was.
+    A stateless policy is shared as it is.
+
+    Raises:
+        TypeError: a filtering policy that cannot be copied (it cannot be evaluated safely).
+    """
+    if not getattr(policy, "filters_observations", False):
+        return policy
+    try:
+        return copy.deepcopy(policy)
+    except Exception as exc:  # whatever the policy's own copying raises
+        raise TypeError(
+            f"policy {type(policy).__name__} filters its observations (it keeps state across calls) and cannot be "
+            f"copied ({type(exc).__name__}: {exc}); evaluate runs a copy per scenario so that calls do not share it"
+        ) from None
 
 
 def _run_scenario(
@@ -329,7 +363,11 @@ def evaluate(
 
     Args:
         policy: an object with SB3's ``predict`` (batched, ``(N, 4) -> (N, 1)``), or a spec for
-            :func:`make_policy` (``"lqr"``, ``"lqg"``, the path of an SB3 ``.zip``).
+            :func:`make_policy` (``"lqr"``, ``"lqg"``, a shipped name or a trained balancer's
+            folder; nothing that needs unpickling). A policy that filters its observations
+            (``filters_observations``, e.g. :class:`~krang_env.policies.LQGPolicy`) runs as a
+            copy per scenario, so that concurrent calls sharing it get the results each gets
+            alone and the policy itself is left as it was.
         scenarios: scenario names or :class:`~krang_env.scenarios.Scenario` objects (one or
             several); ``None``: every registered scenario.
         episodes: episodes per scenario (the envs of one batch), >= 1.
