@@ -106,7 +106,7 @@ fn std_ranges(value: Option<&Bound<'_, PyAny>>) -> PyResult<Option<[(f64, f64); 
              got {shape:?}"
         )));
     }
-    let v = flat(array);
+    let v = flat("noise_std_range", array)?;
     Ok(Some([(v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7])]))
 }
 
