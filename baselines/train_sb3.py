@@ -28,6 +28,7 @@ from a source you trust. ``eval.json`` then holds the saved policy's result on
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import platform
 import sys
@@ -49,10 +50,24 @@ except ImportError:  # pragma: no cover - the message is the point
 from gymnasium import spaces
 
 import krang_env
-from krang_env.learned import ACTOR_FILE, MODEL_FILE, SETTINGS_FILE, LearnedPolicy, Settings, read_settings
+from krang_env.envs.task import make_task_config
+from krang_env.evaluation import evaluate
+from krang_env.learned import (
+    ACTOR_FILE,
+    MODEL_FILE,
+    SETTINGS_FILE,
+    LearnedPolicy,
+    Settings,
+    on_reference,
+    read_settings,
+)
 from krang_env.outputs import atomic_file
+from krang_env.residual import REFERENCES, reference_policy
 from krang_env.sb3 import KrangVecEnv
 from krang_env.sb3.export import VECNORMALIZE_FILE, actor_of
+from krang_env.sb3.residual import ResidualActions, zero_last_layer
+from krang_env.scenarios import Scenario
+from krang_env.seeds import TRAINING_REPORT, VALIDATION, check_within, training_seed
 
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -130,16 +145,23 @@ def _check_wrappers(wrappers: Any, conf_file: Path) -> None:
         )
 
 
-def wrap(native: VecEnv, params: dict[str, Any]) -> VecNormalize:
+def wrap(native: VecEnv, params: dict[str, Any], residual: Optional[tuple[str, float]] = None) -> VecNormalize:
     """``native`` wrapped as the zoo file asks: actions in [-1, 1], episode statistics, and
-    ``VecNormalize`` with the file's ``normalize`` settings and ``gamma``."""
+    ``VecNormalize`` with the file's ``normalize`` settings and ``gamma``. With ``residual``
+    (a reference's name and the correction's scale in A), an action adds ``scale * a`` to the
+    reference's current instead of standing for ``a`` times the limit."""
     normalize = _literal(params.get("normalize", False), "normalize")
     normalize = (
         {"norm_obs": True, "norm_reward": True}
         if normalize is True
         else dict(normalize or {"norm_obs": False, "norm_reward": False})
     )
-    return VecNormalize(VecMonitor(NormalizeActions(native)), gamma=float(params.get("gamma", 0.99)), **normalize)
+    actions: VecEnv = (
+        NormalizeActions(native)
+        if residual is None
+        else ResidualActions(native, reference_policy(residual[0]), residual[1])
+    )
+    return VecNormalize(VecMonitor(actions), gamma=float(params.get("gamma", 0.99)), **normalize)
 
 
 def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Namespace):
@@ -199,12 +221,13 @@ def settings_of(
         env_id=args.env,
         env_kwargs=dict(params.get("env_kwargs") or {}),
         action_repeat=int(native.task_config.action_repeat),
-        action_scale=float(native.action_space.high[0]),
+        action_scale=float(native.action_space.high[0]) if args.residual is None else float(args.residual_scale),
         obs_mean=None if rms is None else tuple(float(v) for v in rms.mean),
         obs_var=None if rms is None else tuple(float(v) for v in rms.var),
         clip_obs=float(env.clip_obs),
         epsilon=float(env.epsilon),
         training=training,
+        residual=None if args.residual is None else {"reference": args.residual},
     )
 
 
@@ -215,15 +238,38 @@ def nominal_success(policy: Any, episodes: int, seed: int) -> Any:
     return evaluate(policy, ["nominal"], episodes=episodes, seed=seed).results[0]
 
 
+def validation_scenario(env_id: str) -> Scenario:
+    """The task of ``env_id`` as registered (its own draws of starts, kicks, plants and
+    sensors; the task's cost, not the training reward), over its registered episode length:
+    the conditions a checkpoint is validated under."""
+    from krang_env.registration import VARIANTS, max_episode_steps
+
+    task = dict(VARIANTS[env_id][0])
+    period = make_task_config(**task).control_period * int(task.get("action_repeat", 1))
+    return Scenario(
+        f"validation on {env_id}",
+        "4",
+        f"{env_id} as registered, on the validation seeds",
+        env_kwargs=task,
+        duration=max_episode_steps(env_id) * period,
+    )
+
+
 class LearningCurve(BaseCallback):
     """Every ``every`` timesteps, the policy as it stands (deterministic, with the current
-    observation statistics) on the evaluation episodes; records the timesteps and training
-    wall time (evaluations excluded) at which it first keeps them all up."""
+    observation statistics) on ``episodes`` validation episodes of the training task, seeded
+    from :data:`krang_env.seeds.VALIDATION` (seeds no evaluation, tuning or training uses).
+    Records success and cost per checkpoint, the timesteps and training wall time
+    (validations excluded) at which a checkpoint first keeps every episode up, and keeps the
+    best checkpoint: the most episodes kept up, then the lowest mean cost."""
 
-    def __init__(self, args: argparse.Namespace, params: dict[str, Any], every: int):
+    def __init__(self, args: argparse.Namespace, params: dict[str, Any], every: int, episodes: int):
         super().__init__()
-        self.args, self.params, self.every = args, params, every
+        self.args, self.params, self.every, self.episodes = args, params, every, episodes
+        self.scenario = validation_scenario(args.env)
         self.points: list[dict[str, Any]] = []
+        self.best: Optional[dict[str, Any]] = None
+        self._best_state: Optional[tuple[dict[str, Any], Any]] = None
         self._next = every
         self._eval_s = 0.0
         self._start = 0.0
@@ -237,17 +283,36 @@ class LearningCurve(BaseCallback):
         self._next += self.every
         t0 = time.perf_counter()
         train_wall_s = t0 - self._start - self._eval_s
-        settings = settings_of(self.args, self.model.get_vec_normalize_env(), self.params, {})
-        r = nominal_success(LearnedPolicy(self.model, settings), self.args.eval_episodes, self.args.eval_seed)
+        env = self.model.get_vec_normalize_env()
+        settings = settings_of(self.args, env, self.params, {})
+        policy = on_reference(LearnedPolicy(self.model, settings))
+        r = evaluate(policy, [self.scenario], episodes=self.episodes, seed=VALIDATION.start).results[0]
         self._eval_s += time.perf_counter() - t0
-        self.points.append(
-            {
-                "timesteps": int(self.num_timesteps),
-                "train_wall_s": round(train_wall_s, 1),
-                "success_rate": r.success_rate,
-            }
-        )
+        point = {
+            "timesteps": int(self.num_timesteps),
+            "train_wall_s": round(train_wall_s, 1),
+            "success_rate": r.success_rate,
+            "cost_mean": r.cost_mean,
+        }
+        self.points.append(point)
+        if self.best is None or (point["success_rate"], -point["cost_mean"]) > (
+            self.best["success_rate"],
+            -self.best["cost_mean"],
+        ):
+            self.best = point
+            rms = None if env is None or not env.norm_obs else copy.deepcopy(env.obs_rms)
+            self._best_state = (copy.deepcopy(self.model.policy.state_dict()), rms)
         return True
+
+    def restore_best(self) -> None:
+        """Puts the best checkpoint's weights and observation statistics back into the model."""
+        if self._best_state is None:
+            return
+        weights, rms = self._best_state
+        self.model.policy.load_state_dict(weights)
+        env = self.model.get_vec_normalize_env()
+        if rms is not None and env is not None:
+            env.obs_rms = rms
 
     def first_full_success(self) -> Optional[dict[str, Any]]:
         return next((p for p in self.points if p["success_rate"] == 1.0), None)
@@ -304,6 +369,14 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         "scratch; this unpickles its model.zip and vecnormalize.pkl, which runs code from them: only for a folder "
         "from a source you trust",
     )
+    p.add_argument(
+        "--residual",
+        choices=sorted(REFERENCES),
+        default=None,
+        help="train a correction on this reference (lqr: Q = I; tuned: the tuned reference): the current is the "
+        "reference's plus --residual-scale times the action, and training starts at the reference",
+    )
+    p.add_argument("--residual-scale", type=float, default=20.0, help="the correction's authority with --residual, A")
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
     p.add_argument(
         "--tensorboard-log", default=None, help="TensorBoard log folder (needs tensorboard); none if not given"
@@ -320,7 +393,25 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         default=-1,
         help="also evaluate every N timesteps, for the learning curve in eval.json (-1: never)",
     )
-    p.add_argument("--eval-seed", type=int, default=1_000_000, help="evaluation episode i is seeded eval-seed + i")
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=TRAINING_REPORT.start,
+        help="evaluation episode i is seeded eval-seed + i (within the training report's seeds)",
+    )
+    p.add_argument(
+        "--validation-episodes",
+        type=int,
+        default=64,
+        help="episodes of the training task, on the validation seeds, per checkpoint of --eval-freq",
+    )
+    p.add_argument(
+        "--keep",
+        choices=("best", "final"),
+        default="best",
+        help="with --eval-freq, save the best validated checkpoint (most episodes up, then lowest cost) or the "
+        "final one",
+    )
     p.add_argument("--device", default="cpu", help="torch device (an MLP this small is fastest on the CPU)")
     p.add_argument(
         "--torch-threads", type=int, default=1, help="torch CPU threads (more only contend for MLPs this small)"
@@ -334,6 +425,15 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.eval_episodes < 0:
         p.error("--eval-episodes must be >= 0")
+    try:
+        check_within(TRAINING_REPORT, args.eval_seed, max(args.eval_episodes, 1), "--eval-seed")
+        check_within(VALIDATION, VALIDATION.start, args.validation_episodes, "--validation-episodes")
+    except ValueError as exc:
+        p.error(str(exc))
+    if args.residual is not None and args.init_from is not None:
+        p.error("--residual starts a correction from zero; it does not combine with --init-from")
+    if not (np.isfinite(args.residual_scale) and args.residual_scale > 0):
+        p.error(f"--residual-scale must be a current > 0 A, got {args.residual_scale}")
     args.conf_file = args.conf_file or HYPERPARAMS / f"{args.algo}.yml"
     args.out = args.out or Path("runs") / f"{args.algo}_{args.env}_s{args.seed}"
     return args
@@ -354,16 +454,21 @@ def main(argv: Optional[list[str]] = None) -> None:
 
     torch.set_num_threads(args.torch_threads)
     args.out.mkdir(parents=True, exist_ok=True)
-    native = KrangVecEnv(n_envs, args.env, seed=args.seed, **dict(params.get("env_kwargs") or {}))
+    # Training episodes are seeded apart from every evaluation, tuning and validation seed.
+    first_seed = training_seed(args.seed, n_envs)
+    native = KrangVecEnv(n_envs, args.env, seed=first_seed, **dict(params.get("env_kwargs") or {}))
     if args.init_from is None:
-        env = wrap(native, params)
+        env = wrap(native, params, None if args.residual is None else (args.residual, args.residual_scale))
         model = make_model(args.algo, env, params, args)
+        if args.residual is not None:
+            # The correction starts at exactly zero: training starts at the reference.
+            zero_last_layer(model)
     else:
         env, model = resume(args, VecMonitor(NormalizeActions(native)), params)
     callbacks: list[BaseCallback] = []
     curve = None
-    if args.eval_freq > 0 and args.eval_episodes:
-        curve = LearningCurve(args, params, args.eval_freq)
+    if args.eval_freq > 0:
+        curve = LearningCurve(args, params, args.eval_freq, args.validation_episodes)
         callbacks.append(curve)
     if args.save_freq > 0:
         # CheckpointCallback counts calls, one per vector step of n_envs timesteps.
@@ -379,6 +484,9 @@ def main(argv: Optional[list[str]] = None) -> None:
     start = time.perf_counter()
     model.learn(timesteps, callback=callbacks or None, progress_bar=not args.no_progress)
     train_s = time.perf_counter() - start
+    final_timesteps = int(model.num_timesteps)
+    if curve is not None and args.keep == "best":
+        curve.restore_best()
     model.save(args.out / MODEL_FILE)
     env.save(str(args.out / VECNORMALIZE_FILE))
     episodes = list(model.ep_info_buffer)
@@ -416,6 +524,15 @@ def main(argv: Optional[list[str]] = None) -> None:
     if args.eval_episodes:
         result = evaluate_saved(args.out, args.eval_episodes, args.eval_seed)
         if curve is not None:
+            result["validation"] = {
+                "scenario": curve.scenario.name,
+                "episodes": args.validation_episodes,
+                "seeds": [VALIDATION.start, VALIDATION.start + args.validation_episodes - 1],
+                "criterion": "most episodes kept up, then the lowest mean cost",
+                "kept": args.keep,
+                "best": curve.best,
+                "final_timesteps": final_timesteps,
+            }
             result["learning_curve"] = curve.points
             result["first_full_success"] = curve.first_full_success()
         with atomic_file(args.out / "eval.json") as f:

@@ -53,12 +53,15 @@ import zipfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Optional, Union
+from typing import TYPE_CHECKING, Any, Callable, Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env.extras import install_hint
+
+if TYPE_CHECKING:
+    from krang_env.residual import ResidualPolicy
 from krang_env.model_files import (
     MAX_ACTOR_BYTES,
     MAX_SETTINGS_BYTES,
@@ -135,6 +138,9 @@ class Settings:
         training: the record of the training run (free-form, for people).
         library: ``"sb3"`` (``model.zip``) or ``"rllib"`` (``actor.npz``, exported from an
             RLlib checkpoint).
+        residual: ``None``, or the reference the model's actions correct
+            (:mod:`krang_env.residual`): ``{"reference": "lqr" | "tuned"}``; the current is
+            then the reference's plus ``action_scale`` times the action.
     """
 
     algo: str
@@ -148,18 +154,25 @@ class Settings:
     epsilon: float
     training: dict[str, Any]
     library: str = "sb3"
+    residual: Optional[dict[str, Any]] = None
 
     @property
     def family(self) -> str:
-        """How tables call the design: ``"PPO"`` for an SB3 model, ``"RLlib PPO"`` for RLlib's."""
-        return self.algo.upper() if self.library == "sb3" else f"RLlib {self.algo.upper()}"
+        """How tables call the design: ``"PPO"`` for an SB3 model, ``"RLlib PPO"`` for RLlib's,
+        ``"SAC + LQR (tuned)"`` for a residual SAC on the tuned reference."""
+        family = self.algo.upper() if self.library == "sb3" else f"RLlib {self.algo.upper()}"
+        if self.residual is not None:
+            family += f" + {_REFERENCE_LABELS[self.residual['reference']]}"
+        return family
 
     def to_json(self) -> dict[str, Any]:
         """The ``krang.json`` document (``library`` only when it is not the default ``sb3``)."""
         library = {} if self.library == "sb3" else {"library": self.library}
+        residual = {} if self.residual is None else {"residual": dict(self.residual)}
         return {
             "version": SETTINGS_VERSION,
             **library,
+            **residual,
             "algo": self.algo,
             "env_id": self.env_id,
             "env_kwargs": self.env_kwargs,
@@ -239,6 +252,14 @@ class Settings:
         training = {} if training is None else training
         if not isinstance(training, dict):
             raise ValueError("training must be a JSON object")
+        residual = document.get("residual")
+        if residual is not None:
+            if not isinstance(residual, dict) or set(residual) != {"reference"}:
+                raise ValueError('residual must be null or {"reference": NAME}')
+            if residual["reference"] not in _REFERENCE_LABELS:
+                raise ValueError(
+                    f"residual reference {residual['reference']!r} is none of {', '.join(_REFERENCE_LABELS)}"
+                )
         return cls(
             algo=algo.lower(),
             env_id=env_id,
@@ -251,6 +272,7 @@ class Settings:
             epsilon=epsilon,
             training=dict(training),
             library=library,
+            residual=None if residual is None else dict(residual),
         )
 
     @property
@@ -279,7 +301,12 @@ _SETTINGS_KEYS = (
     "action_scale",
     "observation_normalization",
     "training",
+    "residual",
 )
+
+#: The references a residual model may stand on (:data:`krang_env.residual.REFERENCES`), by
+#: the name its settings record, with their table labels.
+_REFERENCE_LABELS = {"lqr": "LQR (Q = I)", "tuned": "LQR (tuned)"}
 
 #: Bounds of the observation normalisation: a clip below one standard deviation, or an
 #: epsilon that outweighs the variances it guards, is no setting a model was trained with
@@ -716,7 +743,7 @@ def load(
     name: Optional[str] = None,
     *,
     trust_pickle: bool = False,
-) -> LearnedPolicy:
+) -> Union[LearnedPolicy, ResidualPolicy]:
     """Load a trained balancer: a shipped model by name (``"ppo"``, ``"sac"``, ``"td3"``) or a
     folder written by ``baselines/train_sb3.py`` or ``baselines/train_rllib.py``.
 
@@ -742,7 +769,7 @@ def load(
     default_label = settings.family if shipped else f"{settings.family} ({folder.name})"
     if (folder / ACTOR_FILE).exists() or settings.library == "rllib":
         actor = NumpyActor.read(folder / ACTOR_FILE)
-        return LearnedPolicy(None, settings, name=name or default_label, actor=actor)
+        return on_reference(LearnedPolicy(None, settings, name=name or default_label, actor=actor))
     if not trust_pickle:
         raise ModelError(
             f"{folder}: no {ACTOR_FILE}; its {MODEL_FILE} is a pickle, which runs code when loaded: "
@@ -750,7 +777,22 @@ def load(
             "baselines/export_actors.py"
         )
     model = load_sb3_model(folder, settings, device=device, trust_pickle=trust_pickle)
-    return LearnedPolicy(model, settings, name=name or default_label)
+    return on_reference(LearnedPolicy(model, settings, name=name or default_label))
+
+
+def on_reference(policy: LearnedPolicy) -> Union[LearnedPolicy, ResidualPolicy]:
+    """``policy`` as it acts on the task: itself, or for a residual model
+    (``settings.residual``) a :class:`~krang_env.residual.ResidualPolicy` adding its
+    correction to the reference's current."""
+    if policy.settings.residual is None:
+        return policy
+    from krang_env.envs.task import action_limit, make_task_config
+    from krang_env.registration import VARIANTS
+    from krang_env.residual import ResidualPolicy, reference_policy
+
+    s = policy.settings
+    limit = action_limit(make_task_config(**{**VARIANTS[s.env_id][0], **s.env_kwargs}))
+    return ResidualPolicy(policy, reference_policy(s.residual["reference"]), max_current=limit, name=policy.name)
 
 
 def load_sb3_model(folder: Path, settings: Settings, device: str = "cpu", *, trust_pickle: bool = False) -> Any:

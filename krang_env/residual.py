@@ -105,5 +105,15 @@ class ResidualPolicy:
         u = np.clip(total, -self.max_current, self.max_current).astype(np.float32)
         return (u[0] if single else u), state
 
+    @property
+    def settings(self) -> Any:
+        """The correction's settings (a loaded residual model's ``krang.json``), or ``None``."""
+        return getattr(self.correction, "settings", None)
+
+    @property
+    def action_repeat(self) -> int:
+        """Control periods each decision of the correction is held for."""
+        return int(getattr(self.correction, "action_repeat", 1))
+
     def __repr__(self) -> str:
         return f"ResidualPolicy({self.name})"

@@ -71,6 +71,7 @@ from numpy.typing import ArrayLike, NDArray
 from krang_env._core import DEFAULT_CONTROL_PERIOD, MAX_NUM_THREADS, KrangParams
 from krang_env.policies import GainPolicy, LQRPolicy
 from krang_env.rollouts import rollout
+from krang_env.seeds import TUNING, check_within
 
 __all__ = [
     "GAIN_BOUNDS",
@@ -509,6 +510,7 @@ def tune(
         raise ValueError(f"tol must be a finite number > 0, got {tol!r}")
     if objective is None:
         check_disjoint(seed, HELD_OUT_SEED, episodes)
+        check_within(TUNING, seed, MAX_EPISODES * len(TUNING_GROUPS), "seed")
         objective = Objective(seed, episodes)
     else:
         check_disjoint(objective.seed, HELD_OUT_SEED, objective.episodes, len(objective.groups))

@@ -63,7 +63,7 @@ def test_compare_leaves_nothing_stale(tmp_path, capsys):
     (out / "notes.txt").write_text("mine")
     assert compare_main(["--models", "ppo", *QUICK, "--out", str(out)]) == 0
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["comparison.md", "notes.txt", "runs.csv", "summary.csv"]
+    assert names == ["comparison.md", "linearization.csv", "notes.txt", "runs.csv", "summary.csv"]
     assert (out / "notes.txt").read_text() == "mine"
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
 

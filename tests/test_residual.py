@@ -94,3 +94,51 @@ def test_zero_last_layer_makes_the_deterministic_action_zero(algo):
         with __import__("torch").no_grad():
             target = model.policy.actor_target(model.policy.obs_to_tensor(obs)[0])
         np.testing.assert_array_equal(target.numpy(), 0.0)
+
+
+def _residual_folder(tmp_path, reference="lqr", scale=20.0):
+    """A shipped model's files with settings that say it corrects ``reference``."""
+    import json
+    import shutil
+
+    from krang_env.learned import shipped_model_path
+
+    folder = tmp_path / "residual"
+    shutil.copytree(shipped_model_path("sac"), folder)
+    settings = json.loads((folder / "krang.json").read_text())
+    settings.update(residual={"reference": reference}, action_scale=scale)
+    (folder / "krang.json").write_text(json.dumps(settings))
+    return folder
+
+
+def test_a_residual_folder_loads_as_reference_plus_correction(tmp_path):
+    from krang_env.learned import LearnedPolicy, NumpyActor, read_settings
+    from krang_env.policies import load
+
+    folder = _residual_folder(tmp_path)
+    policy = load(folder)
+    assert isinstance(policy, ResidualPolicy) and policy.settings.family == "SAC + LQR (Q = I)"
+    settings = read_settings(folder)
+    correction = LearnedPolicy(None, settings, actor=NumpyActor.read(folder / "actor.npz"))
+    obs = np.random.default_rng(2).normal(scale=[0.05, 0.2, 0.5, 0.2], size=(32, 4)).astype(np.float32)
+    expected = np.clip(
+        LQRPolicy().predict(obs)[0].astype(np.float64) + correction.predict(obs)[0].astype(np.float64), -50, 50
+    )
+    np.testing.assert_array_equal(policy.predict(obs)[0], expected.astype(np.float32))
+    # The settings say what it stands on, and a round trip keeps it.
+    assert settings.to_json()["residual"] == {"reference": "lqr"}
+
+
+@pytest.mark.parametrize("residual", [{"reference": "pid"}, {"reference": "lqr", "scale": 3}, "lqr", []])
+def test_a_bad_residual_setting_is_refused_by_name(tmp_path, residual):
+    import json
+
+    from krang_env.learned import ModelError
+    from krang_env.policies import load
+
+    folder = _residual_folder(tmp_path)
+    settings = json.loads((folder / "krang.json").read_text())
+    settings["residual"] = residual
+    (folder / "krang.json").write_text(json.dumps(settings))
+    with pytest.raises(ModelError, match="residual"):
+        load(folder)

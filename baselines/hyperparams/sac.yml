@@ -56,3 +56,30 @@ KrangBalance20ms-v0:
   gamma: 0.99
   learning_rate: !!float 3e-4
   policy_kwargs: "dict(net_arch=[64, 64])"
+
+# The robust training distribution (kicks up to 20 kN, tilts up to 0.4 rad, plants 0.5-2x,
+# phi noise up to 5 degrees, COM bias up to 3 degrees), for a residual correction on a linear
+# reference (train_sb3.py --residual lqr|tuned). The reward weighs the tilt (100 per rad^2)
+# and lets the current cost little (0.1 per A^2), so that neither a large tilt nor full current
+# saturates the per-step reward of 1 - cost/2500, and gamma 0.995 looks 0.4 s ahead, about the
+# unstable mode's time constant; none of these is tuned yet.
+KrangBalanceRobust-v0:
+  n_envs: 16
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  env_wrapper:
+    - gymnasium.wrappers.RescaleAction:
+        min_action: -1.0
+        max_action: 1.0
+  env_kwargs:
+    reward_state_weights: [100.0, 1.0, 1.0, 1.0]
+    reward_current_weight: 0.1
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: 2
+  gamma: 0.995
+  learning_rate: !!float 3e-4
+  policy_kwargs: "dict(net_arch=[64, 64])"

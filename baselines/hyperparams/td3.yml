@@ -59,3 +59,30 @@ KrangBalance20ms-v0:
   noise_type: 'normal'
   noise_std: 0.2
   policy_kwargs: "dict(net_arch=[64, 64])"
+
+# The robust training distribution, for a residual correction on a linear reference
+# (train_sb3.py --residual lqr|tuned); the reward and horizon of sac.yml's entry. Exploration
+# noise of std 0.1 is 2 A of a 20 A correction: the reference does the balancing from the
+# first step, so there is no need to explore far from it. None of these is tuned yet.
+KrangBalanceRobust-v0:
+  n_envs: 16
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  env_wrapper:
+    - gymnasium.wrappers.RescaleAction:
+        min_action: -1.0
+        max_action: 1.0
+  env_kwargs:
+    reward_state_weights: [100.0, 1.0, 1.0, 1.0]
+    reward_current_weight: 0.1
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: 2
+  gamma: 0.995
+  learning_rate: !!float 1e-3
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[64, 64])"

@@ -14,6 +14,7 @@ from krang_env.comparison.suite import SUITES
 from krang_env.comparison.suite import suite as suite_check
 from krang_env.learned import SHIPPED_MODELS
 from krang_env.outputs import check_folder, staged_outputs
+from krang_env.seeds import EVALUATION, check_within
 
 
 def parser(
@@ -72,6 +73,8 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
         suite_check(suite)
         # The episode seeds must fit the native seeds, as evaluate checks them, before anything runs.
         check_seed(args.seed, args.episodes, "--seed")
+        # ... and lie among the evaluation seeds, which no tuning, validation or training uses.
+        check_within(EVALUATION, args.seed, args.episodes, "--seed")
     except ImportError as exc:
         print(f"{p.prog}: {exc}", file=sys.stderr)
         return 2

@@ -96,6 +96,8 @@ def linearize_policy(
         obs.astype(np.float32), state=None, episode_start=np.ones(9, dtype=bool), deterministic=True
     )
     u = np.asarray(actions, dtype=np.float64).reshape(9)
+    if not np.all(np.isfinite(u)):
+        raise ValueError("policy.predict returned non-finite actions")
     # The differences over the float32 steps actually applied, not the float64 ones asked for.
     applied = obs.astype(np.float32).astype(np.float64)
     gains = np.array(

@@ -520,7 +520,10 @@ def compare(
     noise_scenario = get("noise_5deg")  # its overrides (no x gain); largest_noise sets the level
     for controller in controllers:
         t0 = time.perf_counter()
-        result.linearizations[controller.label] = linearize_policy(controller.policy)
+        try:
+            result.linearizations[controller.label] = linearize_policy(controller.policy)
+        except ValueError as exc:  # e.g. non-finite actions: say whose
+            raise ValueError(f"{controller.label}: {exc}") from None
         for group, scenarios in groups.items():
             try:
                 evaluation = evaluate(controller.policy, list(scenarios), episodes=episodes, seed=seed)

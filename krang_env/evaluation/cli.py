@@ -11,6 +11,7 @@ from typing import Optional
 from krang_env.evaluation.harness import evaluate, make_policy
 from krang_env.outputs import check_file
 from krang_env.scenarios import SCENARIOS, names
+from krang_env.seeds import EVALUATION, check_within
 
 __all__ = ["cli"]
 
@@ -107,6 +108,9 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
         if args.group is not None and not args.group.strip(". "):
             raise ValueError("--group is empty; give a section such as 4.2 (or leave --group out for all)")
         csv_path = None if args.csv is None else check_file(args.csv, "--csv")
+        # The episodes lie among the evaluation seeds, which no tuning, validation or training uses.
+        if args.episodes >= 1 and args.seed >= 0:
+            check_within(EVALUATION, args.seed, args.episodes, "--seed")
         selected = names(args.group) if args.group is not None else (args.scenarios or None)
         if (args.action_bound is not None or args.vecnormalize) and _names_a_balancer(args.policy):
             raise ValueError(
