@@ -59,6 +59,7 @@ from bench_rows import (
     cartpole_vector_cases,
     ceiling_command,
     measure_memory,
+    mpc_cases,
     numpy_agreement,
     numpy_cases,
     rollout_cases,
@@ -200,6 +201,7 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
     cases.append(sync_case())
     cases += single_cases()
     cases += rollout_cases(opts)
+    cases += mpc_cases(opts)
     cases += simulate_cases(opts)
     sb3_keys: set = set()
     if opts.sb3:

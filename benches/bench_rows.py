@@ -47,6 +47,8 @@ LABELS = {
     "single": "KrangBalance-v0 single env step (gymnasium.make)",
     "cartpole_single": "CartPole-v1 single env step (gymnasium.make)",
     "rollout": "krang_env._core.rollout (LQR feedback)",
+    "mpc_free": "MPC.control, no constraint active (dlqr shortcut)",
+    "mpc_active": "MPC.control, current limit active (Clarabel QP)",
     "simulate": "krang_env.simulate (LQR, 20 s from 0.05 rad)",
     "simulate_tiny": "krang_env.simulate (LQR, 20 s from 1e-310 rad)",
     "krang_vecenv": "KrangVecEnv.step (SB3)",
@@ -358,6 +360,36 @@ def rollout_cases(opts: Options) -> list[Case]:
             rollout(gains, initial, steps, config, record_every=steps, num_threads=threads)
 
         cases.append(Case(("rollout", n, threads), LABELS["rollout"], n, threads, n * steps, _repeat(call, None)))
+    return cases
+
+
+#: States per MPC call: the unconstrained shortcut is cheap enough for the target N; a QP
+#: per state is not, and its cost per state does not depend on N.
+MPC_N = {"mpc_free": TARGET_N, "mpc_active": 64}
+
+
+def mpc_cases(opts: Options) -> list[Case]:
+    """The MPC reference's cost per env-step (one state's current), where no constraint is
+    active (small tilts: the dlqr shortcut) and where the limit binds (tilts of 0.15-0.3 rad,
+    where LQR asks for 60-120 A: one QP each), on one thread and on `opts.threads`."""
+    from krang_env._core import MPC
+
+    rng = np.random.default_rng(0)
+    states = {
+        "mpc_free": np.column_stack([rng.uniform(-0.02, 0.02, MPC_N["mpc_free"]), np.zeros((MPC_N["mpc_free"], 3))]),
+        "mpc_active": np.column_stack(
+            [
+                rng.choice([-1, 1], MPC_N["mpc_active"]) * rng.uniform(0.15, 0.3, MPC_N["mpc_active"]),
+                np.zeros((MPC_N["mpc_active"], 3)),
+            ]
+        ),
+    }
+    cases = []
+    for threads in sorted({1, opts.threads}):
+        mpc = MPC(num_threads=threads)
+        for key, batch in states.items():
+            n = len(batch)
+            cases.append(Case((key, n, threads), LABELS[key], n, threads, n, _repeat(mpc.control, batch), env=mpc))
     return cases
 
 

@@ -7,6 +7,7 @@ Gymnasium environments, the LQR reference policies and the evaluation tools.
 from krang_env._core import (
     DEFAULT_CONTROL_PERIOD,
     DEFAULT_MAX_CURRENT,
+    MPC,
     KalmanBank,
     KalmanFilter,
     KrangParams,
@@ -25,7 +26,7 @@ from krang_env._core import (
 )
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
 from krang_env.evaluation import evaluate
-from krang_env.policies import LQGPolicy, LQRPolicy
+from krang_env.policies import LQGPolicy, LQRPolicy, MPCPolicy
 from krang_env.registration import register_envs
 from krang_env.rollouts import rollout
 
@@ -43,6 +44,8 @@ __all__ = [
     "KrangParams",
     "LQGPolicy",
     "LQRPolicy",
+    "MPC",
+    "MPCPolicy",
     "NumericalError",
     "Simulation",
     "TaskConfig",

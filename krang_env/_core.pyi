@@ -45,6 +45,7 @@ __all__ = [
     "discretize",
     "kick_bound",
     "tilt_bound",
+    "MPC",
     "TaskConfig",
     "Batch",
     "RolloutResult",
@@ -470,6 +471,79 @@ def tilt_bound(*, max_current: float = ..., params: KrangParams | None = None) -
         ValueError: an argument out of range (the message names it and its range).
         NumericalError: the plant has no single real unstable mode.
     """
+
+@final
+class MPC:
+    """Linear MPC with the current limit as a hard constraint, on the exact zero-order-hold
+    model of the linearisation at ``control_period``, with the discrete Riccati solution for
+    ``(Q, R)`` as terminal cost, solved by the Clarabel QP solver.
+
+    Each call minimises ``sum_{k<H} (x_k^T Q x_k + R u_k^2) + x_H^T P x_H`` subject to
+    ``|u_k| <= max_current`` over the predictions from the given states and returns ``u_0``.
+    Where every input of the LQR sequence ``-K (A_d - B_d K)^k x_0`` over the horizon is within
+    the limit (and the unstable mode stays within its limit below), that sequence is the
+    optimum and ``-K x_0``, exactly :func:`dlqr`'s action, is returned without a solve. The
+    look-ahead is made cheap by move-blocking: 10 single periods, then blocks of doubling
+    length holding one input each. The predictions also keep the unstable mode ``z = w^T x``
+    within 70 % of its recoverable strip, softly: a short horizon's terminal cost otherwise
+    lets the optimum ride the strip's edge to brake the wheels, where the nonlinear body falls.
+
+    Args:
+        params: the model the predictions use; ``None`` for the defaults.
+        Q: state weight, (4, 4) symmetric positive semidefinite; ``None``: the identity.
+        R: current weight, a number > 0 or (1, 1); ``None``: 1.
+        horizon: ``H``, periods, 1 to 2000; default 400.
+        control_period: s, in (0, :data:`MAX_CONTROL_PERIOD`]; default 2 ms.
+        max_current: the limit, A, finite and > 0; default :data:`DEFAULT_MAX_CURRENT`.
+        num_threads: threads a batch of states is solved on, 1 to :data:`MAX_NUM_THREADS`;
+            results do not depend on it.
+
+    Raises:
+        ValueError: an argument out of range (the message names it); NumericalError if the
+            Riccati equation has no stabilising solution.
+    """
+
+    def __new__(
+        cls,
+        params: KrangParams | None = None,
+        *,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        horizon: int = ...,
+        control_period: float = ...,
+        max_current: float = ...,
+        num_threads: int = ...,
+    ) -> Self: ...
+    def control(self, states: ArrayLike) -> NDArray[np.float64]:
+        """The currents, A, for states ``(N, 4)`` (or one state ``(4,)``) ``[phi, phidot, x,
+        xdot]``: shape ``(N,)``, each within ``+-max_current``. Solved with the GIL released,
+        on ``num_threads`` threads; row ``i`` depends on state ``i`` alone.
+
+        Raises:
+            ValueError: ``states`` of the wrong shape, not finite or beyond 1e6 in a component;
+                NumericalError if the QP solver fails at a state (the message names it).
+        """
+    def unconstrained(self, state: ArrayLike) -> bool:
+        """Whether no constraint is active at ``state`` (4,): the returned current is then
+        ``-K state``, exactly :func:`dlqr`'s action, found without a solve."""
+    def solve(self, state: ArrayLike) -> NDArray[np.float64]:
+        """The blocked QP's optimal inputs at ``state`` (4,), one per block, A, always through the
+        solver (for checks against another QP solver)."""
+    @property
+    def K(self) -> NDArray[np.float64]:
+        """``K``, (1, 4): dlqr's gain for the same model and weights."""
+    @property
+    def horizon(self) -> int:
+        """The horizon ``H``, periods."""
+    @property
+    def block_lengths(self) -> list[int]:
+        """The block lengths of the horizon, periods (they sum to ``horizon``)."""
+    @property
+    def max_current(self) -> float:
+        """The current limit, A."""
+    @property
+    def control_period(self) -> float:
+        """The control period, s."""
 
 # ----------------------------------------------------------------------------------------------
 # Kalman filter

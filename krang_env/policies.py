@@ -1,10 +1,12 @@
 """Reference controllers with Stable-Baselines3's ``predict()`` interface: LQR, LQR + Kalman,
-and fixed gains.
+fixed gains and constrained MPC.
 
 All are linear state feedback ``u = -K s`` (report section 4.2), clipped to the current limit
 (section 4.3). :class:`LQGPolicy` feeds the gains a Kalman estimate of ``[phi, phidot]``
 (section 4.9.1, eq. 28) instead of the raw measurement; :class:`GainPolicy` takes ``K`` as
 given instead of computing it from weights (e.g. gains found by :mod:`krang_env.tune`).
+:class:`MPCPolicy` is the saturation-aware reference: linear MPC with the current limit as a
+hard constraint, equal to LQR wherever no constraint is active.
 
 Any of them drops in wherever an SB3 model is expected (``evaluate_policy``,
 :func:`krang_env.evaluation.evaluate`, a hand-written loop)::
@@ -33,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from krang_env._core import (
     DEFAULT_CONTROL_PERIOD,
     DEFAULT_MAX_CURRENT,
+    MPC,
     KalmanBank,
     KrangParams,
     TaskConfig,
@@ -44,7 +47,15 @@ from krang_env._core import (
 from krang_env.checks import flag, real_array
 from krang_env.learned import LearnedPolicy, load
 
-__all__ = ["GainPolicy", "KalmanObservationFilter", "LQGPolicy", "LQRPolicy", "LearnedPolicy", "load"]
+__all__ = [
+    "GainPolicy",
+    "KalmanObservationFilter",
+    "LQGPolicy",
+    "LQRPolicy",
+    "LearnedPolicy",
+    "MPCPolicy",
+    "load",
+]
 
 
 def _weights(name: str, value: Optional[ArrayLike], size: int) -> NDArray[np.float64]:
@@ -480,4 +491,117 @@ class LQGPolicy(LQRPolicy):
             parts.append(f"process_noise={self.process_noise.tolist()}")
         if self.measurement_noise is not None:
             parts.append(f"measurement_noise={self.measurement_noise.tolist()}")
+        return parts
+
+
+class MPCPolicy(_LinearFeedback):
+    """Constrained linear MPC on the measured state (:class:`krang_env._core.MPC`): the
+    current limit is a hard constraint of the prediction, the discrete Riccati solution for
+    ``(Q, R)`` its terminal cost. Wherever no constraint is active the action is exactly
+    :class:`LQRPolicy`'s (``dlqr``'s ``u = -K obs``), found without a solve.
+
+    Args:
+        params: the plant the policy is meant for (``None``: the report's values); the
+            predictions use it unless ``model_params`` is given.
+        Q: state weight, (4, 4); default the identity (as :class:`LQRPolicy`).
+        R: current weight, a number or (1, 1); default 1.
+        control_period: the period of the zero-order-hold model, s; 2 ms by default.
+        horizon: the prediction horizon, periods (1 to 2000); default 400 (0.8 s), which a
+            kick near the physical limit needs (:func:`krang_env.kick_bound`).
+        position_control: ``False`` hides ``x`` from the controller (it sees ``x = 0``): where
+            unconstrained that is :class:`LQRPolicy`'s zeroed x gain exactly, and the robot
+            balances and stops without returning to ``x = 0``.
+        model_params: the (possibly wrong) model the predictions use, as for
+            :class:`LQRPolicy`.
+        max_current: the limit, A; ``None``: no limit, and the policy is then unclipped LQR
+            (the MPC's optimum without constraints).
+        num_threads: threads a batch of observations is solved on; results do not depend on it.
+
+    Attributes:
+        K: dlqr's gain, (1, 4), with the x gain zeroed without position control.
+        gains: the same gains as a vector, (4,).
+        mpc: the native controller, or ``None`` without a current limit.
+    """
+
+    def __init__(
+        self,
+        params: Optional[KrangParams] = None,
+        Q: Optional[ArrayLike] = None,
+        R: Optional[ArrayLike] = None,
+        control_period: float = DEFAULT_CONTROL_PERIOD,
+        horizon: int = 400,
+        position_control: bool = True,
+        model_params: Optional[KrangParams] = None,
+        max_current: Optional[float] = DEFAULT_MAX_CURRENT,
+        num_threads: int = 1,
+    ):
+        self.params = _params("params", params)
+        self.model_params = _params("model_params", model_params)
+        self.Q = _weights("Q", Q, 4)
+        self.R = _weights("R", R, 1)
+        task = TaskConfig(control_period=control_period, max_current=max_current)
+        self.control_period = task.control_period
+        self.position_control = flag("position_control", position_control)
+        self.max_current = task.max_current
+        self.horizon = horizon
+        self._init_kwargs: dict[str, Any] = {
+            "params": params,
+            "Q": Q,
+            "R": R,
+            "control_period": control_period,
+            "horizon": horizon,
+            "position_control": position_control,
+            "model_params": model_params,
+            "max_current": max_current,
+            "num_threads": num_threads,
+        }
+        # Without a limit there is nothing to constrain: dlqr's gains, as LQRPolicy computes them.
+        self.mpc: Optional[MPC] = (
+            None
+            if self.max_current is None
+            else MPC(
+                self.model,
+                Q=self.Q,
+                R=self.R,
+                horizon=horizon,
+                control_period=self.control_period,
+                max_current=self.max_current,
+                num_threads=num_threads,
+            )
+        )
+        A, B = linearize(self.model)
+        K = dlqr(*discretize(A, B, self.control_period), self.Q, self.R)[0]
+        self.K = _frozen_gains(K, self.position_control)
+        self.gains = self.K[0]
+
+    @property
+    def model(self) -> KrangParams:
+        """The parameters the predictions use: ``model_params``, else ``params``, else the
+        defaults."""
+        if self.model_params is not None:
+            return self.model_params
+        return self.params if self.params is not None else KrangParams()
+
+    def _currents(self, states: NDArray[np.float64], single: bool) -> NDArray[np.float32]:
+        if self.mpc is None:
+            return super()._currents(states, single)
+        seen = states if self.position_control else states * np.array([1.0, 1.0, 0.0, 1.0])
+        u = self.mpc.control(np.ascontiguousarray(seen))
+        actions = u.astype(np.float32).reshape(-1, 1)
+        return actions[0] if single else actions
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The native controller does not pickle; it is rebuilt from the arguments.
+        return dict(self._init_kwargs)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(**state)  # type: ignore[misc]
+
+    def _describe(self) -> list[str]:
+        parts = [f"horizon={self.horizon}", f"control_period={self.control_period:g}"]
+        if not self.position_control:
+            parts.append("position_control=False")
+        if self.model_params is not None:
+            parts.append(f"model_params={self.model_params!r}")
+        parts.append(f"max_current={self.max_current}")
         return parts

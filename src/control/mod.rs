@@ -6,6 +6,8 @@
 //!   discrete ([`solve_dare`]) algebraic Riccati equations.
 //! * [`limits`] — the null-controllable bounds of the current-limited plant at upright: the
 //!   largest kick ([`kick_bound`]) and tilt from rest ([`tilt_bound`]) it can recover from.
+//! * [`mpc`] — linear MPC on the sampled model with the current limit as a hard constraint
+//!   and the DARE solution as terminal cost ([`Mpc`]), solved by Clarabel.
 //! * [`lqr`](mod@lqr) — continuous ([`lqr()`]) and discrete ([`dlqr`]) linear-quadratic
 //!   regulators with the python-control conventions: the control law is `u = −K x`, and the
 //!   solution carries the gain `K`, the Riccati solution `S` and the closed-loop eigenvalues `E`
@@ -17,11 +19,13 @@
 pub mod discretize;
 pub mod limits;
 pub mod lqr;
+pub mod mpc;
 pub mod riccati;
 
 pub use discretize::{discretize, expm};
 pub use limits::{kick_bound, tilt_bound, unstable_mode, UnstableMode};
 pub use lqr::{dlqr, lqr, LqrSolution};
+pub use mpc::{Mpc, MpcSettings, MAX_HORIZON};
 pub use riccati::{solve_care, solve_dare};
 
 use nalgebra::{Complex, DMatrix};

@@ -13,6 +13,7 @@ mod arrays;
 mod control;
 mod env;
 mod interrupt;
+mod mpc;
 mod params;
 mod physics;
 mod rollout;
@@ -48,6 +49,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<params::PyKrangParams>()?;
     physics::register(m)?;
     control::register(m)?;
+    mpc::register(m)?;
     env::register(m)?;
     rollout::register(m)?;
     m.add("DEFAULT_CONTROL_PERIOD", crate::integrate::DEFAULT_CONTROL_PERIOD)?;
