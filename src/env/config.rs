@@ -447,20 +447,36 @@ mod tests {
             -MAX_PHI_BIAS..=MAX_PHI_BIAS,
             kick,
             0.01..=10.0_f64,
+            any::<bool>(),
         )
             .prop_map(
-                |(params, stepper, max_current, action_repeat, range, noise, phi_bias, kick, phi_limit)| EnvConfig {
-                    params,
-                    stepper,
-                    max_current,
-                    phi_limit,
-                    action_repeat,
-                    initial_state_range: [range.0, range.1, range.2, range.3],
-                    noise_std: [noise.0, noise.1, noise.2, noise.3],
-                    phi_bias,
-                    kick: Some(kick),
-                    max_episode_steps: Some(20),
-                    ..EnvConfig::default()
+                |(params, stepper, max_current, action_repeat, range, noise, phi_bias, kick, phi_limit, drawn)| {
+                    let noise = [noise.0, noise.1, noise.2, noise.3];
+                    let config = EnvConfig {
+                        params,
+                        stepper,
+                        max_current,
+                        phi_limit,
+                        action_repeat,
+                        initial_state_range: [range.0, range.1, range.2, range.3],
+                        noise_std: noise,
+                        phi_bias,
+                        kick: Some(kick),
+                        max_episode_steps: Some(20),
+                        ..EnvConfig::default()
+                    };
+                    if drawn {
+                        // The same magnitudes drawn per episode, up to the fixed ones.
+                        EnvConfig {
+                            noise_std: [0.0; 4],
+                            phi_bias: 0.0,
+                            noise_std_range: Some(noise.map(|std| (0.0, std))),
+                            phi_bias_range: Some((-phi_bias.abs(), phi_bias.abs())),
+                            ..config
+                        }
+                    } else {
+                        config
+                    }
                 },
             )
     }
