@@ -107,7 +107,7 @@ def test_compare_pools_members_and_writes_tables(tmp_path):
     result = compare(
         controllers, suite={"kicks": ["impulse_2000N_saturated", "tilt_25deg"]}, episodes=3, robustness=False
     )
-    assert result.families == ("twin", "LQR (Q = I)", "LQR (tuned)", "LQG")
+    assert result.families == ("twin", "LQR (Q = I)", "LQR (tuned)", "LQG", "MPC")
     runs = [r for r in result.runs if r.family == "twin"]
     assert len(runs) == 2 * 2 * 3
     twin = result.summary("twin", "kicks")
@@ -122,7 +122,7 @@ def test_compare_pools_members_and_writes_tables(tmp_path):
     paths = result.write(tmp_path)
     with open(paths["summary"]) as f:
         rows = list(csv.DictReader(f))
-    assert {r["controller"] for r in rows} == {"twin", "LQR (Q = I)", "LQR (tuned)", "LQG"}
+    assert {r["controller"] for r in rows} == {"twin", "LQR (Q = I)", "LQR (tuned)", "LQG", "MPC"}
     assert all(math.isfinite(float(r["success"])) for r in rows)
     assert {r["members_scenarios_episodes"] for r in rows if r["controller"] == "twin"} == {"2x2x3"}
     assert "| kicks |" in Path(paths["markdown"]).read_text()
@@ -173,8 +173,8 @@ def test_falling_on_the_hard_episodes_never_lowers_a_cost():
 
 def test_held_reference_for_a_slower_decision_period():
     refs = reference_controllers([1, 10])
-    assert [c.family for c in refs] == ["LQR (Q = I)", "LQR (tuned)", "LQG", "LQR (Q = I, 20 ms)"]
-    assert refs[3].policy.action_repeat == 10 and refs[3].policy.policy.control_period == pytest.approx(0.02)
+    assert [c.family for c in refs] == ["LQR (Q = I)", "LQR (tuned)", "LQG", "MPC", "LQR (Q = I, 20 ms)"]
+    assert refs[4].policy.action_repeat == 10 and refs[4].policy.policy.control_period == pytest.approx(0.02)
 
 
 def test_cli_bad_model_and_scenario_are_one_line(capsys):
@@ -223,7 +223,7 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
         assert (out / name).stat().st_size > 0, name
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))
-    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQR (tuned)", "LQG", "PPO", "SAC", "TD3"}
+    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQR (tuned)", "LQG", "MPC", "PPO", "SAC", "TD3"}
     assert all(math.isfinite(float(r["success"])) for r in rows)
     with open(out / "robustness.csv") as f:
         for row in csv.DictReader(f):

@@ -437,18 +437,20 @@ def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
 
 def reference_controllers(decision_periods: Iterable[int] = ()) -> list[Controller]:
     """LQR (Q = I, R = 1, the report's weights, discrete design at 2 ms), the tuned linear
-    reference (:func:`krang_env.tune.tuned_policy`, "LQR (tuned)") and LQG (the Q = I gains on
-    a Kalman estimate); for each ``action_repeat`` k > 1 in ``decision_periods``, the
+    reference (:func:`krang_env.tune.tuned_policy`, "LQR (tuned)"), LQG (the Q = I gains on
+    a Kalman estimate) and MPC (:class:`~krang_env.policies.MPCPolicy`: the same weights with
+    the 50 A limit as a hard constraint); for each ``action_repeat`` k > 1 in ``decision_periods``, the
     LQR designed for a k-times-longer period and held over it."""
     from krang_env._core import DEFAULT_CONTROL_PERIOD
     from krang_env.learned import HeldPolicy
-    from krang_env.policies import LQGPolicy, LQRPolicy
+    from krang_env.policies import LQGPolicy, LQRPolicy, MPCPolicy
     from krang_env.tune import tuned_policy
 
     out = [
         Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy()),
         Controller("LQR (tuned)", "LQR (tuned)", tuned_policy()),
         Controller("LQG", "LQG", LQGPolicy()),
+        Controller("MPC", "MPC", MPCPolicy()),
     ]
     for k in sorted(set(decision_periods) - {1}):
         family = f"LQR (Q = I, {k * DEFAULT_CONTROL_PERIOD * 1e3:g} ms)"
