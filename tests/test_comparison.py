@@ -258,3 +258,11 @@ def test_robustness_rows_group_members_by_family_then_seed():
     result = compare(controllers, suite={"g": ["nominal"]}, episodes=1, robustness=False)
     result.robustness = {c.label: (1.0, 0.1, 0.01) for c in controllers}
     assert [r["member"] for r in result.robustness_rows()] == ["A s0", "A s1", "B s0"]
+
+
+def test_a_search_left_out_shows_as_a_dash():
+    lqr = Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy(), searches=())
+    result = compare([lqr], suite={"nominal": ["nominal"]}, episodes=1, robustness=True)
+    (row,) = result.robustness_rows()
+    assert all(math.isnan(row[k]) for k in ("largest_kick_N", "largest_tilt_rad", "largest_noise_rad"))
+    assert "| LQR (Q = I) | LQR (Q = I) | – | – | – | – | – |" in result.to_markdown()

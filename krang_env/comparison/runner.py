@@ -93,12 +93,15 @@ class Controller:
         label: this member, e.g. ``"SAC s1"`` (the family for a single member).
         policy: anything with SB3's batched ``predict``.
         seed: its training seed, or ``None`` for a designed controller.
+        searches: the robustness searches it runs (``"kick"``, ``"tilt"``, ``"noise"``); a
+            figure not searched is NaN and shows as "–".
     """
 
     family: str
     label: str
     policy: Any
     seed: Optional[int] = None
+    searches: tuple[str, ...] = ("kick", "tilt", "noise")
 
 
 @dataclass(frozen=True)
@@ -355,9 +358,9 @@ class Comparison:
             ]
             for row in self.robustness_rows():
                 lines.append(
-                    f"| {row['controller']} | {row['member']} | {row['largest_kick_N'] / 1e3:.2f} "
-                    f"| {row['kick_share_of_bound']:.0%} | {row['largest_tilt_deg']:.1f} "
-                    f"| {row['tilt_share_of_bound']:.0%} | {row['largest_noise_deg']:.1f} |"
+                    f"| {row['controller']} | {row['member']} | {_cell(row['largest_kick_N'] / 1e3, '.2f')} "
+                    f"| {_cell(row['kick_share_of_bound'], '.0%')} | {_cell(row['largest_tilt_deg'], '.1f')} "
+                    f"| {_cell(row['tilt_share_of_bound'], '.0%')} | {_cell(row['largest_noise_deg'], '.1f')} |"
                 )
         if self.linearizations:
             lines += [
@@ -413,6 +416,11 @@ class Comparison:
         return paths
 
 
+def _cell(value: float, spec: str) -> str:
+    """A table cell: ``value`` formatted, "–" where it was not searched (NaN)."""
+    return "–" if math.isnan(value) else format(value, spec)
+
+
 def physical_limits(kick_duration: float = 0.1) -> tuple[float, float]:
     """The null-controllable bounds that the robustness searches are measured against: the
     largest kick of ``kick_duration`` s from rest (N) and the largest tilt from rest (rad) from
@@ -450,7 +458,10 @@ def reference_controllers(decision_periods: Iterable[int] = ()) -> list[Controll
         Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy()),
         Controller("LQR (tuned)", "LQR (tuned)", tuned_policy()),
         Controller("LQG", "LQG", LQGPolicy()),
-        Controller("MPC", "MPC", MPCPolicy()),
+        # Noise keeps the MPC's current limit active at nearly every step, where each step is
+        # a QP solve of a few milliseconds: the noise search (tens of thousands of such
+        # steps per level) is left out; the noise scenarios of the suite still run.
+        Controller("MPC", "MPC", MPCPolicy(), searches=("kick", "tilt")),
     ]
     for k in sorted(set(decision_periods) - {1}):
         family = f"LQR (Q = I, {k * DEFAULT_CONTROL_PERIOD * 1e3:g} ms)"
@@ -554,10 +565,11 @@ def compare(
                         )
                     )
         if robustness:
+            searched = controller.searches
             result.robustness[controller.label] = (
-                largest_kick(_with_overrides(controller.policy, kick_scenario)),
-                largest_tilt(_with_overrides(controller.policy, tilt_scenario)),
-                largest_noise(_with_overrides(controller.policy, noise_scenario)),
+                largest_kick(_with_overrides(controller.policy, kick_scenario)) if "kick" in searched else math.nan,
+                largest_tilt(_with_overrides(controller.policy, tilt_scenario)) if "tilt" in searched else math.nan,
+                largest_noise(_with_overrides(controller.policy, noise_scenario)) if "noise" in searched else math.nan,
             )
         if progress:
             print(f"{controller.label}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
