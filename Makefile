@@ -12,6 +12,11 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
 
+# Every recipe runs as in an activated virtualenv: its console scripts (krang-env, ruff) and
+# its python come first on PATH, also for the subprocesses the tests start.
+export VIRTUAL_ENV := $(abspath $(VENV))
+export PATH := $(abspath $(BIN)):$(PATH)
+
 .PHONY: ci check fast install lint test test-rust test-python test-rllib
 
 ci: install check
