@@ -11,6 +11,8 @@
 VENV ?= .venv
 BIN := $(VENV)/bin
 PYTHON := $(BIN)/python
+# The interpreter the virtualenv is made from, found before PATH leads to the virtualenv.
+BASE_PYTHON := $(shell command -v python3)
 
 # Every recipe runs as in an activated virtualenv: its console scripts (krang-env, ruff) and
 # its python come first on PATH, also for the subprocesses the tests start.
@@ -24,7 +26,7 @@ ci: install check
 check: lint test
 
 install:
-	python3 -m venv $(VENV)
+	$(BASE_PYTHON) -m venv $(VENV)
 	$(PYTHON) -m pip install -q --upgrade pip
 	$(PYTHON) -m pip install -q -e ".[test]"
 
