@@ -171,6 +171,17 @@ def test_falling_on_the_hard_episodes_never_lowers_a_cost():
     assert fallen.penalised_cost == pytest.approx(50.0 + FALL_COST_RATE * 8.0)
 
 
+def test_references_by_name():
+    assert [c.family for c in reference_controllers([10], ["mpc", "lqr"])] == [
+        "LQR (Q = I)",
+        "MPC",
+        "LQR (Q = I, 20 ms)",
+    ]
+    assert reference_controllers(names=["mpc"])[0].searches == ("kick", "tilt")
+    with pytest.raises(ValueError, match="references"):
+        reference_controllers(names=["pid"])
+
+
 def test_held_reference_for_a_slower_decision_period():
     refs = reference_controllers([1, 10])
     assert [c.family for c in refs] == ["LQR (Q = I)", "LQR (tuned)", "LQG", "MPC", "LQR (Q = I, 20 ms)"]
@@ -207,7 +218,23 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
         models.append(str(out))
     out = tmp_path / "comparison"
     status = compare_main(
-        ["--models", *models, "--scenarios", "nominal", "impulse_9000N_saturated", "--episodes", "2", "--out", str(out)]
+        [
+            "--models",
+            *models,
+            # The MPC's robustness searches take minutes (each saturated step is a QP solve);
+            # test_references_by_name covers the option.
+            "--references",
+            "lqr",
+            "tuned",
+            "lqg",
+            "--scenarios",
+            "nominal",
+            "impulse_9000N_saturated",
+            "--episodes",
+            "2",
+            "--out",
+            str(out),
+        ]
     )
     assert status == 0
     for name in (
@@ -223,7 +250,7 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
         assert (out / name).stat().st_size > 0, name
     with open(out / "summary.csv") as f:
         rows = list(csv.DictReader(f))
-    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQR (tuned)", "LQG", "MPC", "PPO", "SAC", "TD3"}
+    assert {r["controller"] for r in rows} == {"LQR (Q = I)", "LQR (tuned)", "LQG", "PPO", "SAC", "TD3"}
     assert all(math.isfinite(float(r["success"])) for r in rows)
     with open(out / "robustness.csv") as f:
         for row in csv.DictReader(f):

@@ -9,7 +9,13 @@ from collections.abc import Sequence
 from typing import Optional
 
 from krang_env.checks import check_seed
-from krang_env.comparison.runner import OUTPUT_FILES, compare, learned_controllers, reference_controllers
+from krang_env.comparison.runner import (
+    OUTPUT_FILES,
+    REFERENCES,
+    compare,
+    learned_controllers,
+    reference_controllers,
+)
 from krang_env.comparison.suite import SUITES
 from krang_env.comparison.suite import suite as suite_check
 from krang_env.learned import SHIPPED_MODELS
@@ -47,6 +53,14 @@ def parser(
     p.add_argument(
         "--scenarios", nargs="+", default=None, help="run these scenarios (each its own group) instead of a suite"
     )
+    p.add_argument(
+        "--references",
+        nargs="+",
+        choices=REFERENCES,
+        default=list(REFERENCES),
+        help="the designed references: lqr (Q = I), tuned, lqg and mpc (whose robustness searches take minutes: "
+        "every saturated step is a QP solve)",
+    )
     p.add_argument("--episodes", type=int, default=20, help="episodes per scenario and controller")
     p.add_argument("--seed", type=int, default=0, help="episode i of a scenario is seeded seed + scenario seed + i")
     p.add_argument("--out", default=out, help="folder for comparison.md, the CSVs and the plots")
@@ -81,7 +95,7 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     except USER_ERRORS as exc:
         return user_error(p.prog, exc)
     periods = {c.policy.action_repeat for c in learned}
-    controllers = reference_controllers(periods) + learned
+    controllers = reference_controllers(periods, args.references) + learned
     start = time.perf_counter()
     try:
         result = compare(

@@ -64,6 +64,7 @@ OUTPUT_FILES = (
 __all__ = [
     "FALL_COST_RATE",
     "OUTPUT_FILES",
+    "REFERENCES",
     "REFERENCE_FAMILY",
     "Comparison",
     "Controller",
@@ -443,27 +444,43 @@ def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
         writer.writerows(rows)
 
 
-def reference_controllers(decision_periods: Iterable[int] = ()) -> list[Controller]:
+#: The designed references by their short name (``krang-env compare --references``).
+REFERENCES = ("lqr", "tuned", "lqg", "mpc")
+
+
+def reference_controllers(decision_periods: Iterable[int] = (), names: Sequence[str] = REFERENCES) -> list[Controller]:
     """LQR (Q = I, R = 1, the report's weights, discrete design at 2 ms), the tuned linear
     reference (:func:`krang_env.tune.tuned_policy`, "LQR (tuned)"), LQG (the Q = I gains on
     a Kalman estimate) and MPC (:class:`~krang_env.policies.MPCPolicy`: the same weights with
-    the 50 A limit as a hard constraint); for each ``action_repeat`` k > 1 in ``decision_periods``, the
-    LQR designed for a k-times-longer period and held over it."""
+    the 50 A limit as a hard constraint); for each ``action_repeat`` k > 1 in
+    ``decision_periods``, the LQR designed for a k-times-longer period and held over it.
+    ``names`` picks the references, a subset of :data:`REFERENCES` in any order (the held LQR
+    designs come with ``"lqr"``).
+
+    Raises:
+        ValueError: a name not in :data:`REFERENCES`.
+    """
+    unknown = sorted(set(names) - set(REFERENCES))
+    if unknown:
+        raise ValueError(f"references must be among {', '.join(REFERENCES)}, got {', '.join(unknown)}")
     from krang_env._core import DEFAULT_CONTROL_PERIOD
     from krang_env.learned import HeldPolicy
     from krang_env.policies import LQGPolicy, LQRPolicy, MPCPolicy
     from krang_env.tune import tuned_policy
 
-    out = [
-        Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy()),
-        Controller("LQR (tuned)", "LQR (tuned)", tuned_policy()),
-        Controller("LQG", "LQG", LQGPolicy()),
+    out = []
+    if "lqr" in names:
+        out.append(Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy()))
+    if "tuned" in names:
+        out.append(Controller("LQR (tuned)", "LQR (tuned)", tuned_policy()))
+    if "lqg" in names:
+        out.append(Controller("LQG", "LQG", LQGPolicy()))
+    if "mpc" in names:
         # Noise keeps the MPC's current limit active at nearly every step, where each step is
         # a QP solve of a few milliseconds: the noise search (tens of thousands of such
         # steps per level) is left out; the noise scenarios of the suite still run.
-        Controller("MPC", "MPC", MPCPolicy(), searches=("kick", "tilt")),
-    ]
-    for k in sorted(set(decision_periods) - {1}):
+        out.append(Controller("MPC", "MPC", MPCPolicy(), searches=("kick", "tilt")))
+    for k in sorted(set(decision_periods) - {1} if "lqr" in names else ()):
         family = f"LQR (Q = I, {k * DEFAULT_CONTROL_PERIOD * 1e3:g} ms)"
         policy = HeldPolicy(LQRPolicy(control_period=k * DEFAULT_CONTROL_PERIOD), k, name=family)
         out.append(Controller(family, family, policy))
