@@ -10,6 +10,7 @@ from typing import Optional
 
 from krang_env.checks import check_seed
 from krang_env.comparison.runner import (
+    MPC_SEARCHES,
     OUTPUT_FILES,
     REFERENCES,
     compare,
@@ -61,6 +62,14 @@ def parser(
         help="the designed references: lqr (Q = I), tuned, lqg and mpc (whose robustness searches take minutes: "
         "every saturated step is a QP solve)",
     )
+    p.add_argument(
+        "--mpc-searches",
+        nargs="*",
+        choices=("kick", "tilt", "noise"),
+        default=None,
+        help="the MPC's robustness searches [default: kick and tilt with --suite full, none otherwise: each takes "
+        "minutes]",
+    )
     p.add_argument("--episodes", type=int, default=20, help="episodes per scenario and controller")
     p.add_argument("--seed", type=int, default=0, help="episode i of a scenario is seeded seed + scenario seed + i")
     p.add_argument("--out", default=out, help="folder for comparison.md, the CSVs and the plots")
@@ -95,7 +104,12 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     except USER_ERRORS as exc:
         return user_error(p.prog, exc)
     periods = {c.policy.action_repeat for c in learned}
-    controllers = reference_controllers(periods, args.references) + learned
+    # The MPC's searches take minutes (its saturated steps are QP solves): the quick suite, the
+    # command's default, leaves them out unless asked; the full benchmark runs them.
+    mpc_searches = args.mpc_searches
+    if mpc_searches is None:
+        mpc_searches = MPC_SEARCHES if args.suite == "full" and not args.scenarios else ()
+    controllers = reference_controllers(periods, args.references, mpc_searches) + learned
     start = time.perf_counter()
     try:
         result = compare(

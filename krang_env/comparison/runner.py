@@ -448,14 +448,23 @@ def _write_csv(path: str, rows: list[dict[str, Any]]) -> None:
 REFERENCES = ("lqr", "tuned", "lqg", "mpc")
 
 
-def reference_controllers(decision_periods: Iterable[int] = (), names: Sequence[str] = REFERENCES) -> list[Controller]:
+#: The robustness searches the MPC runs by default: not the noise search, under which its limit
+#: is active at nearly every step (each such step a QP solve of a few milliseconds).
+MPC_SEARCHES = ("kick", "tilt")
+
+
+def reference_controllers(
+    decision_periods: Iterable[int] = (),
+    names: Sequence[str] = REFERENCES,
+    mpc_searches: Sequence[str] = MPC_SEARCHES,
+) -> list[Controller]:
     """LQR (Q = I, R = 1, the report's weights, discrete design at 2 ms), the tuned linear
     reference (:func:`krang_env.tune.tuned_policy`, "LQR (tuned)"), LQG (the Q = I gains on
     a Kalman estimate) and MPC (:class:`~krang_env.policies.MPCPolicy`: the same weights with
     the 50 A limit as a hard constraint); for each ``action_repeat`` k > 1 in
     ``decision_periods``, the LQR designed for a k-times-longer period and held over it.
     ``names`` picks the references, a subset of :data:`REFERENCES` in any order (the held LQR
-    designs come with ``"lqr"``).
+    designs come with ``"lqr"``); ``mpc_searches`` the robustness searches of the MPC.
 
     Raises:
         ValueError: a name not in :data:`REFERENCES`.
@@ -476,10 +485,7 @@ def reference_controllers(decision_periods: Iterable[int] = (), names: Sequence[
     if "lqg" in names:
         out.append(Controller("LQG", "LQG", LQGPolicy()))
     if "mpc" in names:
-        # Noise keeps the MPC's current limit active at nearly every step, where each step is
-        # a QP solve of a few milliseconds: the noise search (tens of thousands of such
-        # steps per level) is left out; the noise scenarios of the suite still run.
-        out.append(Controller("MPC", "MPC", MPCPolicy(), searches=("kick", "tilt")))
+        out.append(Controller("MPC", "MPC", MPCPolicy(), searches=tuple(mpc_searches)))
     for k in sorted(set(decision_periods) - {1} if "lqr" in names else ()):
         family = f"LQR (Q = I, {k * DEFAULT_CONTROL_PERIOD * 1e3:g} ms)"
         policy = HeldPolicy(LQRPolicy(control_period=k * DEFAULT_CONTROL_PERIOD), k, name=family)
