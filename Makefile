@@ -4,7 +4,7 @@
 #   make ci        install the test dependencies into .venv, then every gate and every test
 #   make check     the gates and tests without the install (an existing .venv)
 #   make fast      the everyday subset: lints, the Rust unit tests, pytest without the tests
-#                  marked slow (about a minute on two cores)
+#                  marked slow (about two minutes on two cores)
 #   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check
 #   make test      cargo test, pytest, then the RLlib tests in their own virtualenv
 
