@@ -26,6 +26,7 @@ from krang_env.evaluation import evaluate  # noqa: E402
 from krang_env.evaluation.harness import make_policy  # noqa: E402
 from krang_env.learned import ModelError, load  # noqa: E402
 from krang_env.policies import LQRPolicy  # noqa: E402
+from krang_env.registration import VARIANTS  # noqa: E402
 from krang_env.rllib import NATIVE, SYNC, algorithm_config, env_classes, export_checkpoint, load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -171,12 +172,22 @@ def test_a_checkpoint_of_another_env_is_refused_in_one_line(trained, tmp_path):
     foreign = _foreign_checkpoint(checkpoint, tmp_path)
     with pytest.raises(ModelError, match="CartPole-v1"):
         load_checkpoint(foreign)
-    done = _run(sys.executable, "-m", "krang_env.cli", "evaluate", "--policy", str(foreign), "--scenarios", "nominal")
+    # The checkpoint is a pickle: the command loads it only when asked to trust it.
+    done = _run(
+        sys.executable,
+        "-m",
+        "krang_env.cli",
+        "evaluate",
+        "--policy",
+        str(foreign),
+        "--trust-pickle",
+        "--scenarios",
+        "nominal",
+    )
     assert done.returncode == 2
     assert _error_lines(done) == [
         f"krang-env evaluate: error: {foreign.resolve()}: a checkpoint of env 'CartPole-v1', not of a Krang id "
-        "(KrangBalance-v0, KrangBalanceNoisy-v0, KrangBalanceBiased-v0, KrangBalanceRandomized-v0, "
-        "KrangBalanceUnsaturated-v0, KrangBalanceHardKicks-v0, KrangBalance20ms-v0)"
+        f"({', '.join(VARIANTS)})"
     ]
 
 
