@@ -161,6 +161,14 @@ def _frozen_gains(gains: NDArray[np.float64], position_control: bool) -> NDArray
     return K
 
 
+def _design_model(params: Optional[KrangParams], model_params: Optional[KrangParams]) -> KrangParams:
+    """The plant a design is computed from: ``model_params`` (a possibly wrong model), else
+    ``params``, else the report's values."""
+    if model_params is not None:
+        return model_params
+    return params if params is not None else KrangParams()
+
+
 class LQRPolicy(_LinearFeedback):
     """Linear-quadratic regulator on the measured state: ``u = -K obs``, clipped to
     ``±max_current``.
@@ -236,9 +244,7 @@ class LQRPolicy(_LinearFeedback):
     def model(self) -> KrangParams:
         """The parameters the gains come from: ``model_params``, else ``params``, else the
         defaults."""
-        if self.model_params is not None:
-            return self.model_params
-        return self.params if self.params is not None else KrangParams()
+        return _design_model(self.params, self.model_params)
 
     def _describe(self) -> list[str]:
         parts = super()._describe()
@@ -578,9 +584,7 @@ class MPCPolicy(_LinearFeedback):
     def model(self) -> KrangParams:
         """The parameters the predictions use: ``model_params``, else ``params``, else the
         defaults."""
-        if self.model_params is not None:
-            return self.model_params
-        return self.params if self.params is not None else KrangParams()
+        return _design_model(self.params, self.model_params)
 
     def _currents(self, states: NDArray[np.float64], single: bool) -> NDArray[np.float32]:
         if self.mpc is None:
