@@ -276,11 +276,17 @@ class LearningCurve(BaseCallback):
 
     def _on_training_start(self) -> None:
         self._start = time.perf_counter()
+        # The untrained policy is the curve's first point: for a residual it is the reference
+        # itself, so the curve shows whether training improved on it at all.
+        self._validate()
 
     def _on_step(self) -> bool:
-        if self.num_timesteps < self._next:
-            return True
-        self._next += self.every
+        if self.num_timesteps >= self._next:
+            self._next += self.every
+            self._validate()
+        return True
+
+    def _validate(self) -> None:
         t0 = time.perf_counter()
         train_wall_s = t0 - self._start - self._eval_s
         env = self.model.get_vec_normalize_env()
@@ -302,7 +308,11 @@ class LearningCurve(BaseCallback):
             self.best = point
             rms = None if env is None or not env.norm_obs else copy.deepcopy(env.obs_rms)
             self._best_state = (copy.deepcopy(self.model.policy.state_dict()), rms)
-        return True
+        print(
+            f"validation at {point['timesteps']} steps ({train_wall_s:.0f} s): "
+            f"{point['success_rate']:.0%} up, mean cost {point['cost_mean']:.4f}",
+            flush=True,
+        )
 
     def restore_best(self) -> None:
         """Puts the best checkpoint's weights and observation statistics back into the model."""
