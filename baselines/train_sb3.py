@@ -66,6 +66,7 @@ from krang_env.residual import REFERENCES, reference_policy
 from krang_env.sb3 import KrangVecEnv
 from krang_env.sb3.export import VECNORMALIZE_FILE, actor_of
 from krang_env.sb3.residual import ResidualActions, zero_last_layer
+from krang_env.sb3.smoothness import SmoothCurrent
 from krang_env.scenarios import Scenario
 from krang_env.seeds import TRAINING_REPORT, VALIDATION, check_within, training_seed
 
@@ -145,11 +146,15 @@ def _check_wrappers(wrappers: Any, conf_file: Path) -> None:
         )
 
 
-def wrap(native: VecEnv, params: dict[str, Any], residual: Optional[tuple[str, float]] = None) -> VecNormalize:
+def wrap(
+    native: VecEnv, params: dict[str, Any], residual: Optional[tuple[str, float]] = None, smoothness: float = 0.0
+) -> VecNormalize:
     """``native`` wrapped as the zoo file asks: actions in [-1, 1], episode statistics, and
     ``VecNormalize`` with the file's ``normalize`` settings and ``gamma``. With ``residual``
     (a reference's name and the correction's scale in A), an action adds ``scale * a`` to the
-    reference's current instead of standing for ``a`` times the limit."""
+    reference's current instead of standing for ``a`` times the limit. A ``smoothness`` > 0
+    charges the training reward for changes of the applied current (:class:`SmoothCurrent`);
+    the episode statistics then report the charged return."""
     normalize = _literal(params.get("normalize", False), "normalize")
     normalize = (
         {"norm_obs": True, "norm_reward": True}
@@ -161,7 +166,14 @@ def wrap(native: VecEnv, params: dict[str, Any], residual: Optional[tuple[str, f
         if residual is None
         else ResidualActions(native, reference_policy(residual[0]), residual[1])
     )
-    return VecNormalize(VecMonitor(actions), gamma=float(params.get("gamma", 0.99)), **normalize)
+    return VecNormalize(
+        VecMonitor(smooth(actions, native, smoothness)), gamma=float(params.get("gamma", 0.99)), **normalize
+    )
+
+
+def smooth(env: VecEnv, native: VecEnv, weight: float) -> VecEnv:
+    """``env`` with the smoothness term of ``weight`` on the training reward (none at 0)."""
+    return env if weight == 0 else SmoothCurrent(env, weight, float(native.action_space.high[0]))
 
 
 def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Namespace):
@@ -387,6 +399,13 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         "reference's plus --residual-scale times the action, and training starts at the reference",
     )
     p.add_argument("--residual-scale", type=float, default=20.0, help="the correction's authority with --residual, A")
+    p.add_argument(
+        "--smoothness",
+        type=float,
+        default=0.0,
+        help="charge the training reward weight * (du / current limit)^2 per step for each change du of the "
+        "applied current (a CAPS-style smoothness term; 0: none); evaluations use the task's reward",
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
     p.add_argument(
         "--tensorboard-log", default=None, help="TensorBoard log folder (needs tensorboard); none if not given"
@@ -442,6 +461,8 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         p.error(str(exc))
     if args.residual is not None and args.init_from is not None:
         p.error("--residual starts a correction from zero; it does not combine with --init-from")
+    if not (np.isfinite(args.smoothness) and args.smoothness >= 0):
+        p.error(f"--smoothness must be a finite weight >= 0, got {args.smoothness}")
     if not (np.isfinite(args.residual_scale) and args.residual_scale > 0):
         p.error(f"--residual-scale must be a current > 0 A, got {args.residual_scale}")
     args.conf_file = args.conf_file or HYPERPARAMS / f"{args.algo}.yml"
@@ -468,13 +489,14 @@ def main(argv: Optional[list[str]] = None) -> None:
     first_seed = training_seed(args.seed, n_envs)
     native = KrangVecEnv(n_envs, args.env, seed=first_seed, **dict(params.get("env_kwargs") or {}))
     if args.init_from is None:
-        env = wrap(native, params, None if args.residual is None else (args.residual, args.residual_scale))
+        residual = None if args.residual is None else (args.residual, args.residual_scale)
+        env = wrap(native, params, residual, args.smoothness)
         model = make_model(args.algo, env, params, args)
         if args.residual is not None:
             # The correction starts at exactly zero: training starts at the reference.
             zero_last_layer(model)
     else:
-        env, model = resume(args, VecMonitor(NormalizeActions(native)), params)
+        env, model = resume(args, VecMonitor(smooth(NormalizeActions(native), native, args.smoothness)), params)
     callbacks: list[BaseCallback] = []
     curve = None
     if args.eval_freq > 0:
@@ -509,6 +531,7 @@ def main(argv: Optional[list[str]] = None) -> None:
         "hyperparams": {k: v for k, v in params.items()},
         "conf_file": args.conf_file.name,
         "init_from": None if args.init_from is None else str(args.init_from),
+        "smoothness": args.smoothness,
         "last_training_episodes": {
             "count": len(episodes),
             "mean_return": float(np.mean([e["r"] for e in episodes])) if episodes else None,
