@@ -398,7 +398,7 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         help="train a correction on this reference (lqr: Q = I; tuned: the tuned reference): the current is the "
         "reference's plus --residual-scale times the action, and training starts at the reference",
     )
-    p.add_argument("--residual-scale", type=float, default=20.0, help="the correction's authority with --residual, A")
+    p.add_argument("--residual-scale", type=float, default=5.0, help="the correction's authority with --residual, A")
     p.add_argument(
         "--smoothness",
         type=float,

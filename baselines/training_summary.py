@@ -34,8 +34,12 @@ def row(folder: Path) -> dict[str, Any]:
     evaluation = json.loads((folder / "eval.json").read_text())
     first = evaluation.get("first_full_success")
     training = settings.training
+    validation = evaluation.get("validation") or {}
+    best = validation.get("best")
+    curve = evaluation.get("learning_curve") or []
     return {
         "algo": settings.algo.upper(),
+        "variant": _variant(settings),
         "env": settings.env_id,
         "decides every": f"{settings.decision_period * 1e3:g} ms",
         "seed": training["seed"],
@@ -46,7 +50,22 @@ def row(folder: Path) -> dict[str, Any]:
         "nominal up": f"{evaluation['policy']['success_rate']:.0%}",
         "cost": f"{evaluation['policy']['cost_mean']:.0f}",
         "LQR cost": f"{evaluation['LQR']['cost_mean']:.0f}",
+        "validation: start": f"{curve[0]['success_rate']:.0%}" if curve and curve[0]["timesteps"] == 0 else "",
+        "validation: kept": ""
+        if best is None
+        else f"{best['success_rate']:.0%} at {best['timesteps']:,} steps ({validation.get('kept', 'best')})",
     }
+
+
+def _variant(settings: Any) -> str:
+    """How the run differs from a plain policy: a residual's reference, a smoothness term."""
+    parts = []
+    if settings.residual is not None:
+        parts.append(f"residual on {settings.residual['reference']}")
+    smoothness = settings.training.get("smoothness") or 0.0
+    if smoothness:
+        parts.append(f"smoothness {smoothness:g}")
+    return ", ".join(parts) or "plain"
 
 
 def main(argv: list[str]) -> int:

@@ -59,13 +59,16 @@ KrangBalance20ms-v0:
 
 # The robust training distribution (kicks up to 20 kN, tilts up to 0.4 rad, plants 0.5-2x,
 # phi noise up to 5 degrees, COM bias up to 3 degrees), for a residual correction on a linear
-# reference (train_sb3.py --residual lqr|tuned). The reward weighs the tilt (100 per rad^2)
-# and lets the current cost little (0.1 per A^2), so that neither a large tilt nor full current
-# saturates the per-step reward of 1 - cost/2500, and gamma 0.995 looks 0.4 s ahead, about the
-# unstable mode's time constant; none of these is tuned yet.
+# reference (train_sb3.py --residual tuned --residual-scale 5). The reward weighs the tilt
+# (100 per rad^2) and lets the current cost little (0.1 per A^2), so that neither a large tilt
+# nor full current saturates the per-step reward of 1 - cost/2500. Probes on seed 0, scored on
+# 64 validation episodes where the reference alone keeps 69 % up: with gamma 0.995 and a 20 A
+# correction SAC fell to 56 % by 75k steps (TD3: 28-39 %); gamma 0.999 (2 s ahead) with 20 A
+# still fell to 61 % by 50k; gamma 0.999 with a 5 A correction held 69 %. Hence gamma 0.999
+# here and a 5 A correction on the command line.
 KrangBalanceRobust-v0:
   n_envs: 16
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 1.5e5
   policy: 'MlpPolicy'
   normalize: "{'norm_obs': True, 'norm_reward': False}"
   env_wrapper:
@@ -80,6 +83,6 @@ KrangBalanceRobust-v0:
   batch_size: 256
   train_freq: 1
   gradient_steps: 2
-  gamma: 0.995
+  gamma: 0.999
   learning_rate: !!float 3e-4
   policy_kwargs: "dict(net_arch=[64, 64])"
