@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -127,6 +129,11 @@ def test_a_residual_folder_loads_as_reference_plus_correction(tmp_path):
     np.testing.assert_array_equal(policy.predict(obs)[0], expected.astype(np.float32))
     # The settings say what it stands on, and a round trip keeps it.
     assert settings.to_json()["residual"] == {"reference": "lqr"}
+    # A run trained with the smoothness term is a family of its own: it must not pool with
+    # the plain residual's seeds.
+    smoothed = dataclasses.replace(settings, training={**settings.training, "smoothness": 1.0})
+    assert smoothed.family == "SAC + LQR (Q = I), smoothed"
+    assert dataclasses.replace(settings, training={**settings.training, "smoothness": 0.0}).family == settings.family
 
 
 @pytest.mark.parametrize("residual", [{"reference": "pid"}, {"reference": "lqr", "scale": 3}, "lqr", []])
