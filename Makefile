@@ -5,7 +5,8 @@
 #   make check     the gates and tests without the install (an existing .venv)
 #   make fast      the everyday subset: lints, the Rust unit tests, pytest without the tests
 #                  marked slow (about two minutes on two cores)
-#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check
+#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check, the docs
+#   make docs      the docs site (mkdocs.yml, docs/) into site/, with warnings as errors
 #   make test      cargo test, pytest, then the RLlib tests in their own virtualenv
 
 VENV ?= .venv
@@ -19,7 +20,7 @@ BASE_PYTHON := $(shell command -v python3)
 export VIRTUAL_ENV := $(abspath $(VENV))
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: ci check fast install lint test test-rust test-python test-rllib
+.PHONY: ci check docs fast install lint test test-rust test-python test-rllib
 
 ci: install check
 
@@ -37,6 +38,12 @@ lint:
 	cargo clippy -q --all-targets -- -D warnings
 	cargo clippy -q --all-targets --features python -- -D warnings
 	$(PYTHON) -m mypy.stubtest krang_env._core
+	$(MAKE) docs
+
+# --strict turns every warning into an error, a link between pages that leads nowhere included.
+# NO_MKDOCS_2_WARNING silences the theme's notice about MkDocs 2, which is not a finding.
+docs:
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict
 
 test: test-rust test-python test-rllib
 

@@ -1,6 +1,6 @@
-"""Every ```python block of README.md and baselines/README.md runs as pasted, on its own, in a
-fresh namespace (blocks that load a model trained by baselines/train_sb3.py are left out; blocks
-that need an extra run where it is installed)."""
+"""Every ```python block of README.md, baselines/README.md and the docs site's pages (docs/**/*.md)
+runs as pasted, on its own, in a fresh namespace (blocks that load a model trained by
+baselines/train_sb3.py are left out; blocks that need an extra run where it is installed)."""
 
 import re
 import textwrap
@@ -35,12 +35,31 @@ def python_blocks(path: Path) -> list:
 
 README_BLOCKS = python_blocks(ROOT / "README.md")
 BASELINES_BLOCKS = python_blocks(ROOT / "baselines" / "README.md")
-RUNNABLE = [(name, code) for name, code in README_BLOCKS + BASELINES_BLOCKS if TRAINED_MODEL not in code]
+DOCS_PAGES = sorted((ROOT / "docs").rglob("*.md"))
+DOCS_BLOCKS = [block for page in DOCS_PAGES for block in python_blocks(page)]
+RUNNABLE = [(name, code) for name, code in README_BLOCKS + BASELINES_BLOCKS + DOCS_BLOCKS if TRAINED_MODEL not in code]
+
+#: How many python blocks each docs page holds: a block lost in an edit (a broken fence) fails here.
+DOCS_BLOCK_COUNTS = {
+    "docs/control.md": 1,
+    "docs/environment.md": 1,
+    "docs/learned.md": 1,
+    "docs/physics.md": 1,
+    "docs/scenarios.md": 1,
+    "docs/tuning.md": 2,
+    "docs/vector.md": 3,
+}
 
 
 def test_the_blocks_are_found():
-    assert len(README_BLOCKS) == 7
+    assert len(README_BLOCKS) == 4
     assert len(BASELINES_BLOCKS) == 1 and TRAINED_MODEL not in BASELINES_BLOCKS[0][1]
+    counts = {}
+    for name, _ in DOCS_BLOCKS:
+        page = name.rsplit(":", 1)[0]
+        counts[page] = counts.get(page, 0) + 1
+    assert counts == DOCS_BLOCK_COUNTS
+    assert not any(TRAINED_MODEL in code for _, code in DOCS_BLOCKS)
 
 
 @pytest.mark.parametrize(("name", "code"), RUNNABLE, ids=[name for name, _ in RUNNABLE])
