@@ -29,7 +29,7 @@ markdown_extensions:
   - pymdownx.highlight
   # The benchmark page shows the README's success table without a second copy of it.
   - pymdownx.snippets:
-      base_path: ["."]
+      base_path: [!relative $config_dir]
       check_paths: true
 
 plugins:
