@@ -843,6 +843,11 @@ class Batch:
         num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS` (default 1). A process
             forked after a threaded step starts its own threads at its first step.
 
+    A batch runs one call at a time: a call made while another thread's call runs (a
+    :meth:`step` releases the GIL) raises ``RuntimeError``. A long :meth:`step` answers
+    Ctrl-C with ``KeyboardInterrupt``; it leaves the envs part-way through the step, so the
+    next :meth:`step` raises ``RuntimeError`` until every env is reset (or a snapshot restored).
+
     Raises:
         ValueError: an invalid argument (the message names it).
         MemoryError: the envs could not be allocated.
@@ -942,6 +947,10 @@ class Batch:
 
         Raises:
             ValueError: ``actions`` of the wrong shape or non-finite; no env moves then.
+            KeyboardInterrupt: Ctrl-C during a long step (many envs times many periods a
+                decision); the envs are left part-way, so reset them all before the next step.
+            RuntimeError: the last step was interrupted and the envs not reset since, or
+                another thread's call on this batch is running.
         """
     def check_actions(self, actions: ArrayLike) -> NDArray[np.float64]:
         """Checks ``actions`` as :meth:`step` does (shape (N,) or (N, 1), numbers, finite)
@@ -980,7 +989,8 @@ class Batch:
         """A snapshot of every env (plant, state, clock, kick, measurement errors, random
         stream) as versioned bytes:
         :meth:`set_state` on a batch of the same size and task puts it back, after which it
-        continues bit-identically."""
+        continues bit-identically. ``RuntimeError`` after an interrupted step until every env
+        is reset."""
     def set_state(self, state: bytes) -> None:
         """Restores a snapshot of :meth:`get_state`.
 

@@ -39,6 +39,9 @@ pub enum KrangError {
     /// A long call stopped early because its caller asked it to (Ctrl-C in Python).
     #[error("interrupted")]
     Interrupted,
+    /// An object that an interrupted call left part-way must be reset before this call.
+    #[error("{0}")]
+    NeedsReset(String),
 }
 
 impl KrangError {

@@ -1,4 +1,4 @@
-"""Hostile sizes, hang-prone inputs, Ctrl-C and fork: each probe runs in a child interpreter,
+"""Hostile sizes, hang-prone inputs, Ctrl-C, two threads on one batch and fork: each probe runs in a child interpreter,
 so that an abort, a hang or a deadlock fails one test (by exit status or timeout) instead of
 taking pytest down with it. The timeouts bound calls that must return; they measure nothing."""
 
@@ -192,6 +192,120 @@ except KeyboardInterrupt:
         child.kill()
     assert child.returncode == 0, err[-2000:]
     assert out.strip() == "KeyboardInterrupt", (out, err[-2000:])
+
+
+#: A raw batch whose step integrates for minutes: 65536 envs upright at rest (no kick, so none
+#: falls and ends its step early) through 500000 periods of 2 RK4 substeps, the most one step
+#: may take; far past PROBE_TIMEOUT, so a step that ignored Ctrl-C would fail by timeout, not
+#: pass by the KeyboardInterrupt Python raises once the call returns.
+LONG_STEP = """
+import signal, sys, threading, time
+import numpy as np
+from krang_env._core import Batch, TaskConfig
+signal.signal(signal.SIGINT, signal.default_int_handler)
+config = TaskConfig(kick_probability=0.0, initial_state_range=(0.0, 0.0, 0.0, 0.0), action_repeat=500_000,
+                    max_episode_steps=None)
+batch = Batch(config, 65536, num_threads=THREADS)
+batch.reset()
+"""
+
+
+def _interrupt_long_step(code: str) -> list[str]:
+    """Runs ``code`` (which prints "ready" right before a long step) in a child, sends it
+    Ctrl-C a second later and returns its output lines."""
+    child = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(code)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        time.sleep(1.0)  # well inside the step
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=PROBE_TIMEOUT)
+    finally:
+        child.kill()
+    assert child.returncode == 0, err[-2000:]
+    return out.strip().splitlines()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_ctrl_c_stops_a_long_batch_step_and_the_batch_asks_for_a_reset(threads):
+    code = (
+        LONG_STEP.replace("THREADS", str(threads))
+        + """
+def probe(label, call):
+    try:
+        call()
+        print(f"{label}: returned", flush=True)
+    except BaseException as e:
+        print(f"{label}: {type(e).__name__}: {e}", flush=True)
+
+print("ready", flush=True)
+probe("step", lambda: batch.step(np.zeros(65536)))
+probe("step again", lambda: batch.step(np.zeros(65536)))
+probe("get_state", batch.get_state)
+probe("masked reset", lambda: batch.reset(mask=[True] * 65535 + [False]))
+probe("step after a masked reset", lambda: batch.step(np.zeros(65536)))
+probe("reset", batch.reset)
+probe("get_state after reset", batch.get_state)
+"""
+    )
+    got = dict(line.split(": ", 1) for line in _interrupt_long_step(code))
+    assert got["step"] == "KeyboardInterrupt: interrupted" or got["step"].startswith("KeyboardInterrupt"), got
+    for label in ("step again", "get_state", "step after a masked reset"):
+        assert got[label].startswith("RuntimeError: the last step was interrupted part-way"), (label, got[label])
+        assert "reset every env" in got[label]
+    assert got["masked reset"] == "returned"
+    assert got["reset"] == "returned"
+    assert got["get_state after reset"] == "returned"
+
+
+def test_a_batch_used_by_a_second_thread_during_a_step_says_so():
+    # The main thread steps (with the GIL released); a second thread calls the batch meanwhile,
+    # then stops the step with Ctrl-C so that the probe ends.
+    code = (
+        LONG_STEP.replace("THREADS", "1")
+        + """
+results = {}
+
+def meanwhile():
+    time.sleep(0.5)  # the main thread is in its step by then
+    for label, call in {
+        "step": lambda: batch.step(np.zeros(65536)),
+        "reset": batch.reset,
+        "state": lambda: batch.state(0),
+        "get_state": batch.get_state,
+        "seed": lambda: batch.seed([(0, 1)]),
+        "config": lambda: batch.config,
+        "num_envs": lambda: batch.num_envs,
+    }.items():
+        try:
+            value = call()
+            results[label] = f"returned {value!r}" if label == "num_envs" else "returned"
+        except BaseException as e:
+            results[label] = f"{type(e).__name__}: {e}"
+    signal.raise_signal(signal.SIGINT)
+
+print("ready", flush=True)
+threading.Thread(target=meanwhile).start()
+try:
+    batch.step(np.zeros(65536))
+    print("main: finished", flush=True)
+except KeyboardInterrupt:
+    print("main: KeyboardInterrupt", flush=True)
+for label, result in results.items():
+    print(f"{label}: {result}", flush=True)
+"""
+    )
+    child = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=PROBE_TIMEOUT
+    )
+    assert child.returncode == 0, child.stderr[-2000:]
+    got = dict(line.split(": ", 1) for line in child.stdout.strip().splitlines()[1:])
+    assert got.pop("main") == "KeyboardInterrupt", got
+    assert got.pop("num_envs") == "returned 65536"
+    for label, result in got.items():
+        assert result.startswith("RuntimeError: this Batch is in use by another thread;"), (label, result)
+        assert "Already" not in result
 
 
 FORK = """

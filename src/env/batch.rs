@@ -4,6 +4,7 @@
 //! thread count, and env `i` of a batch is bit-identical to a batch of one seeded the same.
 
 use std::mem::MaybeUninit;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::config::{check_env_count, EnvConfig};
 use super::gymnasium_seed;
@@ -41,6 +42,10 @@ pub struct Batch {
     nominal_plants: PlantLanes<LANES>,
     autoreset: AutoresetMode,
     pool: WorkerPool,
+    /// A step stopped part-way (see [`Batch::step_interruptible`]): some envs ran fewer control
+    /// periods than others and no transition was written, so the envs must be reset (or a
+    /// snapshot restored) before the next step.
+    interrupted: bool,
 }
 
 /// One env of a batch, read-only: its slot and its episode.
@@ -114,7 +119,7 @@ impl Batch {
         let nominal_plants = PlantLanes::splat(&Plant::new(&config.params));
         let cache = PlantCache { plants: nominal_plants, versions: [None; LANES] };
         let plant_caches = try_filled("num_envs", chunks, cache)?;
-        Ok(Batch { config, slots, episodes, plant_caches, nominal_plants, autoreset, pool })
+        Ok(Batch { config, slots, episodes, plant_caches, nominal_plants, autoreset, pool, interrupted: false })
     }
 
     /// Number of envs.
@@ -165,6 +170,8 @@ impl Batch {
         for (i, (slot, s)) in self.slots.iter_mut().zip(&snapshots).enumerate() {
             self.episodes[i / LANES].with_episode(i % LANES, slot, |slot, episode| slot.restore(config, episode, s));
         }
+        // Every env is where the snapshot was taken, so an interrupted step left nothing behind.
+        self.interrupted = false;
         Ok(())
     }
 
@@ -201,6 +208,10 @@ impl Batch {
     /// ones where reset, the last ones elsewhere.
     pub fn reset(&mut self, mask: Option<&[bool]>, overrides: &[ResetOverrides]) -> Result<Vec<(State, StepInfo)>> {
         self.check_reset(mask, overrides)?;
+        if mask.is_none_or(|m| m.iter().all(|&r| r)) {
+            // Every env starts afresh, whatever an interrupted step left.
+            self.interrupted = false;
+        }
         let config = &self.config;
         let episodes = &mut self.episodes;
         Ok(self
@@ -224,6 +235,15 @@ impl Batch {
     /// transitions are in [`EnvSlot::final_transition`]). The commands and the output sizes
     /// are checked before any env moves.
     pub fn step(&mut self, commands: &[f64], out: StepOutputs<'_>) -> Result<usize> {
+        self.step_interruptible(commands, out, &AtomicBool::new(false))
+    }
+
+    /// [`Batch::step`], stopping with [`KrangError::Interrupted`] soon after `stop` becomes
+    /// true (set from another thread): each chunk of envs looks at it before every control
+    /// period. A stopped step leaves the envs part-way through it, so the batch then refuses
+    /// to step ([`KrangError::NeedsReset`]) until every env is reset or a snapshot restored.
+    pub fn step_interruptible(&mut self, commands: &[f64], out: StepOutputs<'_>, stop: &AtomicBool) -> Result<usize> {
+        self.check_whole()?;
         self.check_commands(commands)?;
         self.check_len("outputs", out.len())?;
         let task = Task {
@@ -232,16 +252,37 @@ impl Batch {
             nominal_plants: &self.nominal_plants,
             noisy: super::slot::noisy(&self.config),
             drawn_bias: self.config.phi_bias_range.is_some(),
+            stop,
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
         let (slots, episodes, caches) = (&mut self.slots, &mut self.episodes, &mut self.plant_caches);
-        Ok(match self.pool.get()? {
+        let finals = match self.pool.get()? {
             Some(pool) if slots.len() >= 2 * MIN_ENVS_PER_THREAD => {
                 pool.install(|| task.step_range(slots, episodes, caches, commands, out, true))
             }
             _ => task.step_range(slots, episodes, caches, commands, out, false),
-        })
+        };
+        // A flag raised after the last chunk's last period costs a reset too: the chunks do
+        // not say whether they finished, and a step is whole or refused.
+        if stop.load(Ordering::Relaxed) {
+            self.interrupted = true;
+            return Err(KrangError::Interrupted);
+        }
+        Ok(finals)
+    }
+
+    /// [`KrangError::NeedsReset`] if an interrupted step left the envs part-way through it
+    /// (until every env is reset or a snapshot restored), else nothing.
+    pub fn check_whole(&self) -> Result<()> {
+        if self.interrupted {
+            return Err(KrangError::NeedsReset(
+                "the last step was interrupted part-way, so the envs are not where a step left them; reset every \
+                 env (or restore a snapshot) first"
+                    .into(),
+            ));
+        }
+        Ok(())
     }
 
     /// Checks a reset's arguments as [`Batch::reset`] does: see [`check_reset`].
@@ -532,6 +573,8 @@ struct Task<'a> {
     noisy: bool,
     /// Each env's bias on φ is its episode's own (a `phi_bias_range`), not the config's.
     drawn_bias: bool,
+    /// Set from another thread to stop the step (see [`Batch::step_interruptible`]).
+    stop: &'a AtomicBool,
 }
 
 impl Task<'_> {
@@ -569,6 +612,9 @@ impl Task<'_> {
                 let mut finals = 0;
                 let chunks = slots.chunks_mut(LANES).zip(episodes.iter_mut()).zip(caches.iter_mut());
                 for (c, ((chunk, lanes), cache)) in chunks.enumerate() {
+                    if self.stop.load(Ordering::Relaxed) {
+                        break;
+                    }
                     let base = c * LANES;
                     let chunk_commands = &commands[base..base + chunk.len()];
                     finals += self.step_chunk(chunk, lanes, cache, chunk_commands, &mut out, base);
@@ -615,6 +661,10 @@ impl Task<'_> {
         for _ in 0..config.action_repeat {
             if !running.iter().any(|&r| r) {
                 break;
+            }
+            if self.stop.load(Ordering::Relaxed) {
+                // The step is refused as a whole; nothing of this chunk is written.
+                return 0;
             }
             self.chunk_period(slots, lanes, cache, commands, &mut running);
         }

@@ -2,15 +2,17 @@
 //! env, the Gymnasium vector env and the SB3 VecEnv.
 
 use std::mem::MaybeUninit;
+use std::sync::{Mutex, MutexGuard, TryLockError};
 
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::{PyIndexError, PyTypeError, PyValueError};
+use pyo3::exceptions::{PyIndexError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyMapping, PyTuple};
 
 use super::args::{count, type_name, Arg, Strict};
 use super::arrays::{flat, rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
+use super::interrupt::interruptible;
 use super::params::PyKrangParams;
 use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, EnvView, StepArrays, StepOutputs};
@@ -516,15 +518,39 @@ fn autoreset_mode(name: &str) -> PyResult<AutoresetMode> {
 ///     num_threads: threads a step may use, 1 to :data:`MAX_NUM_THREADS` (default 1). A process
 ///         forked after a threaded step starts its own threads at its first step.
 ///
+/// A batch runs one call at a time: a call made while another thread's call runs (a
+/// :meth:`step` releases the GIL) raises ``RuntimeError``. A long :meth:`step` answers
+/// Ctrl-C with ``KeyboardInterrupt``; it leaves the envs part-way through the step, so the
+/// next :meth:`step` raises ``RuntimeError`` until every env is reset (or a snapshot restored).
+///
 /// Raises:
 ///     ValueError: an invalid argument (the message names it).
 ///     MemoryError: the envs could not be allocated.
-#[pyclass(name = "Batch", module = "krang_env._core")]
+#[pyclass(name = "Batch", module = "krang_env._core", frozen)]
 pub struct PyBatch {
+    /// Taken by every call: two threads' calls would otherwise meet in the envs (one stepping
+    /// with the GIL released while the other resets), and the second is refused at once
+    /// rather than blocked, so that a thread holding the GIL never waits for one that needs it.
+    state: Mutex<BatchState>,
+    /// What never changes, readable while another thread's call runs.
+    num_envs: usize,
+    num_threads: usize,
+}
+
+struct BatchState {
     inner: Batch,
     /// The arrays that `step(copy=False)` writes into and returns, made on its first call.
     buffers: Option<StepArraysPy>,
 }
+
+/// The refusal of a call made while another thread's call on the same batch runs.
+const IN_USE: &str = "this Batch is in use by another thread; a Batch runs one call at a time, so give each \
+                      thread its own Batch (or hold a lock around every call)";
+
+/// Steps below this many RK4 substeps (over all envs) run on the calling thread: they end
+/// within about a hundredth of a second, before Ctrl-C would be missed, and a helper thread
+/// would cost more than a short step.
+const STEP_INLINE_WORK: u64 = 1 << 20;
 
 /// The NumPy arrays one step writes: `(obs, reward, terminated, truncated, (state, current,
 /// force, time, diverged))`.
@@ -642,30 +668,31 @@ impl PyBatch {
     ) -> PyResult<Self> {
         let (num_envs, num_threads) = (count("num_envs", num_envs)?, count("num_threads", num_threads)?);
         let batch = Batch::new(config.inner.clone(), num_envs, autoreset_mode(autoreset)?, num_threads)?;
-        Ok(PyBatch { inner: batch, buffers: None })
+        let (num_envs, num_threads) = (batch.num_envs(), batch.num_threads());
+        Ok(PyBatch { state: Mutex::new(BatchState { inner: batch, buffers: None }), num_envs, num_threads })
     }
 
     /// Number of envs.
     #[getter]
     fn num_envs(&self) -> usize {
-        self.inner.num_envs()
+        self.num_envs
     }
 
     /// Threads a step may use.
     #[getter]
     fn num_threads(&self) -> usize {
-        self.inner.num_threads()
+        self.num_threads
     }
 
     /// The shared task.
     #[getter]
-    fn config(&self) -> PyTaskConfig {
-        PyTaskConfig { inner: self.inner.config().clone() }
+    fn config(&self) -> PyResult<PyTaskConfig> {
+        Ok(PyTaskConfig { inner: self.lock()?.inner.config().clone() })
     }
 
     /// Reseeds the generator of each env index in `seeds` (a list of `(index, seed)`).
-    fn seed(&mut self, seeds: Vec<(usize, u64)>) -> PyResult<()> {
-        self.inner.seed(&seeds).map_err(PyErr::from)
+    fn seed(&self, seeds: Vec<(usize, u64)>) -> PyResult<()> {
+        self.lock()?.inner.seed(&seeds).map_err(PyErr::from)
     }
 
     /// Reseeds env ``i`` (where ``mask`` is true; all envs by default) as
@@ -674,7 +701,7 @@ impl PyBatch {
     /// ``seeds``: uint64 (N,), one Gymnasium seed per env.
     #[pyo3(signature = (seeds, mask=None))]
     fn seed_gymnasium(
-        &mut self,
+        &self,
         seeds: numpy::PyReadonlyArray1<'_, u64>,
         mask: Option<numpy::PyReadonlyArray1<'_, bool>>,
     ) -> PyResult<()> {
@@ -683,7 +710,7 @@ impl PyBatch {
             Some(m) => Some(m.as_slice()?),
             None => None,
         };
-        self.inner.seed_gymnasium(seeds, mask).map_err(PyErr::from)
+        self.lock()?.inner.seed_gymnasium(seeds, mask).map_err(PyErr::from)
     }
 
     /// Resets the masked envs (all by default); returns `(obs, (state, current, force, time))`
@@ -692,7 +719,7 @@ impl PyBatch {
     /// what the reset would otherwise draw.
     #[pyo3(signature = (mask=None, initial_state=None, impulse=None, fix_impulse=false, params=None))]
     fn reset<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         mask: Option<Vec<bool>>,
         initial_state: Option<&Bound<'py, PyAny>>,
@@ -701,7 +728,7 @@ impl PyBatch {
         params: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<(Bound<'py, PyArray2<f32>>, InfoArrays<'py>)> {
         let overrides = reset_overrides(initial_state, impulse, fix_impulse, params)?;
-        let results = self.inner.reset(mask.as_deref(), &overrides)?;
+        let results = self.lock()?.inner.reset(mask.as_deref(), &overrides)?;
         let observations = observation_f32(results.iter().map(|(o, _)| *o));
         let infos: Vec<StepInfo> = results.iter().map(|(_, i)| *i).collect();
         Ok((rows4_out(py, observations)?, info_arrays(py, &infos)?))
@@ -729,14 +756,20 @@ impl PyBatch {
     ///
     /// ``copy=True``: fresh arrays. ``copy=False``: the same arrays on every call, which the
     /// next step overwrites (they must not be read from another thread during a step).
+    ///
+    /// A long step (many envs times many periods a decision) answers Ctrl-C with
+    /// ``KeyboardInterrupt``, leaving the envs part-way: the next step raises ``RuntimeError``
+    /// until every env is reset.
     #[pyo3(signature = (actions, copy=true))]
-    fn step<'py>(&mut self, py: Python<'py>, actions: &Bound<'py, PyAny>, copy: bool) -> PyResult<Bound<'py, PyTuple>> {
-        let n = self.inner.num_envs();
-        let commands = self.commands(actions)?;
+    fn step<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>, copy: bool) -> PyResult<Bound<'py, PyTuple>> {
+        let mut guard = self.lock()?;
+        let state = &mut *guard;
+        let n = state.inner.num_envs();
+        let commands = commands(&state.inner, actions)?;
         let arrays = if copy {
             StepArraysPy::empty(py, n)
         } else {
-            self.buffers.get_or_insert_with(|| StepArraysPy::empty(py, n)).clone_ref(py)
+            state.buffers.get_or_insert_with(|| StepArraysPy::empty(py, n)).clone_ref(py)
         };
         let b = (
             arrays.observation.bind(py),
@@ -765,16 +798,22 @@ impl PyBatch {
                 uninit_slice(b.8),
             ))
         };
-        let inner = &mut self.inner;
-        let finals = py.detach(|| inner.step(&commands, out))?;
-        let finals = if finals > 0 { Some(self.final_transitions(py)?) } else { None };
+        let inner = &mut state.inner;
+        // A long step (many envs, many periods a decision) runs where Ctrl-C can stop it.
+        let work = (n as u64)
+            .saturating_mul(inner.config().action_repeat)
+            .saturating_mul(inner.config().stepper.substeps_per_period());
+        let work = if work < STEP_INLINE_WORK { 0 } else { work };
+        let finals = interruptible(py, work, |stop| inner.step_interruptible(&commands, out, stop))?;
+        let finals = if finals > 0 { Some(final_transitions(py, &state.inner)?) } else { None };
         let infos = (b.4, b.5, b.6, b.7, b.8);
         (b.0, b.1, b.2, b.3, infos, finals).into_pyobject(py)
     }
 
     /// Steps a batch of one: `(obs, reward, terminated, truncated, info)` like `Env.step`.
-    fn step_single<'py>(&mut self, py: Python<'py>, action: ArrayArg<'py>) -> PyResult<Bound<'py, PyTuple>> {
-        if self.inner.num_envs() != 1 {
+    fn step_single<'py>(&self, py: Python<'py>, action: ArrayArg<'py>) -> PyResult<Bound<'py, PyTuple>> {
+        let mut state = self.lock()?;
+        if state.inner.num_envs() != 1 {
             return Err(PyValueError::new_err("step_single needs a batch of one env"));
         }
         let action = action.get("action")?;
@@ -785,9 +824,9 @@ impl PyBatch {
             )));
         }
         let mut command = flat("action", action)?;
-        self.clip_to_action_space(&mut command);
+        clip_to_action_space(&state.inner, &mut command);
         let mut out = StepArrays::zeros(1);
-        self.inner.step(&command, out.outputs())?;
+        state.inner.step(&command, out.outputs())?;
         let info = StepInfo {
             state: [out.state[0], out.state[1], out.state[2], out.state[3]],
             current: out.current[0],
@@ -802,46 +841,54 @@ impl PyBatch {
     /// Checks `actions` as :meth:`step` does (shape `(N,)` or `(N, 1)`, numbers, finite)
     /// without stepping; returns them as float64 `(N,)`.
     fn check_actions<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        Ok(vector_out(py, self.commands(actions)?))
+        Ok(vector_out(py, commands(&self.lock()?.inner, actions)?))
     }
 
     /// True state of env `index`.
     fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        Ok(vector_out(py, self.env(index)?.state().to_vec()))
+        Ok(vector_out(py, env(&self.lock()?.inner, index)?.state().to_vec()))
     }
 
     /// True parameters of env `index`'s current episode.
     fn params(&self, index: usize) -> PyResult<PyKrangParams> {
-        Ok(PyKrangParams { inner: *self.env(index)?.params() })
+        Ok(PyKrangParams { inner: *env(&self.lock()?.inner, index)?.params() })
     }
 
     /// Env `index`'s kick `(force, start, duration)`, or None.
     fn impulse(&self, index: usize) -> PyResult<Option<(f64, f64, f64)>> {
-        Ok(self.env(index)?.impulse().map(|k| (k.force, k.start, k.duration)))
+        Ok(env(&self.lock()?.inner, index)?.impulse().map(|k| (k.force, k.start, k.duration)))
     }
 
     /// Env `index`'s noise std per component in its current episode (the task's
     /// ``noise_std``, or the one drawn from ``noise_std_range`` at its reset), float64 (4,).
     fn noise_std<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        Ok(vector_out(py, self.env(index)?.noise_std(self.inner.config()).to_vec()))
+        let state = self.lock()?;
+        Ok(vector_out(py, env(&state.inner, index)?.noise_std(state.inner.config()).to_vec()))
     }
 
     /// Env `index`'s bias on the measured phi in its current episode, rad (the task's
     /// ``phi_bias``, or the one drawn from ``phi_bias_range`` at its reset).
     fn phi_bias(&self, index: usize) -> PyResult<f64> {
-        Ok(self.env(index)?.phi_bias(self.inner.config()))
+        let state = self.lock()?;
+        Ok(env(&state.inner, index)?.phi_bias(state.inner.config()))
     }
 
     /// Last info of env `index` as a dict.
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        info_dict(py, &self.env(index)?.last(self.inner.config()).1)
+        let state = self.lock()?;
+        info_dict(py, &env(&state.inner, index)?.last(state.inner.config()).1)
     }
 
     /// A snapshot of every env (plant, state, clock, kick, measurement errors, random stream) as
     /// :meth:`set_state` on a batch of the same size and task puts it back, after which it
     /// continues bit-identically.
-    fn get_state<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
-        PyBytes::new(py, &self.inner.snapshot())
+    ///
+    /// Raises:
+    ///     RuntimeError: an interrupted step left the envs part-way (reset them first).
+    fn get_state<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        let state = self.lock()?;
+        state.inner.check_whole()?;
+        Ok(PyBytes::new(py, &state.inner.snapshot()))
     }
 
     /// Restores a snapshot of :meth:`get_state`.
@@ -850,73 +897,85 @@ impl PyBatch {
     ///     ValueError: a corrupt or foreign snapshot, or one of a batch of another size;
     ///         nothing changes then.
     ///     TypeError: ``state`` is not bytes.
-    fn set_state(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+    fn set_state(&self, state: &Bound<'_, PyAny>) -> PyResult<()> {
         let bytes = state.cast::<PyBytes>().map_err(|_| {
             PyTypeError::new_err(format!("state must be bytes from Batch.get_state(), got {}", type_name(state)))
         })?;
-        Ok(self.inner.restore(bytes.as_bytes())?)
+        Ok(self.lock()?.inner.restore(bytes.as_bytes())?)
     }
 
     fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
         let args = PyTuple::new(
             py,
-            [Bound::new(py, self.config())?.into_any(), self.num_envs().into_pyobject(py)?.into_any()],
+            [Bound::new(py, self.config()?)?.into_any(), self.num_envs.into_pyobject(py)?.into_any()],
         )?;
         let kwargs = PyDict::new(py);
-        kwargs.set_item("autoreset", autoreset_name(self.inner.autoreset()))?;
-        kwargs.set_item("num_threads", self.inner.num_threads())?;
+        kwargs.set_item("autoreset", autoreset_name(self.lock()?.inner.autoreset()))?;
+        kwargs.set_item("num_threads", self.num_threads)?;
         Ok((args, kwargs))
     }
 
-    fn __getstate__<'py>(&self, py: Python<'py>) -> Bound<'py, PyBytes> {
+    fn __getstate__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
         self.get_state(py)
     }
 
-    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+    fn __setstate__(&self, state: &Bound<'_, PyAny>) -> PyResult<()> {
         self.set_state(state)
     }
 }
 
 impl PyBatch {
-    /// The commanded currents of `actions`, one per env: shape `(N,)` or `(N, 1)`, numbers,
-    /// finite (checked by the core).
-    fn commands(&self, actions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-        let n = self.inner.num_envs();
-        let array: ArrayArg<'_> = actions.extract()?;
-        let array = array.get("actions")?;
-        let shape = array.shape().to_vec();
-        if !(shape == [n] || shape == [n, 1]) {
-            return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
-        }
-        let mut commands = flat("actions", array)?;
-        self.inner.check_commands(&commands)?;
-        self.clip_to_action_space(&mut commands);
-        Ok(commands)
-    }
-
-    /// Without saturation, clips commands to the action space's ±[`UNSATURATED_ACTION_LIMIT`]
-    /// (with it, saturation at `max_current`, the space's bound, already clips them).
-    fn clip_to_action_space(&self, commands: &mut [f64]) {
-        if self.inner.config().max_current.is_none() {
-            let limit = UNSATURATED_ACTION_LIMIT;
-            commands.iter_mut().for_each(|c| *c = c.clamp(-limit, limit));
+    /// The batch, for one call; [`IN_USE`] while another thread's call holds it.
+    fn lock(&self) -> PyResult<MutexGuard<'_, BatchState>> {
+        match self.state.try_lock() {
+            Ok(state) => Ok(state),
+            Err(TryLockError::WouldBlock) => Err(PyRuntimeError::new_err(IN_USE)),
+            // Only a panic inside a call poisons the lock, and the core has none to give.
+            Err(TryLockError::Poisoned(_)) => {
+                Err(PyRuntimeError::new_err("this Batch is unusable: a call on it stopped inside the core"))
+            }
         }
     }
+}
 
-    /// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.
-    fn final_transitions<'py>(&self, py: Python<'py>) -> PyResult<FinalArrays<'py>> {
-        let finals: Vec<Option<(State, StepInfo)>> = self.inner.envs().map(|env| env.final_transition()).collect();
-        let mask = bool_out(py, finals.iter().map(Option::is_some).collect());
-        let observations = observation_f32(finals.iter().map(|f| f.map_or([0.0; 4], |(o, _)| o)));
-        let infos: Vec<StepInfo> = finals.iter().map(|f| f.map_or_else(StepInfo::default, |(_, i)| i)).collect();
-        Ok((mask, rows4_out(py, observations)?, info_arrays(py, &infos)?))
+/// The commanded currents of `actions`, one per env of `batch`: shape `(N,)` or `(N, 1)`,
+/// numbers, finite (checked by the core).
+fn commands(batch: &Batch, actions: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    let n = batch.num_envs();
+    let array: ArrayArg<'_> = actions.extract()?;
+    let array = array.get("actions")?;
+    let shape = array.shape().to_vec();
+    if !(shape == [n] || shape == [n, 1]) {
+        return Err(PyValueError::new_err(format!("actions must have shape ({n},) or ({n}, 1), got {shape:?}")));
     }
+    let mut commands = flat("actions", array)?;
+    batch.check_commands(&commands)?;
+    clip_to_action_space(batch, &mut commands);
+    Ok(commands)
+}
 
-    fn env(&self, index: usize) -> PyResult<EnvView<'_>> {
-        self.inner.env(index).ok_or_else(|| {
-            PyIndexError::new_err(format!("env index must be in 0..{}, got {index}", self.inner.num_envs()))
-        })
+/// Without saturation, clips commands to the action space's ±[`UNSATURATED_ACTION_LIMIT`]
+/// (with it, saturation at `max_current`, the space's bound, already clips them).
+fn clip_to_action_space(batch: &Batch, commands: &mut [f64]) {
+    if batch.config().max_current.is_none() {
+        let limit = UNSATURATED_ACTION_LIMIT;
+        commands.iter_mut().for_each(|c| *c = c.clamp(-limit, limit));
     }
+}
+
+/// `(mask, final_obs, final_info_arrays)` of the envs whose episode the last step ended.
+fn final_transitions<'py>(py: Python<'py>, batch: &Batch) -> PyResult<FinalArrays<'py>> {
+    let finals: Vec<Option<(State, StepInfo)>> = batch.envs().map(|env| env.final_transition()).collect();
+    let mask = bool_out(py, finals.iter().map(Option::is_some).collect());
+    let observations = observation_f32(finals.iter().map(|f| f.map_or([0.0; 4], |(o, _)| o)));
+    let infos: Vec<StepInfo> = finals.iter().map(|f| f.map_or_else(StepInfo::default, |(_, i)| i)).collect();
+    Ok((mask, rows4_out(py, observations)?, info_arrays(py, &infos)?))
+}
+
+fn env(batch: &Batch, index: usize) -> PyResult<EnvView<'_>> {
+    batch
+        .env(index)
+        .ok_or_else(|| PyIndexError::new_err(format!("env index must be in 0..{}, got {index}", batch.num_envs())))
 }
 
 /// Adds this file's classes and functions to the module `m`.

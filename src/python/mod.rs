@@ -28,15 +28,15 @@ create_exception!(
 
 /// The one mapping of core errors: a bad value (out of range, wrong shape) is a `ValueError`
 /// naming the argument, a numerical failure a [`NumericalError`], a resource the core could
-/// not get (threads) a `RuntimeError`, memory it could not get a `MemoryError`, a call
-/// stopped by Ctrl-C a `KeyboardInterrupt`. Wrong types never reach the core: the argument
-/// conversions raise `TypeError` first.
+/// not get (threads) or a state an interrupted call left behind a `RuntimeError`, memory it
+/// could not get a `MemoryError`, a call stopped by Ctrl-C a `KeyboardInterrupt`. Wrong types
+/// never reach the core: the argument conversions raise `TypeError` first.
 impl From<KrangError> for PyErr {
     fn from(err: KrangError) -> PyErr {
         match err {
             KrangError::InvalidArgument { .. } | KrangError::Shape { .. } => PyValueError::new_err(err.to_string()),
             KrangError::Numerical(_) => NumericalError::new_err(err.to_string()),
-            KrangError::Resource(_) => PyRuntimeError::new_err(err.to_string()),
+            KrangError::Resource(_) | KrangError::NeedsReset(_) => PyRuntimeError::new_err(err.to_string()),
             KrangError::OutOfMemory(_) => PyMemoryError::new_err(err.to_string()),
             KrangError::Interrupted => PyKeyboardInterrupt::new_err(err.to_string()),
         }
