@@ -71,6 +71,13 @@ from bench_rows import (
     vector_cases,
     vector_extra_cases,
 )
+from krang_env._core import MAX_NUM_THREADS
+from krang_env.checks import check_count
+
+#: Most measurement rounds, and most seconds a row is timed per round: far above the defaults,
+#: and a run of the whole table at both still ends within hours.
+MAX_REPEATS = 100
+MAX_MIN_TIME = 10.0
 
 #: Env counts of the scaling rows (full run, and --quick).
 FULL_NS = (1, 16, 256, 4096, 65536)
@@ -110,8 +117,10 @@ def parse_options(argv: Sequence[str]) -> Options:
     repeats = a.repeats if a.repeats is not None else (1 if a.quick else 5)
     min_time = a.min_time if a.min_time is not None else (0.01 if a.quick else 0.15)
     threads = a.threads if a.threads is not None else (os.cpu_count() or 1)
-    if repeats < 1 or not (min_time > 0) or threads < 1:
-        raise SystemExit("--repeats and --threads must be >= 1 and --min-time > 0")
+    check_count("--repeats", repeats, 1, MAX_REPEATS)
+    check_count("--threads", threads, 1, MAX_NUM_THREADS)
+    if not 0 < min_time <= MAX_MIN_TIME:
+        raise ValueError(f"--min-time must be in (0, {MAX_MIN_TIME:g}] s, got {min_time}")
     return Options(
         quick=a.quick,
         repeats=repeats,
@@ -291,9 +300,15 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
     return report
 
 
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Runs the benchmark and prints the table; returns 0 (misses are reported, not errors)."""
-    run(argv)
+def main(argv: Optional[Sequence[str]] = None, prog: str = "python benches/bench.py") -> int:
+    """Runs the benchmark and prints the table; returns 0 (misses are reported, not errors),
+    or 2 for a bad argument (one line on stderr, ``prog: error: ...``)."""
+    from krang_env.cli import USER_ERRORS, user_error
+
+    try:
+        run(argv)
+    except USER_ERRORS as err:
+        return user_error(prog, err)
     return 0
 
 

@@ -1,5 +1,5 @@
 """The argument checks the Python layer makes itself: seeds (which Gymnasium's seeding takes
-before any native call), flags, and the arrays of the pure-Python policies. The native core
+before any native call), counts, flags, and the arrays of the pure-Python policies. The native core
 checks everything else; these follow the same rules and say the same things.
 
 Real numbers are bools, integers and floats of any width, as Python or NumPy values; strings,
@@ -9,12 +9,12 @@ complex numbers, dates, objects and masked arrays are refused, since NumPy would
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["check_seed", "flag", "real_array"]
+__all__ = ["check_count", "check_seed", "flag", "real_array"]
 
 #: One past the largest seed: the native generators take 64-bit seeds.
 SEED_LIMIT = 2**64
@@ -40,6 +40,21 @@ def check_seed(seed: Any, count: int = 1, name: str = "seed") -> None:
     if int(seed) < 0 or last >= SEED_LIMIT:
         span = "" if count == 1 else f" (it seeds {count} envs as {name} + i, so {name} <= 2**64 - {count})"
         raise ValueError(f"{name} must be an integer in [0, 2**64){span}, got {seed!r}")
+
+
+def check_count(name: str, value: Any, low: int, high: Optional[int] = None) -> int:
+    """``value`` as an ``int`` if it is an integer (Python or NumPy, not a bool) in ``[low,
+    high]`` (``high`` ``None``: no upper bound).
+
+    Raises:
+        ValueError: anything else (the message names ``name`` and the range).
+    """
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if value < low or (high is not None and value > high):
+        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} must be {bound}, got {value}")
+    return int(value)
 
 
 def flag(name: str, value: Any) -> bool:

@@ -38,6 +38,21 @@ def user_error(prog: str, err: BaseException) -> int:
     return 2
 
 
+def check_evaluation_episodes(episodes: int, seed: int) -> None:
+    """``--episodes`` and ``--seed`` of ``evaluate`` and ``compare``: episode ``i`` of a
+    scenario is seeded ``seed + i``, and every seed must lie among the evaluation seeds (which
+    no tuning, validation or training uses), so ``--episodes`` is at most their number.
+
+    Raises:
+        ValueError: either out of range (the message names the argument and the range).
+    """
+    from krang_env.checks import check_count
+    from krang_env.seeds import EVALUATION, check_within
+
+    check_count("--episodes", episodes, 1, EVALUATION.stop - EVALUATION.start)
+    check_within(EVALUATION, seed, episodes, "--seed")
+
+
 def run_bench(args: list[str]) -> int:
     """Runs benches/bench.py of the checkout the package was installed from (editable installs
     keep the package in it); the benchmark is not part of the installed package."""
@@ -51,7 +66,7 @@ def run_bench(args: list[str]) -> int:
         )
         return 2
     sys.path.insert(0, str(script.parent))  # bench.py imports its sibling modules
-    return runpy.run_path(str(script), run_name="krang_bench")["main"](args)
+    return runpy.run_path(str(script), run_name="krang_bench")["main"](args, prog="krang-env bench")
 
 
 @contextlib.contextmanager

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 import krang_env
+from krang_env.outputs import atomic_file, check_file
 from krang_env.settling import settling_time
 
 #: Kicks at the centre of mass for 0.1 s from t = 0: the force of sections 4.4–4.5 and the
@@ -59,16 +60,31 @@ def save_frame(path: str) -> None:
     obs, _ = env.reset(seed=0, options={"initial_state": [0.0, 0.0, 0.0, 0.0], "impulse": (2000.0, 0.5, 0.1)})
     for _ in range(270):
         obs, *_ = env.step(np.array([-gains @ obs], dtype=np.float32))
-    plt.imsave(path, env.render())
+    frame = env.render()
     env.close()
+    # Written whole or not at all: a PNG cut short by an error or Ctrl-C is not left behind.
+    with atomic_file(path, "wb") as f:
+        plt.imsave(f, frame, format="png")
 
 
 def main(argv: Optional[list[str]] = None) -> int:
+    """``krang-env demo [--frame PNG]``: prints the summary; returns the exit status (an error
+    is one line on stderr and exit status 2, the frame's path checked before anything runs)."""
+    from krang_env.cli import USER_ERRORS, user_error
+
     parser = argparse.ArgumentParser(prog="krang-env demo", description=__doc__.splitlines()[0])
     parser.add_argument("--frame", metavar="PNG", help="also save a rendered frame of the env to this file")
     args = parser.parse_args(argv)
-    if args.frame:
-        save_frame(args.frame)
+    try:
+        if args.frame:
+            save_frame(str(check_file(args.frame, "--frame")))
+        _summary()
+    except USER_ERRORS as err:
+        return user_error(parser.prog, err)
+    return 0
+
+
+def _summary() -> None:
     gains = report_gains()
     print("krang-env: the report's LQR balancer (section 4.2)")
     print(f"  gains K = [{', '.join(f'{k:.4f}' for k in gains)}]  (u = -K s, x gain zeroed)")
@@ -91,4 +107,3 @@ def main(argv: Optional[list[str]] = None) -> int:
             )
     steps, total, fell = run_episode(gains)
     print(f"\n  KrangBalance-v0, seed 0: {steps} steps, return {total:.1f}, {'fell' if fell else 'stayed up'}")
-    return 0

@@ -63,12 +63,15 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
+from pathlib import Path
 from typing import Any, Callable, Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env._core import DEFAULT_CONTROL_PERIOD, MAX_NUM_THREADS, KrangParams
+from krang_env.checks import check_count
+from krang_env.outputs import atomic_file, check_file
 from krang_env.policies import GainPolicy, LQRPolicy
 from krang_env.rollouts import rollout
 from krang_env.seeds import TUNING, check_within
@@ -231,19 +234,10 @@ TUNING_GROUPS: tuple[TuningGroup, ...] = (
 )
 
 
-def _check_int(name: str, value: Any, low: int, high: Optional[int] = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < low or (high is not None and value > high):
-        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
-        raise ValueError(f"{name} must be {bound}, got {value}")
-    return int(value)
-
-
 def episode_seeds(seed: int, episodes: int, groups: Sequence[TuningGroup] = TUNING_GROUPS) -> list[list[int]]:
     """The episode seeds per group: ``seed + MAX_EPISODES * g + i``."""
-    _check_int("seed", seed, 0)
-    _check_int("episodes", episodes, 1, MAX_EPISODES)
+    check_count("seed", seed, 0)
+    check_count("episodes", episodes, 1, MAX_EPISODES)
     return [[seed + MAX_EPISODES * g + i for i in range(episodes)] for g in range(len(groups))]
 
 
@@ -255,7 +249,7 @@ def check_disjoint(tuning_seed: int, held_out_seed: int, episodes: int, groups: 
             f"tuning_seed ({tuning_seed}) and held_out_seed ({held_out_seed}) must be at least {span} apart "
             f"({groups} groups x {MAX_EPISODES} seeds), so that the tuning and held-out episodes are disjoint"
         )
-    _check_int("episodes", episodes, 1, MAX_EPISODES)
+    check_count("episodes", episodes, 1, MAX_EPISODES)
 
 
 @dataclass(frozen=True)
@@ -503,9 +497,9 @@ def tune(
     """
     if space not in SPACES:
         raise ValueError(f"space must be one of {SPACES}, got {space!r}")
-    _check_int("maxiter", maxiter, 1, MAX_GENERATIONS)
-    _check_int("popsize", popsize, 2, MAX_POPSIZE)
-    _check_int("optimizer_seed", optimizer_seed, 0)
+    check_count("maxiter", maxiter, 1, MAX_GENERATIONS)
+    check_count("popsize", popsize, 2, MAX_POPSIZE)
+    check_count("optimizer_seed", optimizer_seed, 0)
     if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a finite number > 0, got {tol!r}")
     if objective is None:
@@ -630,9 +624,14 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--spaces", nargs="+", choices=SPACES, default=list(SPACES), help="search spaces to run")
-    p.add_argument("--episodes", type=int, default=64, help="episodes per tuning group, on tuning and held-out seeds")
-    p.add_argument("--maxiter", type=int, default=60, help="the most generations per search")
-    p.add_argument("--popsize", type=int, default=10, help="candidates per generation / 4")
+    p.add_argument(
+        "--episodes",
+        type=int,
+        default=64,
+        help=f"episodes per tuning group, on tuning and held-out seeds, 1 to {MAX_EPISODES}",
+    )
+    p.add_argument("--maxiter", type=int, default=60, help=f"the most generations per search, 1 to {MAX_GENERATIONS}")
+    p.add_argument("--popsize", type=int, default=10, help=f"candidates per generation / 4, 2 to {MAX_POPSIZE}")
     p.add_argument("--tol", type=float, default=0.01, help="SciPy's relative convergence tolerance")
     p.add_argument("--seed", type=int, default=0, help="the optimiser's seed")
     p.add_argument("--tuning-seed", type=int, default=TUNING_SEED, help="first episode seed of the tuning set")
@@ -659,27 +658,43 @@ def _choose(designs: Mapping[str, Mapping[str, Any]]) -> tuple[str, str]:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``krang-env tune``: runs the searches, prints the table, writes ``--out``."""
+    from krang_env.cli import USER_ERRORS, user_error
+
     p = _parser()
     args = p.parse_args(argv)
     try:
+        # Every argument and the output file are checked before minutes of search run.
+        out = check_file(args.out, "--out")
+        check_count("--episodes", args.episodes, 1, MAX_EPISODES)
+        check_count("--maxiter", args.maxiter, 1, MAX_GENERATIONS)
+        check_count("--popsize", args.popsize, 2, MAX_POPSIZE)
+        check_count("--seed", args.seed, 0)
+        if not (math.isfinite(args.tol) and args.tol > 0):
+            raise ValueError(f"--tol must be a finite number > 0, got {args.tol}")
         check_disjoint(args.tuning_seed, HELD_OUT_SEED, args.episodes)
-        start = time.perf_counter()
-        tuning = Objective(args.tuning_seed, args.episodes)
-        held_out = Objective(HELD_OUT_SEED, args.episodes)
-        results = {
-            space: tune(
-                space,
-                objective=tuning,
-                maxiter=args.maxiter,
-                popsize=args.popsize,
-                tol=args.tol,
-                optimizer_seed=args.seed,
-                progress=not args.no_progress,
-            )
-            for space in args.spaces
-        }
-    except ValueError as exc:
-        p.error(str(exc))
+        check_within(TUNING, args.tuning_seed, MAX_EPISODES * len(TUNING_GROUPS), "--tuning-seed")
+        return _run(args, out, argv)
+    except USER_ERRORS as exc:
+        return user_error(p.prog, exc)
+
+
+def _run(args: argparse.Namespace, out: Path, argv: Optional[Sequence[str]]) -> int:
+    """The searches of :func:`main`, its table and ``out``, written whole."""
+    start = time.perf_counter()
+    tuning = Objective(args.tuning_seed, args.episodes)
+    held_out = Objective(HELD_OUT_SEED, args.episodes)
+    results = {
+        space: tune(
+            space,
+            objective=tuning,
+            maxiter=args.maxiter,
+            popsize=args.popsize,
+            tol=args.tol,
+            optimizer_seed=args.seed,
+            progress=not args.no_progress,
+        )
+        for space in args.spaces
+    }
     designs: dict[str, dict[str, Any]] = {}
     for space, r in results.items():
         designs[space] = {
@@ -732,11 +747,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     }
     # The seed sets must not meet, whatever the arguments were.
     assert not {s for g in tuning.seeds for s in g} & {s for g in held_out.seeds for s in g}
-    with open(args.out, "w", encoding="utf-8") as f:
+    with atomic_file(out) as f:
         json.dump(record, f, indent=1)
         f.write("\n")
     print(_table(record))
-    print(f"\nreference: {reference} ({why}); wrote {args.out} in {record['wall_s']:.0f} s")
+    print(f"\nreference: {reference} ({why}); wrote {out} in {record['wall_s']:.0f} s")
     return 0
 
 

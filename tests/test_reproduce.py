@@ -109,7 +109,7 @@ def test_only_runs_the_selected_studies(tmp_path):
 def test_resolve_maps_subsections_to_studies():
     assert _resolve(None) == list(STUDIES)
     assert _resolve(["4.8.4", "4.5.1", "4.9.1", "4.2"]) == ["4.2", "4.5", "4.8", "4.9.1"]
-    with pytest.raises(SystemExit):
+    with pytest.raises(ValueError, match="--only: unknown study '5.1'"):
         _resolve(["5.1"])
 
 

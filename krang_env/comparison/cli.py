@@ -8,7 +8,6 @@ import time
 from collections.abc import Sequence
 from typing import Optional
 
-from krang_env.checks import check_seed
 from krang_env.comparison.runner import (
     MPC_SEARCHES,
     OUTPUT_FILES,
@@ -21,7 +20,6 @@ from krang_env.comparison.suite import SUITES
 from krang_env.comparison.suite import suite as suite_check
 from krang_env.learned import SHIPPED_MODELS
 from krang_env.outputs import check_folder, staged_outputs
-from krang_env.seeds import EVALUATION, check_within
 
 
 def parser(
@@ -70,7 +68,7 @@ def parser(
         help="the MPC's robustness searches [default: kick and tilt with --suite full, none otherwise: each takes "
         "minutes]",
     )
-    p.add_argument("--episodes", type=int, default=20, help="episodes per scenario and controller")
+    p.add_argument("--episodes", type=int, default=20, help="episodes per scenario and controller, 1 to 10000")
     p.add_argument("--seed", type=int, default=0, help="episode i of a scenario is seeded seed + scenario seed + i")
     p.add_argument("--out", default=out, help="folder for comparison.md, the CSVs and the plots")
     p.add_argument("--no-robustness", action="store_true", help="skip the largest-kick and largest-tilt search")
@@ -81,23 +79,17 @@ def parser(
 def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     """Runs the command; returns the exit status (errors are one line on stderr, exit 2,
     and the output folder is checked before anything runs)."""
-    from krang_env.cli import USER_ERRORS, user_error
+    from krang_env.cli import USER_ERRORS, check_evaluation_episodes, user_error
 
     p = parser(**defaults)
     args = p.parse_args(argv)
-    if args.episodes < 1:
-        p.error(f"--episodes must be >= 1, got {args.episodes}")
-    if args.seed < 0:
-        p.error(f"--seed must be >= 0, got {args.seed}")
     try:
+        # The episode seeds lie among the evaluation seeds, as evaluate checks them, before anything runs.
+        check_evaluation_episodes(args.episodes, args.seed)
         out = check_folder(args.out, "--out")
         learned = learned_controllers(args.models)
         suite = {name: (name,) for name in args.scenarios} if args.scenarios else args.suite
         suite_check(suite)
-        # The episode seeds must fit the native seeds, as evaluate checks them, before anything runs.
-        check_seed(args.seed, args.episodes, "--seed")
-        # ... and lie among the evaluation seeds, which no tuning, validation or training uses.
-        check_within(EVALUATION, args.seed, args.episodes, "--seed")
     except ImportError as exc:
         print(f"{p.prog}: {exc}", file=sys.stderr)
         return 2

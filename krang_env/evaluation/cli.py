@@ -8,10 +8,11 @@ import warnings
 from collections.abc import Sequence
 from typing import Optional
 
+from krang_env._core import MAX_NUM_THREADS
+from krang_env.checks import check_count
 from krang_env.evaluation.harness import evaluate, make_policy
 from krang_env.outputs import check_file
 from krang_env.scenarios import SCENARIOS, names
-from krang_env.seeds import EVALUATION, check_within
 
 __all__ = ["cli"]
 
@@ -51,7 +52,7 @@ def _parser() -> argparse.ArgumentParser:
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--scenarios", nargs="+", metavar="NAME", help="scenario names (default: all)")
     which.add_argument("--group", metavar="SECTION", help="the scenarios of a section, e.g. 4.2 or 4.8")
-    parser.add_argument("--episodes", type=int, default=8, help="episodes per scenario (default: 8)")
+    parser.add_argument("--episodes", type=int, default=8, help="episodes per scenario, 1 to 10000 (default: 8)")
     parser.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
     parser.add_argument("--num-threads", type=int, default=None, help="native threads (default: automatic)")
     parser.add_argument(
@@ -99,18 +100,16 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
 
         print(markdown_table())
         return 0
-    from krang_env.cli import USER_ERRORS, user_error
+    from krang_env.cli import USER_ERRORS, check_evaluation_episodes, user_error
 
     prog = "krang-env evaluate"
     try:
-        if args.num_threads is not None and args.num_threads < 1:
-            raise ValueError(f"--num-threads must be >= 1, got {args.num_threads}")
+        if args.num_threads is not None:
+            check_count("--num-threads", args.num_threads, 1, MAX_NUM_THREADS)
         if args.group is not None and not args.group.strip(". "):
             raise ValueError("--group is empty; give a section such as 4.2 (or leave --group out for all)")
         csv_path = None if args.csv is None else check_file(args.csv, "--csv")
-        # The episodes lie among the evaluation seeds, which no tuning, validation or training uses.
-        if args.episodes >= 1 and args.seed >= 0:
-            check_within(EVALUATION, args.seed, args.episodes, "--seed")
+        check_evaluation_episodes(args.episodes, args.seed)
         selected = names(args.group) if args.group is not None else (args.scenarios or None)
         if (args.action_bound is not None or args.vecnormalize) and _names_a_balancer(args.policy):
             raise ValueError(
