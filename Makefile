@@ -5,7 +5,7 @@
 #   make check     the gates and tests without the install (an existing .venv)
 #   make fast      the everyday subset: lints, the Rust unit tests, pytest without the tests
 #                  marked slow (about two minutes on two cores)
-#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check
+#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check, mypy
 #   make test      cargo test, pytest, then the RLlib tests in their own virtualenv
 
 VENV ?= .venv
@@ -37,6 +37,7 @@ lint:
 	cargo clippy -q --all-targets -- -D warnings
 	cargo clippy -q --all-targets --features python -- -D warnings
 	$(PYTHON) -m mypy.stubtest krang_env._core
+	$(PYTHON) -m mypy krang_env
 
 test: test-rust test-python test-rllib
 

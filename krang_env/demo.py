@@ -43,7 +43,7 @@ def run_episode(gains: np.ndarray, seed: int = 0) -> tuple[int, float, bool]:
     total, steps = 0.0, 0
     while True:
         obs, reward, terminated, truncated, _ = env.step(np.array([-gains @ obs], dtype=np.float32))
-        total += reward
+        total += float(reward)
         steps += 1
         if terminated or truncated:
             env.close()
@@ -59,7 +59,8 @@ def save_frame(path: str) -> None:
     obs, _ = env.reset(seed=0, options={"initial_state": [0.0, 0.0, 0.0, 0.0], "impulse": (2000.0, 0.5, 0.1)})
     for _ in range(270):
         obs, *_ = env.step(np.array([-gains @ obs], dtype=np.float32))
-    plt.imsave(path, env.render())
+    # Gymnasium types render() for every render mode; rgb_array gives an (H, W, 3) array.
+    plt.imsave(path, env.render())  # type: ignore[arg-type]
     env.close()
 
 

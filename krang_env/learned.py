@@ -461,8 +461,10 @@ class HoldingPolicy:
     #: These policies see the measured state; a scenario's Kalman filter may go in front.
     filters_observations = False
 
-    #: Control periods each decision is held for.
-    action_repeat: int = 1
+    @property
+    def action_repeat(self) -> int:
+        """Control periods each decision is held for."""
+        return 1
 
     #: How warnings and tables call it.
     name: str = ""
@@ -516,8 +518,13 @@ class HeldPolicy(HoldingPolicy):
         if not isinstance(action_repeat, int) or isinstance(action_repeat, bool) or action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
         self.policy = policy
-        self.action_repeat = action_repeat
+        self._action_repeat = action_repeat
         self.name = name or f"{policy!r} every {action_repeat} periods"
+
+    @property
+    def action_repeat(self) -> int:
+        """Control periods each decision is held for."""
+        return self._action_repeat
 
     def with_overrides(self, **overrides: Any) -> HeldPolicy:
         """The same hold around ``policy.with_overrides(**overrides)`` (for the scenarios that
@@ -706,7 +713,7 @@ class LearnedPolicy(HoldingPolicy):
     def normalize(self, observation: ArrayLike) -> NDArray[np.float32]:
         """The observation as the model saw it in training (``VecNormalize.normalize_obs``)."""
         obs = np.asarray(observation, dtype=np.float64)
-        if self._mean is None:
+        if self._mean is None or self._std is None:
             return obs.astype(np.float32)
         clip = self.settings.clip_obs
         return np.clip((obs - self._mean) / self._std, -clip, clip).astype(np.float32)
@@ -787,7 +794,8 @@ def on_reference(policy: LearnedPolicy) -> Union[LearnedPolicy, ResidualPolicy]:
     """``policy`` as it acts on the task: itself, or for a residual model
     (``settings.residual``) a :class:`~krang_env.residual.ResidualPolicy` adding its
     correction to the reference's current."""
-    if policy.settings.residual is None:
+    residual = policy.settings.residual
+    if residual is None:
         return policy
     from krang_env.envs.task import action_limit, make_task_config
     from krang_env.registration import VARIANTS
@@ -795,7 +803,7 @@ def on_reference(policy: LearnedPolicy) -> Union[LearnedPolicy, ResidualPolicy]:
 
     s = policy.settings
     limit = action_limit(make_task_config(**{**VARIANTS[s.env_id][0], **s.env_kwargs}))
-    return ResidualPolicy(policy, reference_policy(s.residual["reference"]), max_current=limit, name=policy.name)
+    return ResidualPolicy(policy, reference_policy(residual["reference"]), max_current=limit, name=policy.name)
 
 
 def load_sb3_model(folder: Path, settings: Settings, device: str = "cpu", *, trust_pickle: bool = False) -> Any:

@@ -392,11 +392,12 @@ class KalmanObservationFilter:
         """
         n = observations.shape[0]
         with self._lock:
-            new_bank = self._bank is None or len(self._bank) != n
+            bank = self._bank
+            new_bank = bank is None or len(bank) != n
             starts = self._starts(episode_start, n, new_bank)
-            if new_bank:
-                self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
-            self.estimates = estimates = self._bank.track(np.ascontiguousarray(observations[:, :2]), starts)
+            if bank is None or new_bank:
+                bank = self._bank = KalmanBank(n, self.sample_time, self.process_noise, self.measurement_noise)
+            self.estimates = estimates = bank.track(np.ascontiguousarray(observations[:, :2]), starts)
         filtered = observations.copy()
         filtered[:, :2] = estimates
         return filtered

@@ -466,6 +466,6 @@ def _check_positive(name: str, value) -> float:
 
 
 def _check_size(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not _MIN_SIZE <= value <= _MAX_SIZE:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not _MIN_SIZE <= int(value) <= _MAX_SIZE:
         raise ValueError(f"{name} must be an int from {_MIN_SIZE} to {_MAX_SIZE} pixels, got {value!r}")
     return int(value)

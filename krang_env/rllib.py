@@ -121,7 +121,7 @@ def training_env(env_id: str, scale: float, config: Mapping[str, Any]) -> Any:
         num_envs = int(kwargs.pop("num_envs"))
         native = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode=NATIVE, **kwargs)
         return TransformVectorReward(native, lambda rewards: rewards * scale)
-    return TransformReward(gymnasium.make(env_id, **kwargs), lambda reward: reward * scale)
+    return TransformReward(gymnasium.make(env_id, **kwargs), lambda reward: float(reward) * scale)
 
 
 def _hyperparameters(algo: str, env_id: str) -> dict[str, Any]:

@@ -353,6 +353,7 @@ def _build() -> dict[str, Scenario]:
             )
         )
     # 4.7: the initial tilt.
+    deg: float  # whole degrees here, fractions for the biases below
     for deg in (5, 10, 15, 20, 25):
         out.append(
             Scenario(

@@ -537,9 +537,11 @@ def tune(
             bar.set_postfix(objective=f"{intermediate_result.fun:.4f}")
             bar.update(1)
 
+    # scipy-stubs types neither the vectorized objective ((4, S) in, (S,) out) nor bounds as a
+    # sequence of (min, max) pairs, both documented forms of differential_evolution.
     result = differential_evolution(
-        loss,
-        bounds,
+        loss,  # type: ignore[arg-type]
+        bounds,  # type: ignore[arg-type]
         x0=_start_point(space),
         popsize=popsize,
         maxiter=maxiter,

@@ -51,7 +51,8 @@ class Linearization:
     @property
     def continuous_eigenvalues(self) -> NDArray[np.complex128]:
         """``ln(z) / period``, 1/s: the continuous-time rates the discrete poles stand for."""
-        return np.log(self.eigenvalues.astype(np.complex128)) / self.period
+        logs: NDArray[np.complex128] = np.log(self.eigenvalues.astype(np.complex128))
+        return logs / self.period
 
     @property
     def slowest_rate(self) -> float:

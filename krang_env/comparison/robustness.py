@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Optional, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,7 +48,15 @@ NOISE_DURATION = 10.0
 NOISE_EPISODES = 4
 
 
-def _policy_loop(policy: Any, env: KrangBalanceVectorEnv, obs: NDArray[np.float32], steps: int, record: bool = False):
+class _VectorEnv(Protocol):
+    """What the policy loop steps: one vector env or several stacked (:class:`_Stacked`)."""
+
+    num_envs: int
+
+    def step(self, actions: NDArray[np.float32]) -> tuple[Any, ...]: ...
+
+
+def _policy_loop(policy: Any, env: _VectorEnv, obs: NDArray[np.float32], steps: int, record: bool = False):
     """Runs ``policy`` on every env of ``env`` until all have ended; returns which fell and,
     with ``record``, the true states and applied currents of every period."""
     n = env.num_envs

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Literal, Optional
+from typing import Any, Callable, Literal, Optional
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -388,7 +388,7 @@ def iqm(values: ArrayLike, axis: int = -1) -> NDArray[np.float64] | float:
 
 def bootstrap_ci(
     values: ArrayLike,
-    statistic: Callable[..., NDArray[np.float64]],
+    statistic: Callable[..., NDArray[np.floating[Any]] | np.floating[Any] | float],
     confidence: float = CONFIDENCE,
     n_resamples: int = N_RESAMPLES,
     seed: int = BOOTSTRAP_SEED,

@@ -129,15 +129,18 @@ class KrangBalanceVectorEnv(VectorEnv):
         """The native batch (for the SB3 adapter and the evaluation tools)."""
         return self._batch
 
+    # Gymnasium's VectorEnv annotates one seed; its own SyncVectorEnv and AsyncVectorEnv
+    # override it, as here, with one seed per env.
     @property
-    def np_random_seed(self) -> tuple[int, ...]:
+    def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]
         """The Gymnasium seed each env was last seeded with, one per env (as
         ``SyncVectorEnv.np_random_seed``). Envs never seeded are seeded here with random seeds,
         as Gymnasium's ``Env.np_random_seed`` does, and the next ``reset(seed=None)`` keeps them;
         each seed reproduces its env."""
-        if self._env_seeds is None:
-            self._apply_seeds(self._gymnasium_seeds(None), None)
-        return tuple(int(s) for s in self._env_seeds)
+        seeds = self._env_seeds
+        if seeds is None:
+            seeds = self._apply_seeds(fresh_gymnasium_seeds(self.num_envs), None)
+        return tuple(int(s) for s in seeds)
 
     def _gymnasium_seeds(self, seed: Union[int, list, None]) -> Optional[np.ndarray]:
         """Each env's Gymnasium seed for ``reset(seed=seed)``, or None when nothing is reseeded;
@@ -158,14 +161,15 @@ class KrangBalanceVectorEnv(VectorEnv):
             return np.array([fresh[i] if s is None else int(s) for i, s in enumerate(seed)], dtype=np.uint64)
         raise ValueError(f"seed must be None, an int or a list of {n} ints, got {seed!r}")
 
-    def _apply_seeds(self, seeds: np.ndarray, mask: Optional[np.ndarray]) -> None:
+    def _apply_seeds(self, seeds: np.ndarray, mask: Optional[np.ndarray]) -> np.ndarray:
         """Seeds the native generators of the masked envs (all when `mask` is None) from their
-        Gymnasium seeds, in Rust."""
+        Gymnasium seeds, in Rust; returns every env's Gymnasium seed after the change."""
         self._batch.seed_gymnasium(seeds, mask=mask)
         if self._env_seeds is None:
             self._env_seeds = np.zeros(self.num_envs, dtype=np.uint64)
         selected = slice(None) if mask is None else mask
         self._env_seeds[selected] = seeds[selected]
+        return self._env_seeds
 
     def reset(self, *, seed: Union[int, list, None] = None, options: Optional[dict[str, Any]] = None):
         with self._lock:
@@ -220,6 +224,7 @@ class KrangBalanceVectorEnv(VectorEnv):
     def _infos(self, arrays, mask: Optional[np.ndarray] = None) -> dict[str, Any]:
         """The info dict of the native info arrays: each key with its own `_key` mask, a new
         array on every call (the persistent read-only masks under `copy=False`)."""
+        masks: Union[list[np.ndarray], np.ndarray]
         if mask is not None:
             masks = [mask.copy() for _ in _INFO_KEYS]
         elif self._masks:

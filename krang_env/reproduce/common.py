@@ -131,6 +131,11 @@ class Context:
         os.makedirs(self.out, exist_ok=True)
         #: One-line key results, collected by the studies for the top of report.md.
         self.key_numbers: list[str] = []
+        # What one study leaves for later ones, set by that study (absent before it runs): the
+        # alternative LQR weightings, the model-error sweeps, the unlimited kicks' metrics.
+        self.gain_alternatives: dict[str, Any]
+        self.model_error: dict[str, dict[str, Any]]
+        self.impulse_metrics: list[dict[str, Any]]
 
     def key(self, line: str) -> None:
         self.key_numbers.append(line)

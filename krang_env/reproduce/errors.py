@@ -51,12 +51,12 @@ BIASES_DEG = np.linspace(0.5, 5.0, 15)
 
 def _model_error(ctx: Context, key, field, sym, desc, duration) -> tuple[Section, list]:
     true = getattr(ctx.params, field)
-    gains = []
+    designs = []
     for f in FACTORS:
         k = lqr_gain(ctx.params.replace(**{field: true * f}))
         k[2] = 0.0
-        gains.append(k)
-    gains = np.array(gains)
+        designs.append(k)
+    gains = np.array(designs)
     cfg = ctx.config(max_current=None)
     res = ctx.rollout(
         gains, np.zeros((len(FACTORS), 4)), duration, cfg, record_every=5, impulse=(2000.0, 0.0, KICK_DURATION)

@@ -137,7 +137,7 @@ def study_4_7(ctx: Context) -> Section:
     u_free = float(np.max(np.abs(np.asarray(run_free.currents))))
 
     fig, ax = plt.subplots(figsize=(8, 4.6))
-    report_x = np.array([REPORT_TABLE_1[d] for d in degs])
+    report_x = np.array([REPORT_TABLE_1[int(d)] for d in degs])
     ax.plot(degs, report_x, "ko", label="the report's Table 1")
     for (label, _, _), xf, fl in zip(table_setups, finals, fells):
         ax.plot(degs[~fl], xf[~fl], ".-", label=label)

@@ -15,12 +15,15 @@ import math
 import os
 import pickle
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env._core import DEFAULT_MAX_CURRENT
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = ["NormalizedPolicy", "load_sb3_policy"]
 
@@ -59,18 +62,23 @@ class NormalizedPolicy:
         self.model = model
         if (obs_mean is None) != (obs_var is None):
             raise ValueError("obs_mean and obs_var go together")
-        self.obs_mean = None if obs_mean is None else np.asarray(obs_mean, dtype=np.float64)
-        self.obs_var = None if obs_var is None else np.asarray(obs_var, dtype=np.float64)
-        if self.obs_mean is not None and (self.obs_mean.shape != (4,) or self.obs_var.shape != (4,)):
-            raise ValueError(
-                f"obs_mean and obs_var must have shape (4,), got {self.obs_mean.shape} and {self.obs_var.shape}"
-            )
+        self.obs_mean: Optional[NDArray[np.float64]] = None
+        self.obs_var: Optional[NDArray[np.float64]] = None
+        if obs_mean is not None and obs_var is not None:
+            self.obs_mean = np.asarray(obs_mean, dtype=np.float64)
+            self.obs_var = np.asarray(obs_var, dtype=np.float64)
+            if self.obs_mean.shape != (4,) or self.obs_var.shape != (4,):
+                raise ValueError(
+                    f"obs_mean and obs_var must have shape (4,), got {self.obs_mean.shape} and {self.obs_var.shape}"
+                )
         if (action_low is None) != (action_high is None):
             raise ValueError("action_low and action_high go together")
-        if action_low is not None and not float(action_low) < float(action_high):
-            raise ValueError(f"action_low must be < action_high, got {action_low} and {action_high}")
-        self.action_low = None if action_low is None else float(action_low)
-        self.action_high = None if action_high is None else float(action_high)
+        self.action_low: Optional[float] = None
+        self.action_high: Optional[float] = None
+        if action_low is not None and action_high is not None:
+            if not float(action_low) < float(action_high):
+                raise ValueError(f"action_low must be < action_high, got {action_low} and {action_high}")
+            self.action_low, self.action_high = float(action_low), float(action_high)
         self.clip_obs = float(clip_obs)
         self.epsilon = float(epsilon)
 
@@ -101,7 +109,7 @@ class NormalizedPolicy:
     def normalize(self, observation: ArrayLike) -> NDArray[np.float32]:
         """The observation as the model sees it."""
         obs = np.asarray(observation, dtype=np.float64)
-        if self.obs_mean is None:
+        if self.obs_mean is None or self.obs_var is None:
             return obs.astype(np.float32)
         return np.clip(
             (obs - self.obs_mean) / np.sqrt(self.obs_var + self.epsilon), -self.clip_obs, self.clip_obs
@@ -111,7 +119,7 @@ class NormalizedPolicy:
         actions, state = self.model.predict(
             self.normalize(observation), state=state, episode_start=episode_start, deterministic=deterministic
         )
-        if self.action_low is not None:
+        if self.action_low is not None and self.action_high is not None:
             a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
             actions = (self.action_low + (a + 1.0) * 0.5 * (self.action_high - self.action_low)).astype(np.float32)
         return actions, state
@@ -125,7 +133,7 @@ class NormalizedPolicy:
         return f"NormalizedPolicy({', '.join(parts)})"
 
 
-def _sb3_algorithm(path: Path, algo: Union[str, type, None]) -> type:
+def _sb3_algorithm(path: Path, algo: Union[str, type[BaseAlgorithm], None]) -> type[BaseAlgorithm]:
     import stable_baselines3 as sb3
 
     if isinstance(algo, type):
@@ -138,6 +146,8 @@ def _sb3_algorithm(path: Path, algo: Union[str, type, None]) -> type:
     from stable_baselines3.common.save_util import load_from_zip_file
 
     data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    if data is None:
+        raise ValueError(f"{path} holds no SB3 model data")
     policy_class = data.get("policy_class")
     module = getattr(policy_class, "__module__", "") or str(policy_class)
     for name in ("sac", "td3", "ddpg", "dqn", "ppo", "a2c"):
@@ -149,13 +159,13 @@ def _sb3_algorithm(path: Path, algo: Union[str, type, None]) -> type:
 
 def _unit_box(space: Any) -> bool:
     low, high = getattr(space, "low", None), getattr(space, "high", None)
-    return low is not None and high is not None and np.all(low == -1.0) and np.all(high == 1.0)
+    return low is not None and high is not None and bool(np.all(low == -1.0) and np.all(high == 1.0))
 
 
 def load_sb3_policy(
     path: Union[str, os.PathLike],
     vecnormalize: Union[str, os.PathLike, bool, None] = None,
-    algo: Union[str, type, None] = None,
+    algo: Union[str, type[BaseAlgorithm], None] = None,
     action_bound: Union[float, str, None] = "auto",
     device: str = "cpu",
 ) -> Any:

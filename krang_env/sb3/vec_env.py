@@ -39,7 +39,7 @@ _ENTRY_POINT = "krang_env.envs:KrangBalanceEnv"
 _INFO_KEYS = ("state", "current", "force", "time", "diverged")
 
 #: Metadata of one env as seen through ``get_attr("metadata")`` (e.g. by ``VecVideoRecorder``).
-_ENV_METADATA = {"render_modes": ["rgb_array"], "render_fps": 50}
+_ENV_METADATA: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
 
 class KrangVecEnv(VecEnv):
@@ -266,8 +266,8 @@ class KrangVecEnv(VecEnv):
             self._batch.seed_gymnasium(gymnasium_seeds, mask=mask)
             self._native_seeded |= mask
         if all(not o for o in native_options):
-            mask = None if len(indices) == n else _mask(n, indices)
-            obs, info = self._batch.reset(mask=mask)
+            reset_mask = None if len(indices) == n else _mask(n, indices)
+            obs, info = self._batch.reset(mask=reset_mask)
             rows = {i: (obs, info) for i in indices}
         else:
             # Options may differ per env: one masked native reset per env (the generators are
