@@ -49,6 +49,7 @@ SLOW = {
     "test_cli_outputs.py::test_compare_nan_actions_are_one_line",
     "test_sb3.py::test_ppo_learns_without_error",
     "test_readme.py::test_block_runs_as_pasted",
+    "test_release.py::test_the_wheel_installs_and_runs_without_rust_and_the_sdist_builds",
 }
 
 
