@@ -36,7 +36,7 @@ lint:
 	cargo fmt --check
 	cargo clippy -q --all-targets -- -D warnings
 	cargo clippy -q --all-targets --features python -- -D warnings
-	$(PYTHON) -m mypy.stubtest krang_env._core
+	$(PYTHON) -m mypy.stubtest --mypy-config-file pyproject.toml krang_env._core
 	$(PYTHON) -m mypy krang_env
 
 test: test-rust test-python test-rllib
