@@ -5,7 +5,8 @@
 #   make check     the gates and tests without the install (an existing .venv)
 #   make fast      the everyday subset: lints, the Rust unit tests, pytest without the tests
 #                  marked slow (about two minutes on two cores)
-#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check, the docs
+#   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check, mypy,
+#                  the docs
 #   make docs      the docs site (mkdocs.yml, docs/) into site/, with warnings as errors
 #   make test      cargo test, pytest, then the RLlib tests in their own virtualenv
 
@@ -37,7 +38,8 @@ lint:
 	cargo fmt --check
 	cargo clippy -q --all-targets -- -D warnings
 	cargo clippy -q --all-targets --features python -- -D warnings
-	$(PYTHON) -m mypy.stubtest krang_env._core
+	$(PYTHON) -m mypy.stubtest --mypy-config-file pyproject.toml krang_env._core
+	$(PYTHON) -m mypy krang_env
 	$(MAKE) docs
 
 # --strict turns every warning into an error, a link between pages that leads nowhere included.

@@ -44,7 +44,7 @@ def run_episode(gains: np.ndarray, seed: int = 0) -> tuple[int, float, bool]:
     total, steps = 0.0, 0
     while True:
         obs, reward, terminated, truncated, _ = env.step(np.array([-gains @ obs], dtype=np.float32))
-        total += reward
+        total += float(reward)
         steps += 1
         if terminated or truncated:
             env.close()
@@ -64,7 +64,8 @@ def save_frame(path: str) -> None:
     env.close()
     # Written whole or not at all: a PNG cut short by an error or Ctrl-C is not left behind.
     with atomic_file(path, "wb") as f:
-        plt.imsave(f, frame, format="png")
+        # Gymnasium types render() for every render mode; rgb_array gives an (H, W, 3) array.
+        plt.imsave(f, frame, format="png")  # type: ignore[arg-type]
 
 
 def main(argv: Optional[list[str]] = None) -> int:
