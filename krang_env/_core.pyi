@@ -717,6 +717,10 @@ class TaskConfig:
         reward_current_weight: ``R``, per A^2, >= 0.
         reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
             = 2500.
+        sensor_period: control periods per sensor sample, an int in ``[1, 1000]`` (default 1):
+            the state is sampled at the end of every ``sensor_period``-th period of an episode
+            (and at reset), and between samples the observation holds the last one (noise and
+            bias included).
 
     The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
@@ -749,6 +753,7 @@ class TaskConfig:
         reward_state_weights: ArrayLike | None = None,
         reward_current_weight: float = ...,
         reward_cost_scale: float = ...,
+        sensor_period: int = ...,
     ) -> Self: ...
     @staticmethod
     def argument_names() -> list[str]:
@@ -824,6 +829,9 @@ class TaskConfig:
     @property
     def reward_cost_scale(self) -> float:
         """Cost at which the reward reaches 0."""
+    @property
+    def sensor_period(self) -> int:
+        """Control periods per sensor sample."""
 
 @final
 class Batch:

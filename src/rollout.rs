@@ -334,7 +334,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     let every = spec.record_every;
     let noisy = slot::noisy(config);
     // Measured env by env where each env has its own episode's bias (as it has its own noise).
-    let per_env_measurement = noisy || config.phi_bias_range.is_some();
+    let per_env_measurement = noisy || config.phi_bias_range.is_some() || config.sensor.active();
     for chunk in &chunks {
         for l in 0..chunk.len {
             out[chunk.base + l].states[..4].copy_from_slice(&column(&chunk.held, l));
@@ -458,7 +458,14 @@ impl Chunk {
             if self.fell[l] {
                 continue;
             }
-            let measured = if noisy { slot.measure(config, end.state) } else { slot.biased(config, end.state) };
+            let measured = if config.sensor.active() {
+                slot.sense(config, k as u64 + 1, &end.state);
+                slot.sensed_observation(config)
+            } else if noisy {
+                slot.measure(config, end.state)
+            } else {
+                slot.biased(config, end.state)
+            };
             set_column(&mut self.observed, l, &measured);
             set_column(&mut self.held, l, &end.state);
             // A diverged period is not kept (the env holds its last state), and costs

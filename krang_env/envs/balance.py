@@ -131,6 +131,10 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `reward_state_weights`  | 4 floats           | (1, 1, 1, 1)    | diagonal of Q in the reward (>= 0) |
     | `reward_current_weight` | float (1/A²)       | 1.0             | R in the reward (>= 0) |
     | `reward_cost_scale`     | float              | 2500.0          | cost where the reward is 0: R·(50 A)² |
+    | `sensor_period`         | int                | 1               | control periods per sensor sample, held between |
+
+    The `sensor_*` arguments measure the state as a robot's sensors do; docs/sensors.md gives
+    their models, units, ranges and assumed values.
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
     the step (N), the `time` since the episode began (s) and `diverged` (True when the episode

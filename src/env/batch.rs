@@ -232,6 +232,7 @@ impl Batch {
             nominal_plants: &self.nominal_plants,
             noisy: super::slot::noisy(&self.config),
             drawn_bias: self.config.phi_bias_range.is_some(),
+            sensing: self.config.sensor.active(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -532,6 +533,8 @@ struct Task<'a> {
     noisy: bool,
     /// Each env's bias on φ is its episode's own (a `phi_bias_range`), not the config's.
     drawn_bias: bool,
+    /// The config has sensors on: every period may take a sample, env by env.
+    sensing: bool,
 }
 
 impl Task<'_> {
@@ -616,7 +619,15 @@ impl Task<'_> {
             if !running.iter().any(|&r| r) {
                 break;
             }
+            let ran = running;
             self.chunk_period(slots, lanes, cache, commands, &mut running);
+            if self.sensing {
+                for (l, slot) in slots.iter_mut().enumerate() {
+                    if ran[l] {
+                        slot.sense(config, lanes.periods[l], &column(&lanes.state, l));
+                    }
+                }
+            }
         }
         self.finish_chunk(slots, lanes, out, base, &stepping)
     }
@@ -722,7 +733,13 @@ impl Task<'_> {
             }
         }
         let mut observation = lanes.state;
-        if self.noisy {
+        if self.sensing {
+            for (l, slot) in slots.iter_mut().enumerate() {
+                if stepping[l] {
+                    set_column(&mut observation, l, &slot.sensed_observation(config));
+                }
+            }
+        } else if self.noisy {
             for (l, slot) in slots.iter_mut().enumerate() {
                 if stepping[l] {
                     let measured = slot.measure(config, column(&lanes.state, l));

@@ -9,6 +9,8 @@ use crate::kernel::lanes::LaneState;
 use crate::params::KrangParams;
 use crate::saturation::DEFAULT_MAX_CURRENT;
 
+use super::sensors::SensorModel;
+
 /// Default termination tilt, rad (0.5 rad ≈ 28.6°): past the report's largest recoverable
 /// tilt (21.8°, section 4.7), so an episode ends only once the body is beyond saving.
 pub const DEFAULT_PHI_LIMIT: f64 = 0.5;
@@ -199,6 +201,8 @@ pub struct EnvConfig {
     pub param_ranges: Vec<ParamRange>,
     /// Reward weights (`reward_*`).
     pub reward: RewardWeights,
+    /// How the state is measured (`sensor_*`); the default measures it exactly.
+    pub sensor: SensorModel,
 }
 
 impl Default for EnvConfig {
@@ -219,13 +223,14 @@ impl Default for EnvConfig {
             kick: Some(KickDistribution::default()),
             param_ranges: Vec::new(),
             reward: RewardWeights::default(),
+            sensor: SensorModel::default(),
         }
     }
 }
 
 /// `Ok` if `ok`, else an error naming `name` with its valid `range` and the value `got`
 /// (shown by `Debug`, which writes 1e300 as `1e300`; pass text as `format_args!`).
-fn check(ok: bool, name: &str, range: &str, got: impl std::fmt::Debug) -> Result<()> {
+pub(crate) fn check(ok: bool, name: &str, range: &str, got: impl std::fmt::Debug) -> Result<()> {
     if ok {
         Ok(())
     } else {
@@ -331,6 +336,7 @@ impl EnvConfig {
                 ));
             }
         }
+        self.sensor.validate()?;
         self.reward.validate()
     }
 }

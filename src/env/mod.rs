@@ -6,5 +6,6 @@ pub mod batch;
 pub mod config;
 pub mod gymnasium_seed;
 pub(crate) mod lanes;
+pub mod sensors;
 pub mod slot;
 pub mod snapshot;

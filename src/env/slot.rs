@@ -8,6 +8,7 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::EnvConfig;
+use super::sensors::SensorState;
 use super::snapshot::SlotSnapshot;
 use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
@@ -255,6 +256,9 @@ pub struct EnvSlot {
     /// The episode's bias on φ, rad, drawn at reset; read only where the config has a
     /// `phi_bias_range` (see [`EnvSlot::phi_bias`]).
     phi_bias: f64,
+    /// The sensors between the state and the observation; read only where the config has
+    /// them on (see [`EnvSlot::sense`]).
+    sensors: SensorState,
 }
 
 impl EnvSlot {
@@ -270,6 +274,7 @@ impl EnvSlot {
             final_transition: ([0.0; 4], StepInfo::default()),
             noise_std: [0.0; 4],
             phi_bias: 0.0,
+            sensors: SensorState::default(),
         }
     }
 
@@ -319,7 +324,7 @@ impl EnvSlot {
 
     /// The last observation this env handed out, in `episode`.
     pub fn observation(&self, config: &EnvConfig, episode: &Episode) -> State {
-        if noisy(config) {
+        if noisy(config) || config.sensor.active() {
             self.last_observation
         } else {
             self.biased(config, episode.state)
@@ -385,7 +390,9 @@ impl EnvSlot {
             has_final: episode.has_final,
             nominal_plant: overrides.params.is_none() && config.param_ranges.is_empty(),
         };
-        self.last_observation = self.measure(config, episode.state);
+        let sample =
+            if config.sensor.active() { self.sensors.reset(&config.sensor, &episode.state) } else { episode.state };
+        self.last_observation = self.measure(config, sample);
         self.last(config, episode)
     }
 
@@ -452,6 +459,27 @@ impl EnvSlot {
         self.biased(config, measured)
     }
 
+    /// Under a sensor model: samples `state`, the state at the end of the episode's
+    /// `periods`-th control period, where that period ends on a sample.
+    #[inline(always)]
+    pub(crate) fn sense(&mut self, config: &EnvConfig, periods: u64, state: &State) {
+        if config.sensor.samples_at(periods) {
+            self.sensors.sample(&config.sensor, state);
+        }
+    }
+
+    /// Under a sensor model: the observation at the end of a step, the newest sample measured
+    /// (noise and bias on top, from the main generator as without sensors) where it is new,
+    /// else the last observation held.
+    #[inline(always)]
+    pub(crate) fn sensed_observation(&mut self, config: &EnvConfig) -> State {
+        let (sample, fresh) = self.sensors.take();
+        if fresh {
+            self.last_observation = self.measure(config, sample);
+        }
+        self.last_observation
+    }
+
     /// Under measurement noise, records `observation` as the last one handed out (a batch that
     /// measured it itself).
     #[inline(always)]
@@ -509,6 +537,7 @@ impl EnvSlot {
             final_transition: self.final_transition(episode).copied(),
             noise_std: self.noise_std(config),
             phi_bias: self.phi_bias(config),
+            sensors: self.sensors.snapshot(),
         }
     }
 
@@ -521,6 +550,7 @@ impl EnvSlot {
         self.plant_version = self.plant_version.wrapping_add(1);
         self.impulse = snapshot.impulse;
         (self.noise_std, self.phi_bias) = (snapshot.noise_std, snapshot.phi_bias);
+        self.sensors = SensorState::restore(&snapshot.sensors);
         // What `last` reads back: the last period's current, force and divergence (the
         // reward and termination of a step are summed afresh by the next one).
         let (observation, info) = snapshot.last;

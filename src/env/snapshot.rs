@@ -8,6 +8,7 @@
 
 use super::batch::Batch;
 use super::config::MAX_PHI_BIAS;
+use super::sensors::SensorSnapshot;
 use super::slot::{diverged, StepInfo, DIVERGENCE_BOUND};
 use crate::dynamics::State;
 use crate::dynamics::STATE_LIMITS;
@@ -19,8 +20,8 @@ use crate::params::KrangParams;
 const MAGIC: &[u8; 8] = b"KRANGENV";
 
 /// Version of the format; bumped whenever a record changes (2: the episode's noise std and
-/// bias on φ, which a reset may draw, end each record).
-pub const SNAPSHOT_VERSION: u32 = 2;
+/// bias on φ, which a reset may draw; 3: the sensors' state after them, ending each record).
+pub const SNAPSHOT_VERSION: u32 = 3;
 
 /// Bytes of the header: magic, version, env count.
 const HEADER_LEN: usize = 8 + 4 + 8;
@@ -58,6 +59,8 @@ pub struct SlotSnapshot {
     pub noise_std: State,
     /// The episode's bias on the measured φ, rad (the config's, or the one its reset drew).
     pub phi_bias: f64,
+    /// The sensors' state (a default one where the task has none on).
+    pub sensors: SensorSnapshot,
 }
 
 /// A writer of little-endian fields.
@@ -164,6 +167,9 @@ impl SlotSnapshot {
         w.transition(&self.final_transition.unwrap_or_default());
         w.floats(&self.noise_std);
         w.f64(self.phi_bias);
+        let sensors = &self.sensors;
+        w.floats(&sensors.sample);
+        w.flag(sensors.fresh);
     }
 
     fn read(r: &mut Reader<'_>) -> Result<Self> {
@@ -208,6 +214,8 @@ impl SlotSnapshot {
         if phi_bias.abs() > MAX_PHI_BIAS {
             return Err(corrupt(format!("its phi bias {phi_bias:?} is beyond {MAX_PHI_BIAS} rad")));
         }
+        // The sample is a reading within the bound the sensors saturate at.
+        let sensors = SensorSnapshot { sample: r.four("sensor sample")?, fresh: r.flag()? };
         Ok(SlotSnapshot {
             rng,
             params,
@@ -220,6 +228,7 @@ impl SlotSnapshot {
             final_transition: has_final.then_some(final_transition),
             noise_std,
             phi_bias,
+            sensors,
         })
     }
 }
@@ -360,6 +369,9 @@ mod tests {
         assert!(other.restore(&good).is_err());
     }
 
+    /// Bytes of the sensors' record at the end of an env's record.
+    const SENSOR_RECORD_LEN: usize = 4 * 8 + 1;
+
     /// `good` with the 8 bytes at `offset` replaced by `value` and the checksum redone.
     fn patched(good: &[u8], offset: usize, value: [u8; 8]) -> Vec<u8> {
         let mut bytes = good[..good.len() - CHECKSUM_LEN].to_vec();
@@ -392,8 +404,9 @@ mod tests {
         bad.push(patched(&good, kick, 1e300_f64.to_le_bytes()));
         bad.push(patched(&good, steps, u64::MAX.to_le_bytes()));
         bad.push(patched(&good, periods, u64::MAX.to_le_bytes()));
-        // The record's last fields: the episode's noise std per component, then its bias.
-        let bias = good.len() - CHECKSUM_LEN - 8;
+        // The record's last fields: the episode's noise std per component, its bias, then the
+        // sensors' record.
+        let bias = good.len() - CHECKSUM_LEN - SENSOR_RECORD_LEN - 8;
         let noise_std = bias - 4 * 8;
         bad.push(patched(&good, noise_std, (-0.1_f64).to_le_bytes()));
         bad.push(patched(&good, noise_std + 8, 1e300_f64.to_le_bytes()));

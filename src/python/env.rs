@@ -18,6 +18,7 @@ use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
     UNSATURATED_ACTION_LIMIT,
 };
+use crate::env::sensors::SensorModel;
 use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::impulse::Impulse;
 use crate::integrate::Stepper;
@@ -75,6 +76,10 @@ use crate::params::KrangParams;
 ///     reward_current_weight: ``R``, per A^2, >= 0.
 ///     reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
 ///         = 2500.
+///     sensor_period: control periods per sensor sample, an int in ``[1, 1000]`` (default 1):
+///         the state is sampled at the end of every ``sensor_period``-th period of an episode
+///         (and at reset), and between samples the observation holds the last one (noise and
+///         bias included).
 ///
 /// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 ///
@@ -195,7 +200,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 21] = [
+const ARGUMENTS: [&str; 22] = [
     "params",
     "control_period",
     "max_substep",
@@ -217,6 +222,7 @@ const ARGUMENTS: [&str; 21] = [
     "reward_state_weights",
     "reward_current_weight",
     "reward_cost_scale",
+    "sensor_period",
 ];
 
 #[pymethods]
@@ -245,6 +251,7 @@ impl PyTaskConfig {
         reward_state_weights=None,
         reward_current_weight=Arg::of(defaults().reward.current_weight),
         reward_cost_scale=Arg::of(defaults().reward.cost_scale),
+        sensor_period=Arg::of(defaults().sensor.period as i64),
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -269,6 +276,7 @@ impl PyTaskConfig {
         reward_state_weights: Option<&Bound<'_, PyAny>>,
         reward_current_weight: Arg<f64>,
         reward_cost_scale: Arg<f64>,
+        sensor_period: Arg<i64>,
     ) -> PyResult<Self> {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
@@ -303,6 +311,7 @@ impl PyTaskConfig {
                 current_weight: reward_current_weight.get("reward_current_weight")?,
                 cost_scale: reward_cost_scale.get("reward_cost_scale")?,
             },
+            sensor: SensorModel { period: positive_count("sensor_period", sensor_period.get("sensor_period")?)? },
         };
         config.validate()?;
         Ok(PyTaskConfig { inner: config })
@@ -478,6 +487,12 @@ impl PyTaskConfig {
     #[getter]
     fn reward_cost_scale(&self) -> f64 {
         self.inner.reward.cost_scale
+    }
+
+    /// Control periods per sensor sample.
+    #[getter]
+    fn sensor_period(&self) -> u64 {
+        self.inner.sensor.period
     }
 }
 

@@ -1,0 +1,190 @@
+"""Sensors as a robot has them (the ``sensor_*`` task keywords): a sensor rate of its own with
+the last sample held between samples; off by default, seeded, the same in every front end."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import krang_env  # noqa: F401  (registers the ids)
+from krang_env import TaskConfig
+from krang_env._core import rollout
+from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
+from krang_env.envs.task import make_task_config
+
+#: The report's gains (section 4.2), x gain zeroed.
+K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
+
+#: Every sensor keyword at the value that turns it off: the defaults, spelt out.
+OFF = {"sensor_period": 1}
+
+#: Every sensor on, with the task's own noise and bias on top, for the equivalence tests.
+ON = {"sensor_period": 3, "noise_std": (0.01, 0.02, 0.0, 0.001), "phi_bias": 0.002}
+
+ZERO = np.zeros(1, np.float32)
+
+
+def feedback(gains, state):
+    """-K·s summed left to right, as the Rust core sums it, so commands agree to the bit."""
+    return -(((gains[0] * state[0] + gains[1] * state[1]) + gains[2] * state[2]) + gains[3] * state[3])
+
+
+def run(env, steps, seed, rng_seed=0):
+    """Observations, rewards and true states of ``steps`` random steps from a reset with
+    ``seed``, resetting where an episode ends."""
+    rng = np.random.default_rng(rng_seed)
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-30, 30, 1).astype(np.float32))
+        out.append(np.concatenate([obs, [reward], info["state"]]))
+        if terminated or truncated:
+            obs, _ = env.reset()
+            out.append(obs)
+    return out
+
+
+def test_defaults_are_off_and_read_back():
+    defaults = TaskConfig.defaults()
+    for name, value in OFF.items():
+        assert defaults[name] == value, name
+    config = TaskConfig(**ON)
+    assert TaskConfig(**config.to_dict()) == config != TaskConfig()
+
+
+@pytest.mark.parametrize("task", [{}, {"noise_std": (0.01, 0.0, 0.0, 0.0), "phi_bias": 0.01}])
+def test_explicitly_off_is_bit_for_bit_the_default(task):
+    """The registered task is unchanged: every sensor keyword spelt out at its off value gives
+    the same observations, rewards and states as leaving it out, noise stream included."""
+    a = run(gym.make("KrangBalance-v0", max_episode_steps=200, **task), 600, seed=3)
+    b = run(gym.make("KrangBalance-v0", max_episode_steps=200, **task, **OFF), 600, seed=3)
+    assert len(a) == len(b) > 601
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
+
+
+def test_the_sensor_period_holds_the_last_sample():
+    """With ``sensor_period = 3`` the observation changes only on steps that end a multiple of
+    3 periods, and there it is the true state of that period (no noise here)."""
+    env = KrangBalanceEnv(sensor_period=3, initial_state_range=(0.05, 0.1, 0.0, 0.0))
+    obs, _ = env.reset(seed=4)
+    assert np.array_equal(obs, env.state.astype(np.float32))
+    held = obs
+    for k in range(1, 60):
+        obs, _, terminated, _, info = env.step(np.full(1, 5.0, np.float32))
+        assert not terminated
+        if k % 3 == 0:
+            assert np.array_equal(obs, info["state"].astype(np.float32)), k
+            assert not np.array_equal(obs, held), k
+            held = obs
+        else:
+            assert np.array_equal(obs, held), k
+
+
+def test_the_hold_counts_periods_not_steps():
+    """Under ``action_repeat = 3`` and ``sensor_period = 2`` a step ending at period p sees the
+    sample of period 2·floor(p / 2), with the noise drawn once per step as without sensors:
+    the same true states as the period-by-period env held at the same current."""
+    noise = (0.01, 0.0, 0.0, 0.0)
+    repeated = KrangBalanceEnv(action_repeat=3, sensor_period=2, noise_std=noise, kick_probability=0.0)
+    periods = KrangBalanceEnv(kick_probability=0.0)
+    start = {"initial_state": [0.02, 0.0, 0.0, 0.0]}
+    repeated.reset(seed=1, options=start)
+    periods.reset(seed=1, options=start)
+    states = [periods.state]
+    for _ in range(60):
+        states.append(periods.step(np.full(1, 2.0, np.float32))[4]["state"])
+    for k in range(1, 20):
+        obs, *_ = repeated.step(np.full(1, 2.0, np.float32))
+        sample = states[2 * (3 * k // 2)]
+        # phi carries the noise; the other components are the held sample's.
+        assert np.array_equal(obs[1:], sample[1:].astype(np.float32)), k
+        assert abs(obs[0] - sample[0]) < 0.06, k
+
+
+def test_single_vector_and_sb3_envs_agree_bit_for_bit_with_sensors_on():
+    n, seed, steps = 4, 11, 250
+    task = {**ON, "initial_state_range": (0.3, 0.5, 0.0, 0.0), "kick_start": (0.0, 0.2)}
+    venv = KrangBalanceVectorEnv(n, max_episode_steps=70, **task)
+    envs = [gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 70) for _ in range(n)]
+    obs, _ = venv.reset(seed=seed)
+    for i, env in enumerate(envs):
+        assert np.array_equal(obs[i], env.reset(seed=seed + i)[0])
+    actions = np.random.default_rng(2).uniform(-50.0, 50.0, (steps, n, 1)).astype(np.float32)
+    done = np.zeros(n, dtype=bool)
+    ends = 0
+    vec_obs = [obs]
+    for a in actions:
+        obs, rewards, terminated, truncated, infos = venv.step(a)
+        vec_obs.append(obs)
+        for i, env in enumerate(envs):
+            o = env.reset()[0] if done[i] else env.step(a[i])[0]
+            assert np.array_equal(obs[i], o)
+        done = terminated | truncated
+        ends += done.sum()
+    assert ends > n, "later episodes are compared too"
+    sb3 = pytest.importorskip("krang_env.sb3")
+    vec = sb3.KrangVecEnv(n, max_episode_steps=70, **task)
+    vec.seed(seed)
+    first = vec.reset()
+    assert np.array_equal(first, vec_obs[0])
+    for k, a in enumerate(actions[:60]):
+        assert np.array_equal(vec.step(a)[0], vec_obs[k + 1]), k
+
+
+def test_rollout_agrees_with_the_batch_bit_for_bit_with_sensors_on():
+    n, steps = 9, 300
+    s0 = np.zeros((n, 4))
+    s0[:, 0] = np.linspace(-0.1, 0.1, n)
+    s0[::4, :2] = (0.45, 2.0)  # these fall
+    task = {**ON, "kick_probability": 0.0}
+    result = rollout(K, s0, steps, make_task_config(**task), seed=21)
+    assert result.fell.any() and not result.fell.all()
+    batch = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task).batch
+    batch.seed([(i, 21 + i) for i in range(n)])
+    obs, info = batch.reset(initial_state=s0)
+    fell = np.zeros(n, dtype=bool)
+    for k in range(steps):
+        up = ~fell
+        assert np.array_equal(result.states[up, k], info[0][up]), k
+        assert np.array_equal(result.measured[up, k].astype(np.float32), obs[up]), k
+        commands = np.array([0.0 if fell[i] else feedback(K, result.measured[i, k]) for i in range(n)])
+        obs, _, terminated, _, info, _ = batch.step(commands)
+        fell |= terminated
+    assert np.array_equal(result.fell, fell)
+
+
+def test_a_snapshot_continues_the_sensors_bit_identically():
+    env = KrangBalanceEnv(**ON)
+    env.reset(seed=5)
+    for _ in range(20):
+        env.step(ZERO)
+    state = env.get_state()
+    other = KrangBalanceEnv(**ON)
+    other.reset(seed=6)
+    other.set_state(state)
+    for _ in range(50):
+        a, *_ = env.step(np.full(1, 3.0, np.float32))
+        b, *_ = other.step(np.full(1, 3.0, np.float32))
+        assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"sensor_period": 0}, r"sensor_period.*>= 1"),
+        ({"sensor_period": 1001}, r"sensor_period.*\[1, 1000\]"),
+    ],
+)
+def test_bad_values_are_refused_by_name_with_their_range(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        TaskConfig(**kwargs)
+    with pytest.raises(ValueError, match=match):
+        KrangBalanceVectorEnv(2, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs", [{"sensor_period": 2.0}, {"sensor_period": "3"}])
+def test_values_of_the_wrong_type_are_type_errors(kwargs):
+    with pytest.raises(TypeError, match=next(iter(kwargs))):
+        TaskConfig(**kwargs)
