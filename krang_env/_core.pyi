@@ -721,6 +721,11 @@ class TaskConfig:
             the state is sampled at the end of every ``sensor_period``-th period of an episode
             (and at reset), and between samples the observation holds the last one (noise and
             bias included).
+        sensor_encoder_cpr: wheel encoder counts per wheel revolution relative to the body, an
+            int in ``[1, 2**30]``, or ``None`` (default: x and xdot exact). The measured x is
+            ``r * (count * 2 pi / cpr + phi)``, the count floored from the wheel's angle
+            relative to the body ``x / r - phi``; xdot is ``r * (count difference * 2 pi / cpr
+            / sample period + phidot)``, with the nominal radius ``r``.
 
     The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
@@ -754,6 +759,7 @@ class TaskConfig:
         reward_current_weight: float = ...,
         reward_cost_scale: float = ...,
         sensor_period: int = ...,
+        sensor_encoder_cpr: int | None = None,
     ) -> Self: ...
     @staticmethod
     def argument_names() -> list[str]:
@@ -832,6 +838,9 @@ class TaskConfig:
     @property
     def sensor_period(self) -> int:
         """Control periods per sensor sample."""
+    @property
+    def sensor_encoder_cpr(self) -> int | None:
+        """Wheel encoder counts per wheel revolution, or None."""
 
 @final
 class Batch:

@@ -1,5 +1,6 @@
-"""Sensors as a robot has them (the ``sensor_*`` task keywords): a sensor rate of its own with
-the last sample held between samples; off by default, seeded, the same in every front end."""
+"""Sensors as a robot has them (the ``sensor_*`` task keywords): wheel encoders with a finite
+count per revolution and a sensor rate of its own with the last sample held between samples;
+off by default, seeded, the same in every front end."""
 
 from __future__ import annotations
 
@@ -17,10 +18,10 @@ from krang_env.envs.task import make_task_config
 K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
 
 #: Every sensor keyword at the value that turns it off: the defaults, spelt out.
-OFF = {"sensor_period": 1}
+OFF = {"sensor_period": 1, "sensor_encoder_cpr": None}
 
 #: Every sensor on, with the task's own noise and bias on top, for the equivalence tests.
-ON = {"sensor_period": 3, "noise_std": (0.01, 0.02, 0.0, 0.001), "phi_bias": 0.002}
+ON = {"sensor_period": 3, "sensor_encoder_cpr": 4096, "noise_std": (0.01, 0.02, 0.0, 0.001), "phi_bias": 0.002}
 
 ZERO = np.zeros(1, np.float32)
 
@@ -170,9 +171,58 @@ def test_a_snapshot_continues_the_sensors_bit_identically():
         assert np.array_equal(a, b)
 
 
+def test_the_encoder_x_is_within_one_count_below_the_true_x():
+    """Counts are floored (a counter of passed edges): the measured x is short of the true one
+    by 0 to one count's travel ``r * 2 pi / cpr``, over a kicked, swaying episode; the other
+    components are exact. Tolerance: float32 rounding of the observation."""
+    cpr = 1000
+    env = KrangBalanceEnv(sensor_encoder_cpr=cpr, kick_start=(0.05, 0.1), kick_magnitude=(500.0, 500.0))
+    travel = env.task_config.params.wheel_radius * 2.0 * np.pi / cpr
+    obs, _ = env.reset(seed=2)
+    shortfalls = []
+    for _ in range(1500):
+        state = env.state
+        shortfalls.append(state[2] - float(obs[2]))
+        assert obs[0] == np.float32(state[0]) and obs[1] == np.float32(state[1])
+        obs, _, terminated, _, _ = env.step(np.array([feedback(K, obs)], np.float32))
+        assert not terminated
+    shortfalls = np.array(shortfalls)
+    tolerance = 1e-6  # float32 of |x| < 10 m
+    assert shortfalls.min() >= -tolerance and shortfalls.max() < travel + tolerance
+    assert shortfalls.max() > 0.9 * travel, "the episode moves through many counts"
+
+
+def test_the_encoder_speed_is_the_count_difference_over_the_sample_period():
+    """xdot = r (dcount 2 pi / cpr / T + phidot), T = sensor_period * control_period: from the
+    counts recovered from consecutive observations (x / r - phi is a whole number of counts)
+    and the exact phidot. The first observation of an episode has no earlier count."""
+    cpr, period = 512, 4
+    env = KrangBalanceEnv(sensor_encoder_cpr=cpr, sensor_period=period, kick_start=(0.0, 0.05))
+    r, step = env.task_config.params.wheel_radius, 2.0 * np.pi / cpr
+    interval = period * env.task_config.control_period
+    obs, _ = env.reset(seed=8)
+    assert obs[3] == np.float32(r * obs[1])
+
+    def count(o, phi):
+        return round((float(o[2]) / r - phi) / step)
+
+    previous, compared = count(obs, env.state[0]), 0
+    for k in range(1, 400):
+        obs, _, terminated, _, info = env.step(np.array([feedback(K, obs)], np.float32))
+        assert not terminated
+        if k % period == 0:
+            c = count(obs, info["state"][0])
+            expected = r * ((c - previous) * step / interval + info["state"][1])
+            assert abs(float(obs[3]) - expected) <= 1e-6 * max(1.0, abs(expected)), k
+            previous, compared = c, compared + 1
+    assert compared == 99
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        ({"sensor_encoder_cpr": 0}, r"sensor_encoder_cpr.*>= 1"),
+        ({"sensor_encoder_cpr": 2**30 + 1}, r"sensor_encoder_cpr.*\[1, 1073741824\]"),
         ({"sensor_period": 0}, r"sensor_period.*>= 1"),
         ({"sensor_period": 1001}, r"sensor_period.*\[1, 1000\]"),
     ],
@@ -184,7 +234,7 @@ def test_bad_values_are_refused_by_name_with_their_range(kwargs, match):
         KrangBalanceVectorEnv(2, **kwargs)
 
 
-@pytest.mark.parametrize("kwargs", [{"sensor_period": 2.0}, {"sensor_period": "3"}])
+@pytest.mark.parametrize("kwargs", [{"sensor_period": 2.0}, {"sensor_period": "3"}, {"sensor_encoder_cpr": 100.5}])
 def test_values_of_the_wrong_type_are_type_errors(kwargs):
     with pytest.raises(TypeError, match=next(iter(kwargs))):
         TaskConfig(**kwargs)

@@ -132,6 +132,7 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `reward_current_weight` | float (1/A²)       | 1.0             | R in the reward (>= 0) |
     | `reward_cost_scale`     | float              | 2500.0          | cost where the reward is 0: R·(50 A)² |
     | `sensor_period`         | int                | 1               | control periods per sensor sample, held between |
+    | `sensor_encoder_cpr`    | int or None        | None            | encoder counts per wheel turn (x, xdot) |
 
     The `sensor_*` arguments measure the state as a robot's sensors do; docs/sensors.md gives
     their models, units, ranges and assumed values.

@@ -8,7 +8,7 @@ use rand_distr::StandardNormal;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::EnvConfig;
-use super::sensors::SensorState;
+use super::sensors::{SensorState, WheelRadii};
 use super::snapshot::SlotSnapshot;
 use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
@@ -390,8 +390,11 @@ impl EnvSlot {
             has_final: episode.has_final,
             nominal_plant: overrides.params.is_none() && config.param_ranges.is_empty(),
         };
-        let sample =
-            if config.sensor.active() { self.sensors.reset(&config.sensor, &episode.state) } else { episode.state };
+        let sample = if config.sensor.active() {
+            self.sensors.reset(&config.sensor, self.wheel_radii(config), &episode.state)
+        } else {
+            episode.state
+        };
         self.last_observation = self.measure(config, sample);
         self.last(config, episode)
     }
@@ -463,9 +466,17 @@ impl EnvSlot {
     /// `periods`-th control period, where that period ends on a sample.
     #[inline(always)]
     pub(crate) fn sense(&mut self, config: &EnvConfig, periods: u64, state: &State) {
-        if config.sensor.samples_at(periods) {
-            self.sensors.sample(&config.sensor, state);
+        let model = &config.sensor;
+        if model.samples_at(periods) {
+            let interval = model.interval(config.stepper.control_period);
+            self.sensors.sample(model, interval, self.wheel_radii(config), state);
         }
+    }
+
+    /// The episode's true wheel radius and the config's nominal one.
+    #[inline(always)]
+    fn wheel_radii(&self, config: &EnvConfig) -> WheelRadii {
+        WheelRadii { actual: self.plant.params().wheel_radius, nominal: config.params.wheel_radius }
     }
 
     /// Under a sensor model: the observation at the end of a step, the newest sample measured

@@ -168,6 +168,7 @@ impl SlotSnapshot {
         w.floats(&self.noise_std);
         w.f64(self.phi_bias);
         let sensors = &self.sensors;
+        w.f64(sensors.count);
         w.floats(&sensors.sample);
         w.flag(sensors.fresh);
     }
@@ -215,7 +216,8 @@ impl SlotSnapshot {
             return Err(corrupt(format!("its phi bias {phi_bias:?} is beyond {MAX_PHI_BIAS} rad")));
         }
         // The sample is a reading within the bound the sensors saturate at.
-        let sensors = SensorSnapshot { sample: r.four("sensor sample")?, fresh: r.flag()? };
+        let count = r.f64("encoder count")?;
+        let sensors = SensorSnapshot { count, sample: r.four("sensor sample")?, fresh: r.flag()? };
         Ok(SlotSnapshot {
             rng,
             params,
@@ -370,7 +372,7 @@ mod tests {
     }
 
     /// Bytes of the sensors' record at the end of an env's record.
-    const SENSOR_RECORD_LEN: usize = 4 * 8 + 1;
+    const SENSOR_RECORD_LEN: usize = 8 + 4 * 8 + 1;
 
     /// `good` with the 8 bytes at `offset` replaced by `value` and the checksum redone.
     fn patched(good: &[u8], offset: usize, value: [u8; 8]) -> Vec<u8> {

@@ -80,6 +80,11 @@ use crate::params::KrangParams;
 ///         the state is sampled at the end of every ``sensor_period``-th period of an episode
 ///         (and at reset), and between samples the observation holds the last one (noise and
 ///         bias included).
+///     sensor_encoder_cpr: wheel encoder counts per wheel revolution relative to the body, an
+///         int in ``[1, 2**30]``, or ``None`` (default: x and xdot exact). The measured x is
+///         ``r * (count * 2 pi / cpr + phi)``, the count floored from the wheel's angle
+///         relative to the body ``x / r - phi``; xdot is ``r * (count difference * 2 pi / cpr
+///         / sample period + phidot)``, with the nominal radius ``r``.
 ///
 /// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 ///
@@ -200,7 +205,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 22] = [
+const ARGUMENTS: [&str; 23] = [
     "params",
     "control_period",
     "max_substep",
@@ -223,6 +228,7 @@ const ARGUMENTS: [&str; 22] = [
     "reward_current_weight",
     "reward_cost_scale",
     "sensor_period",
+    "sensor_encoder_cpr",
 ];
 
 #[pymethods]
@@ -252,6 +258,7 @@ impl PyTaskConfig {
         reward_current_weight=Arg::of(defaults().reward.current_weight),
         reward_cost_scale=Arg::of(defaults().reward.cost_scale),
         sensor_period=Arg::of(defaults().sensor.period as i64),
+        sensor_encoder_cpr=None,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -277,6 +284,7 @@ impl PyTaskConfig {
         reward_current_weight: Arg<f64>,
         reward_cost_scale: Arg<f64>,
         sensor_period: Arg<i64>,
+        sensor_encoder_cpr: Option<Arg<i64>>,
     ) -> PyResult<Self> {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
@@ -311,7 +319,13 @@ impl PyTaskConfig {
                 current_weight: reward_current_weight.get("reward_current_weight")?,
                 cost_scale: reward_cost_scale.get("reward_cost_scale")?,
             },
-            sensor: SensorModel { period: positive_count("sensor_period", sensor_period.get("sensor_period")?)? },
+            sensor: SensorModel {
+                period: positive_count("sensor_period", sensor_period.get("sensor_period")?)?,
+                encoder_cpr: match sensor_encoder_cpr {
+                    Some(cpr) => Some(positive_count("sensor_encoder_cpr", cpr.get("sensor_encoder_cpr")?)?),
+                    None => None,
+                },
+            },
         };
         config.validate()?;
         Ok(PyTaskConfig { inner: config })
@@ -493,6 +507,12 @@ impl PyTaskConfig {
     #[getter]
     fn sensor_period(&self) -> u64 {
         self.inner.sensor.period
+    }
+
+    /// Wheel encoder counts per wheel revolution, or None.
+    #[getter]
+    fn sensor_encoder_cpr(&self) -> Option<u64> {
+        self.inner.sensor.encoder_cpr
     }
 }
 
