@@ -726,6 +726,20 @@ class TaskConfig:
             ``r * (count * 2 pi / cpr + phi)``, the count floored from the wheel's angle
             relative to the body ``x / r - phi``; xdot is ``r * (count difference * 2 pi / cpr
             / sample period + phidot)``, with the nominal radius ``r``.
+        sensor_tilt_tau: time constant ``tau`` of the complementary filter, s, in ``[0, 1e4]``,
+            or ``None`` (default: phi and phidot exact); it switches the IMU on. phidot is the
+            gyro's reading ``phidot + b + n_g``; phi is the filter's ``a (phi_est + gyro T) +
+            (1 - a) phi_acc`` with ``a = tau / (tau + T)``, ``T`` the sample period, started at
+            reset from the accelerometer's tilt ``phi_acc = phi + n_a``.
+        sensor_gyro_noise: std of the gyro's white noise ``n_g`` per sample, rad/s, in
+            ``[0, 100]`` (default 0).
+        sensor_gyro_bias_walk: std of the gyro bias's random walk, rad/s per sqrt(s), in
+            ``[0, 100]`` (default 0): each sample adds a step of std ``walk * sqrt(T)``.
+        sensor_gyro_bias_range: ``(low, high)`` rad/s, ``-100 <= low <= high <= 100``: the
+            gyro's bias at reset, drawn uniformly; ``None`` (default): 0.
+        sensor_accel_noise: std of the accelerometer's tilt noise ``n_a`` per sample, rad, in
+            ``[0, pi]`` (default 0). The gyro and accelerometer keywords need
+            ``sensor_tilt_tau``.
 
     The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
@@ -760,6 +774,11 @@ class TaskConfig:
         reward_cost_scale: float = ...,
         sensor_period: int = ...,
         sensor_encoder_cpr: int | None = None,
+        sensor_tilt_tau: float | None = None,
+        sensor_gyro_noise: float = ...,
+        sensor_gyro_bias_walk: float = ...,
+        sensor_gyro_bias_range: tuple[float, float] | None = None,
+        sensor_accel_noise: float = ...,
     ) -> Self: ...
     @staticmethod
     def argument_names() -> list[str]:
@@ -841,6 +860,21 @@ class TaskConfig:
     @property
     def sensor_encoder_cpr(self) -> int | None:
         """Wheel encoder counts per wheel revolution, or None."""
+    @property
+    def sensor_tilt_tau(self) -> float | None:
+        """Time constant of the complementary filter, s, or None (IMU off)."""
+    @property
+    def sensor_gyro_noise(self) -> float:
+        """Std of the gyro's white noise per sample, rad/s."""
+    @property
+    def sensor_gyro_bias_walk(self) -> float:
+        """Std of the gyro bias's random walk, rad/s per sqrt(s)."""
+    @property
+    def sensor_gyro_bias_range(self) -> tuple[float, float] | None:
+        """Range ``(low, high)`` of the gyro's bias at reset, rad/s, or None."""
+    @property
+    def sensor_accel_noise(self) -> float:
+        """Std of the accelerometer's tilt noise per sample, rad."""
 
 @final
 class Batch:

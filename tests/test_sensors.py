@@ -1,6 +1,7 @@
 """Sensors as a robot has them (the ``sensor_*`` task keywords): wheel encoders with a finite
-count per revolution and a sensor rate of its own with the last sample held between samples;
-off by default, seeded, the same in every front end."""
+count per revolution, a gyro with white noise and a random-walk bias fused with an
+accelerometer by a complementary filter, and a sensor rate of its own with the last sample
+held between samples; off by default, seeded, the same in every front end."""
 
 from __future__ import annotations
 
@@ -18,10 +19,36 @@ from krang_env.envs.task import make_task_config
 K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
 
 #: Every sensor keyword at the value that turns it off: the defaults, spelt out.
-OFF = {"sensor_period": 1, "sensor_encoder_cpr": None}
+OFF = {
+    "sensor_period": 1,
+    "sensor_encoder_cpr": None,
+    "sensor_tilt_tau": None,
+    "sensor_gyro_noise": 0.0,
+    "sensor_gyro_bias_walk": 0.0,
+    "sensor_gyro_bias_range": None,
+    "sensor_accel_noise": 0.0,
+}
+
+#: The IMU with every error on.
+IMU = {
+    "sensor_tilt_tau": 0.3,
+    "sensor_gyro_noise": 0.02,
+    "sensor_gyro_bias_walk": 0.01,
+    "sensor_gyro_bias_range": (-0.01, 0.01),
+    "sensor_accel_noise": 0.02,
+}
 
 #: Every sensor on, with the task's own noise and bias on top, for the equivalence tests.
-ON = {"sensor_period": 3, "sensor_encoder_cpr": 4096, "noise_std": (0.01, 0.02, 0.0, 0.001), "phi_bias": 0.002}
+ON = {
+    "sensor_period": 3,
+    "sensor_encoder_cpr": 4096,
+    **IMU,
+    "noise_std": (0.01, 0.02, 0.0, 0.001),
+    "phi_bias": 0.002,
+}
+
+#: At rest: no kick, no starting tilt, so that with no current the plant stays exactly at 0.
+REST = {"kick_probability": 0.0, "initial_state_range": (0.0, 0.0, 0.0, 0.0)}
 
 ZERO = np.zeros(1, np.float32)
 
@@ -218,9 +245,86 @@ def test_the_encoder_speed_is_the_count_difference_over_the_sample_period():
     assert compared == 99
 
 
+def test_the_gyro_bias_walks_with_variance_growing_as_sigma_squared_t():
+    """At rest the gyro reads its bias alone (no white noise here). Over 4000 envs the bias's
+    variance at t = 0.25, 0.5 and 1 s is sigma^2 t within 10 % (the sample variance's relative
+    standard error is sqrt(2 / n) = 2.2 %: 4.5 of them), the increments over disjoint
+    intervals add (the variance of b(1 s) - b(0.5 s) is sigma^2 0.5 s), and the mean is 0
+    within 5 standard errors."""
+    n, sigma = 4000, 0.05
+    task = {**REST, "sensor_tilt_tau": 1.0, "sensor_gyro_bias_walk": sigma}
+    venv = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task)
+    obs, _ = venv.reset(seed=123)
+    assert np.all(obs[:, 1] == 0.0), "no bias at reset without a range"
+    dt = venv.task_config.control_period
+    biases = {}
+    for k in range(1, 501):
+        obs, *_, info = venv.step(np.zeros((n, 1), np.float32))
+        if k in (125, 250, 500):
+            assert np.all(info["state"] == 0.0), "the plant stayed at rest"
+            biases[k] = obs[:, 1].astype(np.float64)
+    for k, b in biases.items():
+        expected = sigma**2 * k * dt
+        assert abs(b.var() / expected - 1.0) < 0.10, (k, b.var(), expected)
+        assert abs(b.mean()) < 5.0 * np.sqrt(expected / n), k
+    increment = biases[500] - biases[250]
+    assert abs(increment.var() / (sigma**2 * 250 * dt) - 1.0) < 0.10
+    assert abs(np.corrcoef(increment, biases[250])[0, 1]) < 5.0 / np.sqrt(n), "independent increments"
+
+
+@pytest.mark.parametrize("tau", [0.05, 0.2])
+def test_a_constant_gyro_bias_leaves_a_steady_tilt_error_of_b_tau(tau):
+    """phi_est = a (phi_est + b T) at rest settles at b a T / (1 - a) = b tau, after
+    b tau (1 - a^k): checked at k = 10 and once settled (40 tau)."""
+    b = 0.02
+    env = KrangBalanceEnv(**REST, sensor_tilt_tau=tau, sensor_gyro_bias_range=(b, b))
+    obs, _ = env.reset(seed=0)
+    dt = env.task_config.control_period
+    alpha = tau / (tau + dt)
+    steps = int(40 * tau / dt)
+    for k in range(1, steps + 1):
+        obs, *_ = env.step(ZERO)
+        if k == 10:
+            assert obs[0] == pytest.approx(b * tau * (1 - alpha**10), rel=1e-6)
+    assert np.array_equal(env.state, np.zeros(4))
+    assert obs[0] == pytest.approx(b * tau, rel=1e-6) and obs[1] == np.float32(b)
+
+
+def test_a_noiseless_imu_changes_no_draw_of_the_task():
+    """Without sensor noise or bias the IMU at rest reads the true state, so the observations
+    are those of the task without it bit for bit: its own draws leave the plant's, the kick's
+    and the Gaussian noise's untouched."""
+    task = {"noise_std": (0.01, 0.02, 0.0, 0.0), "phi_bias": 0.003, **REST}
+    plain = KrangBalanceEnv(**task)
+    imu = KrangBalanceEnv(**task, sensor_tilt_tau=0.2)
+    for seed in (1, 2):
+        a, b = plain.reset(seed=seed)[0], imu.reset(seed=seed)[0]
+        assert np.array_equal(a, b)
+        for _ in range(200):
+            assert np.array_equal(plain.step(ZERO)[0], imu.step(ZERO)[0])
+
+
+def test_the_sensor_draws_follow_the_seed():
+    env = KrangBalanceEnv(**REST, **IMU)
+    runs = []
+    for seed in (4, 4, 5):
+        env.reset(seed=seed)
+        runs.append(np.array([env.step(ZERO)[0] for _ in range(50)]))
+    assert np.array_equal(runs[0], runs[1]) and not np.array_equal(runs[0], runs[2])
+    assert np.std(runs[0][:, 1]) > 0.01, "the gyro is noisy"
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
+        ({"sensor_tilt_tau": -0.1}, r"sensor_tilt_tau.*\[0, 1e4\] s"),
+        ({"sensor_tilt_tau": float("nan")}, r"sensor_tilt_tau"),
+        ({"sensor_tilt_tau": 0.1, "sensor_gyro_noise": -1.0}, r"sensor_gyro_noise.*\[0, 100\] rad/s"),
+        ({"sensor_tilt_tau": 0.1, "sensor_gyro_bias_walk": float("inf")}, r"sensor_gyro_bias_walk.*\[0, 100\]"),
+        ({"sensor_tilt_tau": 0.1, "sensor_gyro_bias_range": (0.1, -0.1)}, r"sensor_gyro_bias_range.*low <= high"),
+        ({"sensor_tilt_tau": 0.1, "sensor_accel_noise": 4.0}, r"sensor_accel_noise.*\[0, 3.14"),
+        ({"sensor_gyro_noise": 0.1}, r"sensor_gyro_noise.*unless sensor_tilt_tau"),
+        ({"sensor_gyro_bias_range": (0.0, 0.1)}, r"sensor_gyro_bias_range.*unless sensor_tilt_tau"),
         ({"sensor_encoder_cpr": 0}, r"sensor_encoder_cpr.*>= 1"),
         ({"sensor_encoder_cpr": 2**30 + 1}, r"sensor_encoder_cpr.*\[1, 1073741824\]"),
         ({"sensor_period": 0}, r"sensor_period.*>= 1"),
@@ -234,7 +338,16 @@ def test_bad_values_are_refused_by_name_with_their_range(kwargs, match):
         KrangBalanceVectorEnv(2, **kwargs)
 
 
-@pytest.mark.parametrize("kwargs", [{"sensor_period": 2.0}, {"sensor_period": "3"}, {"sensor_encoder_cpr": 100.5}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"sensor_period": 2.0},
+        {"sensor_period": "3"},
+        {"sensor_encoder_cpr": 100.5},
+        {"sensor_tilt_tau": "slow"},
+        {"sensor_gyro_bias_range": 0.1},
+    ],
+)
 def test_values_of_the_wrong_type_are_type_errors(kwargs):
     with pytest.raises(TypeError, match=next(iter(kwargs))):
         TaskConfig(**kwargs)

@@ -133,6 +133,11 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `reward_cost_scale`     | float              | 2500.0          | cost where the reward is 0: R·(50 A)² |
     | `sensor_period`         | int                | 1               | control periods per sensor sample, held between |
     | `sensor_encoder_cpr`    | int or None        | None            | encoder counts per wheel turn (x, xdot) |
+    | `sensor_tilt_tau`       | float (s) or None  | None            | IMU on: complementary filter's constant |
+    | `sensor_gyro_noise`     | float (rad/s)      | 0.0             | gyro white noise std per sample |
+    | `sensor_gyro_bias_walk` | float (rad/s/√s)   | 0.0             | gyro bias random-walk std |
+    | `sensor_gyro_bias_range`| (float, float)     | None            | gyro bias at reset, rad/s, uniform |
+    | `sensor_accel_noise`    | float (rad)        | 0.0             | accelerometer tilt noise std per sample |
 
     The `sensor_*` arguments measure the state as a robot's sensors do; docs/sensors.md gives
     their models, units, ranges and assumed values.

@@ -265,22 +265,24 @@ impl EnvSlot {
     /// A fresh env whose generator is seeded with `seed`, with [`Episode::default`] as its
     /// episode; call [`EnvSlot::reset`] before use.
     pub fn new(seed: u64) -> Self {
+        let rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         EnvSlot {
             plant_version: 0,
             impulse: None,
             last_observation: [0.0; 4],
-            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             plant: Box::new(Plant::new(&KrangParams::default())),
             final_transition: ([0.0; 4], StepInfo::default()),
             noise_std: [0.0; 4],
             phi_bias: 0.0,
-            sensors: SensorState::default(),
+            sensors: SensorState::new(&rng),
+            rng,
         }
     }
 
     /// Reseeds the generator; the next reset draws from the new stream.
     pub fn seed(&mut self, seed: u64) {
         self.rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        self.sensors.seed(&self.rng);
     }
 
     /// The true parameters of the current episode.

@@ -168,6 +168,8 @@ impl SlotSnapshot {
         w.floats(&self.noise_std);
         w.f64(self.phi_bias);
         let sensors = &self.sensors;
+        w.0.extend_from_slice(&sensors.rng);
+        w.floats(&[sensors.gyro_bias, sensors.tilt]);
         w.f64(sensors.count);
         w.floats(&sensors.sample);
         w.flag(sensors.fresh);
@@ -216,8 +218,13 @@ impl SlotSnapshot {
             return Err(corrupt(format!("its phi bias {phi_bias:?} is beyond {MAX_PHI_BIAS} rad")));
         }
         // The sample is a reading within the bound the sensors saturate at.
-        let count = r.f64("encoder count")?;
-        let sensors = SensorSnapshot { count, sample: r.four("sensor sample")?, fresh: r.flag()? };
+        let sensor_rng = r.take::<32>()?;
+        if sensor_rng.iter().all(|&b| b == 0) {
+            return Err(corrupt("its sensors' generator state is all zeros"));
+        }
+        let (gyro_bias, tilt, count) = (r.f64("gyro bias")?, r.f64("filter tilt")?, r.f64("encoder count")?);
+        let (sample, fresh) = (r.four("sensor sample")?, r.flag()?);
+        let sensors = SensorSnapshot { rng: sensor_rng, gyro_bias, tilt, count, sample, fresh };
         Ok(SlotSnapshot {
             rng,
             params,
@@ -372,7 +379,7 @@ mod tests {
     }
 
     /// Bytes of the sensors' record at the end of an env's record.
-    const SENSOR_RECORD_LEN: usize = 8 + 4 * 8 + 1;
+    const SENSOR_RECORD_LEN: usize = 32 + 3 * 8 + 4 * 8 + 1;
 
     /// `good` with the 8 bytes at `offset` replaced by `value` and the checksum redone.
     fn patched(good: &[u8], offset: usize, value: [u8; 8]) -> Vec<u8> {

@@ -85,6 +85,20 @@ use crate::params::KrangParams;
 ///         ``r * (count * 2 pi / cpr + phi)``, the count floored from the wheel's angle
 ///         relative to the body ``x / r - phi``; xdot is ``r * (count difference * 2 pi / cpr
 ///         / sample period + phidot)``, with the nominal radius ``r``.
+///     sensor_tilt_tau: time constant ``tau`` of the complementary filter, s, in ``[0, 1e4]``,
+///         or ``None`` (default: phi and phidot exact); it switches the IMU on. phidot is the
+///         gyro's reading ``phidot + b + n_g``; phi is the filter's ``a (phi_est + gyro T) +
+///         (1 - a) phi_acc`` with ``a = tau / (tau + T)``, ``T`` the sample period, started at
+///         reset from the accelerometer's tilt ``phi_acc = phi + n_a``.
+///     sensor_gyro_noise: std of the gyro's white noise ``n_g`` per sample, rad/s, in
+///         ``[0, 100]`` (default 0).
+///     sensor_gyro_bias_walk: std of the gyro bias's random walk, rad/s per sqrt(s), in
+///         ``[0, 100]`` (default 0): each sample adds a step of std ``walk * sqrt(T)``.
+///     sensor_gyro_bias_range: ``(low, high)`` rad/s, ``-100 <= low <= high <= 100``: the
+///         gyro's bias at reset, drawn uniformly; ``None`` (default): 0.
+///     sensor_accel_noise: std of the accelerometer's tilt noise ``n_a`` per sample, rad, in
+///         ``[0, pi]`` (default 0). The gyro and accelerometer keywords need
+///         ``sensor_tilt_tau``.
 ///
 /// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 ///
@@ -205,7 +219,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 23] = [
+const ARGUMENTS: [&str; 28] = [
     "params",
     "control_period",
     "max_substep",
@@ -229,6 +243,11 @@ const ARGUMENTS: [&str; 23] = [
     "reward_cost_scale",
     "sensor_period",
     "sensor_encoder_cpr",
+    "sensor_tilt_tau",
+    "sensor_gyro_noise",
+    "sensor_gyro_bias_walk",
+    "sensor_gyro_bias_range",
+    "sensor_accel_noise",
 ];
 
 #[pymethods]
@@ -259,6 +278,11 @@ impl PyTaskConfig {
         reward_cost_scale=Arg::of(defaults().reward.cost_scale),
         sensor_period=Arg::of(defaults().sensor.period as i64),
         sensor_encoder_cpr=None,
+        sensor_tilt_tau=None,
+        sensor_gyro_noise=Arg::of(defaults().sensor.gyro_noise),
+        sensor_gyro_bias_walk=Arg::of(defaults().sensor.gyro_bias_walk),
+        sensor_gyro_bias_range=None,
+        sensor_accel_noise=Arg::of(defaults().sensor.accel_noise),
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -285,6 +309,11 @@ impl PyTaskConfig {
         reward_cost_scale: Arg<f64>,
         sensor_period: Arg<i64>,
         sensor_encoder_cpr: Option<Arg<i64>>,
+        sensor_tilt_tau: Option<Arg<f64>>,
+        sensor_gyro_noise: Arg<f64>,
+        sensor_gyro_bias_walk: Arg<f64>,
+        sensor_gyro_bias_range: Option<Arg<(f64, f64)>>,
+        sensor_accel_noise: Arg<f64>,
     ) -> PyResult<Self> {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
@@ -325,6 +354,11 @@ impl PyTaskConfig {
                     Some(cpr) => Some(positive_count("sensor_encoder_cpr", cpr.get("sensor_encoder_cpr")?)?),
                     None => None,
                 },
+                tilt_tau: sensor_tilt_tau.map(|t| t.get("sensor_tilt_tau")).transpose()?,
+                gyro_noise: sensor_gyro_noise.get("sensor_gyro_noise")?,
+                gyro_bias_walk: sensor_gyro_bias_walk.get("sensor_gyro_bias_walk")?,
+                gyro_bias_range: sensor_gyro_bias_range.map(|r| r.get("sensor_gyro_bias_range")).transpose()?,
+                accel_noise: sensor_accel_noise.get("sensor_accel_noise")?,
             },
         };
         config.validate()?;
@@ -513,6 +547,36 @@ impl PyTaskConfig {
     #[getter]
     fn sensor_encoder_cpr(&self) -> Option<u64> {
         self.inner.sensor.encoder_cpr
+    }
+
+    /// Time constant of the complementary filter, s, or None (IMU off).
+    #[getter]
+    fn sensor_tilt_tau(&self) -> Option<f64> {
+        self.inner.sensor.tilt_tau
+    }
+
+    /// Std of the gyro's white noise per sample, rad/s.
+    #[getter]
+    fn sensor_gyro_noise(&self) -> f64 {
+        self.inner.sensor.gyro_noise
+    }
+
+    /// Std of the gyro bias's random walk, rad/s per sqrt(s).
+    #[getter]
+    fn sensor_gyro_bias_walk(&self) -> f64 {
+        self.inner.sensor.gyro_bias_walk
+    }
+
+    /// Range `(low, high)` of the gyro's bias at reset, rad/s, or None.
+    #[getter]
+    fn sensor_gyro_bias_range(&self) -> Option<(f64, f64)> {
+        self.inner.sensor.gyro_bias_range
+    }
+
+    /// Std of the accelerometer's tilt noise per sample, rad.
+    #[getter]
+    fn sensor_accel_noise(&self) -> f64 {
+        self.inner.sensor.accel_noise
     }
 }
 
