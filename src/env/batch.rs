@@ -253,6 +253,7 @@ impl Batch {
             noisy: super::slot::noisy(&self.config),
             drawn_bias: self.config.phi_bias_range.is_some(),
             stop,
+            sensing: self.config.sensor.active(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -575,6 +576,8 @@ struct Task<'a> {
     drawn_bias: bool,
     /// Set from another thread to stop the step (see [`Batch::step_interruptible`]).
     stop: &'a AtomicBool,
+    /// The config has sensors on: every period may take a sample, env by env.
+    sensing: bool,
 }
 
 impl Task<'_> {
@@ -666,7 +669,15 @@ impl Task<'_> {
                 // The step is refused as a whole; nothing of this chunk is written.
                 return 0;
             }
+            let ran = running;
             self.chunk_period(slots, lanes, cache, commands, &mut running);
+            if self.sensing {
+                for (l, slot) in slots.iter_mut().enumerate() {
+                    if ran[l] {
+                        slot.sense(config, lanes.periods[l], &column(&lanes.state, l));
+                    }
+                }
+            }
         }
         self.finish_chunk(slots, lanes, out, base, &stepping)
     }
@@ -772,7 +783,13 @@ impl Task<'_> {
             }
         }
         let mut observation = lanes.state;
-        if self.noisy {
+        if self.sensing {
+            for (l, slot) in slots.iter_mut().enumerate() {
+                if stepping[l] {
+                    set_column(&mut observation, l, &slot.sensed_observation(config));
+                }
+            }
+        } else if self.noisy {
             for (l, slot) in slots.iter_mut().enumerate() {
                 if stepping[l] {
                     let measured = slot.measure(config, column(&lanes.state, l));

@@ -20,6 +20,7 @@ use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
     UNSATURATED_ACTION_LIMIT,
 };
+use crate::env::sensors::SensorModel;
 use crate::env::slot::{ResetOverrides, StepInfo};
 use crate::impulse::Impulse;
 use crate::integrate::Stepper;
@@ -77,6 +78,29 @@ use crate::params::KrangParams;
 ///     reward_current_weight: ``R``, per A^2, >= 0.
 ///     reward_cost_scale: cost at which the reward reaches 0, > 0; default ``R * (50 A)^2``
 ///         = 2500.
+///     sensor_period: control periods per sensor sample, an int in ``[1, 1000]`` (default 1):
+///         the state is sampled at the end of every ``sensor_period``-th period of an episode
+///         (and at reset), and between samples the observation holds the last one (noise and
+///         bias included).
+///     sensor_encoder_cpr: wheel encoder counts per wheel revolution relative to the body, an
+///         int in ``[1, 2**30]``, or ``None`` (default: x and xdot exact). The measured x is
+///         ``r * (count * 2 pi / cpr + phi)``, the count floored from the wheel's angle
+///         relative to the body ``x / r - phi``; xdot is ``r * (count difference * 2 pi / cpr
+///         / sample period + phidot)``, with the nominal radius ``r``.
+///     sensor_tilt_tau: time constant ``tau`` of the complementary filter, s, in ``[0, 1e4]``,
+///         or ``None`` (default: phi and phidot exact); it switches the IMU on. phidot is the
+///         gyro's reading ``phidot + b + n_g``; phi is the filter's ``a (phi_est + gyro T) +
+///         (1 - a) phi_acc`` with ``a = tau / (tau + T)``, ``T`` the sample period, started at
+///         reset from the accelerometer's tilt ``phi_acc = phi + n_a``.
+///     sensor_gyro_noise: std of the gyro's white noise ``n_g`` per sample, rad/s, in
+///         ``[0, 100]`` (default 0).
+///     sensor_gyro_bias_walk: std of the gyro bias's random walk, rad/s per sqrt(s), in
+///         ``[0, 100]`` (default 0): each sample adds a step of std ``walk * sqrt(T)``.
+///     sensor_gyro_bias_range: ``(low, high)`` rad/s, ``-100 <= low <= high <= 100``: the
+///         gyro's bias at reset, drawn uniformly; ``None`` (default): 0.
+///     sensor_accel_noise: std of the accelerometer's tilt noise ``n_a`` per sample, rad, in
+///         ``[0, pi]`` (default 0). The gyro and accelerometer keywords need
+///         ``sensor_tilt_tau``.
 ///
 /// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 ///
@@ -197,7 +221,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 21] = [
+const ARGUMENTS: [&str; 28] = [
     "params",
     "control_period",
     "max_substep",
@@ -219,6 +243,13 @@ const ARGUMENTS: [&str; 21] = [
     "reward_state_weights",
     "reward_current_weight",
     "reward_cost_scale",
+    "sensor_period",
+    "sensor_encoder_cpr",
+    "sensor_tilt_tau",
+    "sensor_gyro_noise",
+    "sensor_gyro_bias_walk",
+    "sensor_gyro_bias_range",
+    "sensor_accel_noise",
 ];
 
 #[pymethods]
@@ -247,6 +278,13 @@ impl PyTaskConfig {
         reward_state_weights=None,
         reward_current_weight=Arg::of(defaults().reward.current_weight),
         reward_cost_scale=Arg::of(defaults().reward.cost_scale),
+        sensor_period=Arg::of(defaults().sensor.period as i64),
+        sensor_encoder_cpr=None,
+        sensor_tilt_tau=None,
+        sensor_gyro_noise=Arg::of(defaults().sensor.gyro_noise),
+        sensor_gyro_bias_walk=Arg::of(defaults().sensor.gyro_bias_walk),
+        sensor_gyro_bias_range=None,
+        sensor_accel_noise=Arg::of(defaults().sensor.accel_noise),
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -271,6 +309,13 @@ impl PyTaskConfig {
         reward_state_weights: Option<&Bound<'_, PyAny>>,
         reward_current_weight: Arg<f64>,
         reward_cost_scale: Arg<f64>,
+        sensor_period: Arg<i64>,
+        sensor_encoder_cpr: Option<Arg<i64>>,
+        sensor_tilt_tau: Option<Arg<f64>>,
+        sensor_gyro_noise: Arg<f64>,
+        sensor_gyro_bias_walk: Arg<f64>,
+        sensor_gyro_bias_range: Option<Arg<(f64, f64)>>,
+        sensor_accel_noise: Arg<f64>,
     ) -> PyResult<Self> {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
@@ -304,6 +349,18 @@ impl PyTaskConfig {
                 state_weights: four("reward_state_weights", reward_state_weights, base.reward.state_weights)?,
                 current_weight: reward_current_weight.get("reward_current_weight")?,
                 cost_scale: reward_cost_scale.get("reward_cost_scale")?,
+            },
+            sensor: SensorModel {
+                period: positive_count("sensor_period", sensor_period.get("sensor_period")?)?,
+                encoder_cpr: match sensor_encoder_cpr {
+                    Some(cpr) => Some(positive_count("sensor_encoder_cpr", cpr.get("sensor_encoder_cpr")?)?),
+                    None => None,
+                },
+                tilt_tau: sensor_tilt_tau.map(|t| t.get("sensor_tilt_tau")).transpose()?,
+                gyro_noise: sensor_gyro_noise.get("sensor_gyro_noise")?,
+                gyro_bias_walk: sensor_gyro_bias_walk.get("sensor_gyro_bias_walk")?,
+                gyro_bias_range: sensor_gyro_bias_range.map(|r| r.get("sensor_gyro_bias_range")).transpose()?,
+                accel_noise: sensor_accel_noise.get("sensor_accel_noise")?,
             },
         };
         config.validate()?;
@@ -480,6 +537,48 @@ impl PyTaskConfig {
     #[getter]
     fn reward_cost_scale(&self) -> f64 {
         self.inner.reward.cost_scale
+    }
+
+    /// Control periods per sensor sample.
+    #[getter]
+    fn sensor_period(&self) -> u64 {
+        self.inner.sensor.period
+    }
+
+    /// Wheel encoder counts per wheel revolution, or None.
+    #[getter]
+    fn sensor_encoder_cpr(&self) -> Option<u64> {
+        self.inner.sensor.encoder_cpr
+    }
+
+    /// Time constant of the complementary filter, s, or None (IMU off).
+    #[getter]
+    fn sensor_tilt_tau(&self) -> Option<f64> {
+        self.inner.sensor.tilt_tau
+    }
+
+    /// Std of the gyro's white noise per sample, rad/s.
+    #[getter]
+    fn sensor_gyro_noise(&self) -> f64 {
+        self.inner.sensor.gyro_noise
+    }
+
+    /// Std of the gyro bias's random walk, rad/s per sqrt(s).
+    #[getter]
+    fn sensor_gyro_bias_walk(&self) -> f64 {
+        self.inner.sensor.gyro_bias_walk
+    }
+
+    /// Range `(low, high)` of the gyro's bias at reset, rad/s, or None.
+    #[getter]
+    fn sensor_gyro_bias_range(&self) -> Option<(f64, f64)> {
+        self.inner.sensor.gyro_bias_range
+    }
+
+    /// Std of the accelerometer's tilt noise per sample, rad.
+    #[getter]
+    fn sensor_accel_noise(&self) -> f64 {
+        self.inner.sensor.accel_noise
     }
 }
 
