@@ -109,9 +109,11 @@ LIBRARIES = ("sb3", "rllib")
 #: Version of the ``krang.json`` layout; a newer one is refused rather than misread.
 SETTINGS_VERSION = 1
 
-#: The balancers that ship inside the package (``krang_env/models/<name>/``), each trained
-#: on ``KrangBalance-v0`` at the task's own 2 ms.
-SHIPPED_MODELS = ("ppo", "sac", "td3")
+#: The balancers that ship inside the package (``krang_env/models/<name>/``), each training
+#: seed 0 of its family, at the task's own 2 ms: PPO, SAC and TD3 trained on
+#: ``KrangBalance-v0``, and ``sac_residual``, a SAC correction of at most 5 A on the tuned
+#: linear reference, trained on ``KrangBalanceRobust-v0``.
+SHIPPED_MODELS = ("ppo", "sac", "td3", "sac_residual")
 
 _ALGORITHMS = ("ppo", "sac", "td3")
 

@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 
 from krang_env.evaluation import evaluate
-from krang_env.learned import ACTOR_FILE, SHIPPED_MODELS, LearnedPolicy, NumpyActor, load, load_sb3_model, read_settings
+from krang_env.learned import (
+    ACTOR_FILE,
+    SHIPPED_MODELS,
+    LearnedPolicy,
+    NumpyActor,
+    load,
+    load_sb3_model,
+    on_reference,
+    read_settings,
+)
 
 pytest.importorskip("stable_baselines3")
 
@@ -57,8 +66,9 @@ def test_shipped_evaluations_are_unchanged(name):
     assert result.cost_mean == pytest.approx(recorded["policy"]["cost_mean"], rel=1e-6)
     # SB3's own predict on harder scenarios: the same successes.
     settings = read_settings(name)
-    sb3 = LearnedPolicy(_SB3Only(load_sb3_model(_folder(name), settings, trust_pickle=True)), settings)
-    assert sb3._actor is None
+    correction = LearnedPolicy(_SB3Only(load_sb3_model(_folder(name), settings, trust_pickle=True)), settings)
+    assert correction._actor is None
+    sb3 = on_reference(correction)  # a residual acts on its reference, as load() returns it
     scenarios = ["impulse_9000N_saturated", "tilt_20deg", "noise_5deg"]
     ours = evaluate(policy, scenarios, episodes=4, seed=0)
     theirs = evaluate(sb3, scenarios, episodes=4, seed=0)

@@ -93,7 +93,7 @@ def test_missing_key_and_corrupt_json_name_the_file(tmp_path):
 
 
 def test_unknown_names_and_paths():
-    with pytest.raises(ModelError, match=r"'dqn' is neither a shipped model \(ppo, sac, td3\)"):
+    with pytest.raises(ModelError, match=r"'dqn' is neither a shipped model \(ppo, sac, td3, sac_residual\)"):
         load("dqn")
     with pytest.raises(ModelError, match="unknown shipped model"):
         shipped_model_path("dqn")
@@ -234,7 +234,10 @@ def test_shipped_model_keeps_the_nominal_task_up(name):
     KrangBalance-v0 up, deciding every 2 ms (a stale or broken model fails here)."""
     policy = load(name)
     s = policy.settings
-    assert (s.algo, s.env_id, s.action_repeat) == (name, "KrangBalance-v0", 1)
+    algo, _, variant = name.partition("_")
+    env_id = "KrangBalanceRobust-v0" if variant == "residual" else "KrangBalance-v0"
+    assert (s.algo, s.env_id, s.action_repeat) == (algo, env_id, 1)
+    assert (s.residual is not None) == (variant == "residual")
     assert s.training["seed"] == 0, "the shipped model is training seed 0, chosen before training"
     assert (shipped_model_path(name) / "model.zip").stat().st_size < 1_000_000
     result = krang_env.evaluate(policy, ["nominal"], episodes=20, seed=123).results[0]

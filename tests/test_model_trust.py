@@ -146,7 +146,7 @@ print("ok")
 def test_every_committed_folder_has_its_actor():
     folders = [shipped_model_path(name) for name in SHIPPED_MODELS]
     folders += sorted(p.parent for p in (ROOT / "baselines" / "models").glob(f"*/{SETTINGS_FILE}"))
-    assert len(folders) == 3 + 16
+    assert len(folders) == len(SHIPPED_MODELS) + 21
     for folder in folders:
         policy = load(folder)
         assert policy.model is None and policy._actor is not None, folder
@@ -193,6 +193,10 @@ def test_a_stray_file_of_a_shipped_name_is_ignored_with_one_warning(tmp_path, mo
         load("./td3")
 
 
+#: How tables call the shipped residual balancer: its algorithm, reference and training task.
+RESIDUAL_FAMILY = "SAC + LQR (tuned) [KrangBalanceRobust-v0]"
+
+
 def test_the_default_comparison_ignores_local_folders_of_shipped_names(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     for name in SHIPPED_MODELS:
@@ -201,12 +205,12 @@ def test_the_default_comparison_ignores_local_folders_of_shipped_names(tmp_path,
         status = compare_cli(["--scenarios", "nominal", "--episodes", "1", "--no-robustness", "--no-plots"])
     assert status == 0
     captured = capsys.readouterr()
-    assert "| PPO | SAC | TD3 |" in captured.out
+    assert f"| PPO | SAC | TD3 | {RESIDUAL_FAMILY} |" in captured.out
     from krang_env.comparison.runner import learned_controllers
 
     with pytest.warns(UserWarning):
         families = [c.family for c in learned_controllers(SHIPPED_MODELS)]
-    assert families == ["PPO", "SAC", "TD3"]
+    assert families == ["PPO", "SAC", "TD3", RESIDUAL_FAMILY]
 
 
 def test_the_command_line_warns_in_one_line(tmp_path, monkeypatch, capsys):

@@ -40,7 +40,8 @@ def parser(
         "--models",
         nargs="*",
         default=list(models),
-        help="learned balancers: shipped names (ppo, sac, td3, always the shipped models) or folders written by "
+        help=f"learned balancers: shipped names ({', '.join(SHIPPED_MODELS)}, always the shipped models) or folders "
+        "written by "
         "baselines/train_sb3.py or baselines/train_rllib.py (as paths: ./ppo for a local folder named ppo)",
     )
     p.add_argument(

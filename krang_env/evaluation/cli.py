@@ -11,6 +11,7 @@ from typing import Optional
 from krang_env._core import MAX_NUM_THREADS
 from krang_env.checks import check_count
 from krang_env.evaluation.harness import evaluate, make_policy
+from krang_env.learned import SHIPPED_MODELS
 from krang_env.outputs import check_file
 from krang_env.scenarios import SCENARIOS, names
 
@@ -25,7 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--policy",
         default="lqr",
-        help="lqr, lqg, a shipped learned balancer (ppo, sac, td3), a folder written by "
+        help=f"lqr, lqg, a shipped learned balancer ({', '.join(SHIPPED_MODELS)}), a folder written by "
         "baselines/train_sb3.py or train_rllib.py (./ppo for a local folder of a shipped name), or, with "
         "--trust-pickle, an RLlib checkpoint or an SB3 model .zip (default: lqr)",
     )
