@@ -27,6 +27,7 @@ from krang_env.learned import (
     load,
     shipped_model_path,
 )
+from krang_env.residual import ResidualPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -149,8 +150,10 @@ def test_every_committed_folder_has_its_actor():
     assert len(folders) == len(SHIPPED_MODELS) + 21
     for folder in folders:
         policy = load(folder)
-        assert policy.model is None and policy._actor is not None, folder
-        assert np.all(np.abs(policy.decide(np.zeros((1, 4)))) <= policy.settings.action_scale)
+        # A residual is its reference plus a learned correction: the correction is the actor.
+        learned = policy.correction if isinstance(policy, ResidualPolicy) else policy
+        assert learned.model is None and learned._actor is not None, folder
+        assert np.all(np.abs(learned.decide(np.zeros((1, 4)))) <= learned.settings.action_scale)
 
 
 def _local_folder(cwd: Path, name: str) -> Path:
