@@ -57,6 +57,7 @@ nav:
   - Home: index.md
   - The model: physics.md
   - The environment: environment.md
+  - Actuation: actuation.md
   - Vector envs and processes: vector.md
   - Control and rollout: control.md
   - Scenarios and evaluation:

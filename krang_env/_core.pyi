@@ -62,6 +62,10 @@ __all__ = [
     "MAX_NUM_THREADS",
     "MAX_CONTROL_PERIOD",
     "UNSATURATED_ACTION_LIMIT",
+    "MAX_ACTION_DELAY",
+    "ASSUMED_SUPPLY_VOLTAGE",
+    "DEFAULT_WINDING_RESISTANCE",
+    "ASSUMED_CURRENT_TIME_CONSTANT",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -95,6 +99,21 @@ DEFAULT_INITIAL_TILT: Final[float]
 UNSATURATED_ACTION_LIMIT: Final[float]
 """Bound of the action space without saturation, A: 200.0; commands beyond it act as if
 clipped to it."""
+
+MAX_ACTION_DELAY: Final[float]
+"""Longest ``action_delay`` accepted, control periods: 250."""
+
+ASSUMED_SUPPLY_VOLTAGE: Final[float]
+"""An assumed bus voltage for ``supply_voltage``, V: 24.0 (two 12 V batteries; the report
+gives none). Not a default: the voltage limit is off unless set."""
+
+DEFAULT_WINDING_RESISTANCE: Final[float]
+"""Default ``winding_resistance``, ohm: 0.3, an assumption (the report gives none): the stall
+current at 24 V, 80 A, then lies above the report's 50 A limit."""
+
+ASSUMED_CURRENT_TIME_CONSTANT: Final[float]
+"""An assumed ``current_time_constant``, s: 3e-4 (a current-loop bandwidth of about 530 Hz;
+the report gives none). Not a default: the lag is off unless set."""
 
 MAX_NUM_ENVS: Final[int]
 """Most envs of one :class:`Batch` (and filters of one :class:`KalmanBank`, envs of one
@@ -740,6 +759,23 @@ class TaskConfig:
         sensor_accel_noise: std of the accelerometer's tilt noise ``n_a`` per sample, rad, in
             ``[0, pi]`` (default 0). The gyro and accelerometer keywords need
             ``sensor_tilt_tau``.
+        action_delay: latency of the command, control periods, in ``[0, 250]``, integer or
+            fractional (a fraction splits the period: the older command holds until
+            ``fraction * control_period``); commands before the episode are 0. 0: none.
+        action_delay_range: per-episode latency ``(low, high)`` periods, ``0 <= low <= high
+            <= 250``, drawn uniformly at each reset; ``None``: ``action_delay`` applies.
+            Exclusive of a non-zero ``action_delay``.
+        current_time_constant: ``tau`` of the drive's current loop, s, in ``[0, 1]``: the
+            current follows the (delayed, saturated) command as a first-order lag. 0: at once.
+        supply_voltage: bus voltage ``V`` of the drive, V, in ``(0, 1e4]``: the current is
+            bounded by ``(+-V - k_e * omega_m) / winding_resistance`` at the motor speed
+            ``omega_m = gear_ratio * (xdot / r - phidot)``, ``k_e = torque_per_amp / (2 *
+            gear_ratio)``. ``None`` (default): no voltage limit.
+        supply_voltage_range: per-episode bus voltage ``(low, high)`` V, ``0 < low <= high <=
+            1e4``, drawn uniformly at each reset; ``None``: ``supply_voltage`` applies.
+            Exclusive of ``supply_voltage``.
+        winding_resistance: ``R_m`` of one motor, ohm, in ``(0, 100]``, read only under a
+            voltage limit (default :data:`DEFAULT_WINDING_RESISTANCE`, an assumption).
 
     The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
@@ -779,6 +815,12 @@ class TaskConfig:
         sensor_gyro_bias_walk: float = ...,
         sensor_gyro_bias_range: tuple[float, float] | None = None,
         sensor_accel_noise: float = ...,
+        action_delay: float = ...,
+        action_delay_range: tuple[float, float] | None = None,
+        current_time_constant: float = ...,
+        supply_voltage: float | None = None,
+        supply_voltage_range: tuple[float, float] | None = None,
+        winding_resistance: float = ...,
     ) -> Self: ...
     @staticmethod
     def argument_names() -> list[str]:
@@ -845,6 +887,24 @@ class TaskConfig:
     @property
     def param_ranges(self) -> dict[str, tuple[float, float]]:
         """``{field: (low, high)}`` factors on the true plant per episode."""
+    @property
+    def action_delay(self) -> float:
+        """Latency of the command, control periods."""
+    @property
+    def action_delay_range(self) -> tuple[float, float] | None:
+        """Per-episode range ``(low, high)`` of the latency, control periods, or ``None``."""
+    @property
+    def current_time_constant(self) -> float:
+        """Time constant of the current loop, s (0: none)."""
+    @property
+    def supply_voltage(self) -> float | None:
+        """Bus voltage, V, or ``None`` (no voltage limit)."""
+    @property
+    def supply_voltage_range(self) -> tuple[float, float] | None:
+        """Per-episode range ``(low, high)`` of the bus voltage, V, or ``None``."""
+    @property
+    def winding_resistance(self) -> float:
+        """Winding resistance of one motor, ohm."""
     @property
     def reward_state_weights(self) -> list[float]:
         """Diagonal of Q in the reward, per state component."""
@@ -1036,6 +1096,14 @@ class Batch:
         """Env ``index``'s bias on the measured phi in its current episode, rad: the task's
         ``phi_bias``, or the one drawn from ``phi_bias_range`` at its reset. ``IndexError``
         out of range."""
+    def action_delay(self, index: int) -> float:
+        """Env ``index``'s latency in its current episode, control periods: the task's
+        ``action_delay``, or the one drawn from ``action_delay_range`` at its reset.
+        ``IndexError`` out of range."""
+    def supply_voltage(self, index: int) -> float | None:
+        """Env ``index``'s bus voltage in its current episode, V: the task's
+        ``supply_voltage``, or the one drawn from ``supply_voltage_range`` at its reset;
+        ``None`` without a voltage limit. ``IndexError`` out of range."""
     def get_state(self) -> bytes:
         """A snapshot of every env (plant, state, clock, kick, measurement errors, random
         stream) as versioned bytes:

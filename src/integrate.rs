@@ -3,11 +3,12 @@
 //! integrated by RK4 ([`crate::kernel::rk4`]) in equal substeps. This is the one place that
 //! decides how a period is cut up, for the scalar path and the lane kernel alike.
 
+use crate::actuation::{Held, Motor};
 use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
 use crate::kernel::lanes::{LaneState, PlantLanes};
-use crate::kernel::rk4::{rk4, rk4_lanes};
+use crate::kernel::rk4::{rk4, rk4_driven, rk4_lanes};
 use crate::saturation::saturate;
 
 /// The report's control period, s (section 4.4: "This time is currently 2 ms").
@@ -159,6 +160,96 @@ impl Stepper {
         // Divided by the span actually integrated, so that a period wholly inside the window
         // reports exactly the kick's force.
         (flush_state(s), impulse_sum / (t1 - t0))
+    }
+
+    /// [`Stepper::advance`] through an actuator (see [`crate::actuation`]): the period holds
+    /// `held` (its reference split at `held.split`, cut there like a kick's edge) and, with a
+    /// `motor`, its current loop starts at `loop_current` and the voltage bound clips it at
+    /// every RK4 stage. Returns the state, the mean force (N), the loop's current at the end
+    /// and the current applied at the end (A).
+    ///
+    /// Without a motor and without a split inside the period this is [`Stepper::advance`]
+    /// under the one reference, to the bit: a whole-period latency shifts the commands and
+    /// changes nothing else.
+    #[allow(clippy::too_many_arguments)]
+    pub fn advance_driven(
+        &self,
+        plant: &Plant,
+        state: &State,
+        held: &Held,
+        motor: Option<&Motor>,
+        loop_current: f64,
+        t0: f64,
+        impulse: Option<&Impulse>,
+    ) -> (State, f64, f64, f64) {
+        let t1 = t0 + self.control_period;
+        let snap = SNAP_FRACTION * self.control_period;
+        let split_at = t0 + held.split;
+        let has_split = held.split > snap && held.split < self.control_period - snap;
+        // The reference of a piece: by its midpoint, as a kick's force is chosen.
+        let reference = |mid: f64| if mid < split_at { held.earlier } else { held.later };
+        let kick = self.active_kick(t0, impulse);
+        if motor.is_none() && !has_split {
+            let current = reference(t0 + 0.5 * self.control_period);
+            let (state, force) = self.advance(plant, state, current, t0, impulse);
+            return (state, force, current, current);
+        }
+        let inside = |t: f64| t > t0 + snap && t < t1 - snap;
+        let mut edges = [t0, t1, t1, t1, t1];
+        let mut count = 1;
+        let kick_edges = kick.map(|k| [k.start, k.end()]);
+        let split_edge = has_split.then_some(split_at);
+        for t in kick_edges.into_iter().flatten().chain(split_edge) {
+            if inside(t) {
+                edges[count] = t;
+                count += 1;
+            }
+        }
+        edges[1..count].sort_by(f64::total_cmp);
+        edges[count] = t1;
+        let (mut s, mut lc, mut last) = (*state, loop_current, held.later);
+        let mut impulse_sum = 0.0;
+        for w in edges[..=count].windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let mid = 0.5 * (a + b);
+            let force = kick.map_or(0.0, |k| if mid >= k.start && mid < k.end() { k.force } else { 0.0 });
+            last = reference(mid);
+            match motor {
+                None => s = self.integrate(plant, &s, last, force, b - a),
+                Some(m) => (s, lc) = self.integrate_motor(plant, &s, last, lc, force, b - a, m),
+            }
+            impulse_sum += force * (b - a);
+        }
+        let s = flush_state(s);
+        let applied = motor.map_or(last, |m| m.applied(lc, &s));
+        (s, impulse_sum / (t1 - t0), if motor.is_some() { lc } else { last }, applied)
+    }
+
+    /// RK4 over `span` seconds under the motor `m` tracking `reference` from the loop current
+    /// `loop_current`: the lag `i_c(t) = u + (i_c(0) − u) e^{−t/τ}` exactly at every stage's
+    /// time (the factor `e^{−h/2τ}` per half substep), clipped to the voltage bound on the
+    /// stage's state. Returns the state and the loop current at the end.
+    #[allow(clippy::too_many_arguments)]
+    fn integrate_motor(
+        &self,
+        plant: &Plant,
+        state: &State,
+        reference: f64,
+        loop_current: f64,
+        force: f64,
+        span: f64,
+        m: &Motor,
+    ) -> (State, f64) {
+        let (substeps, h) = self.substeps(span);
+        let decay = if m.time_constant > 0.0 { (-0.5 * h / m.time_constant).exp() } else { 0.0 };
+        let (mut s, mut lc) = (*state, loop_current);
+        for _ in 0..substeps {
+            let gap = lc - reference;
+            let stage = [lc, reference + gap * decay, reference + gap * (decay * decay)];
+            s = rk4_driven(plant, &s, force, h, |k, x| m.applied(stage[k], x));
+            lc = stage[2];
+        }
+        (s, lc)
     }
 
     /// The kick that acts during the period starting at `t0`, if any: then [`Stepper::advance`]

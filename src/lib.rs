@@ -10,6 +10,7 @@
 //! * [`integrate`] — one zero-order-hold control period, cut at kick edges into RK4 substeps.
 //! * [`impulse`] — the kick: a force at the centre of mass over a time window.
 //! * [`saturation`] — the motor-current limit.
+//! * [`actuation`] — latency, current loop and supply voltage between command and torque.
 //! * [`kernel`] — RK4, `sin_cos`, the lane layout and the CPU dispatch, in scalar and lane
 //!   forms that agree bit for bit.
 //! * [`simulate`] — the report's one-shot closed-loop simulation.
@@ -23,6 +24,7 @@
 
 #![warn(missing_docs)]
 
+pub mod actuation;
 pub mod alloc;
 pub mod control;
 pub mod dynamics;

@@ -335,6 +335,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     let noisy = slot::noisy(config);
     // Measured env by env where each env has its own episode's bias (as it has its own noise).
     let per_env_measurement = noisy || config.phi_bias_range.is_some() || config.sensor.active();
+    let ideal_drive = config.actuation.is_ideal();
     for chunk in &chunks {
         for l in 0..chunk.len {
             out[chunk.base + l].states[..4].copy_from_slice(&column(&chunk.held, l));
@@ -391,15 +392,21 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                         }
                     }
                     // As in a batch: a chunk of one or two envs is cheaper one by one, and both ways
-                    // give the same numbers.
-                    let lanes = len > 2 && kicked[..len].iter().any(|k| !k);
+                    // give the same numbers; under actuation options each env steps through its
+                    // own actuator, and the current applied (for the cost) is the actuator's.
+                    let lanes = len > 2 && ideal_drive && kicked[..len].iter().any(|k| !k);
                     let mut reached = if lanes {
                         advance_lanes(&config.stepper, &chunk.plants, &chunk.states, &currents)
                     } else {
                         chunk.states
                     };
-                    for (l, slot) in slots[base..base + len].iter().enumerate() {
-                        if !lanes || kicked[l] {
+                    let mut applied = currents;
+                    for (l, slot) in slots[base..base + len].iter_mut().enumerate() {
+                        if !ideal_drive {
+                            let step = slot.drive_period(config, &column(&chunk.states, l), commands[l], t0);
+                            set_column(&mut reached, l, &step.state);
+                            applied[l] = step.current;
+                        } else if !lanes || kicked[l] {
                             let previous = column(&chunk.states, l);
                             // The current is already saturated: saturating it again changes nothing.
                             let step = control_step(
@@ -415,9 +422,9 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                         }
                     }
                     if per_env_measurement || chunk.fell.iter().any(|&f| f) {
-                        chunk.end_period(config, &mut slots[base..base + len], &reached, &currents, noisy, k);
+                        chunk.end_period(config, &mut slots[base..base + len], &reached, &applied, noisy, k);
                     } else {
-                        chunk.end_period_lanes(config, &reached, &currents, k);
+                        chunk.end_period_lanes(config, &reached, &applied, k);
                     }
                     if record_state {
                         let r = state_record;

@@ -138,9 +138,20 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `sensor_gyro_bias_walk` | float (rad/s/√s)   | 0.0             | gyro bias random-walk std |
     | `sensor_gyro_bias_range`| (float, float)     | None            | gyro bias at reset, rad/s, uniform |
     | `sensor_accel_noise`    | float (rad)        | 0.0             | accelerometer tilt noise std per sample |
+    | `action_delay`          | float (periods)    | 0.0             | latency of the command, in [0, 250] |
+    | `action_delay_range`    | (float, float)     | None            | per-episode latency, (low, high) periods |
+    | `current_time_constant` | float (s)          | 0.0             | current-loop lag tau, in [0, 1]; 0: none |
+    | `supply_voltage`        | float (V) or None  | None            | bus voltage: back-EMF bounds the current |
+    | `supply_voltage_range`  | (float, float) (V) | None            | per-episode bus voltage, (low, high) |
+    | `winding_resistance`    | float (ohm)        | 0.3             | motor winding, read under a voltage limit |
 
     The `sensor_*` arguments measure the state as a robot's sensors do; docs/sensors.md gives
     their models, units, ranges and assumed values.
+
+    The actuation arguments (`action_delay*`, `current_time_constant`, `supply_voltage*`,
+    `winding_resistance`) are all off by default; `docs/actuation.md` gives
+    their model and the assumed values the report does not give. Under any of them the
+    `current` of `info` is the current applied at the end of the step, and the reward uses it.
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
     the step (N), the `time` since the episode began (s) and `diverged` (True when the episode
@@ -220,6 +231,18 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         """The current episode's bias on the measured phi, rad: the task's `phi_bias`, or the
         one drawn from `phi_bias_range` at reset."""
         return self._batch.phi_bias(0)
+
+    @property
+    def action_delay(self) -> float:
+        """The current episode's latency, control periods: the task's `action_delay`, or the
+        one drawn from `action_delay_range` at reset."""
+        return self._batch.action_delay(0)
+
+    @property
+    def supply_voltage(self) -> Optional[float]:
+        """The current episode's bus voltage, V: the task's `supply_voltage`, or the one
+        drawn from `supply_voltage_range` at reset; None without a voltage limit."""
+        return self._batch.supply_voltage(0)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         if options and "reset_mask" in options:

@@ -86,6 +86,16 @@ impl EnvView<'_> {
         self.slot.phi_bias(config)
     }
 
+    /// The current episode's latency, control periods (see [`EnvSlot::action_delay`]).
+    pub fn action_delay(&self, config: &EnvConfig) -> f64 {
+        self.slot.action_delay(config)
+    }
+
+    /// The current episode's bus voltage, V, if any (see [`EnvSlot::supply_voltage`]).
+    pub fn supply_voltage(&self, config: &EnvConfig) -> Option<f64> {
+        self.slot.supply_voltage(config)
+    }
+
     /// The last observation and info this env handed out.
     pub fn last(&self, config: &EnvConfig) -> (State, StepInfo) {
         self.slot.last(config, &self.episode)
@@ -114,6 +124,9 @@ impl Batch {
         let pool = WorkerPool::new(num_threads)?;
         let mut slots = try_with_capacity("num_envs", num_envs)?;
         slots.extend((0..num_envs as u64).map(EnvSlot::new));
+        for slot in slots.iter_mut() {
+            slot.reserve_actuator(&config)?;
+        }
         let chunks = num_envs.div_ceil(LANES);
         let episodes = try_filled("num_envs", chunks, EpisodeLanes::default())?;
         let nominal_plants = PlantLanes::splat(&Plant::new(&config.params));
@@ -167,6 +180,12 @@ impl Batch {
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let snapshots = super::snapshot::decode(bytes, self.slots.len())?;
         let config = &self.config;
+        if !snapshots.iter().all(|s| EnvSlot::actuator_fits(config, s)) {
+            return Err(KrangError::invalid(
+                "state",
+                "was taken under another action_delay or actuation setting: restore it into a batch of the same task",
+            ));
+        }
         for (i, (slot, s)) in self.slots.iter_mut().zip(&snapshots).enumerate() {
             self.episodes[i / LANES].with_episode(i % LANES, slot, |slot, episode| slot.restore(config, episode, s));
         }
@@ -254,6 +273,7 @@ impl Batch {
             drawn_bias: self.config.phi_bias_range.is_some(),
             stop,
             sensing: self.config.sensor.active(),
+            ideal_drive: self.config.actuation.is_ideal(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -578,6 +598,9 @@ struct Task<'a> {
     stop: &'a AtomicBool,
     /// The config has sensors on: every period may take a sample, env by env.
     sensing: bool,
+    /// No actuation option is on: a period is the held current the lane kernel integrates.
+    /// Otherwise each env steps through its own actuator, one by one.
+    ideal_drive: bool,
 }
 
 impl Task<'_> {
@@ -699,7 +722,7 @@ impl Task<'_> {
         let mut ready = [false; LANES];
         // A chunk of one or two envs (a single env, a batch's tail) is cheaper one by one;
         // both ways give the same results.
-        if len > 2 {
+        if len > 2 && self.ideal_drive {
             let kick_free = lanes.kick_free(config);
             for l in 0..LANES {
                 ready[l] = running[l] & kick_free[l];

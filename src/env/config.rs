@@ -1,6 +1,7 @@
 //! The task an environment poses: plant, control period, limits, disturbances, noise, model
 //! randomisation and reward. One config is shared by every env of a batch.
 
+use crate::actuation::Actuation;
 use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
 use crate::impulse::MAX_KICK_FORCE;
@@ -161,7 +162,9 @@ impl RewardWeights {
 /// Its fields are the envs' task keywords (`TaskConfig(...)` in Python, the same names): each
 /// keyword is a field of the same name, except that the grouped ones are a field of a group
 /// named by their prefix — `kick_probability` is `kick.probability`, `reward_cost_scale` is
-/// `reward.cost_scale` — and `control_period` / `max_substep` are `stepper`'s. The Python
+/// `reward.cost_scale` — and `control_period` / `max_substep` are `stepper`'s, and the
+/// actuation keywords (`action_delay`, `current_time_constant`, `supply_voltage`, …) are
+/// `actuation`'s (see [`Actuation`]). The Python
 /// binding always sets `kick` (probability 0 disables kicks, keeping the random stream of an
 /// episode independent of the probability); `None` is for Rust callers that want no kick
 /// draws at all.
@@ -203,6 +206,9 @@ pub struct EnvConfig {
     pub reward: RewardWeights,
     /// How the state is measured (`sensor_*`); the default measures it exactly.
     pub sensor: SensorModel,
+    /// Latency, current loop and supply voltage between the command and the wheels; all
+    /// off by default.
+    pub actuation: Actuation,
 }
 
 impl Default for EnvConfig {
@@ -224,6 +230,7 @@ impl Default for EnvConfig {
             param_ranges: Vec::new(),
             reward: RewardWeights::default(),
             sensor: SensorModel::default(),
+            actuation: Actuation::default(),
         }
     }
 }
@@ -337,7 +344,8 @@ impl EnvConfig {
             }
         }
         self.sensor.validate()?;
-        self.reward.validate()
+        self.reward.validate()?;
+        self.actuation.validate()
     }
 }
 

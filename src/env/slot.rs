@@ -10,11 +10,13 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use super::config::EnvConfig;
 use super::sensors::{SensorState, WheelRadii};
 use super::snapshot::SlotSnapshot;
+use crate::actuation::Actuator;
 use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Transition};
 use crate::kernel::lanes::LaneState;
 use crate::params::KrangParams;
+use crate::saturation::saturate;
 
 /// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -259,6 +261,9 @@ pub struct EnvSlot {
     /// The sensors between the state and the observation; read only where the config has
     /// them on (see [`EnvSlot::sense`]).
     sensors: SensorState,
+    /// The latency, current loop and bus of the episode; idle unless the config has
+    /// actuation options.
+    actuator: Actuator,
 }
 
 impl EnvSlot {
@@ -276,6 +281,7 @@ impl EnvSlot {
             phi_bias: 0.0,
             sensors: SensorState::new(&rng),
             rng,
+            actuator: Actuator::default(),
         }
     }
 
@@ -380,6 +386,7 @@ impl EnvSlot {
         if let Some((low, high)) = config.phi_bias_range {
             self.phi_bias = uniform(&mut self.rng, low, high);
         }
+        self.reset_actuator(config);
         *self.plant = Plant::new(&overrides.params.unwrap_or(params));
         self.plant_version = self.plant_version.wrapping_add(1);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
@@ -423,7 +430,11 @@ impl EnvSlot {
 
     /// Integrates one control period of `episode` here (kick windows included) under
     /// `command`; returns whether the step goes on (see [`Episode::end_period`]).
-    pub(crate) fn advance_period(&self, config: &EnvConfig, episode: &mut Episode, command: f64) -> bool {
+    pub(crate) fn advance_period(&mut self, config: &EnvConfig, episode: &mut Episode, command: f64) -> bool {
+        if !config.actuation.is_ideal() {
+            let transition = self.drive_period(config, &episode.state, command, episode.time(config));
+            return episode.end_period(config, transition);
+        }
         let transition = control_step(
             &self.plant,
             &config.stepper,
@@ -434,6 +445,72 @@ impl EnvSlot {
             self.impulse.as_ref(),
         );
         episode.end_period(config, transition)
+    }
+
+    /// One control period from `state` at time `t0` under `command` through this env's
+    /// actuator (the config has actuation options): the command saturated, delayed, tracked
+    /// by the current loop and bounded by the bus. The transition's current is the one
+    /// applied at the period's end.
+    pub(crate) fn drive_period(&mut self, config: &EnvConfig, state: &State, command: f64, t0: f64) -> Transition {
+        let held = self.actuator.push(saturate(command, config.max_current), config.stepper.control_period);
+        let motor = self.actuator.motor(&config.actuation, self.plant.params());
+        let (state, force, loop_current, current) = config.stepper.advance_driven(
+            &self.plant,
+            state,
+            &held,
+            motor.as_ref(),
+            self.actuator.loop_current,
+            t0,
+            self.impulse.as_ref(),
+        );
+        self.actuator.loop_current = loop_current;
+        Transition { state, current, force }
+    }
+
+    /// Draws the episode's latency and bus voltage where the config has their ranges (after
+    /// every other draw, so that a task without them keeps its streams) and empties the
+    /// actuator.
+    fn reset_actuator(&mut self, config: &EnvConfig) {
+        let a = &config.actuation;
+        if a.is_ideal() {
+            return;
+        }
+        let delay = a.delay_range.map_or(a.delay, |(low, high)| uniform(&mut self.rng, low, high));
+        let voltage = a
+            .supply_voltage_range
+            .map_or(a.supply_voltage.unwrap_or(0.0), |(low, high)| uniform(&mut self.rng, low, high));
+        self.actuator.reset(a, delay, voltage);
+    }
+
+    /// Whether `snapshot`'s actuator fits `config` (its command history has the length the
+    /// config's latency keeps), so that a restored env continues as it would have.
+    pub(crate) fn actuator_fits(config: &EnvConfig, snapshot: &SlotSnapshot) -> bool {
+        snapshot.actuator.history.len() == config.actuation.kept_commands()
+    }
+
+    /// Reserves this env's command history for `config`, so that its resets do not allocate.
+    pub(crate) fn reserve_actuator(&mut self, config: &EnvConfig) -> crate::error::Result<()> {
+        self.actuator.reserve(&config.actuation)
+    }
+
+    /// The current episode's latency, control periods (the config's `action_delay`, or the
+    /// one drawn from its `action_delay_range`).
+    pub fn action_delay(&self, config: &EnvConfig) -> f64 {
+        if config.actuation.delay_range.is_some() {
+            self.actuator.delay
+        } else {
+            config.actuation.delay
+        }
+    }
+
+    /// The current episode's bus voltage, V (the config's `supply_voltage`, or the one drawn
+    /// from its `supply_voltage_range`); `None` without a voltage limit.
+    pub fn supply_voltage(&self, config: &EnvConfig) -> Option<f64> {
+        if config.actuation.supply_voltage_range.is_some() {
+            Some(self.actuator.voltage)
+        } else {
+            config.actuation.supply_voltage
+        }
     }
 
     /// Same-step autoreset of an env whose step just ended its episode with `ending` (the
@@ -551,6 +628,7 @@ impl EnvSlot {
             noise_std: self.noise_std(config),
             phi_bias: self.phi_bias(config),
             sensors: self.sensors.snapshot(),
+            actuator: self.actuator.clone(),
         }
     }
 
@@ -564,6 +642,7 @@ impl EnvSlot {
         self.impulse = snapshot.impulse;
         (self.noise_std, self.phi_bias) = (snapshot.noise_std, snapshot.phi_bias);
         self.sensors = SensorState::restore(&snapshot.sensors);
+        self.actuator.clone_from(&snapshot.actuator);
         // What `last` reads back: the last period's current, force and divergence (the
         // reward and termination of a step are summed afresh by the next one).
         let (observation, info) = snapshot.last;

@@ -10,6 +10,7 @@ use super::batch::Batch;
 use super::config::MAX_PHI_BIAS;
 use super::sensors::SensorSnapshot;
 use super::slot::{diverged, StepInfo, DIVERGENCE_BOUND};
+use crate::actuation::{Actuator, MAX_ACTION_DELAY};
 use crate::dynamics::State;
 use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
@@ -20,8 +21,9 @@ use crate::params::KrangParams;
 const MAGIC: &[u8; 8] = b"KRANGENV";
 
 /// Version of the format; bumped whenever a record changes (2: the episode's noise std and
-/// bias on φ, which a reset may draw; 3: the sensors' state after them, ending each record).
-pub const SNAPSHOT_VERSION: u32 = 3;
+/// bias on φ, which a reset may draw; 3: the sensors' state after them, ending each record;
+/// 4: then the actuator's latency, bus voltage, loop current and commands on their way).
+pub const SNAPSHOT_VERSION: u32 = 4;
 
 /// Bytes of the header: magic, version, env count.
 const HEADER_LEN: usize = 8 + 4 + 8;
@@ -35,7 +37,7 @@ const MAX_PERIODS: u64 = 1 << 53;
 
 /// Everything an env (its [`EnvSlot`](super::slot::EnvSlot) and its
 /// [`Episode`](super::slot::Episode)) carries from one step to the next.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SlotSnapshot {
     /// The state of the env's xoshiro256++ generator, as `Xoshiro256PlusPlus::state` gives it.
     pub rng: [u8; 32],
@@ -61,6 +63,9 @@ pub struct SlotSnapshot {
     pub phi_bias: f64,
     /// The sensors' state (a default one where the task has none on).
     pub sensors: SensorSnapshot,
+    /// The actuator: the episode's latency and bus voltage, the loop current and the commands
+    /// on their way (empty where the task has no actuation options).
+    pub actuator: Actuator,
 }
 
 /// A writer of little-endian fields.
@@ -173,6 +178,10 @@ impl SlotSnapshot {
         w.f64(sensors.count);
         w.floats(&sensors.sample);
         w.flag(sensors.fresh);
+        let a = &self.actuator;
+        w.floats(&[a.delay, a.voltage, a.loop_current]);
+        w.u64(a.history.len() as u64);
+        a.history.iter().for_each(|&c| w.f64(c));
     }
 
     fn read(r: &mut Reader<'_>) -> Result<Self> {
@@ -225,7 +234,19 @@ impl SlotSnapshot {
         let (gyro_bias, tilt, count) = (r.f64("gyro bias")?, r.f64("filter tilt")?, r.f64("encoder count")?);
         let (sample, fresh) = (r.four("sensor sample")?, r.flag()?);
         let sensors = SensorSnapshot { rng: sensor_rng, gyro_bias, tilt, count, sample, fresh };
+        let (delay, voltage, loop_current) = (r.f64("delay")?, r.f64("voltage")?, r.f64("loop current")?);
+        if !(0.0..=MAX_ACTION_DELAY).contains(&delay) || voltage < 0.0 {
+            return Err(corrupt(format!("its actuator (delay {delay:?}, voltage {voltage:?}) is no task's")));
+        }
+        let len = r.u64()?;
+        // The longest history a task keeps: the commands of the largest delay and one more.
+        if len > MAX_ACTION_DELAY as u64 + 2 {
+            return Err(corrupt(format!("its command history of {len} entries is longer than any task's")));
+        }
+        let history = (0..len).map(|_| r.f64("command history")).collect::<Result<_>>()?;
+        let actuator = Actuator { delay, voltage, history, loop_current };
         Ok(SlotSnapshot {
+            actuator,
             rng,
             params,
             state,
@@ -413,9 +434,14 @@ mod tests {
         bad.push(patched(&good, kick, 1e300_f64.to_le_bytes()));
         bad.push(patched(&good, steps, u64::MAX.to_le_bytes()));
         bad.push(patched(&good, periods, u64::MAX.to_le_bytes()));
-        // The record's last fields: the episode's noise std per component, its bias, then the
-        // sensors' record.
-        let bias = good.len() - CHECKSUM_LEN - SENSOR_RECORD_LEN - 8;
+        // The record's last fields: the episode's noise std per component, its bias, the
+        // sensors' record, then the actuator (delay, voltage, loop current, history length
+        // and an empty history).
+        let actuator = good.len() - CHECKSUM_LEN - 4 * 8;
+        let bias = actuator - SENSOR_RECORD_LEN - 8;
+        bad.push(patched(&good, actuator, (-1.0_f64).to_le_bytes()));
+        bad.push(patched(&good, actuator + 8, (-24.0_f64).to_le_bytes()));
+        bad.push(patched(&good, actuator + 24, 1000_u64.to_le_bytes()));
         let noise_std = bias - 4 * 8;
         bad.push(patched(&good, noise_std, (-0.1_f64).to_le_bytes()));
         bad.push(patched(&good, noise_std + 8, 1e300_f64.to_le_bytes()));

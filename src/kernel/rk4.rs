@@ -21,6 +21,24 @@ pub fn rk4(plant: &Plant, s: &State, current: f64, force: f64, h: f64) -> State 
     out
 }
 
+/// [`rk4`] under a current that varies within the step (a motor's current loop and voltage
+/// bound): `current(stage, x)` is the current at the stage's time (`stage` 0 at the start, 1
+/// at the middle, 2 at the end) and state `x`. Scalar only: the actuation options take the
+/// one-env path.
+#[inline(always)]
+pub fn rk4_driven(plant: &Plant, s: &State, force: f64, h: f64, current: impl Fn(usize, &State) -> f64) -> State {
+    let f = |stage: usize, x: &State| plant.derivative(x, current(stage, x), force);
+    let k1 = f(0, s);
+    let k2 = f(1, &axpy(s, 0.5 * h, &k1));
+    let k3 = f(1, &axpy(s, 0.5 * h, &k2));
+    let k4 = f(2, &axpy(s, h, &k3));
+    let mut out = *s;
+    for i in 0..4 {
+        out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    out
+}
+
 /// `s + h k`, componentwise.
 #[inline(always)]
 fn axpy(s: &State, h: f64, k: &State) -> State {

@@ -14,6 +14,7 @@ use super::args::{count, type_name, Arg, Strict};
 use super::arrays::{flat, rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::interrupt::interruptible;
 use super::params::PyKrangParams;
+use crate::actuation::Actuation;
 use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, EnvView, StepArrays, StepOutputs};
 use crate::env::config::{
@@ -101,6 +102,23 @@ use crate::params::KrangParams;
 ///     sensor_accel_noise: std of the accelerometer's tilt noise ``n_a`` per sample, rad, in
 ///         ``[0, pi]`` (default 0). The gyro and accelerometer keywords need
 ///         ``sensor_tilt_tau``.
+///     action_delay: latency of the command, control periods, in ``[0, 250]``, integer or
+///         fractional (a fraction splits the period: the older command holds until
+///         ``fraction * control_period``); commands before the episode are 0. 0: none.
+///     action_delay_range: per-episode latency ``(low, high)`` periods, ``0 <= low <= high
+///         <= 250``, drawn uniformly at each reset; ``None``: ``action_delay`` applies.
+///         Exclusive of a non-zero ``action_delay``.
+///     current_time_constant: ``tau`` of the drive's current loop, s, in ``[0, 1]``: the
+///         current follows the (delayed, saturated) command as a first-order lag. 0: at once.
+///     supply_voltage: bus voltage ``V`` of the drive, V, in ``(0, 1e4]``: the current is
+///         bounded by ``(+-V - k_e * omega_m) / winding_resistance`` at the motor speed
+///         ``omega_m = gear_ratio * (xdot / r - phidot)``, ``k_e = torque_per_amp / (2 *
+///         gear_ratio)``. ``None`` (default): no voltage limit.
+///     supply_voltage_range: per-episode bus voltage ``(low, high)`` V, ``0 < low <= high <=
+///         1e4``, drawn uniformly at each reset; ``None``: ``supply_voltage`` applies.
+///         Exclusive of ``supply_voltage``.
+///     winding_resistance: ``R_m`` of one motor, ohm, in ``(0, 100]``, read only under a
+///         voltage limit (default :data:`DEFAULT_WINDING_RESISTANCE`, an assumption).
 ///
 /// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 ///
@@ -221,7 +239,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 28] = [
+const ARGUMENTS: [&str; 34] = [
     "params",
     "control_period",
     "max_substep",
@@ -250,6 +268,12 @@ const ARGUMENTS: [&str; 28] = [
     "sensor_gyro_bias_walk",
     "sensor_gyro_bias_range",
     "sensor_accel_noise",
+    "action_delay",
+    "action_delay_range",
+    "current_time_constant",
+    "supply_voltage",
+    "supply_voltage_range",
+    "winding_resistance",
 ];
 
 #[pymethods]
@@ -285,6 +309,12 @@ impl PyTaskConfig {
         sensor_gyro_bias_walk=Arg::of(defaults().sensor.gyro_bias_walk),
         sensor_gyro_bias_range=None,
         sensor_accel_noise=Arg::of(defaults().sensor.accel_noise),
+        action_delay=Arg::of(defaults().actuation.delay),
+        action_delay_range=None,
+        current_time_constant=Arg::of(defaults().actuation.time_constant),
+        supply_voltage=None,
+        supply_voltage_range=None,
+        winding_resistance=Arg::of(defaults().actuation.winding_resistance),
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -316,6 +346,12 @@ impl PyTaskConfig {
         sensor_gyro_bias_walk: Arg<f64>,
         sensor_gyro_bias_range: Option<Arg<(f64, f64)>>,
         sensor_accel_noise: Arg<f64>,
+        action_delay: Arg<f64>,
+        action_delay_range: Option<Arg<(f64, f64)>>,
+        current_time_constant: Arg<f64>,
+        supply_voltage: Option<Arg<f64>>,
+        supply_voltage_range: Option<Arg<(f64, f64)>>,
+        winding_resistance: Arg<f64>,
     ) -> PyResult<Self> {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
@@ -361,6 +397,14 @@ impl PyTaskConfig {
                 gyro_bias_walk: sensor_gyro_bias_walk.get("sensor_gyro_bias_walk")?,
                 gyro_bias_range: sensor_gyro_bias_range.map(|r| r.get("sensor_gyro_bias_range")).transpose()?,
                 accel_noise: sensor_accel_noise.get("sensor_accel_noise")?,
+            },
+            actuation: Actuation {
+                delay: action_delay.get("action_delay")?,
+                delay_range: action_delay_range.map(|r| r.get("action_delay_range")).transpose()?,
+                time_constant: current_time_constant.get("current_time_constant")?,
+                supply_voltage: supply_voltage.map(|v| v.get("supply_voltage")).transpose()?,
+                supply_voltage_range: supply_voltage_range.map(|r| r.get("supply_voltage_range")).transpose()?,
+                winding_resistance: winding_resistance.get("winding_resistance")?,
             },
         };
         config.validate()?;
@@ -519,6 +563,42 @@ impl PyTaskConfig {
             dict.set_item(&range.field, (range.low, range.high))?;
         }
         Ok(dict)
+    }
+
+    /// Latency of the command, control periods.
+    #[getter]
+    fn action_delay(&self) -> f64 {
+        self.inner.actuation.delay
+    }
+
+    /// Per-episode range `(low, high)` of the latency, control periods, or None.
+    #[getter]
+    fn action_delay_range(&self) -> Option<(f64, f64)> {
+        self.inner.actuation.delay_range
+    }
+
+    /// Time constant of the current loop, s (0: none).
+    #[getter]
+    fn current_time_constant(&self) -> f64 {
+        self.inner.actuation.time_constant
+    }
+
+    /// Bus voltage, V, or None (no voltage limit).
+    #[getter]
+    fn supply_voltage(&self) -> Option<f64> {
+        self.inner.actuation.supply_voltage
+    }
+
+    /// Per-episode range `(low, high)` of the bus voltage, V, or None.
+    #[getter]
+    fn supply_voltage_range(&self) -> Option<(f64, f64)> {
+        self.inner.actuation.supply_voltage_range
+    }
+
+    /// Winding resistance of one motor, ohm.
+    #[getter]
+    fn winding_resistance(&self) -> f64 {
+        self.inner.actuation.winding_resistance
     }
 
     /// Diagonal of Q in the reward, per state component.
@@ -970,6 +1050,20 @@ impl PyBatch {
     fn phi_bias(&self, index: usize) -> PyResult<f64> {
         let state = self.lock()?;
         Ok(env(&state.inner, index)?.phi_bias(state.inner.config()))
+    }
+
+    /// Env `index`'s latency in its current episode, control periods (the task's
+    /// ``action_delay``, or the one drawn from ``action_delay_range`` at its reset).
+    fn action_delay(&self, index: usize) -> PyResult<f64> {
+        let state = self.lock()?;
+        Ok(env(&state.inner, index)?.action_delay(state.inner.config()))
+    }
+
+    /// Env `index`'s bus voltage in its current episode, V (the task's ``supply_voltage``, or
+    /// the one drawn from ``supply_voltage_range`` at its reset); None without a voltage limit.
+    fn supply_voltage(&self, index: usize) -> PyResult<Option<f64>> {
+        let state = self.lock()?;
+        Ok(env(&state.inner, index)?.supply_voltage(state.inner.config()))
     }
 
     /// Last info of env `index` as a dict.

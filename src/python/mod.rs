@@ -63,5 +63,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_NUM_THREADS", crate::pool::MAX_NUM_THREADS)?;
     m.add("MAX_CONTROL_PERIOD", crate::integrate::MAX_CONTROL_PERIOD)?;
     m.add("UNSATURATED_ACTION_LIMIT", crate::env::config::UNSATURATED_ACTION_LIMIT)?;
+    m.add("MAX_ACTION_DELAY", crate::actuation::MAX_ACTION_DELAY)?;
+    m.add("ASSUMED_SUPPLY_VOLTAGE", crate::actuation::ASSUMED_SUPPLY_VOLTAGE)?;
+    m.add("DEFAULT_WINDING_RESISTANCE", crate::actuation::DEFAULT_WINDING_RESISTANCE)?;
+    m.add("ASSUMED_CURRENT_TIME_CONSTANT", crate::actuation::ASSUMED_CURRENT_TIME_CONSTANT)?;
     Ok(())
 }
