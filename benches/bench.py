@@ -22,6 +22,7 @@ Rows (:mod:`bench_rows`):
 * ``SyncVectorEnv`` over ``KrangBalance-v0`` at N = 16;
 * one env through ``gymnasium.make`` (µs per step) beside ``CartPole-v1``;
 * the vector env's ``step`` with ``copy=False`` and a seeded ``reset`` of 65 536 envs;
+* the vector env's ``step`` at N = 4096 with each actuation option on, and all of them;
 * ``krang_env._core.rollout`` at N = 4096;
 * ``krang_env.simulate`` from an ordinary and from a subnormal state (the cost per step must
   not depend on the state's magnitude);
@@ -55,6 +56,7 @@ from bench_rows import (
     MEMORY_N,
     Case,
     Options,
+    actuation_cases,
     build_ceiling,
     cartpole_vector_cases,
     ceiling_command,
@@ -205,6 +207,7 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
     vector, extra = vector_cases(opts)
     cases += vector
     cases += vector_extra_cases(opts)
+    cases += actuation_cases(opts)
     cases += cartpole_vector_cases(opts)
     cases += numpy_cases(opts)
     cases.append(sync_case())

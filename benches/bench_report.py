@@ -183,6 +183,13 @@ def targets(
             sb3_missing or busy(("krang_vecenv", SB3_N, 1), ("dummy_vecenv", SB3_N, 1)),
         ),
         Check(
+            f"vector env N={n}, 1 thread, every actuation option / plain step, per call",
+            ratio(per_call(("act_all", n, 1)), per_call(("vector", n, 1))),
+            1.3,
+            False,
+            busy(("act_all", n, 1), ("vector", n, 1)),
+        ),
+        Check(
             f"seeded reset of {MEMORY_N:,} envs / one step at that N (1 thread), in steps",
             ratio(per_call(("reset", MEMORY_N, 1)), per_call(("vector", MEMORY_N, 1))),
             10.0,

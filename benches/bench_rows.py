@@ -41,6 +41,11 @@ LABELS = {
     "vector": "KrangBalanceVectorEnv.step (make_vec, Gymnasium API)",
     "vector_nocopy": "KrangBalanceVectorEnv.step, copy=False (make_vec)",
     "reset": "KrangBalanceVectorEnv.reset(seed=0) (make_vec)",
+    "act_delay": "KrangBalanceVectorEnv.step, action_delay=2",
+    "act_fraction": "KrangBalanceVectorEnv.step, action_delay=1.5",
+    "act_lag": "KrangBalanceVectorEnv.step, current_time_constant=0.3 ms",
+    "act_voltage": "KrangBalanceVectorEnv.step, supply_voltage=24 V",
+    "act_all": "KrangBalanceVectorEnv.step, every actuation option",
     "cartpole_vector": "CartPoleVectorEnv.step (Gymnasium, NumPy)",
     "numpy": "NumPy RK4 of the same Krang dynamics",
     "sync": "SyncVectorEnv(KrangBalance-v0).step",
@@ -239,6 +244,36 @@ def vector_extra_cases(opts: Options) -> list[Case]:
     case = Case(("reset", n, 1), LABELS["reset"], n, 1, n, _repeat(reset, None))
     case.env = env
     cases.append(case)
+    return cases
+
+
+#: The actuation rows' task arguments, each option on alone and all of them (the latency and
+#: the bus drawn per episode), at the assumed values of docs/actuation.md.
+ACTUATION_TASKS = {
+    "act_delay": {"action_delay": 2.0},
+    "act_fraction": {"action_delay": 1.5},
+    "act_lag": {"current_time_constant": 3e-4},
+    "act_voltage": {"supply_voltage": 24.0},
+    "act_all": {"action_delay_range": (0.0, 3.0), "current_time_constant": 3e-4, "supply_voltage_range": (20.0, 24.0)},
+}
+
+
+def actuation_cases(opts: Options) -> list[Case]:
+    """The vector env's `step` at the target N (one thread) with each actuation option on,
+    to set beside the plain step's row."""
+    import gymnasium
+
+    import krang_env  # noqa: F401  (registers the ids)
+
+    cases = []
+    n = TARGET_N
+    for key, task in ACTUATION_TASKS.items():
+        env = gymnasium.make_vec("KrangBalance-v0", num_envs=n, num_threads=1, kick_probability=0.0, **task)
+        env.reset(seed=0)
+        actions = np.zeros((n, 1), dtype=np.float32)
+        case = Case((key, n, 1), LABELS[key], n, 1, n, _repeat(env.step, actions))
+        case.env = env
+        cases.append(case)
     return cases
 
 

@@ -55,7 +55,7 @@ def test_quick_benchmark_prints_every_row_with_finite_positive_numbers(capsys):
     added = float(re.match(r"(-?[\d.]+) MB", memory.value).group(1))
     assert math.isfinite(added) and added > 0
 
-    assert len(report.checks) == 12
+    assert len(report.checks) == 13
     for check in report.checks:
         assert check.status in {"PASS", "MISS", "N/A"}
         assert f"{check.status:4}  {check.name}" in out

@@ -19,7 +19,7 @@ def test_the_constructor_takes_exactly_the_env_task_arguments():
     names = TaskConfig.argument_names()
     assert set(names) == set(TASK_ARGUMENTS) | {"max_episode_steps"}
     assert set(TaskConfig.defaults()) == set(names)
-    with pytest.raises(TypeError, match="KrangBalanceEnv.*'kick'.*valid task arguments: action_delay, action_delay_range, action_repeat"):
+    with pytest.raises(TypeError, match="KrangBalanceEnv.*'kick'.*valid task arguments: action_delay, .*action_repeat"):
         KrangBalanceEnv(kick={"probability": 0.0})
 
 
