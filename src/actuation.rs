@@ -138,6 +138,13 @@ impl Actuation {
             && self.supply_voltage_range.is_none()
     }
 
+    /// Whether the only option on is a fixed latency of whole periods: then a period is the
+    /// plain task's under the command that arrives in it, which the lane kernel integrates.
+    #[inline(always)]
+    pub fn whole_delay_only(&self) -> bool {
+        self.delay > 0.0 && self.delay.fract() == 0.0 && self.delay_range.is_none() && !self.has_motor()
+    }
+
     /// Whether a period needs the motor's integration (lag or voltage limit), not only the
     /// latency's split.
     #[inline(always)]
@@ -415,6 +422,12 @@ mod tests {
             shifted.extend(given[..steps - delay].iter().cloned());
             let a = run(&mut batch(&delayed, n), &given);
             let b = run(&mut batch(&plain, n), &shifted);
+            // Env by env (a batch of one) as in the lane kernel (a batch of five).
+            let alone = run(&mut batch(&delayed, 1), &given.iter().map(|c| vec![c[0]]).collect::<Vec<_>>());
+            for (k, (one, all)) in alone.iter().zip(&a).enumerate() {
+                assert_eq!(bits(&one.state), bits(&all.state[..4]), "delay {delay} step {k}");
+                assert_eq!(bits(&one.current), bits(&all.current[..1]), "delay {delay} step {k}");
+            }
             for (k, (a, b)) in a.iter().zip(&b).enumerate() {
                 assert_eq!(bits(&a.state), bits(&b.state), "delay {delay} step {k}");
                 assert_eq!(a.observation, b.observation, "delay {delay} step {k}");

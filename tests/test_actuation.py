@@ -218,9 +218,15 @@ def test_the_voltage_bound_matches_an_independent_integration():
 # -- Every front end: the same numbers ---------------------------------------------------------
 
 
-def test_single_env_and_vector_env_agree_bit_for_bit_with_every_option_on():
+#: The two ways a batch steps an actuated env: every option on (each env through its own
+#: actuator) and a whole-period latency alone (the delayed commands through the lane kernel).
+BATCH_PATHS = [ALL_ON, {"action_delay": 2.0}]
+
+
+@pytest.mark.parametrize("actuation", BATCH_PATHS)
+def test_single_env_and_vector_env_agree_bit_for_bit_with_every_option_on(actuation):
     n, seed = 5, 70
-    task = {**ALL_ON, "initial_state_range": (0.3, 0.5, 0.0, 0.0), "kick_start": (0.0, 0.2)}
+    task = {**actuation, "initial_state_range": (0.3, 0.5, 0.0, 0.0), "kick_start": (0.0, 0.2)}
     venv = KrangBalanceVectorEnv(n, max_episode_steps=60, **task)
     envs = [gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 60) for _ in range(n)]
     obs, _ = venv.reset(seed=seed)
@@ -248,8 +254,11 @@ def test_single_env_and_vector_env_agree_bit_for_bit_with_every_option_on():
         done = terminated | truncated
         ends += done.sum()
     assert ends > 2 * n, "later episodes, with draws of their own, are compared too"
-    assert all(0.0 <= d <= 3.5 for d in delays) and all(8.0 <= v <= 24.0 for v in voltages)
-    assert len(delays) > 2 * n and len(voltages) > 2 * n, "each episode draws its own"
+    if actuation is ALL_ON:
+        assert all(0.0 <= d <= 3.5 for d in delays) and all(8.0 <= v <= 24.0 for v in voltages)
+        assert len(delays) > 2 * n and len(voltages) > 2 * n, "each episode draws its own"
+    else:
+        assert delays == {2.0} and voltages == {None}
 
 
 def test_sb3_vec_env_agrees_with_single_envs_with_every_option_on():
@@ -275,12 +284,13 @@ def test_sb3_vec_env_agrees_with_single_envs_with_every_option_on():
             assert np.array_equal(obs, vec_obs[k + 1][i]), (i, k)
 
 
-def test_rollout_agrees_with_the_vector_env_bit_for_bit_with_every_option_on():
+@pytest.mark.parametrize("actuation", BATCH_PATHS)
+def test_rollout_agrees_with_the_vector_env_bit_for_bit_with_every_option_on(actuation):
     n, steps = 13, 300
     s0 = np.zeros((n, 4))
     s0[:, 0] = np.linspace(-0.1, 0.1, n)
     s0[::4, :2] = (0.45, 2.0)  # these fall
-    task = {**ALL_ON, "kick_probability": 0.0, "noise_std": (0.002, 0.0, 0.0, 0.0)}
+    task = {**actuation, "kick_probability": 0.0, "noise_std": (0.002, 0.0, 0.0, 0.0)}
     result = rollout(K, s0, steps, make_task_config(**task), seed=21)
     assert result.fell.any() and not result.fell.all()
     batch = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task).batch

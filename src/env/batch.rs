@@ -274,6 +274,7 @@ impl Batch {
             stop,
             sensing: self.config.sensor.active(),
             ideal_drive: self.config.actuation.is_ideal(),
+            whole_delay: self.config.actuation.whole_delay_only(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -599,8 +600,12 @@ struct Task<'a> {
     /// The config has sensors on: every period may take a sample, env by env.
     sensing: bool,
     /// No actuation option is on: a period is the held current the lane kernel integrates.
-    /// Otherwise each env steps through its own actuator, one by one.
+    /// Otherwise each env steps through its own actuator, one by one, except under
+    /// `whole_delay`.
     ideal_drive: bool,
+    /// The only actuation option is a fixed whole-period latency: the delayed commands go
+    /// through the lane kernel like the plain task's.
+    whole_delay: bool,
 }
 
 impl Task<'_> {
@@ -720,9 +725,22 @@ impl Task<'_> {
         let config = self.config;
         let len = slots.len();
         let mut ready = [false; LANES];
+        // Under a whole-period latency alone each running env's actuator hands out the
+        // command that arrives now, and the period is the plain task's under that command.
+        let mut arriving = [0.0; LANES];
+        let commands = if self.whole_delay {
+            for (l, slot) in slots.iter_mut().enumerate() {
+                if running[l] {
+                    arriving[l] = slot.arriving_command(config, commands[l]);
+                }
+            }
+            &arriving[..len]
+        } else {
+            commands
+        };
         // A chunk of one or two envs (a single env, a batch's tail) is cheaper one by one;
         // both ways give the same results.
-        if len > 2 && self.ideal_drive {
+        if len > 2 && (self.ideal_drive || self.whole_delay) {
             let kick_free = lanes.kick_free(config);
             for l in 0..LANES {
                 ready[l] = running[l] & kick_free[l];
@@ -763,7 +781,11 @@ impl Task<'_> {
         }
         for (l, slot) in slots.iter_mut().enumerate() {
             if running[l] && !ready[l] {
-                running[l] = lanes.with_episode(l, slot, |slot, e| slot.advance_period(config, e, commands[l]));
+                running[l] = if self.whole_delay {
+                    lanes.with_episode(l, slot, |slot, e| slot.hold_period(config, e, commands[l]))
+                } else {
+                    lanes.with_episode(l, slot, |slot, e| slot.advance_period(config, e, commands[l]))
+                };
             }
         }
     }

@@ -435,6 +435,12 @@ impl EnvSlot {
             let transition = self.drive_period(config, &episode.state, command, episode.time(config));
             return episode.end_period(config, transition);
         }
+        self.hold_period(config, episode, command)
+    }
+
+    /// [`EnvSlot::advance_period`] of the plain task: `command` held over the period, past
+    /// any actuator (the batch's path for a command that [`EnvSlot::arriving_command`] gave).
+    pub(crate) fn hold_period(&self, config: &EnvConfig, episode: &mut Episode, command: f64) -> bool {
         let transition = control_step(
             &self.plant,
             &config.stepper,
@@ -465,6 +471,17 @@ impl EnvSlot {
         );
         self.actuator.loop_current = loop_current;
         Transition { state, current, force }
+    }
+
+    /// Under a whole-period latency alone ([`Actuation::whole_delay_only`]), takes the
+    /// `command` of a new period and returns the saturated command that arrives in it: the
+    /// period is then the plain task's under that command, to the bit (see
+    /// [`Stepper::advance_driven`](crate::integrate::Stepper::advance_driven)).
+    ///
+    /// [`Actuation::whole_delay_only`]: crate::actuation::Actuation::whole_delay_only
+    #[inline(always)]
+    pub(crate) fn arriving_command(&mut self, config: &EnvConfig, command: f64) -> f64 {
+        self.actuator.push(saturate(command, config.max_current), config.stepper.control_period).later
     }
 
     /// Draws the episode's latency and bus voltage where the config has their ranges (after
