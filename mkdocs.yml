@@ -58,6 +58,7 @@ nav:
   - The model: physics.md
   - The environment: environment.md
   - Actuation: actuation.md
+  - Sensors: sensors.md
   - Vector envs and processes: vector.md
   - Control and rollout: control.md
   - Scenarios and evaluation:
