@@ -45,7 +45,7 @@ def row(folder: Path) -> dict[str, Any]:
         "seed": training["seed"],
         "steps": f"{training['timesteps']:,}",
         "train wall": f"{training['wall_s']:.0f} s",
-        "steps/s": training["steps_per_s"],
+        "steps/s": training.get("steps_per_s", "–"),  # RLlib's record has no rate
         "first 100 %": "never" if first is None else f"{first['timesteps']:,} steps, {first['train_wall_s']:.0f} s",
         "nominal up": f"{evaluation['policy']['success_rate']:.0%}",
         "cost": f"{evaluation['policy']['cost_mean']:.0f}",
