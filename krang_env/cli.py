@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Optional
 
+from krang_env.arguments import ArgumentParser
 from krang_env.extras import install_hint
 
 COMMANDS = {
@@ -84,7 +85,7 @@ def one_line_warnings(prog: str = "krang-env") -> Iterator[None]:
 
 def main(argv: Optional[list[str]] = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="krang-env",
         description="Krang, a two-wheeled balancing robot, as a Gymnasium environment.",
         epilog="\n".join(f"  {name:<10} {text}" for name, text in COMMANDS.items()),

@@ -7,7 +7,6 @@ impulse response with and without the 50 A saturation, runs the same gains for o
 
 from __future__ import annotations
 
-import argparse
 import math
 from typing import Optional
 
@@ -15,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 
 import krang_env
+from krang_env.arguments import ArgumentParser
 from krang_env.outputs import atomic_file, check_file
 from krang_env.settling import settling_time
 
@@ -73,7 +73,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     is one line on stderr and exit status 2, the frame's path checked before anything runs)."""
     from krang_env.cli import USER_ERRORS, user_error
 
-    parser = argparse.ArgumentParser(prog="krang-env demo", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="krang-env demo", description=__doc__.splitlines()[0])
     parser.add_argument("--frame", metavar="PNG", help="also save a rendered frame of the env to this file")
     args = parser.parse_args(argv)
     try:

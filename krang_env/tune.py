@@ -70,6 +70,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from krang_env._core import DEFAULT_CONTROL_PERIOD, MAX_NUM_THREADS, KrangParams
+from krang_env.arguments import ArgumentParser
 from krang_env.checks import check_count
 from krang_env.outputs import atomic_file, check_file
 from krang_env.policies import GainPolicy, LQRPolicy
@@ -619,7 +620,7 @@ def tuned_policy(
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog="krang-env tune",
         description="Search the linear feedback (LQR weights and raw gains) that keeps the most tuning episodes up "
         "at the least cost; report it on held-out seeds and write the record tuned_policy() loads.",

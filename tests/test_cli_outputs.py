@@ -352,3 +352,31 @@ def test_bench_refuses_bad_counts_in_one_line(args, needle, capsys):
 
     assert cli_main(["bench", "--quick", "--no-cargo", *args]) == 2
     _one_line(capsys, f"krang-env bench: error: {needle}")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["nope"],
+        ["compare", "--bogus"],
+        ["compare", "--suite", "huge"],
+        ["evaluate", "--episodes", "x"],
+        ["tune", "--popsize"],
+        ["reproduce"],
+        ["demo", "--nope"],
+    ],
+    ids=lambda argv: " ".join(argv),
+)
+def test_argparse_errors_are_one_line_with_exit_2(argv, capsys):
+    """argparse's own errors (an unknown option, a value of the wrong type, a missing
+    argument) follow the project's rule too: one line on stderr, exit status 2, no usage block."""
+    from krang_env.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, captured.err
+    assert "error:" in lines[0] and "usage:" not in captured.err and "--help" in lines[0]
+    assert captured.out == ""

@@ -8,6 +8,7 @@ import time
 from collections.abc import Sequence
 from typing import Optional
 
+from krang_env.arguments import ArgumentParser
 from krang_env.comparison.runner import (
     MPC_SEARCHES,
     OUTPUT_FILES,
@@ -30,7 +31,7 @@ def parser(
 ) -> argparse.ArgumentParser:
     """The command's options; ``models``, ``out`` and ``suite`` are its defaults
     (``baselines/compare.py`` gives its own)."""
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog=prog,
         description="Run LQR (Q = I and tuned), LQG and learned balancers over the same seeded scenarios; print a "
         "markdown table and write it, CSVs and plots.",

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from typing import Optional
 
 from krang_env._core import MAX_NUM_THREADS
+from krang_env.arguments import ArgumentParser
 from krang_env.checks import check_count
 from krang_env.evaluation.harness import evaluate, make_policy
 from krang_env.learned import SHIPPED_MODELS
@@ -19,7 +20,7 @@ __all__ = ["cli"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="krang-env evaluate",
         description="Evaluate a policy on the report's section-4 scenarios and print a markdown table.",
     )

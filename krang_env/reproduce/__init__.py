@@ -12,7 +12,6 @@ through :func:`krang_env.simulate`. ``--quick`` shortens horizons and sweeps (fo
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import sys
@@ -20,6 +19,7 @@ from collections.abc import Sequence
 from typing import Callable, Optional
 
 from krang_env._core import MAX_NUM_THREADS
+from krang_env.arguments import ArgumentParser
 from krang_env.checks import check_count
 from krang_env.outputs import check_folder, staged_outputs
 from krang_env.settling import settling_time
@@ -170,7 +170,7 @@ def _write_report(ctx: Context, sections: list[Section], elapsed: float, out: st
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="krang-env reproduce",
         description='Regenerate the studies of section 4 of the report "Towards Stable Balancing" as figures and '
         "a report.md that compares the report's findings with ours.",
