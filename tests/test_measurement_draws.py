@@ -8,6 +8,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from rollout_agreement import assert_batch_follows_rollout
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import TaskConfig
@@ -22,11 +23,6 @@ DRAWN = {"noise_std_range": NOISE_RANGES, "phi_bias_range": BIAS_RANGE}
 
 #: The report's gains (section 4.2), x gain zeroed.
 K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
-
-
-def feedback(gains, state):
-    """-K·s summed left to right, as the Rust core sums it, so commands agree to the bit."""
-    return -(((gains[0] * state[0] + gains[1] * state[1]) + gains[2] * state[2]) + gains[3] * state[3])
 
 
 def test_defaults_are_none_and_the_config_reads_them_back():
@@ -164,17 +160,7 @@ def test_rollout_agrees_with_the_vector_env_bit_for_bit():
     venv = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task)
     venv.reset(seed=0)
     batch = venv.batch
-    batch.seed([(i, 21 + i) for i in range(n)])
-    obs, info = batch.reset(initial_state=s0)
-    fell = np.zeros(n, dtype=bool)
-    for k in range(steps):
-        up = ~fell
-        assert np.array_equal(result.states[up, k], info[0][up]), k
-        assert np.array_equal(result.measured[up, k].astype(np.float32), obs[up]), k
-        commands = np.array([0.0 if fell[i] else feedback(K, result.measured[i, k]) for i in range(n)])
-        obs, _, terminated, _, info, _ = batch.step(commands)
-        fell |= terminated
-    assert np.array_equal(result.fell, fell)
+    assert_batch_follows_rollout(batch, result, K, s0, steps, seed=21)
 
 
 def test_bias_range_alone_agrees_between_rollout_and_env():

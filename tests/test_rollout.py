@@ -5,6 +5,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from rollout_agreement import feedback
 
 import krang_env
 from krang_env._core import rollout
@@ -12,11 +13,6 @@ from krang_env.envs.task import make_task_config
 
 #: The report's gains (section 4.2), x gain zeroed.
 K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
-
-
-def feedback(gains, state):
-    """-K·s summed left to right, as the Rust core sums it, so commands agree to the bit."""
-    return -(((gains[0] * state[0] + gains[1] * state[1]) + gains[2] * state[2]) + gains[3] * state[3])
 
 
 def test_rollout_matches_the_single_env_bit_for_bit():
