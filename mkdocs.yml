@@ -59,6 +59,7 @@ nav:
   - The environment: environment.md
   - Actuation: actuation.md
   - Sensors: sensors.md
+  - A robot as built: realism.md
   - Vector envs and processes: vector.md
   - Control and rollout: control.md
   - Scenarios and evaluation:

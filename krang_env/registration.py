@@ -9,6 +9,28 @@ import gymnasium
 #: 10 s episodes at the default 2 ms control period.
 MAX_EPISODE_STEPS = 5000
 
+#: The IMU of ``KrangBalanceRealistic-v0`` (docs/realism.md gives each value's source): a MEMS
+#: gyro (noise density 0.01 °/s/√Hz sampled at 500 Hz, a turn-on bias of up to ±0.57 °/s and
+#: its random walk) and accelerometer, through a 0.5 s complementary filter.
+REALISTIC_IMU: dict = {
+    "sensor_tilt_tau": 0.5,
+    "sensor_gyro_noise": 4e-3,
+    "sensor_gyro_bias_walk": 1e-4,
+    "sensor_gyro_bias_range": [-0.01, 0.01],
+    "sensor_accel_noise": 5e-3,
+}
+
+#: The drive and encoders of ``KrangBalanceRealistic-v0``: a latency of 0.5–1.5 control periods
+#: (reading, computing and sending a command within a 2 ms loop), the assumed 0.3 ms current
+#: loop, a bus of two 12 V lead-acid batteries from discharged to charged (21.6–25.4 V), and a
+#: 1024-line quadrature encoder (4096 counts) on each motor behind the gear η = 15.
+REALISTIC_DRIVE: dict = {
+    "action_delay_range": [0.5, 1.5],
+    "current_time_constant": 3e-4,
+    "supply_voltage_range": [21.6, 25.4],
+    "sensor_encoder_cpr": 61440,
+}
+
 #: id -> (keyword arguments, what the variant studies). The README's variants table lists these.
 #: The keyword arguments are JSON values (lists, not tuples), so that an id's spec survives
 #: Gymnasium's JSON round trip (``EnvSpec.to_json`` / ``from_json``) unchanged.
@@ -49,6 +71,12 @@ VARIANTS: dict[str, tuple[dict, str]] = {
         "a training distribution covering the evaluation suite: per episode a kick of up to 20 kN (time in "
         "1–8 s, either sign), a start tilt of up to 0.4 rad, m, I and l × U(0.5, 2), a phi noise std of "
         "0–5° and a COM bias of ±3°, all drawn under the episode's seed",
+    ),
+    "KrangBalanceRealistic-v0": (
+        {**REALISTIC_DRIVE, **REALISTIC_IMU},
+        "the nominal task on a robot as built: a latency of 0.5–1.5 periods, a 0.3 ms current loop, a "
+        "21.6–25.4 V bus with back-EMF, wheel encoders of 61,440 counts per revolution and an IMU (gyro noise, "
+        "bias and its walk, accelerometer noise) through a 0.5 s complementary filter (docs: Realism)",
     ),
 }
 

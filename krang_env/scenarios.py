@@ -1,4 +1,5 @@
-"""Named, seeded test scenarios: one per study of the report's section 4.
+"""Named, seeded test scenarios: one per study of the report's section 4, and sweeps of the
+gaps between the report's model and a real robot (latency, the motor's supply, sensors).
 
 A :class:`Scenario` fixes everything about an evaluation episode except the policy: the task
 (keyword arguments of :class:`krang_env.envs.KrangBalanceEnv`), the reset options (a fixed
@@ -56,11 +57,13 @@ from krang_env._core import KrangParams, TaskConfig
 from krang_env.envs.task import TASK_ARGUMENTS
 from krang_env.envs.vector import KrangBalanceVectorEnv
 from krang_env.gymnasium_compat import AutoresetMode
+from krang_env.registration import REALISTIC_IMU
 
 __all__ = [
     "NO_NUISANCE",
     "Nuisance",
     "OBSERVATION_FILTERS",
+    "REALISM_SECTIONS",
     "SCENARIOS",
     "STUDIES",
     "Scenario",
@@ -88,7 +91,15 @@ STUDIES: dict[str, str] = {
     "4.8.4": "Modelling error in the COM (bias on phi)",
     "4.9": "Noise in the measured phi",
     "4.9.1": "Kalman filtering of the noisy phi",
+    "latency": "Beyond the report: latency of the command",
+    "motor": "Beyond the report: the motor drive's supply voltage",
+    "sensors": "Beyond the report: encoders, gyro and sensor rate",
 }
+
+#: The beyond-the-report sections (a robot's gaps to the report's model, docs/realism.md); the
+#: others are the report's section 4.
+REALISM_SECTIONS = ("latency", "motor", "sensors")
+
 
 #: Half-widths of the box around a study's start state that each episode's start is drawn from
 #: (phi rad, phidot rad/s, x m, xdot m/s): a tenth of the nominal task's ±0.05 rad start tilt,
@@ -426,9 +437,83 @@ def _build() -> dict[str, Scenario]:
                     nuisance=kicked,
                 )
             )
+    out.extend(_realism(kicked, still, no_x, zero))
     registry = {s.name: s for s in out}
     assert len(registry) == len(out), "duplicate scenario names"
     return registry
+
+
+def _realism(kicked: Nuisance, still: dict, no_x: dict, zero: tuple) -> list[Scenario]:
+    """The beyond-the-report sweeps, posed as section 4.4 poses the control period: the 2000 N,
+    0.1 s kick (either sign, at 0–0.5 s) near rest, 50 A limit, no position control, one option
+    swept. Each sweep reaches past where the designed references break (docs/realism.md)."""
+    setting = "the 2000 N, 0.1 s kick (either sign, at 0–0.5 s) near rest, 50 A limit, no position control."
+
+    def swept(name: str, section: str, what: str, option: Mapping[str, Any]) -> Scenario:
+        return Scenario(
+            name,
+            section,
+            f"{what}; {setting}",
+            env_kwargs={**still, **option},
+            reset_options={"initial_state": zero, "impulse": (2000.0, 0.0, 0.1)},
+            policy_overrides=dict(no_x),
+            nuisance=kicked,
+        )
+
+    # Latency: the command acts d periods of 2 ms late (the report's "beyond 200 ms" finding is
+    # a one-period delay of a slow loop; here the loop stays at 2 ms and the delay grows).
+    out = [
+        swept(
+            f"latency_{2 * d}ms",
+            "latency",
+            f"The command applied {2 * d} ms ({d} periods) late",
+            {"action_delay": float(d)},
+        )
+        for d in (1, 10, 25, 50, 100, 150)
+    ]
+    # Motor: the 0.3 ms current loop on a bus of V volts, the back-EMF bounding the current.
+    out += [
+        swept(
+            f"supply_{v}V",
+            "motor",
+            f"A {v} V bus (0.3 Ω windings, back-EMF) behind a 0.3 ms current loop",
+            {"supply_voltage": float(v), "current_time_constant": 3e-4},
+        )
+        for v in (24, 12, 6, 5)
+    ]
+    # Sensors: coarse wheel encoders, the realistic IMU and noisier gyros, a slow sensor rate.
+    out += [
+        swept(
+            f"encoder_{cpr}cpr",
+            "sensors",
+            f"x and xdot from wheel encoders of {cpr} counts per revolution",
+            {"sensor_encoder_cpr": cpr},
+        )
+        for cpr in (64, 4)
+    ]
+    gyros = (("imu_realistic", REALISTIC_IMU["sensor_gyro_noise"]),) + tuple(
+        (f"imu_gyro_noise_{deg}deg_s", math.radians(deg)) for deg in (30, 60)
+    )
+    out += [
+        swept(
+            name,
+            "sensors",
+            f"phi and phidot from the IMU of KrangBalanceRealistic-v0 (gyro noise {math.degrees(gyro):.2g}°/s per "
+            "sample, bias and its walk, 0.5 s complementary filter)",
+            {**REALISTIC_IMU, "sensor_gyro_noise": gyro},
+        )
+        for name, gyro in gyros
+    ]
+    out += [
+        swept(
+            f"sensor_period_{2 * p}ms",
+            "sensors",
+            f"Every sensor sampled every {2 * p} ms (held in between), the loop at 2 ms",
+            {"sensor_period": p},
+        )
+        for p in (50, 100, 250)
+    ]
+    return out
 
 
 #: Every scenario, by name, in the report's order.
@@ -451,7 +536,8 @@ def get(name: str) -> Scenario:
 
 def names(group: Optional[str] = None) -> list[str]:
     """Scenario names in registry order; with ``group`` (a section, e.g. ``"4.8"``), those of
-    that section and its subsections (``"4.8"`` gives 4.8.1–4.8.4; ``"4"`` gives all).
+    that section and its subsections (``"4.8"`` gives 4.8.1–4.8.4; ``"4"`` gives the report's
+    studies; ``"latency"``, ``"motor"`` and ``"sensors"`` the sweeps beyond the report).
 
     Raises:
         KeyError: a group that matches no scenario.

@@ -293,12 +293,16 @@ pub struct Actuator {
 }
 
 impl Actuator {
-    /// Reserves the history a task needs, so that a reset does not allocate; memory that
-    /// cannot be had is [`KrangError::OutOfMemory`].
+    /// Reserves the history a task needs, so that a reset does not allocate, and fills it with
+    /// the zeros of "no command yet": an env that was never reset then has the history of its
+    /// task, so that its snapshot restores into a twin. Memory that cannot be had is
+    /// [`KrangError::OutOfMemory`].
     pub fn reserve(&mut self, actuation: &Actuation) -> Result<()> {
         self.history
             .try_reserve_exact(actuation.kept_commands())
-            .map_err(|_| KrangError::OutOfMemory("num_envs: no memory for the command histories".into()))
+            .map_err(|_| KrangError::OutOfMemory("num_envs: no memory for the command histories".into()))?;
+        self.history.resize(actuation.kept_commands(), 0.0);
+        Ok(())
     }
 
     /// Starts an episode with latency `delay` and bus voltage `voltage`: no command on its

@@ -5,10 +5,12 @@ every front end, and bad values refused by name."""
 from __future__ import annotations
 
 import math
+import pickle
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import data_equivalence
 from rollout_agreement import assert_batch_follows_rollout
 
 import krang_env  # noqa: F401  (registers the ids)
@@ -315,6 +317,18 @@ def test_a_snapshot_keeps_the_commands_on_their_way():
     # The core refuses it too, where a batch's snapshot skips the task's fingerprint.
     with pytest.raises(ValueError, match="action_delay"):
         plain._batch.set_state(env._batch.get_state())
+
+
+@pytest.mark.parametrize("task", [{"action_delay": 1.5}, {"action_delay_range": (0.5, 1.5)}])
+def test_an_env_never_reset_pickles_and_its_copy_runs_as_it_does(task):
+    """A task with a latency keeps a command history from construction on, so the snapshot of
+    an env that was never reset (as ``gym.make`` returns it) restores into its twin."""
+    env = KrangBalanceEnv(**task)
+    copy_ = pickle.loads(pickle.dumps(env))
+    assert data_equivalence(copy_.reset(seed=3), env.reset(seed=3), exact=True)
+    for k in range(30):
+        action = np.full(1, 5.0 * math.sin(k), np.float32)
+        assert data_equivalence(copy_.step(action), env.step(action), exact=True)
 
 
 # -- Bad values --------------------------------------------------------------------------------

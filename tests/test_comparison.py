@@ -13,6 +13,7 @@ import pytest
 
 from krang_env.comparison import (
     GROUPS,
+    REALISM_GROUPS,
     SUITES,
     Comparison,
     Controller,
@@ -67,7 +68,7 @@ def test_estimate_of_constant_and_empty_runs():
 def test_suites_name_real_scenarios_and_model_errors_become_plant_errors():
     for name in SUITES:
         groups = suite(name)
-        assert set(groups) <= set(GROUPS)
+        assert set(groups) <= set(GROUPS) | set(REALISM_GROUPS)
         for scenarios in groups.values():
             for s in scenarios:
                 assert "model_params" not in s.policy_overrides, s.name

@@ -53,8 +53,9 @@ def test_registry_covers_every_study_of_section_4():
     for field in ("body_mass", "body_inertia", "com_height"):
         required += [f"model_{field}_{pct}pct" for pct in (20, 60, 100, 140, 180)]
     required += [f"tilt_{deg}deg" for deg in (5, 10, 15, 20, 25)]
-    assert sorted(required) == sorted(scenarios.SCENARIOS)
-    sections = {s.section for s in scenarios.SCENARIOS.values()}
+    report = {n for n, s in scenarios.SCENARIOS.items() if s.section not in scenarios.REALISM_SECTIONS}
+    assert sorted(required) == sorted(report)
+    sections = {s.section for s in scenarios.SCENARIOS.values()} - set(scenarios.REALISM_SECTIONS)
     assert sections == {"4", "4.2", "4.3", "4.4", "4.7", "4.8.1", "4.8.2", "4.8.3", "4.8.4", "4.9", "4.9.1"}
     assert set(sections) <= set(scenarios.STUDIES)
 
@@ -145,7 +146,9 @@ def test_registry_helpers():
     assert scenarios.names() == list(scenarios.SCENARIOS)
     assert scenarios.names("4.8") == [n for n, s in scenarios.SCENARIOS.items() if s.section.startswith("4.8.")]
     assert scenarios.names("4.9") == [n for n in scenarios.SCENARIOS if n.startswith("noise_")]
-    assert len(scenarios.names("4")) == len(scenarios.SCENARIOS)
+    beyond = [n for section in scenarios.REALISM_SECTIONS for n in scenarios.names(section)]
+    assert len(scenarios.names("4")) + len(beyond) == len(scenarios.SCENARIOS)
+    assert scenarios.names("latency") == [n for n in scenarios.SCENARIOS if n.startswith("latency_")]
     with pytest.raises(KeyError, match="impulse_2000N"):
         scenarios.get("impulse_2000")
     with pytest.raises(KeyError):

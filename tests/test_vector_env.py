@@ -153,6 +153,7 @@ def test_vector_env_equals_single_envs_next_step(env_id):
         "KrangBalanceRandomized-v0",
         "KrangBalance20ms-v0",
         "KrangBalanceRobust-v0",
+        "KrangBalanceRealistic-v0",
     ],
 )
 def test_vector_env_equals_sync_vector_env(env_id, mode):

@@ -38,10 +38,11 @@ from krang_env.comparison.stats import (
     probability_of_improvement,
     stratified_estimate,
 )
-from krang_env.comparison.suite import GROUPS, SUITES, suite
+from krang_env.comparison.suite import GROUPS, REALISM_GROUPS, SUITES, suite
 
 __all__ = [
     "GROUPS",
+    "REALISM_GROUPS",
     "SUITES",
     "Comparison",
     "Controller",

@@ -14,7 +14,7 @@ from typing import Union
 
 from krang_env.scenarios import Scenario, as_plant_error, get
 
-__all__ = ["GROUPS", "SUITES", "suite"]
+__all__ = ["GROUPS", "REALISM_GROUPS", "SUITES", "suite"]
 
 #: Group -> scenario names of the full suite.
 GROUPS: dict[str, tuple[str, ...]] = {
@@ -31,8 +31,26 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "phi noise, Kalman": ("noise_2deg_kalman", "noise_5deg_kalman", "noise_20deg_kalman"),
 }
 
+#: Group -> scenario names of the sweeps beyond the report (docs/realism.md): the gaps between
+#: the report's model and a real robot.
+REALISM_GROUPS: dict[str, tuple[str, ...]] = {
+    "latency": tuple(f"latency_{ms}ms" for ms in (2, 20, 50, 100, 200, 300)),
+    "motor": tuple(f"supply_{v}V" for v in (24, 12, 6, 5)),
+    "sensors": (
+        "encoder_64cpr",
+        "encoder_4cpr",
+        "imu_realistic",
+        "imu_gyro_noise_30deg_s",
+        "imu_gyro_noise_60deg_s",
+        "sensor_period_100ms",
+        "sensor_period_200ms",
+        "sensor_period_500ms",
+    ),
+}
+
 #: Suite -> group -> scenario names. ``quick`` keeps one hard case per group (the default
-#: of ``krang-env compare``: a couple of minutes); ``full`` is the benchmark.
+#: of ``krang-env compare``: a couple of minutes); ``full`` is the benchmark; ``realism`` the
+#: sweeps beyond the report.
 SUITES: dict[str, dict[str, tuple[str, ...]]] = {
     "full": GROUPS,
     "quick": {
@@ -43,6 +61,7 @@ SUITES: dict[str, dict[str, tuple[str, ...]]] = {
         "COM bias": ("com_bias_2deg",),
         "phi noise": ("noise_5deg",),
     },
+    "realism": REALISM_GROUPS,
 }
 
 
