@@ -50,6 +50,10 @@ SLOW = {
     "test_sb3.py::test_ppo_learns_without_error",
     "test_readme.py::test_block_runs_as_pasted",
     "test_release.py::test_the_wheel_installs_and_runs_without_rust_and_the_sdist_builds",
+    "test_realism.py::test_each_sweep_starts_where_the_references_hold_and_ends_where_they_break",
+    "test_realism.py::test_largest_latency_is_the_survival_boundary",
+    "test_realism.py::test_lowest_supply_voltage_is_the_survival_boundary",
+    "test_realism.py::test_coarsest_encoder_is_the_last_rung_of_an_unbroken_run",
 }
 
 

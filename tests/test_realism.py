@@ -3,12 +3,24 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import scenarios
+from krang_env.comparison import Controller, compare
+from krang_env.comparison.robustness import (
+    NOMINAL_SUPPLY_VOLTAGE,
+    REALISM_DURATION,
+    SEARCH_CURRENT_TIME_CONSTANT,
+    _survives_tasks,
+    coarsest_encoder,
+    largest_latency,
+    lowest_supply_voltage,
+)
 from krang_env.comparison.suite import REALISM_GROUPS, suite
 from krang_env.evaluation import evaluate
 from krang_env.policies import LQRPolicy
@@ -65,7 +77,6 @@ def test_every_realism_scenario_is_in_the_suite_and_its_section():
         assert scenarios.get(name).policy_overrides == {"position_control": False}
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("first", "last"),
     [
@@ -82,3 +93,52 @@ def test_each_sweep_starts_where_the_references_hold_and_ends_where_they_break(f
         results = evaluate(policy, [first, last], episodes=4, seed=0).results
         kept = {r.name: sum(e.success for e in r.episodes) for r in results}
         assert kept[first] == 4 and kept[last] < 4, (policy, kept)
+
+
+# -- What a controller survives of a robot as built --------------------------------------------
+
+
+def _no_x(policy):
+    return policy.with_overrides(**scenarios.get("latency_2ms").policy_overrides)
+
+
+def test_largest_latency_is_the_survival_boundary():
+    """On a coarse grid (fast), the latency found is survived by the kick of both signs with
+    every grid delay below it, and a delay one grid step above it topples the loop."""
+    policy = _no_x(LQRPolicy())
+    found = largest_latency(policy, high=200.0, resolution=10.0, points=5)
+    assert 60.0 < found < 200.0
+    below = [{"action_delay": d} for d in np.linspace(1.0, found, 4)]
+    assert _survives_tasks(policy, below, REALISM_DURATION).all()
+    assert not _survives_tasks(policy, [{"action_delay": found + 10.0}], REALISM_DURATION).any()
+
+
+def test_lowest_supply_voltage_is_the_survival_boundary():
+    policy = _no_x(LQRPolicy())
+    found = lowest_supply_voltage(policy, resolution=0.5, points=6)
+    assert 1.0 < found < NOMINAL_SUPPLY_VOLTAGE
+    motor = {"current_time_constant": SEARCH_CURRENT_TIME_CONSTANT}
+    held = [{**motor, "supply_voltage": v} for v in np.linspace(found, NOMINAL_SUPPLY_VOLTAGE, 4)]
+    assert _survives_tasks(policy, held, REALISM_DURATION).all()
+    assert not _survives_tasks(policy, [{**motor, "supply_voltage": found - 0.5}], REALISM_DURATION).any()
+
+
+def test_coarsest_encoder_is_the_last_rung_of_an_unbroken_run():
+    """LQR without its x gain balances on any encoder (xdot's quantisation costs it only
+    brief full-current pulses); a policy that falls with the finest gets NaN."""
+    assert coarsest_encoder(_no_x(LQRPolicy()), ladder=(1024, 16, 1)) == 1.0
+
+    class Pushes:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.full((len(obs), 1), 50.0, np.float32), state
+
+    assert math.isnan(coarsest_encoder(Pushes(), ladder=(1024, 16)))
+
+
+def test_the_realism_table_lists_every_search_and_a_dash_where_left_out():
+    lqr = Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy())
+    result = compare([lqr], suite={"latency": ["latency_2ms"]}, episodes=1, robustness=False)
+    result.realism[lqr.label] = {"latency": 50.0, "voltage": 5.5, "encoder": math.nan}
+    (row,) = result.realism_rows()
+    assert row["largest_latency_s"] == pytest.approx(0.1) and row["lowest_supply_V"] == 5.5
+    assert "| LQR (Q = I) | LQR (Q = I) | 100 | 5.50 | – |" in result.to_markdown()

@@ -30,6 +30,7 @@ EXPECTED_FIGURES = [
     "fig_4_2_snapshots.png",
     "fig_4_3_saturation.png",
     "fig_4_4_discrete.png",
+    "fig_4_4_delay.png",
     "fig_4_5_1_kp_sweep.png",
     "fig_4_5_2_kd_sweep.png",
     "fig_4_5_2_kd_sweep_alt.png",
@@ -53,6 +54,7 @@ SECTION_KEYS = [
     "4.2",
     "4.3",
     "4.4",
+    "4.4 (delay)",
     "4.5",
     "4.5.1",
     "4.5.2",
@@ -167,3 +169,12 @@ def test_fit_slope_and_formatting():
     assert fmt(-3.6e-8) == "-3.6e-08"
     table = md_table(["a", "b"], [["|u| <= 50 A", 1.5]])
     assert "\\|u\\|" in table and table.count("\n") == 2
+
+
+def test_the_delay_study_puts_the_delayed_threshold_below_the_undelayed_one(quick_report):
+    """The one-period delay study: the delayed loop stops recovering at a shorter period than
+    the undelayed one, and its linear threshold is the one of the sampled, delayed loop."""
+    text = (quick_report / "report.md").read_text()
+    line = next(x for x in text.splitlines() if x.startswith("- 4.4 with a one-period delay"))
+    late, linear, plain = (float(v) for v in re.findall(r"([\d.]+) ms", line)[:3])
+    assert 100.0 < linear < late < plain

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from typing import Optional
 
 from krang_env.arguments import ArgumentParser
+from krang_env.comparison.robustness import REALISM_SEARCHES
 from krang_env.comparison.runner import (
     MPC_SEARCHES,
     OUTPUT_FILES,
@@ -49,7 +50,8 @@ def parser(
         "--suite",
         choices=sorted(SUITES),
         default=suite,
-        help="scenario groups: quick (one or two hard cases each) or full",
+        help="scenario groups: quick (one or two hard cases each), full, or realism (latency, motor supply, "
+        "sensors: the robot as built)",
     )
     p.add_argument(
         "--scenarios", nargs="+", default=None, help="run these scenarios (each its own group) instead of a suite"
@@ -65,15 +67,19 @@ def parser(
     p.add_argument(
         "--mpc-searches",
         nargs="*",
-        choices=("kick", "tilt", "noise"),
+        choices=("kick", "tilt", "noise", *REALISM_SEARCHES),
         default=None,
-        help="the MPC's robustness searches [default: kick and tilt with --suite full, none otherwise: each takes "
-        "minutes]",
+        help="the MPC's robustness searches [default: kick and tilt with --suite full, latency, voltage and encoder "
+        "with --suite realism, none otherwise: each takes minutes]",
     )
     p.add_argument("--episodes", type=int, default=20, help="episodes per scenario and controller, 1 to 10000")
     p.add_argument("--seed", type=int, default=0, help="episode i of a scenario is seeded seed + scenario seed + i")
     p.add_argument("--out", default=out, help="folder for comparison.md, the CSVs and the plots")
-    p.add_argument("--no-robustness", action="store_true", help="skip the largest-kick and largest-tilt search")
+    p.add_argument(
+        "--no-robustness",
+        action="store_true",
+        help="skip the searches of what each controller survives (kick, tilt, noise; latency, voltage, encoder)",
+    )
     p.add_argument("--no-plots", action="store_true", help="write no figures (no matplotlib needed)")
     return p
 
@@ -102,7 +108,8 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     # command's default, leaves them out unless asked; the full benchmark runs them.
     mpc_searches = args.mpc_searches
     if mpc_searches is None:
-        mpc_searches = MPC_SEARCHES if args.suite == "full" and not args.scenarios else ()
+        by_suite = {"full": MPC_SEARCHES, "realism": REALISM_SEARCHES}
+        mpc_searches = () if args.scenarios else by_suite.get(args.suite, ())
     controllers = reference_controllers(periods, args.references, mpc_searches) + learned
     start = time.perf_counter()
     try:

@@ -1,4 +1,5 @@
-"""What a controller survives: the largest kick, initial tilt and phi noise, by multisection.
+"""What a controller survives: the largest kick, initial tilt and phi noise, by multisection;
+and of a robot as built, the largest latency, the lowest bus voltage and the coarsest encoder.
 
 Every controller runs through the same native vector env, one env per candidate, all
 candidates of a round in one batch: a round tries ``points`` values of the quantity between
@@ -32,7 +33,18 @@ from krang_env.envs.task import make_task_config
 from krang_env.envs.vector import KrangBalanceVectorEnv
 from krang_env.gymnasium_compat import AutoresetMode
 
-__all__ = ["Trajectory", "largest_kick", "largest_noise", "largest_tilt", "survives", "trajectory"]
+__all__ = [
+    "REALISM_SEARCHES",
+    "Trajectory",
+    "coarsest_encoder",
+    "largest_kick",
+    "largest_latency",
+    "largest_noise",
+    "largest_tilt",
+    "lowest_supply_voltage",
+    "survives",
+    "trajectory",
+]
 
 #: Simulated time after the kick or from the tilted start, s: a fall comes within ~2 s.
 DURATION = 5.0
@@ -251,6 +263,101 @@ def largest_noise(
         return ~fell.reshape(len(stds), episodes).any(axis=1)
 
     return _largest(every_seed, high, resolution, points)
+
+
+# -- A robot as built ---------------------------------------------------------------------------
+
+#: The searches of a robot's gaps to the report's model (``krang-env compare --suite realism``).
+REALISM_SEARCHES = ("latency", "voltage", "encoder")
+
+#: The kick of those searches, ``(force N, start s, duration s)``: the realism sweeps' 2000 N
+#: over 0.1 s, here from rest at t = 0 with both signs.
+REALISM_KICK = (2000.0, 0.0, 0.1)
+
+#: Episode length of those searches, s: a latency topples a loop by a growing oscillation,
+#: which takes longer than a kick's fall.
+REALISM_DURATION = 10.0
+
+#: The bus the voltage search starts from, V (the assumed 24 V of docs/actuation.md).
+NOMINAL_SUPPLY_VOLTAGE = 24.0
+
+#: The current loop of the voltage search, s (the assumed 0.3 ms; the motor sweep's).
+SEARCH_CURRENT_TIME_CONSTANT = 3e-4
+
+#: The encoders the encoder search tries, counts per wheel revolution: 2^20 down to 1.
+ENCODER_LADDER = tuple(2**k for k in range(20, -1, -1))
+
+
+def _survives_tasks(policy: Any, tasks: Sequence[Mapping[str, Any]], duration: float) -> NDArray[np.bool_]:
+    """Whether ``policy`` keeps :data:`REALISM_KICK` of both signs up from rest under each of
+    ``tasks`` (task keywords), all of them stepped as one batch."""
+    force, start, length = REALISM_KICK
+    envs = [_env(2, duration, task) for task in tasks]
+    parts = []
+    for env in envs:
+        rest = np.zeros((2, 4))
+        obs = np.array(env.reset(seed=0, options={"initial_state": rest, "impulse": None})[0])
+        for i, sign in enumerate((1.0, -1.0)):
+            mask = np.arange(2) == i
+            kicked = {"reset_mask": mask, "impulse": (sign * force, start, length), "initial_state": rest}
+            obs[i] = env.reset(options=kicked)[0][i]
+        parts.append(obs)
+    stacked = _Stacked(envs)
+    fell, _, _ = _policy_loop(policy, stacked, np.concatenate(parts), _steps(envs[0]))
+    stacked.close()
+    return ~fell.reshape(len(tasks), 2).any(axis=1)
+
+
+def largest_latency(
+    policy: Any,
+    *,
+    high: float = 250.0,
+    resolution: float = 0.5,
+    duration: float = REALISM_DURATION,
+    points: int = POINTS,
+) -> float:
+    """The largest latency of the command, control periods (``action_delay``, 2 ms each),
+    under which ``policy`` keeps :data:`REALISM_KICK` of both signs up from rest, within
+    ``resolution``; ``high`` if it survives every candidate."""
+
+    def each(delays: NDArray[np.float64]) -> NDArray[np.bool_]:
+        return _survives_tasks(policy, [{"action_delay": float(d)} for d in delays], duration)
+
+    return _largest(each, high, resolution, points)
+
+
+def lowest_supply_voltage(
+    policy: Any,
+    *,
+    nominal: float = NOMINAL_SUPPLY_VOLTAGE,
+    resolution: float = 0.05,
+    duration: float = REALISM_DURATION,
+    points: int = POINTS,
+) -> float:
+    """The lowest bus voltage, V (``supply_voltage``, the 0.3 ms current loop, 0.3 Ω windings),
+    on which ``policy`` keeps :data:`REALISM_KICK` of both signs up from rest, searched
+    downwards from ``nominal`` within ``resolution``; ``nominal`` if it falls at every
+    candidate below it."""
+
+    def each(drops: NDArray[np.float64]) -> NDArray[np.bool_]:
+        tasks = [
+            {"supply_voltage": nominal - float(d), "current_time_constant": SEARCH_CURRENT_TIME_CONSTANT} for d in drops
+        ]
+        return _survives_tasks(policy, tasks, duration)
+
+    return nominal - _largest(each, nominal - resolution, resolution, points)
+
+
+def coarsest_encoder(
+    policy: Any, *, ladder: Sequence[int] = ENCODER_LADDER, duration: float = REALISM_DURATION
+) -> float:
+    """The fewest counts per wheel revolution (``sensor_encoder_cpr``) of the ``ladder``, from
+    the finest down, at which ``policy`` keeps :data:`REALISM_KICK` of both signs up from rest
+    with every finer encoder of the ladder too; NaN if it falls with the finest."""
+    ladder = sorted(ladder, reverse=True)
+    ok = _survives_tasks(policy, [{"sensor_encoder_cpr": int(c)} for c in ladder], duration)
+    kept = int(np.argmin(ok)) if not ok.all() else len(ladder)
+    return float(ladder[kept - 1]) if kept else math.nan
 
 
 @dataclass(frozen=True)

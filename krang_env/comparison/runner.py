@@ -40,8 +40,17 @@ from typing import Any, Optional, Union
 import numpy as np
 from numpy.typing import NDArray
 
+from krang_env._core import DEFAULT_CONTROL_PERIOD
 from krang_env.comparison.linearization import Linearization, linearize_policy
-from krang_env.comparison.robustness import largest_kick, largest_noise, largest_tilt
+from krang_env.comparison.robustness import (
+    REALISM_SEARCHES,
+    coarsest_encoder,
+    largest_kick,
+    largest_latency,
+    largest_noise,
+    largest_tilt,
+    lowest_supply_voltage,
+)
 from krang_env.comparison.stats import Estimate, probability_of_improvement, stratified_estimate
 from krang_env.comparison.suite import suite as named_suite
 from krang_env.evaluation import evaluate
@@ -54,6 +63,7 @@ OUTPUT_FILES = (
     "summary.csv",
     "runs.csv",
     "robustness.csv",
+    "realism.csv",
     "linearization.csv",
     "success.png",
     "robustness.png",
@@ -94,15 +104,16 @@ class Controller:
         label: this member, e.g. ``"SAC s1"`` (the family for a single member).
         policy: anything with SB3's batched ``predict``.
         seed: its training seed, or ``None`` for a designed controller.
-        searches: the robustness searches it runs (``"kick"``, ``"tilt"``, ``"noise"``); a
-            figure not searched is NaN and shows as "–".
+        searches: the robustness searches it may run (``"kick"``, ``"tilt"``, ``"noise"``, and
+            those of a robot as built, :data:`~krang_env.comparison.robustness.REALISM_SEARCHES`);
+            a figure not searched is NaN and shows as "–".
     """
 
     family: str
     label: str
     policy: Any
     seed: Optional[int] = None
-    searches: tuple[str, ...] = ("kick", "tilt", "noise")
+    searches: tuple[str, ...] = ("kick", "tilt", "noise", *REALISM_SEARCHES)
 
 
 @dataclass(frozen=True)
@@ -168,6 +179,9 @@ class Comparison:
     #: label -> (largest kick N, largest tilt rad, largest phi noise std rad), with the 50 A
     #: limit, from rest.
     robustness: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    #: label -> search -> what the controller survives of a robot as built (the ``realism``
+    #: suite's searches, :data:`~krang_env.comparison.robustness.REALISM_SEARCHES`).
+    realism: dict[str, dict[str, float]] = field(default_factory=dict)
     #: label -> the policy's linearisation at upright (as given, no scenario's overrides).
     linearizations: dict[str, Linearization] = field(default_factory=dict)
     wall_s: float = 0.0
@@ -290,6 +304,29 @@ class Comparison:
             if c.label in self.robustness
         ]
 
+    def realism_rows(self) -> list[dict[str, Any]]:
+        """One row per controller (in :attr:`families` order, then by training seed): the
+        largest latency, lowest bus voltage and coarsest encoder it survives."""
+        order = {family: i for i, family in enumerate(self.families)}
+        members = sorted(self.controllers, key=lambda c: (order[c.family], -1 if c.seed is None else c.seed))
+        rows = []
+        for c in members:
+            if c.label not in self.realism:
+                continue
+            found = self.realism[c.label]
+            latency = found.get("latency", math.nan)
+            rows.append(
+                {
+                    "controller": c.family,
+                    "member": c.label,
+                    "largest_latency_periods": latency,
+                    "largest_latency_s": latency * DEFAULT_CONTROL_PERIOD,
+                    "lowest_supply_V": found.get("voltage", math.nan),
+                    "coarsest_encoder_cpr": found.get("encoder", math.nan),
+                }
+            )
+        return rows
+
     def to_markdown(self) -> str:
         """The success pivot, the per-group table with intervals, paired and penalised costs,
         the behaviour metrics, and the robustness table."""
@@ -363,6 +400,22 @@ class Comparison:
                     f"| {_cell(row['kick_share_of_bound'], '.0%')} | {_cell(row['largest_tilt_deg'], '.1f')} "
                     f"| {_cell(row['tilt_share_of_bound'], '.0%')} | {_cell(row['largest_noise_deg'], '.1f')} |"
                 )
+        if self.realism:
+            lines += [
+                "",
+                "What each controller survives of a robot as built (`krang_env.comparison.robustness`): the "
+                "2000 N, 0.1 s kick of both signs from rest, the 50 A limit, one gap at a time; a value counts "
+                "when every milder one on the search's grid is survived too.",
+                "",
+                "| controller | member | largest latency (ms) | lowest bus voltage (V) "
+                "| coarsest encoder (counts/rev) |",
+                "|---|---|---|---|---|",
+            ]
+            for row in self.realism_rows():
+                lines.append(
+                    f"| {row['controller']} | {row['member']} | {_cell(row['largest_latency_s'] * 1e3, '.0f')} "
+                    f"| {_cell(row['lowest_supply_V'], '.2f')} | {_cell(row['coarsest_encoder_cpr'], '.0f')} |"
+                )
         if self.linearizations:
             lines += [
                 "",
@@ -397,8 +450,8 @@ class Comparison:
 
     def write(self, out: Union[str, os.PathLike]) -> dict[str, str]:
         """Writes ``comparison.md``, ``summary.csv``, ``runs.csv``, ``linearization.csv`` and
-        (with robustness results) ``robustness.csv`` into ``out``, each written whole or not at
-        all; returns the paths by kind."""
+        (with robustness results) ``robustness.csv`` and ``realism.csv`` into ``out``, each
+        written whole or not at all; returns the paths by kind."""
         os.makedirs(out, exist_ok=True)
         paths = {
             "markdown": os.path.join(out, "comparison.md"),
@@ -414,6 +467,9 @@ class Comparison:
         if self.robustness:
             paths["robustness"] = os.path.join(out, "robustness.csv")
             _write_csv(paths["robustness"], self.robustness_rows())
+        if self.realism:
+            paths["realism"] = os.path.join(out, "realism.csv")
+            _write_csv(paths["realism"], self.realism_rows())
         return paths
 
 
@@ -427,7 +483,7 @@ def physical_limits(kick_duration: float = 0.1) -> tuple[float, float]:
     largest kick of ``kick_duration`` s from rest (N) and the largest tilt from rest (rad) from
     which any controller holding at most 50 A over the 2 ms period can recover the linearised
     nominal plant."""
-    from krang_env._core import DEFAULT_CONTROL_PERIOD, kick_bound, tilt_bound
+    from krang_env._core import kick_bound, tilt_bound
 
     return (
         kick_bound(kick_duration, control_period=DEFAULT_CONTROL_PERIOD, max_current=50.0),
@@ -472,7 +528,6 @@ def reference_controllers(
     unknown = sorted(set(names) - set(REFERENCES))
     if unknown:
         raise ValueError(f"references must be among {', '.join(REFERENCES)}, got {', '.join(unknown)}")
-    from krang_env._core import DEFAULT_CONTROL_PERIOD
     from krang_env.learned import HeldPolicy
     from krang_env.policies import LQGPolicy, LQRPolicy, MPCPolicy
     from krang_env.tune import tuned_policy
@@ -542,7 +597,9 @@ def compare(
     """Runs every controller over the suite's scenarios (``episodes`` each, the same seeds for
     all) and, with ``robustness``, finds each one's largest survivable kick, initial tilt and
     phi noise (with the policy changes of the report's section 4.3, 4.7 and 4.9 scenarios, as
-    those scenarios apply them to LQR-type controllers)."""
+    those scenarios apply them to LQR-type controllers); for the ``realism`` suite instead the
+    largest latency, lowest bus voltage and coarsest encoder it survives (with the no-x-gain
+    change of that suite's scenarios)."""
     if not controllers:
         raise ValueError("controllers is empty")
     labels = [c.label for c in controllers]
@@ -554,6 +611,8 @@ def compare(
     result = Comparison(suite=label, episodes=episodes, seed=seed, controllers=tuple(controllers), groups=tuple(groups))
     kick_scenario, tilt_scenario = get("impulse_9000N_saturated"), get("tilt_20deg")
     noise_scenario = get("noise_5deg")  # its overrides (no x gain); largest_noise sets the level
+    realism_scenario = get("latency_2ms")  # the realism sweeps' overrides (no x gain)
+    beyond = suite == "realism"
     for controller in controllers:
         t0 = time.perf_counter()
         try:
@@ -587,7 +646,13 @@ def compare(
                             success_within_travel=bool(episode.success_within_travel),
                         )
                     )
-        if robustness:
+        if robustness and beyond:
+            searched, policy = controller.searches, _with_overrides(controller.policy, realism_scenario)
+            searches = {"latency": largest_latency, "voltage": lowest_supply_voltage, "encoder": coarsest_encoder}
+            result.realism[controller.label] = {
+                name: search(policy) if name in searched else math.nan for name, search in searches.items()
+            }
+        elif robustness:
             searched = controller.searches
             result.robustness[controller.label] = (
                 largest_kick(_with_overrides(controller.policy, kick_scenario)) if "kick" in searched else math.nan,

@@ -30,13 +30,14 @@ __all__ = ["STUDIES", "main", "multisection", "run", "settling_time"]
 
 
 def _studies() -> dict[str, tuple[str, Callable[[Context], Section]]]:
-    from . import errors, gains, noise, response, roa
+    from . import errors, gains, latency, noise, response, roa
 
     return {
         "4.1": ("uncontrolled swing", response.study_4_1),
         "4.2": ("impulse responses", response.study_4_2),
         "4.3": ("current saturation", response.study_4_3),
         "4.4": ("discrete control period", response.study_4_4),
+        "4.4-delay": ("the control period with a one-period delay (beyond the report)", latency.study_4_4_delay),
         "4.5": ("K_P / K_D sweeps", gains.study_4_5),
         "4.6": ("gain mesh over I and l", gains.study_4_6),
         "4.7": ("region of attraction", roa.study_4_7),
@@ -50,7 +51,7 @@ def _studies() -> dict[str, tuple[str, Callable[[Context], Section]]]:
 FIGURES = "fig_*.png"
 
 #: Study keys in report order.
-STUDIES = ("4.1", "4.2", "4.3", "4.4", "4.5", "4.6", "4.7", "4.8", "4.9", "4.9.1")
+STUDIES = ("4.1", "4.2", "4.3", "4.4", "4.4-delay", "4.5", "4.6", "4.7", "4.8", "4.9", "4.9.1")
 
 
 def _resolve(only: Optional[Sequence[str]]) -> list[str]:
