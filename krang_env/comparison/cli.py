@@ -69,8 +69,8 @@ def parser(
         nargs="*",
         choices=("kick", "tilt", "noise", *REALISM_SEARCHES),
         default=None,
-        help="the MPC's robustness searches [default: kick and tilt with --suite full, latency, voltage and encoder "
-        "with --suite realism, none otherwise: each takes minutes]",
+        help="the MPC's robustness searches [default: kick and tilt with --suite full, none otherwise: each takes "
+        "minutes, and those of the realism suite far longer, as a large latency keeps the limit active]",
     )
     p.add_argument("--episodes", type=int, default=20, help="episodes per scenario and controller, 1 to 10000")
     p.add_argument("--seed", type=int, default=0, help="episode i of a scenario is seeded seed + scenario seed + i")
@@ -108,8 +108,7 @@ def main(argv: Optional[Sequence[str]] = None, **defaults) -> int:
     # command's default, leaves them out unless asked; the full benchmark runs them.
     mpc_searches = args.mpc_searches
     if mpc_searches is None:
-        by_suite = {"full": MPC_SEARCHES, "realism": REALISM_SEARCHES}
-        mpc_searches = () if args.scenarios else by_suite.get(args.suite, ())
+        mpc_searches = MPC_SEARCHES if args.suite == "full" and not args.scenarios else ()
     controllers = reference_controllers(periods, args.references, mpc_searches) + learned
     start = time.perf_counter()
     try:

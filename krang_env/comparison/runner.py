@@ -35,7 +35,7 @@ import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Optional, Union
+from typing import Any, Callable, Optional, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -648,7 +648,11 @@ def compare(
                     )
         if robustness and beyond:
             searched, policy = controller.searches, _with_overrides(controller.policy, realism_scenario)
-            searches = {"latency": largest_latency, "voltage": lowest_supply_voltage, "encoder": coarsest_encoder}
+            searches: dict[str, Callable[[Any], float]] = {
+                "latency": largest_latency,
+                "voltage": lowest_supply_voltage,
+                "encoder": coarsest_encoder,
+            }
             result.realism[controller.label] = {
                 name: search(policy) if name in searched else math.nan for name, search in searches.items()
             }

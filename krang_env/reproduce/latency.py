@@ -10,6 +10,9 @@ that the report's finding, the undelayed loop and the delayed one stand side by 
 
 from __future__ import annotations
 
+from functools import partial
+from typing import Callable
+
 import numpy as np
 
 from krang_env.envs.task import make_task_config
@@ -57,16 +60,17 @@ def study_4_4_delay(ctx: Context) -> Section:
     def recovers(periods, delay: float):
         return np.vectorize(lambda T: not bool(run(float(T), delay).fell[0]))(periods)
 
+    def stable(periods, radius: Callable[[Context, float], float]):
+        return np.vectorize(lambda T: radius(ctx, float(T)) < 1.0)(periods)
+
     rounds = 3 if ctx.quick else 4
     thresholds = {}
     for delay in (0.0, 1.0):
-        lo, hi = multisection(lambda c, d=delay: recovers(c, d), [0.002], [1.0], points=15, rounds=rounds)
+        lo, hi = multisection(partial(recovers, delay=delay), [0.002], [1.0], points=15, rounds=rounds)
         thresholds[delay] = (lo[0], hi[0])
     linear = {}
     for delay, radius in ((0.0, _discrete_radius), (1.0, _delayed_radius)):
-        lo, hi = multisection(
-            lambda c, r=radius: np.vectorize(lambda T: r(ctx, T) < 1.0)(c), [0.002], [1.0], points=15, rounds=4
-        )
+        lo, hi = multisection(partial(stable, radius=radius), [0.002], [1.0], points=15, rounds=4)
         linear[delay] = 0.5 * (lo[0] + hi[0])
     runs = {(ms, d): run(ms / 1000.0, d) for ms in PERIODS_MS for d in (0.0, 1.0)}
     rows = []
