@@ -3,7 +3,8 @@
 Everything in krang-env that runs on Ray (``evaluate(..., ray=...)``, ``krang-env evaluate
 --ray``, ``baselines/train_rllib.py``) goes through :func:`ray_session`, so that a bad address
 gives one clear error and a session this process started is always shut down, leaving no Ray
-processes behind.
+processes behind. Work that the cluster loses beyond Ray's retries (a node or a worker died)
+is :class:`ClusterFailure`, one error instead of Ray's own.
 
 Ray is optional (``pip install "krang-env[rllib]"``); ``import krang_env`` never needs it.
 """
@@ -17,7 +18,7 @@ from typing import Any, Optional, Union
 
 from krang_env.extras import install_hint
 
-__all__ = ["ClusterUnreachable", "import_ray", "ray_session"]
+__all__ = ["ClusterFailure", "ClusterUnreachable", "import_ray", "ray_session"]
 
 #: ``address`` values that mean "start a local Ray on this machine".
 LOCAL = (True, None, "local")
@@ -29,6 +30,13 @@ PROBE_TIMEOUT_S = 5.0
 
 class ClusterUnreachable(ValueError):
     """No Ray cluster answers at the given address. The message names the address."""
+
+
+class ClusterFailure(ConnectionError):
+    """Ray lost a task (its worker or its node died) more often than it runs one again: the
+    work is abandoned and nothing of it is returned. The message names the cluster, the task
+    and what Ray reported. A ``ConnectionError`` (an ``OSError``), so that the commands report
+    it in one line, as they report an unreachable file."""
 
 
 def import_ray(feature: str) -> Any:

@@ -380,7 +380,9 @@ def evaluate(
             Ray; ``"auto"``, ``"HOST:PORT"`` or ``"ray://HOST:10001"``: on that cluster
             (:mod:`krang_env.evaluation.on_ray`; needs ``pip install "krang-env[rllib]"``).
             The episodes are identical to the local run's for the same seeds; only the wall
-            times differ.
+            times differ. All or nothing: a scenario lost with its node runs again on
+            another, and one lost beyond Ray's retries raises
+            :class:`~krang_env.ray_cluster.ClusterFailure`.
 
     Returns:
         :class:`EvaluationResults`.

@@ -1,5 +1,6 @@
-"""A local Ray of 2 CPUs shared by the RLlib tests, shut down at the end of the session even
-when a test fails (``tests/rllib/run`` adds ``ray stop --force`` for a killed run)."""
+"""A local Ray of 2 CPUs for the tests of a module, shut down at the end of the module even
+when a test fails (``tests/rllib/run`` adds ``ray stop --force`` for a killed run). One module
+at a time: the cluster of ``test_cluster.py`` must not find this one running."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 NUM_CPUS = 2
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=NUM_CPUS, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
