@@ -66,6 +66,7 @@ __all__ = [
     "ASSUMED_SUPPLY_VOLTAGE",
     "DEFAULT_WINDING_RESISTANCE",
     "ASSUMED_CURRENT_TIME_CONSTANT",
+    "MAX_BACKLASH",
 ]
 
 # ----------------------------------------------------------------------------------------------
@@ -114,6 +115,9 @@ current at 24 V, 80 A, then lies above the report's 50 A limit."""
 ASSUMED_CURRENT_TIME_CONSTANT: Final[float]
 """An assumed ``current_time_constant``, s: 3e-4 (a current-loop bandwidth of about 530 Hz;
 the report gives none). Not a default: the lag is off unless set."""
+
+MAX_BACKLASH: Final[float]
+"""Widest ``backlash`` accepted, rad at the wheel: 0.1."""
 
 MAX_NUM_ENVS: Final[int]
 """Most envs of one :class:`Batch` (and filters of one :class:`KalmanBank`, envs of one
@@ -776,6 +780,14 @@ class TaskConfig:
             Exclusive of ``supply_voltage``.
         winding_resistance: ``R_m`` of one motor, ohm, in ``(0, 100]``, read only under a
             voltage limit (default :data:`DEFAULT_WINDING_RESISTANCE`, an assumption).
+        backlash: total width of the gear's dead band between motor and wheel, rad at the
+            wheel, in ``[0, 0.1]`` (:data:`MAX_BACKLASH`): the wheel turns that far against the
+            gear's output without contact; the rotor (``gear_ratio**2 * rotor_inertia``) is
+            driven alone in the gap and meets the wheel in a plastic impact. Each episode
+            starts in the middle of the gap. 0 (default): the rigid drive train.
+        backlash_range: per-episode width ``(low, high)`` rad, ``0 <= low <= high <= 0.1``,
+            drawn uniformly at each reset; ``None``: ``backlash`` applies. Exclusive of a
+            non-zero ``backlash``.
 
     The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 
@@ -821,6 +833,8 @@ class TaskConfig:
         supply_voltage: float | None = None,
         supply_voltage_range: tuple[float, float] | None = None,
         winding_resistance: float = ...,
+        backlash: float = ...,
+        backlash_range: tuple[float, float] | None = None,
     ) -> Self: ...
     @staticmethod
     def argument_names() -> list[str]:
@@ -905,6 +919,12 @@ class TaskConfig:
     @property
     def winding_resistance(self) -> float:
         """Winding resistance of one motor, ohm."""
+    @property
+    def backlash(self) -> float:
+        """Width of the gear's dead band, rad at the wheel (0: none)."""
+    @property
+    def backlash_range(self) -> tuple[float, float] | None:
+        """Per-episode range ``(low, high)`` of the dead band's width, rad, or ``None``."""
     @property
     def reward_state_weights(self) -> list[float]:
         """Diagonal of Q in the reward, per state component."""
@@ -1104,6 +1124,15 @@ class Batch:
         """Env ``index``'s bus voltage in its current episode, V: the task's
         ``supply_voltage``, or the one drawn from ``supply_voltage_range`` at its reset;
         ``None`` without a voltage limit. ``IndexError`` out of range."""
+    def backlash(self, index: int) -> float:
+        """Env ``index``'s dead band in its current episode, rad: the task's ``backlash``, or
+        the one drawn from ``backlash_range`` at its reset; 0 without backlash.
+        ``IndexError`` out of range."""
+    def gear(self, index: int) -> tuple[float, float, int]:
+        """Env ``index``'s gear ``(gap, rotor_rate, contact)``: the gap ``wheel - gear output``,
+        rad at the wheel (within ``+-backlash / 2``), the rotor's speed relative to the body,
+        rad/s at the wheel, and the wall the wheel rests on (-1 low, +1 high, 0 in the gap);
+        ``(0, 0, 0)`` without backlash. ``IndexError`` out of range."""
     def get_state(self) -> bytes:
         """A snapshot of every env (plant, state, clock, kick, measurement errors, random
         stream) as versioned bytes:

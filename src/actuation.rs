@@ -254,10 +254,17 @@ impl Motor {
     /// is `state`: clipped to the voltage bounds, if any.
     #[inline(always)]
     pub fn applied(&self, loop_current: f64, state: &State) -> f64 {
+        self.applied_at(loop_current, state[3] * self.inverse_radius - state[1])
+    }
+
+    /// [`Motor::applied`] with the rotor at `relative_speed` (rad/s at the wheel, relative to
+    /// the body): the wheel's speed in the rigid drive train, the rotor's own across a gear's
+    /// backlash.
+    #[inline(always)]
+    pub fn applied_at(&self, loop_current: f64, relative_speed: f64) -> f64 {
         match self.voltage {
             None => loop_current,
             Some(voltage) => {
-                let relative_speed = state[3] * self.inverse_radius - state[1];
                 let (low, high) = voltage_bounds(voltage, self.resistance, self.emf_per_relative_speed, relative_speed);
                 // max then min, not clamp: no panic on any input (low <= high for V > 0).
                 loop_current.max(low).min(high)

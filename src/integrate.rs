@@ -4,6 +4,7 @@
 //! decides how a period is cut up, for the scalar path and the lane kernel alike.
 
 use crate::actuation::{Held, Motor};
+use crate::backlash::{Drive, Gear, GearModel};
 use crate::dynamics::{Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
@@ -194,19 +195,7 @@ impl Stepper {
             let (state, force) = self.advance(plant, state, current, t0, impulse);
             return (state, force, current, current);
         }
-        let inside = |t: f64| t > t0 + snap && t < t1 - snap;
-        let mut edges = [t0, t1, t1, t1, t1];
-        let mut count = 1;
-        let kick_edges = kick.map(|k| [k.start, k.end()]);
-        let split_edge = has_split.then_some(split_at);
-        for t in kick_edges.into_iter().flatten().chain(split_edge) {
-            if inside(t) {
-                edges[count] = t;
-                count += 1;
-            }
-        }
-        edges[1..count].sort_by(f64::total_cmp);
-        edges[count] = t1;
+        let (edges, count) = self.driven_edges(t0, held, kick);
         let (mut s, mut lc, mut last) = (*state, loop_current, held.later);
         let mut impulse_sum = 0.0;
         for w in edges[..=count].windows(2) {
@@ -222,6 +211,77 @@ impl Stepper {
         }
         let s = flush_state(s);
         let applied = motor.map_or(last, |m| m.applied(lc, &s));
+        (s, impulse_sum / (t1 - t0), if motor.is_some() { lc } else { last }, applied)
+    }
+
+    /// The edges of the period from `t0` under `held` and `kick`, cut at the kick's window
+    /// and at the latency's split: the pieces are `edges[i]..edges[i + 1]` for `i < count`.
+    fn driven_edges(&self, t0: f64, held: &Held, kick: Option<&Impulse>) -> ([f64; 5], usize) {
+        let t1 = t0 + self.control_period;
+        let snap = SNAP_FRACTION * self.control_period;
+        let split_at = t0 + held.split;
+        let has_split = held.split > snap && held.split < self.control_period - snap;
+        let inside = |t: f64| t > t0 + snap && t < t1 - snap;
+        let mut edges = [t0, t1, t1, t1, t1];
+        let mut count = 1;
+        let kick_edges = kick.map(|k| [k.start, k.end()]);
+        let split_edge = has_split.then_some(split_at);
+        for t in kick_edges.into_iter().flatten().chain(split_edge) {
+            if inside(t) {
+                edges[count] = t;
+                count += 1;
+            }
+        }
+        edges[1..count].sort_by(f64::total_cmp);
+        edges[count] = t1;
+        (edges, count)
+    }
+
+    /// [`Stepper::advance_driven`] through a gear with backlash (see [`crate::backlash`]):
+    /// the same pieces, each integrated by the gear's model from `gear`, which it updates,
+    /// impacts and releases located within the substeps. The applied current's voltage bound
+    /// reads the rotor's speed. A gear of width 0 is the rigid drive train:
+    /// [`Stepper::advance_driven`] itself.
+    #[allow(clippy::too_many_arguments)]
+    pub fn advance_geared(
+        &self,
+        plant: &Plant,
+        state: &State,
+        gear: &mut Gear,
+        held: &Held,
+        motor: Option<&Motor>,
+        loop_current: f64,
+        t0: f64,
+        impulse: Option<&Impulse>,
+    ) -> (State, f64, f64, f64) {
+        if gear.width == 0.0 {
+            let out = self.advance_driven(plant, state, held, motor, loop_current, t0, impulse);
+            gear.rotor_rate = out.0[3] / plant.params().wheel_radius - out.0[1];
+            return out;
+        }
+        let t1 = t0 + self.control_period;
+        let split_at = t0 + held.split;
+        let reference = |mid: f64| if mid < split_at { held.earlier } else { held.later };
+        let kick = self.active_kick(t0, impulse);
+        let (edges, count) = self.driven_edges(t0, held, kick);
+        let model = GearModel::new(plant);
+        let (mut s, mut lc, mut last) = (*state, loop_current, held.later);
+        let mut impulse_sum = 0.0;
+        for w in edges[..=count].windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let mid = 0.5 * (a + b);
+            let force = kick.map_or(0.0, |k| if mid >= k.start && mid < k.end() { k.force } else { 0.0 });
+            last = reference(mid);
+            let drive = Drive { reference: last, motor };
+            let (substeps, _) = self.substeps(b - a);
+            (s, lc, _) = model.integrate(plant, &s, gear, &drive, lc, force, substeps, b - a);
+            impulse_sum += force * (b - a);
+        }
+        let s = flush_state(s);
+        // The gap is bounded by the band (and on a wall must stay exactly there): only the
+        // rotor's speed can decay into subnormals.
+        gear.rotor_rate = flush_tiny(gear.rotor_rate);
+        let applied = motor.map_or(last, |m| m.applied_at(lc, gear.rotor_rate));
         (s, impulse_sum / (t1 - t0), if motor.is_some() { lc } else { last }, applied)
     }
 

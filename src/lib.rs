@@ -11,6 +11,7 @@
 //! * [`impulse`] — the kick: a force at the centre of mass over a time window.
 //! * [`saturation`] — the motor-current limit.
 //! * [`actuation`] — latency, current loop and supply voltage between command and torque.
+//! * [`backlash`] — the gear's dead band between motor and wheel: gap, impacts, releases.
 //! * [`kernel`] — RK4, `sin_cos`, the lane layout and the CPU dispatch, in scalar and lane
 //!   forms that agree bit for bit.
 //! * [`simulate`] — the report's one-shot closed-loop simulation.
@@ -26,6 +27,7 @@
 
 pub mod actuation;
 pub mod alloc;
+pub mod backlash;
 pub mod control;
 pub mod dynamics;
 pub mod env;

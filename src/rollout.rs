@@ -335,7 +335,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     let noisy = slot::noisy(config);
     // Measured env by env where each env has its own episode's bias (as it has its own noise).
     let per_env_measurement = noisy || config.phi_bias_range.is_some() || config.sensor.active();
-    let ideal_drive = config.actuation.is_ideal();
+    let ideal_drive = config.ideal_drive();
     for chunk in &chunks {
         for l in 0..chunk.len {
             out[chunk.base + l].states[..4].copy_from_slice(&column(&chunk.held, l));
@@ -392,8 +392,9 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                         }
                     }
                     // As in a batch: a chunk of one or two envs is cheaper one by one, and both ways
-                    // give the same numbers; under actuation options each env steps through its
-                    // own actuator, and the current applied (for the cost) is the actuator's.
+                    // give the same numbers; under actuation options or backlash each env steps
+                    // through its own actuator and gear, and the current applied (for the cost) is
+                    // the actuator's.
                     let lanes = len > 2 && ideal_drive && kicked[..len].iter().any(|k| !k);
                     let mut reached = if lanes {
                         advance_lanes(&config.stepper, &chunk.plants, &chunk.states, &currents)

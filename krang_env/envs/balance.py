@@ -144,6 +144,8 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     | `supply_voltage`        | float (V) or None  | None            | bus voltage: back-EMF bounds the current |
     | `supply_voltage_range`  | (float, float) (V) | None            | per-episode bus voltage, (low, high) |
     | `winding_resistance`    | float (ohm)        | 0.3             | motor winding, read under a voltage limit |
+    | `backlash`              | float (rad)        | 0.0             | gear dead band at the wheel, in [0, 0.1] |
+    | `backlash_range`        | (float, float)     | None            | per-episode dead band, (low, high) rad |
 
     The `sensor_*` arguments measure the state as a robot's sensors do; docs/sensors.md gives
     their models, units, ranges and assumed values.
@@ -152,6 +154,12 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
     `winding_resistance`) are all off by default; `docs/actuation.md` gives
     their model and the assumed values the report does not give. Under any of them the
     `current` of `info` is the current applied at the end of the step, and the reward uses it.
+
+    `backlash` (or `backlash_range`, drawn per episode) puts a dead band of that width between
+    the motor's gear and the wheel: in the gap the current drives the rotor alone, and the
+    rotor meets the wheel in a plastic impact; each episode starts in the middle of the gap.
+    Off (0) by default; `docs/backlash.md` gives the model. The observation stays
+    `[phi, phidot, x, xdot]` (the wheel's); `gear` reads the gap's own state.
 
     `info` holds the true `state` (float64), the applied `current` (A), the mean `force` over
     the step (N), the `time` since the episode began (s) and `diverged` (True when the episode
@@ -243,6 +251,20 @@ class KrangBalanceEnv(gym.Env[np.ndarray, np.ndarray]):
         """The current episode's bus voltage, V: the task's `supply_voltage`, or the one
         drawn from `supply_voltage_range` at reset; None without a voltage limit."""
         return self._batch.supply_voltage(0)
+
+    @property
+    def backlash(self) -> float:
+        """The current episode's gear dead band, rad at the wheel: the task's `backlash`, or
+        the one drawn from `backlash_range` at reset; 0 without backlash."""
+        return self._batch.backlash(0)
+
+    @property
+    def gear(self) -> tuple[float, float, int]:
+        """The gear's state `(gap, rotor_rate, contact)`: the gap between wheel and gear
+        output (rad at the wheel, within `±backlash / 2`), the rotor's speed relative to the
+        body (rad/s at the wheel) and the wall the wheel rests on (-1, +1, or 0 in the gap);
+        `(0, 0, 0)` without backlash."""
+        return self._batch.gear(0)
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         if options and "reset_mask" in options:

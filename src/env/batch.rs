@@ -13,6 +13,7 @@ pub use super::slot::AutoresetMode;
 use super::slot::{biased_lanes, biased_slots, period_time_lanes, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
 use super::snapshot::SlotSnapshot;
 use crate::alloc::{try_filled, try_with_capacity};
+use crate::backlash::Gear;
 use crate::dynamics::{check_state, Plant, State};
 use crate::error::{KrangError, Result};
 use crate::impulse::Impulse;
@@ -94,6 +95,16 @@ impl EnvView<'_> {
     /// The current episode's bus voltage, V, if any (see [`EnvSlot::supply_voltage`]).
     pub fn supply_voltage(&self, config: &EnvConfig) -> Option<f64> {
         self.slot.supply_voltage(config)
+    }
+
+    /// The current episode's dead band, rad (see [`EnvSlot::backlash`]).
+    pub fn backlash(&self, config: &EnvConfig) -> f64 {
+        self.slot.backlash(config)
+    }
+
+    /// The gear's state (see [`EnvSlot::gear`]).
+    pub fn gear(&self) -> &Gear {
+        self.slot.gear()
     }
 
     /// The last observation and info this env handed out.
@@ -180,10 +191,11 @@ impl Batch {
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
         let snapshots = super::snapshot::decode(bytes, self.slots.len())?;
         let config = &self.config;
-        if !snapshots.iter().all(|s| EnvSlot::actuator_fits(config, s)) {
+        if !snapshots.iter().all(|s| EnvSlot::actuator_fits(config, s) && EnvSlot::gear_fits(config, s)) {
             return Err(KrangError::invalid(
                 "state",
-                "was taken under another action_delay or actuation setting: restore it into a batch of the same task",
+                "was taken under another action_delay, actuation or backlash setting: restore it into a batch of the \
+                 same task",
             ));
         }
         for (i, (slot, s)) in self.slots.iter_mut().zip(&snapshots).enumerate() {
@@ -273,8 +285,8 @@ impl Batch {
             drawn_bias: self.config.phi_bias_range.is_some(),
             stop,
             sensing: self.config.sensor.active(),
-            ideal_drive: self.config.actuation.is_ideal(),
-            whole_delay: self.config.actuation.whole_delay_only(),
+            ideal_drive: self.config.ideal_drive(),
+            whole_delay: self.config.whole_delay_only(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.
@@ -599,7 +611,8 @@ struct Task<'a> {
     stop: &'a AtomicBool,
     /// The config has sensors on: every period may take a sample, env by env.
     sensing: bool,
-    /// No actuation option is on: a period is the held current the lane kernel integrates.
+    /// No actuation option and no backlash: a period is the held current the lane kernel
+    /// integrates.
     /// Otherwise each env steps through its own actuator, one by one, except under
     /// `whole_delay`.
     ideal_drive: bool,

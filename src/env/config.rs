@@ -2,6 +2,7 @@
 //! randomisation and reward. One config is shared by every env of a batch.
 
 use crate::actuation::Actuation;
+use crate::backlash::Backlash;
 use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
 use crate::impulse::MAX_KICK_FORCE;
@@ -164,7 +165,8 @@ impl RewardWeights {
 /// named by their prefix — `kick_probability` is `kick.probability`, `reward_cost_scale` is
 /// `reward.cost_scale` — and `control_period` / `max_substep` are `stepper`'s, and the
 /// actuation keywords (`action_delay`, `current_time_constant`, `supply_voltage`, …) are
-/// `actuation`'s (see [`Actuation`]). The Python
+/// `actuation`'s (see [`Actuation`]), and `backlash` / `backlash_range` are `backlash`'s
+/// (`width`, `width_range`: see [`Backlash`]). The Python
 /// binding always sets `kick` (probability 0 disables kicks, keeping the random stream of an
 /// episode independent of the probability); `None` is for Rust callers that want no kick
 /// draws at all.
@@ -209,6 +211,8 @@ pub struct EnvConfig {
     /// Latency, current loop and supply voltage between the command and the wheels; all
     /// off by default.
     pub actuation: Actuation,
+    /// The gear's dead band between motor and wheel; off by default.
+    pub backlash: Backlash,
 }
 
 impl Default for EnvConfig {
@@ -231,6 +235,7 @@ impl Default for EnvConfig {
             reward: RewardWeights::default(),
             sensor: SensorModel::default(),
             actuation: Actuation::default(),
+            backlash: Backlash::default(),
         }
     }
 }
@@ -272,6 +277,21 @@ fn finite_non_negative(name: &str, values: &[f64]) -> Result<()> {
 }
 
 impl EnvConfig {
+    /// Whether a period is the report's held current through its rigid drive train (no
+    /// actuation option, no backlash): the path of the lane kernel.
+    #[inline(always)]
+    pub fn ideal_drive(&self) -> bool {
+        self.actuation.is_ideal() && !self.backlash.is_on()
+    }
+
+    /// Whether the only option on is a fixed whole-period latency
+    /// ([`Actuation::whole_delay_only`]), the drive train rigid: the delayed commands then go
+    /// through the lane kernel.
+    #[inline(always)]
+    pub fn whole_delay_only(&self) -> bool {
+        self.actuation.whole_delay_only() && !self.backlash.is_on()
+    }
+
     /// Checks every field; errors name the field and its valid range.
     pub fn validate(&self) -> Result<()> {
         self.params.validate()?;
@@ -345,7 +365,8 @@ impl EnvConfig {
         }
         self.sensor.validate()?;
         self.reward.validate()?;
-        self.actuation.validate()
+        self.actuation.validate()?;
+        self.backlash.validate()
     }
 }
 

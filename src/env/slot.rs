@@ -11,6 +11,7 @@ use super::config::EnvConfig;
 use super::sensors::{SensorState, WheelRadii};
 use super::snapshot::SlotSnapshot;
 use crate::actuation::Actuator;
+use crate::backlash::Gear;
 use crate::dynamics::{Plant, State};
 use crate::impulse::Impulse;
 use crate::integrate::{control_step, Transition};
@@ -264,6 +265,8 @@ pub struct EnvSlot {
     /// The latency, current loop and bus of the episode; idle unless the config has
     /// actuation options.
     actuator: Actuator,
+    /// The gear's dead band and its states; idle unless the config has backlash.
+    gear: Gear,
 }
 
 impl EnvSlot {
@@ -282,6 +285,7 @@ impl EnvSlot {
             sensors: SensorState::new(&rng),
             rng,
             actuator: Actuator::default(),
+            gear: Gear::default(),
         }
     }
 
@@ -387,6 +391,7 @@ impl EnvSlot {
             self.phi_bias = uniform(&mut self.rng, low, high);
         }
         self.reset_actuator(config);
+        let width = self.draw_backlash(config);
         *self.plant = Plant::new(&overrides.params.unwrap_or(params));
         self.plant_version = self.plant_version.wrapping_add(1);
         self.impulse = overrides.impulse.unwrap_or(drawn_kick);
@@ -398,6 +403,11 @@ impl EnvSlot {
             done: false,
             has_final: episode.has_final,
             nominal_plant: overrides.params.is_none() && config.param_ranges.is_empty(),
+        };
+        self.gear = if config.backlash.is_on() {
+            Gear::reset(width, self.plant.params(), &episode.state)
+        } else {
+            Gear::default()
         };
         let sample = if config.sensor.active() {
             self.sensors.reset(&config.sensor, self.wheel_radii(config), &episode.state)
@@ -431,7 +441,7 @@ impl EnvSlot {
     /// Integrates one control period of `episode` here (kick windows included) under
     /// `command`; returns whether the step goes on (see [`Episode::end_period`]).
     pub(crate) fn advance_period(&mut self, config: &EnvConfig, episode: &mut Episode, command: f64) -> bool {
-        if !config.actuation.is_ideal() {
+        if !config.ideal_drive() {
             let transition = self.drive_period(config, &episode.state, command, episode.time(config));
             return episode.end_period(config, transition);
         }
@@ -460,15 +470,28 @@ impl EnvSlot {
     pub(crate) fn drive_period(&mut self, config: &EnvConfig, state: &State, command: f64, t0: f64) -> Transition {
         let held = self.actuator.push(saturate(command, config.max_current), config.stepper.control_period);
         let motor = self.actuator.motor(&config.actuation, self.plant.params());
-        let (state, force, loop_current, current) = config.stepper.advance_driven(
-            &self.plant,
-            state,
-            &held,
-            motor.as_ref(),
-            self.actuator.loop_current,
-            t0,
-            self.impulse.as_ref(),
-        );
+        let (state, force, loop_current, current) = if config.backlash.is_on() {
+            config.stepper.advance_geared(
+                &self.plant,
+                state,
+                &mut self.gear,
+                &held,
+                motor.as_ref(),
+                self.actuator.loop_current,
+                t0,
+                self.impulse.as_ref(),
+            )
+        } else {
+            config.stepper.advance_driven(
+                &self.plant,
+                state,
+                &held,
+                motor.as_ref(),
+                self.actuator.loop_current,
+                t0,
+                self.impulse.as_ref(),
+            )
+        };
         self.actuator.loop_current = loop_current;
         Transition { state, current, force }
     }
@@ -497,6 +520,46 @@ impl EnvSlot {
             .supply_voltage_range
             .map_or(a.supply_voltage.unwrap_or(0.0), |(low, high)| uniform(&mut self.rng, low, high));
         self.actuator.reset(a, delay, voltage);
+    }
+
+    /// Draws the episode's dead band where the config has a `backlash_range`, after every
+    /// other draw (the actuator's included), so that a task without it keeps its streams;
+    /// returns the episode's width.
+    fn draw_backlash(&mut self, config: &EnvConfig) -> f64 {
+        let b = &config.backlash;
+        // `min`: rounding never puts the width past the range's end, where a restore checks it.
+        b.width_range.map_or(b.width, |(low, high)| uniform(&mut self.rng, low, high).min(high))
+    }
+
+    /// Whether `snapshot`'s gear fits `config`: no backlash where the config has none, else a
+    /// width the config can give, or the idle gear of an env never reset (which its first
+    /// step resets).
+    pub(crate) fn gear_fits(config: &EnvConfig, snapshot: &SlotSnapshot) -> bool {
+        let b = &config.backlash;
+        let g = &snapshot.gear;
+        let never_reset = snapshot.done && snapshot.periods == 0 && snapshot.steps == 0;
+        match b.width_range {
+            _ if never_reset && *g == Gear::default() => true,
+            _ if !b.is_on() => *g == Gear::default(),
+            None => g.width == b.width,
+            Some((low, high)) => low <= g.width && g.width <= high,
+        }
+    }
+
+    /// The current episode's dead band, rad (the config's `backlash`, or the one drawn from
+    /// its `backlash_range`); 0 without backlash.
+    pub fn backlash(&self, config: &EnvConfig) -> f64 {
+        if config.backlash.width_range.is_some() {
+            self.gear.width
+        } else {
+            config.backlash.width
+        }
+    }
+
+    /// The gear's state: the gap, the rotor's speed and the contact (a default, idle gear
+    /// without backlash).
+    pub fn gear(&self) -> &Gear {
+        &self.gear
     }
 
     /// Whether `snapshot`'s actuator fits `config` (its command history has the length the
@@ -646,6 +709,7 @@ impl EnvSlot {
             phi_bias: self.phi_bias(config),
             sensors: self.sensors.snapshot(),
             actuator: self.actuator.clone(),
+            gear: self.gear,
         }
     }
 
@@ -660,6 +724,7 @@ impl EnvSlot {
         (self.noise_std, self.phi_bias) = (snapshot.noise_std, snapshot.phi_bias);
         self.sensors = SensorState::restore(&snapshot.sensors);
         self.actuator.clone_from(&snapshot.actuator);
+        self.gear = snapshot.gear;
         // What `last` reads back: the last period's current, force and divergence (the
         // reward and termination of a step are summed afresh by the next one).
         let (observation, info) = snapshot.last;

@@ -11,6 +11,7 @@ use super::config::MAX_PHI_BIAS;
 use super::sensors::SensorSnapshot;
 use super::slot::{diverged, StepInfo, DIVERGENCE_BOUND};
 use crate::actuation::{Actuator, MAX_ACTION_DELAY};
+use crate::backlash::{Contact, Gear};
 use crate::dynamics::State;
 use crate::dynamics::STATE_LIMITS;
 use crate::error::{KrangError, Result};
@@ -22,8 +23,9 @@ const MAGIC: &[u8; 8] = b"KRANGENV";
 
 /// Version of the format; bumped whenever a record changes (2: the episode's noise std and
 /// bias on φ, which a reset may draw; 3: the sensors' state after them, ending each record;
-/// 4: then the actuator's latency, bus voltage, loop current and commands on their way).
-pub const SNAPSHOT_VERSION: u32 = 4;
+/// 4: then the actuator's latency, bus voltage, loop current and commands on their way; 5: then
+/// the gear's width, gap, rotor speed and contact).
+pub const SNAPSHOT_VERSION: u32 = 5;
 
 /// Bytes of the header: magic, version, env count.
 const HEADER_LEN: usize = 8 + 4 + 8;
@@ -66,6 +68,9 @@ pub struct SlotSnapshot {
     /// The actuator: the episode's latency and bus voltage, the loop current and the commands
     /// on their way (empty where the task has no actuation options).
     pub actuator: Actuator,
+    /// The gear: the episode's dead band, the gap, the rotor's speed and the contact (a
+    /// default one where the task has no backlash).
+    pub gear: Gear,
 }
 
 /// A writer of little-endian fields.
@@ -182,6 +187,13 @@ impl SlotSnapshot {
         w.floats(&[a.delay, a.voltage, a.loop_current]);
         w.u64(a.history.len() as u64);
         a.history.iter().for_each(|&c| w.f64(c));
+        let g = &self.gear;
+        w.floats(&[g.width, g.gap, g.rotor_rate]);
+        w.u64(match g.contact {
+            Contact::Free => 0,
+            Contact::Low => 1,
+            Contact::High => 2,
+        });
     }
 
     fn read(r: &mut Reader<'_>) -> Result<Self> {
@@ -245,8 +257,20 @@ impl SlotSnapshot {
         }
         let history = (0..len).map(|_| r.f64("command history")).collect::<Result<_>>()?;
         let actuator = Actuator { delay, voltage, history, loop_current };
+        let (width, gap, rotor_rate) = (r.f64("gear width")?, r.f64("gap")?, r.f64("rotor speed")?);
+        let contact = match r.u64()? {
+            0 => Contact::Free,
+            1 => Contact::Low,
+            2 => Contact::High,
+            other => return Err(corrupt(format!("its gear's contact is {other}, not 0, 1 or 2"))),
+        };
+        let gear = Gear { width, gap, rotor_rate, contact };
+        if !gear.is_valid() {
+            return Err(corrupt(format!("its gear {gear:?} is no task's")));
+        }
         Ok(SlotSnapshot {
             actuator,
+            gear,
             rng,
             params,
             state,
@@ -436,8 +460,14 @@ mod tests {
         bad.push(patched(&good, periods, u64::MAX.to_le_bytes()));
         // The record's last fields: the episode's noise std per component, its bias, the
         // sensors' record, then the actuator (delay, voltage, loop current, history length
-        // and an empty history).
-        let actuator = good.len() - CHECKSUM_LEN - 4 * 8;
+        // and an empty history), then the gear (width, gap, rotor speed, contact).
+        let gear = good.len() - CHECKSUM_LEN - 4 * 8;
+        let actuator = gear - 4 * 8;
+        bad.push(patched(&good, gear, (-0.01_f64).to_le_bytes()));
+        bad.push(patched(&good, gear, 0.2_f64.to_le_bytes()));
+        bad.push(patched(&good, gear + 8, 0.01_f64.to_le_bytes()));
+        bad.push(patched(&good, gear + 24, 3_u64.to_le_bytes()));
+        bad.push(patched(&good, gear + 24, 1_u64.to_le_bytes()));
         let bias = actuator - SENSOR_RECORD_LEN - 8;
         bad.push(patched(&good, actuator, (-1.0_f64).to_le_bytes()));
         bad.push(patched(&good, actuator + 8, (-24.0_f64).to_le_bytes()));

@@ -39,6 +39,29 @@ pub fn rk4_driven(plant: &Plant, s: &State, force: f64, h: f64, current: impl Fn
     out
 }
 
+/// [`rk4_driven`] for any number of states (the gear's gap adds two: see
+/// [`crate::backlash`]): `f(stage, x)` is the derivative at the stage's time (`stage` 0 at
+/// the start, 1 at the middle, 2 at the end) and state `x`. Scalar only.
+#[inline(always)]
+pub fn rk4_general<const N: usize>(s: &[f64; N], h: f64, f: impl Fn(usize, &[f64; N]) -> [f64; N]) -> [f64; N] {
+    let stage = |x: &[f64; N], w: f64, k: &[f64; N]| {
+        let mut out = *x;
+        for i in 0..N {
+            out[i] += w * k[i];
+        }
+        out
+    };
+    let k1 = f(0, s);
+    let k2 = f(1, &stage(s, 0.5 * h, &k1));
+    let k3 = f(1, &stage(s, 0.5 * h, &k2));
+    let k4 = f(2, &stage(s, h, &k3));
+    let mut out = *s;
+    for i in 0..N {
+        out[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    out
+}
+
 /// `s + h k`, componentwise.
 #[inline(always)]
 fn axpy(s: &State, h: f64, k: &State) -> State {

@@ -15,6 +15,7 @@ use super::arrays::{flat, rows4, rows4_out, vector, vector_out, ArrayArg, PyUnty
 use super::interrupt::interruptible;
 use super::params::PyKrangParams;
 use crate::actuation::Actuation;
+use crate::backlash::{Backlash, Contact};
 use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, EnvView, StepArrays, StepOutputs};
 use crate::env::config::{
@@ -119,6 +120,14 @@ use crate::params::KrangParams;
 ///         Exclusive of ``supply_voltage``.
 ///     winding_resistance: ``R_m`` of one motor, ohm, in ``(0, 100]``, read only under a
 ///         voltage limit (default :data:`DEFAULT_WINDING_RESISTANCE`, an assumption).
+///     backlash: total width of the gear's dead band between motor and wheel, rad at the
+///         wheel, in ``[0, 0.1]`` (:data:`MAX_BACKLASH`): the wheel turns that far against the
+///         gear's output without contact; the rotor (``gear_ratio**2 * rotor_inertia``) is
+///         driven alone in the gap and meets the wheel in a plastic impact. Each episode
+///         starts in the middle of the gap. 0 (default): the rigid drive train.
+///     backlash_range: per-episode width ``(low, high)`` rad, ``0 <= low <= high <= 0.1``,
+///         drawn uniformly at each reset; ``None``: ``backlash`` applies. Exclusive of a
+///         non-zero ``backlash``.
 ///
 /// The per-period reward is ``1 - min((s^T Q s + R u^2) / cost_scale, 1)``, in [0, 1].
 ///
@@ -239,7 +248,7 @@ fn reset_overrides(
 }
 
 /// The names of the task arguments, in the constructor's order.
-const ARGUMENTS: [&str; 34] = [
+const ARGUMENTS: [&str; 36] = [
     "params",
     "control_period",
     "max_substep",
@@ -274,6 +283,8 @@ const ARGUMENTS: [&str; 34] = [
     "supply_voltage",
     "supply_voltage_range",
     "winding_resistance",
+    "backlash",
+    "backlash_range",
 ];
 
 #[pymethods]
@@ -315,6 +326,8 @@ impl PyTaskConfig {
         supply_voltage=None,
         supply_voltage_range=None,
         winding_resistance=Arg::of(defaults().actuation.winding_resistance),
+        backlash=Arg::of(defaults().backlash.width),
+        backlash_range=None,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
@@ -352,6 +365,8 @@ impl PyTaskConfig {
         supply_voltage: Option<Arg<f64>>,
         supply_voltage_range: Option<Arg<(f64, f64)>>,
         winding_resistance: Arg<f64>,
+        backlash: Arg<f64>,
+        backlash_range: Option<Arg<(f64, f64)>>,
     ) -> PyResult<Self> {
         let base = defaults();
         let max_episode_steps = max_episode_steps.map(|c| c.get("max_episode_steps")).transpose()?;
@@ -405,6 +420,10 @@ impl PyTaskConfig {
                 supply_voltage: supply_voltage.map(|v| v.get("supply_voltage")).transpose()?,
                 supply_voltage_range: supply_voltage_range.map(|r| r.get("supply_voltage_range")).transpose()?,
                 winding_resistance: winding_resistance.get("winding_resistance")?,
+            },
+            backlash: Backlash {
+                width: backlash.get("backlash")?,
+                width_range: backlash_range.map(|r| r.get("backlash_range")).transpose()?,
             },
         };
         config.validate()?;
@@ -599,6 +618,18 @@ impl PyTaskConfig {
     #[getter]
     fn winding_resistance(&self) -> f64 {
         self.inner.actuation.winding_resistance
+    }
+
+    /// Width of the gear's dead band, rad at the wheel (0: none).
+    #[getter]
+    fn backlash(&self) -> f64 {
+        self.inner.backlash.width
+    }
+
+    /// Per-episode range `(low, high)` of the dead band's width, rad, or None.
+    #[getter]
+    fn backlash_range(&self) -> Option<(f64, f64)> {
+        self.inner.backlash.width_range
     }
 
     /// Diagonal of Q in the reward, per state component.
@@ -1064,6 +1095,28 @@ impl PyBatch {
     fn supply_voltage(&self, index: usize) -> PyResult<Option<f64>> {
         let state = self.lock()?;
         Ok(env(&state.inner, index)?.supply_voltage(state.inner.config()))
+    }
+
+    /// Env `index`'s dead band in its current episode, rad (the task's ``backlash``, or the one
+    /// drawn from ``backlash_range`` at its reset); 0 without backlash.
+    fn backlash(&self, index: usize) -> PyResult<f64> {
+        let state = self.lock()?;
+        Ok(env(&state.inner, index)?.backlash(state.inner.config()))
+    }
+
+    /// Env `index`'s gear: ``(gap, rotor_rate, contact)``, the gap ``wheel - gear output``
+    /// in rad at the wheel (within ``+-backlash / 2``), the rotor's speed relative to the body
+    /// in rad/s at the wheel, and the wall the wheel rests on (-1 low, +1 high, 0 in the gap).
+    /// ``(0, 0, 0)`` without backlash.
+    fn gear(&self, index: usize) -> PyResult<(f64, f64, i8)> {
+        let state = self.lock()?;
+        let gear = *env(&state.inner, index)?.gear();
+        let contact = match gear.contact {
+            Contact::Free => 0,
+            Contact::Low => -1,
+            Contact::High => 1,
+        };
+        Ok((gear.gap, gear.rotor_rate, contact))
     }
 
     /// Last info of env `index` as a dict.

@@ -67,5 +67,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ASSUMED_SUPPLY_VOLTAGE", crate::actuation::ASSUMED_SUPPLY_VOLTAGE)?;
     m.add("DEFAULT_WINDING_RESISTANCE", crate::actuation::DEFAULT_WINDING_RESISTANCE)?;
     m.add("ASSUMED_CURRENT_TIME_CONSTANT", crate::actuation::ASSUMED_CURRENT_TIME_CONSTANT)?;
+    m.add("MAX_BACKLASH", crate::backlash::MAX_BACKLASH)?;
     Ok(())
 }
