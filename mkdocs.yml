@@ -58,6 +58,7 @@ nav:
   - The model: physics.md
   - The environment: environment.md
   - Actuation: actuation.md
+  - Backlash: backlash.md
   - Sensors: sensors.md
   - A robot as built: realism.md
   - Vector envs and processes: vector.md
