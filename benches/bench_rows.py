@@ -46,6 +46,8 @@ LABELS = {
     "act_lag": "KrangBalanceVectorEnv.step, current_time_constant=0.3 ms",
     "act_voltage": "KrangBalanceVectorEnv.step, supply_voltage=24 V",
     "act_all": "KrangBalanceVectorEnv.step, every actuation option",
+    "backlash": "KrangBalanceVectorEnv.step, backlash=0.01 rad",
+    "every_option": "KrangBalanceVectorEnv.step, every actuation option, backlash and sensor",
     "cartpole_vector": "CartPoleVectorEnv.step (Gymnasium, NumPy)",
     "numpy": "NumPy RK4 of the same Krang dynamics",
     "sync": "SyncVectorEnv(KrangBalance-v0).step",
@@ -248,19 +250,33 @@ def vector_extra_cases(opts: Options) -> list[Case]:
 
 
 #: The actuation rows' task arguments, each option on alone and all of them (the latency and
-#: the bus drawn per episode), at the assumed values of docs/actuation.md.
+#: the bus drawn per episode), at the assumed values of docs/actuation.md; then the gear's
+#: backlash alone and every option of the drive, the gear and the sensors together.
 ACTUATION_TASKS = {
     "act_delay": {"action_delay": 2.0},
     "act_fraction": {"action_delay": 1.5},
     "act_lag": {"current_time_constant": 3e-4},
     "act_voltage": {"supply_voltage": 24.0},
     "act_all": {"action_delay_range": (0.0, 3.0), "current_time_constant": 3e-4, "supply_voltage_range": (20.0, 24.0)},
+    "backlash": {"backlash": 0.01},
+    "every_option": {
+        "action_delay_range": (0.0, 3.0),
+        "current_time_constant": 3e-4,
+        "supply_voltage_range": (20.0, 24.0),
+        "backlash_range": (0.005, 0.02),
+        "sensor_period": 2,
+        "sensor_encoder_cpr": 4096,
+        "sensor_tilt_tau": 0.5,
+        "sensor_gyro_noise": 1e-3,
+        "sensor_gyro_bias_walk": 1e-4,
+        "sensor_accel_noise": 1e-3,
+    },
 }
 
 
 def actuation_cases(opts: Options) -> list[Case]:
     """The vector env's `step` at the target N (one thread) with each actuation option on,
-    to set beside the plain step's row."""
+    backlash, and every option together, to set beside the plain step's row."""
     import gymnasium
 
     import krang_env  # noqa: F401  (registers the ids)
