@@ -23,12 +23,15 @@ REALISTIC_IMU: dict = {
 #: The drive and encoders of ``KrangBalanceRealistic-v0``: a latency of 0.5–1.5 control periods
 #: (reading, computing and sending a command within a 2 ms loop), the assumed 0.3 ms current
 #: loop, a bus of two 12 V lead-acid batteries from discharged to charged (21.6–25.4 V), and a
-#: 1024-line quadrature encoder (4096 counts) on each motor behind the gear η = 15.
+#: 1024-line quadrature encoder (4096 counts) on each motor behind the gear η = 15, and a gear
+#: play of 0.25–0.5° at the wheel (15–30 arc-minutes, the rated backlash of a 15:1 planetary
+#: gearhead of this size; the report gives none).
 REALISTIC_DRIVE: dict = {
     "action_delay_range": [0.5, 1.5],
     "current_time_constant": 3e-4,
     "supply_voltage_range": [21.6, 25.4],
     "sensor_encoder_cpr": 61440,
+    "backlash_range": [0.0044, 0.0087],
 }
 
 #: id -> (keyword arguments, what the variant studies). The README's variants table lists these.
@@ -75,8 +78,9 @@ VARIANTS: dict[str, tuple[dict, str]] = {
     "KrangBalanceRealistic-v0": (
         {**REALISTIC_DRIVE, **REALISTIC_IMU},
         "the nominal task on a robot as built: a latency of 0.5–1.5 periods, a 0.3 ms current loop, a "
-        "21.6–25.4 V bus with back-EMF, wheel encoders of 61,440 counts per revolution and an IMU (gyro noise, "
-        "bias and its walk, accelerometer noise) through a 0.5 s complementary filter (docs: Realism)",
+        "21.6–25.4 V bus with back-EMF, 0.25–0.5° of gear backlash, wheel encoders of 61,440 counts per "
+        "revolution and an IMU (gyro noise, bias and its walk, accelerometer noise) through a 0.5 s "
+        "complementary filter (docs: A robot as built)",
     ),
 }
 

@@ -94,11 +94,12 @@ STUDIES: dict[str, str] = {
     "latency": "Beyond the report: latency of the command",
     "motor": "Beyond the report: the motor drive's supply voltage",
     "sensors": "Beyond the report: encoders, gyro and sensor rate",
+    "backlash": "Beyond the report: backlash in the gear",
 }
 
 #: The beyond-the-report sections (a robot's gaps to the report's model, docs/realism.md); the
 #: others are the report's section 4.
-REALISM_SECTIONS = ("latency", "motor", "sensors")
+REALISM_SECTIONS = ("latency", "motor", "sensors", "backlash")
 
 
 #: Half-widths of the box around a study's start state that each episode's start is drawn from
@@ -513,6 +514,16 @@ def _realism(kicked: Nuisance, still: dict, no_x: dict, zero: tuple) -> list[Sce
         )
         for p in (50, 100, 250)
     ]
+    # Backlash: a dead band of w between the gear and the wheel, up to the largest accepted.
+    out += [
+        swept(
+            f"backlash_{_deg(deg)}",
+            "backlash",
+            f"A dead band of {deg}° at the wheel between the gear and the wheel",
+            {"backlash": math.radians(deg)},
+        )
+        for deg in (0.5, 1, 2, 5)
+    ]
     return out
 
 
@@ -537,7 +548,8 @@ def get(name: str) -> Scenario:
 def names(group: Optional[str] = None) -> list[str]:
     """Scenario names in registry order; with ``group`` (a section, e.g. ``"4.8"``), those of
     that section and its subsections (``"4.8"`` gives 4.8.1–4.8.4; ``"4"`` gives the report's
-    studies; ``"latency"``, ``"motor"`` and ``"sensors"`` the sweeps beyond the report).
+    studies; ``"latency"``, ``"motor"``, ``"sensors"`` and ``"backlash"`` the sweeps beyond the
+    report).
 
     Raises:
         KeyError: a group that matches no scenario.

@@ -54,6 +54,7 @@ SLOW = {
     "test_realism.py::test_largest_latency_is_the_survival_boundary",
     "test_realism.py::test_lowest_supply_voltage_is_the_survival_boundary",
     "test_realism.py::test_coarsest_encoder_is_the_last_rung_of_an_unbroken_run",
+    "test_realism.py::test_widest_backlash_is_the_largest_accepted_for_lqr_and_none_for_a_falling_policy",
 }
 
 

@@ -149,6 +149,7 @@ def test_registry_helpers():
     beyond = [n for section in scenarios.REALISM_SECTIONS for n in scenarios.names(section)]
     assert len(scenarios.names("4")) + len(beyond) == len(scenarios.SCENARIOS)
     assert scenarios.names("latency") == [n for n in scenarios.SCENARIOS if n.startswith("latency_")]
+    assert scenarios.names("backlash") == [n for n in scenarios.SCENARIOS if n.startswith("backlash_")]
     with pytest.raises(KeyError, match="impulse_2000N"):
         scenarios.get("impulse_2000")
     with pytest.raises(KeyError):

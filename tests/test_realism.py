@@ -11,6 +11,7 @@ import pytest
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import scenarios
+from krang_env._core import MAX_BACKLASH
 from krang_env.comparison import Controller, compare
 from krang_env.comparison.robustness import (
     NOMINAL_SUPPLY_VOLTAGE,
@@ -20,6 +21,7 @@ from krang_env.comparison.robustness import (
     coarsest_encoder,
     largest_latency,
     lowest_supply_voltage,
+    widest_backlash,
 )
 from krang_env.comparison.suite import REALISM_GROUPS, suite
 from krang_env.evaluation import evaluate
@@ -37,6 +39,7 @@ def test_the_realistic_id_combines_the_drive_and_the_imu():
     assert config.sensor_encoder_cpr == REALISTIC_DRIVE["sensor_encoder_cpr"]
     assert config.sensor_tilt_tau == REALISTIC_IMU["sensor_tilt_tau"]
     assert config.current_time_constant == REALISTIC_DRIVE["current_time_constant"]
+    assert config.backlash_range == tuple(REALISTIC_DRIVE["backlash_range"])
 
 
 def test_lqr_keeps_the_realistic_robot_up_and_every_episode_draws_its_own_drive():
@@ -123,6 +126,18 @@ def test_lowest_supply_voltage_is_the_survival_boundary():
     assert not _survives_tasks(policy, [{**motor, "supply_voltage": found - 0.5}], REALISM_DURATION).any()
 
 
+def test_widest_backlash_is_the_largest_accepted_for_lqr_and_none_for_a_falling_policy():
+    """LQR without its x gain keeps the kick up with every accepted gear play (its currents
+    cross the gap only at reversals); a policy that pushes full current falls at once."""
+    assert widest_backlash(_no_x(LQRPolicy()), resolution=0.02, points=3) == MAX_BACKLASH
+
+    class Pushes:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.full((len(obs), 1), 50.0, np.float32), state
+
+    assert widest_backlash(Pushes(), resolution=0.02, points=3) == 0.0
+
+
 def test_coarsest_encoder_is_the_last_rung_of_an_unbroken_run():
     """LQR without its x gain balances on any encoder (xdot's quantisation costs it only
     brief full-current pulses); a policy that falls with the finest gets NaN."""
@@ -138,7 +153,8 @@ def test_coarsest_encoder_is_the_last_rung_of_an_unbroken_run():
 def test_the_realism_table_lists_every_search_and_a_dash_where_left_out():
     lqr = Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy())
     result = compare([lqr], suite={"latency": ["latency_2ms"]}, episodes=1, robustness=False)
-    result.realism[lqr.label] = {"latency": 50.0, "voltage": 5.5, "encoder": math.nan}
+    result.realism[lqr.label] = {"latency": 50.0, "voltage": 5.5, "encoder": math.nan, "backlash": 0.01}
     (row,) = result.realism_rows()
     assert row["largest_latency_s"] == pytest.approx(0.1) and row["lowest_supply_V"] == 5.5
-    assert "| LQR (Q = I) | LQR (Q = I) | 100 | 5.50 | – |" in result.to_markdown()
+    assert row["widest_backlash_deg"] == pytest.approx(math.degrees(0.01))
+    assert "| LQR (Q = I) | LQR (Q = I) | 100 | 5.50 | – | 0.57 |" in result.to_markdown()

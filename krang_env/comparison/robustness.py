@@ -1,5 +1,6 @@
 """What a controller survives: the largest kick, initial tilt and phi noise, by multisection;
-and of a robot as built, the largest latency, the lowest bus voltage and the coarsest encoder.
+and of a robot as built, the largest latency, the lowest bus voltage, the coarsest encoder and
+the widest gear backlash.
 
 Every controller runs through the same native vector env, one env per candidate, all
 candidates of a round in one batch: a round tries ``points`` values of the quantity between
@@ -29,6 +30,7 @@ from typing import Any, Optional, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from krang_env._core import MAX_BACKLASH
 from krang_env.envs.task import make_task_config
 from krang_env.envs.vector import KrangBalanceVectorEnv
 from krang_env.gymnasium_compat import AutoresetMode
@@ -44,6 +46,7 @@ __all__ = [
     "lowest_supply_voltage",
     "survives",
     "trajectory",
+    "widest_backlash",
 ]
 
 #: Simulated time after the kick or from the tilted start, s: a fall comes within ~2 s.
@@ -268,7 +271,7 @@ def largest_noise(
 # -- A robot as built ---------------------------------------------------------------------------
 
 #: The searches of a robot's gaps to the report's model (``krang-env compare --suite realism``).
-REALISM_SEARCHES = ("latency", "voltage", "encoder")
+REALISM_SEARCHES = ("latency", "voltage", "encoder", "backlash")
 
 #: The kick of those searches, ``(force N, start s, duration s)``: the realism sweeps' 2000 N
 #: over 0.1 s, here from rest at t = 0 with both signs.
@@ -358,6 +361,25 @@ def coarsest_encoder(
     ok = _survives_tasks(policy, [{"sensor_encoder_cpr": int(c)} for c in ladder], duration)
     kept = int(np.argmin(ok)) if not ok.all() else len(ladder)
     return float(ladder[kept - 1]) if kept else math.nan
+
+
+def widest_backlash(
+    policy: Any,
+    *,
+    high: float = MAX_BACKLASH,
+    resolution: float = 1e-3,
+    duration: float = REALISM_DURATION,
+    points: int = POINTS,
+) -> float:
+    """The widest gear dead band, rad at the wheel (``backlash``), with which ``policy`` keeps
+    :data:`REALISM_KICK` of both signs up from rest, within ``resolution``; ``high`` (at most
+    the largest accepted, :data:`~krang_env._core.MAX_BACKLASH`) if it survives every
+    candidate."""
+
+    def each(widths: NDArray[np.float64]) -> NDArray[np.bool_]:
+        return _survives_tasks(policy, [{"backlash": float(w)} for w in widths], duration)
+
+    return _largest(each, high, resolution, points)
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,7 @@ from krang_env.comparison.robustness import (
     largest_noise,
     largest_tilt,
     lowest_supply_voltage,
+    widest_backlash,
 )
 from krang_env.comparison.stats import Estimate, probability_of_improvement, stratified_estimate
 from krang_env.comparison.suite import suite as named_suite
@@ -306,7 +307,7 @@ class Comparison:
 
     def realism_rows(self) -> list[dict[str, Any]]:
         """One row per controller (in :attr:`families` order, then by training seed): the
-        largest latency, lowest bus voltage and coarsest encoder it survives."""
+        largest latency, lowest bus voltage, coarsest encoder and widest backlash it survives."""
         order = {family: i for i, family in enumerate(self.families)}
         members = sorted(self.controllers, key=lambda c: (order[c.family], -1 if c.seed is None else c.seed))
         rows = []
@@ -323,6 +324,8 @@ class Comparison:
                     "largest_latency_s": latency * DEFAULT_CONTROL_PERIOD,
                     "lowest_supply_V": found.get("voltage", math.nan),
                     "coarsest_encoder_cpr": found.get("encoder", math.nan),
+                    "widest_backlash_rad": found.get("backlash", math.nan),
+                    "widest_backlash_deg": math.degrees(found.get("backlash", math.nan)),
                 }
             )
         return rows
@@ -408,13 +411,14 @@ class Comparison:
                 "when every milder one on the search's grid is survived too.",
                 "",
                 "| controller | member | largest latency (ms) | lowest bus voltage (V) "
-                "| coarsest encoder (counts/rev) |",
-                "|---|---|---|---|---|",
+                "| coarsest encoder (counts/rev) | widest backlash (deg) |",
+                "|---|---|---|---|---|---|",
             ]
             for row in self.realism_rows():
                 lines.append(
                     f"| {row['controller']} | {row['member']} | {_cell(row['largest_latency_s'] * 1e3, '.0f')} "
-                    f"| {_cell(row['lowest_supply_V'], '.2f')} | {_cell(row['coarsest_encoder_cpr'], '.0f')} |"
+                    f"| {_cell(row['lowest_supply_V'], '.2f')} | {_cell(row['coarsest_encoder_cpr'], '.0f')} "
+                    f"| {_cell(row['widest_backlash_deg'], '.2f')} |"
                 )
         if self.linearizations:
             lines += [
@@ -598,8 +602,8 @@ def compare(
     all) and, with ``robustness``, finds each one's largest survivable kick, initial tilt and
     phi noise (with the policy changes of the report's section 4.3, 4.7 and 4.9 scenarios, as
     those scenarios apply them to LQR-type controllers); for the ``realism`` suite instead the
-    largest latency, lowest bus voltage and coarsest encoder it survives (with the no-x-gain
-    change of that suite's scenarios)."""
+    largest latency, lowest bus voltage, coarsest encoder and widest gear backlash it survives
+    (with the no-x-gain change of that suite's scenarios)."""
     if not controllers:
         raise ValueError("controllers is empty")
     labels = [c.label for c in controllers]
@@ -652,6 +656,7 @@ def compare(
                 "latency": largest_latency,
                 "voltage": lowest_supply_voltage,
                 "encoder": coarsest_encoder,
+                "backlash": widest_backlash,
             }
             result.realism[controller.label] = {
                 name: search(policy) if name in searched else math.nan for name, search in searches.items()

@@ -46,6 +46,7 @@ REALISM_GROUPS: dict[str, tuple[str, ...]] = {
         "sensor_period_200ms",
         "sensor_period_500ms",
     ),
+    "backlash": tuple(f"backlash_{d}deg" for d in ("0.5", "1", "2", "5")),
 }
 
 #: Suite -> group -> scenario names. ``quick`` keeps one hard case per group (the default
