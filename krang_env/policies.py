@@ -26,7 +26,6 @@ float32.
 
 from __future__ import annotations
 
-import threading
 from typing import Any, Optional
 
 import numpy as np
@@ -46,6 +45,7 @@ from krang_env._core import (
 )
 from krang_env.checks import flag, real_array
 from krang_env.learned import LearnedPolicy, load
+from krang_env.locking import Locked
 
 __all__ = [
     "GainPolicy",
@@ -315,7 +315,7 @@ class GainPolicy(_LinearFeedback):
         return parts
 
 
-class KalmanObservationFilter:
+class KalmanObservationFilter(Locked):
     """The Kalman filter of section 4.9.1 (eq. 28) on a batch of observations: ``phi`` and
     ``phidot`` replaced by their estimates, ``x`` and ``xdot`` passed as measured.
 
@@ -351,21 +351,13 @@ class KalmanObservationFilter:
         self._bank: Optional[KalmanBank] = None
         self.estimates: Optional[NDArray[np.float64]] = None
         # One call at a time: threads sharing a policy take turns with its filters.
-        self._lock = threading.Lock()
+        self._init_lock()
 
     def reset(self) -> None:
         """Forget the filters: the next call starts every filter from its measurement."""
         with self._lock:
             self._bank = None
             self.estimates = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        # A lock does not pickle; the filters' bank pickles itself.
-        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._lock = threading.Lock()
 
     def _starts(self, episode_start: Any, n: int, new_bank: bool) -> list[bool]:
         if new_bank:

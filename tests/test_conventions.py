@@ -21,7 +21,7 @@ import krang_env
 from krang_env import KalmanBank, KalmanFilter, TaskConfig, simulate
 from krang_env._core import rollout
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.policies import LQGPolicy, LQRPolicy
+from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
 from krang_env.registration import VARIANTS
 
 IDS = sorted(VARIANTS)
@@ -374,6 +374,21 @@ def test_threads_stepping_one_sb3_env_and_sharing_one_lqg_policy():
     policy = LQGPolicy()
     obs = [np.zeros((k, 4)) for k in (1, 7, 3, 5)]
     assert run_threads(lambda: [policy.predict(o) for _ in range(50) for o in obs]) == []
+
+
+def test_a_copy_made_while_the_lock_is_held_gets_a_fresh_lock_of_its_kind():
+    """Every class that takes turns under a lock: a pickled or deep-copied object, even one
+    copied while a thread holds its lock, starts with an unheld lock of its own, re-entrant
+    where the original's is."""
+    sb3 = pytest.importorskip("krang_env.sb3")
+    for obj in (KrangBalanceVectorEnv(2), KalmanObservationFilter(0.002), sb3.KrangVecEnv(2)):
+        with obj._lock:
+            clones = [pickle.loads(pickle.dumps(obj)), copy.deepcopy(obj)]
+        for clone in clones:
+            assert type(clone._lock) is type(obj._lock) and clone._lock is not obj._lock
+            assert clone._lock.acquire(blocking=False)
+            clone._lock.release()
+    assert type(sb3.KrangVecEnv(1)._lock) is type(threading.RLock())
 
 
 # ----------------------------------------------------------------------------------------------

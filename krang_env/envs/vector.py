@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import os
-import threading
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -17,6 +16,7 @@ from krang_env.envs.batch_slot import slot_frame
 from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
 from krang_env.envs.task import build_task_config, check_options, fresh_gymnasium_seeds, single_spaces
 from krang_env.gymnasium_compat import AutoresetMode
+from krang_env.locking import Locked
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too
 #: short for a second thread to pay for its hand-off.
@@ -32,7 +32,7 @@ def default_num_threads(num_envs: int) -> int:
     return max(1, min(os.cpu_count() or 1, MAX_NUM_THREADS, num_envs // ENVS_PER_THREAD))
 
 
-class KrangBalanceVectorEnv(VectorEnv):
+class KrangBalanceVectorEnv(Locked, VectorEnv):
     """N KrangBalance envs stepped by one Rust call (struct of arrays, GIL released).
 
     Takes `num_envs`, `render_mode`, `max_episode_steps` (truncation by the env's own step
@@ -112,7 +112,7 @@ class KrangBalanceVectorEnv(VectorEnv):
         self._all_reset = False
         # One call at a time: a second thread waits for the first instead of finding the
         # native batch borrowed.
-        self._lock = threading.Lock()
+        self._init_lock()
 
     @property
     def task_config(self):
@@ -285,16 +285,12 @@ class KrangBalanceVectorEnv(VectorEnv):
             self._all_reset = bool(self._reset_once.all())
             restore_np_random(self, state["np_random"])
 
-    def __getstate__(self) -> dict[str, Any]:
-        # A lock does not pickle; the native batch pickles itself (config, size, snapshot).
-        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
-
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+        # The native batch pickles itself (config, size, snapshot); `Locked` leaves the lock out.
+        super().__setstate__(state)
         # Unpickled arrays are writeable: the persistent masks of `copy=False` are read-only.
         for mask in self._masks.values():
             mask.flags.writeable = False
-        self._lock = threading.Lock()
 
     def __copy__(self) -> KrangBalanceVectorEnv:
         # The native batch is the envs' state: a shallow copy sharing it would step the original.

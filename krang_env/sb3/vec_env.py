@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import copy
-import threading
 from collections.abc import Sequence
 from typing import Any, Literal, Optional, Union
 
@@ -28,6 +27,7 @@ from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame, slot_info
 from krang_env.envs.task import TASK_ARGUMENTS, build_task_config, check_options, fresh_gymnasium_seeds, single_spaces
 from krang_env.envs.vector import default_num_threads
+from krang_env.locking import Locked
 from krang_env.registration import MAX_EPISODE_STEPS
 
 __all__ = ["KrangVecEnv"]
@@ -42,7 +42,7 @@ _INFO_KEYS = ("state", "current", "force", "time", "diverged")
 _ENV_METADATA: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 50}
 
 
-class KrangVecEnv(VecEnv):
+class KrangVecEnv(Locked, VecEnv):
     """N KrangBalance envs as one SB3 ``VecEnv``, stepped by one native call.
 
     Args:
@@ -110,6 +110,9 @@ class KrangVecEnv(VecEnv):
     (no Gymnasium wrappers are involved).
     """
 
+    # step() holds the lock across step_async and step_wait, which take it too.
+    _reentrant_lock = True
+
     def __init__(
         self,
         n_envs: int = 1,
@@ -144,8 +147,8 @@ class KrangVecEnv(VecEnv):
         self._actions: Optional[np.ndarray] = None
         self._closed = False
         # One call at a time: a second thread waits for the first instead of finding the
-        # native batch borrowed (re-entrant: step() holds it across step_async and step_wait).
-        self._lock = threading.RLock()
+        # native batch borrowed.
+        self._init_lock()
         single_obs, single_act = single_spaces(self._config)
         super().__init__(n, single_obs, single_act)
         self.metadata = {**self.metadata, "render_fps": _ENV_METADATA["render_fps"]}
@@ -310,14 +313,6 @@ class KrangVecEnv(VecEnv):
     def close(self) -> None:
         """Nothing to release: the envs live in one native struct freed with this object."""
         self._closed = True
-
-    def __getstate__(self) -> dict[str, Any]:
-        # A lock does not pickle; the native batch pickles itself (config, size, snapshot).
-        return {key: value for key, value in self.__dict__.items() if key != "_lock"}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._lock = threading.RLock()
 
     def __copy__(self) -> KrangVecEnv:
         # The native batch is the envs' state: a shallow copy sharing it would step the original.
