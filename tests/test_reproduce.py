@@ -11,6 +11,7 @@ import pytest
 pytest.importorskip("matplotlib")
 pytest.importorskip("scipy")
 
+from krang_env.multisection import multisection  # noqa: E402
 from krang_env.reproduce import STUDIES, _resolve, main  # noqa: E402
 from krang_env.reproduce.common import (
     REPORT_GAIN_NO_X,
@@ -19,7 +20,6 @@ from krang_env.reproduce.common import (
     fit_slope,  # noqa: E402
     fmt,
     md_table,
-    multisection,
 )
 from krang_env.reproduce.response import _discrete_radius  # noqa: E402
 

@@ -1,15 +1,15 @@
-"""What a controller survives: the largest kick, initial tilt and phi noise, by multisection;
-and of a robot as built, the largest latency, the lowest bus voltage, the coarsest encoder and
-the widest gear backlash.
+"""What a controller survives: the largest kick, initial tilt and phi noise, by multisection
+(:func:`krang_env.multisection.multisection`); and of a robot as built, the largest latency,
+the lowest bus voltage, the coarsest encoder and the widest gear backlash.
 
 Every controller runs through the same native vector env, one env per candidate, all
-candidates of a round in one batch: a round tries ``points`` values of the quantity between
-the last bracket's ends, for both signs, and keeps the interval between the first value that
-failed and the one below it. Near its boundary, survival is not monotonic in the kick (LQR
-survives some kicks a few hundred N above one it falls under: saturation and the fall race),
-so the result is "the largest value that survived together with the grid below it", good to a
-few hundred N; a controller that survives a larger kick after failing a smaller one is
-credited with the smaller.
+candidates of a round in one batch: a round tries ``points`` values of the quantity up to
+and including the last bracket's top, for both signs, and keeps the interval between the
+first value that failed and the one below it. Near its boundary, survival is not monotonic in
+the kick (LQR survives some kicks a few hundred N above one it falls under: saturation and the
+fall race), so the result is "the largest value that survived together with the grid below
+it", good to a few hundred N; a controller that survives a larger kick after failing a smaller
+one is credited with the smaller.
 
 Conventions (as the report's sections 4.3 and 4.7): a kick is a force at the centre of mass
 along the body's normal over the first ``kick_duration`` s, from rest, with the 50 A limit; a
@@ -34,6 +34,7 @@ from krang_env._core import MAX_BACKLASH
 from krang_env.envs.task import make_task_config
 from krang_env.envs.vector import KrangBalanceVectorEnv
 from krang_env.gymnasium_compat import AutoresetMode
+from krang_env.multisection import multisection
 
 __all__ = [
     "REALISM_SEARCHES",
@@ -166,20 +167,6 @@ def _steps(env: KrangBalanceVectorEnv) -> int:
     return int(steps)
 
 
-def _largest(try_values, high: float, resolution: float, points: int) -> float:
-    """The multisection of the module docstring over magnitudes in ``[0, high]``."""
-    low = 0.0
-    while high - low > resolution:
-        grid = np.linspace(low, high, points + 1)[1:]
-        ok = try_values(grid)
-        if ok.all():
-            return float(grid[-1])
-        first = int(np.argmax(~ok))
-        high = float(grid[first])
-        low = float(grid[first - 1]) if first > 0 else low
-    return low
-
-
 def largest_kick(
     policy: Any,
     *,
@@ -198,7 +185,7 @@ def largest_kick(
         ok = survives(policy, impulses=impulses, duration=duration, env_kwargs=env_kwargs)
         return ok[: len(forces)] & ok[len(forces) :]
 
-    return _largest(both_signs, high, resolution, points)
+    return multisection(both_signs, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
 
 def largest_tilt(
@@ -221,7 +208,7 @@ def largest_tilt(
         ok = survives(policy, initial_states=starts, duration=duration, env_kwargs=env_kwargs)
         return ok[: len(tilts)] & ok[len(tilts) :]
 
-    return _largest(both_signs, high, resolution, points)
+    return multisection(both_signs, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
 
 def largest_noise(
@@ -265,7 +252,7 @@ def largest_noise(
         stacked.close()
         return ~fell.reshape(len(stds), episodes).any(axis=1)
 
-    return _largest(every_seed, high, resolution, points)
+    return multisection(every_seed, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
 
 # -- A robot as built ---------------------------------------------------------------------------
@@ -326,7 +313,7 @@ def largest_latency(
     def each(delays: NDArray[np.float64]) -> NDArray[np.bool_]:
         return _survives_tasks(policy, [{"action_delay": float(d)} for d in delays], duration)
 
-    return _largest(each, high, resolution, points)
+    return multisection(each, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
 
 def lowest_supply_voltage(
@@ -348,7 +335,9 @@ def lowest_supply_voltage(
         ]
         return _survives_tasks(policy, tasks, duration)
 
-    return nominal - _largest(each, nominal - resolution, resolution, points)
+    return (
+        nominal - multisection(each, 0.0, nominal - resolution, points, None, resolution=resolution, include_hi=True)[0]
+    )
 
 
 def coarsest_encoder(
@@ -379,7 +368,7 @@ def widest_backlash(
     def each(widths: NDArray[np.float64]) -> NDArray[np.bool_]:
         return _survives_tasks(policy, [{"backlash": float(w)} for w in widths], duration)
 
-    return _largest(each, high, resolution, points)
+    return multisection(each, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
 
 @dataclass(frozen=True)

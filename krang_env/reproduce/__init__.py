@@ -21,10 +21,11 @@ from typing import Callable, Optional
 from krang_env._core import MAX_NUM_THREADS
 from krang_env.arguments import ArgumentParser
 from krang_env.checks import check_count
+from krang_env.multisection import multisection
 from krang_env.outputs import check_folder, staged_outputs
 from krang_env.settling import settling_time
 
-from .common import Context, Section, Timer, fmt, multisection  # noqa: F401
+from .common import Context, Section, Timer, fmt  # noqa: F401
 
 __all__ = ["STUDIES", "main", "multisection", "run", "settling_time"]
 

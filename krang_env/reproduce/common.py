@@ -1,5 +1,5 @@
 """Shared pieces of ``krang-env reproduce``: the run context, the report sections, the response
-metrics, the boundary search and the figure helpers.
+metrics and the figure helpers.
 
 Conventions: states are ``[phi, phidot, x, xdot]`` in SI units; angles are turned into degrees
 only in figures and prose, as in the report.
@@ -197,33 +197,6 @@ def peak(v: np.ndarray) -> float:
     """The signed value of largest magnitude."""
     v = np.asarray(v)
     return float(v[np.argmax(np.abs(v))])
-
-
-def multisection(
-    ok: Callable[[np.ndarray], np.ndarray], lo, hi, points: int = 15, rounds: int = 4
-) -> tuple[np.ndarray, np.ndarray]:
-    """Vectorised bisection for the boundaries of C monotone predicates at once.
-
-    ``ok(candidates)`` gets a (C, points) array (row c lies in the bracket of problem c) and
-    returns a (C, points) bool array, true where the candidate still counts as "inside" (e.g.
-    the robot recovers). Each problem is assumed inside below its boundary and outside above
-    it; ``lo[c]`` should be inside and ``hi[c]`` outside. Every round evaluates ``points``
-    evenly spaced interior candidates per problem in one call and shrinks each bracket by a
-    factor ``points + 1``. Returns the final brackets ``(lo, hi)``.
-    """
-    lo = np.array(lo, dtype=float, ndmin=1)
-    hi = np.array(hi, dtype=float, ndmin=1)
-    fractions = np.arange(1, points + 1) / (points + 1)
-    for _ in range(rounds):
-        cand = lo[:, None] + (hi - lo)[:, None] * fractions[None, :]
-        inside = np.asarray(ok(cand), dtype=bool).reshape(cand.shape)
-        for c in range(len(lo)):
-            bad = np.nonzero(~inside[c])[0]
-            first_bad = bad[0] if len(bad) else points
-            new_lo = cand[c, first_bad - 1] if first_bad > 0 else lo[c]
-            new_hi = cand[c, first_bad] if first_bad < points else hi[c]
-            lo[c], hi[c] = new_lo, new_hi
-    return lo, hi
 
 
 def fit_slope(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:

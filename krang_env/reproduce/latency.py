@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from krang_env.envs.task import make_task_config
+from krang_env.multisection import multisection
 
 from .common import (
     DEG,
@@ -24,7 +25,6 @@ from .common import (
     Section,
     fmt,
     md_table,
-    multisection,
     peak,
     state_figure,
     sweep_colors,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 import krang_env as ke
+from krang_env.multisection import multisection
 from krang_env.settling import settling_time
 
 from .common import (
@@ -18,7 +19,6 @@ from .common import (
     Trace,
     fmt,
     md_table,
-    multisection,
     peak,
     settled,
     snapshot_strip,

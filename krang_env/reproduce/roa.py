@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from krang_env.multisection import multisection
+
 from .common import (
     DEG,
     DPI,
@@ -14,7 +16,6 @@ from .common import (
     Section,
     fmt,
     md_table,
-    multisection,
     plt,
     state_figure,
     traces_from_rollout,
