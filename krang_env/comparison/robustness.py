@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Optional, Protocol
+from typing import Any, Optional
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +35,7 @@ from krang_env.envs.task import make_task_config
 from krang_env.envs.vector import KrangBalanceVectorEnv
 from krang_env.gymnasium_compat import AutoresetMode
 from krang_env.multisection import multisection
+from krang_env.policy_loop import run_policy
 
 __all__ = [
     "REALISM_SEARCHES",
@@ -64,39 +65,6 @@ NOISE_DURATION = 10.0
 NOISE_EPISODES = 4
 
 
-class _VectorEnv(Protocol):
-    """What the policy loop steps: one vector env or several stacked (:class:`_Stacked`)."""
-
-    num_envs: int
-
-    def step(self, actions: NDArray[np.float32]) -> tuple[Any, ...]: ...
-
-
-def _policy_loop(policy: Any, env: _VectorEnv, obs: NDArray[np.float32], steps: int, record: bool = False):
-    """Runs ``policy`` on every env of ``env`` until all have ended; returns which fell and,
-    with ``record``, the true states and applied currents of every period."""
-    n = env.num_envs
-    alive = np.ones(n, dtype=bool)
-    fell = np.zeros(n, dtype=bool)
-    start = np.ones(n, dtype=bool)
-    state = None
-    states, currents = [], []
-    for _ in range(steps):
-        seen = np.array(obs, dtype=np.float32)
-        seen[~alive] = 0.0
-        actions, state = policy.predict(seen, state=state, episode_start=start, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(np.asarray(actions, dtype=np.float32).reshape(n, 1))
-        if record:
-            states.append(np.array(info["state"], dtype=np.float64))
-            currents.append(np.array(info["current"], dtype=np.float64))
-        fell |= terminated & alive
-        alive &= ~(terminated | truncated)
-        start = np.zeros(n, dtype=bool)
-        if not alive.any():
-            break
-    return fell, states, currents
-
-
 class _Stacked:
     """Several vector envs stepped as one batch, so that one ``predict`` call per period
     serves them all (the envs differ in their task, e.g. the noise level)."""
@@ -106,7 +74,7 @@ class _Stacked:
         self.num_envs = sum(e.num_envs for e in self.envs)
         self._cuts = np.cumsum([e.num_envs for e in self.envs])[:-1]
 
-    def step(self, actions: NDArray[np.float32]):
+    def step(self, actions: NDArray[np.float64]):
         parts = [e.step(a) for e, a in zip(self.envs, np.split(actions, self._cuts))]
         info = {key: np.concatenate([p[4][key] for p in parts]) for key in ("state", "current")}
         return tuple(np.concatenate([p[i] for p in parts]) for i in range(4)) + (info,)
@@ -156,7 +124,7 @@ def survives(
             mask[i] = True
             masked = {"reset_mask": mask, "impulse": impulse, "initial_state": starts}
             obs[i] = env.reset(options=masked)[0][i]
-    fell, _, _ = _policy_loop(policy, env, obs, _steps(env))
+    fell = run_policy(policy, env, obs, _steps(env))
     env.close()
     return ~fell
 
@@ -248,9 +216,9 @@ def largest_noise(
             [e.reset(seed=seed, options={"initial_state": np.zeros((episodes, 4)), "impulse": None})[0] for e in envs]
         )
         stacked = _Stacked(envs)
-        fell, _, _ = _policy_loop(policy, stacked, obs, _steps(envs[0]))
+        fell = run_policy(policy, stacked, obs, _steps(envs[0]))
         stacked.close()
-        return ~fell.reshape(len(stds), episodes).any(axis=1)
+        return ~np.asarray(fell.reshape(len(stds), episodes).any(axis=1))
 
     return multisection(every_seed, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
@@ -293,9 +261,9 @@ def _survives_tasks(policy: Any, tasks: Sequence[Mapping[str, Any]], duration: f
             obs[i] = env.reset(options=kicked)[0][i]
         parts.append(obs)
     stacked = _Stacked(envs)
-    fell, _, _ = _policy_loop(policy, stacked, np.concatenate(parts), _steps(envs[0]))
+    fell = run_policy(policy, stacked, np.concatenate(parts), _steps(envs[0]))
     stacked.close()
-    return ~fell.reshape(len(tasks), 2).any(axis=1)
+    return ~np.asarray(fell.reshape(len(tasks), 2).any(axis=1))
 
 
 def largest_latency(
@@ -392,7 +360,13 @@ def trajectory(
     off): true states ``(T, 4)`` and applied currents ``(T,)`` after each period."""
     env = _env(1, duration, env_kwargs)
     obs, info = env.reset(seed=0, options={"impulse": impulse, "initial_state": np.zeros(4)})
-    fell, states, currents = _policy_loop(policy, env, obs, _steps(env), record=True)
+    states, currents = [], []
+
+    def record(alive: NDArray[np.bool_], info: dict[str, Any]) -> None:
+        states.append(np.array(info["state"], dtype=np.float64))
+        currents.append(np.array(info["current"], dtype=np.float64))
+
+    fell = run_policy(policy, env, obs, _steps(env), on_step=record)
     period = env.task_config.control_period
     env.close()
     state = np.vstack([np.asarray(info["state"], dtype=np.float64)[:1], *[s[:1] for s in states]])

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from krang_env._core import TaskConfig
 from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
 from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
+from krang_env.policy_loop import run_policy
 from krang_env.scenarios import SCENARIOS, Scenario, get
 from krang_env.settling import settling_time
 
@@ -248,16 +249,6 @@ class _Tally:
         return tuple(out)
 
 
-def _actions(actions: Any, n: int) -> NDArray[np.float64]:
-    a = np.asarray(actions, dtype=np.float64)
-    if a.size != n:
-        raise ValueError(f"policy.predict returned actions of shape {a.shape} for {n} observations; expected ({n}, 1)")
-    a = a.reshape(n, 1)
-    if not np.all(np.isfinite(a)):
-        raise ValueError("policy.predict returned non-finite actions")
-    return a
-
-
 def _policy_for(policy: Any, scenario: Scenario) -> tuple[Any, str]:
     if not scenario.policy_overrides:
         return _own_copy(policy), "none"
@@ -305,22 +296,11 @@ def _run_scenario(
     first_seed = seed + scenario.seed
     obs, info = env.reset(seed=first_seed, options=scenario.episode_options(first_seed, episodes))
     tally = _Tally(np.asarray(info["state"], dtype=np.float64), scenario, env.task_config)
-    alive = np.ones(episodes, dtype=bool)
-    episode_start = np.ones(episodes, dtype=bool)
-    state = None
-    for _ in range(scenario.max_episode_steps):
-        seen = np.array(obs, dtype=np.float32)
-        seen[~alive] = 0.0  # ended envs keep stepping; keep their drift away from the policy
-        if kalman is not None:
-            seen = kalman(seen.astype(np.float64), episode_start).astype(np.float32)
-        actions, state = actor.predict(seen, state=state, episode_start=episode_start, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(_actions(actions, episodes))
+
+    def on_step(alive: NDArray[np.bool_], info: dict[str, Any]) -> None:
         tally.update(alive, np.asarray(info["state"]), np.asarray(info["current"]), np.asarray(info["time"]))
-        tally.fell |= terminated & alive
-        alive &= ~(terminated | truncated)
-        episode_start = np.zeros(episodes, dtype=bool)
-        if not alive.any():
-            break
+
+    tally.fell = run_policy(actor, env, obs, scenario.max_episode_steps, observation_filter=kalman, on_step=on_step)
     env.close()
     return ScenarioResult(
         scenario=scenario,
