@@ -50,6 +50,7 @@ __all__ = [
     "Batch",
     "RolloutResult",
     "rollout",
+    "episode_cost",
     "_simulation_from_parts",
     "_rollout_result_from_parts",
     "VERSION",
@@ -1235,6 +1236,33 @@ def rollout(
             :data:`MAX_NUM_ENVS` envs or more than 50,000,000 steps.
         MemoryError: the recorded arrays could not be allocated.
         KeyboardInterrupt: Ctrl-C during the call (it stops within milliseconds).
+    """
+
+def episode_cost(
+    config: TaskConfig,
+    states: ArrayLike,
+    currents: ArrayLike,
+    counted: ArrayLike,
+    cost: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """The episode costs of N envs after K more control periods: to each env's cost so far, the
+    ``T_s (s^T Q s + R u^2)`` of each of its counted periods, with ``config``'s reward weights,
+    added in time order as :func:`rollout` adds them, so that an episode costed chunk by chunk
+    has the cost a rollout of it reports, bit for bit.
+
+    Args:
+        config: the task (its control period and reward weights).
+        states: the true states at the periods' ends, (K, N, 4).
+        currents: the currents applied over the periods, A, (K, N).
+        counted: which periods cost, (K, N) bools: those during which the env's episode ran
+            and its physics did not diverge.
+        cost: the episodes' costs so far, (N,); ``None``: zeros.
+
+    Returns:
+        The costs, a new (N,) array.
+
+    Raises:
+        ValueError: arrays of shapes that do not fit together, or a value that is not finite.
     """
 
 def _simulation_from_parts(

@@ -459,7 +459,6 @@ impl Chunk {
         noisy: bool,
         k: usize,
     ) {
-        let dt = config.stepper.control_period;
         for (l, slot) in slots.iter_mut().enumerate() {
             let end = period_end(config, &column(&self.states, l), &column(reached, l));
             set_column(&mut self.states, l, &end.state);
@@ -479,9 +478,7 @@ impl Chunk {
             // A diverged period is not kept (the env holds its last state), and costs
             // nothing, as it pays no reward: the cost stays finite.
             if !end.diverged {
-                let applied = currents[l];
-                self.cost[l] +=
-                    dt * (quadratic_state_cost(config, &end.state) + config.reward.current_weight * applied * applied);
+                self.cost[l] += period_cost(config, &end.state, currents[l]);
             }
             if end.terminated {
                 self.fell[l] = true;
@@ -494,15 +491,13 @@ impl Chunk {
     /// noise and the config's fixed bias: the same values for all lanes at once (the lanes past `len` rest at zero, never
     /// falling).
     fn end_period_lanes(&mut self, config: &EnvConfig, reached: &LaneState<LANES>, currents: &[f64; LANES], k: usize) {
-        let dt = config.stepper.control_period;
         let end = period_end_lanes(config, &self.states, reached);
         self.states = end.state;
         self.held = end.state;
         self.observed = end.state;
         slot::biased_lanes(config, &mut self.observed);
         for (l, &applied) in currents.iter().enumerate() {
-            let state_cost = quadratic_state_cost(config, &column(&end.state, l));
-            let cost = dt * (state_cost + config.reward.current_weight * applied * applied);
+            let cost = period_cost(config, &column(&end.state, l), applied);
             // As env by env: a diverged period costs nothing (`+ 0.0` leaves a cost ≥ 0 as is).
             self.cost[l] += if end.diverged[l] { 0.0 } else { cost };
             self.fell[l] = end.terminated[l];
@@ -510,6 +505,36 @@ impl Chunk {
         for l in 0..LANES {
             if end.terminated[l] {
                 self.fall_step[l] = k as i64 + 1;
+            }
+        }
+    }
+}
+
+/// The cost of one control period that ends in `state` under the applied `current`:
+/// `T_s (sᵀQs + R u²)` with the task's reward weights. An episode's cost is the sum of its
+/// periods' costs in time order, up to and including the one it ends in, a period whose
+/// physics diverged adding nothing ([`RolloutResult::cost`], [`add_period_costs`]).
+#[inline(always)]
+pub fn period_cost(config: &EnvConfig, state: &State, current: f64) -> f64 {
+    let dt = config.stepper.control_period;
+    dt * (quadratic_state_cost(config, state) + config.reward.current_weight * current * current)
+}
+
+/// Adds to each env's episode cost in `costs` the [`period_cost`] of each of its counted
+/// periods, in time order, as a rollout adds them (so a cost summed chunk by chunk equals the
+/// rollout's bit for bit). `states`, `currents` and `counted` hold whole periods of
+/// `costs.len()` envs, period by period; `counted` marks the periods that cost (the env's
+/// episode ran and its physics did not diverge).
+pub fn add_period_costs(config: &EnvConfig, costs: &mut [f64], states: &[State], currents: &[f64], counted: &[bool]) {
+    let n = costs.len();
+    if n == 0 {
+        return;
+    }
+    let periods = states.chunks_exact(n).zip(currents.chunks_exact(n)).zip(counted.chunks_exact(n));
+    for ((states, currents), counted) in periods {
+        for (((cost, state), &current), &counts) in costs.iter_mut().zip(states).zip(currents).zip(counted) {
+            if counts {
+                *cost += period_cost(config, state, current);
             }
         }
     }
@@ -586,5 +611,43 @@ mod tests {
             let fell = picked.fell.iter().filter(|&&f| f).count();
             assert!(fell > 0 && fell < spec.initial_states.len(), "{fell} of the envs fell");
         }
+    }
+
+    #[test]
+    fn period_costs_added_chunk_by_chunk_are_the_rollouts_cost() {
+        // Weighted, with falls: the costs of the recorded periods, added in chunks of 7
+        // periods (as the evaluation harness adds its buffers), give the rollout's bits.
+        let reward = crate::env::config::RewardWeights {
+            state_weights: [2.0, 0.5, 3.0, 1.5],
+            current_weight: 0.25,
+            ..Default::default()
+        };
+        let spec = RolloutSpec { record_every: 1, ..spec(EnvConfig { reward, ..EnvConfig::default() }, None) };
+        let result = rollout(&spec, 1).unwrap();
+        let (n, steps) = (result.num_envs, result.records);
+        let period_major = |k: usize| -> (Vec<State>, Vec<f64>, Vec<bool>) {
+            let states = (0..n).map(|i| column4(&result.states, ((i * (steps + 1)) + k + 1) * 4)).collect();
+            let currents = (0..n).map(|i| result.currents[i * steps + k]).collect();
+            let counted = (0..n).map(|i| result.fall_step[i] < 0 || (k as i64) < result.fall_step[i]).collect();
+            (states, currents, counted)
+        };
+        let mut costs = vec![0.0; n];
+        for chunk in (0..steps).collect::<Vec<_>>().chunks(7) {
+            let (mut states, mut currents, mut counted) = (Vec::new(), Vec::new(), Vec::new());
+            for &k in chunk {
+                let (s, u, c) = period_major(k);
+                states.extend(s);
+                currents.extend(u);
+                counted.extend(c);
+            }
+            add_period_costs(&spec.config, &mut costs, &states, &currents, &counted);
+        }
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&costs), bits(&result.cost));
+        assert!(result.fell.iter().any(|&f| f) && costs.iter().all(|&c| c > 0.0));
+    }
+
+    fn column4(values: &[f64], at: usize) -> State {
+        [values[at], values[at + 1], values[at + 2], values[at + 3]]
     }
 }

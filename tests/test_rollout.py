@@ -8,7 +8,7 @@ import pytest
 from rollout_agreement import feedback
 
 import krang_env
-from krang_env._core import rollout
+from krang_env._core import episode_cost, rollout
 from krang_env.envs.task import make_task_config
 
 #: The report's gains (section 4.2), x gain zeroed.
@@ -154,6 +154,58 @@ def test_kalman_filter_reduces_the_cost_of_noise():
     assert np.allclose(noise(raw), noise(filtered), rtol=0, atol=1e-12), "the same noise stream"
     assert not np.array_equal(filtered.estimated, filtered.measured)
     assert np.median(filtered.cost) < 0.5 * np.median(raw.cost)
+
+
+def _period_major(result):
+    """A rollout's periods as ``episode_cost`` takes them: the states at their ends (T, N, 4),
+    the currents (T, N) and which periods cost (up to and including the fall)."""
+    states = np.transpose(result.states[:, 1:], (1, 0, 2))
+    currents = result.currents.T
+    steps = np.arange(currents.shape[0])[:, None]
+    counted = (result.fall_step[None, :] < 0) | (steps < result.fall_step[None, :])
+    return states, currents, counted
+
+
+def test_episode_cost_chunk_by_chunk_is_the_rollouts_cost_bit_for_bit():
+    config = make_task_config(
+        kick_probability=0.0, reward_state_weights=(2.0, 0.5, 3.0, 1.5), reward_current_weight=0.25
+    )
+    s0 = np.column_stack([np.linspace(-0.45, 0.45, 7), np.full(7, 0.8), np.zeros((7, 2))])
+    result = rollout(K, s0, 1500, config)
+    assert 0 < result.fell.sum() < 7
+    states, currents, counted = _period_major(result)
+    cost = None
+    for start in range(0, 1500, 512):  # the evaluation harness's chunks
+        cost = episode_cost(
+            config, states[start : start + 512], currents[start : start + 512], counted[start : start + 512], cost
+        )
+    assert np.array_equal(cost, result.cost)
+    # Another task's weights give another cost: the weights are the config's.
+    assert not np.allclose(episode_cost(make_task_config(), states, currents, counted), result.cost)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"states": np.zeros((3, 2, 5))}, "states"),
+        ({"currents": np.zeros((3, 3))}, "currents"),
+        ({"counted": np.ones((2, 2), bool)}, "counted"),
+        ({"cost": np.zeros(3)}, "cost"),
+        ({"states": np.full((3, 2, 4), np.nan)}, "states"),
+        ({"cost": np.array([0.0, np.inf])}, "cost"),
+        ({"currents": "7"}, "currents"),
+    ],
+)
+def test_episode_cost_refuses_arrays_that_do_not_fit(kwargs, name):
+    args = {
+        "config": make_task_config(),
+        "states": np.zeros((3, 2, 4)),
+        "currents": np.zeros((3, 2)),
+        "counted": np.ones((3, 2), bool),
+    }
+    args.update(kwargs)
+    with pytest.raises((ValueError, TypeError), match=name):
+        episode_cost(**args)
 
 
 @pytest.mark.parametrize(

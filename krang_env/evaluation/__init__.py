@@ -41,9 +41,11 @@ state and the *applied* (saturated) current, sampled at the control instants
 * ``cost``: ``sum_k T_s (s_k^T Q s_k + R u_k^2)`` over the periods alive, with the weights of
   the scenario's task (``Q = diag(reward_state_weights)``, ``R = reward_current_weight``; by
   default ``I`` and 1, the LQR weights of section 4.2), ``s_k`` the state at the end of period
-  ``k``, ``u_k`` the current held over it (the native :func:`krang_env._core.rollout`
-  integrates the same sum with the same weights). A fallen episode's cost
-  stops at the fall. Aggregates: ``cost_mean`` and ``cost_worst`` (max).
+  ``k``, ``u_k`` the current held over it, a period whose physics diverged adding nothing.
+  The core adds it up (:func:`krang_env._core.episode_cost`), in the order the native
+  :func:`krang_env._core.rollout` adds its cost, so the two agree bit for bit on the same
+  trajectory. A fallen episode's cost stops at the fall. Aggregates: ``cost_mean`` and
+  ``cost_worst`` (max).
 * ``max_abs_phi``: max ``|phi|``, rad (the table also shows degrees). Aggregate: max.
 * ``peak_current``: max applied ``|u|``, A. Aggregate: max.
 * ``saturated_share``: share of the periods alive with ``|u| >= max_current - 1e-9``

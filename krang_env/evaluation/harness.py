@@ -15,7 +15,7 @@ from typing import Any, Optional, Union
 import numpy as np
 from numpy.typing import NDArray
 
-from krang_env._core import TaskConfig
+from krang_env._core import TaskConfig, episode_cost
 from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
 from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
 from krang_env.policy_loop import run_policy
@@ -99,12 +99,12 @@ class _Tally:
 
     def __init__(self, initial_states: NDArray[np.float64], scenario: Scenario, config: TaskConfig):
         n = initial_states.shape[0]
-        # The cost's weights are the task's reward weights, as in the native rollout's cost.
-        self.state_weights = np.asarray(config.reward_state_weights, dtype=np.float64)
-        self.current_weight = float(config.reward_current_weight)
+        # The cost is the core's (the native rollout's), with the task's reward weights.
+        self.config = config
         # The same cost with the x term out, so that controllers with and without an x loop
         # are costed on the same footing (the report's references run without one).
-        self.state_weights_no_x = self.state_weights * np.array([1.0, 1.0, 0.0, 1.0])
+        weights_no_x = np.asarray(config.reward_state_weights, dtype=np.float64) * np.array([1.0, 1.0, 0.0, 1.0])
+        self.config_no_x = TaskConfig(**{**config.to_dict(), "reward_state_weights": weights_no_x})
         self.dt = scenario.control_period
         self.half = scenario.duration / 2.0 - 1e-9 * self.dt
         self.limit = scenario.max_current
@@ -135,17 +135,21 @@ class _Tally:
         self._currents = np.zeros((self.CHUNK, n))
         self._times = np.zeros((self.CHUNK, n))
         self._alive = np.zeros((self.CHUNK, n), dtype=bool)
+        # Alive and with physics that did not diverge: the periods that cost (as in the core).
+        self._costs = np.zeros((self.CHUNK, n), dtype=bool)
         self._fill = 0
         self._trajectory: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
 
-    def update(self, alive: NDArray[np.bool_], states: Any, currents: Any, t: Any) -> None:
+    def update(self, alive: NDArray[np.bool_], states: Any, currents: Any, t: Any, diverged: Any) -> None:
         """One period's samples: the state at its end, the current held over it, the time at
-        its end; ``alive``: the envs whose episode was still running during it."""
+        its end, whether its physics diverged; ``alive``: the envs whose episode was still
+        running during it."""
         k = self._fill
         self._states[k] = states
         self._currents[k] = currents
         self._times[k] = t
         self._alive[k] = alive
+        self._costs[k] = alive & ~np.asarray(diverged, dtype=bool)
         self._fill = k + 1
         if self._fill == self.CHUNK:
             self.flush()
@@ -160,10 +164,9 @@ class _Tally:
         phi = np.abs(s[:, :, 0])
         abs_u = np.abs(u)
         u2 = u * u
-        quadratic = np.einsum("kij,kij->ki", s * self.state_weights, s) + u2 * self.current_weight
-        self.cost += self.dt * np.where(mask, quadratic, 0.0).sum(axis=0)
-        quadratic = np.einsum("kij,kij->ki", s * self.state_weights_no_x, s) + u2 * self.current_weight
-        self.cost_no_x += self.dt * np.where(mask, quadratic, 0.0).sum(axis=0)
+        costs = self._costs[:k]
+        self.cost = episode_cost(self.config, s, u, costs, self.cost)
+        self.cost_no_x = episode_cost(self.config_no_x, s, u, costs, self.cost_no_x)
         self.current_squared += self.dt * np.where(mask, u2, 0.0).sum(axis=0)
         abs_x = np.abs(s[:, :, 2])
         self.max_x = np.maximum(self.max_x, np.where(mask, abs_x, 0.0).max(axis=0))
@@ -298,7 +301,13 @@ def _run_scenario(
     tally = _Tally(np.asarray(info["state"], dtype=np.float64), scenario, env.task_config)
 
     def on_step(alive: NDArray[np.bool_], info: dict[str, Any]) -> None:
-        tally.update(alive, np.asarray(info["state"]), np.asarray(info["current"]), np.asarray(info["time"]))
+        tally.update(
+            alive,
+            np.asarray(info["state"]),
+            np.asarray(info["current"]),
+            np.asarray(info["time"]),
+            np.asarray(info["diverged"]),
+        )
 
     tally.fell = run_policy(actor, env, obs, scenario.max_episode_steps, observation_filter=kalman, on_step=on_step)
     env.close()

@@ -105,6 +105,14 @@ pub fn flat(name: &str, array: &PyArrayLikeDyn<'_, f64, AllowTypeChange>) -> PyR
     Ok(values)
 }
 
+/// The shape and the finite values (row-major) of an array of any shape.
+pub fn finite_array(name: &str, array: &ArrayArg<'_>) -> PyResult<(Vec<usize>, Vec<f64>)> {
+    let array = array.get(name)?;
+    let values = flat(name, array)?;
+    all_finite(name, &values)?;
+    Ok((shape_of(array), values))
+}
+
 /// The most elements a matrix argument may hold: a 1024 × 1024 state-space matrix, far beyond
 /// any model of a balancer, and small enough that its copies never strain memory.
 pub const MAX_MATRIX_ELEMENTS: usize = 1 << 20;

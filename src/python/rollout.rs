@@ -7,14 +7,14 @@ use pyo3::prelude::*;
 use pyo3::types::{PyAny, PyTuple};
 
 use super::args::{count, seed_arg, Arg, Strict};
-use super::arrays::{cube_out, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
+use super::arrays::{cube_out, finite_array, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::env::PyTaskConfig;
 use super::interrupt::interruptible;
 use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
 use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
-use crate::rollout::{rollout_interruptible, KalmanSettings, RolloutSpec};
-use pyo3::exceptions::PyTypeError;
+use crate::rollout::{add_period_costs, rollout_interruptible, KalmanSettings, RolloutSpec};
+use pyo3::exceptions::{PyTypeError, PyValueError};
 
 /// Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
 /// constructible from Python).
@@ -225,10 +225,69 @@ fn rollout<'py>(
     })
 }
 
+/// The episode costs of N envs after K more control periods: to each env's cost so far, the
+/// ``T_s (s^T Q s + R u^2)`` of each of its counted periods, with ``config``'s reward weights,
+/// added in time order as :func:`rollout` adds them, so that an episode costed chunk by chunk
+/// has the cost a rollout of it reports, bit for bit.
+///
+/// Args:
+///     config: the task (its control period and reward weights).
+///     states: the true states at the periods' ends, (K, N, 4).
+///     currents: the currents applied over the periods, A, (K, N).
+///     counted: which periods cost, (K, N) bools: those during which the env's episode ran
+///         and its physics did not diverge.
+///     cost: the episodes' costs so far, (N,); ``None``: zeros.
+///
+/// Returns:
+///     The costs, a new (N,) array.
+///
+/// Raises:
+///     ValueError: arrays of shapes that do not fit together, or a value that is not finite.
+#[pyfunction]
+#[pyo3(signature = (config, states, currents, counted, cost=None))]
+fn episode_cost<'py>(
+    py: Python<'py>,
+    config: PyRef<'py, PyTaskConfig>,
+    states: ArrayArg<'py>,
+    currents: ArrayArg<'py>,
+    counted: ArrayArg<'py>,
+    cost: Option<ArrayArg<'py>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let (shape, states) = finite_array("states", &states)?;
+    let [periods, n, 4] = shape[..] else {
+        return Err(PyValueError::new_err(format!("states must have shape (K, N, 4), got {shape:?}")));
+    };
+    let (currents_shape, currents) = finite_array("currents", &currents)?;
+    let (counted_shape, counted) = finite_array("counted", &counted)?;
+    for (name, got) in [("currents", &currents_shape), ("counted", &counted_shape)] {
+        if got[..] != [periods, n] {
+            return Err(PyValueError::new_err(format!(
+                "{name} must have shape (K, N) = ({periods}, {n}) as states, got {got:?}"
+            )));
+        }
+    }
+    let mut costs = match cost {
+        None => vec![0.0; n],
+        Some(cost) => {
+            let (cost_shape, cost) = finite_array("cost", &cost)?;
+            if cost_shape[..] != [n] {
+                return Err(PyValueError::new_err(format!("cost must have shape (N,) = ({n},), got {cost_shape:?}")));
+            }
+            cost
+        }
+    };
+    let states: Vec<[f64; 4]> = states.chunks_exact(4).map(|s| [s[0], s[1], s[2], s[3]]).collect();
+    let counted: Vec<bool> = counted.iter().map(|&c| c != 0.0).collect();
+    let config = config.inner.clone();
+    py.detach(|| add_period_costs(&config, &mut costs, &states, &currents, &counted));
+    Ok(vector_out(py, costs))
+}
+
 /// Adds this file's classes and functions to the module `m`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRolloutResult>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(episode_cost, m)?)?;
     m.add_function(wrap_pyfunction!(_rollout_result_from_parts, m)?)?;
     Ok(())
 }
