@@ -1,6 +1,7 @@
-"""Typed stub of ``krang_env._core``, the Rust core of krang-env (hand-written beside the
-``///`` docstrings of ``src/python/*.rs``, which ``help()`` shows at runtime; ``.ci/run`` checks
-it against the built module with ``python -m mypy.stubtest krang_env._core``).
+"""Typed stub of ``krang_env._core``, the Rust core of krang-env. Its docstrings are copies of
+the ``///`` docstrings of ``src/python/*.rs``, which ``help()`` shows at runtime:
+``tests/test_stub_docs.py`` checks them and the signatures line for line against the built
+module, and ``python -m mypy.stubtest krang_env._core`` checks the types.
 
 Krang is modelled as a wheeled inverted pendulum (report sections 3 and 4). Conventions used
 throughout:
@@ -243,8 +244,7 @@ class KrangParams:
         ``KrangParams(**p.to_dict()) == p``."""
     def __eq__(self, other: object, /) -> bool: ...
     def __ne__(self, other: object, /) -> bool: ...
-    def __repr__(self) -> str:
-        """``KrangParams(wheel_mass=9.32, body_mass=135.18, ...)`` with every field."""
+    def __repr__(self) -> str: ...
     def __getnewargs_ex__(self) -> tuple[tuple[()], dict[str, float]]:
         """Pickling support: ``((), self.to_dict())``."""
 
@@ -337,8 +337,7 @@ class Simulation:
     def diverged(self) -> bool:
         """Whether the state stopped being finite (in practice only without saturation); the
         arrays then end at the last finite state."""
-    def __repr__(self) -> str:
-        """``Simulation(steps=n, diverged=False)``."""
+    def __repr__(self) -> str: ...
 
 def simulate(
     initial_state: ArrayLike,
@@ -368,8 +367,8 @@ def simulate(
             :data:`DEFAULT_MAX_CURRENT`.
         impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
             ``[start, start + duration)``, all finite, ``|force| <= 1e5`` N, duration >= 0.
-            Periods are split at the
-            window's edges, so a window off the control grid is applied exactly.
+            Periods are split at the window's edges, so a window off the control grid is
+            applied exactly.
         params: the plant; ``None`` for the defaults.
         max_substep: longest RK4 substep, s, in (0, 0.01], at least
             ``control_period / 1e6``. Each period (or piece of one) is split into equal
@@ -672,8 +671,7 @@ class KalmanBank:
     def __getnewargs_ex__(self) -> tuple[tuple[int], dict[str, Any]]: ...
     def __getstate__(self) -> list[tuple[list[float], list[list[float]]]]: ...
     def __setstate__(self, state: Sequence[tuple[Sequence[float], Sequence[Sequence[float]]]]) -> None: ...
-    def __len__(self) -> int:
-        """N, the number of filters."""
+    def __len__(self) -> int: ...
 
 # ----------------------------------------------------------------------------------------------
 # Environment core
@@ -1135,11 +1133,13 @@ class Batch:
         rad/s at the wheel, and the wall the wheel rests on (-1 low, +1 high, 0 in the gap);
         ``(0, 0, 0)`` without backlash. ``IndexError`` out of range."""
     def get_state(self) -> bytes:
-        """A snapshot of every env (plant, state, clock, kick, measurement errors, random
-        stream) as versioned bytes:
+        """A snapshot of every env (plant, state, clock, kick, measurement errors, random stream) as
         :meth:`set_state` on a batch of the same size and task puts it back, after which it
-        continues bit-identically. ``RuntimeError`` after an interrupted step until every env
-        is reset."""
+        continues bit-identically.
+
+        Raises:
+            RuntimeError: an interrupted step left the envs part-way (reset them first).
+        """
     def set_state(self, state: bytes) -> None:
         """Restores a snapshot of :meth:`get_state`.
 
@@ -1272,7 +1272,8 @@ def _simulation_from_parts(
     forces: NDArray[np.float64],
     diverged: bool,
 ) -> Simulation:
-    """A :class:`Simulation` from the parts its ``__reduce__`` gives (for unpickling)."""
+    """A :class:`Simulation` from the parts its ``__reduce__`` gives (for unpickling): ``t``
+    (n + 1,), ``states`` (n + 1, 4), ``currents`` and ``forces`` (n,), float64."""
 
 def _rollout_result_from_parts(
     states: NDArray[np.float64],

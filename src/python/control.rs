@@ -104,9 +104,9 @@ fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: A
     Ok((matrix_out(py, &ad), matrix_out(py, &bd)))
 }
 
-/// The largest kick, N, that a current-limited controller can recover the linearised plant from:
-/// a force of either sign at the centre of mass over ``duration`` s, from rest at upright (the
-/// null-controllable bound).
+/// The largest kick, N, that a current-limited controller can recover the linearised plant
+/// from: a force of either sign at the centre of mass over ``duration`` s, from rest at upright
+/// (the null-controllable bound).
 ///
 /// With ``lam`` the unstable eigenvalue of ``A`` (:func:`linearize`), ``w`` its left
 /// eigenvector, ``b = w^T B`` and ``e = w^T E`` (``E`` the force column), the mode
@@ -256,7 +256,9 @@ impl PyKalmanFilter {
         Ok(PyKalmanFilter { inner: KalmanFilter::new(sample_time.get("sample_time")?, q, r)? })
     }
 
-    /// Restarts from the estimate `x0` (default zeros) with the initial covariance.
+    /// Restarts from the estimate ``x0 = [phi, phidot]`` (shape (2,) or (1, 2); default zeros)
+    /// with ``P = I``. Raises ``ValueError`` naming ``x0`` for a wrong shape or non-finite
+    /// entry.
     #[pyo3(signature = (x0=None))]
     fn reset(&mut self, x0: Option<ArrayArg<'_>>) -> PyResult<()> {
         let x0 = x0.map(|x| vector::<2>("x0", &x)).transpose()?.unwrap_or([0.0; 2]);
@@ -264,39 +266,45 @@ impl PyKalmanFilter {
         Ok(())
     }
 
-    /// Propagates the estimate one sample ahead.
+    /// Time update over one sample: ``x <- A x``, ``P <- A P A^T + Q`` (afterwards
+    /// ``estimate``/``covariance`` are the prior).
     fn predict(&mut self) {
         self.inner.predict();
     }
 
-    /// Corrects the estimate with the measurement `z = [phi, phidot]`.
+    /// Measurement update with ``z = [phi, phidot]`` (rad, rad/s; shape (2,) or (1, 2),
+    /// finite), Joseph form; afterwards ``estimate``/``covariance`` are the posterior. Raises
+    /// ``ValueError`` naming ``z``.
     fn update(&mut self, z: ArrayArg<'_>) -> PyResult<()> {
         let z = vector::<2>("z", &z)?;
         self.inner.update(Vector2::new(z[0], z[1]));
         Ok(())
     }
 
-    /// `predict()` then `update(z)`; returns the new estimate.
+    /// ``predict()`` then ``update(z)``; returns the posterior estimate ``[phi, phidot]``,
+    /// shape (2,). After it, ``covariance`` is the posterior covariance.
     fn step<'py>(&mut self, py: Python<'py>, z: ArrayArg<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let z = vector::<2>("z", &z)?;
         let x = self.inner.step(Vector2::new(z[0], z[1]));
         Ok(vector_out(py, vec![x[0], x[1]]))
     }
 
-    /// The estimate `[phi, phidot]`.
+    /// The current estimate ``[phi, phidot]`` (rad, rad/s), shape (2,): the posterior after
+    /// ``update``/``step``, the prior after ``predict``.
     #[getter]
     fn estimate<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         let x = self.inner.estimate();
         vector_out(py, vec![x[0], x[1]])
     }
 
-    /// The error covariance `P`.
+    /// The error covariance ``P`` of the current estimate, (2, 2) (posterior after
+    /// ``update``/``step``, prior after ``predict``).
     #[getter]
     fn covariance<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         matrix2_out(py, &self.inner.covariance())
     }
 
-    /// The sample time `T_s`, s.
+    /// ``T_s``, s.
     #[getter]
     fn sample_time(&self) -> f64 {
         self.inner.sample_time()
@@ -352,8 +360,19 @@ impl PyKalmanBank {
         Ok(PyKalmanBank { inner: KalmanBank::new(num_filters, sample_time.get("sample_time")?, q, r)? })
     }
 
-    /// Filters `z` (N, 2) = measured `[phi, phidot]` per env; filters where `episode_start`
-    /// is true restart from their measurement. Returns the estimates, (N, 2).
+    /// Filters one measurement ``[phi, phidot]`` (rad, rad/s) per env.
+    ///
+    /// Args:
+    ///     z: measurements, shape (N, 2). Not checked for finiteness: a NaN propagates into
+    ///         that filter's estimate.
+    ///     episode_start: N flags; filter ``i`` restarts from ``z[i]`` (``P = I``) and returns
+    ///         it unchanged where true, else it runs ``predict`` then ``update(z[i])``.
+    ///
+    /// Returns:
+    ///     The estimates, (N, 2).
+    ///
+    /// Raises:
+    ///     ValueError: ``z`` not of shape (N, 2) or ``episode_start`` not of length N.
     fn track<'py>(
         &mut self,
         py: Python<'py>,

@@ -38,8 +38,8 @@ use crate::params::KrangParams;
 ///     params: nominal plant; ``None`` for the defaults.
 ///     control_period: ``T_s``, s, in (0, :data:`MAX_CONTROL_PERIOD`] (default
 ///         :data:`DEFAULT_CONTROL_PERIOD`).
-///     max_substep: longest RK4 substep, s, in (0, 0.01], at least ``control_period / 1e6`` (default
-///         :data:`DEFAULT_MAX_SUBSTEP`).
+///     max_substep: longest RK4 substep, s, in (0, 0.01], at least ``control_period / 1e6``
+///         (default :data:`DEFAULT_MAX_SUBSTEP`).
 ///     max_current: current limit, A, > 0; ``None``: no saturation (default
 ///         :data:`DEFAULT_MAX_CURRENT`).
 ///     phi_limit: an episode terminates when ``|phi| > phi_limit``, rad, > 0 (default
@@ -478,7 +478,7 @@ impl PyTaskConfig {
         PyKrangParams { inner: self.inner.params }
     }
 
-    /// Control period, s.
+    /// Control period ``T_s``, s.
     #[getter]
     fn control_period(&self) -> f64 {
         self.inner.stepper.control_period
@@ -490,7 +490,7 @@ impl PyTaskConfig {
         self.inner.stepper.max_substep
     }
 
-    /// Current limit, A, or None.
+    /// Current limit, A, or ``None``.
     #[getter]
     fn max_current(&self) -> Option<f64> {
         self.inner.max_current
@@ -502,13 +502,13 @@ impl PyTaskConfig {
         self.inner.phi_limit
     }
 
-    /// Termination distance, m, or None.
+    /// Termination distance, m, or ``None``.
     #[getter]
     fn x_limit(&self) -> Option<f64> {
         self.inner.x_limit
     }
 
-    /// Truncation step count (env steps), or None.
+    /// Truncation step count (env steps), or ``None``.
     #[getter]
     fn max_episode_steps(&self) -> Option<u64> {
         self.inner.max_episode_steps
@@ -520,7 +520,7 @@ impl PyTaskConfig {
         self.inner.action_repeat
     }
 
-    /// Half-widths of the uniform starting state `[phi, phidot, x, xdot]`.
+    /// Half-widths of the uniform starting state ``[phi, phidot, x, xdot]``.
     #[getter]
     fn initial_state_range(&self) -> [f64; 4] {
         self.inner.initial_state_range
@@ -538,13 +538,13 @@ impl PyTaskConfig {
         self.inner.phi_bias
     }
 
-    /// Per-episode ranges `(low, high)` of the noise std per state component, or None.
+    /// Per-episode ranges ``(low, high)`` of the noise std per state component, or ``None``.
     #[getter]
     fn noise_std_range(&self) -> Option<[(f64, f64); 4]> {
         self.inner.noise_std_range
     }
 
-    /// Per-episode range `(low, high)` of the bias on phi, rad, or None.
+    /// Per-episode range ``(low, high)`` of the bias on phi, rad, or ``None``.
     #[getter]
     fn phi_bias_range(&self) -> Option<(f64, f64)> {
         self.inner.phi_bias_range
@@ -574,7 +574,7 @@ impl PyTaskConfig {
         kick_of(&self.inner).duration
     }
 
-    /// `{field: (low, high)}` factors on the true plant per episode.
+    /// ``{field: (low, high)}`` factors on the true plant per episode.
     #[getter]
     fn param_ranges<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let dict = PyDict::new(py);
@@ -590,7 +590,7 @@ impl PyTaskConfig {
         self.inner.actuation.delay
     }
 
-    /// Per-episode range `(low, high)` of the latency, control periods, or None.
+    /// Per-episode range ``(low, high)`` of the latency, control periods, or ``None``.
     #[getter]
     fn action_delay_range(&self) -> Option<(f64, f64)> {
         self.inner.actuation.delay_range
@@ -602,13 +602,13 @@ impl PyTaskConfig {
         self.inner.actuation.time_constant
     }
 
-    /// Bus voltage, V, or None (no voltage limit).
+    /// Bus voltage, V, or ``None`` (no voltage limit).
     #[getter]
     fn supply_voltage(&self) -> Option<f64> {
         self.inner.actuation.supply_voltage
     }
 
-    /// Per-episode range `(low, high)` of the bus voltage, V, or None.
+    /// Per-episode range ``(low, high)`` of the bus voltage, V, or ``None``.
     #[getter]
     fn supply_voltage_range(&self) -> Option<(f64, f64)> {
         self.inner.actuation.supply_voltage_range
@@ -626,7 +626,7 @@ impl PyTaskConfig {
         self.inner.backlash.width
     }
 
-    /// Per-episode range `(low, high)` of the dead band's width, rad, or None.
+    /// Per-episode range ``(low, high)`` of the dead band's width, rad, or ``None``.
     #[getter]
     fn backlash_range(&self) -> Option<(f64, f64)> {
         self.inner.backlash.width_range
@@ -638,7 +638,7 @@ impl PyTaskConfig {
         self.inner.reward.state_weights
     }
 
-    /// R in the reward, per A².
+    /// R in the reward, per A^2.
     #[getter]
     fn reward_current_weight(&self) -> f64 {
         self.inner.reward.current_weight
@@ -680,7 +680,7 @@ impl PyTaskConfig {
         self.inner.sensor.gyro_bias_walk
     }
 
-    /// Range `(low, high)` of the gyro's bias at reset, rad/s, or None.
+    /// Range ``(low, high)`` of the gyro's bias at reset, rad/s, or None.
     #[getter]
     fn sensor_gyro_bias_range(&self) -> Option<(f64, f64)> {
         self.inner.sensor.gyro_bias_range
@@ -882,7 +882,7 @@ impl PyBatch {
         Ok(PyBatch { state: Mutex::new(BatchState { inner: batch, buffers: None }), num_envs, num_threads })
     }
 
-    /// Number of envs.
+    /// Number of envs ``N``.
     #[getter]
     fn num_envs(&self) -> usize {
         self.num_envs
@@ -900,15 +900,18 @@ impl PyBatch {
         Ok(PyTaskConfig { inner: self.lock()?.inner.config().clone() })
     }
 
-    /// Reseeds the generator of each env index in `seeds` (a list of `(index, seed)`).
+    /// Reseeds env ``index``'s generator with ``seed`` for each ``(index, seed)`` pair (both
+    /// >= 0); the next reset of that env draws from the new stream. Indices are checked
+    /// before any env changes: ``ValueError`` naming ``seed`` for one out of range.
     fn seed(&self, seeds: Vec<(usize, u64)>) -> PyResult<()> {
         self.lock()?.inner.seed(&seeds).map_err(PyErr::from)
     }
 
-    /// Reseeds env ``i`` (where ``mask`` is true; all envs by default) as
+    /// Reseeds env ``i`` (where ``mask`` is true; every env when ``None``) as
     /// ``KrangBalanceEnv.reset(seed=seeds[i])`` seeds its own: with the native seed that
-    /// Gymnasium's ``np_random(seeds[i])`` draws, computed here without Python.
-    /// ``seeds``: uint64 (N,), one Gymnasium seed per env.
+    /// Gymnasium's ``np_random(seeds[i])`` draws (NumPy's ``SeedSequence`` and ``PCG64``,
+    /// reproduced in Rust). ``seeds`` and ``mask`` hold one entry per env (``ValueError``
+    /// naming them otherwise, before any change).
     #[pyo3(signature = (seeds, mask=None))]
     fn seed_gymnasium(
         &self,
@@ -923,10 +926,21 @@ impl PyBatch {
         self.lock()?.inner.seed_gymnasium(seeds, mask).map_err(PyErr::from)
     }
 
-    /// Resets the masked envs (all by default); returns `(obs, (state, current, force, time))`
-    /// for every env. ``initial_state`` (4,) or (N, 4), ``impulse`` ``(force_N, start_s,
-    /// duration_s)`` (with ``fix_impulse``; ``None`` then means no kick) and ``params`` fix
-    /// what the reset would otherwise draw.
+    /// Resets the envs where ``mask`` is true (all when ``None``; one entry per env).
+    ///
+    /// Args:
+    ///     mask: which envs to reset.
+    ///     initial_state: exact starting state(s): shape (4,) for all envs, or (N, 4), one per
+    ///         env; ``None``: drawn from ``initial_state_range``.
+    ///     impulse: ``(force_N, start_s, duration_s)`` kick, used only with
+    ///         ``fix_impulse=True``.
+    ///     fix_impulse: fix the kick to ``impulse`` (``None``: no kick) instead of drawing it.
+    ///     params: exact true plant for the reset envs; ``None``: nominal times the drawn
+    ///         randomisation factors.
+    ///
+    /// Returns:
+    ///     ``(obs, info)`` for every env (the new ones where reset, the last ones elsewhere):
+    ///     ``obs`` the measured states (N, 4) float32, ``info`` the ``_InfoArrays``.
     #[pyo3(signature = (mask=None, initial_state=None, impulse=None, fix_impulse=false, params=None))]
     fn reset<'py>(
         &self,
@@ -947,6 +961,10 @@ impl PyBatch {
     /// Checks the arguments of :meth:`reset` for a batch of ``num_envs`` envs as it does,
     /// without a batch and without resetting anything (so that an env can refuse bad options
     /// before it reseeds).
+    ///
+    /// Raises:
+    ///     ValueError: a value out of range or of the wrong shape (the message names it).
+    ///     TypeError: an argument of the wrong type (the message names it).
     #[staticmethod]
     #[pyo3(signature = (num_envs, mask=None, initial_state=None, impulse=None, fix_impulse=false, params=None))]
     fn check_reset(
@@ -961,15 +979,27 @@ impl PyBatch {
         Ok(check_reset(num_envs, mask.as_deref(), &overrides)?)
     }
 
-    /// Steps all envs; returns `(obs, rewards, terminated, truncated, info_arrays, final)`,
-    /// `final` being None or `(mask, final_obs, final_info_arrays)` under same-step autoreset.
+    /// Steps every env one control period under its commanded current.
     ///
-    /// ``copy=True``: fresh arrays. ``copy=False``: the same arrays on every call, which the
-    /// next step overwrites (they must not be read from another thread during a step).
+    /// Args:
+    ///     actions: commanded currents, A, shape (N,) or (N, 1), finite (saturated to
+    ///         ``max_current`` inside).
+    ///     copy: ``True``: new arrays. ``False``: the same arrays on every call, overwritten
+    ///         by the next step (do not read them from another thread during a step).
     ///
-    /// A long step (many envs times many periods a decision) answers Ctrl-C with
-    /// ``KeyboardInterrupt``, leaving the envs part-way: the next step raises ``RuntimeError``
-    /// until every env is reset.
+    /// Returns:
+    ///     ``(obs, rewards, terminated, truncated, info, final)``: ``obs`` (N, 4) float32,
+    ///     ``rewards`` (N,), ``terminated`` and ``truncated`` (N,) bool, ``info`` the
+    ///     ``_InfoArrays``, and ``final``: ``None`` unless an env was reset in this step
+    ///     under ``"SameStep"`` autoreset, then ``(mask (N,), final_obs (N, 4) float32,
+    ///     final_info)`` with the ending observation and info of those envs (zeros elsewhere).
+    ///
+    /// Raises:
+    ///     ValueError: ``actions`` of the wrong shape or non-finite; no env moves then.
+    ///     KeyboardInterrupt: Ctrl-C during a long step (many envs times many periods a
+    ///         decision); the envs are left part-way, so reset them all before the next step.
+    ///     RuntimeError: the last step was interrupted and the envs not reset since, or
+    ///         another thread's call on this batch is running.
     #[pyo3(signature = (actions, copy=true))]
     fn step<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>, copy: bool) -> PyResult<Bound<'py, PyTuple>> {
         let mut guard = self.lock()?;
@@ -1020,7 +1050,14 @@ impl PyBatch {
         (b.0, b.1, b.2, b.3, infos, finals).into_pyobject(py)
     }
 
-    /// Steps a batch of one: `(obs, reward, terminated, truncated, info)` like `Env.step`.
+    /// Steps a batch of one like ``gymnasium.Env.step``: ``action`` is one finite current, A,
+    /// shape (1,) (any array of one element, at most 2-D). Returns ``(obs (4,) float32,
+    /// reward, terminated, truncated, info)`` with ``info = {"state": (4,) array, "current": A,
+    /// "force": N, "time": s, "diverged": bool}``.
+    ///
+    /// Raises:
+    ///     ValueError: the batch holds more than one env, or ``action`` is not one finite
+    ///         number.
     fn step_single<'py>(&self, py: Python<'py>, action: ArrayArg<'py>) -> PyResult<Bound<'py, PyTuple>> {
         let mut state = self.lock()?;
         if state.inner.num_envs() != 1 {
@@ -1048,66 +1085,76 @@ impl PyBatch {
         (observation, out.reward[0], out.terminated[0], out.truncated[0], info_dict(py, &info)?).into_pyobject(py)
     }
 
-    /// Checks `actions` as :meth:`step` does (shape `(N,)` or `(N, 1)`, numbers, finite)
-    /// without stepping; returns them as float64 `(N,)`.
+    /// Checks ``actions`` as :meth:`step` does (shape (N,) or (N, 1), numbers, finite)
+    /// without stepping; returns them as float64 (N,).
+    ///
+    /// Raises:
+    ///     ValueError: wrong shape, not numbers, or not finite.
     fn check_actions<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(vector_out(py, commands(&self.lock()?.inner, actions)?))
     }
 
-    /// True state of env `index`.
+    /// True state ``[phi, phidot, x, xdot]`` of env ``index``, (4,). ``IndexError`` out of
+    /// range.
     fn state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(vector_out(py, env(&self.lock()?.inner, index)?.state().to_vec()))
     }
 
-    /// True parameters of env `index`'s current episode.
+    /// True plant of env ``index``'s current episode. ``IndexError`` out of range.
     fn params(&self, index: usize) -> PyResult<PyKrangParams> {
         Ok(PyKrangParams { inner: *env(&self.lock()?.inner, index)?.params() })
     }
 
-    /// Env `index`'s kick `(force, start, duration)`, or None.
+    /// Env ``index``'s kick ``(force_N, start_s, duration_s)``, or ``None``. ``IndexError``
+    /// out of range.
     fn impulse(&self, index: usize) -> PyResult<Option<(f64, f64, f64)>> {
         Ok(env(&self.lock()?.inner, index)?.impulse().map(|k| (k.force, k.start, k.duration)))
     }
 
-    /// Env `index`'s noise std per component in its current episode (the task's
-    /// ``noise_std``, or the one drawn from ``noise_std_range`` at its reset), float64 (4,).
+    /// Env ``index``'s noise std per component in its current episode, (4,): the task's
+    /// ``noise_std``, or the one drawn from ``noise_std_range`` at its reset. ``IndexError``
+    /// out of range.
     fn noise_std<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let state = self.lock()?;
         Ok(vector_out(py, env(&state.inner, index)?.noise_std(state.inner.config()).to_vec()))
     }
 
-    /// Env `index`'s bias on the measured phi in its current episode, rad (the task's
-    /// ``phi_bias``, or the one drawn from ``phi_bias_range`` at its reset).
+    /// Env ``index``'s bias on the measured phi in its current episode, rad: the task's
+    /// ``phi_bias``, or the one drawn from ``phi_bias_range`` at its reset. ``IndexError``
+    /// out of range.
     fn phi_bias(&self, index: usize) -> PyResult<f64> {
         let state = self.lock()?;
         Ok(env(&state.inner, index)?.phi_bias(state.inner.config()))
     }
 
-    /// Env `index`'s latency in its current episode, control periods (the task's
-    /// ``action_delay``, or the one drawn from ``action_delay_range`` at its reset).
+    /// Env ``index``'s latency in its current episode, control periods: the task's
+    /// ``action_delay``, or the one drawn from ``action_delay_range`` at its reset.
+    /// ``IndexError`` out of range.
     fn action_delay(&self, index: usize) -> PyResult<f64> {
         let state = self.lock()?;
         Ok(env(&state.inner, index)?.action_delay(state.inner.config()))
     }
 
-    /// Env `index`'s bus voltage in its current episode, V (the task's ``supply_voltage``, or
-    /// the one drawn from ``supply_voltage_range`` at its reset); None without a voltage limit.
+    /// Env ``index``'s bus voltage in its current episode, V: the task's
+    /// ``supply_voltage``, or the one drawn from ``supply_voltage_range`` at its reset;
+    /// ``None`` without a voltage limit. ``IndexError`` out of range.
     fn supply_voltage(&self, index: usize) -> PyResult<Option<f64>> {
         let state = self.lock()?;
         Ok(env(&state.inner, index)?.supply_voltage(state.inner.config()))
     }
 
-    /// Env `index`'s dead band in its current episode, rad (the task's ``backlash``, or the one
-    /// drawn from ``backlash_range`` at its reset); 0 without backlash.
+    /// Env ``index``'s dead band in its current episode, rad: the task's ``backlash``, or
+    /// the one drawn from ``backlash_range`` at its reset; 0 without backlash.
+    /// ``IndexError`` out of range.
     fn backlash(&self, index: usize) -> PyResult<f64> {
         let state = self.lock()?;
         Ok(env(&state.inner, index)?.backlash(state.inner.config()))
     }
 
-    /// Env `index`'s gear: ``(gap, rotor_rate, contact)``, the gap ``wheel - gear output``
-    /// in rad at the wheel (within ``+-backlash / 2``), the rotor's speed relative to the body
-    /// in rad/s at the wheel, and the wall the wheel rests on (-1 low, +1 high, 0 in the gap).
-    /// ``(0, 0, 0)`` without backlash.
+    /// Env ``index``'s gear ``(gap, rotor_rate, contact)``: the gap ``wheel - gear output``,
+    /// rad at the wheel (within ``+-backlash / 2``), the rotor's speed relative to the body,
+    /// rad/s at the wheel, and the wall the wheel rests on (-1 low, +1 high, 0 in the gap);
+    /// ``(0, 0, 0)`` without backlash. ``IndexError`` out of range.
     fn gear(&self, index: usize) -> PyResult<(f64, f64, i8)> {
         let state = self.lock()?;
         let gear = *env(&state.inner, index)?.gear();
@@ -1119,7 +1166,8 @@ impl PyBatch {
         Ok((gear.gap, gear.rotor_rate, contact))
     }
 
-    /// Last info of env `index` as a dict.
+    /// Env ``index``'s last info ``{"state", "current", "force", "time", "diverged"}``.
+    /// ``IndexError`` out of range.
     fn last_info<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         let state = self.lock()?;
         info_dict(py, &env(&state.inner, index)?.last(state.inner.config()).1)

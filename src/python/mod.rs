@@ -22,8 +22,9 @@ create_exception!(
     krang_env._core,
     NumericalError,
     PyValueError,
-    "A numerical procedure of the core (a Riccati solve, a matrix inverse or exponential) \
-     failed on the problem given. A ValueError: the problem posed was one the core cannot solve."
+    "A numerical procedure of the core (a Riccati solve, a matrix inverse or exponential)\n\
+     failed on the problem given. A ValueError: the problem posed was one the core cannot\n\
+     solve."
 );
 
 /// The one mapping of core errors: a bad value (out of range, wrong shape) is a `ValueError`

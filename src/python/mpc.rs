@@ -16,8 +16,8 @@ use crate::pool::WorkerPool;
 /// unstable mode, which a kick near the physical limit needs (see :class:`MPC`).
 const DEFAULT_HORIZON: i64 = 400;
 
-/// Linear MPC with the current limit as a hard constraint, on the exact zero-order-hold model
-/// of the linearisation at ``control_period``, with the discrete Riccati solution for
+/// Linear MPC with the current limit as a hard constraint, on the exact zero-order-hold
+/// model of the linearisation at ``control_period``, with the discrete Riccati solution for
 /// ``(Q, R)`` as terminal cost, solved by the Clarabel QP solver.
 ///
 /// Each call minimises ``sum_{k<H} (x_k^T Q x_k + R u_k^2) + x_H^T P x_H`` subject to

@@ -69,19 +69,19 @@ macro_rules! params_methods {
 }
 
 params_methods! {
-    wheel_mass: "`M`: mass of the wheels, kg.",
-    body_mass: "`m`: mass of the body, kg.",
-    viscous_friction: "`b`: viscous friction coefficient of the wheel, N·s (friction torque `b ẋ`).",
-    body_inertia: "`I`: moment of inertia of the body about its centre of mass, kg·m².",
-    gravity: "`g`: gravitational acceleration, m/s².",
-    com_height: "`l`: distance from the wheel axle to the body's centre of mass, m.",
-    torque_per_amp: "`K_f`: wheel torque per ampere of motor current, N·m/A, both wheels together.",
-    wheel_radius: "`r`: wheel radius, m.",
-    wheel_inertia: "`I_w`: moment of inertia of the wheels about the axle, kg·m².",
-    rotor_inertia: "`I_m`: moment of inertia of the motor rotor, kg·m².",
-    gear_ratio: "`η`: gear ratio between motor and wheel.",
-    coulomb_kinetic: "`μ_k`: kinetic Coulomb friction coefficient of the gearbox (eq. 23).",
-    coulomb_static: "`μ_s`: static Coulomb friction coefficient of the gearbox (eq. 23).",
+    wheel_mass: "M, kg: mass of the two wheels; 9.32 (section 4 listing).",
+    body_mass: "m, kg: mass of the body (rest of the robot); 135.18 (section 4 listing).",
+    viscous_friction: "b, N*s: viscous friction, torque b*xdot; 0.8 (section 4 listing, section 3.2.1).",
+    body_inertia: "I, kg*m^2: body inertia about its centre of mass; 30 (section 4 listing).",
+    gravity: "g, m/s^2: gravitational acceleration; 9.8 (section 4 listing).",
+    com_height: "l, m: wheel axle to body centre of mass; 0.25 (section 4 listing).",
+    torque_per_amp: "K_f (TorquePerAmp), N*m/A, both wheels; 2 * 0.85 = 1.7 (section 4 listing).",
+    wheel_radius: "r, m: wheel radius; 10 in = 0.254 (section 4 listing).",
+    wheel_inertia: "I_w, kg*m^2: wheel inertia about the axle; 4.66 * (0.8 r)^2 (section 4 listing).",
+    rotor_inertia: "I_m, kg*m^2: motor rotor inertia; 1.6e-4 (section 4 listing).",
+    gear_ratio: "eta, dimensionless: motor-to-wheel gear ratio; 15 (section 4 listing).",
+    coulomb_kinetic: "mu_k, dimensionless: kinetic Coulomb friction of the gearbox; 0 (eq. 23, unused).",
+    coulomb_static: "mu_s, dimensionless: static Coulomb friction of the gearbox; 0 (eq. 23, unused).",
     ;
     #[new]
     #[pyo3(signature = (**overrides))]
@@ -89,13 +89,15 @@ params_methods! {
         Ok(PyKrangParams { inner: apply_overrides(KrangParams::default(), overrides)? })
     }
 
-    /// A copy with some fields changed.
+    /// A copy with the given fields changed (validated as in the constructor); ``self`` is
+    /// unchanged.
     #[pyo3(signature = (**changes))]
     fn replace(&self, changes: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         Ok(PyKrangParams { inner: apply_overrides(self.inner, changes)? })
     }
 
-    /// All fields as a dict, in declaration order.
+    /// All 13 fields as ``{name: value}``, in declaration order;
+    /// ``KrangParams(**p.to_dict()) == p``.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let dict = PyDict::new(py);
         for name in KrangParams::field_names() {
@@ -141,7 +143,7 @@ params_methods! {
         format!("KrangParams({})", fields.join(", "))
     }
 
-    /// Pickling: `KrangParams(**self.to_dict())`.
+    /// Pickling support: ``((), self.to_dict())``.
     fn __getnewargs_ex__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyTuple>, Bound<'py, PyDict>)> {
         Ok((PyTuple::empty(py), self.to_dict(py)?))
     }

@@ -122,19 +122,22 @@ fn linearize<'py>(
 /// constructible from Python).
 #[pyclass(name = "Simulation", module = "krang_env._core", frozen)]
 pub struct PySimulation {
-    /// Times, s, shape (n + 1,).
+    /// Times of the states, s: ``0, T_s, ..., n T_s``; shape (n + 1,).
     #[pyo3(get)]
     t: Py<PyArray1<f64>>,
-    /// States `[phi, phidot, x, xdot]`, shape (n + 1, 4).
+    /// States ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s) at those times; shape
+    /// (n + 1, 4).
     #[pyo3(get)]
     states: Py<PyArray2<f64>>,
-    /// Applied current per period, A, shape (n,).
+    /// Applied (saturated) motor current held over each period, A; shape (n,).
     #[pyo3(get)]
     currents: Py<PyArray1<f64>>,
-    /// Mean external force per period, N, shape (n,).
+    /// Mean external force over each period, N; shape (n,). A period the impulse window
+    /// covers only partly shows the covered fraction of the force.
     #[pyo3(get)]
     forces: Py<PyArray1<f64>>,
-    /// Whether the state stopped being finite (the arrays end before it did).
+    /// Whether the state stopped being finite (in practice only without saturation); the
+    /// arrays then end at the last finite state.
     #[pyo3(get)]
     diverged: bool,
 }
@@ -198,11 +201,13 @@ pub fn gains_arg(gains: Option<ArrayArg<'_>>) -> PyResult<Option<[f64; 4]>> {
 ///     max_current: current limit, A, finite and > 0; ``None``: no saturation; default
 ///         :data:`DEFAULT_MAX_CURRENT`.
 ///     impulse: ``(force_N, start_s, duration_s)``: a force at the centre of mass over
-///         ``[start, start + duration)``, all finite, ``|force| <= 1e5`` N, duration >= 0. Periods are split at the
-///         window's edges, so a window off the control grid is applied exactly.
+///         ``[start, start + duration)``, all finite, ``|force| <= 1e5`` N, duration >= 0.
+///         Periods are split at the window's edges, so a window off the control grid is
+///         applied exactly.
 ///     params: the plant; ``None`` for the defaults.
-///     max_substep: longest RK4 substep, s, in (0, 0.01], at least ``control_period / 1e6``.
-///         Each period (or piece of one) is split into equal substeps no longer than this.
+///     max_substep: longest RK4 substep, s, in (0, 0.01], at least
+///         ``control_period / 1e6``. Each period (or piece of one) is split into equal
+///         substeps no longer than this.
 ///
 /// Returns:
 ///     The trajectory. The simulation never stops on a fall: the uncontrolled body swings

@@ -20,28 +20,32 @@ use pyo3::exceptions::{PyTypeError, PyValueError};
 /// constructible from Python).
 #[pyclass(name = "RolloutResult", module = "krang_env._core", frozen)]
 pub struct PyRolloutResult {
-    /// True states, (N, R + 1, 4).
+    /// True states at steps ``0, every, ..., steps``, (N, R + 1, 4).
     #[pyo3(get)]
     states: Py<PyArray3<f64>>,
-    /// Measured states the controller saw, (N, R, 4).
+    /// Measured states the controller saw at steps ``0, every, ...``, (N, R, 4).
     #[pyo3(get)]
     measured: Py<PyArray3<f64>>,
-    /// The controller's input (Kalman estimate where enabled), (N, R, 4).
+    /// The controller's input (the Kalman estimate of ``[phi, phidot]`` where enabled, the
+    /// measurement otherwise), (N, R, 4).
     #[pyo3(get)]
     estimated: Py<PyArray3<f64>>,
-    /// Applied currents, (N, R).
+    /// Applied currents at the recorded steps, A, (N, R) (0 once an env has fallen).
     #[pyo3(get)]
     currents: Py<PyArray2<f64>>,
-    /// Whether each env fell, (N,).
+    /// Whether each env fell (``|phi| > phi_limit``, ``|x| > x_limit``, or diverged physics:
+    /// a state component not finite or beyond 1e30), (N,). A fallen env is held where it
+    /// fell (a diverged one at its last state within bounds).
     #[pyo3(get)]
     fell: Py<PyArray1<bool>>,
-    /// Step of the fall or -1, (N,).
+    /// The step at which each env fell, or -1, (N,).
     #[pyo3(get)]
     fall_step: Py<PyArray1<i64>>,
-    /// Quadratic cost integral per env, (N,).
+    /// ``integral (s^T Q s + R u^2) dt`` per env until the end or the fall, with the config's
+    /// reward weights, (N,); a diverged period adds nothing, so the cost is always finite.
     #[pyo3(get)]
     cost: Py<PyArray1<f64>>,
-    /// Seconds between records.
+    /// Seconds between records: ``control_period * record_every``.
     #[pyo3(get)]
     record_period: f64,
 }
