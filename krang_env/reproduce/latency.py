@@ -92,13 +92,21 @@ def study_4_4_delay(ctx: Context) -> Section:
         late = runs[ms, 1.0]
         label = f"{ms} ms" + (" (falls)" if late.fell[0] else "")
         traces += traces_from_rollout(late, [label], colors=[color], lw=1.1)
+    # As 4.4's figure: the phi and phidot axes fit the recovering runs, not the falls.
+    kept = [np.asarray(runs[ms, 1.0].states)[0] for ms in PERIODS_MS if not runs[ms, 1.0].fell[0]]
+    lims = {
+        name: (-top, top)
+        for name, k in (("phi", 0), ("phidot", 1))
+        for top in [max(float(np.max(np.abs(s[:, k]))) for s in kept) * DEG * 1.3]
+    }
     fig = state_figure(
         traces,
         "4.4 with a one-period delay, 2000 N kick, |u| <= 50 A",
         ctx.path("fig_4_4_delay.png"),
         legend_title="control period T_s",
-        note="the command of each period acts one period late (action_delay = 1); a run that falls "
-        "(|phi| > 1.5 rad) is drawn up to the fall.",
+        ylims=lims,
+        note="the command of each period acts one period late (action_delay = 1); phi and phidot axes fit "
+        "the recovering runs; a run that falls (|phi| > 1.5 rad) is drawn up to the fall.",
     )
     sim_plain = 0.5 * sum(thresholds[0.0])
     sim_late = 0.5 * sum(thresholds[1.0])
