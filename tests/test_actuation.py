@@ -11,13 +11,16 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
-from rollout_agreement import assert_batch_follows_rollout
+from rollout_agreement import (
+    assert_rollout_follows_vector_env,
+    assert_sb3_vec_env_follows_single_envs,
+    assert_vector_env_follows_single_envs,
+)
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import KrangParams, TaskConfig
-from krang_env._core import ASSUMED_CURRENT_TIME_CONSTANT, ASSUMED_SUPPLY_VOLTAGE, rollout
+from krang_env._core import ASSUMED_CURRENT_TIME_CONSTANT, ASSUMED_SUPPLY_VOLTAGE
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.envs.task import make_task_config
 
 #: Every option at its "off" value, the unread resistance changed too.
 EXPLICITLY_OFF = {
@@ -223,35 +226,17 @@ BATCH_PATHS = [ALL_ON, {"action_delay": 2.0}]
 
 @pytest.mark.parametrize("actuation", BATCH_PATHS)
 def test_single_env_and_vector_env_agree_bit_for_bit_with_every_option_on(actuation):
-    n, seed = 5, 70
     task = {**actuation, "initial_state_range": (0.3, 0.5, 0.0, 0.0), "kick_start": (0.0, 0.2)}
-    venv = KrangBalanceVectorEnv(n, max_episode_steps=60, **task)
-    envs = [gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 60) for _ in range(n)]
-    obs, _ = venv.reset(seed=seed)
-    for i, env in enumerate(envs):
-        o, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs[i], o)
+    delays, voltages = set(), set()
+
+    def same_drive(i, venv, env):
         assert venv.batch.action_delay(i) == env.unwrapped.action_delay
-    rng = np.random.default_rng(0)
-    done = np.zeros(n, dtype=bool)
-    ends, delays, voltages = 0, set(), set()
-    for _ in range(300):
-        actions = rng.uniform(-50.0, 50.0, (n, 1)).astype(np.float32)
-        obs, rewards, terminated, truncated, infos = venv.step(actions)
-        for i, env in enumerate(envs):
-            if done[i]:
-                o, info = env.reset()
-            else:
-                o, r, te, tr, info = env.step(actions[i])
-                assert rewards[i] == r and terminated[i] == te and truncated[i] == tr
-            assert np.array_equal(obs[i], o)
-            assert np.array_equal(infos["state"][i], info["state"]) and infos["current"][i] == info["current"]
-            assert venv.batch.supply_voltage(i) == env.unwrapped.supply_voltage
-            delays.add(env.unwrapped.action_delay)
-            voltages.add(env.unwrapped.supply_voltage)
-        done = terminated | truncated
-        ends += done.sum()
-    assert ends > 2 * n, "later episodes, with draws of their own, are compared too"
+        assert venv.batch.supply_voltage(i) == env.unwrapped.supply_voltage
+        delays.add(env.unwrapped.action_delay)
+        voltages.add(env.unwrapped.supply_voltage)
+
+    n = 5
+    assert_vector_env_follows_single_envs(task, seed=70, per_env=same_drive, n=n)
     if actuation is ALL_ON:
         assert all(0.0 <= d <= 3.5 for d in delays) and all(8.0 <= v <= 24.0 for v in voltages)
         assert len(delays) > 2 * n and len(voltages) > 2 * n, "each episode draws its own"
@@ -260,39 +245,12 @@ def test_single_env_and_vector_env_agree_bit_for_bit_with_every_option_on(actuat
 
 
 def test_sb3_vec_env_agrees_with_single_envs_with_every_option_on():
-    pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
-
-    n, seed, steps = 3, 9, 120
-    task = {**ALL_ON, "initial_state_range": (0.3, 0.0, 0.0, 0.0)}
-    vec = KrangVecEnv(n, max_episode_steps=40, **task)
-    vec.seed(seed)
-    vec_obs = [vec.reset()]
-    actions = np.random.default_rng(1).uniform(-50.0, 50.0, (steps, n, 1)).astype(np.float32)
-    for a in actions:
-        vec_obs.append(vec.step(a)[0])
-    for i in range(n):
-        env = gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 40)
-        obs, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs, vec_obs[0][i])
-        for k, a in enumerate(actions):
-            obs, _, terminated, truncated, _ = env.step(a[i])
-            if terminated or truncated:
-                obs, _ = env.reset()
-            assert np.array_equal(obs, vec_obs[k + 1][i]), (i, k)
+    assert_sb3_vec_env_follows_single_envs({**ALL_ON, "initial_state_range": (0.3, 0.0, 0.0, 0.0)})
 
 
 @pytest.mark.parametrize("actuation", BATCH_PATHS)
 def test_rollout_agrees_with_the_vector_env_bit_for_bit_with_every_option_on(actuation):
-    n, steps = 13, 300
-    s0 = np.zeros((n, 4))
-    s0[:, 0] = np.linspace(-0.1, 0.1, n)
-    s0[::4, :2] = (0.45, 2.0)  # these fall
-    task = {**actuation, "kick_probability": 0.0, "noise_std": (0.002, 0.0, 0.0, 0.0)}
-    result = rollout(K, s0, steps, make_task_config(**task), seed=21)
-    assert result.fell.any() and not result.fell.all()
-    batch = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task).batch
-    assert_batch_follows_rollout(batch, result, K, s0, steps, seed=21)
+    assert_rollout_follows_vector_env({**actuation, "kick_probability": 0.0, "noise_std": (0.002, 0.0, 0.0, 0.0)})
 
 
 def test_a_snapshot_keeps_the_commands_on_their_way():

@@ -12,13 +12,16 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
-from rollout_agreement import assert_batch_follows_rollout
+from rollout_agreement import (
+    assert_rollout_follows_vector_env,
+    assert_sb3_vec_env_follows_single_envs,
+    assert_vector_env_follows_single_envs,
+)
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import KrangParams, TaskConfig
-from krang_env._core import ASSUMED_CURRENT_TIME_CONSTANT, MAX_BACKLASH, rollout
+from krang_env._core import ASSUMED_CURRENT_TIME_CONSTANT, MAX_BACKLASH
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.envs.task import make_task_config
 
 #: Both keywords at their "off" values.
 EXPLICITLY_OFF = {"backlash": 0.0, "backlash_range": None}
@@ -243,73 +246,28 @@ FRONT_END_TASKS = [DRAWN, WITH_ACTUATION]
 
 @pytest.mark.parametrize("backlash", FRONT_END_TASKS)
 def test_single_env_and_vector_env_agree_bit_for_bit(backlash):
-    n, seed = 5, 70
     task = {**backlash, "initial_state_range": (0.3, 0.5, 0.0, 0.0), "kick_start": (0.0, 0.2)}
-    venv = KrangBalanceVectorEnv(n, max_episode_steps=60, **task)
-    envs = [gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 60) for _ in range(n)]
-    obs, _ = venv.reset(seed=seed)
-    for i, env in enumerate(envs):
-        o, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs[i], o)
+    widths, contacts = set(), set()
+
+    def same_gear(i, venv, env):
         assert venv.batch.backlash(i) == env.unwrapped.backlash
-    rng = np.random.default_rng(0)
-    done = np.zeros(n, dtype=bool)
-    ends, widths, contacts = 0, set(), set()
-    for _ in range(300):
-        actions = rng.uniform(-50.0, 50.0, (n, 1)).astype(np.float32)
-        obs, rewards, terminated, truncated, infos = venv.step(actions)
-        for i, env in enumerate(envs):
-            if done[i]:
-                o, info = env.reset()
-            else:
-                o, r, te, tr, info = env.step(actions[i])
-                assert rewards[i] == r and terminated[i] == te and truncated[i] == tr
-            assert np.array_equal(obs[i], o)
-            assert np.array_equal(infos["state"][i], info["state"]) and infos["current"][i] == info["current"]
-            assert venv.batch.gear(i) == env.unwrapped.gear
-            widths.add(env.unwrapped.backlash)
-            contacts.add(env.unwrapped.gear[2])
-        done = terminated | truncated
-        ends += done.sum()
-    assert ends > 2 * n, "later episodes, with draws of their own, are compared too"
+        assert venv.batch.gear(i) == env.unwrapped.gear
+        widths.add(env.unwrapped.backlash)
+        contacts.add(env.unwrapped.gear[2])
+
+    n = 5
+    assert_vector_env_follows_single_envs(task, seed=70, per_env=same_gear, n=n)
     assert all(0.002 <= w <= 0.03 for w in widths) and len(widths) > 2 * n, "each episode draws its own"
     assert contacts == {-1, 0, 1}
 
 
 def test_sb3_vec_env_agrees_with_single_envs():
-    pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
-
-    n, seed, steps = 3, 9, 120
-    task = {**WITH_ACTUATION, "initial_state_range": (0.3, 0.0, 0.0, 0.0)}
-    vec = KrangVecEnv(n, max_episode_steps=40, **task)
-    vec.seed(seed)
-    vec_obs = [vec.reset()]
-    actions = np.random.default_rng(1).uniform(-50.0, 50.0, (steps, n, 1)).astype(np.float32)
-    for a in actions:
-        vec_obs.append(vec.step(a)[0])
-    for i in range(n):
-        env = gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 40)
-        obs, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs, vec_obs[0][i])
-        for k, a in enumerate(actions):
-            obs, _, terminated, truncated, _ = env.step(a[i])
-            if terminated or truncated:
-                obs, _ = env.reset()
-            assert np.array_equal(obs, vec_obs[k + 1][i]), (i, k)
+    assert_sb3_vec_env_follows_single_envs({**WITH_ACTUATION, "initial_state_range": (0.3, 0.0, 0.0, 0.0)})
 
 
 @pytest.mark.parametrize("backlash", FRONT_END_TASKS)
 def test_rollout_agrees_with_the_vector_env_bit_for_bit(backlash):
-    n, steps = 13, 300
-    s0 = np.zeros((n, 4))
-    s0[:, 0] = np.linspace(-0.1, 0.1, n)
-    s0[::4, :2] = (0.45, 2.0)  # these fall
-    task = {**backlash, "kick_probability": 0.0, "noise_std": (0.002, 0.0, 0.0, 0.0)}
-    result = rollout(K, s0, steps, make_task_config(**task), seed=21)
-    assert result.fell.any() and not result.fell.all()
-    batch = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task).batch
-    assert_batch_follows_rollout(batch, result, K, s0, steps, seed=21)
+    assert_rollout_follows_vector_env({**backlash, "kick_probability": 0.0, "noise_std": (0.002, 0.0, 0.0, 0.0)})
 
 
 def test_the_same_seed_draws_the_same_episodes_and_another_seed_others():

@@ -8,7 +8,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from rollout_agreement import assert_batch_follows_rollout
+from rollout_agreement import assert_batch_follows_rollout, assert_vector_env_follows_single_envs
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import TaskConfig
@@ -92,33 +92,13 @@ def test_measured_minus_true_matches_the_drawn_std_and_bias():
 
 
 def test_single_env_and_vector_env_agree_bit_for_bit_with_falls_and_resets():
-    n, seed = 5, 40
     task = {**DRAWN, "initial_state_range": (0.3, 0.5, 0.0, 0.0), "kick_start": (0.0, 0.2)}
-    venv = KrangBalanceVectorEnv(n, max_episode_steps=60, **task)
-    envs = [gym.wrappers.TimeLimit(KrangBalanceEnv(**task), 60) for _ in range(n)]
-    obs, _ = venv.reset(seed=seed)
-    for i, env in enumerate(envs):
-        o, _ = env.reset(seed=seed + i)
-        assert np.array_equal(obs[i], o)
+
+    def same_draws(i, venv, env):
         assert venv.batch.phi_bias(i) == env.unwrapped.phi_bias
-    rng = np.random.default_rng(0)
-    done = np.zeros(n, dtype=bool)
-    ends = 0
-    for _ in range(300):
-        actions = rng.uniform(-50.0, 50.0, (n, 1)).astype(np.float32)
-        obs, rewards, terminated, truncated, infos = venv.step(actions)
-        for i, env in enumerate(envs):
-            if done[i]:
-                o, info = env.reset()
-            else:
-                o, r, te, tr, info = env.step(actions[i])
-                assert rewards[i] == r and terminated[i] == te and truncated[i] == tr
-            assert np.array_equal(obs[i], o)
-            assert np.array_equal(infos["state"][i], info["state"])
-            assert np.array_equal(venv.batch.noise_std(i), env.unwrapped.noise_std)
-        done = terminated | truncated
-        ends += done.sum()
-    assert ends > 2 * n, "later episodes, with draws of their own, are compared too"
+        assert np.array_equal(venv.batch.noise_std(i), env.unwrapped.noise_std)
+
+    assert_vector_env_follows_single_envs(task, seed=40, per_env=same_draws)
 
 
 def test_sb3_vec_env_agrees_with_single_envs_on_the_robust_id():

@@ -8,13 +8,11 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from rollout_agreement import assert_batch_follows_rollout, feedback
+from rollout_agreement import assert_rollout_follows_vector_env, feedback
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env import TaskConfig
-from krang_env._core import rollout
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.envs.task import make_task_config
 
 #: The report's gains (section 4.2), x gain zeroed.
 K = np.array([-225.8715, -70.5301, 0.0, -7.8310])
@@ -158,15 +156,7 @@ def test_single_vector_and_sb3_envs_agree_bit_for_bit_with_sensors_on():
 
 
 def test_rollout_agrees_with_the_batch_bit_for_bit_with_sensors_on():
-    n, steps = 9, 300
-    s0 = np.zeros((n, 4))
-    s0[:, 0] = np.linspace(-0.1, 0.1, n)
-    s0[::4, :2] = (0.45, 2.0)  # these fall
-    task = {**ON, "kick_probability": 0.0}
-    result = rollout(K, s0, steps, make_task_config(**task), seed=21)
-    assert result.fell.any() and not result.fell.all()
-    batch = KrangBalanceVectorEnv(n, autoreset_mode="Disabled", **task).batch
-    assert_batch_follows_rollout(batch, result, K, s0, steps, seed=21)
+    assert_rollout_follows_vector_env({**ON, "kick_probability": 0.0}, n=9)
 
 
 def test_a_snapshot_continues_the_sensors_bit_identically():
