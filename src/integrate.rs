@@ -183,35 +183,51 @@ impl Stepper {
         t0: f64,
         impulse: Option<&Impulse>,
     ) -> (State, f64, f64, f64) {
-        let t1 = t0 + self.control_period;
         let snap = SNAP_FRACTION * self.control_period;
-        let split_at = t0 + held.split;
         let has_split = held.split > snap && held.split < self.control_period - snap;
-        // The reference of a piece: by its midpoint, as a kick's force is chosen.
-        let reference = |mid: f64| if mid < split_at { held.earlier } else { held.later };
         let kick = self.active_kick(t0, impulse);
         if motor.is_none() && !has_split {
-            let current = reference(t0 + 0.5 * self.control_period);
+            // No piece but the whole period: its command by the period's midpoint.
+            let current = if t0 + 0.5 * self.control_period < t0 + held.split { held.earlier } else { held.later };
             let (state, force) = self.advance(plant, state, current, t0, impulse);
             return (state, force, current, current);
         }
+        let (mut s, mut lc) = (*state, loop_current);
+        let (mean_force, last) = self.for_each_piece(t0, held, kick, |current, force, dt| match motor {
+            None => s = self.integrate(plant, &s, current, force, dt),
+            Some(m) => (s, lc) = self.integrate_motor(plant, &s, current, lc, force, dt, m),
+        });
+        let s = flush_state(s);
+        let applied = motor.map_or(last, |m| m.applied(lc, &s));
+        (s, mean_force, if motor.is_some() { lc } else { last }, applied)
+    }
+
+    /// Calls `piece(current, force, dt)` for each piece of the period from `t0` in time order
+    /// (see [`Stepper::driven_edges`]): the command `held` gives it and the kick's force, both
+    /// by the piece's midpoint, as a kick's force is chosen. Returns the period's mean kick
+    /// force and the last piece's command.
+    fn for_each_piece(
+        &self,
+        t0: f64,
+        held: &Held,
+        kick: Option<&Impulse>,
+        mut piece: impl FnMut(f64, f64, f64),
+    ) -> (f64, f64) {
+        let split_at = t0 + held.split;
         let (edges, count) = self.driven_edges(t0, held, kick);
-        let (mut s, mut lc, mut last) = (*state, loop_current, held.later);
+        let mut last = held.later;
         let mut impulse_sum = 0.0;
         for w in edges[..=count].windows(2) {
             let (a, b) = (w[0], w[1]);
             let mid = 0.5 * (a + b);
             let force = kick.map_or(0.0, |k| if mid >= k.start && mid < k.end() { k.force } else { 0.0 });
-            last = reference(mid);
-            match motor {
-                None => s = self.integrate(plant, &s, last, force, b - a),
-                Some(m) => (s, lc) = self.integrate_motor(plant, &s, last, lc, force, b - a, m),
-            }
+            last = if mid < split_at { held.earlier } else { held.later };
+            piece(last, force, b - a);
             impulse_sum += force * (b - a);
         }
-        let s = flush_state(s);
-        let applied = motor.map_or(last, |m| m.applied(lc, &s));
-        (s, impulse_sum / (t1 - t0), if motor.is_some() { lc } else { last }, applied)
+        // The period's length as the edges span it, `t1 - t0`, which may differ from
+        // `control_period` in the last bit.
+        (impulse_sum / ((t0 + self.control_period) - t0), last)
     }
 
     /// The edges of the period from `t0` under `held` and `kick`, cut at the kick's window
@@ -259,30 +275,20 @@ impl Stepper {
             gear.rotor_rate = out.0[3] / plant.params().wheel_radius - out.0[1];
             return out;
         }
-        let t1 = t0 + self.control_period;
-        let split_at = t0 + held.split;
-        let reference = |mid: f64| if mid < split_at { held.earlier } else { held.later };
         let kick = self.active_kick(t0, impulse);
-        let (edges, count) = self.driven_edges(t0, held, kick);
         let model = GearModel::new(plant);
-        let (mut s, mut lc, mut last) = (*state, loop_current, held.later);
-        let mut impulse_sum = 0.0;
-        for w in edges[..=count].windows(2) {
-            let (a, b) = (w[0], w[1]);
-            let mid = 0.5 * (a + b);
-            let force = kick.map_or(0.0, |k| if mid >= k.start && mid < k.end() { k.force } else { 0.0 });
-            last = reference(mid);
-            let drive = Drive { reference: last, motor };
-            let (substeps, _) = self.substeps(b - a);
-            (s, lc, _) = model.integrate(plant, &s, gear, &drive, lc, force, substeps, b - a);
-            impulse_sum += force * (b - a);
-        }
+        let (mut s, mut lc) = (*state, loop_current);
+        let (mean_force, last) = self.for_each_piece(t0, held, kick, |current, force, dt| {
+            let drive = Drive { reference: current, motor };
+            let (substeps, _) = self.substeps(dt);
+            (s, lc, _) = model.integrate(plant, &s, gear, &drive, lc, force, substeps, dt);
+        });
         let s = flush_state(s);
         // The gap is bounded by the band (and on a wall must stay exactly there): only the
         // rotor's speed can decay into subnormals.
         gear.rotor_rate = flush_tiny(gear.rotor_rate);
         let applied = motor.map_or(last, |m| m.applied_at(lc, gear.rotor_rate));
-        (s, impulse_sum / (t1 - t0), if motor.is_some() { lc } else { last }, applied)
+        (s, mean_force, if motor.is_some() { lc } else { last }, applied)
     }
 
     /// RK4 over `span` seconds under the motor `m` tracking `reference` from the loop current
