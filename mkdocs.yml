@@ -74,12 +74,12 @@ nav:
   - Development: development.md
   - API:
       - krang_env: api/krang_env.md
-      - krang_env.policies: api/policies.md
+      - krang_env.control.policies: api/policies.md
       - krang_env.evaluation: api/evaluation.md
-      - krang_env.comparison: api/comparison.md
-      - krang_env.sb3: api/sb3.md
+      - krang_env.studies.comparison: api/comparison.md
+      - krang_env.integrations.sb3: api/sb3.md
       - krang_env.learned: api/learned.md
       - krang_env.envs: api/envs.md
-      - krang_env.scenarios: api/scenarios.md
-      - krang_env.rollouts: api/rollouts.md
-      - krang_env.settling: api/settling.md
+      - krang_env.evaluation.scenarios: api/scenarios.md
+      - krang_env.control.rollouts: api/rollouts.md
+      - krang_env.control.settling: api/settling.md

@@ -5,7 +5,7 @@ scenario suite, with intervals over training seeds and episodes.
     python baselines/compare.py                       # writes baselines/results/
     python baselines/compare.py --models runs/sac_s0 --suite quick --out /tmp/cmp
 
-It is ``krang-env compare`` (:mod:`krang_env.comparison.cli`) with the benchmark's defaults:
+It is ``krang-env compare`` (:mod:`krang_env.studies.comparison.cli`) with the benchmark's defaults:
 the shipped balancers and every model folder under ``baselines/models/`` (three training
 seeds per algorithm and decision period), the ``full`` suite, 20 episodes per scenario and member, and
 ``baselines/results/`` as the output folder.
@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from krang_env.comparison.cli import main
 from krang_env.learned import SHIPPED_MODELS
+from krang_env.studies.comparison.cli import main
 
 HERE = Path(__file__).resolve().parent
 

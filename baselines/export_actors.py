@@ -1,6 +1,6 @@
 #!/usr/bin/env python
 """Write ``actor.npz`` (the deterministic actor as NumPy layers) into trained SB3 balancers'
-folders, so that :func:`krang_env.policies.load` reads them without unpickling anything.
+folders, so that :func:`krang_env.learned.load` reads them without unpickling anything.
 
 Example::
 
@@ -43,8 +43,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     if not args.trust_pickle:
         p.error("exporting unpickles model.zip and vecnormalize.pkl; pass --trust-pickle for folders you trust")
     try:
+        from krang_env.integrations.sb3.export import export_actor
         from krang_env.learned import ModelError
-        from krang_env.sb3.export import export_actor
     except ImportError as exc:
         print(f'export_actors.py: {exc} (pip install "krang-env[sb3]")', file=sys.stderr)
         return 2

@@ -7,7 +7,7 @@ Example::
         --num-env-runners 2 --num-envs-per-env-runner 64 --timesteps 600000 --out runs/rllib_ppo_s0
 
 Each of the R env runners steps its N envs as one native ``KrangBalanceVectorEnv`` (RLlib's
-``gym_env_vectorize_mode="vector_entry_point"``, :mod:`krang_env.rllib`), with the training
+``gym_env_vectorize_mode="vector_entry_point"``, :mod:`krang_env.integrations.rllib`), with the training
 reward and the hyperparameters of ``baselines/train_sb3.py`` where RLlib has the same knob,
 observations normalised by RLlib's ``MeanStdFilter`` and actions by RLlib's own ``[-1, 1]``
 scaling. Without ``--address`` a local Ray starts on this machine (``--num-cpus``); with it, the
@@ -15,7 +15,7 @@ run joins that cluster (every node needs krang-env installed).
 
 ``--out`` receives ``checkpoint/`` (RLlib's, saved every ``--checkpoint-every`` iterations and
 at the end), ``krang.json`` and ``actor.npz`` (the deterministic actor, loadable by
-:func:`krang_env.policies.load` without Ray or torch), ``progress.json`` (return and throughput
+:func:`krang_env.learned.load` without Ray or torch), ``progress.json`` (return and throughput
 per iteration) and ``eval.json`` (the saved policy and LQR on the same seeded nominal
 episodes). Ctrl-C stops the run early and saves the algorithm as it stands (the record counts
 the completed iterations).
@@ -32,10 +32,10 @@ from pathlib import Path
 from typing import Any, Optional
 
 import krang_env
+from krang_env.envs.registration import VARIANTS
+from krang_env.integrations.ray_cluster import ClusterUnreachable, ray_session
+from krang_env.integrations.rllib import ALGORITHMS, algorithm_config, env_classes, export_checkpoint
 from krang_env.learned import ModelError
-from krang_env.ray_cluster import ClusterUnreachable, ray_session
-from krang_env.registration import VARIANTS
-from krang_env.rllib import ALGORITHMS, algorithm_config, env_classes, export_checkpoint
 
 
 def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
@@ -142,8 +142,9 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 def evaluate_saved(out: Path, episodes: int, seed: int) -> dict[str, Any]:
     """The exported policy (loaded as a user would, without Ray) and LQR on the same seeded
     nominal episodes."""
+    from krang_env.control.policies import LQRPolicy
     from krang_env.evaluation import evaluate
-    from krang_env.policies import LQRPolicy, load
+    from krang_env.learned import load
 
     result: dict[str, Any] = {}
     for label, policy in (("policy", load(out)), ("LQR", LQRPolicy())):

@@ -7,7 +7,7 @@ Example::
 
 The hyperparameters come from ``baselines/hyperparams/<algo>.yml`` (rl-baselines3-zoo's
 format, keyed by env id; ``--conf-file`` names another). The N envs of ``n_envs`` are one native
-:class:`krang_env.sb3.KrangVecEnv`, stepped by one Rust call, wrapped as the zoo would wrap
+:class:`krang_env.integrations.sb3.KrangVecEnv`, stepped by one Rust call, wrapped as the zoo would wrap
 Gymnasium envs::
 
     KrangVecEnv(**env_kwargs) -> NormalizeActions -> VecMonitor -> VecNormalize
@@ -16,7 +16,7 @@ Gymnasium envs::
 ``[-1, 1]``, an action of 1 is the task's current limit.
 
 ``--out`` receives ``krang.json`` (the algorithm, the env id and keywords, the observation
-statistics, the action scale and a record of the run, so that :func:`krang_env.policies.load`
+statistics, the action scale and a record of the run, so that :func:`krang_env.learned.load`
 can never apply the wrong scaling or decision period) and ``actor.npz`` (the deterministic
 actor as NumPy layers, checked against SB3's ``predict``): what ``load`` reads, with nothing
 unpickled. ``model.zip`` and ``vecnormalize.pkl`` are there to resume training with SB3
@@ -52,6 +52,11 @@ from gymnasium import spaces
 import krang_env
 from krang_env.envs.task import make_task_config
 from krang_env.evaluation import evaluate
+from krang_env.evaluation.scenarios import Scenario
+from krang_env.integrations.sb3 import KrangVecEnv
+from krang_env.integrations.sb3.export import VECNORMALIZE_FILE, actor_of
+from krang_env.integrations.sb3.residual import ResidualActions, zero_last_layer
+from krang_env.integrations.sb3.smoothness import SmoothCurrent
 from krang_env.learned import (
     ACTOR_FILE,
     MODEL_FILE,
@@ -61,13 +66,8 @@ from krang_env.learned import (
     on_reference,
     read_settings,
 )
+from krang_env.learned.residual import REFERENCES, reference_policy
 from krang_env.outputs import atomic_file
-from krang_env.residual import REFERENCES, reference_policy
-from krang_env.sb3 import KrangVecEnv
-from krang_env.sb3.export import VECNORMALIZE_FILE, actor_of
-from krang_env.sb3.residual import ResidualActions, zero_last_layer
-from krang_env.sb3.smoothness import SmoothCurrent
-from krang_env.scenarios import Scenario
 from krang_env.seeds import TRAINING_REPORT, VALIDATION, check_within, training_seed
 
 HYPERPARAMS = Path(__file__).resolve().parent / "hyperparams"
@@ -254,7 +254,7 @@ def validation_scenario(env_id: str) -> Scenario:
     """The task of ``env_id`` as registered (its own draws of starts, kicks, plants and
     sensors; the task's cost, not the training reward), over its registered episode length:
     the conditions a checkpoint is validated under."""
-    from krang_env.registration import VARIANTS, max_episode_steps
+    from krang_env.envs.registration import VARIANTS, max_episode_steps
 
     task = dict(VARIANTS[env_id][0])
     period = make_task_config(**task).control_period * int(task.get("action_repeat", 1))
@@ -342,7 +342,8 @@ class LearningCurve(BaseCallback):
 
 def evaluate_saved(out: Path, episodes: int, seed: int) -> dict[str, Any]:
     """The saved policy (loaded as a user would) and LQR on the same seeded nominal episodes."""
-    from krang_env.policies import LQRPolicy, load
+    from krang_env.control.policies import LQRPolicy
+    from krang_env.learned import load
 
     result = {}
     for label, policy in (("policy", load(out)), ("LQR", LQRPolicy())):
@@ -447,8 +448,8 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
-    if args.env not in krang_env.registration.VARIANTS:
-        p.error(f"--env must be a Krang id, one of {', '.join(sorted(krang_env.registration.VARIANTS))}")
+    if args.env not in krang_env.envs.registration.VARIANTS:
+        p.error(f"--env must be a Krang id, one of {', '.join(sorted(krang_env.envs.registration.VARIANTS))}")
     for name in ("torch_threads",):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")

@@ -1,6 +1,6 @@
 """The speed benchmark: every way of stepping Krang, side by side, in one table.
 
-Run it from a source checkout as ``python benches/bench.py`` (or ``krang-env bench``;
+Run it from a source checkout as ``python benches/bench.py`` (``krang-env bench`` only says so;
 ``--quick`` for a smoke test of a few seconds, ``--repeats R`` for more or fewer repeats,
 ``--no-cargo`` to skip the Rust ceiling). benches/README.md shows a run, the targets and what
 the misses mean.
@@ -307,7 +307,7 @@ def run(argv: Optional[Sequence[str]] = None) -> Report:
 def main(argv: Optional[Sequence[str]] = None, prog: str = "python benches/bench.py") -> int:
     """Runs the benchmark and prints the table; returns 0 (misses are reported, not errors),
     or 2 for a bad argument (one line on stderr, ``prog: error: ...``)."""
-    from krang_env.cli import USER_ERRORS, user_error
+    from krang_env.arguments import USER_ERRORS, user_error
 
     try:
         run(argv)

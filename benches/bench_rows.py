@@ -457,9 +457,9 @@ def sb3_cases() -> tuple[list[Case], list[str]]:
     actions = np.zeros((SB3_N, 1), dtype=np.float32)
     cases = []
     try:
-        from krang_env.sb3 import KrangVecEnv
+        from krang_env.integrations.sb3 import KrangVecEnv
     except ImportError as error:
-        notes.append(f"KrangVecEnv row skipped: krang_env.sb3 does not import ({error})")
+        notes.append(f"KrangVecEnv row skipped: krang_env.integrations.sb3 does not import ({error})")
     else:
         params = inspect.signature(KrangVecEnv).parameters
         kwargs: dict[str, Any] = {}

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from krang_env.comparison.stats import stratified_estimate
+from krang_env.studies.comparison.stats import stratified_estimate
 
 FAMILIES, MEMBERS, SCENARIOS, EPISODES = 6, 5, 12, 20
 

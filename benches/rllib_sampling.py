@@ -7,7 +7,7 @@ Run it from a source checkout in a virtualenv with ``krang-env[rllib]``::
     python benches/rllib_sampling.py --quick    # a smoke run of a few seconds a row
 
 Each row builds R RLlib ``SingleAgentEnvRunner``s, each in its own Ray actor of one CPU, from the PPO config of
-:func:`krang_env.rllib.algorithm_config` with ``num_envs_per_env_runner = N`` and the given
+:func:`krang_env.integrations.rllib.algorithm_config` with ``num_envs_per_env_runner = N`` and the given
 ``gym_env_vectorize_mode``, lets each sample a few vector steps to warm up, then times one
 parallel ``sample(num_timesteps=T)`` on all of them (T = max(16 N, 1024)), exploring as in training: the RLlib module's
 forward pass, its connectors and its episode bookkeeping included, the learner excluded.
@@ -28,7 +28,7 @@ import time
 import gymnasium
 import numpy as np
 
-from krang_env.rllib import NATIVE, SYNC, algorithm_config
+from krang_env.integrations.rllib import NATIVE, SYNC, algorithm_config
 
 MODES = {NATIVE: "KrangBalanceVectorEnv (native)", SYNC: "SyncVectorEnv of KrangBalance-v0"}
 

@@ -28,7 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
-from krang_env.sb3 import KrangVecEnv
+from krang_env.integrations.sb3 import KrangVecEnv
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_SHARE = 0.05

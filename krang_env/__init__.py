@@ -25,11 +25,11 @@ from krang_env._core import (
     simulate,
     tilt_bound,
 )
+from krang_env.control.policies import LQGPolicy, LQRPolicy, MPCPolicy
+from krang_env.control.rollouts import rollout
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
+from krang_env.envs.registration import register_envs
 from krang_env.evaluation import evaluate
-from krang_env.policies import LQGPolicy, LQRPolicy, MPCPolicy
-from krang_env.registration import register_envs
-from krang_env.rollouts import rollout
 
 __version__ = VERSION
 

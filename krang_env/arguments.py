@@ -10,9 +10,10 @@ class.
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import NoReturn
 
-__all__ = ["ArgumentParser"]
+__all__ = ["USER_ERRORS", "ArgumentParser", "check_evaluation_episodes", "user_error"]
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -22,3 +23,32 @@ class ArgumentParser(argparse.ArgumentParser):
         # One line: the message may hold argparse's own line breaks (a list of choices).
         text = " ".join(message.split())
         self.exit(2, f"{self.prog}: error: {text} (see {self.prog} --help)\n")
+
+
+#: What a command reports as one line on stderr and exit status 2: a bad argument, input file
+#: or output path (``ModelError`` and ``OutputError`` are ValueErrors). Every command catches
+#: exactly these, through :func:`user_error`; anything else is a bug and keeps its traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (KeyError, ValueError, TypeError, OSError)
+
+
+def user_error(prog: str, err: BaseException) -> int:
+    """Print ``err`` as one line, ``<prog>: error: <message>``, on stderr; returns 2."""
+    message = err.args[0] if isinstance(err, KeyError) and err.args else err
+    text = " ".join(str(message).split("\n"))
+    print(f"{prog}: error: {text}", file=sys.stderr)
+    return 2
+
+
+def check_evaluation_episodes(episodes: int, seed: int) -> None:
+    """``--episodes`` and ``--seed`` of ``evaluate`` and ``compare``: episode ``i`` of a
+    scenario is seeded ``seed + i``, and every seed must lie among the evaluation seeds (which
+    no tuning, validation or training uses), so ``--episodes`` is at most their number.
+
+    Raises:
+        ValueError: either out of range (the message names the argument and the range).
+    """
+    from krang_env.checks import check_count
+    from krang_env.seeds import EVALUATION, check_within
+
+    check_count("--episodes", episodes, 1, EVALUATION.stop - EVALUATION.start)
+    check_within(EVALUATION, seed, episodes, "--seed")

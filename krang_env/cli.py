@@ -4,19 +4,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import runpy
 import sys
 import warnings
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Optional
 
-from krang_env.arguments import ArgumentParser
+from krang_env.arguments import ArgumentParser, user_error
 from krang_env.extras import install_hint
 
 COMMANDS = {
     "demo": "the report's LQR balancer under a kick, simulated and in the env",
-    "bench": "the speed benchmark of a source checkout (benches/bench.py)",
+    "bench": "where the speed benchmark lives (python benches/bench.py in a source checkout)",
     "evaluate": "evaluate a policy on the report's scenarios",
     "compare": "LQR (Q = I and tuned) and LQG against the learned balancers (PPO, SAC, TD3), with tables and "
     "plots (default; needs the sb3 extra)",
@@ -25,49 +23,17 @@ COMMANDS = {
 }
 
 
-#: What a command reports as one line on stderr and exit status 2: a bad argument, input file
-#: or output path (``ModelError`` and ``OutputError`` are ValueErrors). Every command catches
-#: exactly these, through :func:`user_error`; anything else is a bug and keeps its traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (KeyError, ValueError, TypeError, OSError)
-
-
-def user_error(prog: str, err: BaseException) -> int:
-    """Print ``err`` as one line, ``<prog>: error: <message>``, on stderr; returns 2."""
-    message = err.args[0] if isinstance(err, KeyError) and err.args else err
-    text = " ".join(str(message).split("\n"))
-    print(f"{prog}: error: {text}", file=sys.stderr)
-    return 2
-
-
-def check_evaluation_episodes(episodes: int, seed: int) -> None:
-    """``--episodes`` and ``--seed`` of ``evaluate`` and ``compare``: episode ``i`` of a
-    scenario is seeded ``seed + i``, and every seed must lie among the evaluation seeds (which
-    no tuning, validation or training uses), so ``--episodes`` is at most their number.
-
-    Raises:
-        ValueError: either out of range (the message names the argument and the range).
-    """
-    from krang_env.checks import check_count
-    from krang_env.seeds import EVALUATION, check_within
-
-    check_count("--episodes", episodes, 1, EVALUATION.stop - EVALUATION.start)
-    check_within(EVALUATION, seed, episodes, "--seed")
-
-
 def run_bench(args: list[str]) -> int:
-    """Runs benches/bench.py of the checkout the package was installed from (editable installs
-    keep the package in it); the benchmark is not part of the installed package."""
-    script = Path(__file__).resolve().parent.parent / "benches" / "bench.py"
-    if not script.is_file():
-        print(
-            "krang-env bench: the benchmark lives in the source checkout (benches/bench.py), which "
-            "this installation does not come from; clone the repository, `pip install -e .` there "
-            "and run `python benches/bench.py`",
-            file=sys.stderr,
-        )
-        return 2
-    sys.path.insert(0, str(script.parent))  # bench.py imports its sibling modules
-    return runpy.run_path(str(script), run_name="krang_bench")["main"](args, prog="krang-env bench")
+    """The speed benchmark is not part of the package (it needs a source checkout, cargo and
+    its sibling scripts): say in one line where it lives, exit status 2."""
+    del args
+    return user_error(
+        "krang-env bench",
+        ValueError(
+            "the speed benchmark lives in the source checkout, not in the package: run "
+            "`python benches/bench.py --help` there"
+        ),
+    )
 
 
 @contextlib.contextmanager
@@ -117,14 +83,14 @@ def _run(command: str, args: list[str]) -> int:
 
         return run_evaluate(args)
     if command == "compare":
-        from krang_env.comparison.cli import main as run_compare
+        from krang_env.studies.comparison.cli import main as run_compare
 
         return run_compare(args)
     if command == "tune":
-        from krang_env.tune import main as run_tune
+        from krang_env.control.tune import main as run_tune
 
         return run_tune(args)
-    from krang_env.reproduce import main as run_reproduce
+    from krang_env.studies.reproduce import main as run_reproduce
 
     return run_reproduce(args)
 

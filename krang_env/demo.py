@@ -15,8 +15,8 @@ import numpy as np
 
 import krang_env
 from krang_env.arguments import ArgumentParser
+from krang_env.control.settling import settling_time
 from krang_env.outputs import atomic_file, check_file
-from krang_env.settling import settling_time
 
 #: Kicks at the centre of mass for 0.1 s from t = 0: the force of sections 4.4–4.5 and the
 #: largest of sections 4.2–4.3, which needs more than the 50 A limit.
@@ -71,7 +71,7 @@ def save_frame(path: str) -> None:
 def main(argv: Optional[list[str]] = None) -> int:
     """``krang-env demo [--frame PNG]``: prints the summary; returns the exit status (an error
     is one line on stderr and exit status 2, the frame's path checked before anything runs)."""
-    from krang_env.cli import USER_ERRORS, user_error
+    from krang_env.arguments import USER_ERRORS, user_error
 
     parser = ArgumentParser(prog="krang-env demo", description=__doc__.splitlines()[0])
     parser.add_argument("--frame", metavar="PNG", help="also save a rendered frame of the env to this file")

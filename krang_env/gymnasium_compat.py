@@ -1,19 +1,14 @@
-"""What krang-env uses of Gymnasium that not every supported version (1.0 onwards) has."""
+"""Deprecated alias of :mod:`krang_env.envs.gymnasium_compat`.
 
-from __future__ import annotations
+The package is laid out in layers; import from there instead. This module will be removed.
+"""
 
-from enum import Enum
+from typing import Any
 
-__all__ = ["AutoresetMode"]
+from krang_env import _moved
 
-try:
-    from gymnasium.vector import AutoresetMode
-except ImportError:  # Gymnasium 1.0, before autoreset modes were named
+_moved.warn(__name__, "krang_env.envs.gymnasium_compat")
 
-    class AutoresetMode(Enum):  # type: ignore[no-redef]
-        """Gymnasium 1.1's enum, with its values: the native vector env implements all three
-        modes itself; Gymnasium 1.0's own vector envs know only the next-step one."""
 
-        NEXT_STEP = "NextStep"
-        SAME_STEP = "SameStep"
-        DISABLED = "Disabled"
+def __getattr__(name: str) -> Any:
+    return _moved.forward(__name__, "krang_env.envs.gymnasium_compat", name)

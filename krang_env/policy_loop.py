@@ -59,7 +59,7 @@ def run_policy(
         obs: the envs' first observations ``(N, 4)``.
         steps: the most periods.
         observation_filter: ``filter(observations float64, episode_start)`` applied to what
-            the policy sees (e.g. :class:`krang_env.policies.KalmanObservationFilter`).
+            the policy sees (e.g. :class:`krang_env.control.kalman.KalmanObservationFilter`).
         on_step: ``on_step(alive, info)`` after each step, ``alive`` marking the envs whose
             episode ran during it (the loop's own array: copy what is kept).
 

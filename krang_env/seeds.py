@@ -10,7 +10,7 @@ range                  used by
 ``EVALUATION``         the suite's episodes (``krang_env.evaluate``, ``krang-env
                        compare``: episode ``i`` of a scenario is seeded ``seed + i``),
                        and the tuning's held-out report
-``TUNING``             the tuning set of :mod:`krang_env.tune`
+``TUNING``             the tuning set of :mod:`krang_env.control.tune`
 ``TRAINING_REPORT``    ``baselines/train_sb3.py``'s final report (``eval.json``)
 ``VALIDATION``         the checkpoints' validation during training, which selects
                        the model that is kept

@@ -80,7 +80,7 @@ def assert_sb3_vec_env_follows_single_envs(task, *, n=3, seed=9, steps=120, limi
     of ``n`` single envs under ``TimeLimit(limit)`` reset with ``seed + i`` and after each end,
     bit for bit."""
     pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3 import KrangVecEnv
 
     vec = KrangVecEnv(n, max_episode_steps=limit, **task)
     vec.seed(seed)

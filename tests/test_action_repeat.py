@@ -144,7 +144,7 @@ def test_vector_env_agrees_with_single_envs_under_action_repeat():
 
 def test_sb3_vec_env_agrees_with_the_single_env_under_action_repeat():
     pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3 import KrangVecEnv
 
     n, seed, steps, k = 3, 5, 50, 4
     vec = KrangVecEnv(n, max_episode_steps=20, seed=seed, action_repeat=k, **TASK, **FALLING)

@@ -23,7 +23,7 @@ from krang_env.learned import (
 
 pytest.importorskip("stable_baselines3")
 
-from krang_env.sb3.export import ACTOR_TOLERANCE, export_actor, max_action_difference  # noqa: E402
+from krang_env.integrations.sb3.export import ACTOR_TOLERANCE, export_actor, max_action_difference  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SB3_FOLDERS = sorted(p.parent for p in (ROOT / "krang_env" / "models").glob("*/model.zip")) + sorted(

@@ -5,6 +5,7 @@ row is there and holds finite, positive numbers, and that every target gets a ve
 """
 
 import math
+import os
 import re
 import subprocess
 import sys
@@ -62,18 +63,25 @@ def test_quick_benchmark_prints_every_row_with_finite_positive_numbers(capsys):
     assert "NumPy RK4 vs Rust env" in out
 
 
-def test_the_cli_runs_the_checkouts_benchmark_and_its_help_names_the_script():
+def test_the_checkouts_benchmark_runs_as_a_script_and_its_help_names_it():
+    # The script finds the checkout's own package, as the tests do (not another installed copy).
+    path = os.pathsep.join(p for p in (str(BENCHES.parent), os.environ.get("PYTHONPATH", "")) if p)
     done = subprocess.run(
-        [sys.executable, "-m", "krang_env.cli", "bench", "--help"], capture_output=True, text=True, check=True
+        [sys.executable, str(BENCHES / "bench.py"), "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={**os.environ, "PYTHONPATH": path},
     )
     assert done.stdout.startswith("usage: python benches/bench.py")
     assert "--no-cargo" in done.stdout and "80 s" in done.stdout
 
 
-def test_the_cli_says_where_the_benchmark_is_outside_a_checkout(monkeypatch, tmp_path, capsys):
+def test_the_cli_says_where_the_benchmark_is_without_depending_on_it(capsys):
+    """The package does not reach into the checkout: ``krang-env bench`` names the script."""
     from krang_env import cli
 
-    monkeypatch.setattr(cli, "__file__", str(tmp_path / "site-packages" / "krang_env" / "cli.py"))
-    assert cli.run_bench(["--quick"]) == 2
+    assert cli.main(["bench", "--quick"]) == 2
     err = capsys.readouterr().err
-    assert "benches/bench.py" in err and "pip install -e ." in err
+    assert err.count("\n") == 1 and err.startswith("krang-env bench: error: ")
+    assert "python benches/bench.py" in err

@@ -4,15 +4,16 @@ stale beside new results, every error one line with exit status 2, nothing ignor
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-import krang_env.comparison.runner as runner
 import krang_env.evaluation.harness as harness
-from krang_env.comparison.cli import main as compare_main
+import krang_env.studies.comparison.runner as runner
 from krang_env.evaluation import cli as evaluate_main
 from krang_env.learned import shipped_model_path
+from krang_env.studies.comparison.cli import main as compare_main
 
 QUICK = ["--scenarios", "nominal", "--episodes", "1", "--no-robustness", "--no-plots"]
 
@@ -145,7 +146,7 @@ def test_evaluate_bounds_its_thread_count(threads, capsys, no_episodes):
 @pytest.fixture
 def no_studies(monkeypatch):
     """Fail the test if any study runs."""
-    import krang_env.reproduce as reproduce
+    import krang_env.studies.reproduce as reproduce
 
     def refuse():
         raise AssertionError("a study ran before the arguments were checked")
@@ -155,8 +156,8 @@ def no_studies(monkeypatch):
 
 def _fake_studies(monkeypatch, *, names=("fig_4_1_new.png",), then=None):
     """Replace the studies by one that writes ``names`` (and then raises ``then``)."""
-    import krang_env.reproduce as reproduce
-    from krang_env.reproduce.common import Section
+    import krang_env.studies.reproduce as reproduce
+    from krang_env.studies.reproduce.common import Section
 
     def study(ctx):
         for name in names:
@@ -170,7 +171,7 @@ def _fake_studies(monkeypatch, *, names=("fig_4_1_new.png",), then=None):
 
 
 def test_reproduce_checks_its_folder_and_arguments_before_running(tmp_path, capsys, no_studies):
-    from krang_env.reproduce import main as reproduce_main
+    from krang_env.studies.reproduce import main as reproduce_main
 
     afile = tmp_path / "file"
     afile.write_text("x")
@@ -193,7 +194,7 @@ def test_reproduce_checks_its_folder_and_arguments_before_running(tmp_path, caps
 
 @pytest.mark.parametrize("existing", [True, False])
 def test_an_interrupted_reproduce_leaves_its_folder_as_it_was(tmp_path, monkeypatch, existing):
-    from krang_env.reproduce import main as reproduce_main
+    from krang_env.studies.reproduce import main as reproduce_main
 
     out = tmp_path / "out"
     if existing:
@@ -211,7 +212,7 @@ def test_an_interrupted_reproduce_leaves_its_folder_as_it_was(tmp_path, monkeypa
 
 
 def test_reproduce_leaves_nothing_stale_and_reports_the_real_folder(tmp_path, monkeypatch, capsys):
-    from krang_env.reproduce import main as reproduce_main
+    from krang_env.studies.reproduce import main as reproduce_main
 
     out = tmp_path / "out"
     out.mkdir()
@@ -277,7 +278,7 @@ TINY_TUNE = ["--spaces", "gains", "--episodes", "1", "--maxiter", "1", "--popsiz
 
 @pytest.fixture
 def no_search(monkeypatch):
-    import krang_env.tune as tune
+    import krang_env.control.tune as tune
 
     def refuse(*args, **kwargs):
         raise AssertionError("the search ran before the arguments were checked")
@@ -303,7 +304,7 @@ def no_search(monkeypatch):
     ],
 )
 def test_tune_checks_its_arguments_and_output_before_searching(args, needle, capsys, tmp_path, no_search):
-    from krang_env.tune import main as tune_main
+    from krang_env.control.tune import main as tune_main
 
     defaults = ["--out", str(tmp_path / "t.json")]
     assert tune_main([*TINY_TUNE, *defaults, *args]) == 2
@@ -314,7 +315,7 @@ def test_tune_checks_its_arguments_and_output_before_searching(args, needle, cap
 def test_tune_writes_its_record_whole(tmp_path, monkeypatch, capsys):
     import json
 
-    import krang_env.tune as tune
+    import krang_env.control.tune as tune
 
     path = tmp_path / "t.json"
     path.write_text("old")
@@ -347,11 +348,13 @@ def test_tune_writes_its_record_whole(tmp_path, monkeypatch, capsys):
         (["--min-time", "nan"], "--min-time must be in (0, 10] s, got nan"),
     ],
 )
-def test_bench_refuses_bad_counts_in_one_line(args, needle, capsys):
-    from krang_env.cli import main as cli_main
+def test_bench_refuses_bad_counts_in_one_line(args, needle, capsys, monkeypatch):
+    benches = str(Path(__file__).resolve().parent.parent / "benches")
+    monkeypatch.syspath_prepend(benches)
+    import bench
 
-    assert cli_main(["bench", "--quick", "--no-cargo", *args]) == 2
-    _one_line(capsys, f"krang-env bench: error: {needle}")
+    assert bench.main(["--quick", "--no-cargo", *args]) == 2
+    _one_line(capsys, f"python benches/bench.py: error: {needle}")
 
 
 @pytest.mark.parametrize(

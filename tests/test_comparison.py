@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from krang_env.comparison import (
+from krang_env.control.policies import LQRPolicy
+from krang_env.evaluation.scenarios import get
+from krang_env.studies.comparison import (
     GROUPS,
     REALISM_GROUPS,
     SUITES,
@@ -26,11 +28,9 @@ from krang_env.comparison import (
     suite,
     survives,
 )
-from krang_env.comparison.cli import main as compare_main
-from krang_env.comparison.runner import FALL_COST_RATE, REFERENCE_FAMILY, Run
-from krang_env.comparison.stats import bootstrap_ci
-from krang_env.policies import LQRPolicy
-from krang_env.scenarios import get
+from krang_env.studies.comparison.cli import main as compare_main
+from krang_env.studies.comparison.runner import FALL_COST_RATE, REFERENCE_FAMILY, Run
+from krang_env.studies.comparison.stats import bootstrap_ci
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -195,7 +195,7 @@ def test_cli_bad_model_and_scenario_are_one_line(capsys):
     assert len(err) == 1 and "'nope' is neither a shipped model" in err[0]
     assert compare_main(["--models", "--scenarios", "zzz", "--no-plots"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["krang-env compare: error: unknown scenario 'zzz'; see krang_env.scenarios.names()"]
+    assert err == ["krang-env compare: error: unknown scenario 'zzz'; see krang_env.evaluation.scenarios.names()"]
 
 
 def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script):
@@ -264,7 +264,7 @@ def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script
 
 def test_noise_enters_the_robustness_rows_table_and_frontier(tmp_path):
     pytest.importorskip("matplotlib")
-    from krang_env.comparison.plots import nominal_cost, plot_frontier
+    from krang_env.studies.comparison.plots import nominal_cost, plot_frontier
 
     lqr = Controller("LQR (Q = I)", "LQR (Q = I)", LQRPolicy())
     result = compare([lqr], suite={"nominal": ["nominal"]}, episodes=2, robustness=False)

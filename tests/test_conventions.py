@@ -20,9 +20,10 @@ from gymnasium.vector import AutoresetMode
 import krang_env
 from krang_env import KalmanBank, KalmanFilter, TaskConfig, simulate
 from krang_env._core import rollout
+from krang_env.control.kalman import KalmanObservationFilter
+from krang_env.control.policies import LQGPolicy, LQRPolicy
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
-from krang_env.registration import VARIANTS
+from krang_env.envs.registration import VARIANTS
 
 IDS = sorted(VARIANTS)
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP, AutoresetMode.DISABLED]
@@ -97,7 +98,7 @@ def test_minus_one_means_no_step_limit_everywhere():
     assert gym.make("KrangBalance-v0", max_episode_steps=-1).spec.max_episode_steps is None
     venv = gym.make_vec("KrangBalance-v0", num_envs=2, max_episode_steps=-1)
     assert venv.unwrapped.task_config.max_episode_steps is None
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     assert sb3.KrangVecEnv(2, max_episode_steps=-1).task_config.max_episode_steps is None
     with pytest.raises(ValueError, match="max_episode_steps"):
         KrangBalanceVectorEnv(2, max_episode_steps=-2)
@@ -366,7 +367,7 @@ def test_threads_stepping_one_vector_env_take_turns():
 
 
 def test_threads_stepping_one_sb3_env_and_sharing_one_lqg_policy():
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     env = sb3.KrangVecEnv(256, seed=0)
     env.reset()
     zeros = np.zeros((256, 1), np.float32)
@@ -380,7 +381,7 @@ def test_a_copy_made_while_the_lock_is_held_gets_a_fresh_lock_of_its_kind():
     """Every class that takes turns under a lock: a pickled or deep-copied object, even one
     copied while a thread holds its lock, starts with an unheld lock of its own, re-entrant
     where the original's is."""
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     for obj in (KrangBalanceVectorEnv(2), KalmanObservationFilter(0.002), sb3.KrangVecEnv(2)):
         with obj._lock:
             clones = [pickle.loads(pickle.dumps(obj)), copy.deepcopy(obj)]
@@ -398,7 +399,7 @@ def test_a_copy_made_while_the_lock_is_held_gets_a_fresh_lock_of_its_kind():
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_sb3_vec_env_matches_dummy_vec_env(env_id):
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     n = 3
@@ -423,7 +424,7 @@ def test_sb3_vec_env_matches_dummy_vec_env(env_id):
 
 
 def test_sb3_wrappers_and_evaluate_policy():
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
 
@@ -436,7 +437,7 @@ def test_sb3_wrappers_and_evaluate_policy():
 
 
 def test_sb3_seeds_are_checked_by_the_package():
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     env = sb3.KrangVecEnv(4)
     for seed in (-1, 2**64 - 3, 2**64, 1.5, "1", True):
         with pytest.raises(ValueError, match="seed"):
@@ -445,7 +446,7 @@ def test_sb3_seeds_are_checked_by_the_package():
 
 
 def test_the_module_qualified_id_works_in_spawned_workers():
-    pytest.importorskip("krang_env.sb3")
+    pytest.importorskip("krang_env.integrations.sb3")
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 

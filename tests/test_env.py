@@ -17,7 +17,7 @@ from gymnasium.wrappers import TimeLimit
 import krang_env
 from krang_env import KrangParams
 from krang_env.envs import KrangBalanceEnv
-from krang_env.registration import MAX_EPISODE_STEPS, VARIANTS
+from krang_env.envs.registration import MAX_EPISODE_STEPS, VARIANTS
 
 IDS = list(VARIANTS)
 

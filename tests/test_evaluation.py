@@ -1,4 +1,4 @@
-"""The scenario registry (krang_env.scenarios) and the evaluation harness (krang_env.evaluation)."""
+"""The scenario registry (krang_env.evaluation.scenarios) and the evaluation harness (krang_env.evaluation)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ import math
 import numpy as np
 import pytest
 
-from krang_env import KrangParams, scenarios
+from krang_env import KrangParams
 from krang_env._core import rollout
+from krang_env.control.policies import LQGPolicy, LQRPolicy
+from krang_env.control.settling import settling_time
 from krang_env.envs.task import native_seed
-from krang_env.evaluation import COLUMNS, NormalizedPolicy, cli, evaluate, load_sb3_policy
-from krang_env.policies import LQGPolicy, LQRPolicy
-from krang_env.settling import settling_time
+from krang_env.evaluation import COLUMNS, NormalizedPolicy, cli, evaluate, load_sb3_policy, scenarios
 
 STUDY = [
     "nominal",
@@ -382,7 +382,7 @@ def test_a_filtering_policy_shared_by_two_threads_gives_each_the_solo_result():
     batches of different sizes: each call gets the result it gets alone."""
     import threading
 
-    from krang_env.policies import LQGPolicy
+    from krang_env.control.policies import LQGPolicy
 
     scenarios = ["nominal"]  # the scenario without policy overrides (those get a new policy)
     solo = {n: evaluate(LQGPolicy(), scenarios, episodes=n, seed=3).rows() for n in (3, 5)}
@@ -411,7 +411,7 @@ def _without_wall_times(rows):
 def test_a_filtering_policy_that_cannot_be_copied_is_refused():
     import threading
 
-    from krang_env.policies import LQGPolicy
+    from krang_env.control.policies import LQGPolicy
 
     class Unshareable(LQGPolicy):
         def __deepcopy__(self, memo):

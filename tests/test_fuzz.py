@@ -21,8 +21,8 @@ from hypothesis.extra import numpy as hnp
 
 from krang_env import KalmanBank, KalmanFilter, TaskConfig, dynamics, linearize, simulate
 from krang_env._core import KrangParams, rollout
+from krang_env.control.policies import LQGPolicy, LQRPolicy
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.policies import LQGPolicy, LQRPolicy
 
 FUZZ = settings(
     max_examples=150,
@@ -181,7 +181,7 @@ def test_vector_env_step(vector_pair, actions):
 
 @pytest.fixture(scope="module")
 def sb3():
-    return pytest.importorskip("krang_env.sb3")
+    return pytest.importorskip("krang_env.integrations.sb3")
 
 
 @FUZZ

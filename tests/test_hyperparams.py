@@ -26,7 +26,7 @@ def test_one_file_per_algorithm():
 def test_entries_are_valid_for_the_algorithm_and_the_env(path, train_script):
     train = train_script
     table = yaml.safe_load(path.read_text())
-    assert {"KrangBalance-v0", "KrangBalance20ms-v0"} <= set(table) <= set(krang_env.registration.VARIANTS)
+    assert {"KrangBalance-v0", "KrangBalance20ms-v0"} <= set(table) <= set(krang_env.envs.registration.VARIANTS)
     algorithm = getattr(sb3, path.stem.upper())
     accepted = set(inspect.signature(algorithm.__init__).parameters)
     for env_id in table:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import krang_env
+from krang_env.control.policies import LQRPolicy
 from krang_env.learned import (
     SETTINGS_FILE,
     SHIPPED_MODELS,
@@ -23,7 +24,6 @@ from krang_env.learned import (
     read_settings,
     shipped_model_path,
 )
-from krang_env.policies import LQRPolicy
 
 SETTINGS = Settings(
     algo="sac",
@@ -195,7 +195,7 @@ def _unit_env():
     from gymnasium import spaces
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    from krang_env.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3 import KrangVecEnv
 
     class Unit(VecEnvWrapper):
         def __init__(self, venv):
@@ -431,7 +431,7 @@ def test_an_actor_that_overflows_is_refused_and_a_good_one_loads(tmp_path):
 
 
 def test_a_bad_model_stops_the_comparison_before_any_episode(tmp_path, capsys):
-    from krang_env.comparison.cli import main as compare_main
+    from krang_env.studies.comparison.cli import main as compare_main
 
     folder = write_settings(tmp_path / "bad", {**SETTINGS.to_json(), "action_scale": -1})
     _actor_file(folder / "actor.npz")

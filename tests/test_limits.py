@@ -49,7 +49,7 @@ def probe(label, call):
 HUGE_SIZES = {
     "make_vec 2**62": ("gym.make_vec('KrangBalance-v0', num_envs=2**62)", "num_envs"),
     "make_vec 2**24 + 1": ("gym.make_vec('KrangBalance-v0', num_envs=2**24 + 1)", "num_envs"),
-    "KrangVecEnv 2**62": ("__import__('krang_env.sb3', fromlist=['x']).KrangVecEnv(2**62)", "num_envs"),
+    "KrangVecEnv 2**62": ("__import__('krang_env.integrations.sb3', fromlist=['x']).KrangVecEnv(2**62)", "num_envs"),
     "KalmanBank 2**62": ("KalmanBank(2**62)", "num_filters"),
     "KalmanBank 2**64 - 1": ("KalmanBank(2**64 - 1)", "num_filters"),
     "Batch 2**64 - 1": ("Batch(TaskConfig(), 2**64 - 1)", "num_envs"),
@@ -311,7 +311,7 @@ for label, result in results.items():
 FORK = """
 import multiprocessing as mp, numpy as np, gymnasium as gym
 import krang_env
-from krang_env.sb3 import KrangVecEnv
+from krang_env.integrations.sb3 import KrangVecEnv
 
 def step_in_child(env, actions, conn):
     obs = [env.step(actions)[0] for _ in range(3)]

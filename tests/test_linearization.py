@@ -1,4 +1,4 @@
-"""A policy's linearisation at upright (krang_env.comparison.linearization) against the
+"""A policy's linearisation at upright (krang_env.studies.comparison.linearization) against the
 designs whose gain and closed loop are known."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import krang_env
-from krang_env.comparison.linearization import linearize_policy
+from krang_env.control.policies import GainPolicy, LQRPolicy
 from krang_env.learned import HeldPolicy
-from krang_env.policies import GainPolicy, LQRPolicy
+from krang_env.studies.comparison.linearization import linearize_policy
 
 
 def _sorted(z):

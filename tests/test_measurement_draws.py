@@ -103,7 +103,7 @@ def test_single_env_and_vector_env_agree_bit_for_bit_with_falls_and_resets():
 
 def test_sb3_vec_env_agrees_with_single_envs_on_the_robust_id():
     pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3 import KrangVecEnv
 
     n, seed, steps = 3, 9, 120
     vec = KrangVecEnv(n, "KrangBalanceRobust-v0", max_episode_steps=40)

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from krang_env.comparison.cli import main as compare_cli
 from krang_env.evaluation import cli as evaluate_cli
 from krang_env.evaluation import evaluate, make_policy
 from krang_env.learned import (
@@ -27,7 +26,8 @@ from krang_env.learned import (
     load,
     shipped_model_path,
 )
-from krang_env.residual import ResidualPolicy
+from krang_env.learned.residual import ResidualPolicy
+from krang_env.studies.comparison.cli import main as compare_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -209,7 +209,7 @@ def test_the_default_comparison_ignores_local_folders_of_shipped_names(tmp_path,
     assert status == 0
     captured = capsys.readouterr()
     assert f"| PPO | SAC | TD3 | {RESIDUAL_FAMILY} |" in captured.out
-    from krang_env.comparison.runner import learned_controllers
+    from krang_env.studies.comparison.runner import learned_controllers
 
     with pytest.warns(UserWarning):
         families = [c.family for c in learned_controllers(SHIPPED_MODELS)]

@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from krang_env.comparison import robustness
+from krang_env.control.policies import LQRPolicy
 from krang_env.multisection import multisection
-from krang_env.policies import LQRPolicy
+from krang_env.studies.comparison import robustness
 
 
 def replaced_robustness_search(try_values, high: float, resolution: float, points: int) -> float:
-    """The search ``krang_env.comparison.robustness`` had of its own, kept as the reference."""
+    """The search ``krang_env.studies.comparison.robustness`` had of its own, kept as the reference."""
     low = 0.0
     while high - low > resolution:
         grid = np.linspace(low, high, points + 1)[1:]
@@ -27,7 +27,7 @@ def replaced_robustness_search(try_values, high: float, resolution: float, point
 
 
 def replaced_reproduce_search(ok, lo, hi, points: int = 15, rounds: int = 4):
-    """The search ``krang_env.reproduce.common`` had of its own, kept as the reference."""
+    """The search ``krang_env.studies.reproduce.common`` had of its own, kept as the reference."""
     lo = np.array(lo, dtype=float, ndmin=1)
     hi = np.array(hi, dtype=float, ndmin=1)
     fractions = np.arange(1, points + 1) / (points + 1)
@@ -152,8 +152,8 @@ def test_largest_tilt_equals_the_replaced_search_on_a_small_case():
 
 def test_the_region_of_attraction_equals_the_replaced_search_on_a_small_case(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
-    from krang_env.reproduce import roa
-    from krang_env.reproduce.common import Context
+    from krang_env.studies.reproduce import roa
+    from krang_env.studies.reproduce.common import Context
 
     ctx = Context(out=str(tmp_path), quick=True, threads=1)
     lo, hi, top_ok = roa.roa_boundaries(ctx, roa.SETUPS[:2], 2.0, points=7, rounds=2)

@@ -92,7 +92,7 @@ def test_loading_a_learned_balancer_without_sb3_gives_the_install_hint(tmp_path)
 def test_bare_command_is_the_comparison_and_needs_neither_sb3_nor_torch(tmp_path, monkeypatch):
     """`krang-env` alone runs `krang-env compare`, which loads the shipped balancers from their
     arrays: it runs with Stable-Baselines3 and torch missing."""
-    import krang_env.comparison.cli as compare_cli
+    import krang_env.studies.comparison.cli as compare_cli
     from krang_env.cli import main
 
     seen = []

@@ -1,4 +1,4 @@
-"""The LQR, LQG and fixed-gain reference policies (krang_env.policies)."""
+"""The LQR, LQG and fixed-gain reference policies (krang_env.control.policies)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 
 import krang_env  # noqa: F401  (registers the envs)
 from krang_env import KrangParams, discretize, dlqr, linearize, lqr
-from krang_env.policies import GainPolicy, LQGPolicy, LQRPolicy
+from krang_env.control.policies import GainPolicy, LQGPolicy, LQRPolicy
 
 REPORT_K = np.array([-225.8715, -70.5301, -1.0000, -7.8310])
 

@@ -6,10 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from krang_env.comparison import robustness
-from krang_env.policies import GainPolicy, KalmanObservationFilter, LQGPolicy, LQRPolicy
+from krang_env.control.kalman import KalmanObservationFilter
+from krang_env.control.policies import GainPolicy, LQGPolicy, LQRPolicy
+from krang_env.evaluation.scenarios import get
 from krang_env.policy_loop import checked_actions, run_policy
-from krang_env.scenarios import get
+from krang_env.studies.comparison import robustness
 
 
 def replaced_harness_loop(actor, env, obs, steps, kalman, update):
@@ -36,7 +37,7 @@ def replaced_harness_loop(actor, env, obs, steps, kalman, update):
 
 
 def replaced_robustness_loop(policy, env, obs, steps):
-    """The loop ``krang_env.comparison.robustness`` had of its own, kept as the reference."""
+    """The loop ``krang_env.studies.comparison.robustness`` had of its own, kept as the reference."""
     n = env.num_envs
     alive = np.ones(n, dtype=bool)
     fell = np.zeros(n, dtype=bool)

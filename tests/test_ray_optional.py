@@ -25,14 +25,15 @@ def test_evaluate_over_ray_without_ray_is_one_line_naming_the_extra():
 
 def test_import_krang_env_needs_neither_ray_nor_torch():
     done = _without_ray(
-        "sys.modules['torch'] = None\nimport krang_env, krang_env.rllib, krang_env.evaluation.on_ray\nprint('ok')"
+        "sys.modules['torch'] = None\nimport krang_env, krang_env.integrations.rllib, "
+        "krang_env.evaluation.on_ray\nprint('ok')"
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
 
 
 def test_rllib_configs_without_ray_raise_the_install_hint():
-    from krang_env.rllib import algorithm_config
+    from krang_env.integrations.rllib import algorithm_config
 
     if "ray" in sys.modules or _ray_installed():
         pytest.skip("ray is installed here")

@@ -15,9 +15,9 @@ BLOCK = re.compile(r"^( *)```python\n(.*?)^\1```", re.S | re.M)
 
 #: Modules whose use in a block means it needs that optional dependency.
 EXTRA_MODULES = {
-    "krang_env.sb3": "stable_baselines3",
+    "krang_env.integrations.sb3": "stable_baselines3",
     "stable_baselines3": "stable_baselines3",
-    "from krang_env.policies import load": "stable_baselines3",
+    "from krang_env.learned import load": "stable_baselines3",
 }
 
 #: What a block that needs a trained model reads.

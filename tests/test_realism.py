@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 
 import krang_env  # noqa: F401  (registers the ids)
-from krang_env import scenarios
 from krang_env._core import MAX_BACKLASH
-from krang_env.comparison import Controller, compare
-from krang_env.comparison.robustness import (
+from krang_env.control.policies import LQRPolicy
+from krang_env.control.tune import tuned_policy
+from krang_env.envs.registration import REALISTIC_DRIVE, REALISTIC_IMU, VARIANTS
+from krang_env.evaluation import evaluate, scenarios
+from krang_env.studies.comparison import Controller, compare
+from krang_env.studies.comparison.robustness import (
     NOMINAL_SUPPLY_VOLTAGE,
     REALISM_DURATION,
     SEARCH_CURRENT_TIME_CONSTANT,
@@ -23,11 +26,7 @@ from krang_env.comparison.robustness import (
     lowest_supply_voltage,
     widest_backlash,
 )
-from krang_env.comparison.suite import REALISM_GROUPS, suite
-from krang_env.evaluation import evaluate
-from krang_env.policies import LQRPolicy
-from krang_env.registration import REALISTIC_DRIVE, REALISTIC_IMU, VARIANTS
-from krang_env.tune import tuned_policy
+from krang_env.studies.comparison.suite import REALISM_GROUPS, suite
 
 REALISTIC = "KrangBalanceRealistic-v0"
 

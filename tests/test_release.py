@@ -21,7 +21,7 @@ from pathlib import Path
 import gymnasium as gym
 import pytest
 
-from krang_env.policies import LQRPolicy
+from krang_env.control.policies import LQRPolicy
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -34,7 +34,7 @@ SCRIPT = textwrap.dedent(
     import numpy as np
 
     import krang_env
-    from krang_env.policies import LQRPolicy, load
+    from krang_env.control.policies import LQRPolicy; from krang_env.learned import load
 
     env = gym.make("KrangBalance-v0")
     obs, _ = env.reset(seed=0)
@@ -122,7 +122,7 @@ def test_the_wheel_installs_and_runs_without_rust_and_the_sdist_builds(tmp_path)
         names = set(archive.namelist())
     missing = [f for f in _tracked_package_files() if f not in names]
     assert not missing, f"the wheel lacks {missing}"
-    assert "krang_env/models/ppo/actor.npz" in names and "krang_env/tuned_gains.json" in names
+    assert "krang_env/models/ppo/actor.npz" in names and "krang_env/control/tuned_gains.json" in names
     assert "krang_env/_core.abi3.so" in names
 
     # The README states the wheel's size; it must still be about right.

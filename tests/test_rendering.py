@@ -1,4 +1,4 @@
-"""Tests of krang_env.rendering: frames are taken apart by colour (PALETTE)."""
+"""Tests of krang_env.envs.rendering: frames are taken apart by colour (PALETTE)."""
 
 import math
 import sys
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.error import DependencyNotInstalled
 
-from krang_env.rendering import PALETTE, HumanViewer, render_frame
+from krang_env.envs.rendering import PALETTE, HumanViewer, render_frame
 
 R = 0.25  # m
 L = 0.15  # m, so the drawn body is 0.45 m and the default scale 200 px/m holds

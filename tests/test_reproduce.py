@@ -1,4 +1,4 @@
-"""Tests of ``krang-env reproduce`` (krang_env.reproduce): a quick end-to-end run and unit checks
+"""Tests of ``krang-env reproduce`` (krang_env.studies.reproduce): a quick end-to-end run and unit checks
 of its helpers."""
 
 from __future__ import annotations
@@ -12,16 +12,9 @@ pytest.importorskip("matplotlib")
 pytest.importorskip("scipy")
 
 from krang_env.multisection import multisection  # noqa: E402
-from krang_env.reproduce import STUDIES, _resolve, main  # noqa: E402
-from krang_env.reproduce.common import (
-    REPORT_GAIN_NO_X,
-    REPORT_LQR_GAIN,
-    Context,
-    fit_slope,  # noqa: E402
-    fmt,
-    md_table,
-)
-from krang_env.reproduce.response import _discrete_radius  # noqa: E402
+from krang_env.studies.reproduce import STUDIES, _resolve, main  # noqa: E402
+from krang_env.studies.reproduce.common import REPORT_GAIN_NO_X, REPORT_LQR_GAIN, Context, fit_slope, fmt, md_table
+from krang_env.studies.reproduce.response import _discrete_radius  # noqa: E402
 
 EXPECTED_FIGURES = [
     "fig_4_1_uncontrolled.png",

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from krang_env.policies import GainPolicy, LQRPolicy
-from krang_env.residual import ResidualPolicy, reference_policy
+from krang_env.control.policies import GainPolicy, LQRPolicy
+from krang_env.learned.residual import ResidualPolicy, reference_policy
 
 
 class _Constant:
@@ -50,8 +50,8 @@ def test_training_through_the_wrapper_starts_at_the_reference():
     """Zero actions through ResidualActions drive the native VecEnv exactly as the reference
     does on its own, bit for bit, resets included."""
     pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
-    from krang_env.sb3.residual import ResidualActions
+    from krang_env.integrations.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3.residual import ResidualActions
 
     n, steps = 4, 400
     lqr = LQRPolicy()
@@ -82,8 +82,8 @@ def test_training_through_the_wrapper_starts_at_the_reference():
 @pytest.mark.parametrize("algo", ["PPO", "SAC", "TD3"])
 def test_zero_last_layer_makes_the_deterministic_action_zero(algo):
     sb3 = pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
-    from krang_env.sb3.residual import ResidualActions, zero_last_layer
+    from krang_env.integrations.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3.residual import ResidualActions, zero_last_layer
 
     env = ResidualActions(KrangVecEnv(2, "KrangBalance-v0", seed=0), LQRPolicy(), scale=20.0)
     model = getattr(sb3, algo)("MlpPolicy", env, seed=0, device="cpu")
@@ -114,8 +114,7 @@ def _residual_folder(tmp_path, reference="lqr", scale=20.0):
 
 
 def test_a_residual_folder_loads_as_reference_plus_correction(tmp_path):
-    from krang_env.learned import LearnedPolicy, NumpyActor, read_settings
-    from krang_env.policies import load
+    from krang_env.learned import LearnedPolicy, NumpyActor, load, read_settings
 
     folder = _residual_folder(tmp_path)
     policy = load(folder)
@@ -140,8 +139,7 @@ def test_a_residual_folder_loads_as_reference_plus_correction(tmp_path):
 def test_a_bad_residual_setting_is_refused_by_name(tmp_path, residual):
     import json
 
-    from krang_env.learned import ModelError
-    from krang_env.policies import load
+    from krang_env.learned import ModelError, load
 
     folder = _residual_folder(tmp_path)
     settings = json.loads((folder / "krang.json").read_text())

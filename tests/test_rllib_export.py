@@ -17,7 +17,7 @@ def test_the_export_loads_without_ray_or_torch():
     code = (
         "import sys; sys.modules['ray'] = None; sys.modules['torch'] = None\n"
         "import numpy as np\n"
-        "from krang_env.policies import load\n"
+        "from krang_env.learned import load\n"
         f"p = load({str(EXPORT)!r})\n"
         "a, _ = p.predict(np.zeros((2, 4), np.float32), episode_start=np.ones(2, bool))\n"
         "print(p.name, p.settings.library, p.action_repeat, a.shape)\n"

@@ -1,4 +1,4 @@
-"""Tests of krang_env.sb3.KrangVecEnv: DummyVecEnv semantics, bit-identity with the single env,
+"""Tests of krang_env.integrations.sb3.KrangVecEnv: DummyVecEnv semantics, bit-identity with the single env,
 and training with Stable-Baselines3."""
 
 import pickle
@@ -20,7 +20,7 @@ from stable_baselines3.common.vec_env.util import obs_space_info  # noqa: E402
 
 import krang_env  # noqa: E402, F401  (registers the ids)
 from krang_env import KrangParams  # noqa: E402
-from krang_env.sb3 import KrangVecEnv  # noqa: E402
+from krang_env.integrations.sb3 import KrangVecEnv  # noqa: E402
 
 ENV_ID = "KrangBalance-v0"
 STEPS = 40
@@ -71,7 +71,7 @@ def test_import_krang_env_does_not_import_sb3_or_torch():
 def test_missing_sb3_gives_an_install_hint():
     code = (
         "import sys; sys.modules['stable_baselines3'] = None\n"
-        "try:\n    import krang_env.sb3\nexcept ImportError as e:\n    print(e)\n"
+        "try:\n    import krang_env.integrations.sb3\nexcept ImportError as e:\n    print(e)\n"
         "else:\n    raise SystemExit('no ImportError')\n"
     )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout

@@ -37,7 +37,7 @@ def test_training_envs_are_seeded_apart_per_training_seed():
 
 
 def test_tuning_checks_its_seeds():
-    from krang_env.tune import tune
+    from krang_env.control.tune import tune
 
     with pytest.raises(ValueError, match="tuning"):
         tune("lqr", seed=5_000, episodes=1, maxiter=1, popsize=2)

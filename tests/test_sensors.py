@@ -146,7 +146,7 @@ def test_single_vector_and_sb3_envs_agree_bit_for_bit_with_sensors_on():
         done = terminated | truncated
         ends += done.sum()
     assert ends > n, "later episodes are compared too"
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     vec = sb3.KrangVecEnv(n, max_episode_steps=70, **task)
     vec.seed(seed)
     first = vec.reset()

@@ -1,4 +1,4 @@
-"""The one settling-time definition (krang_env.settling), and the demo that prints it."""
+"""The one settling-time definition (krang_env.control.settling), and the demo that prints it."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import krang_env
-from krang_env.settling import settling_time
+from krang_env.control.settling import settling_time
 
 
 def test_settling_time_of_an_exponential():

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from krang_env.policies import LQRPolicy
+from krang_env.control.policies import LQRPolicy
 
 pytest.importorskip("stable_baselines3")
 
-from krang_env.sb3 import KrangVecEnv  # noqa: E402
-from krang_env.sb3.smoothness import SmoothCurrent  # noqa: E402
+from krang_env.integrations.sb3 import KrangVecEnv  # noqa: E402
+from krang_env.integrations.sb3.smoothness import SmoothCurrent  # noqa: E402
 
 # Kicks of 3 kN early and a low fall threshold, so that episodes end and autoreset.
 TASK = {"phi_limit": 0.055, "kick_start": (0.0, 0.2), "kick_magnitude": (3000.0, 3000.0)}

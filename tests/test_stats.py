@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from krang_env.comparison.stats import (
+from krang_env.studies.comparison.stats import (
     Estimate,
     _improvement,
     bootstrap_ci,

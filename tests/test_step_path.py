@@ -241,7 +241,7 @@ def test_vector_env_reports_diverged_per_env_like_sync_vector_env(mode):
 
 def test_sb3_vec_env_reports_diverged_in_each_info():
     pytest.importorskip("stable_baselines3")
-    from krang_env.sb3 import KrangVecEnv
+    from krang_env.integrations.sb3 import KrangVecEnv
 
     env = KrangVecEnv(2, max_current=None, kick_probability=0.0, seed=0)
     env.reset()

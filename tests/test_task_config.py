@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import krang_env
-import krang_env.scenarios
+import krang_env.evaluation.scenarios
 from krang_env import KrangParams, LQGPolicy, LQRPolicy, NumericalError, TaskConfig
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
 from krang_env.envs.task import TASK_ARGUMENTS
@@ -52,7 +52,7 @@ def test_python_side_reads_the_defaults_back():
     assert policy.control_period == krang_env.DEFAULT_CONTROL_PERIOD
     assert policy.max_current == krang_env.DEFAULT_MAX_CURRENT
     assert LQGPolicy().sample_time == krang_env.DEFAULT_CONTROL_PERIOD
-    nominal = krang_env.scenarios.get("nominal")
+    nominal = krang_env.evaluation.scenarios.get("nominal")
     assert nominal.control_period == krang_env.DEFAULT_CONTROL_PERIOD and nominal.max_current == 50.0
 
 
@@ -100,7 +100,7 @@ def test_bad_values_are_a_value_error_naming_the_argument_and_range(name, value,
 
 
 def test_the_same_mistake_raises_the_same_error_everywhere():
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     makers = [
         lambda **kw: KrangBalanceEnv(**kw),
         lambda **kw: KrangBalanceVectorEnv(2, **kw),
@@ -128,7 +128,7 @@ def test_numerical_failure_is_its_own_value_error():
 
 
 def test_sb3_checks_actions_in_the_core():
-    sb3 = pytest.importorskip("krang_env.sb3")
+    sb3 = pytest.importorskip("krang_env.integrations.sb3")
     env = sb3.KrangVecEnv(2)
     env.reset()
     for bad, match in [(np.array([0.0, math.nan]), "finite"), (np.zeros(3), "shape")]:

@@ -8,10 +8,8 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from krang_env.comparison.robustness import largest_noise, survives
-from krang_env.envs import KrangBalanceVectorEnv
-from krang_env.policies import GainPolicy, LQRPolicy
-from krang_env.tune import (
+from krang_env.control.policies import GainPolicy, LQRPolicy
+from krang_env.control.tune import (
     HELD_OUT_SEED,
     TUNING_GROUPS,
     TUNING_SEED,
@@ -21,6 +19,8 @@ from krang_env.tune import (
     tune,
     tuned_policy,
 )
+from krang_env.envs import KrangBalanceVectorEnv
+from krang_env.studies.comparison.robustness import largest_noise, survives
 
 pytest.importorskip("scipy")
 

@@ -11,7 +11,7 @@ from gymnasium.wrappers import TimeLimit
 
 import krang_env  # noqa: F401  (registers the ids)
 from krang_env.envs import KrangBalanceEnv, KrangBalanceVectorEnv
-from krang_env.registration import VARIANTS
+from krang_env.envs.registration import VARIANTS
 
 IDS = list(VARIANTS)
 INFO_KEYS = ("state", "current", "force", "time", "diverged")

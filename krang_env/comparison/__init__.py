@@ -1,68 +1,14 @@
-"""Learned balancers against the linear references, on the same scenarios and seeds.
+"""Deprecated alias of :mod:`krang_env.studies.comparison`.
 
-::
-
-    from krang_env.comparison import compare, learned_controllers, reference_controllers
-
-    result = compare(reference_controllers() + learned_controllers(["ppo", "sac", "td3"]))
-    print(result.to_markdown())
-    result.write("comparison")          # comparison.md, summary.csv, runs.csv, robustness.csv
-
-``krang-env compare`` runs the same from the command line, with plots
-(:mod:`krang_env.comparison.plots`, needs matplotlib).
+The package is laid out in layers; import from there instead. This module will be removed.
 """
 
-from krang_env.comparison.robustness import (
-    Trajectory,
-    largest_kick,
-    largest_noise,
-    largest_tilt,
-    survives,
-    trajectory,
-)
-from krang_env.comparison.runner import (
-    Comparison,
-    Controller,
-    Run,
-    compare,
-    learned_controllers,
-    reference_controllers,
-)
-from krang_env.comparison.stats import (
-    Estimate,
-    Profile,
-    bootstrap_ci,
-    estimate,
-    iqm,
-    performance_profile,
-    probability_of_improvement,
-    stratified_estimate,
-)
-from krang_env.comparison.suite import GROUPS, REALISM_GROUPS, SUITES, suite
+from typing import Any
 
-__all__ = [
-    "GROUPS",
-    "REALISM_GROUPS",
-    "SUITES",
-    "Comparison",
-    "Controller",
-    "Estimate",
-    "Profile",
-    "Run",
-    "Trajectory",
-    "bootstrap_ci",
-    "compare",
-    "estimate",
-    "iqm",
-    "largest_kick",
-    "largest_noise",
-    "largest_tilt",
-    "learned_controllers",
-    "performance_profile",
-    "probability_of_improvement",
-    "reference_controllers",
-    "stratified_estimate",
-    "suite",
-    "survives",
-    "trajectory",
-]
+from krang_env import _moved
+
+_moved.warn(__name__, "krang_env.studies.comparison")
+
+
+def __getattr__(name: str) -> Any:
+    return _moved.forward(__name__, "krang_env.studies.comparison", name)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from krang_env._core import Batch
-from krang_env.rendering import render_frame
+from krang_env.envs.rendering import render_frame
 
 __all__ = ["slot_frame", "slot_info"]
 

@@ -13,9 +13,9 @@ from gymnasium.vector.utils import batch_space
 from krang_env._core import MAX_NUM_THREADS, Batch
 from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame
+from krang_env.envs.gymnasium_compat import AutoresetMode
 from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
 from krang_env.envs.task import build_task_config, check_options, fresh_gymnasium_seeds, single_spaces
-from krang_env.gymnasium_compat import AutoresetMode
 from krang_env.locking import Locked
 
 #: Envs per thread under the default thread count: below a few thousand envs a step is too

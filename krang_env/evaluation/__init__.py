@@ -1,9 +1,9 @@
-"""Evaluate any policy with SB3's ``predict()`` on the scenarios of :mod:`krang_env.scenarios`.
+"""Evaluate any policy with SB3's ``predict()`` on the scenarios of :mod:`krang_env.evaluation.scenarios`.
 
 ::
 
     from krang_env.evaluation import evaluate
-    from krang_env.policies import LQRPolicy
+    from krang_env.control.policies import LQRPolicy
 
     results = evaluate(LQRPolicy(), ["nominal", "impulse_9000N_saturated"], episodes=8)
     print(results.to_markdown())
@@ -11,11 +11,11 @@
 
 A policy is anything with ``predict(observation, state=None, episode_start=None,
 deterministic=True) -> (actions, state)`` taking a batch ``(N, 4)`` of observations and
-returning ``(N, 1)`` currents (A): :class:`krang_env.policies.LQRPolicy`,
-:class:`~krang_env.policies.LQGPolicy`, or a Stable-Baselines3 model. A model trained under
+returning ``(N, 1)`` currents (A): :class:`krang_env.control.policies.LQRPolicy`,
+:class:`~krang_env.control.policies.LQGPolicy`, or a Stable-Baselines3 model. A model trained under
 ``VecNormalize`` sees normalised observations; wrap it so that it sees what it was trained on:
 
-* ``krang_env.sb3.load_sb3_policy("run/model.zip")`` loads the model and, when a ``vecnormalize.pkl`` lies
+* ``krang_env.integrations.sb3.load_sb3_policy("run/model.zip")`` loads the model and, when a ``vecnormalize.pkl`` lies
   beside it (or is named with ``vecnormalize=``), wraps it in :class:`NormalizedPolicy`; a
   model acting in ``[-1, 1]`` (``baselines/train_sb3.py``'s ``NormalizeActions``) gets its
   actions scaled to ±50 A (``action_bound=``);
@@ -26,7 +26,7 @@ returning ``(N, 1)`` currents (A): :class:`krang_env.policies.LQRPolicy`,
 How a scenario runs (:func:`evaluate`): the scenario's native vector env holds
 ``num_envs = episodes`` envs with autoreset disabled, reset with seeds
 ``seed + scenario.seed + i`` and the scenario's per-episode options
-(:meth:`~krang_env.scenarios.Scenario.episode_options`: the study's values, with the nuisance
+(:meth:`~krang_env.evaluation.scenarios.Scenario.episode_options`: the study's values, with the nuisance
 variables drawn per episode under its seed); the policy (with the scenario's
 ``policy_overrides`` applied through ``policy.with_overrides(**overrides)`` where it has that
 method) gets the whole batch each control period, with ``episode_start`` true on the first
@@ -50,7 +50,7 @@ state and the *applied* (saturated) current, sampled at the control instants
 * ``peak_current``: max applied ``|u|``, A. Aggregate: max.
 * ``saturated_share``: share of the periods alive with ``|u| >= max_current - 1e-9``
   (0 without a limit). Aggregate: pooled over the episodes' periods.
-* ``settling_time``: :func:`krang_env.settling.settling_time` of the episode's true states
+* ``settling_time``: :func:`krang_env.control.settling.settling_time` of the episode's true states
   from ``t = 0`` (the initial state counts): the time from which phi, phidot and xdot stay
   within 2 % of their own peaks to the end; 0 when they never leave the band; ``inf`` when
   one is still outside at the final sample (not settled within the episode: the 2 % settling
@@ -76,7 +76,7 @@ state and the *applied* (saturated) current, sampled at the control instants
 The package's modules: :mod:`~krang_env.evaluation.results` (the result types and their
 writers), :mod:`~krang_env.evaluation.harness` (:func:`evaluate`) and
 :mod:`~krang_env.evaluation.cli` (``krang-env evaluate``). The SB3 model loaders live beside
-the SB3 adapter, in :mod:`krang_env.sb3.models`; they are re-exported here on first use, so
+the SB3 adapter, in :mod:`krang_env.integrations.sb3.models`; they are re-exported here on first use, so
 that importing this package never imports Stable-Baselines3 or torch.
 """
 
@@ -100,13 +100,13 @@ __all__ = [
     "make_policy",
 ]
 
-#: Names served from :mod:`krang_env.sb3.models`, imported only when asked for.
+#: Names served from :mod:`krang_env.integrations.sb3.models`, imported only when asked for.
 _SB3_MODEL_NAMES = ("NormalizedPolicy", "load_sb3_policy")
 
 
 def __getattr__(name: str) -> Any:
     if name in _SB3_MODEL_NAMES:
-        from krang_env.sb3 import models
+        from krang_env.integrations.sb3 import models
 
         return getattr(models, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

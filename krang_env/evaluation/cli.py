@@ -12,9 +12,9 @@ from krang_env._core import MAX_NUM_THREADS
 from krang_env.arguments import ArgumentParser
 from krang_env.checks import check_count
 from krang_env.evaluation.harness import evaluate, make_policy
+from krang_env.evaluation.scenarios import SCENARIOS, names
 from krang_env.learned import SHIPPED_MODELS
 from krang_env.outputs import check_file
-from krang_env.scenarios import SCENARIOS, names
 
 __all__ = ["cli"]
 
@@ -98,11 +98,11 @@ def cli(argv: Optional[Sequence[str]] = None) -> int:
     parser = _parser()
     args = parser.parse_args(args_in)
     if args.list:
-        from krang_env.scenarios import markdown_table
+        from krang_env.evaluation.scenarios import markdown_table
 
         print(markdown_table())
         return 0
-    from krang_env.cli import USER_ERRORS, check_evaluation_episodes, user_error
+    from krang_env.arguments import USER_ERRORS, check_evaluation_episodes, user_error
 
     prog = "krang-env evaluate"
     try:

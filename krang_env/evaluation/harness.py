@@ -16,11 +16,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from krang_env._core import TaskConfig, episode_cost
+from krang_env.control.kalman import KalmanObservationFilter
+from krang_env.control.policies import LQGPolicy, LQRPolicy
+from krang_env.control.settling import settling_time
 from krang_env.evaluation.results import EpisodeResult, EvaluationResults, ScenarioResult
-from krang_env.policies import KalmanObservationFilter, LQGPolicy, LQRPolicy
+from krang_env.evaluation.scenarios import SCENARIOS, Scenario, get
 from krang_env.policy_loop import run_policy
-from krang_env.scenarios import SCENARIOS, Scenario, get
-from krang_env.settling import settling_time
 
 __all__ = ["evaluate", "make_policy"]
 
@@ -46,15 +47,15 @@ def make_policy(
 ) -> Any:
     """A policy from its name or path:
 
-    * ``"lqr"`` -> :class:`~krang_env.policies.LQRPolicy`, ``"lqg"`` ->
-      :class:`~krang_env.policies.LQGPolicy` (defaults);
+    * ``"lqr"`` -> :class:`~krang_env.control.policies.LQRPolicy`, ``"lqg"`` ->
+      :class:`~krang_env.control.policies.LQGPolicy` (defaults);
     * a shipped learned balancer (``"ppo"``, ``"sac"``, ``"td3"``), a folder written by
       ``baselines/train_sb3.py`` or ``baselines/train_rllib.py``, or the ``model.zip`` or
-      ``krang.json`` inside one -> :func:`krang_env.policies.load`, which applies the model's
+      ``krang.json`` inside one -> :func:`krang_env.learned.load`, which applies the model's
       own scaling and decision period and reads no pickle;
     * with ``trust_pickle=True`` only: an RLlib checkpoint folder ->
-      :func:`krang_env.rllib.load_checkpoint` (needs Ray and torch), and any other SB3 ``.zip``
-      -> :func:`krang_env.sb3.load_sb3_policy` (with ``vecnormalize`` and ``action_bound``; a
+      :func:`krang_env.integrations.rllib.load_checkpoint` (needs Ray and torch), and any other SB3 ``.zip``
+      -> :func:`krang_env.integrations.sb3.load_sb3_policy` (with ``vecnormalize`` and ``action_bound``; a
       bare model says nothing of its decision period, so it decides every control period).
       Both unpickle the files, **which runs code from them: pass True only for files from a
       source you trust.**
@@ -80,10 +81,10 @@ def make_policy(
             "pass trust_pickle=True (krang-env evaluate --trust-pickle) only for files from a source you trust"
         )
     if checkpoint:
-        from krang_env.rllib import load_checkpoint
+        from krang_env.integrations.rllib import load_checkpoint
 
         return load_checkpoint(text)
-    from krang_env.sb3.models import load_sb3_policy
+    from krang_env.integrations.sb3.models import load_sb3_policy
 
     return load_sb3_policy(spec, vecnormalize=vecnormalize, action_bound=action_bound)
 
@@ -354,10 +355,10 @@ def evaluate(
         policy: an object with SB3's ``predict`` (batched, ``(N, 4) -> (N, 1)``), or a spec for
             :func:`make_policy` (``"lqr"``, ``"lqg"``, a shipped name or a trained balancer's
             folder; nothing that needs unpickling). A policy that filters its observations
-            (``filters_observations``, e.g. :class:`~krang_env.policies.LQGPolicy`) runs as a
+            (``filters_observations``, e.g. :class:`~krang_env.control.policies.LQGPolicy`) runs as a
             copy per scenario, so that concurrent calls sharing it get the results each gets
             alone and the policy itself is left as it was.
-        scenarios: scenario names or :class:`~krang_env.scenarios.Scenario` objects (one or
+        scenarios: scenario names or :class:`~krang_env.evaluation.scenarios.Scenario` objects (one or
             several); ``None``: every registered scenario.
         episodes: episodes per scenario (the envs of one batch), >= 1.
         seed: episode ``i`` of a scenario is seeded with ``seed + scenario.seed + i``. Results
@@ -371,7 +372,7 @@ def evaluate(
             The episodes are identical to the local run's for the same seeds; only the wall
             times differ. All or nothing: a scenario lost with its node runs again on
             another, and one lost beyond Ray's retries raises
-            :class:`~krang_env.ray_cluster.ClusterFailure`.
+            :class:`~krang_env.integrations.ray_cluster.ClusterFailure`.
 
     Returns:
         :class:`EvaluationResults`.
@@ -389,7 +390,9 @@ def evaluate(
     if ray is not None and ray is not False:
         from krang_env.evaluation.on_ray import run_scenarios_on_ray
 
-        results = run_scenarios_on_ray(policy, todo, int(episodes), int(seed), num_threads, ray, progress)
+        results = run_scenarios_on_ray(
+            _run_scenario, policy, todo, int(episodes), int(seed), num_threads, ray, progress
+        )
     else:
         results = _run_here(policy, todo, int(episodes), int(seed), num_threads, progress)
     return EvaluationResults(

@@ -11,12 +11,12 @@ installed in the same version.
 from __future__ import annotations
 
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Optional, Union
 
 from krang_env.evaluation.results import ScenarioResult
-from krang_env.ray_cluster import ClusterFailure, _describe, ray_session
-from krang_env.scenarios import Scenario
+from krang_env.evaluation.scenarios import Scenario
+from krang_env.integrations.ray_cluster import ClusterFailure, _describe, ray_session
 
 __all__ = ["TASK_RETRIES", "run_scenarios_on_ray"]
 
@@ -27,6 +27,7 @@ TASK_RETRIES = 3
 
 
 def run_scenarios_on_ray(
+    run_scenario: Callable[..., ScenarioResult],
     policy: Any,
     scenarios: Sequence[Scenario],
     episodes: int,
@@ -36,8 +37,9 @@ def run_scenarios_on_ray(
     progress: bool = False,
 ) -> list[ScenarioResult]:
     """The result of each scenario, in the order given, each computed by a Ray task of one
-    CPU. ``address``: ``True`` for a local Ray, else a cluster address (see
-    :func:`krang_env.ray_cluster.ray_session`); the policy is shipped to the tasks once, by
+    CPU running ``run_scenario`` (the harness's own, passed in so that this module does not
+    import the harness). ``address``: ``True`` for a local Ray, else a cluster address (see
+    :func:`krang_env.integrations.ray_cluster.ray_session`); the policy is shipped to the tasks once, by
     the object store.
 
     All or nothing: a task lost with its worker or node runs again on another (up to
@@ -47,10 +49,9 @@ def run_scenarios_on_ray(
         ClusterFailure: Ray lost a scenario's task beyond its retries (the message names the
             scenario); no result is returned.
     """
-    from krang_env.evaluation.harness import _run_scenario
 
     with ray_session(address, feature="evaluating over Ray") as ray:
-        run = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(_run_scenario)
+        run = ray.remote(num_cpus=1, max_retries=TASK_RETRIES)(run_scenario)
         policy_ref = ray.put(policy)
         order = [run.remote(policy_ref, s, episodes, seed, num_threads) for s in scenarios]
         names = {ref: s.name for ref, s in zip(order, scenarios)}

@@ -11,7 +11,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from krang_env.scenarios import Scenario
+from krang_env.evaluation.scenarios import Scenario
 
 __all__ = ["COLUMNS", "EpisodeResult", "EvaluationResults", "ScenarioResult"]
 

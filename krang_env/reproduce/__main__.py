@@ -1,5 +1,8 @@
-"""``python -m krang_env.reproduce --out DIR``."""
+"""Deprecated: ``python -m krang_env.reproduce`` is ``python -m krang_env.studies.reproduce``."""
 
-from krang_env.reproduce import main
+import runpy
 
-raise SystemExit(main())
+from krang_env import _moved
+
+_moved.warn("krang_env.reproduce", "krang_env.studies.reproduce")
+runpy.run_module("krang_env.studies.reproduce", run_name="__main__", alter_sys=True)

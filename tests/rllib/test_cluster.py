@@ -26,12 +26,12 @@ pytest.importorskip("ray.rllib")
 from ray._private import ray_constants  # noqa: E402
 from ray.cluster_utils import Cluster  # noqa: E402
 
-from krang_env.cli import USER_ERRORS, user_error  # noqa: E402
+from krang_env.arguments import USER_ERRORS, user_error  # noqa: E402
+from krang_env.control.policies import LQRPolicy  # noqa: E402
 from krang_env.evaluation import evaluate, on_ray  # noqa: E402
 from krang_env.evaluation.harness import _run_scenario  # noqa: E402
-from krang_env.policies import LQRPolicy  # noqa: E402
-from krang_env.ray_cluster import ClusterFailure, ray_session  # noqa: E402
-from krang_env.rllib import algorithm_config, env_classes  # noqa: E402
+from krang_env.integrations.ray_cluster import ClusterFailure, ray_session  # noqa: E402
+from krang_env.integrations.rllib import algorithm_config, env_classes  # noqa: E402
 
 #: The nodes by the custom resource each declares: the head, the worker node of the module,
 #: and the node a kill test adds and kills. One CPU each, so that two env runners of one CPU

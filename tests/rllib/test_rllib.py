@@ -21,13 +21,13 @@ pytest.importorskip("ray.rllib")
 
 import gymnasium as gym  # noqa: E402
 
+from krang_env.control.policies import LQRPolicy  # noqa: E402
 from krang_env.envs import KrangBalanceVectorEnv  # noqa: E402
+from krang_env.envs.registration import VARIANTS  # noqa: E402
 from krang_env.evaluation import evaluate  # noqa: E402
 from krang_env.evaluation.harness import make_policy  # noqa: E402
+from krang_env.integrations.rllib import NATIVE, SYNC, algorithm_config, env_classes, export_checkpoint, load_checkpoint  # noqa: E402
 from krang_env.learned import ModelError, load  # noqa: E402
-from krang_env.policies import LQRPolicy  # noqa: E402
-from krang_env.registration import VARIANTS  # noqa: E402
-from krang_env.rllib import NATIVE, SYNC, algorithm_config, env_classes, export_checkpoint, load_checkpoint  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 ENV_RUNNERS = 2
@@ -104,7 +104,7 @@ def test_checkpoint_loads_as_a_policy_and_its_export_loads_without_ray(trained, 
     code = (
         "import sys; sys.modules['torch'] = None; sys.modules['ray'] = None\n"
         "import numpy as np\n"
-        "from krang_env.policies import load\n"
+        "from krang_env.learned import load\n"
         f"p = load({str(tmp_path / 'export')!r})\n"
         f"np.save({str(tmp_path / 'out.npy')!r}, p.predict(np.load({str(tmp_path / 'obs.npy')!r}))[0])\n"
     )

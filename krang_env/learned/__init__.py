@@ -18,7 +18,7 @@ are pickles (SB3 decodes the ``data`` entry of ``model.zip`` with cloudpickle): 
 runs code, so load them only from a source you trust**, as PyTorch and SB3 warn for their own
 files. :func:`load` reads them only when asked with ``trust_pickle=True``, for a folder that
 has no ``actor.npz`` (written before the actor was exported);
-:func:`krang_env.sb3.export.export_actor` (``baselines/export_actors.py``) writes the missing
+:func:`krang_env.integrations.sb3.export.export_actor` (``baselines/export_actors.py``) writes the missing
 ``actor.npz`` of a folder you trust once.
 
 A shipped name (``"ppo"``, ``"sac"``, ``"td3"``, in any case) always means the model shipped
@@ -26,7 +26,7 @@ inside the package; a folder of that name is loaded when given as a path (``"./p
 
 ::
 
-    from krang_env.policies import load
+    from krang_env.learned import load
 
     policy = load("sac")                      # a model shipped inside the package
     policy = load("runs/sac_s0")              # or a training run's folder (a path: "./sac" for
@@ -34,7 +34,7 @@ inside the package; a folder of that name is loaded when given as a path (``"./p
     actions, state = policy.predict(obs, state=state, episode_start=starts)
 
 :class:`LearnedPolicy` follows the contract of :func:`krang_env.evaluate` and of
-:class:`~krang_env.policies.LQRPolicy`: it is called once per control period of the task with
+:class:`~krang_env.control.policies.LQRPolicy`: it is called once per control period of the task with
 raw observations ``(N, 4)`` and returns currents ``(N, 1)`` in A. A model trained with
 ``action_repeat = k`` decides every k-th call and holds its current in between, carrying the
 held currents and the countdown in SB3's recurrent ``state`` slot; pass ``state`` and
@@ -61,8 +61,8 @@ from numpy.typing import ArrayLike, NDArray
 from krang_env.extras import install_hint
 
 if TYPE_CHECKING:
-    from krang_env.residual import ResidualPolicy
-from krang_env.model_files import (
+    from krang_env.learned.residual import ResidualPolicy
+from krang_env.learned.model_files import (
     MAX_ACTOR_BYTES,
     MAX_SETTINGS_BYTES,
     actor_layers,
@@ -141,7 +141,7 @@ class Settings:
         library: ``"sb3"`` (``model.zip``) or ``"rllib"`` (``actor.npz``, exported from an
             RLlib checkpoint).
         residual: ``None``, or the reference the model's actions correct
-            (:mod:`krang_env.residual`): ``{"reference": "lqr" | "tuned"}``; the current is
+            (:mod:`krang_env.learned.residual`): ``{"reference": "lqr" | "tuned"}``; the current is
             then the reference's plus ``action_scale`` times the action.
     """
 
@@ -210,8 +210,8 @@ class Settings:
 
     @classmethod
     def _parse(cls, document: Any) -> Settings:
+        from krang_env.envs.registration import VARIANTS
         from krang_env.envs.task import action_limit, build_task_config
-        from krang_env.registration import VARIANTS
 
         if not isinstance(document, dict):
             raise TypeError("not a JSON object")
@@ -309,7 +309,7 @@ _SETTINGS_KEYS = (
     "residual",
 )
 
-#: The references a residual model may stand on (:data:`krang_env.residual.REFERENCES`), by
+#: The references a residual model may stand on (:data:`krang_env.learned.residual.REFERENCES`), by
 #: the name its settings record, with their table labels.
 _REFERENCE_LABELS = {"lqr": "LQR (Q = I)", "tuned": "LQR (tuned)"}
 
@@ -794,14 +794,14 @@ def load(
 
 def on_reference(policy: LearnedPolicy) -> Union[LearnedPolicy, ResidualPolicy]:
     """``policy`` as it acts on the task: itself, or for a residual model
-    (``settings.residual``) a :class:`~krang_env.residual.ResidualPolicy` adding its
+    (``settings.residual``) a :class:`~krang_env.learned.residual.ResidualPolicy` adding its
     correction to the reference's current."""
     residual = policy.settings.residual
     if residual is None:
         return policy
+    from krang_env.envs.registration import VARIANTS
     from krang_env.envs.task import action_limit, make_task_config
-    from krang_env.registration import VARIANTS
-    from krang_env.residual import ResidualPolicy, reference_policy
+    from krang_env.learned.residual import ResidualPolicy, reference_policy
 
     s = policy.settings
     limit = action_limit(make_task_config(**{**VARIANTS[s.env_id][0], **s.env_kwargs}))

@@ -1,0 +1,5 @@
+"""``python -m krang_env.studies.reproduce --out DIR``."""
+
+from krang_env.studies.reproduce import main
+
+raise SystemExit(main())
