@@ -1,8 +1,8 @@
 //! The Rust ceiling of the benchmark: the environments' physics with no Python.
 //!
 //! N plant states are stepped T control periods through the lane kernel the environments use
-//! ([`krang_env::kernel::dispatch::advance_lanes`], eight envs at a time; a tail of fewer than eight
-//! through [`krang_env::integrate::control_step`], which gives the same numbers) under a fixed
+//! ([`krang_env::sim::dispatch::advance_lanes`], eight envs at a time; a tail of fewer than eight
+//! through [`krang_env::sim::integrate::control_step`], which gives the same numbers) under a fixed
 //! linear feedback `u = −K s` (the continuous LQR gain of the default plant, Q = I,
 //! R = 1) or a zero command, with the default ±50 A saturation, 2 ms period and 1 ms RK4
 //! substeps. Nothing else happens: no rewards, no observations, no resets. An env step can
@@ -40,13 +40,13 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use krang_env::dynamics::Plant;
-use krang_env::dynamics::State;
-use krang_env::integrate::{control_step, Stepper};
-use krang_env::kernel::dispatch::{advance_lanes, LANES};
 use krang_env::kernel::lanes::PlantLanes;
-use krang_env::params::KrangParams;
-use krang_env::saturation::{saturate, DEFAULT_MAX_CURRENT};
+use krang_env::plant::dynamics::Plant;
+use krang_env::plant::dynamics::State;
+use krang_env::plant::params::KrangParams;
+use krang_env::plant::saturation::{saturate, DEFAULT_MAX_CURRENT};
+use krang_env::sim::dispatch::{advance_lanes, LANES};
+use krang_env::sim::integrate::{control_step, Stepper};
 
 /// `K` of `u = −K s`: `lqr(linearize(), Q = I, R = 1)` for the default plant.
 const LQR_GAIN: [f64; 4] = [-225.871_480_02, -70.530_136_83, -1.0, -7.831_002_9];

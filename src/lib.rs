@@ -2,47 +2,29 @@
 //! pendulum of the report "Towards Stable Balancing" (sections 3 and 4).
 //!
 //! Every module is pure Rust; the Python bindings live in `python` alone (feature `python`,
-//! turned on by maturin), which only converts arguments and results.
+//! turned on by maturin), which only converts arguments and results. The folders are layers,
+//! lowest first; a module uses its own layer and those before it (`tests/test_layers.py`
+//! checks it):
 //!
-//! * [`params`] — the physical parameters, their defaults and their accepted ranges.
-//! * [`dynamics`] — eq. 13/16/19: the state derivative, friction, energy.
-//! * [`linearize`] — the analytic linearisation about upright.
-//! * [`integrate`] — one zero-order-hold control period, cut at kick edges into RK4 substeps.
-//! * [`impulse`] — the kick: a force at the centre of mass over a time window.
-//! * [`saturation`] — the motor-current limit.
-//! * [`actuation`] — latency, current loop and supply voltage between command and torque.
-//! * [`backlash`] — the gear's dead band between motor and wheel: gap, impacts, releases.
-//! * [`kernel`] — RK4, `sin_cos`, the lane layout and the CPU dispatch, in scalar and lane
-//!   forms that agree bit for bit.
-//! * [`simulate`] — the report's one-shot closed-loop simulation.
-//! * [`control`] — LQR, DLQR, zero-order-hold discretisation.
-//! * [`kalman`] — the two-state Kalman filter of section 4.9.1.
-//! * [`kalman_bank`] — one filter per env, for batched estimation.
-//! * [`env`](mod@env) — the reinforcement-learning environment core, single and batched.
-//! * [`rollout`] — batched closed-loop rollouts of linear feedback.
-//! * [`pool`] — the worker threads of a batch or rollout: a bounded count, fork-safe.
-//! * [`alloc`] — fallible allocation of buffers sized by a caller.
+//! * [`runtime`] — the error type, the worker threads (bounded, fork-safe) and fallible
+//!   allocation.
+//! * [`plant`] — the physical parameters and eq. 13/16/19, the linearisation, the kick, the
+//!   current limit and the motor's drive.
+//! * [`kernel`] — RK4 and the lane layout, in scalar and lane forms that agree bit for bit.
+//! * [`sim`] — one zero-order-hold control period, for one env or eight in lanes (with the
+//!   CPU dispatch), through the gear's backlash, and the report's one-shot simulation.
+//! * [`control`] — LQR, DLQR, zero-order-hold discretisation, MPC and the Kalman filters.
+//! * [`env`](mod@env) — the reinforcement-learning environment core, single and batched, and
+//!   the batched rollouts of linear feedback.
 
 #![warn(missing_docs)]
 
-pub mod actuation;
-pub mod alloc;
-pub mod backlash;
 pub mod control;
-pub mod dynamics;
 pub mod env;
-pub mod error;
-pub mod impulse;
-pub mod integrate;
-pub mod kalman;
-pub mod kalman_bank;
 pub mod kernel;
-pub mod linearize;
-pub mod params;
-pub mod pool;
-pub mod rollout;
-pub mod saturation;
-pub mod simulate;
+pub mod plant;
+pub mod runtime;
+pub mod sim;
 
 #[cfg(feature = "python")]
 mod python;

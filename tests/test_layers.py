@@ -1,6 +1,6 @@
 """The package's layers: imports only run downward, no module imports itself round a cycle,
 nothing reaches into the checkout's benches/ or baselines/, and the old import paths still
-work, deprecated.
+work, deprecated. The Rust crate's folders under src/ follow the same rule.
 
 Every module of krang_env is parsed (not imported) and mapped to its layer; an import of a
 higher layer, lazy ones inside functions included, is a failure. A new top-level module must be
@@ -320,3 +320,57 @@ def test_an_old_path_used_inside_the_package_is_an_error():
         warnings.filterwarnings("error", category=DeprecationWarning, module=r"krang_env\.")
         with pytest.raises(DeprecationWarning, match="krang_env.settling is deprecated"):
             exec("import krang_env.settling", {"__name__": "krang_env.fake_module"})
+
+
+# ---------------------------------------------------------------------------------------------
+# The Rust crate: the same rule over src/'s folders
+
+SRC = PACKAGE.parent / "src"
+
+#: The crate's layers, lowest first (src/lib.rs says what each holds). A module may use its
+#: own layer and those below it; its `#[cfg(test)]` tests may use any, since they check a
+#: module through the whole stack.
+RUST_LAYERS = ("runtime", "plant", "kernel", "sim", "control", "env", "python")
+
+RUST_PATH = re.compile(r"\bcrate::([a-z_]+)")
+
+
+def rust_layer_findings(src: Path) -> list[str]:
+    """Each upward `crate::` path outside tests, and each module not in a layer's folder."""
+    findings = []
+    for path in sorted(src.rglob("*.rs")):
+        rel = path.relative_to(src)
+        if rel.parts == ("lib.rs",):
+            continue
+        if len(rel.parts) == 1 or rel.parts[0] not in RUST_LAYERS:
+            findings.append(f"src/{rel.as_posix()} is in no layer's folder")
+            continue
+        own = RUST_LAYERS.index(rel.parts[0])
+        code = path.read_text(encoding="utf-8").split("#[cfg(test)]", 1)[0]
+        # Comments may point anywhere (a doc link up is no dependency); the code may not.
+        code = "\n".join(line.split("//", 1)[0] for line in code.splitlines())
+        for target in sorted(set(RUST_PATH.findall(code))):
+            if target in RUST_LAYERS and RUST_LAYERS.index(target) > own:
+                findings.append(f"src/{rel.as_posix()} ({rel.parts[0]}) uses crate::{target}, a higher layer")
+    return findings
+
+
+def test_every_rust_module_is_in_a_layer_and_uses_only_downward():
+    assert sorted(p.name for p in SRC.iterdir() if p.is_dir()) == sorted(RUST_LAYERS)
+    assert rust_layer_findings(SRC) == []
+
+
+def test_the_rust_check_catches_an_upward_path_and_a_flat_module(tmp_path):
+    (tmp_path / "lib.rs").write_text("pub mod plant;\n")
+    (tmp_path / "plant").mkdir()
+    (tmp_path / "plant" / "dynamics.rs").write_text(
+        "use crate::runtime::error::Result;\n"
+        "/// Unlike [`crate::env::batch::Batch`], ...\n"
+        "fn f() { crate::sim::integrate::step(); }\n"
+        "#[cfg(test)]\nmod tests { use crate::env::batch::Batch; }\n"
+    )
+    (tmp_path / "alloc.rs").write_text("")
+    assert rust_layer_findings(tmp_path) == [
+        "src/alloc.rs is in no layer's folder",
+        "src/plant/dynamics.rs (plant) uses crate::sim, a higher layer",
+    ]

@@ -3,7 +3,7 @@
 use nalgebra::DMatrix;
 
 use super::{check_finite, check_input_matrix, check_square, norm1};
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Degree of the diagonal Padé approximant of `exp` used by [`expm`].
 const PADE_DEGREE: usize = 13;

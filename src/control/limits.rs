@@ -27,10 +27,10 @@
 use nalgebra::{DMatrix, Vector4};
 
 use super::sorted_eigenvalues;
-use crate::error::{KrangError, Result};
-use crate::integrate::MAX_CONTROL_PERIOD;
-use crate::linearize::linearize;
-use crate::params::KrangParams;
+use crate::plant::linearize::linearize;
+use crate::plant::params::KrangParams;
+use crate::runtime::error::{KrangError, Result};
+use crate::sim::integrate::MAX_CONTROL_PERIOD;
 
 /// Iteration budget of the SVD that finds the left eigenvector of a 4×4 matrix (as for the
 /// eigenvalue iterations of this module's parent: far above what convergence needs, so that a
@@ -187,10 +187,10 @@ pub fn tilt_bound(params: &KrangParams, max_current: f64) -> Result<f64> {
 mod tests {
     use super::*;
     use crate::env::config::DEFAULT_PHI_LIMIT;
-    use crate::impulse::Impulse;
-    use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD};
-    use crate::params::strategies::accepted_params;
-    use crate::simulate::{simulate, SimulationSpec};
+    use crate::plant::impulse::Impulse;
+    use crate::plant::params::strategies::accepted_params;
+    use crate::sim::integrate::{Stepper, DEFAULT_CONTROL_PERIOD};
+    use crate::sim::simulate::{simulate, SimulationSpec};
     use approx::assert_relative_eq;
     use nalgebra::Matrix4;
     use proptest::prelude::*;

@@ -4,7 +4,7 @@ use nalgebra::{Complex, DMatrix};
 
 use super::riccati::{check_hurwitz, check_schur, continuous_gain, discrete_gain};
 use super::{solve_care, solve_dare};
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// The result of [`lqr`] or [`dlqr`], as python-control's `K, S, E = lqr(A, B, Q, R)`.
 ///

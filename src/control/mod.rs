@@ -12,11 +12,15 @@
 //!   regulators with the python-control conventions: the control law is `u = −K x`, and the
 //!   solution carries the gain `K`, the Riccati solution `S` and the closed-loop eigenvalues `E`
 //!   of `A − B K`.
+//! * [`kalman`] — the two-state Kalman filter of section 4.9.1.
+//! * [`kalman_bank`] — one filter per env, for batched estimation.
 //!
 //! All functions validate their arguments and report problems as [`KrangError`]; none of them
 //! panics on any input.
 
 pub mod discretize;
+pub mod kalman;
+pub mod kalman_bank;
 pub mod limits;
 pub mod lqr;
 pub mod mpc;
@@ -30,7 +34,7 @@ pub use riccati::{solve_care, solve_dare};
 
 use nalgebra::{Complex, DMatrix};
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Relative tolerance of the symmetry checks on `Q` and `R`: far above the rounding error of a
 /// matrix assembled as `GᵀG` (≈ 1e-16), far below any asymmetry a user would mean.

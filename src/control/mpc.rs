@@ -28,7 +28,7 @@
 //! `Q = I` after a large kick (wheels at 10–15 m/s) is dominated by braking the wheels: the
 //! optimum then lets the unstable mode `z = wᵀx` run to the edge of its recoverable strip
 //! `|z| < |b| u_max / λ` (see [`unstable_mode`]) and beyond it at the end of the horizon. So
-//! the predictions also limit `|z|` at every block's end to [`STRIP_MARGIN`] inside the
+//! the predictions also limit `|z|` at every block's end to `STRIP_MARGIN` inside the
 //! strip, softly (one slack per block end at an exact-penalty price): the QP stays feasible
 //! where the limit cannot be met (right after a kick near the bound), and there the slack's
 //! price makes full current against the mode the optimum.
@@ -52,11 +52,11 @@ use nalgebra::{DMatrix, Matrix4, RowVector4, Vector4};
 use rayon::prelude::*;
 
 use super::{discretize, dlqr, unstable_mode};
-use crate::error::{KrangError, Result};
-use crate::integrate::MAX_CONTROL_PERIOD;
-use crate::linearize::linearize;
-use crate::params::KrangParams;
-use crate::pool::WorkerPool;
+use crate::plant::linearize::linearize;
+use crate::plant::params::KrangParams;
+use crate::runtime::error::{KrangError, Result};
+use crate::runtime::pool::WorkerPool;
+use crate::sim::integrate::MAX_CONTROL_PERIOD;
 
 /// Longest horizon accepted, periods: 4 s at the default 2 ms, thirteen time constants of the
 /// unstable mode. The QP has `5 H` variables; beyond this a solve takes tens of milliseconds
@@ -446,7 +446,7 @@ mod tests {
             q: DMatrix::identity(4, 4),
             r: 1.0,
             horizon,
-            control_period: crate::integrate::DEFAULT_CONTROL_PERIOD,
+            control_period: crate::sim::integrate::DEFAULT_CONTROL_PERIOD,
             max_current: 50.0,
         };
         (Mpc::new(&KrangParams::default(), &settings).unwrap(), settings)

@@ -25,7 +25,7 @@
 use nalgebra::DMatrix;
 
 use super::{norm1, sorted_eigenvalues, symmetrize, validate_lq_problem};
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Most doublings tried. Each one squares the pencil's eigenvalues, so a convergent problem
 /// needs at most ≈ 60 even when its slowest eigenvalue has modulus 1 − 1e-16; reaching this

@@ -12,16 +12,16 @@ use super::lanes::{all, any, EpisodeLanes};
 pub use super::slot::AutoresetMode;
 use super::slot::{biased_lanes, biased_slots, period_time_lanes, EnvSlot, EnvStep, Episode, ResetOverrides, StepInfo};
 use super::snapshot::SlotSnapshot;
-use crate::alloc::{try_filled, try_with_capacity};
-use crate::backlash::Gear;
-use crate::dynamics::{check_state, Plant, State};
-use crate::error::{KrangError, Result};
-use crate::impulse::Impulse;
-use crate::kernel::dispatch::{advance_lanes, with_avx2, LANES};
 use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
-use crate::params::KrangParams;
-use crate::pool::WorkerPool;
-use crate::saturation::{saturate, saturate_lanes};
+use crate::plant::dynamics::{check_state, Plant, State};
+use crate::plant::impulse::Impulse;
+use crate::plant::params::KrangParams;
+use crate::plant::saturation::{saturate, saturate_lanes};
+use crate::runtime::alloc::{try_filled, try_with_capacity};
+use crate::runtime::error::{KrangError, Result};
+use crate::runtime::pool::WorkerPool;
+use crate::sim::backlash::Gear;
+use crate::sim::dispatch::{advance_lanes, with_avx2, LANES};
 
 /// Fewest envs a thread is handed: below this, spreading work costs more than it saves.
 const MIN_ENVS_PER_THREAD: usize = 256;
@@ -126,7 +126,7 @@ impl EnvView<'_> {
 
 impl Batch {
     /// `num_envs` envs (1 to [`MAX_NUM_ENVS`](super::config::MAX_NUM_ENVS)) under `config`,
-    /// stepped on `num_threads` threads (1 to [`MAX_NUM_THREADS`](crate::pool::MAX_NUM_THREADS)).
+    /// stepped on `num_threads` threads (1 to [`MAX_NUM_THREADS`](crate::runtime::pool::MAX_NUM_THREADS)).
     /// Env `i`'s generator starts seeded with `i`; reseed with [`Batch::seed`]. Memory that
     /// cannot be had is [`KrangError::OutOfMemory`], never an abort.
     pub fn new(config: EnvConfig, num_envs: usize, autoreset: AutoresetMode, num_threads: usize) -> Result<Self> {
@@ -911,7 +911,7 @@ struct PlantCache {
 mod tests {
     use super::*;
     use crate::env::config::{KickDistribution, ParamRange};
-    use crate::impulse::Impulse;
+    use crate::plant::impulse::Impulse;
 
     fn noisy_config() -> EnvConfig {
         EnvConfig { noise_std: [0.01, 0.02, 0.0, 0.0], max_episode_steps: Some(300), ..EnvConfig::default() }
@@ -1135,7 +1135,7 @@ mod tests {
             });
             let [mut picked, mut baseline] = batches;
             let a = run(&mut picked, 300);
-            let b = crate::kernel::dispatch::tests::on_baseline(|| run(&mut baseline, 300));
+            let b = crate::sim::dispatch::tests::on_baseline(|| run(&mut baseline, 300));
             for (step, (a, b)) in a.iter().zip(&b).enumerate() {
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 let obs_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

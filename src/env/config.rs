@@ -1,15 +1,15 @@
 //! The task an environment poses: plant, control period, limits, disturbances, noise, model
 //! randomisation and reward. One config is shared by every env of a batch.
 
-use crate::actuation::Actuation;
-use crate::backlash::Backlash;
-use crate::dynamics::STATE_LIMITS;
-use crate::error::{KrangError, Result};
-use crate::impulse::MAX_KICK_FORCE;
-use crate::integrate::{Stepper, MAX_SUBSTEPS_PER_STEP};
 use crate::kernel::lanes::LaneState;
-use crate::params::KrangParams;
-use crate::saturation::DEFAULT_MAX_CURRENT;
+use crate::plant::actuation::Actuation;
+use crate::plant::dynamics::STATE_LIMITS;
+use crate::plant::impulse::MAX_KICK_FORCE;
+use crate::plant::params::KrangParams;
+use crate::plant::saturation::DEFAULT_MAX_CURRENT;
+use crate::runtime::error::{KrangError, Result};
+use crate::sim::backlash::Backlash;
+use crate::sim::integrate::{Stepper, MAX_SUBSTEPS_PER_STEP};
 
 use super::sensors::SensorModel;
 
@@ -23,19 +23,12 @@ pub const DEFAULT_INITIAL_TILT: f64 = 0.05;
 /// Default control periods per env step: one, the report's 2 ms decision rate.
 pub const DEFAULT_ACTION_REPEAT: u64 = 1;
 
-/// Most envs of one batch (2²⁴ ≈ 16.8 million, the same bound for a Kalman bank's filters):
-/// their state and one step's outputs alone take several GB. Beyond it a request is refused
-/// by name instead of failing an allocation.
-pub const MAX_NUM_ENVS: usize = 1 << 24;
+pub use crate::runtime::alloc::{check_env_count, MAX_NUM_ENVS};
 
 /// Largest `|phi_bias|` accepted, rad: a half turn. The COM-estimation errors of section
 /// 4.8.4 are a few degrees; an angle error beyond a half turn is no longer an angle.
 pub const MAX_PHI_BIAS: f64 = std::f64::consts::PI;
 
-/// Checks an env count: 1 to [`MAX_NUM_ENVS`]; errors name `name`.
-pub fn check_env_count(name: &str, count: usize) -> Result<()> {
-    check((1..=MAX_NUM_ENVS).contains(&count), name, &format!("an integer in [1, {MAX_NUM_ENVS}]"), count)
-}
 /// Bound of the action space, A, of a task without saturation (`max_current = None`): twice
 /// the ~100 A the report's 9000 N kick calls for without a limit (section 4.2), so that a
 /// learner is never boxed in. Commands beyond it act as if clipped to it (Gymnasium's
@@ -444,7 +437,7 @@ mod tests {
     use super::*;
     use crate::env::batch::{AutoresetMode, Batch, StepArrays};
     use crate::env::slot::ResetOverrides;
-    use crate::integrate::MAX_SUBSTEP;
+    use crate::sim::integrate::MAX_SUBSTEP;
     use proptest::prelude::*;
 
     /// A value in `[0, limit]`, either end included.

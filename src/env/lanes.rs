@@ -5,14 +5,14 @@
 //!
 //! Every lane-wise rule here performs, lane by lane, the operations of its one-env form in
 //! [`super::slot`] ([`period_end`](super::slot::period_end), [`Episode::end_period`],
-//! [`Stepper::active_kick`](crate::integrate::Stepper::active_kick)), so that both give the
+//! [`Stepper::active_kick`](crate::sim::integrate::Stepper::active_kick)), so that both give the
 //! same bits.
 
 use super::config::EnvConfig;
 use super::slot::{period_time_lanes, EnvSlot, Episode, PendingStep, DIVERGENCE_BOUND};
-use crate::impulse::Impulse;
-use crate::kernel::dispatch::LANES;
 use crate::kernel::lanes::{column, set_column, LaneState};
+use crate::plant::impulse::Impulse;
+use crate::sim::dispatch::LANES;
 
 /// The [`Episode`]s of up to [`LANES`] envs, one array per field. Lanes past a batch's end
 /// hold an env at rest that never steps.
@@ -119,7 +119,7 @@ impl EpisodeLanes {
     /// Whether each lane's coming control period is kick-free, so that the lane kernel may
     /// integrate it: lane by lane the negation of [`Stepper::active_kick`] at the lane's time.
     ///
-    /// [`Stepper::active_kick`]: crate::integrate::Stepper::active_kick
+    /// [`Stepper::active_kick`]: crate::sim::integrate::Stepper::active_kick
     #[inline(always)]
     pub fn kick_free(&self, config: &EnvConfig) -> [bool; LANES] {
         let period = config.stepper.control_period;
@@ -256,7 +256,7 @@ fn terminated_lanes<const L: usize>(config: &EnvConfig, state: &LaneState<L>, di
 mod tests {
     use super::*;
     use crate::env::slot::{period_end, ResetOverrides};
-    use crate::integrate::Transition;
+    use crate::sim::integrate::Transition;
 
     #[test]
     fn period_time_lanes_gives_the_values_of_period_time() {
@@ -273,7 +273,7 @@ mod tests {
             }
         }
         let periods: [u64; 8] = std::array::from_fn(|l| (l as u64 + 1) * 7_919_113 + 3);
-        let config = EnvConfig { stepper: crate::integrate::Stepper::new(0.0013, 0.0005).unwrap(), ..config };
+        let config = EnvConfig { stepper: crate::sim::integrate::Stepper::new(0.0013, 0.0005).unwrap(), ..config };
         let lanes = period_time_lanes(&periods, &config);
         assert!(periods.iter().zip(lanes).all(|(p, t)| t.to_bits() == period_time(*p, &config).to_bits()));
     }

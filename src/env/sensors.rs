@@ -17,8 +17,8 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 
 use super::config::check;
 use super::slot::DIVERGENCE_BOUND;
-use crate::dynamics::{State, STATE_LIMITS};
-use crate::error::Result;
+use crate::plant::dynamics::{State, STATE_LIMITS};
+use crate::runtime::error::Result;
 
 /// Most control periods per sensor sample: 1000 (2 s at the report's 2 ms); a slower sensor
 /// leaves nothing to balance on.
@@ -498,7 +498,7 @@ mod tests {
         ];
         for (name, model) in cases {
             match model.validate() {
-                Err(crate::error::KrangError::InvalidArgument { name: got, .. }) => assert_eq!(got, name),
+                Err(crate::runtime::error::KrangError::InvalidArgument { name: got, .. }) => assert_eq!(got, name),
                 other => panic!("{name}: {other:?}"),
             }
         }

@@ -10,14 +10,14 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use super::config::EnvConfig;
 use super::sensors::{SensorState, WheelRadii};
 use super::snapshot::SlotSnapshot;
-use crate::actuation::Actuator;
-use crate::backlash::Gear;
-use crate::dynamics::{Plant, State};
-use crate::impulse::Impulse;
-use crate::integrate::{control_step, Transition};
 use crate::kernel::lanes::LaneState;
-use crate::params::KrangParams;
-use crate::saturation::saturate;
+use crate::plant::actuation::Actuator;
+use crate::plant::dynamics::{Plant, State};
+use crate::plant::impulse::Impulse;
+use crate::plant::params::KrangParams;
+use crate::plant::saturation::saturate;
+use crate::sim::backlash::Gear;
+use crate::sim::integrate::{control_step, Transition};
 
 /// What a reset may fix instead of drawing it, for reproducible evaluation scenarios.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -499,9 +499,9 @@ impl EnvSlot {
     /// Under a whole-period latency alone ([`Actuation::whole_delay_only`]), takes the
     /// `command` of a new period and returns the saturated command that arrives in it: the
     /// period is then the plain task's under that command, to the bit (see
-    /// [`Stepper::advance_driven`](crate::integrate::Stepper::advance_driven)).
+    /// [`Stepper::advance_driven`](crate::sim::integrate::Stepper::advance_driven)).
     ///
-    /// [`Actuation::whole_delay_only`]: crate::actuation::Actuation::whole_delay_only
+    /// [`Actuation::whole_delay_only`]: crate::plant::actuation::Actuation::whole_delay_only
     #[inline(always)]
     pub(crate) fn arriving_command(&mut self, config: &EnvConfig, command: f64) -> f64 {
         self.actuator.push(saturate(command, config.max_current), config.stepper.control_period).later
@@ -569,7 +569,7 @@ impl EnvSlot {
     }
 
     /// Reserves this env's command history for `config`, so that its resets do not allocate.
-    pub(crate) fn reserve_actuator(&mut self, config: &EnvConfig) -> crate::error::Result<()> {
+    pub(crate) fn reserve_actuator(&mut self, config: &EnvConfig) -> crate::runtime::error::Result<()> {
         self.actuator.reserve(&config.actuation)
     }
 

@@ -10,13 +10,13 @@ use super::batch::Batch;
 use super::config::MAX_PHI_BIAS;
 use super::sensors::SensorSnapshot;
 use super::slot::{diverged, StepInfo, DIVERGENCE_BOUND};
-use crate::actuation::{Actuator, MAX_ACTION_DELAY};
-use crate::backlash::{Contact, Gear};
-use crate::dynamics::State;
-use crate::dynamics::STATE_LIMITS;
-use crate::error::{KrangError, Result};
-use crate::impulse::Impulse;
-use crate::params::KrangParams;
+use crate::plant::actuation::{Actuator, MAX_ACTION_DELAY};
+use crate::plant::dynamics::State;
+use crate::plant::dynamics::STATE_LIMITS;
+use crate::plant::impulse::Impulse;
+use crate::plant::params::KrangParams;
+use crate::runtime::error::{KrangError, Result};
+use crate::sim::backlash::{Contact, Gear};
 
 /// First bytes of every snapshot.
 const MAGIC: &[u8; 8] = b"KRANGENV";

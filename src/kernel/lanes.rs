@@ -2,8 +2,8 @@
 //! state component, so that a loop over the lanes loads each quantity as a vector register.
 //! [`accelerations_lanes`] is [`Plant::derivative`] lane by lane, with the same operations.
 
-use crate::dynamics::{Coefficients, Plant, State};
-use crate::kernel::sincos::sin_cos_lanes;
+use crate::plant::dynamics::{Coefficients, Plant, State};
+use crate::plant::sincos::sin_cos_lanes;
 
 /// Declares [`PlantLanes`] with one `[f64; L]` per field of [`Coefficients`].
 macro_rules! plant_lanes {

@@ -3,8 +3,8 @@
 //! order: the lane form is what makes a batch fast, the scalar form what a single env and a
 //! kicked period use, and the equivalence tests demand that they agree bit for bit.
 
-use crate::dynamics::{Plant, State};
 use crate::kernel::lanes::{accelerations_lanes, LaneState, PlantLanes};
+use crate::plant::dynamics::{Plant, State};
 
 /// One classical Runge–Kutta step of length `h`: one lane of [`rk4_lanes`].
 #[inline(always)]
@@ -40,7 +40,7 @@ pub fn rk4_driven(plant: &Plant, s: &State, force: f64, h: f64, current: impl Fn
 }
 
 /// [`rk4_driven`] for any number of states (the gear's gap adds two: see
-/// [`crate::backlash`]): `f(stage, x)` is the derivative at the stage's time (`stage` 0 at
+/// [`crate::sim::backlash`]): `f(stage, x)` is the derivative at the stage's time (`stage` 0 at
 /// the start, 1 at the middle, 2 at the end) and state `x`. Scalar only.
 #[inline(always)]
 pub fn rk4_general<const N: usize>(s: &[f64; N], h: f64, f: impl Fn(usize, &[f64; N]) -> [f64; N]) -> [f64; N] {

@@ -9,9 +9,9 @@ use pyo3::types::{PyDict, PyTuple};
 use super::args::{count, Arg};
 use super::arrays::{flat, matrix, matrix_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::params::{params_or_default, PyKrangParams};
+use crate::control::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
+use crate::control::kalman_bank::KalmanBank;
 use crate::control::LqrSolution;
-use crate::kalman::{KalmanFilter, DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
-use crate::kalman_bank::KalmanBank;
 
 type LqrOut<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<Complex64>>);
 type MatrixPair<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
@@ -132,7 +132,7 @@ fn discretize_py<'py>(py: Python<'py>, A: ArrayArg<'py>, B: ArrayArg<'py>, dt: A
 ///     ValueError: an argument out of range (the message names it and its range).
 ///     NumericalError: the plant has no single real unstable mode.
 #[pyfunction]
-#[pyo3(signature = (duration, *, control_period=None, max_current=Arg::of(crate::saturation::DEFAULT_MAX_CURRENT), params=None))]
+#[pyo3(signature = (duration, *, control_period=None, max_current=Arg::of(crate::plant::saturation::DEFAULT_MAX_CURRENT), params=None))]
 fn kick_bound(
     duration: Arg<f64>,
     control_period: Option<Arg<f64>>,
@@ -164,7 +164,7 @@ fn kick_bound(
 ///     ValueError: an argument out of range (the message names it and its range).
 ///     NumericalError: the plant has no single real unstable mode.
 #[pyfunction]
-#[pyo3(signature = (*, max_current=Arg::of(crate::saturation::DEFAULT_MAX_CURRENT), params=None))]
+#[pyo3(signature = (*, max_current=Arg::of(crate::plant::saturation::DEFAULT_MAX_CURRENT), params=None))]
 fn tilt_bound(max_current: Arg<f64>, params: Option<PyRef<'_, PyKrangParams>>) -> PyResult<f64> {
     let max_current = max_current.get("max_current")?;
     let params = params_or_default(params.as_deref());
@@ -177,7 +177,7 @@ fn matrix2(name: &str, value: Option<ArrayArg<'_>>, default_diagonal: f64) -> Py
         Some(array) => {
             let m = matrix(name, &array)?;
             if m.shape() != (2, 2) {
-                return Err(PyErr::from(crate::error::KrangError::shape(
+                return Err(PyErr::from(crate::runtime::error::KrangError::shape(
                     name,
                     "2×2",
                     format!("{}×{}", m.nrows(), m.ncols()),
@@ -245,7 +245,7 @@ pub struct PyKalmanFilter {
 #[pymethods]
 impl PyKalmanFilter {
     #[new]
-    #[pyo3(signature = (sample_time=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
+    #[pyo3(signature = (sample_time=Arg::of(crate::sim::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
     fn new(
         sample_time: Arg<f64>,
         process_noise: Option<ArrayArg<'_>>,
@@ -347,7 +347,7 @@ pub struct PyKalmanBank {
 #[pymethods]
 impl PyKalmanBank {
     #[new]
-    #[pyo3(signature = (num_filters, sample_time=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
+    #[pyo3(signature = (num_filters, sample_time=Arg::of(crate::sim::integrate::DEFAULT_CONTROL_PERIOD), process_noise=None, measurement_noise=None))]
     fn new(
         num_filters: Arg<i64>,
         sample_time: Arg<f64>,

@@ -14,9 +14,6 @@ use super::args::{count, type_name, Arg, Strict};
 use super::arrays::{flat, rows4, rows4_out, vector, vector_out, ArrayArg, PyUntypedArrayMethods};
 use super::interrupt::interruptible;
 use super::params::PyKrangParams;
-use crate::actuation::Actuation;
-use crate::backlash::{Backlash, Contact};
-use crate::dynamics::State;
 use crate::env::batch::{check_reset, AutoresetMode, Batch, EnvView, StepArrays, StepOutputs};
 use crate::env::config::{
     positive_count, EnvConfig, KickDistribution, ParamRange, RewardWeights, DEFAULT_ACTION_REPEAT,
@@ -24,9 +21,12 @@ use crate::env::config::{
 };
 use crate::env::sensors::SensorModel;
 use crate::env::slot::{ResetOverrides, StepInfo};
-use crate::impulse::Impulse;
-use crate::integrate::Stepper;
-use crate::params::KrangParams;
+use crate::plant::actuation::Actuation;
+use crate::plant::dynamics::State;
+use crate::plant::impulse::Impulse;
+use crate::plant::params::KrangParams;
+use crate::sim::backlash::{Backlash, Contact};
+use crate::sim::integrate::Stepper;
 
 /// The task shared by every env of a :class:`Batch` (immutable; keyword-only arguments).
 ///
@@ -168,7 +168,7 @@ fn kick_of(config: &EnvConfig) -> KickDistribution {
     config.kick.unwrap_or(KickDistribution { probability: 0.0, ..KickDistribution::default() })
 }
 
-/// `param_ranges`: a mapping from [`KrangParams`](crate::params::KrangParams) field names to
+/// `param_ranges`: a mapping from [`KrangParams`](crate::plant::params::KrangParams) field names to
 /// `(low, high)` factors. Field names and ranges are checked by the core.
 fn param_ranges_from(ranges: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<ParamRange>> {
     let Some(ranges) = ranges.filter(|r| !r.is_none()) else { return Ok(Vec::new()) };

@@ -14,7 +14,7 @@ use std::time::Duration;
 use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// How often a waiting call lets Python handle signals.
 const SIGNAL_POLL: Duration = Duration::from_millis(20);

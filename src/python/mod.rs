@@ -6,7 +6,7 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::error::KrangError;
+use crate::runtime::error::KrangError;
 
 mod args;
 mod arrays;
@@ -55,19 +55,19 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rollout::register(m)?;
     // The crate's version is the package's one version: maturin takes it from Cargo.toml too.
     m.add("VERSION", env!("CARGO_PKG_VERSION"))?;
-    m.add("DEFAULT_CONTROL_PERIOD", crate::integrate::DEFAULT_CONTROL_PERIOD)?;
-    m.add("DEFAULT_MAX_SUBSTEP", crate::integrate::DEFAULT_MAX_SUBSTEP)?;
-    m.add("DEFAULT_MAX_CURRENT", crate::saturation::DEFAULT_MAX_CURRENT)?;
+    m.add("DEFAULT_CONTROL_PERIOD", crate::sim::integrate::DEFAULT_CONTROL_PERIOD)?;
+    m.add("DEFAULT_MAX_SUBSTEP", crate::sim::integrate::DEFAULT_MAX_SUBSTEP)?;
+    m.add("DEFAULT_MAX_CURRENT", crate::plant::saturation::DEFAULT_MAX_CURRENT)?;
     m.add("DEFAULT_PHI_LIMIT", crate::env::config::DEFAULT_PHI_LIMIT)?;
     m.add("DEFAULT_INITIAL_TILT", crate::env::config::DEFAULT_INITIAL_TILT)?;
     m.add("MAX_NUM_ENVS", crate::env::config::MAX_NUM_ENVS)?;
-    m.add("MAX_NUM_THREADS", crate::pool::MAX_NUM_THREADS)?;
-    m.add("MAX_CONTROL_PERIOD", crate::integrate::MAX_CONTROL_PERIOD)?;
+    m.add("MAX_NUM_THREADS", crate::runtime::pool::MAX_NUM_THREADS)?;
+    m.add("MAX_CONTROL_PERIOD", crate::sim::integrate::MAX_CONTROL_PERIOD)?;
     m.add("UNSATURATED_ACTION_LIMIT", crate::env::config::UNSATURATED_ACTION_LIMIT)?;
-    m.add("MAX_ACTION_DELAY", crate::actuation::MAX_ACTION_DELAY)?;
-    m.add("ASSUMED_SUPPLY_VOLTAGE", crate::actuation::ASSUMED_SUPPLY_VOLTAGE)?;
-    m.add("DEFAULT_WINDING_RESISTANCE", crate::actuation::DEFAULT_WINDING_RESISTANCE)?;
-    m.add("ASSUMED_CURRENT_TIME_CONSTANT", crate::actuation::ASSUMED_CURRENT_TIME_CONSTANT)?;
-    m.add("MAX_BACKLASH", crate::backlash::MAX_BACKLASH)?;
+    m.add("MAX_ACTION_DELAY", crate::plant::actuation::MAX_ACTION_DELAY)?;
+    m.add("ASSUMED_SUPPLY_VOLTAGE", crate::plant::actuation::ASSUMED_SUPPLY_VOLTAGE)?;
+    m.add("DEFAULT_WINDING_RESISTANCE", crate::plant::actuation::DEFAULT_WINDING_RESISTANCE)?;
+    m.add("ASSUMED_CURRENT_TIME_CONSTANT", crate::plant::actuation::ASSUMED_CURRENT_TIME_CONSTANT)?;
+    m.add("MAX_BACKLASH", crate::sim::backlash::MAX_BACKLASH)?;
     Ok(())
 }

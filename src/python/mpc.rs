@@ -10,7 +10,7 @@ use super::args::{count, Arg};
 use super::arrays::{matrix, matrix_out, rows4, vector_out, ArrayArg};
 use super::params::{params_or_default, PyKrangParams};
 use crate::control::{Mpc, MpcSettings};
-use crate::pool::WorkerPool;
+use crate::runtime::pool::WorkerPool;
 
 /// Default prediction horizon, periods: 0.8 s at 2 ms, about 2.6 time constants of the
 /// unstable mode, which a kick near the physical limit needs (see :class:`MPC`).
@@ -53,7 +53,7 @@ pub struct PyMpc {
 #[pymethods]
 impl PyMpc {
     #[new]
-    #[pyo3(signature = (params=None, *, Q=None, R=None, horizon=Arg::of(DEFAULT_HORIZON), control_period=Arg::of(crate::integrate::DEFAULT_CONTROL_PERIOD), max_current=Arg::of(crate::saturation::DEFAULT_MAX_CURRENT), num_threads=Arg::of(1)))]
+    #[pyo3(signature = (params=None, *, Q=None, R=None, horizon=Arg::of(DEFAULT_HORIZON), control_period=Arg::of(crate::sim::integrate::DEFAULT_CONTROL_PERIOD), max_current=Arg::of(crate::plant::saturation::DEFAULT_MAX_CURRENT), num_threads=Arg::of(1)))]
     #[allow(non_snake_case, clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -70,7 +70,7 @@ impl PyMpc {
             None => 1.0,
             Some(r) if r.shape() == (1, 1) => r[(0, 0)],
             Some(r) => {
-                return Err(PyErr::from(crate::error::KrangError::shape(
+                return Err(PyErr::from(crate::runtime::error::KrangError::shape(
                     "R",
                     "1×1 (a number)",
                     format!("{}×{}", r.nrows(), r.ncols()),

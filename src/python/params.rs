@@ -1,11 +1,11 @@
-//! `KrangParams` for Python: an immutable wrapper of [`crate::params::KrangParams`].
+//! `KrangParams` for Python: an immutable wrapper of [`crate::plant::params::KrangParams`].
 
 use pyo3::exceptions::{PyAttributeError, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use super::args::Strict;
-use crate::params::KrangParams;
+use crate::plant::params::KrangParams;
 
 /// Physical parameters of Krang, SI units; immutable.
 ///

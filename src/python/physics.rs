@@ -9,10 +9,10 @@ use super::args::Arg;
 use super::arrays::{matrix_out, rows4_out, vector, vector_out, ArrayArg};
 use super::interrupt::interruptible;
 use super::params::{params_or_default, PyKrangParams};
-use crate::dynamics::check_state;
-use crate::impulse::Impulse;
-use crate::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_SUBSTEP};
-use crate::simulate::{simulate_interruptible, SimulationSpec};
+use crate::plant::dynamics::check_state;
+use crate::plant::impulse::Impulse;
+use crate::sim::integrate::{Stepper, DEFAULT_CONTROL_PERIOD, DEFAULT_MAX_SUBSTEP};
+use crate::sim::simulate::{simulate_interruptible, SimulationSpec};
 use nalgebra::DMatrix;
 
 fn finite(name: &str, value: f64) -> PyResult<f64> {
@@ -66,7 +66,7 @@ fn dynamics<'py>(
     let current = finite("current", current.get("current")?)?;
     let force = finite("force", force.get("force")?)?;
     let params = params_or_default(params.as_deref());
-    Ok(vector_out(py, crate::dynamics::derivative(&params, &state, current, force).to_vec()))
+    Ok(vector_out(py, crate::plant::dynamics::derivative(&params, &state, current, force).to_vec()))
 }
 
 /// Total mechanical energy, J, of ``state = [phi, phidot, x, xdot]`` (shape (4,) or (1, 4)):
@@ -85,7 +85,7 @@ fn dynamics<'py>(
 fn energy<'py>(state: ArrayArg<'py>, params: Option<PyRef<'py, PyKrangParams>>) -> PyResult<f64> {
     let state = vector::<4>("state", &state)?;
     check_state("state", &state)?;
-    Ok(crate::dynamics::energy(&params_or_default(params.as_deref()), &state))
+    Ok(crate::plant::dynamics::energy(&params_or_default(params.as_deref()), &state))
 }
 
 /// The linearisation ``sdot = A s + B u`` of ``dynamics`` about the upright rest state
@@ -112,7 +112,7 @@ fn linearize<'py>(
     py: Python<'py>,
     params: Option<PyRef<'py, PyKrangParams>>,
 ) -> (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>) {
-    let model = crate::linearize::linearize(&params_or_default(params.as_deref()));
+    let model = crate::plant::linearize::linearize(&params_or_default(params.as_deref()));
     let a = DMatrix::from_fn(4, 4, |i, j| model.a[(i, j)]);
     let b = DMatrix::from_fn(4, 1, |i, _| model.b_current[i]);
     (matrix_out(py, &a), matrix_out(py, &b))

@@ -12,8 +12,8 @@ use super::env::PyTaskConfig;
 use super::interrupt::interruptible;
 use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
-use crate::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
-use crate::rollout::{add_period_costs, rollout_interruptible, KalmanSettings, RolloutSpec};
+use crate::control::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
+use crate::env::rollout::{add_period_costs, rollout_interruptible, KalmanSettings, RolloutSpec};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 
 /// Results of :func:`rollout` for ``N`` envs and ``R = steps / record_every`` records (not
@@ -113,7 +113,7 @@ fn _rollout_result_from_parts(
 }
 
 /// One `KrangParams` for all envs or a sequence of one per env.
-fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::params::KrangParams>> {
+fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::plant::params::KrangParams>> {
     let Some(params) = params else { return Ok(Vec::new()) };
     if let Ok(one) = params.cast::<PyKrangParams>() {
         return Ok(vec![one.get().inner]);
@@ -123,7 +123,7 @@ fn params_list(params: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<crate::params:
 }
 
 /// One `(force, start, duration)` for all envs, or a sequence of one (or None) per env.
-fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::impulse::Impulse>>> {
+fn impulse_list(impulse: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<Option<crate::plant::impulse::Impulse>>> {
     let Some(impulse) = impulse else { return Ok(Vec::new()) };
     if let Ok(one) = <(f64, f64, f64)>::parse(impulse) {
         return Ok(vec![impulse_from_tuple(Some(one))?]);

@@ -3,8 +3,8 @@
 //! and the build is chosen at run time by [`with_avx2`]. Kept apart from the integrator so
 //! that the `unsafe` of these builds, and the reason it is sound, sit in one small file.
 
-use crate::integrate::Stepper;
 use crate::kernel::lanes::{LaneState, PlantLanes};
+use crate::sim::integrate::Stepper;
 
 /// Envs integrated together by the lane kernel: two AVX2 registers, or four SSE2 ones, per
 /// quantity.
@@ -65,8 +65,8 @@ unsafe fn call_with_avx2<R>(f: impl FnOnce() -> R) -> R {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::dynamics::Plant;
-    use crate::params::KrangParams;
+    use crate::plant::dynamics::Plant;
+    use crate::plant::params::KrangParams;
     use std::cell::Cell;
 
     thread_local! {

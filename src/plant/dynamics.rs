@@ -6,9 +6,9 @@
 //! pushes the body back (toward negative φ); a positive external force acts at the centre of
 //! mass along the body's normal `i`, which points toward +x when the body is upright.
 
-use crate::error::{KrangError, Result};
-use crate::kernel::sincos::sin_cos;
-use crate::params::KrangParams;
+use crate::plant::params::KrangParams;
+use crate::plant::sincos::sin_cos;
+use crate::runtime::error::{KrangError, Result};
 
 /// The plant state `[φ, φ̇, x, ẋ]` (the report's `x1..x4`): rad, rad/s, m, m/s.
 pub type State = [f64; 4];
@@ -105,7 +105,7 @@ impl Plant {
     /// A zero `force` drops the force terms (the common, kick-free case, and the only one of
     /// the lane kernel). Under that rule this performs the same operations as one lane of
     /// [`crate::kernel::lanes::accelerations_lanes`] (sin and cos from
-    /// [`crate::kernel::sincos::sin_cos`]), so a single env and a batch lane agree bit for bit.
+    /// [`crate::plant::sincos::sin_cos`]), so a single env and a batch lane agree bit for bit.
     #[inline(always)]
     pub fn derivative(&self, state: &State, current: f64, force: f64) -> State {
         let [phi, phi_rate, _, x_rate] = *state;
@@ -291,8 +291,8 @@ pub fn energy(params: &KrangParams, state: &State) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::impulse::MAX_KICK_FORCE;
-    use crate::params::strategies::accepted_params;
+    use crate::plant::impulse::MAX_KICK_FORCE;
+    use crate::plant::params::strategies::accepted_params;
     use proptest::prelude::*;
 
     /// States anywhere within [`STATE_LIMITS`], corners included.

@@ -2,7 +2,7 @@
 //! names the argument, never an abort of the whole process (which is what an infallible
 //! `Vec` allocation does when the system refuses it).
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// `factors` multiplied, or an error naming `name` when the product overflows `usize`.
 pub fn checked_product(name: &str, factors: &[usize]) -> Result<usize> {
@@ -27,6 +27,20 @@ pub fn try_filled<T: Clone>(name: &str, len: usize, value: T) -> Result<Vec<T>> 
     let mut v = try_with_capacity(name, len)?;
     v.resize(len, value);
     Ok(v)
+}
+
+/// Most envs of one batch (2²⁴ ≈ 16.8 million, the same bound for a Kalman bank's filters):
+/// their state and one step's outputs alone take several GB. Beyond it a request is refused
+/// by name instead of failing an allocation.
+pub const MAX_NUM_ENVS: usize = 1 << 24;
+
+/// Checks an env count: 1 to [`MAX_NUM_ENVS`]; errors name `name`.
+pub fn check_env_count(name: &str, count: usize) -> Result<()> {
+    if (1..=MAX_NUM_ENVS).contains(&count) {
+        Ok(())
+    } else {
+        Err(KrangError::invalid(name, format!("must be an integer in [1, {MAX_NUM_ENVS}], got {count:?}")))
+    }
 }
 
 #[cfg(test)]

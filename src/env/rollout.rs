@@ -11,23 +11,23 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use nalgebra::Matrix2;
 use rayon::prelude::*;
 
-use crate::alloc::{checked_product, try_filled};
-use crate::dynamics::Plant;
-use crate::dynamics::{check_state, State};
+use crate::control::kalman::KalmanFilter;
+use crate::control::kalman_bank::track;
 use crate::env::config::{check_env_count, EnvConfig};
 use crate::env::lanes::period_end_lanes;
 use crate::env::slot::{self, period_end, EnvSlot, Episode, ResetOverrides};
-use crate::error::{KrangError, Result};
-use crate::impulse::Impulse;
-use crate::integrate::control_step;
-use crate::kalman::KalmanFilter;
-use crate::kalman_bank::track;
-use crate::kernel::dispatch::{advance_lanes, with_avx2, LANES};
 use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
-use crate::params::KrangParams;
-use crate::pool::WorkerPool;
-use crate::saturation::saturate_lanes;
-use crate::simulate::{dot_lanes, MAX_SIMULATION_STEPS};
+use crate::plant::dynamics::Plant;
+use crate::plant::dynamics::{check_state, State};
+use crate::plant::impulse::Impulse;
+use crate::plant::params::KrangParams;
+use crate::plant::saturation::saturate_lanes;
+use crate::runtime::alloc::{checked_product, try_filled};
+use crate::runtime::error::{KrangError, Result};
+use crate::runtime::pool::WorkerPool;
+use crate::sim::dispatch::{advance_lanes, with_avx2, LANES};
+use crate::sim::integrate::control_step;
+use crate::sim::simulate::{dot_lanes, MAX_SIMULATION_STEPS};
 
 /// Noise covariances of the Kalman filter on `[φ, φ̇]` (section 4.9.1, eq. 28).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -161,7 +161,7 @@ impl RolloutSpec {
 }
 
 /// Runs the rollouts on `num_threads` threads (1 to
-/// [`MAX_NUM_THREADS`](crate::pool::MAX_NUM_THREADS)); results do not depend on the count.
+/// [`MAX_NUM_THREADS`](crate::runtime::pool::MAX_NUM_THREADS)); results do not depend on the count.
 pub fn rollout(spec: &RolloutSpec, num_threads: usize) -> Result<RolloutResult> {
     rollout_interruptible(spec, num_threads, &AtomicBool::new(false))
 }
@@ -551,7 +551,7 @@ fn quadratic_state_cost(config: &EnvConfig, s: &State) -> f64 {
 mod tests {
     use super::*;
     use crate::env::config::KickDistribution;
-    use crate::kernel::dispatch::tests::on_baseline;
+    use crate::sim::dispatch::tests::on_baseline;
 
     /// `K` of `u = −K s`: the continuous LQR gain of the default plant (Q = I, R = 1).
     const GAIN: [f64; 4] = [-225.871_480_02, -70.530_136_83, -1.0, -7.831_002_9];

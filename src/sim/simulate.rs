@@ -3,13 +3,13 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use crate::alloc::try_with_capacity;
-use crate::dynamics::{check_state, Plant, State};
-use crate::error::{KrangError, Result};
-use crate::impulse::Impulse;
-use crate::integrate::{control_step, Stepper};
 use crate::kernel::lanes::LaneState;
-use crate::params::KrangParams;
+use crate::plant::dynamics::{check_state, Plant, State};
+use crate::plant::impulse::Impulse;
+use crate::plant::params::KrangParams;
+use crate::runtime::alloc::try_with_capacity;
+use crate::runtime::error::{KrangError, Result};
+use crate::sim::integrate::{control_step, Stepper};
 
 /// Longest simulation accepted, in control periods: beyond this the arrays would not fit in
 /// memory anyway.

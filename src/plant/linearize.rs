@@ -2,7 +2,7 @@
 
 use nalgebra::{Matrix4, Vector4};
 
-use crate::params::KrangParams;
+use crate::plant::params::KrangParams;
 
 /// `ṡ ≈ A s + B_u u + B_F F` about `s = 0, u = 0, F = 0`, state `[φ, φ̇, x, ẋ]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -15,7 +15,7 @@ pub struct LinearModel {
     pub b_force: Vector4<f64>,
 }
 
-/// The Jacobian of [`crate::dynamics::derivative`] at the upright rest state, derived by hand.
+/// The Jacobian of [`crate::plant::dynamics::derivative`] at the upright rest state, derived by hand.
 ///
 /// At `φ = φ̇ = 0` the state-dependent parts of `Δ` and `C(φ)` have zero derivative (they go
 /// with `sin φ` and `φ̇²`), so only the right-hand sides of eq. 13/16 need differentiating:
@@ -63,8 +63,8 @@ pub fn linearize(params: &KrangParams) -> LinearModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::derivative;
-    use crate::params::strategies::accepted_params;
+    use crate::plant::dynamics::derivative;
+    use crate::plant::params::strategies::accepted_params;
     use proptest::prelude::*;
 
     proptest! {

@@ -6,7 +6,7 @@
 //! [`WorkerPool`] remembers the process that started its threads and, in any other process,
 //! starts a fresh set before it is used.
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Most threads one batch or rollout may use. More than there are cores only adds start-up
 /// time (each thread costs about a stack and a scheduler slot) and contention; 256 is above

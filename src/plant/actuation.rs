@@ -31,9 +31,9 @@
 
 use std::collections::VecDeque;
 
-use crate::dynamics::State;
-use crate::error::{KrangError, Result};
-use crate::params::KrangParams;
+use crate::plant::dynamics::State;
+use crate::plant::params::KrangParams;
+use crate::runtime::error::{KrangError, Result};
 
 /// Motors of the robot, one per wheel (the listing's `No. Of Wheels = 2`).
 pub const MOTORS: f64 = 2.0;
@@ -377,8 +377,8 @@ mod tests {
     use crate::env::batch::{AutoresetMode, Batch, StepArrays};
     use crate::env::config::EnvConfig;
     use crate::env::slot::ResetOverrides;
-    use crate::impulse::Impulse;
-    use crate::integrate::Stepper;
+    use crate::plant::impulse::Impulse;
+    use crate::sim::integrate::Stepper;
 
     /// `n` envs of `config` from the same tilts, each with a kick of its own inside the run.
     fn batch(config: &EnvConfig, n: usize) -> Batch {
@@ -465,7 +465,7 @@ mod tests {
         env.reset(None, &[ResetOverrides { initial_state: Some(start), impulse: Some(None), params: None }]).unwrap();
         let given = commands(steps, n);
         let got = run(&mut env, &given);
-        let plant = crate::dynamics::Plant::new(&config.params);
+        let plant = crate::plant::dynamics::Plant::new(&config.params);
         let period = config.stepper.control_period;
         let (early, late) = (0.3 * period, 0.7 * period);
         let (first, second) = (Stepper::new(early, 1e-3).unwrap(), Stepper::new(late, 1e-3).unwrap());

@@ -3,14 +3,14 @@
 //! integrated by RK4 ([`crate::kernel::rk4`]) in equal substeps. This is the one place that
 //! decides how a period is cut up, for the scalar path and the lane kernel alike.
 
-use crate::actuation::{Held, Motor};
-use crate::backlash::{Drive, Gear, GearModel};
-use crate::dynamics::{Plant, State};
-use crate::error::{KrangError, Result};
-use crate::impulse::Impulse;
 use crate::kernel::lanes::{LaneState, PlantLanes};
 use crate::kernel::rk4::{rk4, rk4_driven, rk4_lanes};
-use crate::saturation::saturate;
+use crate::plant::actuation::{Held, Motor};
+use crate::plant::dynamics::{Plant, State};
+use crate::plant::impulse::Impulse;
+use crate::plant::saturation::saturate;
+use crate::runtime::error::{KrangError, Result};
+use crate::sim::backlash::{Drive, Gear, GearModel};
 
 /// The report's control period, s (section 4.4: "This time is currently 2 ms").
 pub const DEFAULT_CONTROL_PERIOD: f64 = 0.002;
@@ -163,7 +163,7 @@ impl Stepper {
         (flush_state(s), impulse_sum / (t1 - t0))
     }
 
-    /// [`Stepper::advance`] through an actuator (see [`crate::actuation`]): the period holds
+    /// [`Stepper::advance`] through an actuator (see [`crate::plant::actuation`]): the period holds
     /// `held` (its reference split at `held.split`, cut there like a kick's edge) and, with a
     /// `motor`, its current loop starts at `loop_current` and the voltage bound clips it at
     /// every RK4 stage. Returns the state, the mean force (N), the loop's current at the end
@@ -253,7 +253,7 @@ impl Stepper {
         (edges, count)
     }
 
-    /// [`Stepper::advance_driven`] through a gear with backlash (see [`crate::backlash`]):
+    /// [`Stepper::advance_driven`] through a gear with backlash (see [`crate::sim::backlash`]):
     /// the same pieces, each integrated by the gear's model from `gear`, which it updates,
     /// impacts and releases located within the substeps. The applied current's voltage bound
     /// reads the rotor's speed. A gear of width 0 is the rigid drive train:
@@ -397,8 +397,8 @@ pub fn control_step(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::energy;
-    use crate::params::KrangParams;
+    use crate::plant::dynamics::energy;
+    use crate::plant::params::KrangParams;
 
     #[test]
     fn energy_is_conserved_without_friction_or_inputs() {

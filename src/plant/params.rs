@@ -1,7 +1,7 @@
 //! Physical parameters of the wheeled-pendulum model of Krang (report section 3, listing of
 //! section 4).
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Physical parameters of Krang as a wheeled inverted pendulum, in SI units.
 ///
@@ -49,7 +49,7 @@ pub struct KrangParams {
 /// a toy robot to a vehicle, and end where the equations stop being computable: with every
 /// field inside them the mass-matrix determinant `Δ` keeps at least eight correct digits
 /// (its worst cancellation, `M / m`, is 1e-8) and no term of eq. 19 overflows for states
-/// within [`crate::dynamics::STATE_LIMITS`], so the dynamics and their linearisation are finite
+/// within [`crate::plant::dynamics::STATE_LIMITS`], so the dynamics and their linearisation are finite
 /// (the property tests in `dynamics.rs` and `linearize.rs` check this over the whole box).
 /// Gravity may be 0 (no gravity) and the friction coefficients 0 (frictionless); every other
 /// quantity must be positive, since a massless or inertia-free part makes eq. 19 singular.

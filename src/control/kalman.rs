@@ -13,7 +13,7 @@
 
 use nalgebra::{Matrix2, Vector2};
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Relative tolerance of the symmetry checks on the noise covariances, as for the LQR weights:
 /// above rounding, below any intended asymmetry.

@@ -52,11 +52,11 @@
 //! `ω = θ̇`): the robot put down with no preload, so that the first command crosses half the
 //! gap before it reaches the wheel.
 
-use crate::actuation::Motor;
-use crate::dynamics::{Plant, State};
-use crate::error::{KrangError, Result};
 use crate::kernel::rk4::{rk4_driven, rk4_general};
-use crate::params::KrangParams;
+use crate::plant::actuation::Motor;
+use crate::plant::dynamics::{Plant, State};
+use crate::plant::params::KrangParams;
+use crate::runtime::error::{KrangError, Result};
 
 /// Largest accepted dead band, rad at the wheel: 0.1 rad (5.7°), three to six times the
 /// backlash of a worn spur train (one or two degrees at the output) and a hundred times a
@@ -221,7 +221,7 @@ pub struct GearModel {
 }
 
 /// The current through a stretch: the reference and, with a motor, the loop's lag and the
-/// voltage bound at the rotor's speed (see [`crate::actuation`]).
+/// voltage bound at the rotor's speed (see [`crate::plant::actuation`]).
 #[derive(Debug, Clone, Copy)]
 pub struct Drive<'a> {
     /// The held reference, A (already saturated).
@@ -232,7 +232,7 @@ pub struct Drive<'a> {
 
 impl Drive<'_> {
     /// The loop current at the start, middle and end of a step of length `span` that starts
-    /// at the loop current `loop_current`; the lag exact, as [`crate::integrate`]'s motor path
+    /// at the loop current `loop_current`; the lag exact, as [`crate::sim::integrate`]'s motor path
     /// takes it (without a lag, the reference from the middle on).
     #[inline(always)]
     fn stage_loops(&self, loop_current: f64, span: f64) -> [f64; 3] {
@@ -332,7 +332,7 @@ impl GearModel {
     /// speed, `T₀ + ½ J ω² + m g l cos φ`. Conserved in the gap without friction and current.
     pub fn energy(params: &KrangParams, state: &State, rotor_rate: f64) -> f64 {
         let rigid = KrangParams { rotor_inertia: 0.0, ..*params };
-        crate::dynamics::energy(&rigid, state) + 0.5 * params.reflected_rotor_inertia() * rotor_rate * rotor_rate
+        crate::plant::dynamics::energy(&rigid, state) + 0.5 * params.reflected_rotor_inertia() * rotor_rate * rotor_rate
     }
 
     /// Integrates `span` seconds in `substeps` equal RK4 substeps from `state` and `gear`,
@@ -507,7 +507,7 @@ fn locate(mut f: impl FnMut(f64) -> f64, at_start: f64, at_end: f64, span: f64, 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::STATE_LIMITS;
+    use crate::plant::dynamics::STATE_LIMITS;
 
     fn frictionless() -> KrangParams {
         KrangParams { viscous_friction: 0.0, ..KrangParams::default() }
@@ -672,7 +672,7 @@ mod tests {
         let plant = Plant::new(&p);
         let model = GearModel::new(&plant);
         let k = [-225.8715, -70.5301, 0.0, -7.8310];
-        let stepper = crate::integrate::Stepper::default();
+        let stepper = crate::sim::integrate::Stepper::default();
         let rigid_run = |periods: usize| {
             let mut s = [0.05, 0.0, 0.0, 0.0];
             for i in 0..periods {

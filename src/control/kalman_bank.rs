@@ -2,10 +2,10 @@
 
 use nalgebra::{Matrix2, Vector2};
 
-use crate::alloc::try_filled;
-use crate::env::config::check_env_count;
-use crate::error::{KrangError, Result};
-use crate::kalman::KalmanFilter;
+use crate::control::kalman::KalmanFilter;
+use crate::runtime::alloc::check_env_count;
+use crate::runtime::alloc::try_filled;
+use crate::runtime::error::{KrangError, Result};
 
 /// Feeds one measurement `z = [φ, φ̇]` to `filter`: on `restart` (the first measurement of an
 /// episode) the filter starts from it and returns it unchanged; otherwise it predicts and
@@ -28,7 +28,7 @@ pub struct KalmanBank {
 }
 
 impl KalmanBank {
-    /// `num_filters` filters (1 to [`MAX_NUM_ENVS`](crate::env::config::MAX_NUM_ENVS), one per
+    /// `num_filters` filters (1 to [`MAX_NUM_ENVS`](crate::runtime::alloc::MAX_NUM_ENVS), one per
     /// env), each `KalmanFilter::new(sample_time, Q, R)`.
     pub fn new(
         num_filters: usize,

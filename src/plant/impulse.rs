@@ -3,7 +3,7 @@
 //! one-shot simulation, the environments' kick draws and fixed kicks, rollouts) checks and
 //! times a kick the same way.
 
-use crate::error::{KrangError, Result};
+use crate::runtime::error::{KrangError, Result};
 
 /// Largest kick force accepted, N: more than three times the largest kick the robustness
 /// search tries (30 kN) and eleven times the report's largest (9000 N). A larger force only
