@@ -78,6 +78,7 @@ nav:
       - krang_env.evaluation: api/evaluation.md
       - krang_env.studies.comparison: api/comparison.md
       - krang_env.integrations.sb3: api/sb3.md
+      - krang_env.training: api/training.md
       - krang_env.learned: api/learned.md
       - krang_env.envs: api/envs.md
       - krang_env.evaluation.scenarios: api/scenarios.md

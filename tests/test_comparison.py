@@ -198,16 +198,22 @@ def test_cli_bad_model_and_scenario_are_one_line(capsys):
     assert err == ["krang-env compare: error: unknown scenario 'zzz'; see krang_env.evaluation.scenarios.names()"]
 
 
-def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys, train_script):
-    """A few hundred steps of PPO, SAC and TD3 through baselines/train_sb3.py, then the
-    comparison on two scenarios: every file is written and every number is finite."""
+def test_smoke_train_every_algorithm_then_compare(tmp_path, capsys):
+    """A few hundred steps of PPO, SAC and TD3 through the trainer behind
+    baselines/train_sb3.py, on the checkout's hyperparameter files, then the comparison on two
+    scenarios: every file is written and every number is finite."""
     pytest.importorskip("matplotlib")
-    train = train_script
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("yaml")
+    from krang_env.training import sb3 as train
+
+    hyperparams = Path(__file__).resolve().parent.parent / "baselines" / "hyperparams"
     models = []
     for algo in ("ppo", "sac", "td3"):
         out = tmp_path / algo
         train.main(
-            ["--algo", algo, "-n", "600", "--n-envs", "2", "--out", str(out), "--eval-episodes", "2", "--no-progress"]
+            ["--algo", algo, "-n", "600", "--n-envs", "2", "--out", str(out), "--eval-episodes", "2", "--no-progress"],
+            hyperparams,
         )
         settings = json.loads((out / "krang.json").read_text())
         assert settings["algo"] == algo and settings["action_repeat"] == 1 and settings["action_scale"] == 50.0

@@ -23,7 +23,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parent.parent / "krang_env"
 
 #: Lowest first. A module may import its own layer and those below it.
-LAYERS = ("core", "envs", "control", "learned", "integrations", "evaluation", "facade", "studies", "cli")
+LAYERS = ("core", "envs", "control", "learned", "integrations", "evaluation", "training", "facade", "studies", "cli")
 
 #: Top-level modules of the package, by layer; the folders name their own layer.
 TOP_LEVEL = {

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -11,6 +13,9 @@ pytest.importorskip("stable_baselines3")
 
 from krang_env.integrations.sb3 import KrangVecEnv  # noqa: E402
 from krang_env.integrations.sb3.smoothness import SmoothCurrent  # noqa: E402
+
+#: The checkout's zoo hyperparameter files (data the trainer reads).
+HYPERPARAMS = Path(__file__).resolve().parent.parent / "baselines" / "hyperparams"
 
 # Kicks of 3 kN early and a low fall threshold, so that episodes end and autoreset.
 TASK = {"phi_limit": 0.055, "kick_start": (0.0, 0.2), "kick_magnitude": (3000.0, 3000.0)}
@@ -75,8 +80,11 @@ def test_bad_settings_are_refused_by_name(weight, limit, error, match):
         SmoothCurrent(KrangVecEnv(1, "KrangBalance-v0", seed=0), weight, limit)
 
 
-def test_the_training_script_refuses_a_bad_weight(train_script, capsys):
+def test_the_training_script_refuses_a_bad_weight(capsys):
+    pytest.importorskip("yaml")
+    from krang_env.training.sb3 import parse_args
+
     with pytest.raises(SystemExit) as exit_info:
-        train_script.parse_args(["--smoothness", "-1"])
+        parse_args(["--smoothness", "-1"], HYPERPARAMS)
     assert exit_info.value.code == 2
     assert "--smoothness" in capsys.readouterr().err
