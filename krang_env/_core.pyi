@@ -22,6 +22,9 @@ problem given (a Riccati solve, a matrix exponential) raises :class:`NumericalEr
 ``ValueError``.
 """
 
+# Why one long file: the typed stub of one native module, class by class as the runtime has
+# them; tests/test_stub_docs.py keeps each docstring equal to the runtime's.
+
 from __future__ import annotations
 
 from collections.abc import Sequence

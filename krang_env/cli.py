@@ -87,7 +87,7 @@ def _run(command: str, args: list[str]) -> int:
 
         return run_compare(args)
     if command == "tune":
-        from krang_env.control.tune import main as run_tune
+        from krang_env.control.tune_cli import main as run_tune
 
         return run_tune(args)
     from krang_env.studies.reproduce import main as run_reproduce

@@ -11,4 +11,4 @@ _moved.warn(__name__, "krang_env.envs.rendering")
 
 
 def __getattr__(name: str) -> Any:
-    return _moved.forward(__name__, "krang_env.envs.rendering", name)
+    return _moved.forward(__name__, "krang_env.envs.rendering", name, {"HumanViewer": "krang_env.envs.viewer"})

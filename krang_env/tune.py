@@ -11,4 +11,4 @@ _moved.warn(__name__, "krang_env.control.tune")
 
 
 def __getattr__(name: str) -> Any:
-    return _moved.forward(__name__, "krang_env.control.tune", name)
+    return _moved.forward(__name__, "krang_env.control.tune", name, {"main": "krang_env.control.tune_cli"})

@@ -278,7 +278,7 @@ TINY_TUNE = ["--spaces", "gains", "--episodes", "1", "--maxiter", "1", "--popsiz
 
 @pytest.fixture
 def no_search(monkeypatch):
-    import krang_env.control.tune as tune
+    import krang_env.control.tune_cli as tune
 
     def refuse(*args, **kwargs):
         raise AssertionError("the search ran before the arguments were checked")
@@ -304,7 +304,7 @@ def no_search(monkeypatch):
     ],
 )
 def test_tune_checks_its_arguments_and_output_before_searching(args, needle, capsys, tmp_path, no_search):
-    from krang_env.control.tune import main as tune_main
+    from krang_env.control.tune_cli import main as tune_main
 
     defaults = ["--out", str(tmp_path / "t.json")]
     assert tune_main([*TINY_TUNE, *defaults, *args]) == 2
@@ -315,7 +315,7 @@ def test_tune_checks_its_arguments_and_output_before_searching(args, needle, cap
 def test_tune_writes_its_record_whole(tmp_path, monkeypatch, capsys):
     import json
 
-    import krang_env.control.tune as tune
+    import krang_env.control.tune_cli as tune
 
     path = tmp_path / "t.json"
     path.write_text("old")

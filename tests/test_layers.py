@@ -374,3 +374,41 @@ def test_the_rust_check_catches_an_upward_path_and_a_flat_module(tmp_path):
         "src/alloc.rs is in no layer's folder",
         "src/plant/dynamics.rs (plant) uses crate::sim, a higher layer",
     ]
+
+
+# ---------------------------------------------------------------------------------------------
+# File length: one job per file, and a long file says why it is one
+
+#: Lines beyond which a file states at its top why it is one file (a Rust file counts the
+#: lines before its tests).
+LONG_FILE = 400
+
+WHY = re.compile(r"^(#|//) Why one long file: ", re.M)
+
+
+def long_files_without_a_reason(files: list[Path]) -> list[str]:
+    findings = []
+    for path in files:
+        text = path.read_text(encoding="utf-8")
+        code = text.split("\n#[cfg(test)]", 1)[0] if path.suffix == ".rs" else text
+        lines = code.count("\n")
+        top = "\n".join(text.splitlines()[:60])
+        if lines > LONG_FILE and not WHY.search(top):
+            findings.append(f"{path.name}: {lines} lines and no 'Why one long file:' comment at its top")
+    return findings
+
+
+def test_every_long_file_of_the_package_and_the_crate_says_why_at_its_top():
+    files = sorted([*PACKAGE.rglob("*.py"), *PACKAGE.rglob("*.pyi"), *SRC.rglob("*.rs")])
+    assert len(files) > 100
+    assert long_files_without_a_reason(files) == []
+
+
+def test_the_length_check_catches_a_long_file_and_reads_rust_without_its_tests(tmp_path):
+    body = "x = 1\n" * (LONG_FILE + 1)
+    (tmp_path / "long.py").write_text('"""Doc."""\n' + body)
+    (tmp_path / "explained.py").write_text('"""Doc."""\n\n# Why one long file: a reason.\n' + body)
+    (tmp_path / "tested.rs").write_text("//! Doc.\n" + "fn f() {}\n" * 10 + "#[cfg(test)]\n" + "// t\n" * 500)
+    assert long_files_without_a_reason(sorted(tmp_path.iterdir())) == [
+        f"long.py: {LONG_FILE + 2} lines and no 'Why one long file:' comment at its top"
+    ]

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.error import DependencyNotInstalled
 
-from krang_env.envs.rendering import PALETTE, HumanViewer, render_frame
+from krang_env.envs.rendering import PALETTE, render_frame
+from krang_env.envs.viewer import HumanViewer
 
 R = 0.25  # m
 L = 0.15  # m, so the drawn body is 0.45 m and the default scale 200 px/m holds

@@ -24,6 +24,9 @@ Conventions: observations are ``[phi, phidot, x, xdot]`` (rad, rad/s, m, m/s), o
 float32.
 """
 
+# Why one long file: LQR, fixed gains, LQG and MPC share one linear-feedback base (gains,
+# current limit, observation checks, overrides); each policy on its own is short.
+
 from __future__ import annotations
 
 from typing import Any, Optional

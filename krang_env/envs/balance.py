@@ -12,9 +12,9 @@ import numpy as np
 from krang_env._core import Batch
 from krang_env.checks import check_seed
 from krang_env.envs.batch_slot import slot_frame, slot_info
-from krang_env.envs.rendering import HumanViewer
 from krang_env.envs.snapshot import check_snapshot, np_random_state, restore_np_random, snapshot
 from krang_env.envs.task import build_task_config, check_options, native_seed, single_spaces
+from krang_env.envs.viewer import HumanViewer
 
 #: The render modes this install can serve: "human" needs pygame (the ``human`` extra), and
 #: Gymnasium's checker opens every declared mode.

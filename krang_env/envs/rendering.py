@@ -8,8 +8,8 @@ In world coordinates (metres, ground at height 0, ``y`` up) the axle is at
 
 :func:`render_frame` draws one frame with numpy alone (no display, no fonts
 on disk, no matplotlib), so it runs headless and fast enough for
-``render_mode="rgb_array"`` at every step.  :class:`HumanViewer` puts such
-frames in a window with pygame, an optional dependency imported only there.
+``render_mode="rgb_array"`` at every step.  :class:`~krang_env.envs.viewer.HumanViewer`
+puts such frames in a window with pygame, an optional dependency imported only there.
 
 The picture follows the report's snapshots, a rod on a wheel: the camera
 follows the wheel, the ground carries tick marks every 0.5 m (longer ones at
@@ -24,16 +24,13 @@ from __future__ import annotations
 import functools
 import math
 import numbers
-import os
-import sys
 import types
 
 import numpy as np
-from gymnasium.error import DependencyNotInstalled
 
-from krang_env.extras import install_hint
+from krang_env.envs.raster import LINE_HEIGHT, draw_text, fill_disc, fill_segment, fill_triangle
 
-__all__ = ["PALETTE", "HumanViewer", "render_frame"]
+__all__ = ["PALETTE", "check_positive", "render_frame"]
 
 #: RGB colour of each element of a frame; every element has its own colour,
 #: so that a frame can be taken apart by colour (the tests do).
@@ -63,42 +60,6 @@ _GROUND_FRACTION = 0.15  # of the height, below the ground surface
 _TICK_SPACING = 0.5  # m
 _EDGE_MARGIN = 14  # pixels kept free at the frame edges; covers the largest COM dot
 _MAX_DOT_RADIUS = 12  # pixels
-
-_GLYPH_ROWS = {
-    "0": (".###.", "#...#", "#..##", "#.#.#", "##..#", "#...#", ".###."),
-    "1": ("..#..", ".##..", "..#..", "..#..", "..#..", "..#..", ".###."),
-    "2": (".###.", "#...#", "....#", "...#.", "..#..", ".#...", "#####"),
-    "3": ("#####", "...#.", "..#..", "...#.", "....#", "#...#", ".###."),
-    "4": ("...#.", "..##.", ".#.#.", "#..#.", "#####", "...#.", "...#."),
-    "5": ("#####", "#....", "####.", "....#", "....#", "#...#", ".###."),
-    "6": ("..##.", ".#...", "#....", "####.", "#...#", "#...#", ".###."),
-    "7": ("#####", "....#", "...#.", "..#..", ".#...", ".#...", ".#..."),
-    "8": (".###.", "#...#", "#...#", ".###.", "#...#", "#...#", ".###."),
-    "9": (".###.", "#...#", "#...#", ".####", "....#", "...#.", ".##.."),
-    ".": (".....", ".....", ".....", ".....", ".....", ".##..", ".##.."),
-    "-": (".....", ".....", ".....", "#####", ".....", ".....", "....."),
-    "=": (".....", ".....", "#####", ".....", "#####", ".....", "....."),
-    " ": (".....", ".....", ".....", ".....", ".....", ".....", "....."),
-    "t": (".#...", ".#...", "###..", ".#...", ".#...", ".#..#", "..##."),
-    "s": (".....", ".....", ".####", "#....", ".###.", "....#", "####."),
-    "N": ("#...#", "#...#", "##..#", "#.#.#", "#..##", "#...#", "#...#"),
-    "F": ("#####", "#....", "#....", "####.", "#....", "#....", "#...."),
-}
-_FONT_SCALE = 2  # a 5x7 glyph is too small to read on a 600x400 frame
-# Each glyph carries one blank column on its right, the gap to the next one.
-_GLYPHS = {
-    char: np.repeat(
-        np.repeat(
-            np.array([[c == "#" for c in row + "."] for row in rows]),
-            _FONT_SCALE,
-            axis=0,
-        ),
-        _FONT_SCALE,
-        axis=1,
-    )
-    for char, rows in _GLYPH_ROWS.items()
-}
-_LINE_HEIGHT = (7 + 3) * _FONT_SCALE  # pixels from one text line to the next
 
 
 def render_frame(
@@ -150,10 +111,10 @@ def render_frame(
         ValueError: if an argument is out of range, naming the argument.
     """
     phi, x = _check_state(state)
-    r = _check_positive("wheel_radius", wheel_radius)
-    com_height = _check_positive("com_height", com_height)
-    view_width = _check_positive("view_width", view_width)
-    length = 3.0 * com_height if body_length is None else _check_positive("body_length", body_length)
+    r = check_positive("wheel_radius", wheel_radius)
+    com_height = check_positive("com_height", com_height)
+    view_width = check_positive("view_width", view_width)
+    length = 3.0 * com_height if body_length is None else check_positive("body_length", body_length)
     force = _check_finite("force", force)
     if time is not None:
         time = _check_finite("time", time)
@@ -172,7 +133,7 @@ def render_frame(
     body_hw = min(max(0.015 * scale, 2.0), 6.0)
     dot_r = min(max(0.04 * scale, 2.0), float(_MAX_DOT_RADIUS))
 
-    _fill_disc(frame, axle, wheel_px, PALETTE["wheel"])
+    fill_disc(frame, axle, wheel_px, PALETTE["wheel"])
     # The wheel turns by -x / r as it rolls toward +x (clockwise on screen);
     # reducing x by whole turns first keeps the angle finite for a huge x / r.
     spoke_angle = -math.fmod(x, 2.0 * math.pi * r) / r
@@ -180,15 +141,15 @@ def render_frame(
         axle[0] + 0.85 * wheel_px * math.cos(spoke_angle),
         axle[1] - 0.85 * wheel_px * math.sin(spoke_angle),
     )
-    _fill_segment(frame, axle, spoke_end, max(0.12 * wheel_px, 1.0), PALETTE["spoke"])
+    fill_segment(frame, axle, spoke_end, max(0.12 * wheel_px, 1.0), PALETTE["spoke"])
 
     com = (
         axle[0] + length * scale * math.sin(phi),
         axle[1] - length * scale * math.cos(phi),
     )
-    _fill_segment(frame, axle, com, body_hw, PALETTE["body"])
-    _fill_disc(frame, axle, body_hw + 1.5, PALETTE["axle"])
-    _fill_disc(frame, com, dot_r, PALETTE["com"])
+    fill_segment(frame, axle, com, body_hw, PALETTE["body"])
+    fill_disc(frame, axle, body_hw + 1.5, PALETTE["axle"])
+    fill_disc(frame, com, dot_r, PALETTE["com"])
     if force != 0.0:
         _draw_arrow(frame, com, phi, force, scale, dot_r, body_hw)
 
@@ -198,81 +159,8 @@ def render_frame(
     if force != 0.0:
         lines.append(f"F = {force:.1f} N")
     for i, line in enumerate(lines):
-        _draw_text(frame, line, 8 + i * _LINE_HEIGHT, 8, PALETTE["text"])
+        draw_text(frame, line, 8 + i * LINE_HEIGHT, 8, PALETTE["text"])
     return frame
-
-
-class HumanViewer:
-    """A pygame window that shows RGB frames, for ``render_mode="human"``.
-
-    pygame is imported here rather than at module level so that the
-    environment works without it; the window opens on the first
-    :meth:`show`, sized to that frame.
-    """
-
-    def __init__(self, title: str = "krang-env") -> None:
-        """Import pygame; ``title`` is the window caption.
-
-        Raises:
-            gymnasium.error.DependencyNotInstalled: if pygame is missing.
-        """
-        # pygame prints a banner on import, which would end up in the
-        # output of every program that renders, tests included.
-        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-        try:
-            import pygame
-        except ImportError as err:
-            raise DependencyNotInstalled(install_hint(err, 'render_mode="human"')) from err
-        self._pygame = pygame
-        self._title = title
-        self._screen = None
-        self._clock = None
-
-    def show(self, frame: np.ndarray, fps: float) -> None:
-        """Blit ``frame``, a ``(height, width, 3)`` uint8 RGB array, and wait
-        so that successive calls run at most ``fps`` frames per second.
-
-        Raises:
-            ValueError: if ``frame`` is not such an array or ``fps`` is not a
-                finite positive number.
-        """
-        frame = np.asarray(frame)
-        if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise ValueError(
-                f"frame must be a (height, width, 3) uint8 array, got shape {frame.shape} and dtype {frame.dtype}"
-            )
-        fps = _check_positive("fps", fps)
-        pygame = self._pygame
-        size = (frame.shape[1], frame.shape[0])
-        if self._screen is None or self._screen.get_size() != size:
-            _choose_headless_video_driver()
-            pygame.display.init()
-            self._screen = pygame.display.set_mode(size)
-            pygame.display.set_caption(self._title)
-            self._clock = pygame.time.Clock()
-        # pygame surfaces are indexed (column, row), numpy frames (row, column).
-        self._screen.blit(pygame.surfarray.make_surface(frame.swapaxes(0, 1)), (0, 0))
-        # Without pumping events the window manager marks the window as hung.
-        pygame.event.pump()
-        pygame.display.flip()
-        self._clock.tick(fps)
-
-    def close(self) -> None:
-        """Close the window; calling it again, or before :meth:`show`, is harmless."""
-        if self._screen is not None:
-            self._pygame.display.quit()
-            self._screen = None
-            self._clock = None
-
-
-def _choose_headless_video_driver() -> None:
-    """Without a display (Linux and the BSDs with neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``)
-    no window can open: SDL would probe Wayland, print "error: XDG_RUNTIME_DIR is invalid" and
-    fall back to drawing offscreen. Ask for the offscreen driver directly, unless the user
-    chose a driver (``SDL_VIDEODRIVER``)."""
-    on_desktop_unix = os.name == "posix" and not sys.platform.startswith("darwin")
-    if on_desktop_unix and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
 
 def _layout(width: int, height: int, view_width: float, r: float, length: float) -> tuple[float, int]:
@@ -356,86 +244,14 @@ def _draw_arrow(
     tip = (start[0] + length * dc, start[1] + length * dr)
     base = (tip[0] - head_len * dc, tip[1] - head_len * dr)
     colour = PALETTE["arrow"]
-    _fill_segment(frame, start, base, max(0.6 * body_hw, 1.5), colour)
-    _fill_triangle(
+    fill_segment(frame, start, base, max(0.6 * body_hw, 1.5), colour)
+    fill_triangle(
         frame,
         tip,
         (base[0] - head_hw * dr, base[1] + head_hw * dc),
         (base[0] + head_hw * dr, base[1] - head_hw * dc),
         colour,
     )
-
-
-def _draw_text(frame: np.ndarray, text: str, row: int, col: int, colour) -> None:
-    """Write ``text`` with its top-left corner at pixel (``row``, ``col``), clipped."""
-    mask = np.hstack([_GLYPHS[c] for c in text])
-    height, width, _ = frame.shape
-    mask = mask[: max(height - row, 0), : max(width - col, 0)]
-    frame[row : row + mask.shape[0], col : col + mask.shape[1]][mask] = colour
-
-
-def _grid(frame: np.ndarray, c_min: float, c_max: float, r_min: float, r_max: float):
-    """Clipped bounding box: its slices and its column and row coordinates, or None."""
-    height, width, _ = frame.shape
-    c0, c1 = max(math.floor(c_min), 0), min(math.ceil(c_max) + 1, width)
-    r0, r1 = max(math.floor(r_min), 0), min(math.ceil(r_max) + 1, height)
-    if c0 >= c1 or r0 >= r1:
-        return None
-    cols = np.arange(c0, c1, dtype=np.float64)[None, :]
-    rows = np.arange(r0, r1, dtype=np.float64)[:, None]
-    return (slice(r0, r1), slice(c0, c1)), cols, rows
-
-
-def _fill_disc(frame: np.ndarray, centre, radius: float, colour) -> None:
-    """Filled disc of ``radius`` pixels around ``centre`` (column, row)."""
-    cc, rc = centre
-    box = _grid(frame, cc - radius, cc + radius, rc - radius, rc + radius)
-    if box is None:
-        return
-    window, cols, rows = box
-    frame[window][(cols - cc) ** 2 + (rows - rc) ** 2 <= radius * radius] = colour
-
-
-def _fill_segment(frame: np.ndarray, p0, p1, half_width: float, colour) -> None:
-    """Thick line with round ends: pixels within ``half_width`` of segment p0-p1."""
-    (c0, r0), (c1, r1) = p0, p1
-    box = _grid(
-        frame,
-        min(c0, c1) - half_width,
-        max(c0, c1) + half_width,
-        min(r0, r1) - half_width,
-        max(r0, r1) + half_width,
-    )
-    if box is None:
-        return
-    window, cols, rows = box
-    dc, dr = c1 - c0, r1 - r0
-    pc, pr = cols - c0, rows - r0
-    t = np.clip((pc * dc + pr * dr) / max(dc * dc + dr * dr, 1e-12), 0.0, 1.0)
-    near = (pc - t * dc) ** 2 + (pr - t * dr) ** 2 <= half_width * half_width
-    frame[window][near] = colour
-
-
-def _fill_triangle(frame: np.ndarray, a, b, c, colour) -> None:
-    """Filled triangle with corners ``a``, ``b``, ``c`` (column, row), any winding."""
-    box = _grid(
-        frame,
-        min(a[0], b[0], c[0]),
-        max(a[0], b[0], c[0]),
-        min(a[1], b[1], c[1]),
-        max(a[1], b[1], c[1]),
-    )
-    if box is None:
-        return
-    window, cols, rows = box
-
-    def side(p, q):
-        return (q[0] - p[0]) * (rows - p[1]) - (q[1] - p[1]) * (cols - p[0])
-
-    s0, s1, s2 = side(a, b), side(b, c), side(c, a)
-    inside = (s0 >= 0) & (s1 >= 0) & (s2 >= 0)
-    inside |= (s0 <= 0) & (s1 <= 0) & (s2 <= 0)
-    frame[window][inside] = colour
 
 
 def _check_state(state) -> tuple[float, float]:
@@ -458,7 +274,8 @@ def _check_finite(name: str, value) -> float:
     return value
 
 
-def _check_positive(name: str, value) -> float:
+def check_positive(name: str, value) -> float:
+    """``value`` as a finite float > 0, or ``ValueError`` naming ``name``."""
     value = _check_finite(name, value)
     if value <= 0.0:
         raise ValueError(f"{name} must be positive, got {value!r}")

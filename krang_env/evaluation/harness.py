@@ -1,6 +1,9 @@
 """The evaluation harness: runs a policy on scenarios in the native vector env and tallies
 the metrics (the protocol and the metrics are described in :mod:`krang_env.evaluation`)."""
 
+# Why one long file: evaluate() is one pipeline: scenarios to batched episodes, the policy loop,
+# and the per-episode metrics, each step feeding the next.
+
 from __future__ import annotations
 
 import copy

@@ -41,6 +41,9 @@ Conventions:
   is ``1/r`` times the nominal one the policy was designed (or trained) for".
 """
 
+# Why one long file: it is the catalogue, one table of every scenario the suite can run; a
+# scenario is easiest to find, and to compare with its neighbours, in one place.
+
 from __future__ import annotations
 
 import dataclasses

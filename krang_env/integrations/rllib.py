@@ -20,6 +20,9 @@ then loads with :func:`krang_env.learned.load` without Ray or torch, and enters
 Needs ``pip install "krang-env[rllib]"`` (Ray with RLlib, and torch).
 """
 
+# Why one long file: everything here rests on one pinned RLlib API (configs, the env maker,
+# checkpoint export), so a change of that API touches one file.
+
 from __future__ import annotations
 
 import json

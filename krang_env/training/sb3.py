@@ -20,6 +20,9 @@ from a source you trust. ``eval.json`` then holds the saved policy's result on
 ``--eval-episodes`` seeded nominal episodes of the task, beside LQR's on the same episodes.
 """
 
+# Why one long file: the trainer's arguments and its one main are the recipe; splitting them
+# would separate each option from where it acts.
+
 from __future__ import annotations
 
 import argparse

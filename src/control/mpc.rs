@@ -44,6 +44,9 @@
 //! the shortcut is what makes the controller dlqr wherever no constraint binds, at the price
 //! of a step in the command where it stops firing (measured by the tests).
 
+// Why one long file: the controller, its QP (built and warm-started for Clarabel) and its checks
+// are one design.
+
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 use clarabel::algebra::CscMatrix;

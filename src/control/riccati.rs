@@ -22,6 +22,9 @@
 //!
 //! Every solution is checked before it is returned: finite, small residual, stable closed loop.
 
+// Why one long file: the continuous and discrete solvers share the doubling algorithm and its
+// checks.
+
 use nalgebra::DMatrix;
 
 use super::{norm1, sorted_eigenvalues, symmetrize, validate_lq_problem};

@@ -1,6 +1,9 @@
 //! The task an environment poses: plant, control period, limits, disturbances, noise, model
 //! randomisation and reward. One config is shared by every env of a batch.
 
+// Why one long file: every task keyword with its range and check: the one place a task is
+// defined.
+
 use crate::kernel::lanes::LaneState;
 use crate::plant::actuation::Actuation;
 use crate::plant::dynamics::STATE_LIMITS;

@@ -11,3 +11,5 @@ pub mod rollout;
 pub mod sensors;
 pub mod slot;
 pub mod snapshot;
+mod step_engine;
+mod step_outputs;

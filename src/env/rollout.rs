@@ -6,6 +6,9 @@
 //! by the same gains produce the same trajectory, bit for bit; its states stay in the
 //! kernel's lanes from one step to the next.
 
+// Why one long file: the rollout engine reuses the env's episodes and adds the linear policy,
+// the Kalman filter and the output layout, which one loop ties together.
+
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::Matrix2;

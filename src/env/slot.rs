@@ -2,6 +2,9 @@
 //! lane by lane, and its [`EnvSlot`] (random generator, plant, kick), which a batch keeps in
 //! a vector; the rules of a step for one env at a time. The single env is a batch of one.
 
+// Why one long file: one env's episode and the rules of its step, for one env and for eight in
+// lanes, which must agree bit for bit and are kept side by side.
+
 use rand::distr::{Distribution, StandardUniform};
 use rand::SeedableRng;
 use rand_distr::StandardNormal;

@@ -1,5 +1,8 @@
 //! Bindings of the LQR tools, the physical limits and the Kalman filter.
 
+// Why one long file: most of it is the Python-facing doc comments, the one source of the stub's
+// docstrings.
+
 use nalgebra::{DMatrix, Matrix2, Vector2};
 use numpy::ndarray::Array1;
 use numpy::{Complex64, IntoPyArray, PyArray1, PyArray2};

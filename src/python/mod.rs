@@ -10,13 +10,14 @@ use crate::runtime::error::KrangError;
 
 mod args;
 mod arrays;
+mod batch;
 mod control;
-mod env;
 mod interrupt;
 mod mpc;
 mod params;
 mod physics;
 mod rollout;
+mod task;
 
 create_exception!(
     krang_env._core,
@@ -51,7 +52,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     physics::register(m)?;
     control::register(m)?;
     mpc::register(m)?;
-    env::register(m)?;
+    task::register(m)?;
+    batch::register(m)?;
     rollout::register(m)?;
     // The crate's version is the package's one version: maturin takes it from Cargo.toml too.
     m.add("VERSION", env!("CARGO_PKG_VERSION"))?;

@@ -8,10 +8,10 @@ use pyo3::types::{PyAny, PyTuple};
 
 use super::args::{count, seed_arg, Arg, Strict};
 use super::arrays::{cube_out, finite_array, rows4, vector_out, ArrayArg, PyUntypedArrayMethods};
-use super::env::PyTaskConfig;
 use super::interrupt::interruptible;
 use super::params::PyKrangParams;
 use super::physics::impulse_from_tuple;
+use super::task::PyTaskConfig;
 use crate::control::kalman::{DEFAULT_MEASUREMENT_NOISE, DEFAULT_PROCESS_NOISE};
 use crate::env::rollout::{add_period_costs, rollout_interruptible, KalmanSettings, RolloutSpec};
 use pyo3::exceptions::{PyTypeError, PyValueError};

@@ -52,6 +52,9 @@
 //! `ω = θ̇`): the robot put down with no preload, so that the first command crosses half the
 //! gap before it reaches the wheel.
 
+// Why one long file: the gap, the impacts and the releases located inside a substep are one
+// hybrid integration.
+
 use crate::kernel::rk4::{rk4_driven, rk4_general};
 use crate::plant::actuation::Motor;
 use crate::plant::dynamics::{Plant, State};

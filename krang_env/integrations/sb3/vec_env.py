@@ -1,6 +1,10 @@
 """KrangBalance as a Stable-Baselines3 ``VecEnv``: N envs held and stepped in one native batch
 (the package docstring, :mod:`krang_env.integrations.sb3`, says why and how to use it)."""
 
+# Why one long file: KrangVecEnv is one class that follows every part of SB3's VecEnv contract
+# (DummyVecEnv's autoreset, infos, seeding, attributes), checked part by part against it in
+# tests/test_sb3.py.
+
 from __future__ import annotations
 
 import copy

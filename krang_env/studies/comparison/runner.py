@@ -26,6 +26,9 @@ each with a 95 % interval of the seeds-first, scenario-stratified bootstrap of
 extent the tables state.
 """
 
+# Why one long file: Comparison is one object, the runs of every member on every scenario, and
+# its tables and CSVs read those same run records.
+
 from __future__ import annotations
 
 import csv

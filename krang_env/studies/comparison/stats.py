@@ -38,6 +38,9 @@ runs wherever the package does (the tests check it against rliable itself).
 of a family's episodes as if independent; they remain for tables built from pooled runs.
 """
 
+# Why one long file: the statistics of one data layout, (members, scenarios, episodes), in
+# rliable's manner: the aggregates and the bootstrap that resamples them belong together.
+
 from __future__ import annotations
 
 import math

@@ -7,22 +7,8 @@ import numpy as np
 
 from krang_env.control.settling import settling_time
 
-from .common import (
-    DEG,
-    KICK_DURATION,
-    RAD,
-    Context,
-    Section,
-    Trace,
-    fit_slope,
-    fmt,
-    md_table,
-    peak,
-    settled,
-    state_figure,
-    sweep_colors,
-    traces_from_rollout,
-)
+from .common import DEG, KICK_DURATION, RAD, Context, Section, fit_slope, fmt, md_table, peak, settled
+from .figures import Trace, state_figure, sweep_colors, traces_from_rollout
 from .gains import lqr_gain
 
 FACTORS = np.linspace(0.2, 1.8, 10)

@@ -9,19 +9,8 @@ from scipy.optimize import brentq, least_squares
 import krang_env as ke
 from krang_env.control.settling import settling_time
 
-from .common import (
-    DEG,
-    DPI,
-    KICK_DURATION,
-    Context,
-    Section,
-    fmt,
-    md_table,
-    plt,
-    settled,
-    state_figure,
-    traces_from_rollout,
-)
+from .common import DEG, DPI, KICK_DURATION, Context, Section, fmt, md_table, settled
+from .figures import plt, state_figure, traces_from_rollout
 
 KP_VALUES = np.arange(250.0, 651.0, 50.0)
 KD_VALUES = np.arange(14.0, 375.0, 30.0)

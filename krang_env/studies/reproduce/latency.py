@@ -18,18 +18,8 @@ import numpy as np
 from krang_env.envs.task import make_task_config
 from krang_env.multisection import multisection
 
-from .common import (
-    DEG,
-    KICK_DURATION,
-    Context,
-    Section,
-    fmt,
-    md_table,
-    peak,
-    state_figure,
-    sweep_colors,
-    traces_from_rollout,
-)
+from .common import DEG, KICK_DURATION, Context, Section, fmt, md_table, peak
+from .figures import state_figure, sweep_colors, traces_from_rollout
 from .response import PERIODS_MS, _delayed_radius, _discrete_radius
 
 #: The kick of section 4.4, N.

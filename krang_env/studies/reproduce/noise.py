@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import DEG, FALL_DRAW_LIMIT, KICK_DURATION, Context, Section, Trace, fmt, md_table, state_figure
+from .common import DEG, KICK_DURATION, Context, Section, fmt, md_table
+from .figures import FALL_DRAW_LIMIT, Trace, state_figure
 
 
 def _noise_free(ref, lw: float) -> Trace:

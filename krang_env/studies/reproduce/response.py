@@ -1,6 +1,9 @@
 """Sections 4.1-4.4 of the report: the uncontrolled swing, impulse responses with and without
 current saturation, and the discrete (zero-order-hold) control period."""
 
+# Why one long file: it reproduces four sections of the report (4.1-4.4), which share their
+# simulations and figures.
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,16 +19,12 @@ from .common import (
     REPORT_LQR_GAIN,
     Context,
     Section,
-    Trace,
     fmt,
     md_table,
     peak,
     settled,
-    snapshot_strip,
-    state_figure,
-    sweep_colors,
-    traces_from_simulation,
 )
+from .figures import Trace, snapshot_strip, state_figure, sweep_colors, traces_from_simulation
 
 FORCES = (500.0, 2000.0, 3000.0, 9000.0)
 PERIODS_MS = (2, 10, 50, 100, 200, 300, 500)

@@ -7,19 +7,8 @@ import numpy as np
 
 from krang_env.multisection import multisection
 
-from .common import (
-    DEG,
-    DPI,
-    KICK_DURATION,
-    RAD,
-    Context,
-    Section,
-    fmt,
-    md_table,
-    plt,
-    state_figure,
-    traces_from_rollout,
-)
+from .common import DEG, DPI, KICK_DURATION, RAD, Context, Section, fmt, md_table
+from .figures import plt, state_figure, traces_from_rollout
 
 #: The report's Table 1: phi0 (deg) -> x as t -> infinity (m).
 REPORT_TABLE_1 = {
