@@ -4,7 +4,8 @@
 #   make ci        install the test dependencies into .venv, then every gate and every test
 #   make check     the gates and tests without the install (an existing .venv)
 #   make fast      the everyday subset: lints, the Rust unit tests, pytest without the tests
-#                  marked slow (about two minutes on two cores)
+#                  marked slow (about a minute on two cores once built: pytest's part
+#                  under one, cargo's optimised unit tests about ten seconds)
 #   make lint      ruff, rustfmt, clippy with and without the bindings, the stub check, mypy,
 #                  the docs
 #   make docs      the docs site (mkdocs.yml, docs/) into site/, with warnings as errors

@@ -412,3 +412,18 @@ def test_the_length_check_catches_a_long_file_and_reads_rust_without_its_tests(t
     assert long_files_without_a_reason(sorted(tmp_path.iterdir())) == [
         f"long.py: {LONG_FILE + 2} lines and no 'Why one long file:' comment at its top"
     ]
+
+
+def test_every_entry_of_the_slow_list_names_a_test_that_exists():
+    """A renamed test would otherwise drop silently into the fast subset."""
+    tests = PACKAGE.parent / "tests"
+    lines = (tests / "slow_tests.txt").read_text(encoding="utf-8").splitlines()
+    entries = [line.strip() for line in lines if line.strip() and not line.startswith("#")]
+    assert len(entries) > 50
+    missing = []
+    for entry in entries:
+        file, _, name = entry.partition("::")
+        path = next(tests.rglob(file), None)
+        if path is None or (name != "*" and not re.search(rf"^def {re.escape(name)}\(", path.read_text(), re.M)):
+            missing.append(entry)
+    assert missing == []
