@@ -50,8 +50,11 @@ docs:
 
 test: test-rust test-python test-rllib
 
+# CI builds everything from nothing: there an unoptimised build and its slower tests cost less
+# than building every test dependency optimised ([profile.test]). `make fast` runs after an
+# edit, where only the crate rebuilds: there the optimised tests win.
 test-rust:
-	cargo test -q
+	cargo test -q --profile dev
 
 test-python:
 	$(PYTHON) -m pytest -q

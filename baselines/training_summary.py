@@ -35,8 +35,9 @@ def row(folder: Path) -> dict[str, Any]:
     first = evaluation.get("first_full_success")
     training = settings.training
     validation = evaluation.get("validation") or {}
-    best = validation.get("best")
     curve = evaluation.get("learning_curve") or []
+    # The checkpoint that was saved: the best one, or with `--keep final` the curve's last.
+    kept = curve[-1] if validation.get("kept") == "final" and curve else validation.get("best")
     return {
         "algo": settings.algo.upper(),
         "variant": _variant(settings),
@@ -52,8 +53,8 @@ def row(folder: Path) -> dict[str, Any]:
         "LQR cost": f"{evaluation['LQR']['cost_mean']:.0f}",
         "validation: start": f"{curve[0]['success_rate']:.0%}" if curve and curve[0]["timesteps"] == 0 else "",
         "validation: kept": ""
-        if best is None
-        else f"{best['success_rate']:.0%} at {best['timesteps']:,} steps ({validation.get('kept', 'best')})",
+        if kept is None
+        else f"{kept['success_rate']:.0%} at {kept['timesteps']:,} steps ({validation.get('kept', 'best')})",
     }
 
 
