@@ -21,11 +21,12 @@ HYPERPARAMS = Path(__file__).resolve().parent.parent / "baselines" / "hyperparam
 TASK = {"phi_limit": 0.055, "kick_start": (0.0, 0.2), "kick_magnitude": (3000.0, 3000.0)}
 
 
-def test_the_charge_is_the_squared_change_of_the_applied_current_within_an_episode():
+@pytest.mark.parametrize("norm", ["squared", "absolute"])
+def test_the_charge_is_the_normed_change_of_the_applied_current_within_an_episode(norm):
     n, steps, weight, limit = 4, 400, 0.3, 50.0
     rng = np.random.default_rng(0)
     lqr = LQRPolicy()
-    smooth = SmoothCurrent(KrangVecEnv(n, "KrangBalance-v0", seed=5, **TASK), weight, limit)
+    smooth = SmoothCurrent(KrangVecEnv(n, "KrangBalance-v0", seed=5, **TASK), weight, limit, norm)
     plain = KrangVecEnv(n, "KrangBalance-v0", seed=5, **TASK)
     obs_s, obs_p = smooth.reset(), plain.reset()
     previous = np.full(n, np.nan)
@@ -39,7 +40,8 @@ def test_the_charge_is_the_squared_change_of_the_applied_current_within_an_episo
         np.testing.assert_array_equal(d_s, d_p)
         current = np.array([i["current"] for i in info_p])
         assert np.all(np.abs(current) <= limit)
-        expected = np.where(np.isnan(previous), 0.0, weight * ((current - previous) / limit) ** 2)
+        scaled = (current - previous) / limit
+        expected = np.where(np.isnan(previous), 0.0, weight * (scaled**2 if norm == "squared" else np.abs(scaled)))
         np.testing.assert_allclose(r_p - r_s, expected, rtol=1e-5, atol=1e-6)
         charged += int(np.count_nonzero(expected > 1e-4))
         ended += int(d_p.sum())
@@ -78,6 +80,11 @@ def test_no_weight_charges_nothing_and_reset_forgets_the_last_current():
 def test_bad_settings_are_refused_by_name(weight, limit, error, match):
     with pytest.raises(error, match=match):
         SmoothCurrent(KrangVecEnv(1, "KrangBalance-v0", seed=0), weight, limit)
+
+
+def test_an_unknown_norm_is_refused_with_the_choices():
+    with pytest.raises(ValueError, match="norm must be one of squared, absolute, got 'l3'"):
+        SmoothCurrent(KrangVecEnv(1, "KrangBalance-v0", seed=0), 0.1, 50.0, "l3")
 
 
 def test_the_training_script_refuses_a_bad_weight(capsys):

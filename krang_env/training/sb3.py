@@ -43,7 +43,7 @@ from krang_env._core import VERSION
 from krang_env.envs.registration import VARIANTS
 from krang_env.integrations.sb3.export import VECNORMALIZE_FILE, actor_of
 from krang_env.integrations.sb3.residual import ResidualActions, zero_last_layer
-from krang_env.integrations.sb3.smoothness import SmoothCurrent
+from krang_env.integrations.sb3.smoothness import NORMS, SmoothCurrent
 from krang_env.integrations.sb3.vec_env import KrangVecEnv
 from krang_env.learned import ACTOR_FILE, MODEL_FILE, SETTINGS_FILE, Settings, read_settings
 from krang_env.learned.residual import REFERENCES, reference_policy
@@ -78,14 +78,18 @@ class NormalizeActions(VecEnvWrapper):
 
 
 def wrap(
-    native: VecEnv, params: dict[str, Any], residual: Optional[tuple[str, float]] = None, smoothness: float = 0.0
+    native: VecEnv,
+    params: dict[str, Any],
+    residual: Optional[tuple[str, float]] = None,
+    smoothness: float = 0.0,
+    smoothness_norm: str = "squared",
 ) -> VecNormalize:
     """``native`` wrapped as the zoo file asks: actions in [-1, 1], episode statistics, and
     ``VecNormalize`` with the file's ``normalize`` settings and ``gamma``. With ``residual``
     (a reference's name and the correction's scale in A), an action adds ``scale * a`` to the
     reference's current instead of standing for ``a`` times the limit. A ``smoothness`` > 0
-    charges the training reward for changes of the applied current (:class:`SmoothCurrent`);
-    the episode statistics then report the charged return."""
+    charges the training reward for changes of the applied current (:class:`SmoothCurrent`,
+    in ``smoothness_norm``); the episode statistics then report the charged return."""
     normalize = read_literal(params.get("normalize", False), "normalize")
     normalize = (
         {"norm_obs": True, "norm_reward": True}
@@ -98,7 +102,9 @@ def wrap(
         else ResidualActions(native, reference_policy(residual[0]), residual[1])
     )
     return VecNormalize(
-        VecMonitor(smooth(actions, native, smoothness)), gamma=float(params.get("gamma", 0.99)), **normalize
+        VecMonitor(smooth(actions, native, smoothness, smoothness_norm)),
+        gamma=float(params.get("gamma", 0.99)),
+        **normalize,
     )
 
 
@@ -109,9 +115,10 @@ def current_limit(native: VecEnv) -> float:
     return float(box.high[0])
 
 
-def smooth(env: VecEnv, native: VecEnv, weight: float) -> VecEnv:
-    """``env`` with the smoothness term of ``weight`` on the training reward (none at 0)."""
-    return env if weight == 0 else SmoothCurrent(env, weight, current_limit(native))
+def smooth(env: VecEnv, native: VecEnv, weight: float, norm: str = "squared") -> VecEnv:
+    """``env`` with the smoothness term of ``weight`` and ``norm`` on the training reward
+    (none at 0)."""
+    return env if weight == 0 else SmoothCurrent(env, weight, current_limit(native), norm)
 
 
 def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Namespace):
@@ -232,7 +239,14 @@ def parse_args(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = N
         type=float,
         default=0.0,
         help="charge the training reward weight * (du / current limit)^2 per step for each change du of the "
-        "applied current (a CAPS-style smoothness term; 0: none); evaluations use the task's reward",
+        "applied current, or weight * |du| / current limit with --smoothness-norm absolute (a CAPS-style "
+        "smoothness term; 0: none); evaluations use the task's reward",
+    )
+    p.add_argument(
+        "--smoothness-norm",
+        choices=NORMS,
+        default="squared",
+        help="the norm of the change --smoothness charges (absolute: CAPS's own) [default: squared]",
     )
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/<algo>_<env>_s<seed>]")
     p.add_argument(
@@ -323,13 +337,15 @@ def main(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = None) -
     native = KrangVecEnv(n_envs, args.env, seed=first_seed, **dict(params.get("env_kwargs") or {}))
     if args.init_from is None:
         residual = None if args.residual is None else (args.residual, args.residual_scale)
-        env = wrap(native, params, residual, args.smoothness)
+        env = wrap(native, params, residual, args.smoothness, args.smoothness_norm)
         model = make_model(args.algo, env, params, args)
         if args.residual is not None:
             # The correction starts at exactly zero: training starts at the reference.
             zero_last_layer(model)
     else:
-        env, model = resume(args, VecMonitor(smooth(NormalizeActions(native), native, args.smoothness)), params)
+        env, model = resume(
+            args, VecMonitor(smooth(NormalizeActions(native), native, args.smoothness, args.smoothness_norm)), params
+        )
     callbacks: list[BaseCallback] = []
     curve = None
     if args.eval_freq > 0:
@@ -367,6 +383,7 @@ def main(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = None) -
         "conf_file": args.conf_file.name,
         "init_from": None if args.init_from is None else str(args.init_from),
         "smoothness": args.smoothness,
+        "smoothness_norm": args.smoothness_norm,
         "last_training_episodes": {
             "count": len(episodes),
             "mean_return": float(np.mean([e["r"] for e in episodes])) if episodes else None,
