@@ -285,6 +285,7 @@ impl Batch {
             sensing: self.config.sensor.active(),
             ideal_drive: self.config.ideal_drive(),
             whole_delay: self.config.whole_delay_only(),
+            lane_drive: self.config.lane_drive(),
         };
         // Handing work to the pool costs tens of µs: below two threads' worth of envs one
         // thread steps them all.

@@ -288,6 +288,13 @@ impl EnvConfig {
         self.actuation.whole_delay_only() && !self.backlash.is_on()
     }
 
+    /// Whether a period goes through actuators on a rigid drive train other than by a whole
+    /// latency alone: the path of the driven lane kernel.
+    #[inline(always)]
+    pub fn lane_drive(&self) -> bool {
+        !self.actuation.is_ideal() && !self.actuation.whole_delay_only() && !self.backlash.is_on()
+    }
+
     /// Checks every field; errors name the field and its valid range.
     pub fn validate(&self) -> Result<()> {
         self.params.validate()?;

@@ -14,7 +14,7 @@ use super::config::EnvConfig;
 use super::sensors::{SensorState, WheelRadii};
 use super::snapshot::SlotSnapshot;
 use crate::kernel::lanes::LaneState;
-use crate::plant::actuation::Actuator;
+use crate::plant::actuation::{Actuator, Held, Motor};
 use crate::plant::dynamics::{Plant, State};
 use crate::plant::impulse::Impulse;
 use crate::plant::params::KrangParams;
@@ -497,6 +497,22 @@ impl EnvSlot {
         };
         self.actuator.loop_current = loop_current;
         Transition { state, current, force }
+    }
+
+    /// The lane kernel's side of [`EnvSlot::drive_period`] (no backlash, no kick in the
+    /// period): takes the `command` of a new period and returns what the period holds, the
+    /// episode's motor, if the task has one, and the current loop's current at the start.
+    #[inline(always)]
+    pub(crate) fn drive_inputs(&mut self, config: &EnvConfig, command: f64) -> (Held, Option<Motor>, f64) {
+        let held = self.actuator.push(saturate(command, config.max_current), config.stepper.control_period);
+        (held, self.actuator.motor(&config.actuation, self.plant.params()), self.actuator.loop_current)
+    }
+
+    /// Ends a period the lane kernel drove (see [`EnvSlot::drive_inputs`]): the loop's current
+    /// at its end, as [`EnvSlot::drive_period`] keeps it.
+    #[inline(always)]
+    pub(crate) fn set_loop_current(&mut self, loop_current: f64) {
+        self.actuator.loop_current = loop_current;
     }
 
     /// Under a whole-period latency alone ([`Actuation::whole_delay_only`]), takes the

@@ -1,5 +1,6 @@
-//! How a batch steps: the chunks of envs in lanes, the ideal drive through the lane kernel and
-//! every other drive env by env, split over the pool's threads, and each chunk's plant cache.
+//! How a batch steps: the chunks of envs in lanes, the ideal drive and the rigid drive train's
+//! actuators through the lane kernels and the gear's backlash env by env, split over the
+//! pool's threads, and each chunk's plant cache.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -10,6 +11,7 @@ use super::slot::{
 };
 use super::step_outputs::StepOutputs;
 use crate::kernel::lanes::{column, set_column, PlantLanes};
+use crate::plant::actuation::{Held, MotorLanes};
 use crate::plant::saturation::{saturate, saturate_lanes};
 use crate::sim::dispatch::{advance_lanes, with_avx2, LANES};
 
@@ -32,12 +34,16 @@ pub(super) struct Task<'a> {
     pub(super) sensing: bool,
     /// No actuation option and no backlash: a period is the held current the lane kernel
     /// integrates.
-    /// Otherwise each env steps through its own actuator, one by one, except under
-    /// `whole_delay`.
+    /// Otherwise each env steps through its own actuator: under `whole_delay` and
+    /// `lane_drive` in lanes, under backlash one by one.
     pub(super) ideal_drive: bool,
     /// The only actuation option is a fixed whole-period latency: the delayed commands go
     /// through the lane kernel like the plain task's.
     pub(super) whole_delay: bool,
+    /// Any other actuation options on a rigid drive train (no backlash): kick-free periods
+    /// go through the driven lane kernel
+    /// ([`Stepper::advance_driven_lanes`](crate::sim::integrate::Stepper::advance_driven_lanes)).
+    pub(super) lane_drive: bool,
 }
 
 impl Task<'_> {
@@ -143,7 +149,8 @@ impl Task<'_> {
     }
 
     /// One control period of the chunk's `running` envs: those whose period is kick-free
-    /// together through the lane kernel, the others (kicked during this period) one by one;
+    /// together through a lane kernel (the held current's, or the driven one through
+    /// actuators), the others (kicked during this period, or geared) one by one;
     /// clears `running` for those whose period terminates the episode.
     #[inline(always)]
     pub(super) fn chunk_period(
@@ -172,14 +179,16 @@ impl Task<'_> {
         };
         // A chunk of one or two envs (a single env, a batch's tail) is cheaper one by one;
         // both ways give the same results.
-        if len > 2 && (self.ideal_drive || self.whole_delay) {
+        if len > 2 && (self.ideal_drive || self.whole_delay || self.lane_drive) {
             let kick_free = lanes.kick_free(config);
             for l in 0..LANES {
                 ready[l] = running[l] & kick_free[l];
             }
         }
         let all_ready = all(&ready);
-        if all_ready || any(&ready) {
+        if self.lane_drive && any(&ready) {
+            self.drive_lanes(slots, lanes, cache, commands, &ready, running);
+        } else if all_ready || any(&ready) {
             // Every lane runs its own plant and state; lanes that are not ready (and those
             // past the chunk's end, at rest on the cache's initial plant) are integrated too
             // and their results dropped.
@@ -193,23 +202,12 @@ impl Task<'_> {
                     }
                 }
             }
-            let plants = if lanes.nominal_plant[..len].iter().all(|&n| n) {
-                self.nominal_plants
-            } else {
-                for (l, slot) in slots.iter().enumerate() {
-                    let (plant, version) = slot.plant();
-                    if cache.versions[l] != Some(version) {
-                        cache.plants.set(l, plant);
-                        cache.versions[l] = Some(version);
-                    }
-                }
-                &cache.plants
-            };
+            let plants = lane_plants(self.nominal_plants, slots, lanes, cache);
             let reached = advance_lanes(&config.stepper, plants, &lanes.state, &currents);
             lanes.end_period(config, &reached, &currents, &ready, running);
-            if all_ready {
-                return;
-            }
+        }
+        if all_ready {
+            return;
         }
         for (l, slot) in slots.iter_mut().enumerate() {
             if running[l] && !ready[l] {
@@ -220,6 +218,50 @@ impl Task<'_> {
                 };
             }
         }
+    }
+
+    /// One kick-free control period of the chunk's `ready` envs through their actuators on a
+    /// rigid drive train, together in the driven lane kernel: each env's command goes into
+    /// its actuator as [`EnvSlot::drive_period`] puts it, and the period's end is
+    /// [`EpisodeLanes::end_period`] under the currents applied at its end. Clears `running`
+    /// for those whose period terminates the episode.
+    #[inline(always)]
+    fn drive_lanes(
+        self,
+        slots: &mut [EnvSlot],
+        lanes: &mut EpisodeLanes,
+        cache: &mut PlantCache,
+        commands: &[f64],
+        ready: &[bool; LANES],
+        running: &mut [bool; LANES],
+    ) {
+        let config = self.config;
+        // Lanes that are not ready hold no command and integrate the first ready lane's
+        // motor; their results are dropped.
+        let mut held = [Held { earlier: 0.0, later: 0.0, split: 0.0 }; LANES];
+        let mut loop_current = [0.0; LANES];
+        let mut motor: Option<MotorLanes<LANES>> = None;
+        for (l, slot) in slots.iter_mut().enumerate() {
+            if ready[l] {
+                let (h, m, lc) = slot.drive_inputs(config, commands[l]);
+                (held[l], loop_current[l]) = (h, lc);
+                match (&mut motor, m) {
+                    (Some(motors), Some(m)) => motors.set(l, &m),
+                    (None, Some(m)) => motor = Some(MotorLanes::splat(&m)),
+                    (_, None) => {}
+                }
+            }
+        }
+        let t0 = period_time_lanes(&lanes.periods, config);
+        let plants = lane_plants(self.nominal_plants, slots, lanes, cache);
+        let (reached, loop_current, applied) =
+            config.stepper.advance_driven_lanes(plants, &lanes.state, &held, motor.as_ref(), &loop_current, &t0);
+        for (l, slot) in slots.iter_mut().enumerate() {
+            if ready[l] {
+                slot.set_loop_current(loop_current[l]);
+            }
+        }
+        lanes.end_period(config, &reached, &applied, ready, running);
     }
 
     /// Ends the step of the chunk's `stepping` envs, whose control periods have run: counts
@@ -316,6 +358,28 @@ impl Task<'_> {
         }
         finals
     }
+}
+
+/// The plants of a chunk's `slots` for the lane kernel: the task's nominal plant in every
+/// lane when each env has it, else `cache`, refreshed where an env's plant changed.
+#[inline(always)]
+fn lane_plants<'p>(
+    nominal: &'p PlantLanes<LANES>,
+    slots: &[EnvSlot],
+    lanes: &EpisodeLanes,
+    cache: &'p mut PlantCache,
+) -> &'p PlantLanes<LANES> {
+    if lanes.nominal_plant[..slots.len()].iter().all(|&n| n) {
+        return nominal;
+    }
+    for (l, slot) in slots.iter().enumerate() {
+        let (plant, version) = slot.plant();
+        if cache.versions[l] != Some(version) {
+            cache.plants.set(l, plant);
+            cache.versions[l] = Some(version);
+        }
+    }
+    &cache.plants
 }
 
 /// The constants of one chunk's plants, refreshed lane by lane when an env's plant changes.

@@ -29,6 +29,9 @@
 //!
 //! What the report does not give is assumed (the constants below state why).
 
+// Why one long file: the model's bounds, its assumed constants, the per-env actuator and the
+// motor's scalar and lane forms are one model, and must read the same constants alike.
+
 use std::collections::VecDeque;
 
 use crate::plant::dynamics::State;
@@ -273,6 +276,66 @@ impl Motor {
     }
 }
 
+/// The [`Motor`]s of `L` envs side by side, for the lane kernel: one array per constant. The
+/// task decides whether there is a voltage limit, so `limited` is one flag for every lane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MotorLanes<const L: usize> {
+    /// `τ` of each lane's current loop, s (0: none).
+    pub time_constant: [f64; L],
+    /// The bus voltages bound the current ([`Motor::voltage`] is `Some` in every lane).
+    pub limited: bool,
+    /// Each lane's bus voltage, V (read only when `limited`).
+    pub voltage: [f64; L],
+    /// `R_m`, Ω.
+    pub resistance: [f64; L],
+    /// `k_e η`, V·s/rad.
+    pub emf_per_relative_speed: [f64; L],
+    /// `1 / r`, 1/m.
+    pub inverse_radius: [f64; L],
+}
+
+impl<const L: usize> MotorLanes<L> {
+    /// Every lane holds `motor`.
+    pub fn splat(motor: &Motor) -> Self {
+        MotorLanes {
+            time_constant: [motor.time_constant; L],
+            limited: motor.voltage.is_some(),
+            voltage: [motor.voltage.unwrap_or(0.0); L],
+            resistance: [motor.resistance; L],
+            emf_per_relative_speed: [motor.emf_per_relative_speed; L],
+            inverse_radius: [motor.inverse_radius; L],
+        }
+    }
+
+    /// Lane `l` holds `motor` (of the same task as the others: with a voltage limit exactly
+    /// when they have one).
+    #[inline(always)]
+    pub fn set(&mut self, l: usize, motor: &Motor) {
+        self.time_constant[l] = motor.time_constant;
+        self.voltage[l] = motor.voltage.unwrap_or(0.0);
+        self.resistance[l] = motor.resistance;
+        self.emf_per_relative_speed[l] = motor.emf_per_relative_speed;
+        self.inverse_radius[l] = motor.inverse_radius;
+    }
+
+    /// [`Motor::applied`] lane by lane, from each lane's loop current and the stage's tilt
+    /// rates and wheel speeds: the same operations.
+    #[inline(always)]
+    pub fn applied(&self, loop_current: &[f64; L], phi_rate: &[f64; L], x_rate: &[f64; L]) -> [f64; L] {
+        if !self.limited {
+            return *loop_current;
+        }
+        let mut out = [0.0; L];
+        for l in 0..L {
+            let speed = x_rate[l] * self.inverse_radius[l] - phi_rate[l];
+            let (low, high) =
+                voltage_bounds(self.voltage[l], self.resistance[l], self.emf_per_relative_speed[l], speed);
+            out[l] = loop_current[l].max(low).min(high);
+        }
+        out
+    }
+}
+
 /// What one period holds: the reference `earlier` over `[t₀, t₀ + split)` and `later` over
 /// the rest (`split` in s from the period's start; 0 when the latency is whole periods).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -505,6 +568,74 @@ mod tests {
             assert!((out.current[0] - exact).abs() < TOL * 20.0, "t = {t}: {} vs {exact}", out.current[0]);
         }
         assert!(got[0].current[0] < 0.5 * 20.0, "the lag is visible within a period");
+    }
+
+    #[test]
+    fn the_driven_lane_kernel_steps_every_actuation_option_as_one_env_does_bit_for_bit() {
+        // Eleven envs (a full chunk of eight in lanes, a tail of three) against each alone
+        // (the one-env path), each seeded of its own, on every code path: kicks inside the
+        // run, episodes that end and autoreset, per-episode plants, delays and voltages.
+        use crate::env::config::{KickDistribution, ParamRange};
+        use crate::sim::dispatch::tests::on_baseline;
+        let (n, steps) = (11, 400);
+        let base = EnvConfig {
+            phi_limit: 1e3,
+            max_episode_steps: Some(90),
+            kick: Some(KickDistribution { start: (0.0, 0.15), duration: 0.0137, ..KickDistribution::default() }),
+            param_ranges: vec![ParamRange { field: "body_mass".into(), low: 0.5, high: 2.0 }],
+            ..EnvConfig::default()
+        };
+        let options = [
+            Actuation { delay: 1.5, ..Actuation::default() },
+            Actuation { delay: 0.9999999999, ..Actuation::default() },
+            Actuation { time_constant: ASSUMED_CURRENT_TIME_CONSTANT, ..Actuation::default() },
+            Actuation { supply_voltage: Some(12.0), ..Actuation::default() },
+            Actuation { delay: 2.0, supply_voltage: Some(24.0), time_constant: 1e-3, ..Actuation::default() },
+            Actuation {
+                delay_range: Some((0.0, 3.0)),
+                time_constant: ASSUMED_CURRENT_TIME_CONSTANT,
+                supply_voltage_range: Some((10.0, 24.0)),
+                ..Actuation::default()
+            },
+        ];
+        let given = commands(steps, n);
+        for actuation in options {
+            let config = EnvConfig { actuation, ..base.clone() };
+            assert!(config.lane_drive(), "{actuation:?} takes the driven lane kernel");
+            let seeds: Vec<(usize, u64)> = (0..n).map(|i| (i, 100 + i as u64)).collect();
+            let mut all = Batch::new(config.clone(), n, AutoresetMode::SameStep, 1).unwrap();
+            all.seed(&seeds).unwrap();
+            all.reset(None, &vec![ResetOverrides::default(); n]).unwrap();
+            let together = run(&mut all, &given);
+            let mut baseline = Batch::new(config.clone(), n, AutoresetMode::SameStep, 1).unwrap();
+            baseline.seed(&seeds).unwrap();
+            baseline.reset(None, &vec![ResetOverrides::default(); n]).unwrap();
+            let on_sse2 = on_baseline(|| run(&mut baseline, &given));
+            let (mut kicked, mut ended) = (0, 0);
+            for i in 0..n {
+                let mut alone = Batch::new(config.clone(), 1, AutoresetMode::SameStep, 1).unwrap();
+                alone.seed(&[(0, 100 + i as u64)]).unwrap();
+                alone.reset(None, &[ResetOverrides::default()]).unwrap();
+                let one = run(&mut alone, &given.iter().map(|c| vec![c[i]]).collect::<Vec<_>>());
+                for (k, (one, (all, sse2))) in one.iter().zip(together.iter().zip(&on_sse2)).enumerate() {
+                    for out in [all, sse2] {
+                        let at = format!("{actuation:?}, env {i}, step {k}");
+                        assert_eq!(bits(&one.state), bits(&out.state[4 * i..4 * i + 4]), "{at}");
+                        assert_eq!(one.current[0].to_bits(), out.current[i].to_bits(), "{at}");
+                        assert_eq!(one.reward[0].to_bits(), out.reward[i].to_bits(), "{at}");
+                        assert_eq!(one.force[0].to_bits(), out.force[i].to_bits(), "{at}");
+                        assert_eq!(
+                            (one.terminated[0], one.truncated[0]),
+                            (out.terminated[i], out.truncated[i]),
+                            "{at}"
+                        );
+                    }
+                    kicked += usize::from(one.force[0] != 0.0);
+                    ended += usize::from(one.truncated[0] || one.terminated[0]);
+                }
+            }
+            assert!(kicked > 0 && ended > n, "{actuation:?}: kicks {kicked}, ends {ended}");
+        }
     }
 
     /// A plant at rest under a constant 50 A command, through the voltage limit at

@@ -1,11 +1,14 @@
 //! Time stepping over one control period: the current and the force held constant
 //! (zero-order hold), the period split at the edges of an impulse window and each piece
 //! integrated by RK4 ([`crate::kernel::rk4`]) in equal substeps. This is the one place that
-//! decides how a period is cut up, for the scalar path and the lane kernel alike.
+//! decides how a period is cut up, for the scalar path and the lane kernels alike.
+
+// Why one long file: the scalar path and both lane kernels must cut a period into the same
+// pieces and substeps to agree bit for bit, so the cutting is written out once, side by side.
 
 use crate::kernel::lanes::{LaneState, PlantLanes};
-use crate::kernel::rk4::{rk4, rk4_driven, rk4_lanes};
-use crate::plant::actuation::{Held, Motor};
+use crate::kernel::rk4::{rk4, rk4_driven, rk4_driven_lanes, rk4_lanes};
+use crate::plant::actuation::{Held, Motor, MotorLanes};
 use crate::plant::dynamics::{Plant, State};
 use crate::plant::impulse::Impulse;
 use crate::plant::saturation::saturate;
@@ -44,6 +47,16 @@ pub fn flush_tiny(value: f64) -> f64 {
 #[inline(always)]
 fn flush_state(state: State) -> State {
     state.map(flush_tiny)
+}
+
+/// [`flush_tiny`] on every component of every lane.
+#[inline(always)]
+fn flush_lanes<const L: usize>(state: &mut LaneState<L>) {
+    for component in state.iter_mut() {
+        for value in component.iter_mut() {
+            *value = flush_tiny(*value);
+        }
+    }
 }
 
 /// Longest control period accepted, s: twice the longest period of the reproduced sampling
@@ -253,6 +266,104 @@ impl Stepper {
         (edges, count)
     }
 
+    /// [`Stepper::advance_driven`] for `L` envs at once over kick-free periods: lane `l` holds
+    /// `held[l]` from the time `t0[l]`, through `motor`'s lane `l` (if the task has a motor)
+    /// from the loop current `loop_current[l]`. Returns the states, the loop currents and the
+    /// applied currents at the end, lane `l` exactly what `advance_driven` returns for it with
+    /// no kick (the same pieces, substeps and operations; the mean force is 0).
+    ///
+    /// A lane whose period is cut at its latency's split takes more substeps than one that is
+    /// not; every lane runs the most any lane takes, and a lane past its own keeps its values.
+    #[inline(always)]
+    pub fn advance_driven_lanes<const L: usize>(
+        &self,
+        plants: &PlantLanes<L>,
+        state: &LaneState<L>,
+        held: &[Held; L],
+        motor: Option<&MotorLanes<L>>,
+        loop_current: &[f64; L],
+        t0: &[f64; L],
+    ) -> (LaneState<L>, [f64; L], [f64; L]) {
+        let period = self.control_period;
+        let snap = SNAP_FRACTION * period;
+        // Each lane's pieces as `advance_driven` cuts them: (substeps, their length, the
+        // reference held, the lag's decay per half substep).
+        let mut pieces = [[(0usize, 0.0, 0.0, 0.0); 2]; L];
+        let mut total = [0usize; L];
+        let mut last = [0.0; L];
+        for l in 0..L {
+            let h = &held[l];
+            let has_split = h.split > snap && h.split < period - snap;
+            let (t0, t1, split_at) = (t0[l], t0[l] + period, t0[l] + h.split);
+            let spans: [(f64, f64); 2] = if motor.is_none() && !has_split {
+                // `advance` itself: the whole period under the command by its midpoint.
+                let current = if t0 + 0.5 * period < t0 + h.split { h.earlier } else { h.later };
+                [(period, current), (0.0, 0.0)]
+            } else {
+                // `for_each_piece`'s pieces, each under the reference by its midpoint.
+                let edges = if has_split { [t0, split_at, t1] } else { [t0, t1, t1] };
+                let piece = |a: f64, b: f64| (b - a, if 0.5 * (a + b) < split_at { h.earlier } else { h.later });
+                [piece(edges[0], edges[1]), piece(edges[1], edges[2])]
+            };
+            for (j, &(span, reference)) in spans.iter().enumerate() {
+                if j == 1 && !has_split {
+                    break;
+                }
+                let (n, step) = self.substeps(span);
+                let tau = motor.map_or(0.0, |m| m.time_constant[l]);
+                let decay = if tau > 0.0 { (-0.5 * step / tau).exp() } else { 0.0 };
+                pieces[l][j] = (n, step, reference, decay);
+                total[l] += n;
+                last[l] = reference;
+            }
+        }
+        let most = total.iter().copied().max().unwrap_or(0);
+        let (mut s, mut lc) = (*state, *loop_current);
+        for k in 0..most {
+            let (mut h, mut reference, mut decay, mut active) = ([0.0; L], [0.0; L], [0.0; L], [false; L]);
+            for l in 0..L {
+                let [(n0, h0, r0, d0), (_, h1, r1, d1)] = pieces[l];
+                (h[l], reference[l], decay[l]) = if k < n0 { (h0, r0, d0) } else { (h1, r1, d1) };
+                active[l] = k < total[l];
+            }
+            let next = match motor {
+                None => rk4_driven_lanes(plants, &s, &h, |_, _, _| reference),
+                Some(m) => {
+                    let mut stage = [[0.0; L]; 3];
+                    for l in 0..L {
+                        let gap = lc[l] - reference[l];
+                        stage[0][l] = lc[l];
+                        stage[1][l] = reference[l] + gap * decay[l];
+                        stage[2][l] = reference[l] + gap * (decay[l] * decay[l]);
+                    }
+                    let next =
+                        rk4_driven_lanes(plants, &s, &h, |k, phi_rate, x_rate| m.applied(&stage[k], phi_rate, x_rate));
+                    for l in 0..L {
+                        if active[l] {
+                            lc[l] = stage[2][l];
+                        }
+                    }
+                    next
+                }
+            };
+            for (component, reached) in s.iter_mut().zip(&next) {
+                for l in 0..L {
+                    if active[l] {
+                        component[l] = reached[l];
+                    }
+                }
+            }
+        }
+        flush_lanes(&mut s);
+        match motor {
+            None => (s, last, last),
+            Some(m) => {
+                let applied = m.applied(&lc, &s[1], &s[3]);
+                (s, lc, applied)
+            }
+        }
+    }
+
     /// [`Stepper::advance_driven`] through a gear with backlash (see [`crate::sim::backlash`]):
     /// the same pieces, each integrated by the gear's model from `gear`, which it updates,
     /// impacts and releases located within the substeps. The applied current's voltage bound
@@ -358,11 +469,7 @@ impl Stepper {
         for _ in 0..substeps {
             s = rk4_lanes(plants, &s, current, h);
         }
-        for component in s.iter_mut() {
-            for value in component.iter_mut() {
-                *value = flush_tiny(*value);
-            }
-        }
+        flush_lanes(&mut s);
         s
     }
 }
