@@ -2,6 +2,9 @@
 //! actuators through the lane kernels and the gear's backlash env by env, split over the
 //! pool's threads, and each chunk's plant cache.
 
+// Why one long file: a chunk's period picks one of three paths (the held current's lanes, the
+// driven lanes, one by one) per env, and the three must share its readiness and its cache.
+
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::config::EnvConfig;
@@ -11,7 +14,7 @@ use super::slot::{
 };
 use super::step_outputs::StepOutputs;
 use crate::kernel::lanes::{column, set_column, PlantLanes};
-use crate::plant::actuation::{Held, MotorLanes};
+use crate::plant::actuation::{Held, MotorLanes, PieceMemo};
 use crate::plant::saturation::{saturate, saturate_lanes};
 use crate::sim::dispatch::{advance_lanes, with_avx2, LANES};
 
@@ -202,7 +205,7 @@ impl Task<'_> {
                     }
                 }
             }
-            let plants = lane_plants(self.nominal_plants, slots, lanes, cache);
+            let plants = lane_plants(self.nominal_plants, slots, lanes, &mut cache.plants, &mut cache.versions);
             let reached = advance_lanes(&config.stepper, plants, &lanes.state, &currents);
             lanes.end_period(config, &reached, &currents, &ready, running);
         }
@@ -253,9 +256,16 @@ impl Task<'_> {
             }
         }
         let t0 = period_time_lanes(&lanes.periods, config);
-        let plants = lane_plants(self.nominal_plants, slots, lanes, cache);
-        let (reached, loop_current, applied) =
-            config.stepper.advance_driven_lanes(plants, &lanes.state, &held, motor.as_ref(), &loop_current, &t0);
+        let plants = lane_plants(self.nominal_plants, slots, lanes, &mut cache.plants, &mut cache.versions);
+        let (reached, loop_current, applied) = config.stepper.advance_driven_lanes(
+            plants,
+            &lanes.state,
+            &held,
+            motor.as_ref(),
+            &loop_current,
+            &t0,
+            &mut cache.pieces,
+        );
         for (l, slot) in slots.iter_mut().enumerate() {
             if ready[l] {
                 slot.set_loop_current(loop_current[l]);
@@ -361,31 +371,35 @@ impl Task<'_> {
 }
 
 /// The plants of a chunk's `slots` for the lane kernel: the task's nominal plant in every
-/// lane when each env has it, else `cache`, refreshed where an env's plant changed.
+/// lane when each env has it, else the cache's `plants` (of `versions`), refreshed where an
+/// env's plant changed.
 #[inline(always)]
 fn lane_plants<'p>(
     nominal: &'p PlantLanes<LANES>,
     slots: &[EnvSlot],
     lanes: &EpisodeLanes,
-    cache: &'p mut PlantCache,
+    plants: &'p mut PlantLanes<LANES>,
+    versions: &mut [Option<u64>; LANES],
 ) -> &'p PlantLanes<LANES> {
     if lanes.nominal_plant[..slots.len()].iter().all(|&n| n) {
         return nominal;
     }
     for (l, slot) in slots.iter().enumerate() {
         let (plant, version) = slot.plant();
-        if cache.versions[l] != Some(version) {
-            cache.plants.set(l, plant);
-            cache.versions[l] = Some(version);
+        if versions[l] != Some(version) {
+            plants.set(l, plant);
+            versions[l] = Some(version);
         }
     }
-    &cache.plants
+    plants
 }
 
-/// The constants of one chunk's plants, refreshed lane by lane when an env's plant changes.
+/// The constants of one chunk's plants, refreshed lane by lane when an env's plant changes,
+/// and the last cut of each lane's driven periods.
 #[derive(Clone)]
 pub(super) struct PlantCache {
     pub(super) plants: PlantLanes<LANES>,
     /// The `plant_version` of each lane's env when its constants were copied.
     pub(super) versions: [Option<u64>; LANES],
+    pub(super) pieces: PieceMemo<LANES>,
 }

@@ -276,6 +276,58 @@ impl Motor {
     }
 }
 
+/// The current loop's decay over half an RK4 substep of `h` s, `e^{−h/2τ}` for a loop of time
+/// constant `time_constant` = `τ` (0 without a loop: the current follows at once).
+#[inline(always)]
+pub fn half_step_decay(time_constant: f64, h: f64) -> f64 {
+    if time_constant > 0.0 {
+        (-0.5 * h / time_constant).exp()
+    } else {
+        0.0
+    }
+}
+
+/// The last cut of each lane's two pieces of a period (before and after a latency's split):
+/// for a piece's span and loop time constant, its substeps, their length and the loop's
+/// [`half_step_decay`] over half of one. The lane kernel works them out again only when the
+/// span or the constant changes, which under a task's fixed loop and period is rarely. A memo
+/// of a pure function (`cut`), so the results do not change.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PieceMemo<const L: usize> {
+    /// The bits of `(τ, span)` of each lane's pieces; NaN's bits, which no input has, at first.
+    key: [[(u64, u64); 2]; L],
+    value: [[(usize, f64, f64); 2]; L],
+}
+
+impl<const L: usize> Default for PieceMemo<L> {
+    fn default() -> Self {
+        let none = f64::NAN.to_bits();
+        PieceMemo { key: [[(none, none); 2]; L], value: [[(0, 0.0, 0.0); 2]; L] }
+    }
+}
+
+impl<const L: usize> PieceMemo<L> {
+    /// `cut(span)` and [`half_step_decay`]`(time_constant, h)` for piece `piece` (0 or 1) of
+    /// lane `l`, `cut` giving a span's substeps and their length `h`.
+    #[inline(always)]
+    pub fn get(
+        &mut self,
+        l: usize,
+        piece: usize,
+        time_constant: f64,
+        span: f64,
+        cut: impl Fn(f64) -> (usize, f64),
+    ) -> (usize, f64, f64) {
+        let key = (time_constant.to_bits(), span.to_bits());
+        if self.key[l][piece] != key {
+            let (n, h) = cut(span);
+            self.key[l][piece] = key;
+            self.value[l][piece] = (n, h, half_step_decay(time_constant, h));
+        }
+        self.value[l][piece]
+    }
+}
+
 /// The [`Motor`]s of `L` envs side by side, for the lane kernel: one array per constant. The
 /// task decides whether there is a voltage limit, so `limited` is one flag for every lane.
 #[derive(Debug, Clone, Copy, PartialEq)]

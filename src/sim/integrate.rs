@@ -8,7 +8,7 @@
 
 use crate::kernel::lanes::{LaneState, PlantLanes};
 use crate::kernel::rk4::{rk4, rk4_driven, rk4_driven_lanes, rk4_lanes};
-use crate::plant::actuation::{Held, Motor, MotorLanes};
+use crate::plant::actuation::{half_step_decay, Held, Motor, MotorLanes, PieceMemo};
 use crate::plant::dynamics::{Plant, State};
 use crate::plant::impulse::Impulse;
 use crate::plant::saturation::saturate;
@@ -268,13 +268,15 @@ impl Stepper {
 
     /// [`Stepper::advance_driven`] for `L` envs at once over kick-free periods: lane `l` holds
     /// `held[l]` from the time `t0[l]`, through `motor`'s lane `l` (if the task has a motor)
-    /// from the loop current `loop_current[l]`. Returns the states, the loop currents and the
+    /// from the loop current `loop_current[l]`, each piece's substeps and lag taken from
+    /// `pieces_memo` where they were already worked out. Returns the states, the loop currents and the
     /// applied currents at the end, lane `l` exactly what `advance_driven` returns for it with
     /// no kick (the same pieces, substeps and operations; the mean force is 0).
     ///
     /// A lane whose period is cut at its latency's split takes more substeps than one that is
     /// not; every lane runs the most any lane takes, and a lane past its own keeps its values.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     pub fn advance_driven_lanes<const L: usize>(
         &self,
         plants: &PlantLanes<L>,
@@ -283,6 +285,7 @@ impl Stepper {
         motor: Option<&MotorLanes<L>>,
         loop_current: &[f64; L],
         t0: &[f64; L],
+        pieces_memo: &mut PieceMemo<L>,
     ) -> (LaneState<L>, [f64; L], [f64; L]) {
         let period = self.control_period;
         let snap = SNAP_FRACTION * period;
@@ -309,9 +312,8 @@ impl Stepper {
                 if j == 1 && !has_split {
                     break;
                 }
-                let (n, step) = self.substeps(span);
                 let tau = motor.map_or(0.0, |m| m.time_constant[l]);
-                let decay = if tau > 0.0 { (-0.5 * step / tau).exp() } else { 0.0 };
+                let (n, step, decay) = pieces_memo.get(l, j, tau, span, |span| self.substeps(span));
                 pieces[l][j] = (n, step, reference, decay);
                 total[l] += n;
                 last[l] = reference;
@@ -418,7 +420,7 @@ impl Stepper {
         m: &Motor,
     ) -> (State, f64) {
         let (substeps, h) = self.substeps(span);
-        let decay = if m.time_constant > 0.0 { (-0.5 * h / m.time_constant).exp() } else { 0.0 };
+        let decay = half_step_decay(m.time_constant, h);
         let (mut s, mut lc) = (*state, loop_current);
         for _ in 0..substeps {
             let gap = lc - reference;
