@@ -56,8 +56,10 @@ test: test-rust test-python test-rllib
 test-rust:
 	cargo test -q --profile dev
 
+# One pytest worker per core: the tests are independent (each writes under its own tmp_path),
+# and the suite is the longest phase of CI.
 test-python:
-	$(PYTHON) -m pytest -q
+	$(PYTHON) -m pytest -q -n auto
 
 # RLlib pins its own Gymnasium and brings torch: its tests run in a virtualenv of their own.
 test-rllib:
