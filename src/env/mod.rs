@@ -5,6 +5,7 @@
 
 pub mod batch;
 pub mod config;
+mod drive;
 pub mod gymnasium_seed;
 pub(crate) mod lanes;
 pub mod rollout;

@@ -17,9 +17,11 @@ use rayon::prelude::*;
 use crate::control::kalman::KalmanFilter;
 use crate::control::kalman_bank::track;
 use crate::env::config::{check_env_count, EnvConfig};
+use crate::env::drive::drive_lanes;
 use crate::env::lanes::period_end_lanes;
 use crate::env::slot::{self, period_end, EnvSlot, Episode, ResetOverrides};
 use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
+use crate::plant::actuation::PieceMemo;
 use crate::plant::dynamics::Plant;
 use crate::plant::dynamics::{check_state, State};
 use crate::plant::impulse::Impulse;
@@ -257,6 +259,8 @@ struct Chunk {
     /// `K` of each env.
     gains: LaneState<LANES>,
     plants: PlantLanes<LANES>,
+    /// The last cut of each lane's driven periods (under actuation options).
+    pieces: PieceMemo<LANES>,
     /// Some env of the chunk has a kick (otherwise no period of it can be kicked).
     kicks: bool,
     fell: [bool; LANES],
@@ -308,6 +312,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 held: zeros,
                 gains: zeros,
                 plants: nominal,
+                pieces: PieceMemo::default(),
                 kicks: false,
                 fell: [false; LANES],
                 fall_step: [-1; LANES],
@@ -338,7 +343,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
     let noisy = slot::noisy(config);
     // Measured env by env where each env has its own episode's bias (as it has its own noise).
     let per_env_measurement = noisy || config.phi_bias_range.is_some() || config.sensor.active();
-    let ideal_drive = config.ideal_drive();
+    let (ideal_drive, lane_drive) = (config.ideal_drive(), config.lane_drive());
     for chunk in &chunks {
         for l in 0..chunk.len {
             out[chunk.base + l].states[..4].copy_from_slice(&column(&chunk.held, l));
@@ -395,22 +400,39 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                         }
                     }
                     // As in a batch: a chunk of one or two envs is cheaper one by one, and both ways
-                    // give the same numbers; under actuation options or backlash each env steps
-                    // through its own actuator and gear, and the current applied (for the cost) is
-                    // the actuator's.
-                    let lanes = len > 2 && ideal_drive && kicked[..len].iter().any(|k| !k);
-                    let mut reached = if lanes {
+                    // give the same numbers; under actuation options each env steps through its own
+                    // actuator (in the driven lanes where its period is kick-free and the gear
+                    // rigid), under backlash through its own gear, and the current applied (for the
+                    // cost) is the actuator's.
+                    let lanes = len > 2 && (ideal_drive || lane_drive) && kicked[..len].iter().any(|k| !k);
+                    let mut applied = currents;
+                    let mut reached = if lanes && lane_drive {
+                        let ready: [bool; LANES] = std::array::from_fn(|l| l < len && !kicked[l]);
+                        let (reached, driven) = drive_lanes(
+                            config,
+                            &mut slots[base..base + len],
+                            &ready,
+                            &commands[..len],
+                            &chunk.plants,
+                            &chunk.states,
+                            &[t0; LANES],
+                            &mut chunk.pieces,
+                        );
+                        applied = driven;
+                        reached
+                    } else if lanes {
                         advance_lanes(&config.stepper, &chunk.plants, &chunk.states, &currents)
                     } else {
                         chunk.states
                     };
-                    let mut applied = currents;
                     for (l, slot) in slots[base..base + len].iter_mut().enumerate() {
-                        if !ideal_drive {
+                        // The envs the lanes did not step: kicked, in a short chunk, or geared.
+                        let alone = !lanes || kicked[l];
+                        if !ideal_drive && (alone || !lane_drive) {
                             let step = slot.drive_period(config, &column(&chunk.states, l), commands[l], t0);
                             set_column(&mut reached, l, &step.state);
                             applied[l] = step.current;
-                        } else if !lanes || kicked[l] {
+                        } else if ideal_drive && alone {
                             let previous = column(&chunk.states, l);
                             // The current is already saturated: saturating it again changes nothing.
                             let step = control_step(
@@ -614,6 +636,41 @@ mod tests {
             let fell = picked.fell.iter().filter(|&&f| f).count();
             assert!(fell > 0 && fell < spec.initial_states.len(), "{fell} of the envs fell");
         }
+    }
+
+    #[test]
+    fn actuated_envs_roll_out_in_the_driven_lanes_as_each_alone_does() {
+        // Kicks inside the run and falls, under a fractional latency, the current loop and a
+        // drawn bus: a rollout of 37 envs (the driven lanes, kicked periods one by one) against
+        // each env's own rollout (the one-env path), and the baseline build against AVX2.
+        use crate::plant::actuation::{Actuation, ASSUMED_CURRENT_TIME_CONSTANT};
+        let kicks =
+            Some(KickDistribution { start: (0.05, 0.5), magnitude: (0.0, 3000.0), ..KickDistribution::default() });
+        let actuation = Actuation {
+            delay_range: Some((0.0, 2.5)),
+            time_constant: ASSUMED_CURRENT_TIME_CONSTANT,
+            supply_voltage_range: Some((12.0, 24.0)),
+            ..Actuation::default()
+        };
+        let config = EnvConfig { kick: kicks, actuation, ..EnvConfig::default() };
+        assert!(config.lane_drive());
+        let all = spec(config, None);
+        let together = rollout(&all, 1).unwrap();
+        let baseline = on_baseline(|| rollout(&all, 1).unwrap());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&together.states), bits(&baseline.states));
+        assert_eq!(bits(&together.cost), bits(&baseline.cost));
+        let (per_env, records) = (4 * (together.records + 1), together.records);
+        for (i, start) in all.initial_states.iter().enumerate() {
+            let one = RolloutSpec { initial_states: vec![*start], seed: all.seed + i as u64, ..all.clone() };
+            let alone = rollout(&one, 1).unwrap();
+            assert_eq!(bits(&alone.states), bits(&together.states[i * per_env..(i + 1) * per_env]), "env {i}");
+            assert_eq!(bits(&alone.currents), bits(&together.currents[i * records..(i + 1) * records]), "env {i}");
+            assert_eq!((alone.fell[0], alone.fall_step[0]), (together.fell[i], together.fall_step[i]), "env {i}");
+            assert_eq!(alone.cost[0].to_bits(), together.cost[i].to_bits(), "env {i}");
+        }
+        let fell = together.fell.iter().filter(|&&f| f).count();
+        assert!(fell > 0 && fell < all.initial_states.len(), "{fell} of the envs fell");
     }
 
     #[test]

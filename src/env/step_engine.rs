@@ -8,13 +8,14 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::config::EnvConfig;
+use super::drive::drive_lanes;
 use super::lanes::{all, any, EpisodeLanes};
 use super::slot::{
     biased_lanes, biased_slots, period_time_lanes, AutoresetMode, EnvSlot, EnvStep, ResetOverrides, StepInfo,
 };
 use super::step_outputs::StepOutputs;
 use crate::kernel::lanes::{column, set_column, PlantLanes};
-use crate::plant::actuation::{Held, MotorLanes, PieceMemo};
+use crate::plant::actuation::PieceMemo;
 use crate::plant::saturation::{saturate, saturate_lanes};
 use crate::sim::dispatch::{advance_lanes, with_avx2, LANES};
 
@@ -224,10 +225,9 @@ impl Task<'_> {
     }
 
     /// One kick-free control period of the chunk's `ready` envs through their actuators on a
-    /// rigid drive train, together in the driven lane kernel: each env's command goes into
-    /// its actuator as [`EnvSlot::drive_period`] puts it, and the period's end is
-    /// [`EpisodeLanes::end_period`] under the currents applied at its end. Clears `running`
-    /// for those whose period terminates the episode.
+    /// rigid drive train, together in the driven lane kernel ([`drive_lanes`]); the period's
+    /// end is [`EpisodeLanes::end_period`] under the currents applied at its end. Clears
+    /// `running` for those whose period terminates the episode.
     #[inline(always)]
     fn drive_lanes(
         self,
@@ -239,38 +239,10 @@ impl Task<'_> {
         running: &mut [bool; LANES],
     ) {
         let config = self.config;
-        // Lanes that are not ready hold no command and integrate the first ready lane's
-        // motor; their results are dropped.
-        let mut held = [Held { earlier: 0.0, later: 0.0, split: 0.0 }; LANES];
-        let mut loop_current = [0.0; LANES];
-        let mut motor: Option<MotorLanes<LANES>> = None;
-        for (l, slot) in slots.iter_mut().enumerate() {
-            if ready[l] {
-                let (h, m, lc) = slot.drive_inputs(config, commands[l]);
-                (held[l], loop_current[l]) = (h, lc);
-                match (&mut motor, m) {
-                    (Some(motors), Some(m)) => motors.set(l, &m),
-                    (None, Some(m)) => motor = Some(MotorLanes::splat(&m)),
-                    (_, None) => {}
-                }
-            }
-        }
         let t0 = period_time_lanes(&lanes.periods, config);
         let plants = lane_plants(self.nominal_plants, slots, lanes, &mut cache.plants, &mut cache.versions);
-        let (reached, loop_current, applied) = config.stepper.advance_driven_lanes(
-            plants,
-            &lanes.state,
-            &held,
-            motor.as_ref(),
-            &loop_current,
-            &t0,
-            &mut cache.pieces,
-        );
-        for (l, slot) in slots.iter_mut().enumerate() {
-            if ready[l] {
-                slot.set_loop_current(loop_current[l]);
-            }
-        }
+        let (reached, applied) =
+            drive_lanes(config, slots, ready, commands, plants, &lanes.state, &t0, &mut cache.pieces);
         lanes.end_period(config, &reached, &applied, ready, running);
     }
 
