@@ -16,10 +16,11 @@ the largest difference is printed. Rerunning it rewrites the same arrays.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 from typing import Optional
+
+from krang_env.arguments import ArgumentParser
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -32,7 +33,7 @@ def committed_folders() -> list[Path]:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("folders", nargs="*", type=Path, help="trained balancers' folders [default: the committed ones]")
     p.add_argument(
         "--trust-pickle",

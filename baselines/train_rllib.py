@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 import krang_env
+from krang_env.arguments import ArgumentParser
 from krang_env.envs.registration import VARIANTS
 from krang_env.integrations.ray_cluster import ClusterUnreachable, ray_session
 from krang_env.integrations.rllib import ALGORITHMS, algorithm_config, env_classes, export_checkpoint
@@ -39,9 +40,7 @@ from krang_env.learned import ModelError
 
 
 def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    p = ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--algo", default="ppo", help=f"the RLlib algorithm: {', '.join(ALGORITHMS)}")
     p.add_argument("--env", default="KrangBalance-v0", help="the Krang id to train on")
     p.add_argument("--num-env-runners", type=int, default=2, help="remote env runners (0: sample in the driver)")

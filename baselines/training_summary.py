@@ -11,19 +11,21 @@ seed, in name order. Default folders: the shipped models and ``baselines/models/
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from krang_env.learned import SHIPPED_MODELS, read_settings, shipped_model_path
+from krang_env.arguments import ArgumentParser
+from krang_env.learned import SETTINGS_FILE, SHIPPED_MODELS, read_settings, shipped_model_path
 
 HERE = Path(__file__).resolve().parent
 
 
-def _folders(argv: list[str]) -> list[Path]:
-    if argv:
-        return [Path(a) for a in argv]
+def _folders(given: list[Path]) -> list[Path]:
+    if given:
+        return given
     shipped = [shipped_model_path(name) for name in SHIPPED_MODELS]
     return shipped + sorted(p.parent for p in (HERE / "models").glob("*/krang.json"))
 
@@ -65,12 +67,34 @@ def _variant(settings: Any) -> str:
         parts.append(f"residual on {settings.residual['reference']}")
     smoothness = settings.training.get("smoothness") or 0.0
     if smoothness:
-        parts.append(f"smoothness {smoothness:g}")
+        norm = " (absolute)" if settings.training.get("smoothness_norm") == "absolute" else ""
+        parts.append(f"smoothness {smoothness:g}{norm}")
     return ", ".join(parts) or "plain"
 
 
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    """The folders to read; a folder without a training record is refused (one line, exit 2)."""
+    p = ArgumentParser(
+        prog="python baselines/training_summary.py",
+        description="The table of training runs behind the committed balancers, from their own records.",
+    )
+    p.add_argument(
+        "folders",
+        nargs="*",
+        type=Path,
+        help="folders written by baselines/train_sb3.py or train_rllib.py [default: the shipped models and "
+        "baselines/models/*]",
+    )
+    args = p.parse_args(argv)
+    for folder in args.folders:
+        for name in (SETTINGS_FILE, "eval.json"):
+            if not (folder / name).is_file():
+                p.error(f"{folder} has no {name}: not a folder written by a training script")
+    return args
+
+
 def main(argv: list[str]) -> int:
-    rows = [row(f) for f in _folders(argv)]
+    rows = [row(f) for f in _folders(parse_args(argv).folders)]
     if not rows:
         print("no trained balancers found", file=sys.stderr)
         return 1

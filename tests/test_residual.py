@@ -132,6 +132,9 @@ def test_a_residual_folder_loads_as_reference_plus_correction(tmp_path):
     # the plain residual's seeds.
     smoothed = dataclasses.replace(settings, training={**settings.training, "smoothness": 1.0})
     assert smoothed.family == "SAC + LQR (Q = I), smoothed"
+    # ... and a run that charged the change's size is another.
+    absolute = dataclasses.replace(smoothed, training={**smoothed.training, "smoothness_norm": "absolute"})
+    assert absolute.family == "SAC + LQR (Q = I), smoothed (absolute)"
     assert dataclasses.replace(settings, training={**settings.training, "smoothness": 0.0}).family == settings.family
 
 

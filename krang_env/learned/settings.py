@@ -82,12 +82,13 @@ class Settings:
     def family(self) -> str:
         """How tables call the design: ``"PPO"`` for an SB3 model, ``"RLlib PPO"`` for RLlib's,
         ``"SAC + LQR (tuned)"`` for a residual SAC on the tuned reference, with ``", smoothed"``
-        where training charged changes of the current (``train_sb3.py --smoothness``)."""
+        where training charged squared changes of the current (``train_sb3.py --smoothness``)
+        and ``", smoothed (absolute)"`` where it charged their size (``--smoothness-norm absolute``)."""
         family = self.algo.upper() if self.library == "sb3" else f"RLlib {self.algo.upper()}"
         if self.residual is not None:
             family += f" + {_REFERENCE_LABELS[self.residual['reference']]}"
         if self.training.get("smoothness"):
-            family += ", smoothed"
+            family += ", smoothed (absolute)" if self.training.get("smoothness_norm") == "absolute" else ", smoothed"
         return family
 
     def to_json(self) -> dict[str, Any]:

@@ -40,6 +40,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, VecNormalize
 
 from krang_env._core import VERSION
+from krang_env.arguments import ArgumentParser
 from krang_env.envs.registration import VARIANTS
 from krang_env.integrations.sb3.export import VECNORMALIZE_FILE, actor_of
 from krang_env.integrations.sb3.residual import ResidualActions, zero_last_layer
@@ -192,7 +193,7 @@ def settings_of(
 def parse_args(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = None) -> argparse.Namespace:
     """The trainer's arguments; ``hyperparams`` is the folder of ``<algo>.yml`` files that
     ``--conf-file`` defaults to (without it, ``--conf-file`` is required)."""
-    p = argparse.ArgumentParser(
+    p = ArgumentParser(
         prog="train_sb3.py",
         description="Train a learned balancer for Krang with Stable-Baselines3, from the zoo hyperparameters.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
