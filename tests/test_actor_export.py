@@ -32,7 +32,7 @@ SB3_FOLDERS = sorted(p.parent for p in (ROOT / "krang_env" / "models").glob("*/m
 
 
 def test_all_committed_sb3_folders_are_covered():
-    assert len(SB3_FOLDERS) == 4 + 32  # shipped; then 15 nominal and 20 ms runs, 10 residual and 7 smoothness runs
+    assert len(SB3_FOLDERS) == 4 + 35  # shipped; then 15 nominal and 20 ms runs, 10 residual and 10 smoothness runs
 
 
 @pytest.mark.parametrize("folder", SB3_FOLDERS, ids=lambda p: f"{p.parent.name}/{p.name}")

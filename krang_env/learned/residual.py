@@ -64,6 +64,11 @@ class ResidualPolicy:
 
     ``state`` and ``episode_start`` are the correction's (a held or recurrent correction keeps
     its own state).
+
+    It has no ``with_overrides``, on purpose: like every learned policy it is evaluated as it
+    was trained. A scenario's policy overrides (position control off, no current limit) would
+    change the reference under a correction trained on the reference as it is, so the
+    evaluation reports them as not applicable, as it does for the other learned policies.
     """
 
     #: The reference does not filter; a correction that does would say so itself.
