@@ -268,9 +268,7 @@ impl Motor {
         match self.voltage {
             None => loop_current,
             Some(voltage) => {
-                let (low, high) = voltage_bounds(voltage, self.resistance, self.emf_per_relative_speed, relative_speed);
-                // max then min, not clamp: no panic on any input (low <= high for V > 0).
-                loop_current.max(low).min(high)
+                clip_to_bus(loop_current, voltage, self.resistance, self.emf_per_relative_speed, relative_speed)
             }
         }
     }
@@ -328,6 +326,23 @@ impl<const L: usize> PieceMemo<L> {
     }
 }
 
+/// `loop_current` (A) clipped to the [`voltage_bounds`] of a bus of `voltage` V through
+/// `resistance` Ω against `emf_per_relative_speed` V·s/rad at the rotor's `relative_speed`
+/// (rad/s at the wheel, relative to the body): the one rule of [`Motor::applied_at`] and
+/// [`MotorLanes::applied`].
+#[inline(always)]
+fn clip_to_bus(
+    loop_current: f64,
+    voltage: f64,
+    resistance: f64,
+    emf_per_relative_speed: f64,
+    relative_speed: f64,
+) -> f64 {
+    let (low, high) = voltage_bounds(voltage, resistance, emf_per_relative_speed, relative_speed);
+    // max then min, not clamp: no panic on any input (low <= high for V > 0).
+    loop_current.max(low).min(high)
+}
+
 /// The [`Motor`]s of `L` envs side by side, for the lane kernel: one array per constant. The
 /// task decides whether there is a voltage limit, so `limited` is one flag for every lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -380,9 +395,13 @@ impl<const L: usize> MotorLanes<L> {
         let mut out = [0.0; L];
         for l in 0..L {
             let speed = x_rate[l] * self.inverse_radius[l] - phi_rate[l];
-            let (low, high) =
-                voltage_bounds(self.voltage[l], self.resistance[l], self.emf_per_relative_speed[l], speed);
-            out[l] = loop_current[l].max(low).min(high);
+            out[l] = clip_to_bus(
+                loop_current[l],
+                self.voltage[l],
+                self.resistance[l],
+                self.emf_per_relative_speed[l],
+                speed,
+            );
         }
         out
     }

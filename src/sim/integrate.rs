@@ -196,12 +196,8 @@ impl Stepper {
         t0: f64,
         impulse: Option<&Impulse>,
     ) -> (State, f64, f64, f64) {
-        let snap = SNAP_FRACTION * self.control_period;
-        let has_split = held.split > snap && held.split < self.control_period - snap;
         let kick = self.active_kick(t0, impulse);
-        if motor.is_none() && !has_split {
-            // No piece but the whole period: its command by the period's midpoint.
-            let current = if t0 + 0.5 * self.control_period < t0 + held.split { held.earlier } else { held.later };
+        if let Some(current) = self.undriven_current(t0, held, motor.is_some()) {
             let (state, force) = self.advance(plant, state, current, t0, impulse);
             return (state, force, current, current);
         }
@@ -213,6 +209,23 @@ impl Stepper {
         let s = flush_state(s);
         let applied = motor.map_or(last, |m| m.applied(lc, &s));
         (s, mean_force, if motor.is_some() { lc } else { last }, applied)
+    }
+
+    /// Whether `held`'s split falls inside the period, farther than the snap from either end,
+    /// so that the period is cut there.
+    #[inline(always)]
+    fn splits(&self, held: &Held) -> bool {
+        let snap = SNAP_FRACTION * self.control_period;
+        held.split > snap && held.split < self.control_period - snap
+    }
+
+    /// Without a motor (`has_motor` false) and without a split inside the period, the period
+    /// from `t0` is [`Stepper::advance`] under one command: that command, the one `held` gives
+    /// by the period's midpoint. `None` where the period is driven piece by piece.
+    #[inline(always)]
+    fn undriven_current(&self, t0: f64, held: &Held, has_motor: bool) -> Option<f64> {
+        let current = if t0 + 0.5 * self.control_period < t0 + held.split { held.earlier } else { held.later };
+        (!has_motor && !self.splits(held)).then_some(current)
     }
 
     /// Calls `piece(current, force, dt)` for each piece of the period from `t0` in time order
@@ -249,7 +262,7 @@ impl Stepper {
         let t1 = t0 + self.control_period;
         let snap = SNAP_FRACTION * self.control_period;
         let split_at = t0 + held.split;
-        let has_split = held.split > snap && held.split < self.control_period - snap;
+        let has_split = self.splits(held);
         let inside = |t: f64| t > t0 + snap && t < t1 - snap;
         let mut edges = [t0, t1, t1, t1, t1];
         let mut count = 1;
@@ -287,36 +300,29 @@ impl Stepper {
         t0: &[f64; L],
         pieces_memo: &mut PieceMemo<L>,
     ) -> (LaneState<L>, [f64; L], [f64; L]) {
-        let period = self.control_period;
-        let snap = SNAP_FRACTION * period;
         // Each lane's pieces as `advance_driven` cuts them: (substeps, their length, the
         // reference held, the lag's decay per half substep).
         let mut pieces = [[(0usize, 0.0, 0.0, 0.0); 2]; L];
         let mut total = [0usize; L];
         let mut last = [0.0; L];
         for l in 0..L {
-            let h = &held[l];
-            let has_split = h.split > snap && h.split < period - snap;
-            let (t0, t1, split_at) = (t0[l], t0[l] + period, t0[l] + h.split);
-            let spans: [(f64, f64); 2] = if motor.is_none() && !has_split {
-                // `advance` itself: the whole period under the command by its midpoint.
-                let current = if t0 + 0.5 * period < t0 + h.split { h.earlier } else { h.later };
-                [(period, current), (0.0, 0.0)]
-            } else {
-                // `for_each_piece`'s pieces, each under the reference by its midpoint.
-                let edges = if has_split { [t0, split_at, t1] } else { [t0, t1, t1] };
-                let piece = |a: f64, b: f64| (b - a, if 0.5 * (a + b) < split_at { h.earlier } else { h.later });
-                [piece(edges[0], edges[1]), piece(edges[1], edges[2])]
-            };
-            for (j, &(span, reference)) in spans.iter().enumerate() {
-                if j == 1 && !has_split {
-                    break;
-                }
-                let tau = motor.map_or(0.0, |m| m.time_constant[l]);
+            let tau = motor.map_or(0.0, |m| m.time_constant[l]);
+            let mut cut = |j: usize, span: f64, reference: f64| {
                 let (n, step, decay) = pieces_memo.get(l, j, tau, span, |span| self.substeps(span));
                 pieces[l][j] = (n, step, reference, decay);
                 total[l] += n;
-                last[l] = reference;
+            };
+            if let Some(current) = self.undriven_current(t0[l], &held[l], motor.is_some()) {
+                // `advance` itself: the whole period under one command.
+                cut(0, self.control_period, current);
+                last[l] = current;
+            } else {
+                // No kick: one piece, or two about the latency's split.
+                let mut j = 0;
+                (_, last[l]) = self.for_each_piece(t0[l], &held[l], None, |reference, _, span| {
+                    cut(j, span, reference);
+                    j += 1;
+                });
             }
         }
         let most = total.iter().copied().max().unwrap_or(0);
