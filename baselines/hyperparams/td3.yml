@@ -86,3 +86,56 @@ KrangBalanceRobust-v0:
   noise_type: 'normal'
   noise_std: 0.1
   policy_kwargs: "dict(net_arch=[64, 64])"
+
+# The nominal recipe (KrangBalance-v0's entry, unchanged) on a robot as built: the drive's
+# latency, current loop and bus, the gear's play and the encoder and IMU of docs/realism.md,
+# drawn per episode. The policy sees what the sensors report, not the state.
+KrangBalanceRealistic-v0:
+  n_envs: 16
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  env_wrapper:
+    - gymnasium.wrappers.RescaleAction:
+        min_action: -1.0
+        max_action: 1.0
+  env_kwargs:
+    reward_state_weights: [20000.0, 100.0, 10.0, 10.0]
+    reward_current_weight: 0.1
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: 2
+  gamma: 0.995
+  learning_rate: !!float 1e-3
+  noise_type: 'normal'
+  noise_std: 0.2
+  policy_kwargs: "dict(net_arch=[64, 64])"
+
+# The nominal recipe on 2° of noise on the measured phi, seeing its 8 latest observations
+# (16 ms) at once, so that it can average the noise away as a filter would; stacked under
+# the normalisation (krang_env.training.sb3). Without the stack: --hyperparams frame_stack:1.
+KrangBalanceNoisy-v0:
+  n_envs: 16
+  n_timesteps: !!float 5e5
+  policy: 'MlpPolicy'
+  normalize: "{'norm_obs': True, 'norm_reward': False}"
+  frame_stack: 8
+  env_wrapper:
+    - gymnasium.wrappers.RescaleAction:
+        min_action: -1.0
+        max_action: 1.0
+  env_kwargs:
+    reward_state_weights: [20000.0, 100.0, 10.0, 10.0]
+    reward_current_weight: 0.1
+  buffer_size: 1000000
+  learning_starts: 5000
+  batch_size: 256
+  train_freq: 1
+  gradient_steps: 2
+  gamma: 0.995
+  learning_rate: !!float 1e-3
+  noise_type: 'normal'
+  noise_std: 0.2
+  policy_kwargs: "dict(net_arch=[64, 64])"

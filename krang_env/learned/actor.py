@@ -115,22 +115,25 @@ class NumpyActor:
             np.savez(f, **arrays)
 
     @classmethod
-    def read(cls, path: Union[str, os.PathLike]) -> NumpyActor:
-        """The actor :meth:`save` wrote.
+    def read(cls, path: Union[str, os.PathLike], observation_history: int = 1) -> NumpyActor:
+        """The actor :meth:`save` wrote, for observations of ``observation_history`` steps of
+        4 (:attr:`~krang_env.learned.Settings.observation_history`).
 
         Raises:
             ModelError: a missing, unreadable or inconsistent file (named in the message).
         """
         try:
-            layers = actor_layers(read_regular_file(path, MAX_ACTOR_BYTES))
+            layers = actor_layers(read_regular_file(path, MAX_ACTOR_BYTES), 4 * observation_history)
         except FileNotFoundError:
             raise ModelError(f"{path}: no such actor file") from None
         except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as exc:
             raise ModelError(f"{path}: not a valid actor file ({exc})") from None
         actor = cls(layers)
         # Finite weights can still overflow float32 on the way; probe the corners of the
-        # normalised range (a clip of up to 1e3) and the origin.
+        # normalised range (a clip of up to 1e3) and the origin, the same in every step of a
+        # history.
         corners = np.array(np.meshgrid(*[[-1e3, 0.0, 1e3]] * 4)).reshape(4, -1).T.astype(np.float32)
+        corners = np.tile(corners, (1, observation_history))
         with np.errstate(all="ignore"):
             out = actor.forward(corners)
         if not np.all(np.isfinite(out)):
@@ -138,12 +141,14 @@ class NumpyActor:
         return actor
 
     def __call__(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
-        """Actions in ``[-1, 1]`` for normalised observations ``(N, 4)``."""
+        """Actions in ``[-1, 1]`` for normalised observations ``(N, 4)`` (``(N, 4 k)`` for a
+        history of ``k``)."""
         return np.clip(self.forward(observation), np.float32(-1.0), np.float32(1.0))
 
     def forward(self, observation: NDArray[np.float32]) -> NDArray[np.float32]:
-        """The layers' output for normalised observations ``(N, 4)``, before the clip to
-        ``[-1, 1]`` (which would hide an overflow to infinity)."""
+        """The layers' output for normalised observations ``(N, 4)`` (``(N, 4 k)`` for a
+        history of ``k``), before the clip to ``[-1, 1]`` (which would hide an overflow to
+        infinity)."""
         x = np.asarray(observation, dtype=np.float32)
         for kind, *args in self.layers:
             if kind == "linear":

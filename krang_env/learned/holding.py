@@ -15,6 +15,20 @@ from numpy.typing import ArrayLike, NDArray
 HoldState = tuple[NDArray[np.float32], NDArray[np.int64]]
 
 
+def observation_batch(observation: ArrayLike) -> tuple[NDArray[np.float64], bool]:
+    """``observation`` as a batch ``(N, 4)`` of float64, and whether it was one ``(4,)``.
+
+    Raises:
+        ValueError: any other shape.
+    """
+    obs = np.asarray(observation, dtype=np.float64)
+    single = obs.ndim == 1
+    obs = obs.reshape(1, -1) if single else obs
+    if obs.ndim != 2 or obs.shape[1] != 4:
+        raise ValueError(f"observation must have shape (N, 4) or (4,), got {np.shape(observation)}")
+    return obs, single
+
+
 def hold_actions(
     decide: Callable[[NDArray[np.float64]], NDArray[np.float32]],
     observation: ArrayLike,
@@ -29,11 +43,7 @@ def hold_actions(
     periods left to hold (N,))`` as returned by the previous call (``None`` at first).
     Returns the currents ``(N, 1)`` (``(1,)`` for a single observation ``(4,)``) and the state.
     """
-    obs = np.asarray(observation, dtype=np.float64)
-    single = obs.ndim == 1
-    obs = obs.reshape(1, -1) if single else obs
-    if obs.ndim != 2 or obs.shape[1] != 4:
-        raise ValueError(f"observation must have shape (N, 4) or (4,), got {np.shape(observation)}")
+    obs, single = observation_batch(observation)
     n = obs.shape[0]
     if state is None:
         held = np.zeros((n, 1), dtype=np.float32)

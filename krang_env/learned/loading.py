@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from krang_env.extras import install_hint
 from krang_env.learned.actor import NumpyActor
 from krang_env.learned.folders import read_settings, resolve_folder, shipped_model_path
-from krang_env.learned.holding import HoldingPolicy
+from krang_env.learned.holding import HoldingPolicy, observation_batch
 from krang_env.learned.settings import ACTOR_FILE, MODEL_FILE, SHIPPED_MODELS, ModelError, Settings
 
 if TYPE_CHECKING:
@@ -54,7 +54,8 @@ class LearnedPolicy(HoldingPolicy):
         return self.settings.action_repeat
 
     def normalize(self, observation: ArrayLike) -> NDArray[np.float32]:
-        """The observation as the model saw it in training (``VecNormalize.normalize_obs``)."""
+        """The observation (or history) as the model saw it in training
+        (``VecNormalize.normalize_obs``)."""
         obs = np.asarray(observation, dtype=np.float64)
         if self._mean is None or self._std is None:
             return obs.astype(np.float32)
@@ -62,11 +63,49 @@ class LearnedPolicy(HoldingPolicy):
         return np.clip((obs - self._mean) / self._std, -clip, clip).astype(np.float32)
 
     def decide(self, observation: ArrayLike) -> NDArray[np.float32]:
-        """A fresh decision for each row of ``observation`` (N, 4): currents (N, 1), A."""
+        """A fresh decision for each row of ``observation`` (N, 4): currents (N, 1), A. For
+        a model with an observation history, ``observation`` is that history as
+        :meth:`predict` keeps it: ``(N, 4 * observation_history)``."""
         seen = self.normalize(observation)
         actions = self._actor(seen) if self._actor is not None else self.model.predict(seen, deterministic=True)[0]
         unit = np.clip(np.asarray(actions, dtype=np.float64).reshape(-1, 1), -1.0, 1.0)
         return (unit * self.settings.action_scale).astype(np.float32)
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: Optional[ArrayLike] = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """Currents for a batch of raw observations, one call per control period (see
+        :meth:`HoldingPolicy.predict`).
+
+        A model with an observation history of ``k`` keeps, in ``state``, the ``(N, 4 k)``
+        latest observations of each env, oldest first and in float32, as SB3's
+        ``VecFrameStack`` kept them in training: an env whose ``episode_start`` is true (all
+        of them when ``state`` is ``None``) starts from zeros. Pass the returned state back in.
+        """
+        k = self.settings.observation_history
+        if k == 1:
+            return super().predict(observation, state, episode_start, deterministic)
+        obs, single = observation_batch(observation)
+        n = obs.shape[0]
+        if state is None:
+            history = np.zeros((n, 4 * k), dtype=np.float32)
+            starts = np.ones(n, dtype=bool)
+        else:
+            history = np.array(state, dtype=np.float32)
+            if history.shape != (n, 4 * k):
+                raise ValueError(f"state must be the ({n}, {4 * k}) history predict returned, got {history.shape}")
+            starts = np.zeros(n, dtype=bool)
+        if episode_start is not None:
+            starts |= np.asarray(episode_start, dtype=bool).reshape(n)
+        history[starts] = 0.0
+        history = np.roll(history, -4, axis=1)
+        history[:, -4:] = obs
+        actions = self.decide(history)
+        return (actions[0] if single else actions), history
 
     def __repr__(self) -> str:
         s = self.settings
@@ -121,7 +160,7 @@ def load(
     shipped = folder.parent == shipped_model_path(SHIPPED_MODELS[0]).parent
     default_label = settings.family if shipped else f"{settings.family} ({folder.name})"
     if (folder / ACTOR_FILE).exists() or settings.library == "rllib":
-        actor = NumpyActor.read(folder / ACTOR_FILE)
+        actor = NumpyActor.read(folder / ACTOR_FILE, settings.observation_history)
         return on_reference(LearnedPolicy(None, settings, name=name or default_label, actor=actor))
     if not trust_pickle:
         raise ModelError(
@@ -172,23 +211,27 @@ def load_sb3_model(folder: Path, settings: Settings, device: str = "cpu", *, tru
         model = algorithm.load(path, device=device)
     except Exception as exc:  # SB3 raises whatever torch or pickle raise on a damaged file
         raise ModelError(f"{path}: cannot be loaded as {settings.algo.upper()} ({type(exc).__name__}: {exc})") from None
-    check_spaces(model, path)
+    check_spaces(model, path, settings.observation_history)
     return model
 
 
-def check_spaces(model: Any, path: Union[str, os.PathLike]) -> None:
-    """Refuse an SB3 model whose spaces are not a Krang balancer's (``path`` names it).
+def check_spaces(model: Any, path: Union[str, os.PathLike], observation_history: int = 1) -> None:
+    """Refuse an SB3 model whose spaces are not a Krang balancer's (``path`` names it): 4
+    observations per step of its ``observation_history``, one action in ``[-1, 1]``.
 
     Raises:
-        ModelError: observations other than (4,), or actions other than ``Box(-1, 1, (1,))``.
+        ModelError: observations other than ``(4 * observation_history,)``, or actions other
+            than ``Box(-1, 1, (1,))``.
     """
     obs_shape = getattr(model.observation_space, "shape", None)
     act_space = model.action_space
     unit_box = (
         getattr(act_space, "shape", None) == (1,) and np.all(act_space.low == -1.0) and np.all(act_space.high == 1.0)
     )
-    if obs_shape != (4,) or not unit_box:
+    inputs = 4 * observation_history
+    if obs_shape != (inputs,) or not unit_box:
+        seen = "4 observations" if observation_history == 1 else f"{inputs} observations (4 per step of its history)"
         raise ModelError(
             f"{path}: a model for other spaces (observations {obs_shape}, actions {act_space}); "
-            "a Krang balancer sees 4 observations and acts in Box(-1, 1, (1,))"
+            f"a Krang balancer with its krang.json sees {seen} and acts in Box(-1, 1, (1,))"
         )

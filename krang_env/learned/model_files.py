@@ -137,11 +137,12 @@ def _unpacked_size(data: bytes) -> int:
         return sum(info.file_size for info in archive.infolist())
 
 
-def actor_layers(data: bytes) -> list[tuple[Any, ...]]:
+def actor_layers(data: bytes, inputs: int = 4) -> list[tuple[Any, ...]]:
     """The layers of an ``actor.npz`` (see ``NumpyActor.save``), every array checked: the
     ``kinds`` a 1-d string array of known layers, each weight ``w<i>`` a 2-d and each bias
-    ``b<i>`` a 1-d float array, finite and bounded, the shapes chaining from 4 observations
-    to 1 action, each clip's ``low<i> < high<i>`` finite scalars, and no other arrays.
+    ``b<i>`` a 1-d float array, finite and bounded, the shapes chaining from ``inputs``
+    observations (4, or 4 per step of an observation history) to 1 action, each clip's
+    ``low<i> < high<i>`` finite scalars, and no other arrays.
 
     Raises:
         ValueError: naming the array that fails.
@@ -157,7 +158,7 @@ def actor_layers(data: bytes) -> list[tuple[Any, ...]]:
         raise ValueError(f"kinds must be 1 to {MAX_LAYERS} layer names, got {kinds.dtype} of shape {kinds.shape}")
     layers: list[tuple[Any, ...]] = []
     expected = {"kinds"}
-    width = 4
+    width = inputs
     for i, kind in enumerate(str(k) for k in kinds):
         if kind not in _LAYER_KINDS:
             raise ValueError(f"kinds[{i}]: unknown layer {kind!r} (known: {', '.join(_LAYER_KINDS)})")
@@ -191,5 +192,5 @@ def actor_layers(data: bytes) -> list[tuple[Any, ...]]:
     if not any(layer[0] == "linear" for layer in layers):
         raise ValueError("no linear layer")
     if width != 1:
-        raise ValueError(f"an actor for other spaces (4 observations -> {width} actions, expected 1)")
+        raise ValueError(f"an actor for other spaces ({inputs} observations -> {width} actions, expected 1)")
     return layers

@@ -37,6 +37,11 @@ SHIPPED_MODELS = ("ppo", "sac", "td3", "sac_residual")
 
 _ALGORITHMS = ("ppo", "sac", "td3")
 
+#: Most observations a model may see at once (``observation_history``): 64, or 128 ms at the
+#: 2 ms period, against the body's fall time constant of 1 / 3.27 s⁻¹ = 0.31 s; a longer
+#: memory is a filter's or a recurrent policy's job.
+MAX_OBSERVATION_HISTORY = 64
+
 
 class ModelError(ValueError):
     """A trained balancer cannot be used: a missing or corrupt file, settings of another
@@ -54,8 +59,9 @@ class Settings:
         env_kwargs: the task keywords it was trained with (on top of the id's own).
         action_repeat: control periods each decision is held for (1: every period).
         action_scale: the current an action of 1 stands for, A.
-        obs_mean, obs_var: the observation statistics of the training ``VecNormalize``, (4,);
-            ``None`` when observations were not normalised.
+        obs_mean, obs_var: the observation statistics of the training ``VecNormalize``, (4,)
+            (``(4 * observation_history,)`` with a history); ``None`` when observations were not
+            normalised.
         clip_obs, epsilon: ``VecNormalize``'s clip and epsilon.
         training: the record of the training run (free-form, for people).
         library: ``"sb3"`` (``model.zip``) or ``"rllib"`` (``actor.npz``, exported from an
@@ -63,6 +69,10 @@ class Settings:
         residual: ``None``, or the reference the model's actions correct
             (:mod:`krang_env.learned.residual`): ``{"reference": "lqr" | "tuned"}``; the current is
             then the reference's plus ``action_scale`` times the action.
+        observation_history: how many of the latest observations the model sees, oldest
+            first, as one vector of ``4 * observation_history``, normalised as a whole (SB3's
+            ``VecFrameStack`` under ``VecNormalize``; zeros before an episode's first); 1: the
+            latest alone. Only for models deciding every period (``action_repeat`` 1).
     """
 
     algo: str
@@ -77,28 +87,35 @@ class Settings:
     training: dict[str, Any]
     library: str = "sb3"
     residual: Optional[dict[str, Any]] = None
+    observation_history: int = 1
 
     @property
     def family(self) -> str:
         """How tables call the design: ``"PPO"`` for an SB3 model, ``"RLlib PPO"`` for RLlib's,
         ``"SAC + LQR (tuned)"`` for a residual SAC on the tuned reference, with ``", smoothed"``
-        where training charged squared changes of the current (``train_sb3.py --smoothness``)
-        and ``", smoothed (absolute)"`` where it charged their size (``--smoothness-norm absolute``)."""
+        where training charged squared changes of the current (``train_sb3.py --smoothness``),
+        ``", smoothed (absolute)"`` where it charged their size (``--smoothness-norm absolute``),
+        and ``", history 8"`` for a model that sees its 8 latest observations."""
         family = self.algo.upper() if self.library == "sb3" else f"RLlib {self.algo.upper()}"
         if self.residual is not None:
             family += f" + {_REFERENCE_LABELS[self.residual['reference']]}"
         if self.training.get("smoothness"):
             family += ", smoothed (absolute)" if self.training.get("smoothness_norm") == "absolute" else ", smoothed"
+        if self.observation_history > 1:
+            family += f", history {self.observation_history}"
         return family
 
     def to_json(self) -> dict[str, Any]:
-        """The ``krang.json`` document (``library`` only when it is not the default ``sb3``)."""
+        """The ``krang.json`` document (``library`` only when it is not the default ``sb3``,
+        ``observation_history`` only when it is not 1)."""
         library = {} if self.library == "sb3" else {"library": self.library}
         residual = {} if self.residual is None else {"residual": dict(self.residual)}
+        history = {} if self.observation_history == 1 else {"observation_history": self.observation_history}
         return {
             "version": SETTINGS_VERSION,
             **library,
             **residual,
+            **history,
             "algo": self.algo,
             "env_id": self.env_id,
             "env_kwargs": self.env_kwargs,
@@ -169,11 +186,18 @@ class Settings:
         if isinstance(scale, (int, float)) and not isinstance(scale, bool) and not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"action_scale must be a current > 0 A, got {scale!r}")
         scale = finite_number("action_scale", scale, 0.0, limit, low_open=True, unit=" A (the task's action bound)")
+        history = integer("observation_history", document.get("observation_history", 1), 1, MAX_OBSERVATION_HISTORY)
+        if history > 1 and library != "sb3":
+            raise ValueError(f"observation_history {history} is for SB3 models only (library {library!r})")
+        if history > 1 and repeat > 1:
+            raise ValueError(
+                f"observation_history {history} needs a model deciding every period, not every {repeat} (action_repeat)"
+            )
         norm = document.get("observation_normalization")
         mean = var = None
         clip_obs, epsilon = 10.0, 1e-8
         if norm is not None:
-            mean, var, clip_obs, epsilon = _normalization(norm)
+            mean, var, clip_obs, epsilon = _normalization(norm, 4 * history)
         training = document.get("training")
         training = {} if training is None else training
         if not isinstance(training, dict):
@@ -199,6 +223,7 @@ class Settings:
             training=dict(training),
             library=library,
             residual=None if residual is None else dict(residual),
+            observation_history=history,
         )
 
     @property
@@ -215,8 +240,8 @@ class Settings:
         return self.action_repeat * self.control_period
 
 
-#: The keys of a ``krang.json`` (``library``, ``env_kwargs``, ``observation_normalization``
-#: and ``training`` may be left out).
+#: The keys of a ``krang.json`` (``library``, ``env_kwargs``, ``observation_normalization``,
+#: ``training``, ``residual`` and ``observation_history`` may be left out).
 _SETTINGS_KEYS = (
     "version",
     "library",
@@ -228,6 +253,7 @@ _SETTINGS_KEYS = (
     "observation_normalization",
     "training",
     "residual",
+    "observation_history",
 )
 
 #: The references a residual model may stand on (:data:`krang_env.learned.residual.REFERENCES`), by
@@ -242,8 +268,9 @@ _CLIP_OBS_RANGE = (1.0, 1e3)
 _EPSILON_MAX = 1e-3
 
 
-def _normalization(norm: Any) -> tuple[tuple[float, ...], tuple[float, ...], float, float]:
-    """The checked ``observation_normalization`` of a ``krang.json``."""
+def _normalization(norm: Any, inputs: int) -> tuple[tuple[float, ...], tuple[float, ...], float, float]:
+    """The checked ``observation_normalization`` of a ``krang.json`` whose model sees
+    ``inputs`` observations (4 per step of its history)."""
     field = "observation_normalization"
     if not isinstance(norm, dict):
         raise ValueError(f"{field} must be a JSON object or null")
@@ -253,8 +280,8 @@ def _normalization(norm: Any) -> tuple[tuple[float, ...], tuple[float, ...], flo
     stats = []
     for key in ("mean", "var"):
         values = norm[key]
-        if not isinstance(values, list) or len(values) != 4:
-            raise ValueError("observation statistics must hold 4 values each")
+        if not isinstance(values, list) or len(values) != inputs:
+            raise ValueError(f"observation statistics must hold {inputs} values each (4 per observation)")
         low = 0.0 if key == "var" else -math.inf
         stats.append(tuple(finite_number(f"{field}.{key}[{i}]", v, low, math.inf) for i, v in enumerate(values)))
     mean, var = stats

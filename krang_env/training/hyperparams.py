@@ -16,7 +16,17 @@ from typing import Any
 import yaml
 
 #: Zoo keys that describe the env and the run rather than the algorithm.
-RUN_KEYS = ("n_envs", "n_timesteps", "policy", "normalize", "env_wrapper", "env_kwargs", "noise_type", "noise_std")
+RUN_KEYS = (
+    "n_envs",
+    "n_timesteps",
+    "policy",
+    "normalize",
+    "env_wrapper",
+    "env_kwargs",
+    "noise_type",
+    "noise_std",
+    "frame_stack",
+)
 
 #: The one ``env_wrapper`` the native trainer supports: the zoo file's ``RescaleAction(-1, 1)``.
 EXPECTED_WRAPPERS = [{"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}]
@@ -91,3 +101,19 @@ def check_wrappers(wrappers: Any, conf_file: Path) -> None:
             f"train_sb3.py: {conf_file}: env_wrapper must be {EXPECTED_WRAPPERS} (the policy acts in [-1, 1]), "
             f"got {wrappers!r}"
         )
+
+
+def frame_stack(params: dict[str, Any], conf_file: Path) -> int:
+    """The entry's ``frame_stack`` (the zoo's key: how many of the latest observations the
+    policy sees, through SB3's ``VecFrameStack``), 1 when absent.
+
+    Raises:
+        SystemExit: not an integer in ``[1, MAX_OBSERVATION_HISTORY]``.
+    """
+    from krang_env.learned.settings import MAX_OBSERVATION_HISTORY
+
+    value = params.get("frame_stack", 1)
+    if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_OBSERVATION_HISTORY:
+        bound = f"[1, {MAX_OBSERVATION_HISTORY}]"
+        raise SystemExit(f"train_sb3.py: {conf_file}: frame_stack must be an integer in {bound}, got {value!r}")
+    return value

@@ -5,10 +5,14 @@ files.
 The N envs of ``n_envs`` are one native :class:`krang_env.integrations.sb3.KrangVecEnv`,
 stepped by one Rust call, wrapped as the zoo would wrap Gymnasium envs::
 
-    KrangVecEnv(**env_kwargs) -> NormalizeActions -> VecMonitor -> VecNormalize
+    KrangVecEnv(**env_kwargs) -> NormalizeActions -> VecMonitor [-> VecFrameStack] -> VecNormalize
 
 ``NormalizeActions`` is the zoo file's ``RescaleAction`` wrapper for a VecEnv: the policy acts in
-``[-1, 1]``, an action of 1 is the task's current limit.
+``[-1, 1]``, an action of 1 is the task's current limit. An entry's ``frame_stack: k`` (the
+zoo's key) stacks the k latest observations, and the model's ``krang.json`` records it as
+``observation_history``. The stack goes under ``VecNormalize`` (the zoo puts it above): SB3's
+off-policy algorithms store the observations from before the normalisation in their replay
+buffer, and those must be the stacks the policy acts on.
 
 ``--out`` receives ``krang.json`` (the algorithm, the env id and keywords, the observation
 statistics, the action scale and a record of the run, so that :func:`krang_env.learned.load`
@@ -37,7 +41,7 @@ import stable_baselines3 as sb3
 from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecFrameStack, VecMonitor, VecNormalize
 
 from krang_env._core import VERSION
 from krang_env.arguments import ArgumentParser
@@ -50,7 +54,14 @@ from krang_env.learned import ACTOR_FILE, MODEL_FILE, SETTINGS_FILE, Settings, r
 from krang_env.learned.residual import REFERENCES, reference_policy
 from krang_env.outputs import atomic_file
 from krang_env.seeds import TRAINING_REPORT, VALIDATION, check_within, training_seed
-from krang_env.training.hyperparams import RUN_KEYS, check_wrappers, overrides, read_hyperparams, read_literal
+from krang_env.training.hyperparams import (
+    RUN_KEYS,
+    check_wrappers,
+    frame_stack,
+    overrides,
+    read_hyperparams,
+    read_literal,
+)
 from krang_env.training.selection import LearningCurve, evaluate_saved
 
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -84,9 +95,11 @@ def wrap(
     residual: Optional[tuple[str, float]] = None,
     smoothness: float = 0.0,
     smoothness_norm: str = "squared",
+    history: int = 1,
 ) -> VecNormalize:
-    """``native`` wrapped as the zoo file asks: actions in [-1, 1], episode statistics, and
-    ``VecNormalize`` with the file's ``normalize`` settings and ``gamma``. With ``residual``
+    """``native`` wrapped as the zoo file asks: actions in [-1, 1], episode statistics, with
+    ``history`` > 1 a ``VecFrameStack`` of that many observations, and ``VecNormalize`` with
+    the file's ``normalize`` settings and ``gamma``. With ``residual``
     (a reference's name and the correction's scale in A), an action adds ``scale * a`` to the
     reference's current instead of standing for ``a`` times the limit. A ``smoothness`` > 0
     charges the training reward for changes of the applied current (:class:`SmoothCurrent`,
@@ -103,10 +116,15 @@ def wrap(
         else ResidualActions(native, reference_policy(residual[0]), residual[1])
     )
     return VecNormalize(
-        VecMonitor(smooth(actions, native, smoothness, smoothness_norm)),
+        stacked(VecMonitor(smooth(actions, native, smoothness, smoothness_norm)), history),
         gamma=float(params.get("gamma", 0.99)),
         **normalize,
     )
+
+
+def stacked(env: VecEnv, history: int) -> VecEnv:
+    """``env`` with SB3's ``VecFrameStack`` of ``history`` observations (none at 1)."""
+    return env if history == 1 else VecFrameStack(env, history)
 
 
 def current_limit(native: VecEnv) -> float:
@@ -147,30 +165,37 @@ def make_model(algo: str, env: VecEnv, params: dict[str, Any], args: argparse.Na
     )
 
 
-def resume(args: argparse.Namespace, env: VecEnv, params: dict[str, Any]) -> tuple[VecNormalize, Any]:
+def resume(args: argparse.Namespace, env: VecEnv, params: dict[str, Any], history: int) -> tuple[VecNormalize, Any]:
     """The model and observation statistics of ``--init-from`` on the new ``env``, training
     on with the hyperparameters it was trained with (a fine-tune: the file's entry for the
-    new env only sets the env, its timesteps and its wrappers). This unpickles the folder's
-    ``model.zip`` and ``vecnormalize.pkl``, which runs code from them: ``--init-from`` is the
-    request to, for a folder the user trusts."""
+    new env only sets the env, its timesteps and its wrappers, and its ``frame_stack`` must be
+    the model's). This unpickles the folder's ``model.zip`` and ``vecnormalize.pkl``, which
+    runs code from them: ``--init-from`` is the request to, for a folder the user trusts."""
     folder = args.init_from
     settings = read_settings(folder)
     if settings.algo != args.algo:
         raise SystemExit(
             f"train_sb3.py: --init-from {folder} holds a {settings.algo.upper()} model, not {args.algo.upper()}"
         )
-    env = VecNormalize.load(str(folder / VECNORMALIZE_FILE), env)
-    env.training = True
+    if settings.observation_history != history:
+        raise SystemExit(
+            f"train_sb3.py: --init-from {folder} sees {settings.observation_history} observations at once, "
+            f"the entry's frame_stack {history}"
+        )
+    normalized = VecNormalize.load(str(folder / VECNORMALIZE_FILE), stacked(env, history))
+    normalized.training = True
     algorithm = getattr(sb3, args.algo.upper())
-    model = algorithm.load(folder / MODEL_FILE, env=env, device=args.device, tensorboard_log=args.tensorboard_log)
+    model = algorithm.load(
+        folder / MODEL_FILE, env=normalized, device=args.device, tensorboard_log=args.tensorboard_log
+    )
     model.set_random_seed(args.seed)
-    return env, model
+    return normalized, model
 
 
 def settings_of(
     args: argparse.Namespace, env: VecNormalize, params: dict[str, Any], training: dict[str, Any]
 ) -> Settings:
-    """The ``krang.json`` of the trained model."""
+    """The ``krang.json`` of the trained model, from the ``VecNormalize`` it trains in."""
     native = env.unwrapped
     assert isinstance(native, KrangVecEnv)
     # One Box observation: a single RunningMeanStd (a Dict space would give one per key).
@@ -187,6 +212,7 @@ def settings_of(
         epsilon=float(env.epsilon),
         training=training,
         residual=None if args.residual is None else {"reference": args.residual},
+        observation_history=int(params.get("frame_stack", 1)),
     )
 
 
@@ -323,6 +349,7 @@ def main(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = None) -
     params = read_hyperparams(args.conf_file, args.env)
     params.update(overrides(args.hyperparams))
     check_wrappers(params.get("env_wrapper"), args.conf_file)
+    history = frame_stack(params, args.conf_file)
     if args.n_timesteps > 0:
         params["n_timesteps"] = args.n_timesteps
     if args.n_envs > 0:
@@ -338,14 +365,17 @@ def main(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = None) -
     native = KrangVecEnv(n_envs, args.env, seed=first_seed, **dict(params.get("env_kwargs") or {}))
     if args.init_from is None:
         residual = None if args.residual is None else (args.residual, args.residual_scale)
-        env = wrap(native, params, residual, args.smoothness, args.smoothness_norm)
+        env = wrap(native, params, residual, args.smoothness, args.smoothness_norm, history)
         model = make_model(args.algo, env, params, args)
         if args.residual is not None:
             # The correction starts at exactly zero: training starts at the reference.
             zero_last_layer(model)
     else:
         env, model = resume(
-            args, VecMonitor(smooth(NormalizeActions(native), native, args.smoothness, args.smoothness_norm)), params
+            args,
+            VecMonitor(smooth(NormalizeActions(native), native, args.smoothness, args.smoothness_norm)),
+            params,
+            history,
         )
     callbacks: list[BaseCallback] = []
     curve = None

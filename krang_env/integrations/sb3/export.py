@@ -43,10 +43,12 @@ ACTOR_TOLERANCE = 5e-5
 
 def max_action_difference(model: Any, actor: NumpyActor, settings: Settings, samples: int = 20_000) -> float:
     """The largest ``|actor(obs) - model.predict(obs, deterministic=True)|`` over ``samples``
-    random normalised observations (spread over the whole clip range, seeded)."""
+    random normalised observations (spread over the whole clip range, seeded; of
+    ``4 * observation_history`` values each)."""
     rng = np.random.default_rng(0)
     clip = settings.clip_obs if settings.obs_mean is not None else 10.0
-    seen = np.clip(rng.normal(0.0, clip / 3.0, size=(samples, 4)), -clip, clip).astype(np.float32)
+    size = (samples, 4 * settings.observation_history)
+    seen = np.clip(rng.normal(0.0, clip / 3.0, size=size), -clip, clip).astype(np.float32)
     expected, _ = model.predict(seen, deterministic=True)
     got = actor(seen)
     return float(np.max(np.abs(got.astype(np.float64) - np.asarray(expected, dtype=np.float64).reshape(-1, 1))))
@@ -119,4 +121,5 @@ def export_actor(folder: Union[str, os.PathLike], *, trust_pickle: bool = False,
     actor = actor_of(model, settings, out / MODEL_FILE)
     actor.save(out / ACTOR_FILE)
     # What was written is what loads: read it back and compare it with SB3 once more.
-    return max_action_difference(model, NumpyActor.read(out / ACTOR_FILE), settings)
+    written = NumpyActor.read(out / ACTOR_FILE, settings.observation_history)
+    return max_action_difference(model, written, settings)
