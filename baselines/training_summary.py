@@ -61,7 +61,8 @@ def row(folder: Path) -> dict[str, Any]:
 
 
 def _variant(settings: Any) -> str:
-    """How the run differs from a plain policy: a residual's reference, a smoothness term."""
+    """How the run differs from a plain policy: a residual's reference, a smoothness term, an
+    observation history."""
     parts = []
     if settings.residual is not None:
         parts.append(f"residual on {settings.residual['reference']}")
@@ -69,6 +70,8 @@ def _variant(settings: Any) -> str:
     if smoothness:
         norm = " (absolute)" if settings.training.get("smoothness_norm") == "absolute" else ""
         parts.append(f"smoothness {smoothness:g}{norm}")
+    if settings.observation_history > 1:
+        parts.append(f"history {settings.observation_history}")
     return ", ".join(parts) or "plain"
 
 

@@ -41,7 +41,7 @@ def test_actor_equals_sb3_predict(folder):
     gives SB3's deterministic action to float32 rounding."""
     settings = read_settings(folder)
     model = load_sb3_model(folder, settings, trust_pickle=True)  # the repository's own files
-    actor = NumpyActor.read(folder / ACTOR_FILE)
+    actor = NumpyActor.read(folder / ACTOR_FILE, settings.observation_history)
     assert max_action_difference(model, actor, settings) <= ACTOR_TOLERANCE
 
 

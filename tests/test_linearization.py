@@ -68,3 +68,54 @@ def test_a_held_policy_closes_its_loop_at_its_decision_period():
 def test_bad_steps_are_refused(steps):
     with pytest.raises(ValueError, match="steps"):
         linearize_policy(LQRPolicy(), steps=steps)
+
+
+def _history_policy(weights):
+    """A learned policy that sees its latest ``len(weights)`` observations (oldest first)
+    through one linear layer: u = 50 A · Σ_i s_{t-i} · weights[k-1-i], no normalisation."""
+    from krang_env.learned import LearnedPolicy, NumpyActor, Settings
+
+    k = len(weights)
+    w = np.concatenate([np.asarray(block, dtype=np.float64) for block in weights]).astype(np.float32).reshape(4 * k, 1)
+    settings = Settings(
+        algo="td3",
+        env_id="KrangBalance-v0",
+        env_kwargs={},
+        action_repeat=1,
+        action_scale=50.0,
+        obs_mean=None,
+        obs_var=None,
+        clip_obs=10.0,
+        epsilon=1e-8,
+        training={},
+        observation_history=k,
+    )
+    return LearnedPolicy(None, settings, actor=NumpyActor([("linear", w, np.zeros(1, dtype=np.float32))]))
+
+
+def test_a_history_policy_acting_on_its_newest_observation_is_that_gain():
+    K = LQRPolicy().gains
+    lin = linearize_policy(_history_policy([np.zeros(4), np.zeros(4), -K / 50.0]))
+    np.testing.assert_allclose(lin.gains, K, rtol=1e-4)
+    A, B = krang_env.linearize()
+    Ad, Bd = krang_env.discretize(A, B, 0.002)
+    _, _, E = krang_env.dlqr(Ad, Bd, np.eye(4), 1.0)
+    # The LQR's poles, and one pole at 0 per delayed copy of the state that nothing reads.
+    assert lin.eigenvalues.shape == (12,)
+    np.testing.assert_allclose(_sorted(lin.eigenvalues), _sorted(np.concatenate([E, np.zeros(8)])), atol=1e-4)
+
+
+def test_a_history_policy_acting_on_its_oldest_observation_closes_a_delayed_loop():
+    # u_t = -K s_{t-2}: the loop s_{t+1} = A_d s_t - B_d K s_{t-2}, whose poles solve
+    # det(z^3 I - z^2 A_d + B_d K) = 0.
+    K = LQRPolicy().gains
+    lin = linearize_policy(_history_policy([-K / 50.0, np.zeros(4), np.zeros(4)]))
+    np.testing.assert_allclose(lin.gains, K, rtol=1e-4)
+    A, B = krang_env.linearize()
+    Ad, Bd = krang_env.discretize(A, B, 0.002)
+    BK = np.asarray(Bd).reshape(4, 1) @ np.asarray(lin.gains).reshape(1, 4)
+    for z in lin.eigenvalues:
+        m = z**3 * np.eye(4) - z**2 * Ad + BK
+        assert abs(np.linalg.det(m)) < 1e-6 * max(1.0, abs(z) ** 12), z
+    # Two periods (4 ms) of delay on the LQR's gain leave it stable (it holds 207 ms).
+    assert lin.eigenvalues.shape == (12,) and lin.stable

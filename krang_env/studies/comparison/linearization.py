@@ -31,11 +31,14 @@ class Linearization:
     """A policy's effective linear feedback at upright.
 
     Attributes:
-        gains: ``K_eff`` (4,), with ``u ≈ -K_eff s`` (A per rad, rad/s, m, m/s).
+        gains: ``K_eff`` (4,), with ``u ≈ -K_eff s`` (A per rad, rad/s, m, m/s); for a policy
+            that sees its latest k observations, the gain on a state held over all of them,
+            ``Σ_i K_i``.
         offset: the current at ``s = 0``, A (a bias the policy commands at upright).
         period: the period of the closed loop, s (the policy's decision period).
         eigenvalues: of ``A_d - B_d K_eff`` (4,), complex; the loop is stable when every
-            modulus is below 1.
+            modulus is below 1. With an observation history of k, of the loop over the state
+            and its k − 1 delayed copies (4k), ``s_{t+1} = A_d s_t − B_d Σ_i K_i s_{t−i}``.
     """
 
     gains: NDArray[np.float64]
@@ -81,7 +84,10 @@ def linearize_policy(
 
     Each observation is a fresh decision (``episode_start`` true), so a policy that holds its
     action over several periods is linearised as the map it applies at each of its decisions,
-    and its closed loop is formed at its decision period.
+    and its closed loop is formed at its decision period. A learned policy that sees its
+    latest k observations (``settings.observation_history``) is differenced in each of them,
+    through the history it keeps in ``predict``'s state (:class:`~krang_env.learned.LearnedPolicy`),
+    and its loop carries the k − 1 delayed states.
 
     Raises:
         ValueError: a step that is not finite and > 0.
@@ -89,23 +95,47 @@ def linearize_policy(
     h = np.asarray(steps, dtype=np.float64)
     if h.shape != (4,) or not np.all(np.isfinite(h) & (h > 0)):
         raise ValueError(f"steps must be 4 finite values > 0, got {steps!r}")
-    obs = np.zeros((9, 4))
-    for j in range(4):
-        obs[1 + 2 * j, j] = h[j]
-        obs[2 + 2 * j, j] = -h[j]
-    actions, _ = policy.predict(
-        obs.astype(np.float32), state=None, episode_start=np.ones(9, dtype=bool), deterministic=True
-    )
-    u = np.asarray(actions, dtype=np.float64).reshape(9)
+    k = int(getattr(getattr(policy, "settings", None), "observation_history", 1))
+    # Row 0 the origin, then +h and -h on each component of each observation of the history
+    # (age 0 the newest).
+    history = np.zeros((1 + 8 * k, k, 4))
+    for age in range(k):
+        for j in range(4):
+            history[1 + 8 * age + 2 * j, k - 1 - age, j] = h[j]
+            history[2 + 8 * age + 2 * j, k - 1 - age, j] = -h[j]
+    seen = history.astype(np.float32)
+    n = seen.shape[0]
+    if k == 1:
+        actions, _ = policy.predict(seen[:, 0], state=None, episode_start=np.ones(n, dtype=bool), deterministic=True)
+    else:
+        # The state as predict keeps it, oldest first, one step behind: predict shifts it by
+        # one observation and appends the one it is given.
+        behind = np.roll(seen.reshape(n, 4 * k), 4, axis=1)
+        actions, _ = policy.predict(
+            seen[:, -1], state=behind, episode_start=np.zeros(n, dtype=bool), deterministic=True
+        )
+    u = np.asarray(actions, dtype=np.float64).reshape(n)
     if not np.all(np.isfinite(u)):
         raise ValueError("policy.predict returned non-finite actions")
     # The differences over the float32 steps actually applied, not the float64 ones asked for.
-    applied = obs.astype(np.float32).astype(np.float64)
-    gains = np.array(
-        [-(u[1 + 2 * j] - u[2 + 2 * j]) / (applied[1 + 2 * j, j] - applied[2 + 2 * j, j]) for j in range(4)]
+    applied = seen.astype(np.float64)
+    each = np.array(
+        [
+            [
+                -(u[1 + 8 * age + 2 * j] - u[2 + 8 * age + 2 * j])
+                / (applied[1 + 8 * age + 2 * j, k - 1 - age, j] - applied[2 + 8 * age + 2 * j, k - 1 - age, j])
+                for j in range(4)
+            ]
+            for age in range(k)
+        ]
     )
     period = _decision_period(policy, control_period)
     A, B = linearize(params)
     Ad, Bd = discretize(A, B, period)
-    eigenvalues = np.linalg.eigvals(Ad - Bd @ gains.reshape(1, 4))
-    return Linearization(gains=gains, offset=float(u[0]), period=period, eigenvalues=eigenvalues)
+    # The loop over (s_t, s_{t-1}, ..., s_{t-k+1}): the plant's row, then the delays.
+    loop = np.zeros((4 * k, 4 * k))
+    loop[:4, :4] = Ad
+    loop[:4] -= Bd @ each.reshape(1, 4 * k)
+    loop[4:, :-4] = np.eye(4 * (k - 1))
+    eigenvalues = np.linalg.eigvals(loop).astype(np.complex128)
+    return Linearization(gains=each.sum(axis=0), offset=float(u[0]), period=period, eigenvalues=eigenvalues)
