@@ -68,8 +68,7 @@ def _variant(settings: Any) -> str:
         parts.append(f"residual on {settings.residual['reference']}")
     smoothness = settings.training.get("smoothness") or 0.0
     if smoothness:
-        norm = " (absolute)" if settings.training.get("smoothness_norm") == "absolute" else ""
-        parts.append(f"smoothness {smoothness:g}{norm}")
+        parts.append(f"smoothness {smoothness:g}{settings.smoothness_norm_label}")
     if settings.observation_history > 1:
         parts.append(f"history {settings.observation_history}")
     return ", ".join(parts) or "plain"

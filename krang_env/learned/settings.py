@@ -100,10 +100,17 @@ class Settings:
         if self.residual is not None:
             family += f" + {_REFERENCE_LABELS[self.residual['reference']]}"
         if self.training.get("smoothness"):
-            family += ", smoothed (absolute)" if self.training.get("smoothness_norm") == "absolute" else ", smoothed"
+            family += ", smoothed" + self.smoothness_norm_label
         if self.observation_history > 1:
             family += f", history {self.observation_history}"
         return family
+
+    @property
+    def smoothness_norm_label(self) -> str:
+        """``" (absolute)"`` for a run whose smoothness term charged the change's size
+        (``--smoothness-norm absolute``), ``""`` for the squared default: how the family and
+        the training table tell the two apart."""
+        return " (absolute)" if self.training.get("smoothness_norm") == "absolute" else ""
 
     def to_json(self) -> dict[str, Any]:
         """The ``krang.json`` document (``library`` only when it is not the default ``sb3``,
