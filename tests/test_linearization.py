@@ -119,3 +119,16 @@ def test_a_history_policy_acting_on_its_oldest_observation_closes_a_delayed_loop
         assert abs(np.linalg.det(m)) < 1e-6 * max(1.0, abs(z) ** 12), z
     # Two periods (4 ms) of delay on the LQR's gain leave it stable (it holds 207 ms).
     assert lin.eigenvalues.shape == (12,) and lin.stable
+
+
+def test_a_pole_at_zero_is_an_infinitely_fast_rate_without_a_warning():
+    import warnings
+
+    K = LQRPolicy().gains
+    lin = linearize_policy(_history_policy([np.zeros(4), -K / 50.0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rates = lin.continuous_eigenvalues
+    assert np.count_nonzero(np.isneginf(rates.real)) == np.count_nonzero(lin.eigenvalues == 0) > 0
+    lqr = linearize_policy(LQRPolicy())
+    assert np.isfinite(lin.slowest_rate) and lin.slowest_rate == pytest.approx(lqr.slowest_rate)

@@ -53,9 +53,15 @@ class Linearization:
 
     @property
     def continuous_eigenvalues(self) -> NDArray[np.complex128]:
-        """``ln(z) / period``, 1/s: the continuous-time rates the discrete poles stand for."""
-        logs: NDArray[np.complex128] = np.log(self.eigenvalues.astype(np.complex128))
-        return logs / self.period
+        """``ln(z) / period``, 1/s: the continuous-time rates the discrete poles stand for; a
+        pole at 0 (a delayed copy of the state that nothing reads, in a history policy's
+        loop) is a rate of −inf."""
+        z = self.eigenvalues.astype(np.complex128)
+        zero = z == 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            logs: NDArray[np.complex128] = np.log(np.where(zero, 1.0 + 0.0j, z)).astype(np.complex128) / self.period
+        logs[zero] = complex(-np.inf, 0.0)
+        return logs
 
     @property
     def slowest_rate(self) -> float:
