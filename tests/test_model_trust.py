@@ -147,13 +147,14 @@ print("ok")
 def test_every_committed_folder_has_its_actor():
     folders = [shipped_model_path(name) for name in SHIPPED_MODELS]
     folders += sorted(p.parent for p in (ROOT / "baselines" / "models").glob(f"*/{SETTINGS_FILE}"))
-    assert len(folders) == len(SHIPPED_MODELS) + 36
+    assert len(folders) == len(SHIPPED_MODELS) + 48
     for folder in folders:
         policy = load(folder)
         # A residual is its reference plus a learned correction: the correction is the actor.
         learned = policy.correction if isinstance(policy, ResidualPolicy) else policy
         assert learned.model is None and learned._actor is not None, folder
-        assert np.all(np.abs(learned.decide(np.zeros((1, 4)))) <= learned.settings.action_scale)
+        action, _ = learned.predict(np.zeros((1, 4)), episode_start=np.ones(1, dtype=bool))
+        assert np.all(np.abs(action) <= learned.settings.action_scale)
 
 
 def _local_folder(cwd: Path, name: str) -> Path:
