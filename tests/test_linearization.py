@@ -73,23 +73,16 @@ def test_bad_steps_are_refused(steps):
 def _history_policy(weights):
     """A learned policy that sees its latest ``len(weights)`` observations (oldest first)
     through one linear layer: u = 50 A · Σ_i s_{t-i} · weights[k-1-i], no normalisation."""
-    from krang_env.learned import LearnedPolicy, NumpyActor, Settings
+    import dataclasses
+
+    from krang_env.learned import LearnedPolicy, NumpyActor, read_settings, shipped_model_path
 
     k = len(weights)
     w = np.concatenate([np.asarray(block, dtype=np.float64) for block in weights]).astype(np.float32).reshape(4 * k, 1)
-    settings = Settings(
-        algo="td3",
-        env_id="KrangBalance-v0",
-        env_kwargs={},
-        action_repeat=1,
-        action_scale=50.0,
-        obs_mean=None,
-        obs_var=None,
-        clip_obs=10.0,
-        epsilon=1e-8,
-        training={},
-        observation_history=k,
-    )
+    # The shipped TD3's settings (50 A per unit action) without its normalisation.
+    shipped = read_settings(shipped_model_path("td3"))
+    assert shipped.action_scale == 50.0
+    settings = dataclasses.replace(shipped, obs_mean=None, obs_var=None, observation_history=k)
     return LearnedPolicy(None, settings, actor=NumpyActor([("linear", w, np.zeros(1, dtype=np.float32))]))
 
 

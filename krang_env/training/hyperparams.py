@@ -15,6 +15,8 @@ from typing import Any
 
 import yaml
 
+from krang_env.learned.settings import MAX_OBSERVATION_HISTORY
+
 #: Zoo keys that describe the env and the run rather than the algorithm.
 RUN_KEYS = (
     "n_envs",
@@ -110,8 +112,6 @@ def frame_stack(params: dict[str, Any], conf_file: Path) -> int:
     Raises:
         SystemExit: not an integer in ``[1, MAX_OBSERVATION_HISTORY]``.
     """
-    from krang_env.learned.settings import MAX_OBSERVATION_HISTORY
-
     value = params.get("frame_stack", 1)
     if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= MAX_OBSERVATION_HISTORY:
         bound = f"[1, {MAX_OBSERVATION_HISTORY}]"

@@ -198,6 +198,8 @@ def settings_of(
     """The ``krang.json`` of the trained model, from the ``VecNormalize`` it trains in."""
     native = env.unwrapped
     assert isinstance(native, KrangVecEnv)
+    seen = env.observation_space.shape
+    assert seen is not None and len(seen) == 1
     # One Box observation: a single RunningMeanStd (a Dict space would give one per key).
     rms: Any = env.obs_rms if env.norm_obs else None
     return Settings(
@@ -212,7 +214,8 @@ def settings_of(
         epsilon=float(env.epsilon),
         training=training,
         residual=None if args.residual is None else {"reference": args.residual},
-        observation_history=int(params.get("frame_stack", 1)),
+        # What the model sees: 4 observations per step of the stack under the normalisation.
+        observation_history=seen[0] // 4,
     )
 
 

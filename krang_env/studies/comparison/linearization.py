@@ -102,14 +102,13 @@ def linearize_policy(
     if h.shape != (4,) or not np.all(np.isfinite(h) & (h > 0)):
         raise ValueError(f"steps must be 4 finite values > 0, got {steps!r}")
     k = int(getattr(getattr(policy, "settings", None), "observation_history", 1))
-    # Row 0 the origin, then +h and -h on each component of each observation of the history
-    # (age 0 the newest).
-    history = np.zeros((1 + 8 * k, k, 4))
+    # Row 0 the origin, then for each observation of the history (age 0 the newest, at the
+    # end), each component and each sign, that one step: rows 1 + 8 age + 2 j + (0 | 1).
+    steps_in = np.zeros((k, 4, 2, k, 4))
     for age in range(k):
         for j in range(4):
-            history[1 + 8 * age + 2 * j, k - 1 - age, j] = h[j]
-            history[2 + 8 * age + 2 * j, k - 1 - age, j] = -h[j]
-    seen = history.astype(np.float32)
+            steps_in[age, j, :, k - 1 - age, j] = (h[j], -h[j])
+    seen = np.concatenate([np.zeros((1, k, 4)), steps_in.reshape(8 * k, k, 4)]).astype(np.float32)
     n = seen.shape[0]
     if k == 1:
         actions, _ = policy.predict(seen[:, 0], state=None, episode_start=np.ones(n, dtype=bool), deterministic=True)
@@ -123,18 +122,11 @@ def linearize_policy(
     u = np.asarray(actions, dtype=np.float64).reshape(n)
     if not np.all(np.isfinite(u)):
         raise ValueError("policy.predict returned non-finite actions")
-    # The differences over the float32 steps actually applied, not the float64 ones asked for.
-    applied = seen.astype(np.float64)
-    each = np.array(
-        [
-            [
-                -(u[1 + 8 * age + 2 * j] - u[2 + 8 * age + 2 * j])
-                / (applied[1 + 8 * age + 2 * j, k - 1 - age, j] - applied[2 + 8 * age + 2 * j, k - 1 - age, j])
-                for j in range(4)
-            ]
-            for age in range(k)
-        ]
-    )
+    # The differences over the float32 steps actually applied, not the float64 ones asked for:
+    # each step and its negation, 2 h_j apart.
+    applied = h.astype(np.float32).astype(np.float64)
+    pairs = u[1:].reshape(k, 4, 2)
+    each = -(pairs[..., 0] - pairs[..., 1]) / (applied - -applied)
     period = _decision_period(policy, control_period)
     A, B = linearize(params)
     Ad, Bd = discretize(A, B, period)
