@@ -62,7 +62,7 @@ from krang_env.training.hyperparams import (
     read_hyperparams,
     read_literal,
 )
-from krang_env.training.selection import LearningCurve, evaluate_saved
+from krang_env.training.selection import CRITERION, LearningCurve, evaluate_saved
 
 ALGORITHMS = ("ppo", "sac", "td3")
 
@@ -310,8 +310,7 @@ def parse_args(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = N
         "--keep",
         choices=("best", "final"),
         default="best",
-        help="with --eval-freq, save the best validated checkpoint (most episodes up, then lowest cost) or the "
-        "final one",
+        help=f"with --eval-freq, save the best validated checkpoint ({CRITERION}) or the final one",
     )
     p.add_argument("--device", default="cpu", help="torch device (an MLP this small is fastest on the CPU)")
     p.add_argument(
@@ -447,7 +446,7 @@ def main(argv: Optional[list[str]] = None, hyperparams: Optional[Path] = None) -
                 "scenario": curve.scenario.name,
                 "episodes": args.validation_episodes,
                 "seeds": [VALIDATION.start, VALIDATION.start + args.validation_episodes - 1],
-                "criterion": "most episodes kept up, then the lowest mean cost",
+                "criterion": CRITERION,
                 "kept": args.keep,
                 "best": curve.best,
                 "final_timesteps": final_timesteps,

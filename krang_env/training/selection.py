@@ -25,6 +25,21 @@ from krang_env.evaluation.scenarios import Scenario
 from krang_env.learned import LearnedPolicy, Settings, on_reference
 from krang_env.seeds import VALIDATION
 
+#: How the best checkpoint is chosen, as ``eval.json`` records it.
+CRITERION = "most episodes kept up, then the longest mean time alive, then the lowest mean cost"
+
+
+def checkpoint_rank(point: dict[str, Any]) -> tuple[float, float, float]:
+    """The key that orders validated checkpoints, the best the largest: the share of episodes
+    kept up, then the mean time alive (s), then the lower mean cost.
+
+    Time alive comes before cost because a fallen episode is charged only up to its fall: among
+    checkpoints that keep equally few episodes up, the one that falls soonest costs least, and
+    "then the lowest cost" alone would keep an untrained policy that falls at once over one that
+    nearly balances. Where every episode is kept up the times alive are equal and cost decides.
+    """
+    return (point["success_rate"], point["time_alive_mean"], -point["cost_mean"])
+
 
 def nominal_success(policy: Any, episodes: int, seed: int) -> Any:
     """The harness's result on ``episodes`` seeded nominal episodes of the task."""
@@ -54,7 +69,7 @@ class LearningCurve(BaseCallback):
     from :data:`krang_env.seeds.VALIDATION` (seeds no evaluation, tuning or training uses).
     Records success and cost per checkpoint, the timesteps and training wall time
     (validations excluded) at which a checkpoint first keeps every episode up, and keeps the
-    best checkpoint: the most episodes kept up, then the lowest mean cost."""
+    best checkpoint by :func:`checkpoint_rank`."""
 
     def __init__(self, env_id: str, settings_of: Callable[[VecNormalize], Settings], every: int, episodes: int):
         """``settings_of`` gives the ``krang.json`` settings of the model as it stands, from its
@@ -94,19 +109,18 @@ class LearningCurve(BaseCallback):
             "timesteps": int(self.num_timesteps),
             "train_wall_s": round(train_wall_s, 1),
             "success_rate": r.success_rate,
+            "time_alive_mean": float(np.mean([e.time_alive for e in r.episodes])),
             "cost_mean": r.cost_mean,
         }
         self.points.append(point)
-        if self.best is None or (point["success_rate"], -point["cost_mean"]) > (
-            self.best["success_rate"],
-            -self.best["cost_mean"],
-        ):
+        if self.best is None or checkpoint_rank(point) > checkpoint_rank(self.best):
             self.best = point
             rms = None if env is None or not env.norm_obs else copy.deepcopy(env.obs_rms)
             self._best_state = (copy.deepcopy(self.model.policy.state_dict()), rms)
         print(
             f"validation at {point['timesteps']} steps ({train_wall_s:.0f} s): "
-            f"{point['success_rate']:.0%} up, mean cost {point['cost_mean']:.4f}",
+            f"{point['success_rate']:.0%} up, {point['time_alive_mean']:.2f} s alive, "
+            f"mean cost {point['cost_mean']:.4f}",
             flush=True,
         )
 

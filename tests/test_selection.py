@@ -1,0 +1,83 @@
+"""The best-checkpoint rule of validated training (krang_env.training.selection)."""
+
+from __future__ import annotations
+
+import types
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from krang_env.evaluation.results import EpisodeResult  # noqa: E402
+from krang_env.training import selection  # noqa: E402
+
+
+def point(success: float, alive: float, cost: float) -> dict[str, float]:
+    return {"success_rate": success, "time_alive_mean": alive, "cost_mean": cost}
+
+
+def test_more_episodes_up_wins_whatever_the_cost():
+    assert selection.checkpoint_rank(point(0.5, 5.0, 900.0)) > selection.checkpoint_rank(point(0.25, 9.0, 10.0))
+
+
+def test_among_equally_few_up_the_longer_alive_wins_though_it_costs_more():
+    # A policy that falls at once costs almost nothing: cost alone would keep it.
+    untrained, nearly = point(0.0, 0.4, 3.0), point(0.0, 6.5, 400.0)
+    assert selection.checkpoint_rank(nearly) > selection.checkpoint_rank(untrained)
+
+
+def test_when_every_episode_is_up_the_lower_cost_wins():
+    assert selection.checkpoint_rank(point(1.0, 10.0, 80.0)) > selection.checkpoint_rank(point(1.0, 10.0, 81.0))
+
+
+def episode(seed: int, up: bool, alive: float, cost: float) -> EpisodeResult:
+    return EpisodeResult(seed, up, int(alive / 0.002), alive, cost, 0.1, 10.0, 0, 0.0, 0.0, 0.0)
+
+
+class FakeModel:
+    """What LearningCurve reads of an SB3 model: its timesteps, its VecNormalize and its weights."""
+
+    def __init__(self) -> None:
+        self.num_timesteps = 0
+        self.weights = 0
+        self.policy = types.SimpleNamespace(state_dict=lambda: {"w": self.weights})
+
+    def get_vec_normalize_env(self):
+        return types.SimpleNamespace(norm_obs=False)
+
+
+def test_the_curve_keeps_the_checkpoint_that_lives_longest_when_none_stays_up(monkeypatch):
+    """Three checkpoints that keep nothing up: the untrained one falls at once (cheapest), the
+    second lives longest; the curve records time alive and keeps the second."""
+    outcomes = iter(
+        [
+            [episode(0, False, 0.3, 2.0), episode(1, False, 0.5, 3.0)],
+            [episode(0, False, 7.0, 500.0), episode(1, False, 6.0, 450.0)],
+            [episode(0, False, 2.0, 90.0), episode(1, False, 1.0, 60.0)],
+        ]
+    )
+
+    def fake_evaluate(policy, scenarios, episodes, seed):
+        assert seed == selection.VALIDATION.start
+        return types.SimpleNamespace(results=[types.SimpleNamespace(**summary(next(outcomes)))])
+
+    def summary(eps):
+        return {
+            "episodes": tuple(eps),
+            "success_rate": sum(e.success for e in eps) / len(eps),
+            "cost_mean": sum(e.cost for e in eps) / len(eps),
+        }
+
+    monkeypatch.setattr(selection, "evaluate", fake_evaluate)
+    monkeypatch.setattr(selection, "LearnedPolicy", lambda model, settings: model)
+    monkeypatch.setattr(selection, "on_reference", lambda policy: policy)
+    curve = selection.LearningCurve("KrangBalance-v0", lambda env: None, every=10, episodes=2)
+    model = FakeModel()
+    curve.init_callback(model)
+    for weights, steps in ((0, 0), (1, 10), (2, 20)):
+        model.weights, model.num_timesteps = weights, steps
+        curve._validate()
+    assert [p["time_alive_mean"] for p in curve.points] == [0.4, 6.5, 1.5]
+    assert curve.best == curve.points[1]
+    assert curve._best_state is not None and curve._best_state[0] == {"w": 1}
+    assert curve.first_full_success() is None
