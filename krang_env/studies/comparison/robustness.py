@@ -118,15 +118,33 @@ def survives(
     starts = np.zeros((n, 4)) if initial_states is None else np.asarray(initial_states, dtype=np.float64).reshape(n, 4)
     obs, _ = env.reset(seed=seed, options={"initial_state": starts})
     if impulses is not None:
-        obs = np.array(obs)
-        for i, impulse in enumerate(impulses):
-            mask = np.zeros(n, dtype=bool)
-            mask[i] = True
-            masked = {"reset_mask": mask, "impulse": impulse, "initial_state": starts}
-            obs[i] = env.reset(options=masked)[0][i]
-    fell = run_policy(policy, env, obs, _steps(env))
-    env.close()
-    return ~fell
+        obs = _kick_each(env, obs, starts, impulses)
+    return ~_run(policy, [env], obs)
+
+
+def _kick_each(
+    env: KrangBalanceVectorEnv,
+    obs: NDArray[np.float32],
+    starts: NDArray[np.float64],
+    impulses: Sequence[Optional[tuple[float, float, float]]],
+) -> NDArray[np.float32]:
+    """Restarts env ``i`` of a freshly reset ``env`` from ``starts[i]`` with the kick
+    ``impulses[i]`` (one masked reset each, so that the others keep their draws), and returns
+    the batch's observations."""
+    obs = np.array(obs)
+    for i, impulse in enumerate(impulses):
+        mask = np.arange(env.num_envs) == i
+        obs[i] = env.reset(options={"reset_mask": mask, "impulse": impulse, "initial_state": starts})[0][i]
+    return obs
+
+
+def _run(policy: Any, envs: Sequence[KrangBalanceVectorEnv], obs: NDArray[np.float32]) -> NDArray[np.bool_]:
+    """Whether each run of ``envs`` (stepped as one batch from ``obs``, their observations
+    concatenated) falls within the envs' episode length; closes the envs."""
+    stacked = envs[0] if len(envs) == 1 else _Stacked(envs)
+    fell = run_policy(policy, stacked, obs, _steps(envs[0]))
+    stacked.close()
+    return np.asarray(fell)
 
 
 def _steps(env: KrangBalanceVectorEnv) -> int:
@@ -215,10 +233,7 @@ def largest_noise(
         obs = np.concatenate(
             [e.reset(seed=seed, options={"initial_state": np.zeros((episodes, 4)), "impulse": None})[0] for e in envs]
         )
-        stacked = _Stacked(envs)
-        fell = run_policy(policy, stacked, obs, _steps(envs[0]))
-        stacked.close()
-        return ~np.asarray(fell.reshape(len(stds), episodes).any(axis=1))
+        return ~np.asarray(_run(policy, envs, obs).reshape(len(stds), episodes).any(axis=1))
 
     return multisection(every_seed, 0.0, high, points, None, resolution=resolution, include_hi=True)[0]
 
@@ -250,20 +265,14 @@ def _survives_tasks(policy: Any, tasks: Sequence[Mapping[str, Any]], duration: f
     """Whether ``policy`` keeps :data:`REALISM_KICK` of both signs up from rest under each of
     ``tasks`` (task keywords), all of them stepped as one batch."""
     force, start, length = REALISM_KICK
+    kicks = [(sign * force, start, length) for sign in (1.0, -1.0)]
+    rest = np.zeros((2, 4))
     envs = [_env(2, duration, task) for task in tasks]
-    parts = []
-    for env in envs:
-        rest = np.zeros((2, 4))
-        obs = np.array(env.reset(seed=0, options={"initial_state": rest, "impulse": None})[0])
-        for i, sign in enumerate((1.0, -1.0)):
-            mask = np.arange(2) == i
-            kicked = {"reset_mask": mask, "impulse": (sign * force, start, length), "initial_state": rest}
-            obs[i] = env.reset(options=kicked)[0][i]
-        parts.append(obs)
-    stacked = _Stacked(envs)
-    fell = run_policy(policy, stacked, np.concatenate(parts), _steps(envs[0]))
-    stacked.close()
-    return ~np.asarray(fell.reshape(len(tasks), 2).any(axis=1))
+    obs = [
+        _kick_each(env, env.reset(seed=0, options={"initial_state": rest, "impulse": None})[0], rest, kicks)
+        for env in envs
+    ]
+    return ~np.asarray(_run(policy, envs, np.concatenate(obs)).reshape(len(tasks), 2).any(axis=1))
 
 
 def largest_latency(
