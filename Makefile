@@ -28,10 +28,14 @@ ci: install check
 
 check: lint test
 
+# uv installs what pip would, with parallel downloads and one cache of unpacked wheels, so that
+# the RLlib virtualenv's torch (tests/rllib/run) comes from the cache instead of a second
+# download. --reinstall-package rebuilds the extension: uv's cache keys a local project by its
+# pyproject.toml alone, and would otherwise reuse a build of older Rust sources.
 install:
 	$(BASE_PYTHON) -m venv $(VENV)
-	$(PYTHON) -m pip install -q --upgrade pip
-	$(PYTHON) -m pip install -q -e ".[test]"
+	$(PYTHON) -m pip install -q --upgrade pip "uv>=0.5"
+	$(BIN)/uv pip install -q --python $(PYTHON) --reinstall-package krang-env -e ".[test]"
 
 lint:
 	$(BIN)/ruff check .
