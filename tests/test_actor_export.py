@@ -33,7 +33,7 @@ SB3_FOLDERS = sorted(p.parent for p in (ROOT / "krang_env" / "models").glob("*/m
 
 def test_all_committed_sb3_folders_are_covered():
     # Shipped; then 15 nominal and 20 ms runs, 10 residual, 10 smoothness, 5 realistic and 7 noisy runs.
-    assert len(SB3_FOLDERS) == 4 + 47
+    assert len(SB3_FOLDERS) == 4 + 52
 
 
 @pytest.mark.parametrize("folder", SB3_FOLDERS, ids=lambda p: f"{p.parent.name}/{p.name}")

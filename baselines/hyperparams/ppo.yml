@@ -61,12 +61,11 @@ KrangBalance20ms-v0:
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
 
 # The report's harder conditions (kicks of 2-9 kN, 2 degrees of phi noise), to train for what
-# LQR's assumptions do not cover, with the same settings. No model of these is committed: from
-# scratch on HardKicks, seed 0 kept 87 % of the nominal evaluation episodes up after 400k steps
-# and collapsed to 1 % by 1M; fine-tuned from the nominal ones for these 400k steps,
-#   python baselines/train_sb3.py --algo ppo --env KrangBalanceHardKicks-v0 --init-from DIR
-# seeds 0 and 1 held 100 % for 300k and 100k steps and then collapsed to 0 % and 22 %
-# (baselines/README.md, "Harder variants").
+# LQR's assumptions do not cover, with the same settings. On HardKicks, from scratch for 1M
+# steps with validated selection (--eval-freq 50000 --keep best), seeds 0-2 first keep every
+# validation episode up after 250k-350k steps and then collapse (to 58, 14 and 0 of 64 by
+# 1M), seed 3 peaks at 53 of 64 and seed 4 never keeps one up: keep the best checkpoint, not
+# the final one (baselines/README.md, "Harder variants"; models/ppo_hardkicks_s*).
 KrangBalanceHardKicks-v0:
   n_envs: 16
   n_timesteps: !!float 4e5
