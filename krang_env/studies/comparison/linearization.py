@@ -126,7 +126,7 @@ def linearize_policy(
     # each step and its negation, 2 h_j apart.
     applied = h.astype(np.float32).astype(np.float64)
     pairs = u[1:].reshape(k, 4, 2)
-    each = -(pairs[..., 0] - pairs[..., 1]) / (applied - -applied)
+    each = -(pairs[..., 0] - pairs[..., 1]) / (2.0 * applied)
     period = _decision_period(policy, control_period)
     A, B = linearize(params)
     Ad, Bd = discretize(A, B, period)
