@@ -32,7 +32,8 @@ SB3_FOLDERS = sorted(p.parent for p in (ROOT / "krang_env" / "models").glob("*/m
 
 
 def test_all_committed_sb3_folders_are_covered():
-    # Shipped; then 15 nominal and 20 ms runs, 10 residual, 10 smoothness, 5 realistic and 7 noisy runs.
+    # Shipped; then 15 nominal and 20 ms runs, 10 residual, 10 smoothness, 5 realistic, 7 noisy and
+    # 5 HardKicks runs.
     assert len(SB3_FOLDERS) == 4 + 52
 
 
