@@ -22,8 +22,9 @@ Rows (:mod:`bench_rows`):
 * ``SyncVectorEnv`` over ``KrangBalance-v0`` at N = 16;
 * one env through ``gymnasium.make`` (µs per step) beside ``CartPole-v1``;
 * the vector env's ``step`` with ``copy=False`` and a seeded ``reset`` of 65 536 envs;
-* the vector env's ``step`` at N = 4096 with each actuation option on, and all of them;
-  with backlash, and with every option (actuation, backlash, sensors) on;
+* the vector env's ``step`` at N = 4096 with three RK4 substeps per period (the least a
+  fractional latency costs), with each actuation option on, and all of them; with backlash,
+  and with every option (actuation, backlash, sensors) on;
 * ``krang_env._core.rollout`` at N = 4096;
 * ``krang_env.simulate`` from an ordinary and from a subnormal state (the cost per step must
   not depend on the state's magnitude);

@@ -41,6 +41,7 @@ LABELS = {
     "vector": "KrangBalanceVectorEnv.step (make_vec, Gymnasium API)",
     "vector_nocopy": "KrangBalanceVectorEnv.step, copy=False (make_vec)",
     "reset": "KrangBalanceVectorEnv.reset(seed=0) (make_vec)",
+    "three_substeps": "KrangBalanceVectorEnv.step, max_substep=2/3 ms (3 RK4 substeps)",
     "act_delay": "KrangBalanceVectorEnv.step, action_delay=2",
     "act_fraction": "KrangBalanceVectorEnv.step, action_delay=1.5",
     "act_lag": "KrangBalanceVectorEnv.step, current_time_constant=0.3 ms",
@@ -251,8 +252,12 @@ def vector_extra_cases(opts: Options) -> list[Case]:
 
 #: The actuation rows' task arguments, each option on alone and all of them (the latency and
 #: the bus drawn per episode), at the assumed values of docs/actuation.md; then the gear's
-#: backlash alone and every option of the drive, the gear and the sensors together.
+#: backlash alone and every option of the drive, the gear and the sensors together. First the
+#: plain task integrated in three RK4 substeps per period instead of two: a fractional latency
+#: moves the command's edge inside a 1 ms substep and so splits it, which makes this row the
+#: least that any task with one can cost.
 ACTUATION_TASKS = {
+    "three_substeps": {"max_substep": 0.002 / 3},
     "act_delay": {"action_delay": 2.0},
     "act_fraction": {"action_delay": 1.5},
     "act_lag": {"current_time_constant": 3e-4},
