@@ -81,3 +81,35 @@ def test_the_curve_keeps_the_checkpoint_that_lives_longest_when_none_stays_up(mo
     assert curve.best == curve.points[1]
     assert curve._best_state is not None and curve._best_state[0] == {"w": 1}
     assert curve.first_full_success() is None
+
+
+def test_validation_leaves_the_training_as_it_was(tmp_path):
+    """Validating every 512 steps (with the final policy kept) trains the very weights a run
+    without validation trains: the validation's episodes, seeds and predictions take nothing
+    from the training's random streams, so a validated run's curve describes the run it kept."""
+    import hashlib
+    import io
+    import json
+    import zipfile
+    from pathlib import Path
+
+    import torch
+
+    from krang_env.training import sb3 as train
+
+    hyperparams = Path(__file__).resolve().parent.parent / "baselines" / "hyperparams"
+
+    def weights(name: str, *extra: str) -> dict[str, str]:
+        out = tmp_path / name
+        common = ["--algo", "ppo", "-n", "1024", "--n-envs", "2", "--eval-episodes", "1", "--no-progress"]
+        train.main([*common, "--out", str(out), "--keep", "final", *extra], hyperparams)
+        with zipfile.ZipFile(out / "model.zip") as archive:
+            state = torch.load(io.BytesIO(archive.read("policy.pth")), map_location="cpu")
+        return {key: hashlib.sha256(value.numpy().tobytes()).hexdigest() for key, value in state.items()}
+
+    plain = weights("plain")
+    validated = weights("validated", "--eval-freq", "512", "--validation-episodes", "2")
+    assert len(plain) > 4
+    assert validated == plain
+    curve = json.loads((tmp_path / "validated" / "eval.json").read_text())["learning_curve"]
+    assert [point["timesteps"] for point in curve] == [0, 512, 1024]
