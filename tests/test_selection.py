@@ -113,3 +113,21 @@ def test_validation_leaves_the_training_as_it_was(tmp_path):
     assert validated == plain
     curve = json.loads((tmp_path / "validated" / "eval.json").read_text())["learning_curve"]
     assert [point["timesteps"] for point in curve] == [0, 512, 1024]
+
+
+def test_a_held_decision_is_validated_over_the_ids_own_ten_seconds():
+    """The 20 ms id is validated as the harness runs it, one control period per step with the
+    policy holding each decision for ten: the task keeps no action repeat of its own, or every
+    decision would be held for 200 ms over 100 s episodes (a 20 ms LQR then falls)."""
+    from krang_env import LQRPolicy, evaluate
+    from krang_env.learned import HeldPolicy
+    from krang_env.seeds import VALIDATION
+
+    held, plain = (selection.validation_scenario(env_id) for env_id in ("KrangBalance20ms-v0", "KrangBalance-v0"))
+    assert "action_repeat" not in held.env_kwargs
+    assert held.duration == plain.duration == 10.0
+    assert held.max_episode_steps == plain.max_episode_steps
+    policy = HeldPolicy(LQRPolicy(control_period=0.02), 10)
+    episodes = evaluate(policy, [held], episodes=4, seed=VALIDATION.start).results[0].episodes
+    assert all(e.success for e in episodes)
+    assert max(e.time_alive for e in episodes) <= held.duration + 1e-9

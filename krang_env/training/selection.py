@@ -49,11 +49,17 @@ def nominal_success(policy: Any, episodes: int, seed: int) -> Any:
 def validation_scenario(env_id: str) -> Scenario:
     """The task of ``env_id`` as registered (its own draws of starts, kicks, plants and
     sensors; the task's cost, not the training reward), over its registered episode length:
-    the conditions a checkpoint is validated under."""
+    the conditions a checkpoint is validated under.
+
+    The harness steps one control period at a time and a trained policy holds each decision
+    for its own ``action_repeat`` periods, so the id's action repeat leaves the task: kept,
+    every decision would be held ten times as long and the episode would last ten times its
+    length."""
     from krang_env.envs.registration import VARIANTS, max_episode_steps
 
     task = dict(VARIANTS[env_id][0])
-    period = make_task_config(**task).control_period * int(task.get("action_repeat", 1))
+    repeat = int(task.pop("action_repeat", 1))
+    period = make_task_config(**task).control_period * repeat
     return Scenario(
         f"validation on {env_id}",
         "4",
