@@ -32,9 +32,9 @@ SB3_FOLDERS = sorted(p.parent for p in (ROOT / "krang_env" / "models").glob("*/m
 
 
 def test_all_committed_sb3_folders_are_covered():
-    # Shipped; then 15 nominal and 20 ms runs, 10 residual, 10 smoothness, 5 realistic, 7 noisy and
-    # 5 HardKicks runs.
-    assert len(SB3_FOLDERS) == 4 + 52
+    # Shipped; then 27 nominal and 20 ms runs (seeds 1-4 at 2 ms, 0-4 at 20 ms), 10 residual,
+    # 10 smoothness, 5 realistic, 7 noisy and 5 HardKicks runs.
+    assert len(SB3_FOLDERS) == 4 + 64
 
 
 @pytest.mark.parametrize("folder", SB3_FOLDERS, ids=lambda p: f"{p.parent.name}/{p.name}")
