@@ -26,7 +26,7 @@ def test_the_benchmark_runs_the_shipped_models_then_every_seed_of_its_families()
     assert [f.name for f in folders] == sorted(f.name for f in folders)
     family = Counter(re.sub(r"_s\d+$", "", f.name) for f in folders)
     # Seed 0 of the 2 ms families and of the residual SAC ships inside the package; five
-    # training seeds per family, RLlib's PPO one.
+    # training seeds per family.
     assert family == {
         "ppo": 4,
         "sac": 4,
@@ -34,7 +34,7 @@ def test_the_benchmark_runs_the_shipped_models_then_every_seed_of_its_families()
         "ppo_20ms": 5,
         "sac_20ms": 5,
         "td3_20ms": 5,
-        "rllib_ppo_20ms": 1,
+        "rllib_ppo_20ms": 5,
         "sac_residual": 4,
         "ppo_hardkicks": 5,
     }

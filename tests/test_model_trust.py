@@ -147,7 +147,7 @@ print("ok")
 def test_every_committed_folder_has_its_actor():
     folders = [shipped_model_path(name) for name in SHIPPED_MODELS]
     folders += sorted(p.parent for p in (ROOT / "baselines" / "models").glob(f"*/{SETTINGS_FILE}"))
-    assert len(folders) == len(SHIPPED_MODELS) + 65
+    assert len(folders) == len(SHIPPED_MODELS) + 69
     for folder in folders:
         policy = load(folder)
         # A residual is its reference plus a learned correction: the correction is the actor.
