@@ -38,12 +38,15 @@ from pathlib import Path
 import numpy as np
 
 from krang_env.arguments import ArgumentParser
+from krang_env.studies.comparison.runner import REFERENCE_FAMILY
 from krang_env.studies.comparison.stats import iqm
 
 HERE = Path(__file__).resolve().parent
 
+#: The reference of a residual family, and of its own targets.
+TUNED = "LQR (tuned)"
 #: The designed references that are linear feedback (MPC is not: it acts on its constraint).
-LINEAR = ("LQR (Q = I)", "LQR (tuned)", "LQG", "LQR (Q = I, 20 ms)")
+LINEAR = (REFERENCE_FAMILY, TUNED, "LQG", "LQR (Q = I, 20 ms)")
 #: Every designed reference; the other rows of a run are learned members.
 REFERENCES = (*LINEAR, "MPC")
 KICK_SHARE = 0.90
@@ -111,8 +114,9 @@ def _share(episodes: Iterable[Episode]) -> float:
 
 
 def _paired_ratio(member: list[Episode], reference: list[Episode], scenario: str) -> float:
-    """IQM of the member's cost over the reference's, episode by episode where both stay up."""
-    theirs = {e.seed: e for e in reference if e.scenario == scenario and e.success}
+    """IQM of the member's cost over the reference's, episode by episode where both stay up (and
+    the reference's cost is positive, as the comparison's paired cost has it)."""
+    theirs = {e.seed: e for e in reference if e.scenario == scenario and e.success and e.cost_no_x > 0.0}
     ratios = [
         e.cost_no_x / theirs[e.seed].cost_no_x
         for e in member
@@ -139,7 +143,7 @@ def checks(
 ) -> dict[str, Check]:
     """The targets' figures for the learned member ``label``."""
     mine = runs[label]
-    lqr = runs["LQR (Q = I)"]
+    lqr = runs[REFERENCE_FAMILY]
     out: dict[str, Check] = {}
     share = kick_share.get(label, math.nan)
     out["kick"] = Check(f"{share:.0%}", share >= KICK_SHARE) if math.isfinite(share) else Check("–", None)
@@ -161,7 +165,7 @@ def checks(
     chatter = _chatter(mine, "nominal") / _chatter(lqr, "nominal")
     out["chatter"] = Check(f"{chatter:.2f}×", chatter <= CHATTER_FACTOR) if math.isfinite(chatter) else Check("–", None)
     if residual:
-        tuned = runs["LQR (tuned)"]
+        tuned = runs[TUNED]
         groups = sorted({e.group for e in tuned})
         below = [
             g for g in groups if _share(e for e in mine if e.group == g) < _share(e for e in tuned if e.group == g)
@@ -187,7 +191,7 @@ def table(results: Path) -> str:
     """The markdown table of every learned member of the run in ``results``, then of every family."""
     runs, family = read_runs(results / "runs.csv")
     kick_share = read_kick_shares(results / "robustness.csv")
-    residual_families = {f for f in family.values() if "+ LQR (tuned)" in f}
+    residual_families = {f for f in family.values() if f" + {TUNED}" in f}
     columns = (*TARGETS, *RESIDUAL_TARGETS) if residual_families else TARGETS
     lines = ["| member | " + " | ".join(columns) + " |", "|---|" + "---|" * len(columns)]
     verdicts: dict[str, list[dict[str, Check]]] = defaultdict(list)
