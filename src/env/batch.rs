@@ -6,13 +6,13 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::config::{check_env_count, EnvConfig};
+use super::drive::DriveCache;
 use super::gymnasium_seed;
 use super::lanes::EpisodeLanes;
 pub use super::slot::AutoresetMode;
 use super::slot::{EnvSlot, Episode, ResetOverrides, StepInfo};
 use super::snapshot::SlotSnapshot;
 use crate::kernel::lanes::PlantLanes;
-use crate::plant::actuation::PieceMemo;
 use crate::plant::dynamics::{check_state, Plant, State};
 use crate::plant::impulse::Impulse;
 use crate::plant::params::KrangParams;
@@ -140,7 +140,7 @@ impl Batch {
         let chunks = num_envs.div_ceil(LANES);
         let episodes = try_filled("num_envs", chunks, EpisodeLanes::default())?;
         let nominal_plants = PlantLanes::splat(&Plant::new(&config.params));
-        let cache = PlantCache { plants: nominal_plants, versions: [None; LANES], pieces: PieceMemo::default() };
+        let cache = PlantCache { plants: nominal_plants, versions: [None; LANES], drive: DriveCache::default() };
         let plant_caches = try_filled("num_envs", chunks, cache)?;
         Ok(Batch { config, slots, episodes, plant_caches, nominal_plants, autoreset, pool, interrupted: false })
     }

@@ -25,28 +25,53 @@ pub(super) fn drive_lanes(
     plants: &PlantLanes<LANES>,
     states: &LaneState<LANES>,
     t0: &[f64; LANES],
-    pieces: &mut PieceMemo<LANES>,
+    cache: &mut DriveCache,
 ) -> (LaneState<LANES>, [f64; LANES]) {
     let mut held = [Held { earlier: 0.0, later: 0.0, split: 0.0 }; LANES];
     let mut loop_current = [0.0; LANES];
-    let mut motor: Option<MotorLanes<LANES>> = None;
+    let has_motor = config.actuation.has_motor();
     for (l, slot) in slots.iter_mut().enumerate() {
         if ready[l] {
-            let (h, m, lc) = slot.drive_inputs(config, commands[l]);
-            (held[l], loop_current[l]) = (h, lc);
-            match (&mut motor, m) {
-                (Some(motors), Some(m)) => motors.set(l, &m),
-                (None, Some(m)) => motor = Some(MotorLanes::splat(&m)),
-                (_, None) => {}
+            (held[l], loop_current[l]) = slot.drive_inputs(config, commands[l]);
+            let version = slot.plant().1;
+            if has_motor && cache.versions[l] != Some(version) {
+                if let Some(m) = slot.motor(config) {
+                    match &mut cache.motors {
+                        Some(motors) => motors.set(l, &m),
+                        // Every lane on this first motor, so that a lane never set (not
+                        // ready, or past the chunk's end) integrates a valid one.
+                        None => cache.motors = Some(MotorLanes::splat(&m)),
+                    }
+                }
+                cache.versions[l] = Some(version);
             }
         }
     }
-    let (reached, loop_current, applied) =
-        config.stepper.advance_driven_lanes(plants, states, &held, motor.as_ref(), &loop_current, t0, pieces);
+    let (reached, loop_current, applied) = config.stepper.advance_driven_lanes(
+        plants,
+        states,
+        &held,
+        cache.motors.as_ref(),
+        &loop_current,
+        t0,
+        &mut cache.pieces,
+    );
     for (l, slot) in slots.iter_mut().enumerate() {
         if ready[l] {
             slot.set_loop_current(loop_current[l]);
         }
     }
     (reached, applied)
+}
+
+/// What a chunk's driven lane periods keep from one period to the next: the last cut of each
+/// lane's pieces, and its motor's constants with the plant version they were copied at (a
+/// motor changes only with its env's plant version: see [`EnvSlot::motor`]), so that a period
+/// copies no constant that did not change.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct DriveCache {
+    pub(super) pieces: PieceMemo<LANES>,
+    /// `None` until a lane with a motor is first driven; then every lane holds a valid one.
+    motors: Option<MotorLanes<LANES>>,
+    versions: [Option<u64>; LANES],
 }

@@ -17,11 +17,10 @@ use rayon::prelude::*;
 use crate::control::kalman::KalmanFilter;
 use crate::control::kalman_bank::track;
 use crate::env::config::{check_env_count, EnvConfig};
-use crate::env::drive::drive_lanes;
+use crate::env::drive::{drive_lanes, DriveCache};
 use crate::env::lanes::period_end_lanes;
 use crate::env::slot::{self, period_end, EnvSlot, Episode, ResetOverrides};
 use crate::kernel::lanes::{column, set_column, LaneState, PlantLanes};
-use crate::plant::actuation::PieceMemo;
 use crate::plant::dynamics::Plant;
 use crate::plant::dynamics::{check_state, State};
 use crate::plant::impulse::Impulse;
@@ -259,8 +258,8 @@ struct Chunk {
     /// `K` of each env.
     gains: LaneState<LANES>,
     plants: PlantLanes<LANES>,
-    /// The last cut of each lane's driven periods (under actuation options).
-    pieces: PieceMemo<LANES>,
+    /// What the chunk's driven periods keep (under actuation options).
+    drive: DriveCache,
     /// Some env of the chunk has a kick (otherwise no period of it can be kicked).
     kicks: bool,
     fell: [bool; LANES],
@@ -312,7 +311,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                 held: zeros,
                 gains: zeros,
                 plants: nominal,
-                pieces: PieceMemo::default(),
+                drive: DriveCache::default(),
                 kicks: false,
                 fell: [false; LANES],
                 fall_step: [-1; LANES],
@@ -416,7 +415,7 @@ fn run_group(spec: &RolloutSpec, first: usize, mut out: Vec<EnvRecord>, stop: &A
                             &chunk.plants,
                             &chunk.states,
                             &[t0; LANES],
-                            &mut chunk.pieces,
+                            &mut chunk.drive,
                         );
                         applied = driven;
                         reached

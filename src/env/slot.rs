@@ -500,12 +500,19 @@ impl EnvSlot {
     }
 
     /// The lane kernel's side of [`EnvSlot::drive_period`] (no backlash, no kick in the
-    /// period): takes the `command` of a new period and returns what the period holds, the
-    /// episode's motor, if the task has one, and the current loop's current at the start.
+    /// period): takes the `command` of a new period and returns what the period holds and the
+    /// current loop's current at the start. The episode's motor is [`EnvSlot::motor`].
     #[inline(always)]
-    pub(crate) fn drive_inputs(&mut self, config: &EnvConfig, command: f64) -> (Held, Option<Motor>, f64) {
+    pub(crate) fn drive_inputs(&mut self, config: &EnvConfig, command: f64) -> (Held, f64) {
         let held = self.actuator.push(saturate(command, config.max_current), config.stepper.control_period);
-        (held, self.actuator.motor(&config.actuation, self.plant.params()), self.actuator.loop_current)
+        (held, self.actuator.loop_current)
+    }
+
+    /// The episode's motor, if the task has one: its constants change only with the plant's
+    /// version (a reset draws the bus voltage and the plant together, a restore sets both),
+    /// so a batch may keep them per version as it keeps the plant's.
+    pub(crate) fn motor(&self, config: &EnvConfig) -> Option<Motor> {
+        self.actuator.motor(&config.actuation, self.plant.params())
     }
 
     /// Ends a period the lane kernel drove (see [`EnvSlot::drive_inputs`]): the loop's current

@@ -8,14 +8,13 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::config::EnvConfig;
-use super::drive::drive_lanes;
+use super::drive::{drive_lanes, DriveCache};
 use super::lanes::{all, any, EpisodeLanes};
 use super::slot::{
     biased_lanes, biased_slots, period_time_lanes, AutoresetMode, EnvSlot, EnvStep, ResetOverrides, StepInfo,
 };
 use super::step_outputs::StepOutputs;
 use crate::kernel::lanes::{column, set_column, PlantLanes};
-use crate::plant::actuation::PieceMemo;
 use crate::plant::saturation::{saturate, saturate_lanes};
 use crate::sim::dispatch::{advance_lanes, with_avx2, LANES};
 
@@ -242,7 +241,7 @@ impl Task<'_> {
         let t0 = period_time_lanes(&lanes.periods, config);
         let plants = lane_plants(self.nominal_plants, slots, lanes, &mut cache.plants, &mut cache.versions);
         let (reached, applied) =
-            drive_lanes(config, slots, ready, commands, plants, &lanes.state, &t0, &mut cache.pieces);
+            drive_lanes(config, slots, ready, commands, plants, &lanes.state, &t0, &mut cache.drive);
         lanes.end_period(config, &reached, &applied, ready, running);
     }
 
@@ -367,11 +366,11 @@ fn lane_plants<'p>(
 }
 
 /// The constants of one chunk's plants, refreshed lane by lane when an env's plant changes,
-/// and the last cut of each lane's driven periods.
+/// and what its driven periods keep.
 #[derive(Clone)]
 pub(super) struct PlantCache {
     pub(super) plants: PlantLanes<LANES>,
     /// The `plant_version` of each lane's env when its constants were copied.
     pub(super) versions: [Option<u64>; LANES],
-    pub(super) pieces: PieceMemo<LANES>,
+    pub(super) drive: DriveCache,
 }

@@ -355,11 +355,22 @@ pub struct MotorLanes<const L: usize> {
     pub voltage: [f64; L],
     /// `R_m`, Ω.
     pub resistance: [f64; L],
+    /// `V (1 − INSIDE_MARGIN)`, V: only for [`MotorLanes::applied`]'s test of whether every
+    /// current is inside its bounds, never for the bounds it applies.
+    pub inside_voltage: [f64; L],
     /// `k_e η`, V·s/rad.
     pub emf_per_relative_speed: [f64; L],
     /// `1 / r`, 1/m.
     pub inverse_radius: [f64; L],
 }
+
+/// How far inside the bus, as a fraction `δ` of its voltage, the drop `|i| R_m + |b|` (`b` the
+/// back-EMF) of every lane must be for [`MotorLanes::applied`] to pass the currents unclipped
+/// without dividing. Such a current lies inside the bounds `(±V − b)/R_m`, and the quotients
+/// [`voltage_bounds`] rounds differ from those by at most `2ε |±V − b| / R_m ≤ 4ε V / R_m`,
+/// which any `δ ≥ 7ε ≈ 8e-16` covers with the test's own roundings; 1e-12 leaves a factor of
+/// 1,000 to spare.
+const INSIDE_MARGIN: f64 = 1e-12;
 
 impl<const L: usize> MotorLanes<L> {
     /// Every lane holds `motor`.
@@ -369,6 +380,7 @@ impl<const L: usize> MotorLanes<L> {
             limited: motor.voltage.is_some(),
             voltage: [motor.voltage.unwrap_or(0.0); L],
             resistance: [motor.resistance; L],
+            inside_voltage: [motor.voltage.unwrap_or(0.0) * (1.0 - INSIDE_MARGIN); L],
             emf_per_relative_speed: [motor.emf_per_relative_speed; L],
             inverse_radius: [motor.inverse_radius; L],
         }
@@ -381,15 +393,33 @@ impl<const L: usize> MotorLanes<L> {
         self.time_constant[l] = motor.time_constant;
         self.voltage[l] = motor.voltage.unwrap_or(0.0);
         self.resistance[l] = motor.resistance;
+        self.inside_voltage[l] = motor.voltage.unwrap_or(0.0) * (1.0 - INSIDE_MARGIN);
         self.emf_per_relative_speed[l] = motor.emf_per_relative_speed;
         self.inverse_radius[l] = motor.inverse_radius;
     }
 
     /// [`Motor::applied`] lane by lane, from each lane's loop current and the stage's tilt
-    /// rates and wheel speeds: the same operations.
+    /// rates and wheel speeds: the same values.
+    ///
+    /// A current inside its bounds is left as it is. Where every lane's drop across its
+    /// winding and back-EMF together is well inside its bus (a test without a division: see
+    /// [`INSIDE_MARGIN`]), as while balancing, the currents are returned untouched; otherwise
+    /// every lane is clipped by [`Motor::applied`]'s own operations. Both give the same bits:
+    /// the two divisions per lane are paid only near the bounds, or where braking against a
+    /// large back-EMF.
     #[inline(always)]
     pub fn applied(&self, loop_current: &[f64; L], phi_rate: &[f64; L], x_rate: &[f64; L]) -> [f64; L] {
         if !self.limited {
+            return *loop_current;
+        }
+        let mut inside = true;
+        for l in 0..L {
+            let back_emf = self.emf_per_relative_speed[l] * (x_rate[l] * self.inverse_radius[l] - phi_rate[l]);
+            let drop = loop_current[l].abs() * self.resistance[l] + back_emf.abs();
+            // False for a NaN anywhere, and for an infinity: those take the exact clip.
+            inside &= drop < self.inside_voltage[l];
+        }
+        if inside {
             return *loop_current;
         }
         let mut out = [0.0; L];
@@ -802,6 +832,74 @@ mod tests {
             }
         }
         assert!(bound_hit > 100, "the voltage bound binds in {bound_hit} periods");
+    }
+
+    #[test]
+    fn the_lane_clip_gives_the_scalar_clips_bits_inside_at_and_beyond_the_bounds() {
+        // Loop currents inside the bounds, a few ulps from them, on them, beyond them, and
+        // values no bound can order (NaN, infinities), at ordinary and extreme speeds: the
+        // lanes' test without divisions must never pass a current the exact clip would change.
+        let p = KrangParams::default();
+        let base = Motor {
+            time_constant: 0.0,
+            voltage: Some(24.0),
+            resistance: DEFAULT_WINDING_RESISTANCE,
+            emf_per_relative_speed: back_emf_constant(&p) * p.gear_ratio,
+            inverse_radius: 1.0 / p.wheel_radius,
+        };
+        let mut checked = 0;
+        // Fixed motors, and 200 drawn log-uniformly over the accepted ranges.
+        let mut motors = vec![(24.0, 0.3), (6.0, 0.3), (20.7, 0.173), (1e4, 100.0), (1e-3, 1e-3)];
+        let mut seed = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut draw = || {
+            seed = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..200 {
+            motors.push((10f64.powf(4.0 * draw()), 10f64.powf(-3.0 + 5.0 * draw())));
+        }
+        for (voltage, resistance) in motors {
+            let m = Motor { voltage: Some(voltage), resistance, ..base };
+            for speed in [0.0, 0.5, -3.0, 17.3, -250.0, 1e6, f64::NAN, f64::INFINITY] {
+                let (phi_rate, x_rate) = (0.25 * speed, 1.25 * speed * p.wheel_radius);
+                let relative = x_rate * m.inverse_radius - phi_rate;
+                let (low, high) = voltage_bounds(voltage, resistance, m.emf_per_relative_speed, relative);
+                let mut currents = vec![0.0, 1.0, -49.9, f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+                for bound in [low, high] {
+                    let mut c = bound;
+                    for _ in 0..6 {
+                        c = c.next_down();
+                    }
+                    for _ in 0..13 {
+                        currents.push(c);
+                        c = c.next_up();
+                    }
+                    currents.extend([bound * (1.0 - 1e-11), bound * (1.0 + 1e-11), bound * 0.5, bound * 2.0]);
+                }
+                for chunk in currents.chunks(4) {
+                    // The chunk's currents in lanes 0..4, an ordinary current in the others, so
+                    // that a lane near its bound sends the whole chunk through the exact clip
+                    // and a chunk well inside passes untouched.
+                    let mut lanes = MotorLanes::<8>::splat(&m);
+                    lanes.set(7, &Motor { voltage: Some(24.0), ..base });
+                    let mut loop_current = [3.0; 8];
+                    loop_current[..chunk.len()].copy_from_slice(chunk);
+                    let out = lanes.applied(&loop_current, &[phi_rate; 8], &[x_rate; 8]);
+                    for l in 0..8 {
+                        let motor = if l == 7 { Motor { voltage: Some(24.0), ..base } } else { m };
+                        let expected = motor.applied_at(loop_current[l], relative);
+                        assert_eq!(
+                            out[l].to_bits(),
+                            expected.to_bits(),
+                            "V {voltage} R {resistance} speed {speed} i {}",
+                            loop_current[l]
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 60_000, "{checked}");
     }
 
     #[test]

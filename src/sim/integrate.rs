@@ -256,6 +256,23 @@ impl Stepper {
         (impulse_sum / ((t0 + self.control_period) - t0), last)
     }
 
+    /// The pieces [`Stepper::for_each_piece`] gives the period from `t0` under `held` without
+    /// a kick, written out for the lane kernel: `(span, reference)` of each of the first
+    /// `count` (one, or two about the latency's split). The same operations on the same
+    /// values, without the general cut's sort.
+    #[inline(always)]
+    fn kick_free_pieces(&self, t0: f64, held: &Held) -> ([(f64, f64); 2], usize) {
+        let t1 = t0 + self.control_period;
+        let snap = SNAP_FRACTION * self.control_period;
+        let split_at = t0 + held.split;
+        let reference = |a: f64, b: f64| if 0.5 * (a + b) < split_at { held.earlier } else { held.later };
+        if self.splits(held) && split_at > t0 + snap && split_at < t1 - snap {
+            ([(split_at - t0, reference(t0, split_at)), (t1 - split_at, reference(split_at, t1))], 2)
+        } else {
+            ([(t1 - t0, reference(t0, t1)), (0.0, 0.0)], 1)
+        }
+    }
+
     /// The edges of the period from `t0` under `held` and `kick`, cut at the kick's window
     /// and at the latency's split: the pieces are `edges[i]..edges[i + 1]` for `i < count`.
     fn driven_edges(&self, t0: f64, held: &Held, kick: Option<&Impulse>) -> ([f64; 5], usize) {
@@ -300,16 +317,23 @@ impl Stepper {
         t0: &[f64; L],
         pieces_memo: &mut PieceMemo<L>,
     ) -> (LaneState<L>, [f64; L], [f64; L]) {
-        // Each lane's pieces as `advance_driven` cuts them: (substeps, their length, the
-        // reference held, the lag's decay per half substep).
-        let mut pieces = [[(0usize, 0.0, 0.0, 0.0); 2]; L];
-        let mut total = [0usize; L];
+        // Each lane's pieces as `advance_driven` cuts them, one array per quantity and piece
+        // (so that a substep picks its values for all lanes at once): the substeps of the first
+        // piece, and of each piece their length, the reference held and the lag's decay per
+        // half substep. A lane without a second piece runs none of it.
+        let (mut first, mut total) = ([0usize; L], [0usize; L]);
+        let (mut h0, mut h1, mut r0, mut r1, mut d0, mut d1) =
+            ([0.0; L], [0.0; L], [0.0; L], [0.0; L], [0.0; L], [0.0; L]);
         let mut last = [0.0; L];
         for l in 0..L {
             let tau = motor.map_or(0.0, |m| m.time_constant[l]);
             let mut cut = |j: usize, span: f64, reference: f64| {
                 let (n, step, decay) = pieces_memo.get(l, j, tau, span, |span| self.substeps(span));
-                pieces[l][j] = (n, step, reference, decay);
+                if j == 0 {
+                    (first[l], h0[l], r0[l], d0[l]) = (n, step, reference, decay);
+                } else {
+                    (h1[l], r1[l], d1[l]) = (step, reference, decay);
+                }
                 total[l] += n;
             };
             if let Some(current) = self.undriven_current(t0[l], &held[l], motor.is_some()) {
@@ -318,20 +342,25 @@ impl Stepper {
                 last[l] = current;
             } else {
                 // No kick: one piece, or two about the latency's split.
-                let mut j = 0;
-                (_, last[l]) = self.for_each_piece(t0[l], &held[l], None, |reference, _, span| {
+                let (pieces, count) = self.kick_free_pieces(t0[l], &held[l]);
+                for (j, &(span, reference)) in pieces[..count].iter().enumerate() {
                     cut(j, span, reference);
-                    j += 1;
-                });
+                }
+                last[l] = pieces[count - 1].1;
             }
         }
         let most = total.iter().copied().max().unwrap_or(0);
+        // Usually every lane takes as many substeps (the same split, or none): then no lane
+        // has to keep its values past its own.
+        let even = total.iter().all(|&n| n == most);
         let (mut s, mut lc) = (*state, *loop_current);
         for k in 0..most {
             let (mut h, mut reference, mut decay, mut active) = ([0.0; L], [0.0; L], [0.0; L], [false; L]);
             for l in 0..L {
-                let [(n0, h0, r0, d0), (_, h1, r1, d1)] = pieces[l];
-                (h[l], reference[l], decay[l]) = if k < n0 { (h0, r0, d0) } else { (h1, r1, d1) };
+                let in_first = k < first[l];
+                h[l] = if in_first { h0[l] } else { h1[l] };
+                reference[l] = if in_first { r0[l] } else { r1[l] };
+                decay[l] = if in_first { d0[l] } else { d1[l] };
                 active[l] = k < total[l];
             }
             let next = match motor {
@@ -344,20 +373,34 @@ impl Stepper {
                         stage[1][l] = reference[l] + gap * decay[l];
                         stage[2][l] = reference[l] + gap * (decay[l] * decay[l]);
                     }
-                    let next =
-                        rk4_driven_lanes(plants, &s, &h, |k, phi_rate, x_rate| m.applied(&stage[k], phi_rate, x_rate));
-                    for l in 0..L {
-                        if active[l] {
-                            lc[l] = stage[2][l];
+                    // Inlined, so that the bound is worked out in the kernel's AVX2 build.
+                    let next = rk4_driven_lanes(
+                        plants,
+                        &s,
+                        &h,
+                        #[inline(always)]
+                        |k, phi_rate, x_rate| m.applied(&stage[k], phi_rate, x_rate),
+                    );
+                    if even {
+                        lc = stage[2];
+                    } else {
+                        for l in 0..L {
+                            if active[l] {
+                                lc[l] = stage[2][l];
+                            }
                         }
                     }
                     next
                 }
             };
-            for (component, reached) in s.iter_mut().zip(&next) {
-                for l in 0..L {
-                    if active[l] {
-                        component[l] = reached[l];
+            if even {
+                s = next;
+            } else {
+                for (component, reached) in s.iter_mut().zip(&next) {
+                    for l in 0..L {
+                        if active[l] {
+                            component[l] = reached[l];
+                        }
                     }
                 }
             }
@@ -591,6 +634,34 @@ mod tests {
         assert_eq!(flush_tiny(-1e-81).to_bits(), (-0.0_f64).to_bits());
         assert_eq!(flush_tiny(1e-79), 1e-79);
         assert!(flush_tiny(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn the_lane_kernels_kick_free_cut_is_the_general_cut() {
+        // Splits inside the period, at and around its snapped ends, none, and periods far
+        // from t = 0 (where the edges round): the written-out cut gives the general one's
+        // spans and references, bit for bit.
+        let stepper = Stepper::new(0.002, 0.001).unwrap();
+        let period = stepper.control_period;
+        let snap = SNAP_FRACTION * period;
+        let mut splits = vec![0.0, snap, snap * 1.5, period - snap, period - snap * 1.5, period, 0.5 * period];
+        splits.extend((1..40).map(|k| period * k as f64 / 40.0 + 1e-19 * k as f64));
+        let mut checked = 0;
+        for t0 in [0.0, 0.002, 0.5, 1.234_567, 99.998, 1e6, 3.3e9] {
+            for &split in &splits {
+                let held = Held { earlier: -7.5, later: 3.25, split };
+                let mut general = Vec::new();
+                let (_, last) = stepper.for_each_piece(t0, &held, None, |reference, _, span| {
+                    general.push((span.to_bits(), reference.to_bits()));
+                });
+                let (pieces, count) = stepper.kick_free_pieces(t0, &held);
+                let written: Vec<_> = pieces[..count].iter().map(|(s, r)| (s.to_bits(), r.to_bits())).collect();
+                assert_eq!(written, general, "t0 {t0} split {split}");
+                assert_eq!(pieces[count - 1].1.to_bits(), last.to_bits());
+                checked += 1;
+            }
+        }
+        assert!(checked > 300);
     }
 
     #[test]
