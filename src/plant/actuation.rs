@@ -289,40 +289,61 @@ pub fn half_step_decay(time_constant: f64, h: f64) -> f64 {
 /// for a piece's span and loop time constant, its substeps, their length and the loop's
 /// [`half_step_decay`] over half of one. The lane kernel works them out again only when the
 /// span or the constant changes, which under a task's fixed loop and period is rarely. A memo
-/// of a pure function (`cut`), so the results do not change.
+/// of a pure function (`cut`), so the results do not change. One array per quantity and
+/// piece, so that a period looks every lane up at once.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PieceMemo<const L: usize> {
-    /// The bits of `(τ, span)` of each lane's pieces; NaN's bits, which no input has, at first.
-    key: [[(u64, u64); 2]; L],
-    value: [[(usize, f64, f64); 2]; L],
+    /// The bits of `τ` and of the span of each piece's lanes; NaN's bits, which no input
+    /// has, at first.
+    tau_bits: [[u64; L]; 2],
+    span_bits: [[u64; L]; 2],
+    substeps: [[usize; L]; 2],
+    step: [[f64; L]; 2],
+    decay: [[f64; L]; 2],
 }
 
 impl<const L: usize> Default for PieceMemo<L> {
     fn default() -> Self {
-        let none = f64::NAN.to_bits();
-        PieceMemo { key: [[(none, none); 2]; L], value: [[(0, 0.0, 0.0); 2]; L] }
+        let none = [f64::NAN.to_bits(); L];
+        PieceMemo {
+            tau_bits: [none; 2],
+            span_bits: [none; 2],
+            substeps: [[0; L]; 2],
+            step: [[0.0; L]; 2],
+            decay: [[0.0; L]; 2],
+        }
     }
 }
 
 impl<const L: usize> PieceMemo<L> {
-    /// `cut(span)` and [`half_step_decay`]`(time_constant, h)` for piece `piece` (0 or 1) of
-    /// lane `l`, `cut` giving a span's substeps and their length `h`.
+    /// `cut(span[l])` and [`half_step_decay`]`(time_constant[l], h)` for the piece `piece`
+    /// (0 or 1) of every lane, `cut` giving a span's substeps and their length `h`: the
+    /// substeps, their lengths and the decays, lane by lane.
     #[inline(always)]
     pub fn get(
         &mut self,
-        l: usize,
         piece: usize,
-        time_constant: f64,
-        span: f64,
+        time_constant: &[f64; L],
+        span: &[f64; L],
         cut: impl Fn(f64) -> (usize, f64),
-    ) -> (usize, f64, f64) {
-        let key = (time_constant.to_bits(), span.to_bits());
-        if self.key[l][piece] != key {
-            let (n, h) = cut(span);
-            self.key[l][piece] = key;
-            self.value[l][piece] = (n, h, half_step_decay(time_constant, h));
+    ) -> (&[usize; L], &[f64; L], &[f64; L]) {
+        let mut stale = [false; L];
+        for l in 0..L {
+            stale[l] = (self.tau_bits[piece][l] != time_constant[l].to_bits())
+                | (self.span_bits[piece][l] != span[l].to_bits());
         }
-        self.value[l][piece]
+        if stale.iter().fold(false, |any, &s| any | s) {
+            for l in 0..L {
+                if stale[l] {
+                    let (n, h) = cut(span[l]);
+                    self.tau_bits[piece][l] = time_constant[l].to_bits();
+                    self.span_bits[piece][l] = span[l].to_bits();
+                    (self.substeps[piece][l], self.step[piece][l]) = (n, h);
+                    self.decay[piece][l] = half_step_decay(time_constant[l], h);
+                }
+            }
+        }
+        (&self.substeps[piece], &self.step[piece], &self.decay[piece])
     }
 }
 
@@ -403,7 +424,7 @@ impl<const L: usize> MotorLanes<L> {
     ///
     /// A current inside its bounds is left as it is. Where every lane's drop across its
     /// winding and back-EMF together is well inside its bus (a test without a division: see
-    /// [`INSIDE_MARGIN`]), as while balancing, the currents are returned untouched; otherwise
+    /// `INSIDE_MARGIN`), as while balancing, the currents are returned untouched; otherwise
     /// every lane is clipped by [`Motor::applied`]'s own operations. Both give the same bits:
     /// the two divisions per lane are paid only near the bounds, or where braking against a
     /// large back-EMF.

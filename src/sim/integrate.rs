@@ -256,21 +256,28 @@ impl Stepper {
         (impulse_sum / ((t0 + self.control_period) - t0), last)
     }
 
-    /// The pieces [`Stepper::for_each_piece`] gives the period from `t0` under `held` without
-    /// a kick, written out for the lane kernel: `(span, reference)` of each of the first
-    /// `count` (one, or two about the latency's split). The same operations on the same
-    /// values, without the general cut's sort.
+    /// The pieces of the kick-free period from `t0` under `held`, written out for the lane
+    /// kernel (selects, no loop or sort, so that all lanes are cut at once): `(span₀, span₁,
+    /// reference₀, reference₁, two)`, the second piece only where `two` (a split inside the
+    /// period). Through a motor (`driven`) or split they are [`Stepper::for_each_piece`]'s;
+    /// otherwise the whole period under [`Stepper::undriven_current`]'s command, as
+    /// [`Stepper::advance_driven`] integrates it. The same operations on the same values.
     #[inline(always)]
-    fn kick_free_pieces(&self, t0: f64, held: &Held) -> ([(f64, f64); 2], usize) {
-        let t1 = t0 + self.control_period;
-        let snap = SNAP_FRACTION * self.control_period;
+    fn kick_free_pieces(&self, t0: f64, held: &Held, driven: bool) -> (f64, f64, f64, f64, bool) {
+        let period = self.control_period;
+        let t1 = t0 + period;
+        let snap = SNAP_FRACTION * period;
         let split_at = t0 + held.split;
-        let reference = |a: f64, b: f64| if 0.5 * (a + b) < split_at { held.earlier } else { held.later };
-        if self.splits(held) && split_at > t0 + snap && split_at < t1 - snap {
-            ([(split_at - t0, reference(t0, split_at)), (t1 - split_at, reference(split_at, t1))], 2)
-        } else {
-            ([(t1 - t0, reference(t0, t1)), (0.0, 0.0)], 1)
-        }
+        let splits = self.splits(held);
+        let two = splits & (split_at > t0 + snap) & (split_at < t1 - snap);
+        let undriven = !driven & !splits;
+        let pick = |earlier: bool| if earlier { held.earlier } else { held.later };
+        let whole_mid = if undriven { t0 + 0.5 * period } else { 0.5 * (t0 + t1) };
+        let whole = (if undriven { period } else { t1 - t0 }, pick(whole_mid < split_at));
+        let first = (split_at - t0, pick(0.5 * (t0 + split_at) < split_at));
+        let second = (t1 - split_at, pick(0.5 * (split_at + t1) < split_at));
+        let (span0, reference0) = if two { first } else { whole };
+        (span0, if two { second.0 } else { 0.0 }, reference0, if two { second.1 } else { 0.0 }, two)
     }
 
     /// The edges of the period from `t0` under `held` and `kick`, cut at the kick's window
@@ -321,33 +328,28 @@ impl Stepper {
         // (so that a substep picks its values for all lanes at once): the substeps of the first
         // piece, and of each piece their length, the reference held and the lag's decay per
         // half substep. A lane without a second piece runs none of it.
-        let (mut first, mut total) = ([0usize; L], [0usize; L]);
-        let (mut h0, mut h1, mut r0, mut r1, mut d0, mut d1) =
-            ([0.0; L], [0.0; L], [0.0; L], [0.0; L], [0.0; L], [0.0; L]);
-        let mut last = [0.0; L];
+        let mut tau = [0.0; L];
+        if let Some(m) = motor {
+            tau = m.time_constant;
+        }
+        let (mut span, mut reference, mut two, mut last) = ([[0.0; L]; 2], [[0.0; L]; 2], [false; L], [0.0; L]);
         for l in 0..L {
-            let tau = motor.map_or(0.0, |m| m.time_constant[l]);
-            let mut cut = |j: usize, span: f64, reference: f64| {
-                let (n, step, decay) = pieces_memo.get(l, j, tau, span, |span| self.substeps(span));
-                if j == 0 {
-                    (first[l], h0[l], r0[l], d0[l]) = (n, step, reference, decay);
-                } else {
-                    (h1[l], r1[l], d1[l]) = (step, reference, decay);
-                }
-                total[l] += n;
-            };
-            if let Some(current) = self.undriven_current(t0[l], &held[l], motor.is_some()) {
-                // `advance` itself: the whole period under one command.
-                cut(0, self.control_period, current);
-                last[l] = current;
-            } else {
-                // No kick: one piece, or two about the latency's split.
-                let (pieces, count) = self.kick_free_pieces(t0[l], &held[l]);
-                for (j, &(span, reference)) in pieces[..count].iter().enumerate() {
-                    cut(j, span, reference);
-                }
-                last[l] = pieces[count - 1].1;
-            }
+            let cut = self.kick_free_pieces(t0[l], &held[l], motor.is_some());
+            (span[0][l], span[1][l], reference[0][l], reference[1][l], two[l]) = cut;
+            last[l] = if two[l] { reference[1][l] } else { reference[0][l] };
+        }
+        let (n0, h0, d0) = pieces_memo.get(0, &tau, &span[0], |span| self.substeps(span));
+        let (first, h0, d0) = (*n0, *h0, *d0);
+        let (n1, h1, d1) = if two.iter().fold(false, |any, &t| any | t) {
+            let (n1, h1, d1) = pieces_memo.get(1, &tau, &span[1], |span| self.substeps(span));
+            (*n1, *h1, *d1)
+        } else {
+            ([0; L], [0.0; L], [0.0; L])
+        };
+        let [r0, r1] = reference;
+        let mut total = first;
+        for l in 0..L {
+            total[l] += if two[l] { n1[l] } else { 0 };
         }
         let most = total.iter().copied().max().unwrap_or(0);
         // Usually every lane takes as many substeps (the same split, or none): then no lane
@@ -639,8 +641,9 @@ mod tests {
     #[test]
     fn the_lane_kernels_kick_free_cut_is_the_general_cut() {
         // Splits inside the period, at and around its snapped ends, none, and periods far
-        // from t = 0 (where the edges round): the written-out cut gives the general one's
-        // spans and references, bit for bit.
+        // from t = 0 (where the edges round), with and without a motor: the written-out cut
+        // gives the general one's spans and references bit for bit, or without a motor and a
+        // split the whole period under `undriven_current`'s command.
         let stepper = Stepper::new(0.002, 0.001).unwrap();
         let period = stepper.control_period;
         let snap = SNAP_FRACTION * period;
@@ -649,19 +652,27 @@ mod tests {
         let mut checked = 0;
         for t0 in [0.0, 0.002, 0.5, 1.234_567, 99.998, 1e6, 3.3e9] {
             for &split in &splits {
-                let held = Held { earlier: -7.5, later: 3.25, split };
-                let mut general = Vec::new();
-                let (_, last) = stepper.for_each_piece(t0, &held, None, |reference, _, span| {
-                    general.push((span.to_bits(), reference.to_bits()));
-                });
-                let (pieces, count) = stepper.kick_free_pieces(t0, &held);
-                let written: Vec<_> = pieces[..count].iter().map(|(s, r)| (s.to_bits(), r.to_bits())).collect();
-                assert_eq!(written, general, "t0 {t0} split {split}");
-                assert_eq!(pieces[count - 1].1.to_bits(), last.to_bits());
-                checked += 1;
+                for driven in [false, true] {
+                    let held = Held { earlier: -7.5, later: 3.25, split };
+                    let mut general = Vec::new();
+                    if let Some(current) = stepper.undriven_current(t0, &held, driven) {
+                        general.push((period.to_bits(), current.to_bits()));
+                    } else {
+                        stepper.for_each_piece(t0, &held, None, |reference, _, span| {
+                            general.push((span.to_bits(), reference.to_bits()));
+                        });
+                    }
+                    let (span0, span1, reference0, reference1, two) = stepper.kick_free_pieces(t0, &held, driven);
+                    let mut written = vec![(span0.to_bits(), reference0.to_bits())];
+                    if two {
+                        written.push((span1.to_bits(), reference1.to_bits()));
+                    }
+                    assert_eq!(written, general, "t0 {t0} split {split} driven {driven}");
+                    checked += 1;
+                }
             }
         }
-        assert!(checked > 300);
+        assert!(checked > 600);
     }
 
     #[test]
