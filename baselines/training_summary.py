@@ -22,6 +22,9 @@ from krang_env.learned import SETTINGS_FILE, SHIPPED_MODELS, read_settings, ship
 
 HERE = Path(__file__).resolve().parent
 
+#: How the table names each library a balancer may come from (`krang.json`'s `library`).
+LIBRARY_NAMES = {"sb3": "SB3", "rllib": "RLlib"}
+
 
 def _folders(given: list[Path]) -> list[Path]:
     if given:
@@ -41,6 +44,7 @@ def row(folder: Path) -> dict[str, Any]:
     # The checkpoint that was saved: the best one, or with `--keep final` the curve's last.
     kept = curve[-1] if validation.get("kept") == "final" and curve else validation.get("best")
     return {
+        "library": LIBRARY_NAMES[settings.library],
         "algo": settings.algo.upper(),
         "variant": _variant(settings),
         "env": settings.env_id,
@@ -103,7 +107,7 @@ def main(argv: list[str]) -> int:
     keys = list(rows[0])
     print("| " + " | ".join(keys) + " |")
     print("|" + "---|" * len(keys))
-    for r in sorted(rows, key=lambda r: (r["env"], r["decides every"], r["algo"], r["seed"])):
+    for r in sorted(rows, key=lambda r: (r["env"], r["decides every"], r["library"], r["algo"], r["seed"])):
         print("| " + " | ".join(str(r[k]) for k in keys) + " |")
     return 0
 

@@ -24,7 +24,10 @@ def test_the_table_has_a_row_for_every_committed_run():
     assert {line.count("|") for line in lines} == {lines[0].count("|")}
     assert any("smoothness 0.1 (absolute)" in line for line in lines)
     assert sum("| history 8 | KrangBalanceNoisy-v0 |" in line for line in lines) == 5
-    assert sum("| PPO | plain | KrangBalanceHardKicks-v0 |" in line for line in lines) == 5
+    assert sum("| SB3 | PPO | plain | KrangBalanceHardKicks-v0 |" in line for line in lines) == 5
+    # The library tells RLlib's PPO at 20 ms from SB3's: five seeds each.
+    for library in ("SB3", "RLlib"):
+        assert sum(f"| {library} | PPO | plain | KrangBalance20ms-v0 |" in line for line in lines) == 5
 
 
 def test_a_folder_without_a_training_record_is_refused_in_one_line(tmp_path):
