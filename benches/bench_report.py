@@ -117,6 +117,11 @@ def targets(
             "held the cores; rerun when the machine is idle)"
         )
 
+    def substep_floor() -> str:
+        """What the fractional latency's third RK4 substep alone costs, beside the check."""
+        floor = ratio(per_call(("three_substeps", n, 1)), per_call(("vector", n, 1)))
+        return "" if floor is None else f"(the three-substep row, the least a fractional latency costs: {floor:.2f})"
+
     sb3_missing = "" if "krang_vecenv" in sb3_keys else "(KrangVecEnv unavailable)"
     return [
         Check(
@@ -187,7 +192,7 @@ def targets(
             ratio(per_call(("act_all", n, 1)), per_call(("vector", n, 1))),
             1.3,
             False,
-            busy(("act_all", n, 1), ("vector", n, 1)),
+            busy(("act_all", n, 1), ("vector", n, 1)) or substep_floor(),
         ),
         Check(
             f"seeded reset of {MEMORY_N:,} envs / one step at that N (1 thread), in steps",
