@@ -37,6 +37,7 @@ from krang_env.envs.registration import VARIANTS
 from krang_env.integrations.ray_cluster import ClusterUnreachable, ray_session
 from krang_env.integrations.rllib import ALGORITHMS, algorithm_config, env_classes, export_checkpoint
 from krang_env.learned import ModelError
+from krang_env.seeds import TRAINING_REPORT, check_within
 
 
 def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
@@ -56,8 +57,15 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray [default: all]")
     p.add_argument("--out", type=Path, default=None, help="output folder [default: runs/rllib_<algo>_<env>_s<seed>]")
     p.add_argument("--checkpoint-every", type=int, default=10, help="save the checkpoint every N iterations")
-    p.add_argument("--eval-episodes", type=int, default=20, help="seeded nominal episodes for eval.json")
-    p.add_argument("--eval-seed", type=int, default=1_000_000, help="evaluation episode i is seeded eval-seed + i")
+    p.add_argument(
+        "--eval-episodes", type=int, default=100, help="seeded nominal episodes for eval.json (as the SB3 recipe's)"
+    )
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=TRAINING_REPORT.start,
+        help="evaluation episode i is seeded eval-seed + i (within the training report's seeds)",
+    )
     args = p.parse_args(argv)
     # One line naming the valid values, and nothing started yet.
     if args.algo.lower() not in ALGORITHMS:
@@ -72,6 +80,10 @@ def parse_args(argv: Optional[list[str]] = None) -> argparse.Namespace:
         p.error("--num-envs-per-env-runner must be >= 1")
     if args.iterations is not None and args.iterations < 1:
         p.error("--iterations must be >= 1")
+    try:
+        check_within(TRAINING_REPORT, args.eval_seed, args.eval_episodes, "--eval-seed")
+    except ValueError as exc:
+        p.error(str(exc))
     if args.out is None:
         args.out = Path("runs") / f"rllib_{args.algo}_{args.env}_s{args.seed}"
     return args

@@ -51,7 +51,7 @@ class SeedRange:
 
 EVALUATION = SeedRange("evaluation", 0, 10_000)
 TUNING = SeedRange("tuning", 10_000, 1_000_000)
-TRAINING_REPORT = SeedRange("the training report", 1_000_000, 2_000_000)
+TRAINING_REPORT = SeedRange("training report", 1_000_000, 2_000_000)
 VALIDATION = SeedRange("validation", 2_000_000, 3_000_000)
 TRAINING = SeedRange("training", 1_000_000_000, 2**63)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 
 from krang_env import seeds
@@ -41,3 +42,30 @@ def test_tuning_checks_its_seeds():
 
     with pytest.raises(ValueError, match="tuning"):
         tune("lqr", seed=5_000, episodes=1, maxiter=1, popsize=2)
+
+
+def test_rllibs_runner_seeds_are_moved_into_the_training_seeds():
+    """RLlib resets runner w's envs with ``config.seed + w``: an evaluation seed. The training
+    env RLlib builds (no Ray needed to build it) seeds them apart, single and vector alike,
+    and leaves an unseeded reset unseeded."""
+    import gymnasium
+
+    from krang_env.integrations.rllib import training_env
+
+    for num_envs in (1, 4):
+        config = {"num_envs": num_envs} if num_envs > 1 else {}
+        env = training_env("KrangBalance-v0", 1.0, config)
+        moved, _ = env.reset(seed=3)
+        first = training_seed(3, num_envs)
+        assert first in TRAINING
+        if num_envs > 1:
+            plain = gymnasium.make_vec("KrangBalance-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
+        else:
+            plain = gymnasium.make("KrangBalance-v0")
+        expected, _ = plain.reset(seed=first)
+        as_given, _ = plain.reset(seed=3)
+        np.testing.assert_array_equal(moved, expected)
+        assert not np.array_equal(moved, as_given)
+        env.reset()  # unseeded: the stream goes on
+        env.close()
+        plain.close()
