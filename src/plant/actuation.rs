@@ -733,7 +733,7 @@ mod tests {
             baseline.seed(&seeds).unwrap();
             baseline.reset(None, &vec![ResetOverrides::default(); n]).unwrap();
             let on_sse2 = on_baseline(|| run(&mut baseline, &given));
-            let (mut kicked, mut ended) = (0, 0);
+            let (mut kicked, mut ended, mut clipped, mut inside) = (0, 0, 0, 0);
             for i in 0..n {
                 let mut alone = Batch::new(config.clone(), 1, AutoresetMode::SameStep, 1).unwrap();
                 alone.seed(&[(0, 100 + i as u64)]).unwrap();
@@ -754,9 +754,26 @@ mod tests {
                     }
                     kicked += usize::from(one.force[0] != 0.0);
                     ended += usize::from(one.truncated[0] || one.terminated[0]);
+                    // Under the 12 V bus, periods that end on the voltage bound and periods
+                    // well inside it (the lanes' exact clip and their test without
+                    // divisions) both occur.
+                    if let Some(voltage) = actuation.supply_voltage {
+                        let p = &base.params;
+                        let s: [f64; 4] = one.state[..4].try_into().unwrap();
+                        let emf = back_emf_constant(p);
+                        let (low, high) =
+                            voltage_bounds(voltage, actuation.winding_resistance, emf, motor_speed(p, &s));
+                        let c = one.current[0];
+                        clipped += usize::from((c - low).abs() < 1e-9 || (c - high).abs() < 1e-9);
+                        inside += usize::from(c > low + 1.0 && c < high - 1.0);
+                    }
                 }
             }
             assert!(kicked > 0 && ended > n, "{actuation:?}: kicks {kicked}, ends {ended}");
+            if actuation.supply_voltage == Some(12.0) {
+                // 40 A at rest: below the ±60 A commands' 50 A limit.
+                assert!(clipped > 50 && inside > 50, "{actuation:?}: {clipped} clipped, {inside} inside");
+            }
         }
     }
 
