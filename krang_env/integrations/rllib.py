@@ -34,6 +34,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any, Optional, Union
 
+import gymnasium
 import numpy as np
 
 from krang_env.envs.registration import VARIANTS
@@ -47,6 +48,7 @@ from krang_env.learned import (
     Settings,
     torch_layer,
 )
+from krang_env.seeds import training_seed
 
 __all__ = [
     "ALGORITHMS",
@@ -115,8 +117,7 @@ def training_env(env_id: str, scale: float, config: Mapping[str, Any]) -> Any:
     """The env creator RLlib's runners call for ``env_id`` (registered by
     :func:`algorithm_config`): with ``num_envs`` in ``config`` (the vector entry point), the
     native vector env, else one single env; either with its rewards times ``scale``, and its
-    reset seeds moved into the training seeds (see :func:`_training_seeds`)."""
-    import gymnasium
+    reset seeds moved into the training seeds (see :class:`_SeededApart`)."""
     from gymnasium.wrappers import TransformReward
     from gymnasium.wrappers.vector import TransformReward as TransformVectorReward
 
@@ -124,37 +125,31 @@ def training_env(env_id: str, scale: float, config: Mapping[str, Any]) -> Any:
     if "num_envs" in kwargs:
         num_envs = int(kwargs.pop("num_envs"))
         native = gymnasium.make_vec(env_id, num_envs=num_envs, vectorization_mode=NATIVE, **kwargs)
-        return _training_seeds(TransformVectorReward(native, lambda rewards: rewards * scale), num_envs)
-    return _training_seeds(TransformReward(gymnasium.make(env_id, **kwargs), lambda reward: float(reward) * scale), 1)
+        return _VectorSeededApart(TransformVectorReward(native, lambda rewards: rewards * scale))
+    return _SeededApart(TransformReward(gymnasium.make(env_id, **kwargs), lambda reward: float(reward) * scale))
 
 
-def _training_seeds(env: Any, num_envs: int) -> Any:
-    """``env`` (single or vector, of ``num_envs`` envs) with each seed RLlib resets it with,
-    ``config.seed`` plus the runner's index, moved to
-    :func:`~krang_env.seeds.training_seed` of it (env ``i`` of a vector env then gets that
-    ``+ i``, Gymnasium's rule).
+class _SeededApart(gymnasium.Wrapper):
+    """A single training env that moves each seed RLlib resets it with, ``config.seed`` plus
+    the runner's index, to :func:`~krang_env.seeds.training_seed` of it.
 
-    Left as given, runner ``w`` of seed ``s`` would seed its envs ``s + w``, ``s + w + 1``, …:
-    evaluation seeds, so that each env's first training episode would be an evaluation
-    episode. An unseeded reset (every later one) is passed on as it is."""
-    import gymnasium
+    Left as given, runner ``w`` of seed ``s`` would seed its env ``s + w``: an evaluation seed,
+    so that its first training episode would be an evaluation episode. An unseeded reset
+    (every later one) is passed on as it is."""
 
-    from krang_env.seeds import training_seed
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> Any:
+        return self.env.reset(seed=None if seed is None else training_seed(int(seed), 1), options=options)
 
-    def apart(seed: Optional[int]) -> Optional[int]:
-        return None if seed is None else training_seed(int(seed), num_envs)
 
-    class SeededApart(gymnasium.Wrapper):
-        def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None) -> Any:
-            return self.env.reset(seed=apart(seed), options=options)
+class _VectorSeededApart(gymnasium.vector.VectorWrapper):
+    """:class:`_SeededApart` for a vector env: env ``i`` then gets the moved seed ``+ i``
+    (Gymnasium's rule), all of them training seeds."""
 
-    class VectorSeededApart(gymnasium.vector.VectorWrapper):
-        def reset(self, *, seed: Any = None, options: Optional[dict[str, Any]] = None) -> Any:
-            # RLlib passes one int; a list of per-env seeds is a caller's own choice.
-            one = seed is None or isinstance(seed, (int, np.integer))
-            return self.env.reset(seed=apart(seed) if one else seed, options=options)
-
-    return VectorSeededApart(env) if isinstance(env, gymnasium.vector.VectorEnv) else SeededApart(env)
+    def reset(self, *, seed: Any = None, options: Optional[dict[str, Any]] = None) -> Any:
+        # RLlib passes one int; a list of per-env seeds is a caller's own choice.
+        if isinstance(seed, (int, np.integer)):
+            seed = training_seed(int(seed), self.num_envs)
+        return self.env.reset(seed=seed, options=options)
 
 
 def _hyperparameters(algo: str, env_id: str) -> dict[str, Any]:

@@ -31,21 +31,27 @@ pub(super) fn drive_lanes(
     let mut loop_current = [0.0; LANES];
     let has_motor = config.actuation.has_motor();
     for (l, slot) in slots.iter_mut().enumerate() {
-        if ready[l] {
-            (held[l], loop_current[l]) = slot.drive_inputs(config, commands[l]);
-            let version = slot.plant().1;
-            if has_motor && cache.versions[l] != Some(version) {
-                if let Some(m) = slot.motor(config) {
-                    match &mut cache.motors {
-                        Some(motors) => motors.set(l, &m),
-                        // Every lane on this first motor, so that a lane never set (not
-                        // ready, or past the chunk's end) integrates a valid one.
-                        None => cache.motors = Some(MotorLanes::splat(&m)),
-                    }
-                }
-                cache.versions[l] = Some(version);
+        if !ready[l] {
+            continue;
+        }
+        (held[l], loop_current[l]) = slot.drive_inputs(config, commands[l]);
+        // The motor's constants are copied again only where the env's plant version moved.
+        if !has_motor {
+            continue;
+        }
+        let version = slot.plant().1;
+        if cache.versions[l] == Some(version) {
+            continue;
+        }
+        if let Some(m) = slot.motor(config) {
+            match &mut cache.motors {
+                Some(motors) => motors.set(l, &m),
+                // Every lane on this first motor, so that a lane never set (not ready, or past
+                // the chunk's end) integrates a valid one.
+                None => cache.motors = Some(MotorLanes::splat(&m)),
             }
         }
+        cache.versions[l] = Some(version);
     }
     let (reached, loop_current, applied) = config.stepper.advance_driven_lanes(
         plants,

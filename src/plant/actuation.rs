@@ -757,12 +757,11 @@ mod tests {
                     // Under the 12 V bus, periods that end on the voltage bound and periods
                     // well inside it (the lanes' exact clip and their test without
                     // divisions) both occur.
-                    if let Some(voltage) = actuation.supply_voltage {
+                    if actuation.supply_voltage == Some(12.0) {
                         let p = &base.params;
                         let s: [f64; 4] = one.state[..4].try_into().unwrap();
                         let emf = back_emf_constant(p);
-                        let (low, high) =
-                            voltage_bounds(voltage, actuation.winding_resistance, emf, motor_speed(p, &s));
+                        let (low, high) = voltage_bounds(12.0, actuation.winding_resistance, emf, motor_speed(p, &s));
                         let c = one.current[0];
                         clipped += usize::from((c - low).abs() < 1e-9 || (c - high).abs() < 1e-9);
                         inside += usize::from(c > low + 1.0 && c < high - 1.0);

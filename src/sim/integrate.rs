@@ -328,10 +328,7 @@ impl Stepper {
         // (so that a substep picks its values for all lanes at once): the substeps of the first
         // piece, and of each piece their length, the reference held and the lag's decay per
         // half substep. A lane without a second piece runs none of it.
-        let mut tau = [0.0; L];
-        if let Some(m) = motor {
-            tau = m.time_constant;
-        }
+        let tau = motor.map_or([0.0; L], |m| m.time_constant);
         let (mut span, mut reference, mut two, mut last) = ([[0.0; L]; 2], [[0.0; L]; 2], [false; L], [0.0; L]);
         for l in 0..L {
             let cut = self.kick_free_pieces(t0[l], &held[l], motor.is_some());
@@ -340,7 +337,7 @@ impl Stepper {
         }
         let (n0, h0, d0) = pieces_memo.get(0, &tau, &span[0], |span| self.substeps(span));
         let (first, h0, d0) = (*n0, *h0, *d0);
-        let (n1, h1, d1) = if two.iter().fold(false, |any, &t| any | t) {
+        let (n1, h1, d1) = if two.contains(&true) {
             let (n1, h1, d1) = pieces_memo.get(1, &tau, &span[1], |span| self.substeps(span));
             (*n1, *h1, *d1)
         } else {
